@@ -1,0 +1,3 @@
+from m2.cli import main
+
+main()

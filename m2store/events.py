@@ -1,0 +1,336 @@
+"""The event catalog: every fact the miner, the recycler and the trainer record.
+
+Events are frozen pydantic models, validated when they are appended.  They hold facts —
+what each agent said, what was executed and observed, what the judge decided, which path
+was backpropagated with which reward — and never derived numbers: Q, N and UCT come from
+the reducer (:mod:`m2store.reducer`).
+
+Each class has a ``TYPE`` (the ``events.type`` column) and a ``VERSION`` (the payload
+schema version).  When a payload's shape changes, bump ``VERSION`` and register an
+upcaster with :func:`upcaster` that turns the old dict into the new one; stored events are
+upcast on read, never rewritten.
+
+A tree's stream, in the order the miner appends it (one transaction per iteration)::
+
+    TreeStarted
+    ( NodeSelected  CandidatesProposed  CandidatesMerged?  CandidatesRanked?
+      ChildrenCreated  EnvironmentFailed*  NodeExpanded  NodeJudged  RolloutFinished?
+      Backpropagated )*
+    TreeFinished
+"""
+
+from __future__ import annotations
+
+import uuid
+from typing import Any, Callable, ClassVar, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from m2store.errors import InvalidEvent
+
+NodeStatus = Literal["intermediate", "success", "failure"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Usage(_Model):
+    """Cost of the model calls behind one answer."""
+
+    calls: int = 1
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    latency_s: float = 0.0
+
+
+class ObservationRef(_Model):
+    """An observation as stored: blob hashes plus what is needed without opening them."""
+
+    screenshot: str = Field(description="sha256 of the screenshot blob")
+    ui: str = Field(description="sha256 of the UI tree blob (uiautomator XML)")
+    ui_hash: str = Field(description="identity of the screen (UI tree + app) for divergence checks")
+    width: int
+    height: int
+    foreground_app: str = ""
+    image_format: str = "png"
+
+
+class Event(_Model):
+    """Base of every event.  ``event_id`` travels in the envelope, not in the payload."""
+
+    TYPE: ClassVar[str] = ""
+    VERSION: ClassVar[int] = 1
+
+    event_id: uuid.UUID = Field(default_factory=uuid.uuid4, exclude=True)
+
+    def payload(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+    def payload_json(self) -> str:
+        return self.model_dump_json()
+
+
+# -- tree stream --------------------------------------------------------------
+class TreeStarted(Event):
+    TYPE: ClassVar[str] = "tree_started"
+    intent: str
+    task: dict[str, Any] = Field(default_factory=dict, description="task id, template, params, app, length")
+    environment: dict[str, Any] = Field(default_factory=dict, description="environment kind and settings")
+    config: dict[str, Any] = Field(default_factory=dict, description="search parameters (variant, K, c, budgets)")
+    agents: dict[str, Any] = Field(default_factory=dict, description="backend of each agent role")
+    seed: int = 0
+    root: ObservationRef
+    run_id: str | None = None
+
+
+class NodeSelected(Event):
+    TYPE: ClassVar[str] = "node_selected"
+    node_id: int
+    path: list[int] = Field(description="node ids from the root to the selected node")
+    uct: list[float] = Field(default_factory=list, description="UCT score of each path node when chosen")
+
+
+class ProposedCandidate(_Model):
+    index: int
+    backend: str
+    raw: str
+    action: dict[str, Any] | None = Field(description="mobile_use arguments in device pixels; None if unparsable")
+    error: str | None = None
+    description: str = ""
+    thought: str = ""
+    usage: Usage = Field(default_factory=Usage)
+
+
+class CandidatesProposed(Event):
+    TYPE: ClassVar[str] = "candidates_proposed"
+    node_id: int
+    candidates: list[ProposedCandidate]
+
+
+class CandidatesMerged(Event):
+    TYPE: ClassVar[str] = "candidates_merged"
+    node_id: int
+    groups: list[list[int]] = Field(description="candidate indices that do the same thing; first one kept")
+    raw: str = ""
+    usage: Usage = Field(default_factory=Usage)
+
+
+class RankQuery(_Model):
+    options: list[int] = Field(description="candidate indices offered in this multiple-choice query")
+    choice: int = Field(description="the candidate index chosen")
+    raw: str = ""
+    usage: Usage = Field(default_factory=Usage)
+
+
+class CandidatesRanked(Event):
+    TYPE: ClassVar[str] = "candidates_ranked"
+    node_id: int
+    order: list[int] = Field(description="candidate indices, best first")
+    queries: list[RankQuery] = Field(default_factory=list)
+
+
+class NewChild(_Model):
+    node_id: int
+    candidate: int = Field(description="index into the parent's proposed candidates")
+    action: dict[str, Any]
+    description: str = ""
+    rank: int = Field(description="0 = ranked first")
+    prior: float = Field(ge=0.0, le=1.0, description="initial value by rank")
+
+
+class ChildrenCreated(Event):
+    TYPE: ClassVar[str] = "children_created"
+    parent_id: int
+    children: list[NewChild]
+
+
+class EnvironmentCost(_Model):
+    steps: int = Field(0, description="actions executed on the device, replays included")
+    restores: int = 0
+    replayed_steps: int = 0
+    device_s: float = 0.0
+
+
+class EnvironmentFailed(Event):
+    TYPE: ClassVar[str] = "environment_failed"
+    node_id: int
+    error: str
+    attempt: int = 1
+    will_retry: bool = False
+
+
+class NodeExpanded(Event):
+    TYPE: ClassVar[str] = "node_expanded"
+    node_id: int
+    action: dict[str, Any]
+    ok: bool = Field(True, description="False when the device could not carry the action out")
+    error: str | None = None
+    observation: ObservationRef | None = None
+    cost: EnvironmentCost = Field(default_factory=EnvironmentCost)
+
+
+class OutcomeJudgment(_Model):
+    status: NodeStatus
+    rationale: str = ""
+    raw: str = ""
+    backend: str = ""
+    usage: Usage = Field(default_factory=Usage)
+
+
+class ProcessJudgmentRecord(_Model):
+    logit_valid: float
+    logit_invalid: float
+    reward: float = Field(ge=0.0, le=1.0)
+    rationale: str = ""
+    raw: str = ""
+    backend: str = ""
+    usage: Usage = Field(default_factory=Usage)
+
+
+class NodeJudged(Event):
+    TYPE: ClassVar[str] = "node_judged"
+    node_id: int
+    status: NodeStatus
+    reward: float = Field(ge=0.0, le=1.0)
+    outcome: OutcomeJudgment | None = None
+    process: ProcessJudgmentRecord | None = None
+
+
+class RolloutStep(_Model):
+    action: dict[str, Any] | None
+    description: str = ""
+    raw: str = ""
+    observation: ObservationRef | None = None
+
+
+class RolloutFinished(Event):
+    """Vanilla MCTS: the simulation ran the InferAgent from ``node_id`` to a terminal state."""
+
+    TYPE: ClassVar[str] = "rollout_finished"
+    node_id: int
+    steps: list[RolloutStep] = Field(default_factory=list)
+    status: NodeStatus
+    reward: float = Field(ge=0.0, le=1.0)
+    usage: Usage = Field(default_factory=lambda: Usage(calls=0))
+    cost: EnvironmentCost = Field(default_factory=EnvironmentCost)
+
+
+class Backpropagated(Event):
+    TYPE: ClassVar[str] = "backpropagated"
+    node_id: int = Field(description="the node the reward comes from")
+    reward: float = Field(ge=0.0, le=1.0)
+    path: list[int] = Field(description="node ids updated, from the root down to node_id")
+
+
+class TreeFinished(Event):
+    TYPE: ClassVar[str] = "tree_finished"
+    outcome: Literal["success", "exhausted", "budget", "failed", "cancelled"]
+    success_nodes: list[int] = Field(default_factory=list)
+    best_path: list[int] = Field(default_factory=list)
+    totals: dict[str, float] = Field(default_factory=dict, description="iterations, model calls, env steps, tokens, wall s")
+
+
+TREE_EVENTS: tuple[type[Event], ...] = (
+    TreeStarted,
+    NodeSelected,
+    CandidatesProposed,
+    CandidatesMerged,
+    CandidatesRanked,
+    ChildrenCreated,
+    EnvironmentFailed,
+    NodeExpanded,
+    NodeJudged,
+    RolloutFinished,
+    Backpropagated,
+    TreeFinished,
+)
+
+CATALOG: dict[str, type[Event]] = {cls.TYPE: cls for cls in TREE_EVENTS}
+
+
+def register(cls: type[Event]) -> type[Event]:
+    """Add an event class to the catalog (recycler and trainer define their own)."""
+    if not cls.TYPE:
+        raise ValueError(f"{cls.__name__} has no TYPE")
+    if CATALOG.get(cls.TYPE, cls) is not cls:
+        raise ValueError(f"event type {cls.TYPE!r} is already registered")
+    CATALOG[cls.TYPE] = cls
+    return cls
+
+
+# -- upcasting ----------------------------------------------------------------
+_UPCASTERS: dict[tuple[str, int], Callable[[dict[str, Any]], dict[str, Any]]] = {}
+
+
+def upcaster(event_type: str, from_version: int):
+    """Register ``fn(payload) -> payload`` turning version ``from_version`` into the next."""
+
+    def deco(fn: Callable[[dict[str, Any]], dict[str, Any]]):
+        _UPCASTERS[(event_type, from_version)] = fn
+        return fn
+
+    return deco
+
+
+def upcast(event_type: str, version: int, payload: dict[str, Any]) -> dict[str, Any]:
+    """Bring a stored payload up to its class's current ``VERSION``."""
+    cls = CATALOG.get(event_type)
+    target = cls.VERSION if cls else version
+    while version < target:
+        step = _UPCASTERS.get((event_type, version))
+        if step is None:
+            raise InvalidEvent(f"no upcaster for {event_type} v{version} -> v{version + 1}")
+        payload = step(payload)
+        version += 1
+    return payload
+
+
+def validate(event: Event | tuple[str, dict[str, Any]]) -> Event:
+    """An :class:`Event` instance as is, or a ``(type, payload)`` pair parsed and checked."""
+    if isinstance(event, Event):
+        if CATALOG.get(event.TYPE) is not type(event):
+            raise InvalidEvent(f"event class {type(event).__name__} is not in the catalog")
+        return event
+    kind, payload = event
+    cls = CATALOG.get(kind)
+    if cls is None:
+        raise InvalidEvent(f"unknown event type {kind!r}")
+    try:
+        return cls.model_validate(payload)
+    except ValidationError as err:
+        first = err.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "payload"
+        raise InvalidEvent(f"invalid {kind} event: {where}: {first['msg']}") from None
+
+
+def parse(kind: str, payload: dict[str, Any]) -> Event:
+    """A stored payload as its typed event (after upcasting)."""
+    return validate((kind, payload))
+
+
+class RecordedEvent(tuple):
+    """An event as read back from the log: the envelope plus the (upcast) payload dict.
+
+    A plain tuple subclass so that folding a stream costs no validation; payloads were
+    validated when they were appended.
+    """
+
+    __slots__ = ()
+    _fields = ("seq", "event_id", "stream_id", "version", "type", "payload", "recorded_at", "run_id")
+
+    def __new__(cls, seq, event_id, stream_id, version, type, payload, recorded_at=None, run_id=None):
+        return tuple.__new__(cls, (seq, event_id, stream_id, version, type, payload, recorded_at, run_id))
+
+    seq = property(lambda self: self[0])
+    event_id = property(lambda self: self[1])
+    stream_id = property(lambda self: self[2])
+    version = property(lambda self: self[3])
+    type = property(lambda self: self[4])
+    payload = property(lambda self: self[5])
+    recorded_at = property(lambda self: self[6])
+    run_id = property(lambda self: self[7])
+
+    def typed(self) -> Event:
+        """The payload as its typed event, carrying the recorded event id."""
+        return parse(self.type, {**self.payload, "event_id": self.event_id})

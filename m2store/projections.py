@@ -1,0 +1,322 @@
+"""Projection tables refreshed incrementally, and the check that SQL agrees with the fold.
+
+``proj_trees`` / ``proj_nodes`` hold the reducer's tree state.  :func:`refresh` reads the
+events after the stored checkpoint, folds them onto the stored state of each touched tree
+(the same :func:`m2store.reducer.apply` the miner uses), rewrites only the rows of nodes
+those events touched, and moves the checkpoint — all in one transaction.
+
+:func:`verify` folds each tree from the log and compares the result with the plain SQL
+views (``nodes``, ``trees``), which compute the same facts in SQL from the events, and with
+the projection tables; it also checks the stream's invariants.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from typing import Any, Iterable
+
+import pyarrow as pa
+
+from m2store.reducer import InvalidStream, Node, TreeState, apply
+from m2store.store import Store
+
+CHECKPOINT = "trees"
+
+_TREE_COLS = (
+    "tree_id", "version", "last_seq", "intent", "task", "config", "agents", "environment", "seed",
+    "run_id", "finished", "outcome", "final_best_path", "iterations", "model_calls", "tokens",
+    "env_steps", "env_failures", "rollouts",
+)
+_JSON_TREE = {"task", "config", "agents", "environment"}
+_NODE_COLS = (
+    "node_id", "parent_id", "depth", "action", "description", "rank", "prior", "candidate",
+    "children", "expanded", "ok", "observation", "status", "reward", "q", "n", "proposed",
+    "valid_proposed",
+)
+_JSON_NODE = {"action", "observation"}
+
+_TREE_SCHEMA = pa.schema([
+    ("tree_id", pa.string()), ("version", pa.int32()), ("last_seq", pa.int64()), ("intent", pa.string()),
+    ("task", pa.string()), ("config", pa.string()), ("agents", pa.string()), ("environment", pa.string()),
+    ("seed", pa.int64()), ("run_id", pa.string()), ("finished", pa.bool_()), ("outcome", pa.string()),
+    ("final_best_path", pa.list_(pa.int32())), ("iterations", pa.int32()), ("model_calls", pa.int64()),
+    ("tokens", pa.int64()), ("env_steps", pa.int64()), ("env_failures", pa.int32()), ("rollouts", pa.int32()),
+])
+_NODE_SCHEMA = pa.schema([
+    ("tree_id", pa.string()), ("node_id", pa.int32()), ("parent_id", pa.int32()), ("depth", pa.int32()),
+    ("action", pa.string()), ("description", pa.string()), ("rank", pa.int32()), ("prior", pa.float64()),
+    ("candidate", pa.int32()), ("children", pa.list_(pa.int32())), ("expanded", pa.bool_()), ("ok", pa.bool_()),
+    ("observation", pa.string()), ("status", pa.string()), ("reward", pa.float64()), ("q", pa.float64()),
+    ("n", pa.int32()), ("proposed", pa.int32()), ("valid_proposed", pa.int32()),
+])
+
+
+def checkpoint(store: Store) -> int:
+    row = store.con.execute(
+        "SELECT last_seq FROM projection_checkpoints WHERE name = ?", [CHECKPOINT]
+    ).fetchall()
+    return row[0][0] if row else 0
+
+
+def load_state(store: Store, tree_id: str) -> TreeState | None:
+    """A tree's state as the projection tables hold it (None if not projected yet)."""
+    row = store.con.execute(
+        f"SELECT {', '.join(_TREE_COLS)} FROM proj_trees WHERE tree_id = ?", [tree_id]
+    ).fetchall()
+    if not row:
+        return None
+    values = dict(zip(_TREE_COLS, row[0]))
+    for k in _JSON_TREE:
+        values[k] = json.loads(values[k]) if values[k] is not None else {}
+    state = TreeState(**values)
+    state.final_best_path = list(values["final_best_path"]) if values["final_best_path"] is not None else None
+    for r in store.con.execute(
+        f"SELECT {', '.join(_NODE_COLS)} FROM proj_nodes WHERE tree_id = ? ORDER BY node_id", [tree_id]
+    ).fetchall():
+        v = dict(zip(_NODE_COLS, r))
+        for k in _JSON_NODE:
+            v[k] = json.loads(v[k]) if v[k] is not None else None
+        v["children"] = list(v["children"] or [])
+        state.nodes[v["node_id"]] = Node(**v)
+    state.successes = [i for i, n in state.nodes.items() if n.status == "success"]
+    return state
+
+
+@dataclass
+class RefreshResult:
+    events: int = 0
+    trees: int = 0
+    nodes_written: int = 0
+    last_seq: int = 0
+
+
+def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
+    """Bring ``proj_trees`` / ``proj_nodes`` up to the end of the log."""
+    result = RefreshResult(last_seq=checkpoint(store))
+    cache: dict[str, TreeState] = store.__dict__.setdefault("_proj_cache", {})
+    while True:
+        new = store.events_since(result.last_seq, limit=batch)
+        if not new:
+            return result
+        states: dict[str, TreeState] = {}
+        touched: dict[str, set[int]] = {}
+        skip: set[str] = set()
+        for ev in new:
+            sid = ev.stream_id
+            if sid in skip:
+                continue
+            state = states.get(sid)
+            if state is None:
+                cached = cache.get(sid)
+                state = cached if cached is not None and cached.last_seq == _tree_seq(store, sid, cached) else None
+                if state is None:
+                    state = load_state(store, sid)
+                if state is None:
+                    if ev.type != "tree_started":
+                        skip.add(sid)
+                        continue  # not a tree stream (e.g. the training loop's)
+                    state = TreeState(sid)
+                states[sid] = state
+                touched[sid] = set()
+            apply(state, ev)
+            touched[sid].update(state.last_touched)
+        tree_rows, node_rows = [], []
+        for sid, state in states.items():
+            tree_rows.append(_tree_row(state))
+            node_rows.extend(_node_row(sid, state.nodes[i]) for i in sorted(touched[sid]))
+        con = store.con
+        con.execute("BEGIN TRANSACTION")
+        try:
+            if states:
+                con.register("_m2_trees", pa.Table.from_pylist(tree_rows, _TREE_SCHEMA))
+                con.register("_m2_nodes", pa.Table.from_pylist(node_rows, _NODE_SCHEMA))
+                con.execute("DELETE FROM proj_trees WHERE tree_id IN (SELECT tree_id FROM _m2_trees)")
+                con.execute(
+                    "DELETE FROM proj_nodes WHERE (tree_id, node_id) IN (SELECT (tree_id, node_id) FROM _m2_nodes)"
+                )
+                con.execute(f"INSERT INTO proj_trees SELECT {_casts(_TREE_COLS, _JSON_TREE)} FROM _m2_trees")
+                con.execute(
+                    f"INSERT INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} FROM _m2_nodes"
+                )
+            con.execute(
+                "INSERT OR REPLACE INTO projection_checkpoints VALUES (?, ?, ?)",
+                [CHECKPOINT, new[-1].seq, datetime.now(timezone.utc)],
+            )
+            con.execute("COMMIT")
+        except BaseException:
+            con.execute("ROLLBACK")
+            cache.clear()
+            raise
+        finally:
+            for name in ("_m2_trees", "_m2_nodes"):
+                try:
+                    con.unregister(name)
+                except Exception:
+                    pass
+        cache.update(states)
+        result.events += len(new)
+        result.trees += len(states)
+        result.nodes_written += len(node_rows)
+        result.last_seq = new[-1].seq
+
+
+def _tree_seq(store: Store, sid: str, cached: TreeState) -> int:
+    # the cache is only valid if no one else refreshed this tree meanwhile
+    row = store.con.execute("SELECT last_seq FROM proj_trees WHERE tree_id = ?", [sid]).fetchall()
+    return row[0] if row else -1
+
+
+def _casts(cols: Iterable[str], json_cols: set[str]) -> str:
+    return ", ".join(f"CAST({c} AS JSON)" if c in json_cols else c for c in cols)
+
+
+def _tree_row(s: TreeState) -> dict[str, Any]:
+    row = {c: getattr(s, c) for c in _TREE_COLS}
+    for k in _JSON_TREE:
+        row[k] = json.dumps(row[k])
+    return row
+
+
+def _node_row(tree_id: str, n: Node) -> dict[str, Any]:
+    row = {c: getattr(n, c) for c in _NODE_COLS}
+    row["tree_id"] = tree_id
+    for k in _JSON_NODE:
+        row[k] = None if row[k] is None else json.dumps(row[k])
+    return row
+
+
+# -- verification -------------------------------------------------------------
+@dataclass
+class VerifyReport:
+    trees: int = 0
+    events: int = 0
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def fold_checked(events: list[Any], tree_id: str, problems: list[str]) -> TreeState | None:
+    """Fold a stream while checking the invariants after every event."""
+    state = TreeState(tree_id)
+    last_n: dict[int, int] = {}
+    for ev in events:
+        try:
+            apply(state, ev)
+        except InvalidStream as err:
+            problems.append(f"{tree_id} v{ev.version} (seq {ev.seq}): {err}")
+            return None
+        for nid in state.last_touched:
+            node = state.nodes[nid]
+            if node.parent_id is not None and node.parent_id not in state.nodes:
+                problems.append(f"{tree_id} node {nid}: parent {node.parent_id} does not exist")
+            if not (0.0 <= node.q <= 1.0) or math.isnan(node.q):
+                problems.append(f"{tree_id} node {nid}: Q = {node.q} is outside [0, 1] at seq {ev.seq}")
+            if node.n < last_n.get(nid, 0):
+                problems.append(f"{tree_id} node {nid}: N decreased at seq {ev.seq}")
+            last_n[nid] = node.n
+    return state
+
+
+def _close(a: Any, b: Any) -> bool:
+    if isinstance(a, float) or isinstance(b, float):
+        if a is None or b is None:
+            return a is b
+        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
+    return a == b
+
+
+def _node_facts(n: Node) -> dict[str, Any]:
+    return {
+        "parent_id": n.parent_id, "depth": n.depth, "action": n.action, "rank": n.rank,
+        "prior": n.prior, "expanded": n.expanded, "status": n.status, "reward": n.reward,
+        "q": n.q, "n": n.n, "observation": n.observation,
+    }
+
+
+def _compare(tree_id: str, where: str, fold_nodes: dict[int, dict], sql_nodes: dict[int, dict],
+             problems: list[str]) -> None:
+    if set(fold_nodes) != set(sql_nodes):
+        missing = sorted(set(fold_nodes) ^ set(sql_nodes))[:5]
+        problems.append(f"{tree_id}: {where} and the fold disagree on which nodes exist (e.g. {missing})")
+        return
+    for nid, facts in fold_nodes.items():
+        other = sql_nodes[nid]
+        for k, v in facts.items():
+            if not _close(v, other[k]):
+                problems.append(f"{tree_id} node {nid}: {k} is {other[k]!r} in {where} but {v!r} in the fold")
+                return
+
+
+def _sql_nodes(store: Store, relation: str, tree_id: str) -> dict[int, dict]:
+    cols = ["node_id", "parent_id", "depth", "action", "rank", "prior", "expanded", "status", "reward",
+            "q", "n", "observation"]
+    out = {}
+    for r in store.con.execute(
+        f"SELECT {', '.join(cols)} FROM {relation} WHERE tree_id = ?", [tree_id]
+    ).fetchall():
+        d = dict(zip(cols, r))
+        for k in ("action", "observation"):
+            d[k] = json.loads(d[k]) if d[k] is not None else None
+        d["prior"] = float(d["prior"]) if d["prior"] is not None else None
+        out[d.pop("node_id")] = d
+    return out
+
+
+def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
+    """Fold every tree (or the given ones) and compare with the SQL views and projections."""
+    if not store.read_only:
+        refresh(store)
+    report = VerifyReport()
+    ids = tree_ids if tree_ids is not None else store.tree_ids()
+    for tid in ids:
+        events = store.events(tid)
+        report.trees += 1
+        report.events += len(events)
+        versions = [e.version for e in events]
+        if versions != list(range(1, len(events) + 1)):
+            report.problems.append(f"{tid}: versions are not contiguous from 1")
+            continue
+        state = fold_checked(events, tid, report.problems)
+        if state is None:
+            continue
+        facts = {i: _node_facts(n) for i, n in state.nodes.items()}
+        _compare(tid, "the nodes view", facts, _sql_nodes(store, "nodes", tid), report.problems)
+        _compare(tid, "proj_nodes", facts, _sql_nodes(store, "proj_nodes", tid), report.problems)
+        row = store.con.execute(
+            "SELECT version, iterations, nodes FROM trees WHERE tree_id = ?", [tid]
+        ).fetchall()
+        row = row[0] if row else None
+        if row != (state.version, state.iterations, len(state.nodes)):
+            report.problems.append(
+                f"{tid}: the trees view says (version, iterations, nodes) = {row}, the fold "
+                f"{(state.version, state.iterations, len(state.nodes))}"
+            )
+        paths = store.con.execute(
+            "SELECT node_id, path FROM trajectories WHERE tree_id = ?", [tid]
+        ).fetchall()
+        for nid, path in paths:
+            if list(path) != state.path_to(nid):
+                report.problems.append(f"{tid}: trajectory to node {nid} is {path}, the fold says {state.path_to(nid)}")
+                break
+        expected = sum(1 for n in state.nodes.values() if n.node_id != 0 and _reachable(state, n))
+        if len(paths) != expected:
+            report.problems.append(f"{tid}: {len(paths)} trajectories, the fold has {expected} expanded paths")
+    return report
+
+
+def _reachable(state: TreeState, node: Node) -> bool:
+    """A node is a trajectory end if it and all its ancestors were executed."""
+    cur: Node | None = node
+    while cur is not None:
+        if not cur.expanded:
+            return False
+        cur = state.nodes[cur.parent_id] if cur.parent_id is not None else None
+    return True
+
+
+__all__ = ["RefreshResult", "VerifyReport", "checkpoint", "fold_checked", "load_state", "refresh", "verify"]
