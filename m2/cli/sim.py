@@ -1,0 +1,172 @@
+"""``m2 sim``: the virtual phone from the command line (apps, tasks, screenshots, playback)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+from typing import Iterator
+
+import click
+
+from m2.cli._common import UserError, echo_json
+
+
+@click.group()
+def sim() -> None:
+    """The virtual phone: its apps and task templates, screenshots and playback."""
+
+
+def _template(template_id: str):
+    from miner.phone import get_task
+    from miner.phone.tasks import UnknownTemplate
+
+    try:
+        return get_task(template_id)
+    except UnknownTemplate as err:
+        raise UserError(str(err)) from None
+
+
+@sim.command("apps")
+def apps_cmd() -> None:
+    """List the installed apps."""
+    from miner.phone.apps import APPS
+
+    for a in APPS.values():
+        if a.id != "launcher":
+            click.echo(f"{a.name:<10} {a.package:<18} {len(a.screens)} screens")
+
+
+@sim.command("tasks")
+@click.option("--app", "app", default=None, help="Only templates that use this app (name or id).")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+@click.option("--seed", default=0, show_default=True, help="Seed for the example intent and length.")
+def tasks_cmd(app: str | None, as_json: bool, seed: int) -> None:
+    """List task templates with an example intent and the reference-solution length."""
+    from miner.phone import instantiate, list_templates
+    from miner.phone.apps import APPS, app_by_name
+
+    app_id = None
+    if app is not None:
+        found = app_by_name(app) if app != "launcher" else APPS["launcher"]
+        if found is None:
+            names = ", ".join(a.id for a in APPS.values())
+            raise UserError(f"unknown app {app!r}; choose one of: {names}")
+        app_id = found.id
+    rows = []
+    for t in list_templates(app_id):
+        task = instantiate(t.id, seed)
+        rows.append({"template": t.id, "app": t.app, "apps": list(t.apps or (t.app,)), "length": task.length,
+                     "intent": task.intent})
+    if as_json:
+        echo_json(rows)
+        return
+    for r in rows:
+        click.echo(f"{r['template']:<36} {r['length']:>3}  {r['intent']}")
+
+
+@sim.command("shot")
+@click.argument("task")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="PNG file to write.")
+@click.option("--width", default=1080, show_default=True)
+@click.option("--height", default=2400, show_default=True)
+def shot_cmd(task: str, seed: int, out: str, width: int, height: int) -> None:
+    """Render TASK's start screen (TASK is a template id) to a PNG file."""
+    from miner.phone import instantiate
+
+    _template(task)
+    phone = _phone(width, height, seed)
+    phone.reset_state(instantiate(task, seed))
+    image = phone.renderer.paint(phone.layout().ops)
+    directory = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(directory):
+        raise UserError(f"directory {directory} does not exist")
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".shot-", suffix=".png")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            image.save(f, "PNG")
+        os.replace(tmp, out)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    click.echo(f"wrote {out} ({width}x{height}, the start screen of {task}#s{seed})")
+
+
+def _phone(width: int, height: int, seed: int):
+    from miner.phone import VirtualPhone
+
+    try:
+        return VirtualPhone(width, height, seed)
+    except ValueError as err:
+        raise UserError(str(err)) from None
+
+
+def _read_actions(text: str) -> Iterator[tuple[int, object]]:
+    """(line number, parsed JSON or raw text) for a JSON list or one action per line."""
+    stripped = text.strip()
+    if stripped.startswith("["):
+        try:
+            items = json.loads(stripped)
+        except json.JSONDecodeError as err:
+            raise UserError(f"line {err.lineno}: not a JSON list of actions: {err.msg}") from None
+        for i, item in enumerate(items, 1):
+            yield i, item
+        return
+    for n, line in enumerate(text.splitlines(), 1):
+        if line.strip() and not line.lstrip().startswith("#"):
+            yield n, line
+
+
+@sim.command("play")
+@click.argument("task")
+@click.argument("actions_file", required=False, type=click.File("r"))
+@click.option("--seed", default=0, show_default=True)
+@click.option("--reference", is_flag=True, help="Play the task's reference solution.")
+@click.option("--labels", default=6, show_default=True, help="Visible labels shown per step.")
+def play_cmd(task: str, actions_file, seed: int, reference: bool, labels: int) -> None:
+    """Execute actions on TASK's start and print each step, then the ground-truth verdict.
+
+    ACTIONS_FILE (or - for stdin) holds a JSON list of mobile_use argument objects, or one
+    tool call / JSON object per line.  With --reference the reference solution is played.
+    """
+    from miner.actions import ActionError, parse_action
+    from miner.phone import instantiate, reference_solution
+
+    _template(task)
+    if reference == (actions_file is not None):
+        raise UserError("give an ACTIONS_FILE (or - for stdin) or --reference, not both or neither")
+    phone = _phone(1080, 2400, seed)
+    t = instantiate(task, seed)
+    if reference:
+        actions = reference_solution(t, phone)
+    else:  # parse everything first: a bad line fails before anything runs
+        actions = []
+        for n, item in _read_actions(actions_file.read()):
+            try:
+                actions.append(parse_action(item, screen=(phone.width, phone.height)))
+            except ActionError as err:
+                raise UserError(f"line {n}: {err}") from None
+    obs = phone.reset(t)
+    click.echo(f"task {t.task_id}: {t.intent}  (reference length {t.length})")
+    _summary(0, "start", obs, labels)
+    for i, action in enumerate(actions, 1):
+        result = phone.execute(action)
+        if not result.ok:
+            click.echo(f"step {i}: {action.describe()} -> rejected: {result.error}")
+            continue
+        _summary(i, action.describe(), phone.observe(), labels)
+    ok = phone.check(t)
+    click.echo(f"verdict: {'success' if ok else 'fail'}")
+    for line in phone.ground_truth.log:
+        click.echo(f"  effect: {line}")
+    if not phone.ground_truth.log:
+        click.echo("  effects: none")
+    sys.stdout.flush()
+
+
+def _summary(step: int, what: str, obs, labels: int) -> None:
+    shown = [e.label for e in obs.elements if (e.clickable or e.editable) and e.label and
+             not e.package.startswith(("com.android.systemui", "com.m2.keyboard"))]
+    click.echo(f"step {step}: {what} -> {obs.foreground_app} | {', '.join(shown[:labels])}")

@@ -1,0 +1,453 @@
+"""The virtual phone: a deterministic Android-like device implementing ``Environment``.
+
+``execute`` changes state only (no pixels); ``observe`` lays out and renders the current
+screen, reusing a cached image when the screen looks the same.  Ground truth (app data and
+the effect log) is reachable through :attr:`VirtualPhone.ground_truth` and
+:meth:`VirtualPhone.check`, never through an :class:`~miner.environment.Observation`.
+"""
+
+from __future__ import annotations
+
+import copy
+import pickle
+from typing import Any, Mapping
+
+from miner.actions import Action, ActionError
+from miner.environment import DeviceError, Observation, StepResult, Task
+from miner.phone import layout as L
+from miner.phone import state as S
+from miner.phone import ui
+from miner.phone.app import Ctx
+from miner.phone.apps import APPS, app_by_name, build_world
+from miner.phone.render import Renderer
+
+SNAPSHOT_MAGIC = b"M2VP1\n"
+KEY_NAMES = ("enter", "back", "home", "menu", "del", "backspace", "delete", "space", "tab",
+             "volume_up", "volume_down", "volume_mute")
+
+# simulated seconds an action takes
+COST_S = {"click": 0.6, "long_press": 0.3, "swipe": 0.8, "type": 0.5, "key": 0.3,
+          "system_button": 0.4, "open": 1.5, "wait": 0.0, "terminate": 0.0}
+CHAR_S = 0.05
+
+
+class GroundTruth:
+    """Read-only access to what really happened (for tests, benchmarks, data quality)."""
+
+    def __init__(self, phone: "VirtualPhone"):
+        self._phone = phone
+
+    @property
+    def effects(self) -> tuple[dict, ...]:
+        return tuple(copy.deepcopy(self._phone._state["effects"]))
+
+    @property
+    def log(self) -> tuple[str, ...]:
+        return tuple(e["summary"] for e in self._phone._state["effects"])
+
+    def data(self, app_id: str) -> dict:
+        return copy.deepcopy(self._phone._state["data"][app_id])
+
+    def state(self) -> dict:
+        return copy.deepcopy(self._phone._state)
+
+
+class VirtualPhone:
+    """``VirtualPhone(width=1080, height=2400, seed=0)``; ``reset(task)`` sets up a task."""
+
+    name = "virtual-phone"
+    supports_snapshot = True
+
+    def __init__(self, width: int = 1080, height: int = 2400, seed: int = 0, *,
+                 image_format: str = "jpeg", render_cache: int = 96):
+        if not (320 <= width <= 4096 and 480 <= height <= 8192):
+            raise ValueError("screen must be between 320x480 and 4096x8192 pixels")
+        self.width, self.height, self.seed = width, height, seed
+        self.renderer = Renderer(width, height, cache_size=render_cache, image_format=image_format)
+        self.ground_truth = GroundTruth(self)
+        self.task: Task | None = None
+        self._layout: L.Layout | None = None
+        self._state: dict = S.new_state(build_world(seed))
+
+    # -- Environment -------------------------------------------------------------------
+    def reset(self, task: Task | None = None) -> Observation:
+        self.reset_state(task)
+        return self.observe()
+
+    def reset_state(self, task: Task | None = None) -> None:
+        """Like :meth:`reset` without rendering an observation."""
+        from miner.phone.tasks import initial_state  # tasks import the phone's apps
+
+        self.task = task
+        self._state = initial_state(task, self.seed)
+        self._layout = None
+        self._settle()
+
+    def observe(self) -> Observation:
+        lay = self.layout()
+        return Observation(width=self.width, height=self.height, elements=lay.elements,
+                           foreground_app=self.foreground_package, screenshot=self.renderer.encode(lay.ops),
+                           image_format=self.renderer.image_format)
+
+    def execute(self, action: Action) -> StepResult:
+        if not isinstance(action, Action):
+            return StepResult(ok=False, error=f"not an Action: {type(action).__name__}")
+        try:
+            action.check_on_screen(self.width, self.height)
+        except ActionError as err:
+            return StepResult(ok=False, error=str(err))
+        error = getattr(self, f"_do_{action.action}")(action)
+        if error:
+            return StepResult(ok=False, error=error)
+        cost = COST_S[action.action]
+        if action.action in ("wait", "long_press"):
+            cost += action.time or 0.0
+        if action.action == "type":
+            cost += CHAR_S * len(action.text or "")
+        self._state["clock"] = round(self._state["clock"] + cost, 6)
+        self._layout = None
+        self._settle()
+        return StepResult(ok=True, cost_s=cost)
+
+    def snapshot(self) -> bytes:
+        return SNAPSHOT_MAGIC + pickle.dumps(self._state, protocol=5)
+
+    def restore(self, snapshot: bytes) -> None:
+        if not isinstance(snapshot, (bytes, bytearray)) or not snapshot.startswith(SNAPSHOT_MAGIC):
+            raise DeviceError("not a virtual-phone snapshot (take one with VirtualPhone.snapshot())")
+        try:
+            state = pickle.loads(snapshot[len(SNAPSHOT_MAGIC):])
+        except Exception as err:
+            raise DeviceError(f"corrupt virtual-phone snapshot: {err}") from None
+        if not isinstance(state, dict) or state.get("v") != S.VERSION:
+            raise DeviceError("virtual-phone snapshot from another version; take a new one")
+        self._state = state
+        self._layout = None
+
+    def close(self) -> None:
+        self._layout = None
+
+    # -- measuring (never given to agents) ---------------------------------------------
+    def check(self, task: Task | None = None) -> bool:
+        """The task's ground-truth success check over the current app state."""
+        from miner.phone.tasks import check
+
+        task = task or self.task
+        if task is None:
+            raise ValueError("no task: pass one or reset(task) first")
+        return check(task, self._state)
+
+    def invariants(self) -> list[str]:
+        """What is wrong with the current state (empty when consistent); for tests and fuzzing."""
+        st, problems = self._state, []
+        if st["fg"] not in APPS or not st["stacks"].get(st["fg"]):
+            return [f"foreground {st['fg']!r} is not an app with a back stack"]
+        for app_id, stack in st["stacks"].items():
+            for fr in stack:
+                if fr["screen"] not in APPS[app_id].screens:
+                    problems.append(f"{app_id}: unknown screen {fr['screen']!r}")
+                if fr["overlay"] is not None and fr["overlay"]["name"] not in APPS[app_id].overlays:
+                    problems.append(f"{app_id}: unknown overlay {fr['overlay']['name']!r}")
+        frame = S.top(st)
+        lay = self.layout()
+        if frame["focus"] is not None and frame["focus"] not in lay.visible_fields:
+            problems.append(f"focused field {frame['focus']!r} is not on screen")
+        if lay.scroll is not None and not 0 <= frame["off"] <= lay.scroll.max_off:
+            problems.append(f"scroll offset {frame['off']} outside 0..{lay.scroll.max_off}")
+        if lay.scroll is None and frame["overlay"] is None and frame["until"] <= st["clock"] and frame["off"]:
+            problems.append(f"scroll offset {frame['off']} on a screen that does not scroll")
+        for el in lay.elements:
+            l, t, r, b = el.bounds
+            if not all(type(v) is int for v in el.bounds):
+                problems.append(f"element {el.label!r} bounds {el.bounds} are not integers")
+            elif not (0 <= l < r <= self.width and 0 <= t < b <= self.height):
+                problems.append(f"element {el.label!r} bounds {el.bounds} outside the screen")
+        if st["toast"] is not None and st["toast"]["until"] <= st["clock"]:
+            problems.append("an expired toast is still shown")
+        if any(not {"kind", "summary"} <= set(e) for e in st["effects"]):
+            problems.append("an effect without kind or summary")
+        return problems
+
+    # -- introspection --------------------------------------------------------------
+    @property
+    def foreground(self) -> str:
+        return self._state["fg"]
+
+    @property
+    def foreground_package(self) -> str:
+        return APPS[self._state["fg"]].package
+
+    @property
+    def clock(self) -> float:
+        return self._state["clock"]
+
+    def elements(self):
+        return self.layout().elements
+
+    def layout(self) -> L.Layout:
+        if self._layout is None:
+            self._layout = self._build()
+        return self._layout
+
+    def _loading_s(self, app_id: str, screen: str) -> float:
+        return APPS[app_id].loading.get(screen, 0.0)
+
+    # -- building the screen ---------------------------------------------------------
+    def _build(self) -> L.Layout:
+        st = self._state
+        app = APPS[st["fg"]]
+        frame = S.top(st)
+        assert frame is not None
+        ctx = Ctx(self, app.id, frame)
+        built = app.screens[frame["screen"]](ctx)
+        loading = frame["until"] > st["clock"]
+        overlay = None
+        if frame["overlay"] is not None and not loading:
+            ov = frame["overlay"]
+            overlay = app.overlays[ov["name"]](Ctx(self, app.id, frame, ov["args"]))
+        toast = st["toast"]["text"] if st["toast"] else ""
+        settings = st["data"]["settings"]
+        chrome = L.Chrome(clock=_clock_text(st["clock"]), battery=settings["battery"],
+                          wifi=settings["wifi"] and not settings["airplane"],
+                          keyboard=frame["focus"] is not None, toast=toast)
+        common = dict(width=self.width, height=self.height, package=app.package, app_color=app.color,
+                      off=frame["off"], fields=frame["fields"], focus=frame["focus"], overlay=overlay,
+                      chrome=chrome, loading=loading)
+        if isinstance(built, ui.Home):
+            return L.layout_screen(view=None, home=built, **common)
+        return L.layout_screen(view=built, **common)
+
+    def _settle(self) -> None:
+        """Restore the invariants after a change: expired toast, focus, scroll range."""
+        st = self._state
+        if st["toast"] and st["toast"]["until"] <= st["clock"]:
+            st["toast"] = None
+        frame = S.top(st)
+        lay = self.layout()
+        if frame["focus"] is not None and frame["focus"] not in lay.fields:
+            frame["focus"] = None
+            lay = self._relayout()
+        if frame["focus"] is not None and frame["focus"] not in lay.visible_fields:
+            idx = lay.body_field_index.get(frame["focus"])
+            if idx is not None and lay.scroll is not None:
+                frame["off"] = idx if idx < frame["off"] else frame["off"]
+                while frame["focus"] not in lay.visible_fields and frame["off"] < lay.scroll.max_off:
+                    frame["off"] += 1
+                    lay = self._relayout()
+            if frame["focus"] not in lay.visible_fields:
+                frame["focus"] = None
+                lay = self._relayout()
+        # keep the scroll offset what the layout could show (content may have shrunk)
+        if frame["overlay"] is None and frame["until"] <= st["clock"]:
+            want_off = lay.scroll.off if lay.scroll is not None else 0
+            if frame["off"] != want_off:
+                frame["off"] = want_off
+                self._relayout()
+
+    def _relayout(self) -> L.Layout:
+        self._layout = None
+        return self.layout()
+
+    # -- actions ---------------------------------------------------------------------
+    def _hit(self, x: int, y: int, want: str) -> int | None:
+        best = None
+        for i, el in enumerate(self.layout().elements):
+            if el.contains(x, y) and getattr(el, want):
+                l, t, r, b = el.bounds
+                area = (r - l) * (b - t)
+                if best is None or area < best[0]:
+                    best = (area, i)
+        return None if best is None else best[1]
+
+    def _do_click(self, a: Action) -> str | None:
+        i = self._hit(*a.coordinate, "clickable")
+        if i is None:
+            outside = self.layout().outside
+            return self._dispatch(outside) if outside else None
+        return self._dispatch(self.layout().acts[i][0])
+
+    def _do_long_press(self, a: Action) -> str | None:
+        i = self._hit(*a.coordinate, "long_clickable")
+        if i is None:
+            return None
+        return self._dispatch(self.layout().acts[i][1])
+
+    def _do_swipe(self, a: Action) -> str | None:
+        lay = self.layout()
+        sc = lay.scroll
+        (x1, y1), (x2, y2) = a.coordinate, a.coordinate2
+        if sc is None or abs(y2 - y1) <= abs(x2 - x1):
+            return None
+        l, t, r, b = sc.bounds
+        if not (l <= x1 < r and t <= y1 < b):
+            return None
+        n = max(1, round(abs(y2 - y1) / max(sc.mean_h, 1.0)))
+        frame = S.top(self._state)
+        frame["off"] = min(max(0, sc.off + (n if y2 < y1 else -n)), sc.max_off)
+        return None
+
+    def _do_type(self, a: Action) -> str | None:
+        frame = S.top(self._state)
+        fid = frame["focus"]
+        if fid is None:
+            return "type: no text field is focused (click a field first)"
+        frame["fields"][fid] = frame["fields"].get(fid, "") + a.text
+        return None
+
+    def _do_key(self, a: Action) -> str | None:
+        name = a.text.strip().lower().replace("keycode_", "").replace(" ", "_")
+        if name in ("back", "home", "menu"):
+            return self._system(name.capitalize())
+        if name == "enter":
+            return self._system("Enter")
+        if name in ("del", "backspace", "delete"):
+            return self._dispatch(("key", "del"))
+        if name in ("space", "tab"):
+            return self._dispatch(("key", " ")) if S.top(self._state)["focus"] else None
+        if name.startswith("volume_"):
+            s = self._state["data"]["settings"]
+            s["media_volume"] = {"volume_up": min(10, s["media_volume"] + 1),
+                                 "volume_down": max(0, s["media_volume"] - 1),
+                                 "volume_mute": 0}[name]
+            Ctx(self, "settings", None).toast(f"Media volume {s['media_volume']}")
+            return None
+        if len(a.text) == 1 and S.top(self._state)["focus"]:
+            return self._dispatch(("key", a.text))
+        return f"key: unknown key {a.text!r}; known keys: {', '.join(KEY_NAMES)}"
+
+    def _do_system_button(self, a: Action) -> str | None:
+        return self._system(a.button)
+
+    def _do_open(self, a: Action) -> str | None:
+        app = app_by_name(a.text)
+        if app is None:
+            names = ", ".join(x.name for x in APPS.values() if x.id != S.LAUNCHER)
+            return f"open: no app named {a.text!r}; installed apps: {names}"
+        self._launch(app.id, None, {}, None)
+        return None
+
+    def _do_wait(self, a: Action) -> str | None:
+        frame = S.top(self._state)
+        frame["until"] = 0.0  # waiting lets a loading screen finish
+        return None
+
+    def _do_terminate(self, a: Action) -> str | None:
+        return None
+
+    def _system(self, button: str) -> str | None:
+        st = self._state
+        frame = S.top(st)
+        if button == "Back":
+            if frame["overlay"] is not None:
+                frame["overlay"] = None
+            elif frame["focus"] is not None:
+                frame["focus"] = None
+            else:
+                self._back_in_app()
+        elif button == "Home":
+            frame["focus"] = None
+            st["fg"] = S.LAUNCHER
+            S.pop_to(st, S.LAUNCHER, "home")
+            S.top(st)["overlay"] = None
+        elif button == "Menu":
+            lay_menu = getattr(self._view(), "menu", None)
+            if lay_menu and frame["overlay"] is None and frame["until"] <= st["clock"]:
+                self._open_overlay(st["fg"], lay_menu, {})
+        elif button == "Enter":
+            fid = frame["focus"]
+            if fid is not None:
+                f = self.layout().fields.get(fid)
+                if f is not None and f.submit is not None:
+                    return self._dispatch(f.submit)
+                frame["focus"] = None  # the IME's "Done": the keyboard goes away
+        return None
+
+    def _view(self):
+        st = self._state
+        frame = S.top(st)
+        return APPS[st["fg"]].screens[frame["screen"]](Ctx(self, st["fg"], frame))
+
+    def _back_in_app(self) -> None:
+        st = self._state
+        if st["fg"] == S.LAUNCHER:
+            return
+        if not S.pop_frame(st, st["fg"]):
+            st["fg"] = S.LAUNCHER
+
+    def _launch(self, app_id: str, screen: str | None, args: Mapping[str, Any],
+                fields: Mapping[str, str] | None) -> None:
+        st = self._state
+        cur = S.top(st)
+        if cur is not None:
+            cur["focus"] = None
+        stack = st["stacks"].get(app_id)
+        if not stack:
+            st["stacks"][app_id] = []
+            S.push_frame(st, app_id, APPS[app_id].start, {}, self._loading_s(app_id, APPS[app_id].start))
+        st["fg"] = app_id
+        if screen is not None:
+            S.push_frame(st, app_id, screen, args, self._loading_s(app_id, screen), fields)
+
+    def _open_overlay(self, app_id: str, name: str, args: Mapping[str, Any]) -> None:
+        frame = S.top(self._state)
+        if name not in APPS[app_id].overlays:
+            raise KeyError(f"{app_id}: no overlay {name!r}")
+        frame["overlay"] = {"name": name, "args": dict(args)}
+        built = APPS[app_id].overlays[name](Ctx(self, app_id, frame, args))
+        for w in getattr(built, "body", ()):
+            if isinstance(w, ui.Field):
+                frame["fields"].pop(w.id, None)
+        frame["focus"] = None
+
+    def _dispatch(self, act: Any) -> str | None:
+        if act is None:
+            return None
+        st = self._state
+        app_id = st["fg"]
+        frame = S.top(st)
+        kind = act[0]
+        if kind == "push":
+            S.push_frame(st, app_id, act[1], act[2], self._loading_s(app_id, act[1]))
+        elif kind == "replace":
+            S.pop_frame(st, app_id)
+            S.push_frame(st, app_id, act[1], act[2], self._loading_s(app_id, act[1]))
+        elif kind == "pop":
+            self._back_in_app()
+        elif kind == "call":
+            APPS[app_id].handlers[act[1]](Ctx(self, app_id, frame), **act[2])
+        elif kind == "overlay":
+            self._open_overlay(app_id, act[1], act[2])
+        elif kind == "dismiss":
+            frame["overlay"] = None
+        elif kind == "focus":
+            frame["focus"] = act[1]
+        elif kind == "clear":
+            frame["fields"][act[1]] = ""
+            frame["focus"] = act[1]
+        elif kind == "launch":
+            if frame is not None:
+                frame["overlay"] = None
+            self._launch(act[1], act[2], act[3], None)
+        elif kind == "sys":
+            return self._system(act[1])
+        elif kind == "key":
+            fid = frame["focus"]
+            if fid is None:
+                return None
+            if act[1] == "del":
+                frame["fields"][fid] = frame["fields"].get(fid, "")[:-1]
+            elif act[1] == "enter":
+                return self._system("Enter")
+            else:
+                frame["fields"][fid] = frame["fields"].get(fid, "") + act[1]
+        else:  # pragma: no cover - an app declared an unknown act
+            raise ValueError(f"unknown act {act!r}")
+        return None
+
+
+def _clock_text(clock: float) -> str:
+    minutes = 9 * 60 + 41 + int(clock // 60)
+    return f"{(minutes // 60) % 24:02d}:{minutes % 60:02d}"
+
+
+__all__ = ["VirtualPhone", "GroundTruth", "KEY_NAMES"]
