@@ -1,0 +1,342 @@
+"""The offline agents on hand-built screens, with the real all-MiniLM-L6-v2 embedder."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from miner.actions import Action, equivalent, parse_action  # noqa: E402
+from miner.agents import offline  # noqa: E402
+from miner.agents.base import Candidate, Step  # noqa: E402
+from miner.agents.embedding import get_embedder  # noqa: E402
+from miner.environment import Observation, UIElement  # noqa: E402
+
+W, H = 1080, 2400
+
+
+@pytest.fixture(scope="session")
+def embedder():
+    emb = get_embedder()
+    emb.vector("warm up")  # the one model load of the test session
+    return emb
+
+
+def el(bounds, text="", **kw) -> UIElement:
+    return UIElement(bounds=bounds, text=text, **kw)
+
+
+def screen(*elements: UIElement, app: str = "com.m2.maps") -> Observation:
+    return Observation(W, H, tuple(elements), app, b"")
+
+
+def maps_home() -> Observation:
+    return screen(
+        el((0, 0, 1080, 160), "Maps"),
+        el((40, 200, 1040, 320), content_desc="Search here", resource_id="maps:id/search", editable=True, clickable=True),
+        el((40, 400, 520, 520), "Route", clickable=True),
+        el((560, 400, 1040, 520), "Book a ride", clickable=True),
+        el((40, 600, 1040, 720), "Saved places", clickable=True),
+        el((0, 800, 1080, 2200), scrollable=True, resource_id="maps:id/list"),
+        el((40, 820, 1040, 940), "Restaurants nearby", clickable=True),
+        el((40, 960, 1040, 1080), "Settings", clickable=True),
+    )
+
+
+def compose_screen(focused: str) -> Observation:
+    return screen(
+        el((0, 0, 1080, 160), "New message"),
+        el((40, 200, 1040, 320), content_desc="To", resource_id="sms:id/to", editable=True, clickable=True,
+           focused=focused == "to"),
+        el((40, 400, 1040, 900), content_desc="Message", resource_id="sms:id/body", editable=True, clickable=True,
+           focused=focused == "body"),
+        el((800, 950, 1040, 1070), "Send", clickable=True),
+        app="com.m2.messages",
+    )
+
+
+def propose_k(agent, intent, obs, k, history=()):
+    prev: list[Candidate] = []
+    for _ in range(k):
+        prev.append(agent.propose(intent, obs, list(history), prev))
+    return prev
+
+
+# -- InferAgent -------------------------------------------------------------------------
+def test_element_matching_the_intent_ranks_first(embedder):
+    agent = offline.OfflineInferAgent(embedder=embedder)
+    c = agent.propose("Book a ride to the airport", maps_home(), [], [])
+    assert c.action is not None and c.action.action == "click"
+    assert c.description == "click 'Book a ride'"
+    c = agent.propose("Open the Settings of Maps", maps_home(), [], [])
+    assert c.description == "click 'Settings'"
+
+
+def test_candidate_is_a_model_like_tool_call(embedder):
+    c = offline.OfflineInferAgent(embedder=embedder).propose("Get a route home", maps_home(), [], [])
+    first, *rest = c.raw.splitlines()
+    assert first.startswith("Thought: ") and c.thought in first
+    assert parse_action(c.raw) == c.action
+    assert c.backend == "offline-infer" and c.valid
+    assert c.usage.calls == 1 and c.usage.prompt_tokens == 0 and c.usage.latency_s >= 0
+
+
+def test_k_proposals_are_pairwise_distinct_and_never_repeat_previous(embedder):
+    agent = offline.OfflineInferAgent(embedder=embedder)
+    obs = maps_home()
+    cands = propose_k(agent, "Find a restaurant nearby", obs, 10)
+    actions = [c.action for c in cands if c.action is not None]
+    assert len(actions) == 10
+    for i, a in enumerate(actions):
+        for b in actions[:i]:
+            assert not equivalent(a, b, obs.elements)
+
+
+def test_previous_candidates_from_other_backends_are_respected(embedder):
+    obs = maps_home()
+    # another model proposed tapping "Book a ride" slightly off-centre
+    other = Candidate(raw="", action=Action(action="click", coordinate=(600, 410)), backend="qwen")
+    c = offline.OfflineInferAgent(embedder=embedder).propose("Book a ride to the airport", obs, [], [other])
+    assert c.action is not None and not equivalent(c.action, other.action, obs.elements)
+
+
+def test_exhausted_screen_gives_an_invalid_candidate(embedder):
+    obs = screen(el((0, 0, 1080, 200), "OK", clickable=True), app="com.m2.launcher")
+    cands = propose_k(offline.OfflineInferAgent(embedder=embedder), "Press OK", obs, 8)
+    assert cands[-1].action is None and cands[-1].error
+    valid = [c.action for c in cands if c.action is not None]
+    assert all(not equivalent(a, b, obs.elements) for i, a in enumerate(valid) for b in valid[:i])
+
+
+@pytest.mark.parametrize("policy", ["scored", "random"])
+def test_deterministic_given_seed(embedder, policy):
+    intent, obs = "Find a restaurant nearby", maps_home()
+    a = propose_k(offline.OfflineInferAgent(7, policy=policy, embedder=embedder), intent, obs, 5)
+    b = propose_k(offline.OfflineInferAgent(7, policy=policy, embedder=embedder), intent, obs, 5)
+    assert [c.raw for c in a] == [c.raw for c in b]
+
+
+def test_random_policy_seeds_differ_and_cover_several_action_types(embedder):
+    obs = compose_screen("body")
+    obs = Observation(W, H, obs.elements + (el((0, 1200, 1080, 2200), scrollable=True),), obs.foreground_app, b"")
+    kinds: set[str] = set()
+    firsts = set()
+    for seed in range(12):
+        agent = offline.OfflineInferAgent(seed, policy="random", embedder=embedder)
+        assert agent.name == "offline-random"
+        cands = propose_k(agent, "Send 'hello' to Alice", obs, 3)
+        firsts.add(cands[0].raw)
+        kinds |= {c.action.action for c in cands if c.action}
+    assert {"click", "swipe", "type", "system_button"} <= kinds
+    assert len(firsts) > 1
+
+
+@pytest.mark.parametrize(
+    ("focused", "expected"),
+    [("to", "Alice Smith"), ("body", "see you at 5")],
+)
+def test_typing_puts_the_right_value_in_the_focused_field(embedder, focused, expected):
+    intent = "Send a message to Alice Smith saying 'see you at 5'"
+    c = offline.OfflineInferAgent(embedder=embedder).propose(intent, compose_screen(focused), [], [])
+    assert c.action == Action(action="type", text=expected)
+
+
+def test_typing_extracts_dates_emails_and_numbers():
+    intent = offline.parse_intent("Email bob@example.com the invoice for $120 due March 5 at 10:30 am")
+    kinds = {v.kind: v.text for v in intent.values}
+    assert kinds["email"] == "bob@example.com"
+    assert kinds["date"] == "March 5"
+    assert kinds["time"] == "10:30 am"
+    assert kinds["number"] == "$120"
+
+
+def test_does_not_retype_text_already_in_the_field(embedder):
+    obs = screen(
+        el((40, 200, 1040, 320), "pizza", content_desc="Search", editable=True, clickable=True, focused=True),
+        el((40, 400, 1040, 520), "Pizza Palace", clickable=True),
+    )
+    agent = offline.OfflineInferAgent(embedder=embedder)
+    for c in propose_k(agent, "Search for 'pizza'", obs, 6):
+        assert c.action is None or c.action != Action(action="type", text="pizza")
+
+
+def test_waits_on_a_loading_screen(embedder):
+    obs = screen(el((0, 0, 1080, 160), "Flights"), el((300, 1100, 780, 1200), "Loading…"),
+                 el((40, 200, 400, 300), "Deals", clickable=True))
+    c = offline.OfflineInferAgent(embedder=embedder).propose("Find flights to Rome", obs, [], [])
+    assert c.action is not None and c.action.action == "wait"
+
+
+def test_opens_a_named_app_missing_from_the_home_screen(embedder):
+    obs = screen(el((40, 200, 240, 400), "Clock", clickable=True), el((300, 200, 500, 400), "Photos", clickable=True),
+                 app="com.m2.launcher")
+    c = offline.OfflineInferAgent(embedder=embedder).propose("Check my balance in the Wallet app", obs, [], [])
+    assert c.action == Action(action="open", text="Wallet")
+    c = offline.OfflineInferAgent(embedder=embedder).propose("Set an alarm in Clock", obs, [], [])
+    assert c.description == "click 'Clock'"
+
+
+def test_scrolls_when_the_wanted_item_is_not_visible(embedder):
+    obs = screen(
+        el((0, 0, 1080, 160), "Contacts"),
+        el((0, 160, 1080, 2200), scrollable=True, resource_id="contacts:id/list"),
+        el((0, 160, 1080, 300), "Aaron Abbot", clickable=True),
+        el((0, 300, 1080, 440), "Abby Adams", clickable=True),
+        app="com.m2.contacts",
+    )
+    c = offline.OfflineInferAgent(embedder=embedder).propose("Call Zoe Zimmerman", obs, [], [])
+    assert c.action is not None and c.action.action == "swipe"
+
+
+def test_an_action_that_led_nowhere_is_not_repeated(embedder):
+    agent = offline.OfflineInferAgent(embedder=embedder)
+    obs, intent = maps_home(), "Book a ride to the airport"
+    first = agent.propose(intent, obs, [], [])
+    # the tap did nothing: the child node shows the very same screen
+    again = agent.propose(intent, obs, [Step(first.action, first.description)], [])
+    assert again.action is not None and not equivalent(again.action, first.action, obs.elements)
+
+
+def test_steps_with_observations_make_answers_pure(embedder):
+    obs, intent = maps_home(), "Book a ride to the airport"
+    first = offline.OfflineInferAgent(embedder=embedder).propose(intent, obs, [], [])
+    step = Step(first.action, first.description, observation=obs)
+    # two fresh agents, no shared memory: the step's screen alone shows the tap led nowhere
+    a = offline.OfflineInferAgent(embedder=embedder).propose(intent, obs, [step], [])
+    b = offline.OfflineInferAgent(embedder=embedder).propose(intent, obs, [step], [])
+    assert a.raw == b.raw and not equivalent(a.action, first.action, obs.elements)
+
+
+def test_linear_scorer_and_its_torch_module_agree():
+    x = np.random.default_rng(0).normal(size=(5, len(offline.FEATURES))).astype(np.float32)
+    lin = offline.LinearScorer()
+    np.testing.assert_allclose(offline.TorchScorer(lin.to_torch())(x), lin(x), rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError):
+        offline.LinearScorer({"no_such_feature": 1.0})
+
+
+# -- OrchestraAgent ----------------------------------------------------------------------
+def cand(action: Action | None, desc: str = "") -> Candidate:
+    return Candidate(raw=desc or "?", action=action, backend="t", description=desc,
+                     error=None if action else "did not parse")
+
+
+def test_merge_groups_equivalent_candidates_and_keeps_invalid_apart(embedder):
+    obs = maps_home()
+    cands = [
+        cand(Action(action="click", coordinate=(200, 450)), "click Route"),
+        cand(None),
+        cand(Action(action="click", coordinate=(700, 450)), "click Book a ride"),
+        cand(Action(action="click", coordinate=(300, 500)), "click Route again"),
+        cand(None),
+        cand(Action(action="wait", time=1.0)),
+        cand(Action(action="wait", time=3.0)),
+    ]
+    res = offline.OfflineOrchestraAgent(embedder=embedder).merge("Get a route", obs, cands)
+    assert res.groups == ((0, 3), (1,), (2,), (4,), (5, 6))
+    assert res.usage.calls == 1
+
+
+def test_choose_picks_the_best_option(embedder):
+    obs = maps_home()
+    options = [
+        cand(Action(action="click", coordinate=(300, 650)), "click 'Saved places'"),
+        cand(None),
+        cand(Action(action="system_button", button="Back"), "press Back"),
+        cand(Action(action="click", coordinate=(700, 450)), "click 'Book a ride'"),
+        cand(Action(action="click", coordinate=(5, 2300)), "tap nothing"),
+    ]
+    orch = offline.OfflineOrchestraAgent(embedder=embedder)
+    choice = orch.choose("Book a ride to the airport", obs, [], options)
+    assert choice.index == 3 and choice.usage.calls == 1
+    # the search ranks by asking again without the winner
+    rest = options[:3] + options[4:]
+    assert orch.choose("Book a ride to the airport", obs, [], rest).index in (0, 2)
+
+
+# -- JudgeAgent ---------------------------------------------------------------------------
+def sent_screen() -> Observation:
+    return screen(
+        el((0, 0, 1080, 160), "Messages"),
+        el((40, 300, 1040, 420), "Message sent", class_name="android.widget.Toast", package="com.android.systemui"),
+        el((40, 450, 1040, 560), "To: Alice Smith"),
+        el((40, 600, 1040, 700), "see you at 5"),
+        app="com.m2.messages",
+    )
+
+
+def test_judge_recognises_a_confirmation_screen(embedder):
+    intent = "Send a message to Alice Smith saying 'see you at 5'"
+    history = [Step(Action(action="type", text="see you at 5"), "type 'see you at 5' into 'Message'"),
+               Step(Action(action="click", coordinate=(900, 1000)), "click 'Send'")]
+    out = offline.OfflineJudgeAgent(embedder=embedder).outcome(intent, sent_screen(), history)
+    assert out.status == "success" and out.rationale and out.usage.calls == 1
+
+
+def test_judge_fails_a_confirmed_form_with_wrong_values(embedder):
+    intent = "Send a message to Alice Smith saying 'see you at 5'"
+    history = [Step(Action(action="type", text="see you at 6"), "type 'see you at 6' into 'Message'"),
+               Step(Action(action="click", coordinate=(900, 1000)), "click 'Send'")]
+    obs = screen(el((40, 300, 1040, 420), "Message sent", class_name="android.widget.Toast"),
+                 el((40, 450, 1040, 560), "To: Alice Smith"),
+                 el((40, 600, 1040, 700), "see you at 6"), app="com.m2.messages")
+    assert offline.OfflineJudgeAgent(embedder=embedder).outcome(intent, obs, history).status == "failure"
+
+
+def test_judge_sees_what_the_last_step_changed(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    intent = "Set the font size to Large"
+    before = screen(el((0, 0, 1080, 160), "Display"), el((0, 200, 1080, 340), "Font size", clickable=True),
+                    el((40, 300, 600, 340), "Default"), el((0, 400, 1080, 540), "Dark theme", clickable=True))
+    after = screen(*before.elements[:2], el((40, 300, 600, 340), "Large"), before.elements[3])
+    tap = Step(Action(action="click", coordinate=(500, 270)), "click 'Large'")
+    assert judge.outcome(intent, before, []).status == "intermediate"
+    assert judge.outcome(intent, after, [tap]).status == "success"
+    # a fresh judge (a resumed search) sees the same through the step's own observation …
+    fresh = offline.OfflineJudgeAgent(embedder=embedder)
+    with_screen = Step(tap.action, tap.description, observation=before)
+    assert fresh.outcome(intent, after, [with_screen]).status == "success"
+    # … and without either, the same screen is not enough
+    assert offline.OfflineJudgeAgent(embedder=embedder).outcome(intent, after, [tap]).status == "intermediate"
+
+
+def test_judge_calls_an_unrelated_screen_intermediate(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    out = judge.outcome("Send a message to Alice Smith saying 'see you at 5'", maps_home(), [])
+    assert out.status == "intermediate"
+
+
+def test_process_reward_is_higher_closer_to_the_intent(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    intent = "Send a message to Alice Smith saying 'see you at 5'"
+    near = judge.process(intent, compose_screen("body"), [])
+    far = judge.process(intent, maps_home(), [])
+    assert 0.0 < far.reward < near.reward < 1.0
+    assert judge.process(intent, compose_screen("body"), []).logit_valid == near.logit_valid
+
+
+# -- on the virtual phone ----------------------------------------------------------------------
+@pytest.mark.parametrize("template", ["settings.wifi", "settings.dnd", "launcher.open_app"])
+def test_greedy_offline_agents_solve_short_phone_tasks(embedder, template):
+    tasks = pytest.importorskip("miner.phone.tasks")
+    from miner.phone.phone import VirtualPhone
+
+    infer, orchestra, judge = offline.offline_agents()
+    task = tasks.instantiate(template, 0)
+    phone = VirtualPhone(seed=0)
+    obs = phone.reset(task)
+    history: list[Step] = []
+    for _ in range(2 * task.length + 2):
+        if judge.outcome(task.intent, obs, history).status == "success":
+            break
+        options = propose_k(infer, task.intent, obs, 3, history)
+        assert len({c.raw for c in options}) == 3
+        pick = options[orchestra.choose(task.intent, obs, history, options).index]
+        assert phone.execute(pick.action).ok
+        history.append(Step(pick.action, pick.description, observation=obs))
+        obs = phone.observe()
+    assert judge.outcome(task.intent, obs, history).status == "success"
+    assert phone.check(task)
