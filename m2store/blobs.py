@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import time
 from pathlib import Path
 
 from m2store.errors import BlobCorrupt, BlobMissing
@@ -24,6 +25,7 @@ class BlobStore:
         self.root = Path(root)
         self.durable = durable
         self._known: set[str] = set()  # hashes this process has written or seen on disk
+        self.seconds = 0.0  # time spent writing blobs (the miner's store-time accounting)
 
     def path(self, digest: str) -> Path:
         if len(digest) != 64 or any(c not in "0123456789abcdef" for c in digest):
@@ -31,8 +33,10 @@ class BlobStore:
         return self.root / digest[:2] / digest
 
     def put(self, data: bytes) -> str:
+        started = time.perf_counter()
         digest = sha256(data)
         if digest in self._known:
+            self.seconds += time.perf_counter() - started
             return digest
         target = self.path(digest)
         if not target.exists():
@@ -51,6 +55,7 @@ class BlobStore:
                 finally:
                     os.close(fd)
         self._known.add(digest)
+        self.seconds += time.perf_counter() - started
         return digest
 
     def get(self, digest: str) -> bytes:

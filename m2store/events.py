@@ -81,7 +81,9 @@ class TreeStarted(Event):
     agents: dict[str, Any] = Field(default_factory=dict, description="backend of each agent role")
     seed: int = 0
     root: ObservationRef
+    snapshot: str | None = Field(None, description="blob of the environment's exact snapshot at the root")
     run_id: str | None = None
+    run_index: int | None = Field(None, description="position of the task in its mining run")
 
 
 class NodeSelected(Event):
@@ -167,6 +169,7 @@ class NodeExpanded(Event):
     ok: bool = Field(True, description="False when the device could not carry the action out")
     error: str | None = None
     observation: ObservationRef | None = None
+    snapshot: str | None = Field(None, description="blob of the environment's exact snapshot after the action")
     cost: EnvironmentCost = Field(default_factory=EnvironmentCost)
 
 
@@ -231,6 +234,22 @@ class TreeFinished(Event):
     totals: dict[str, float] = Field(default_factory=dict, description="iterations, model calls, env steps, tokens, wall s")
 
 
+# -- run stream ("run:<run_id>"): what a mining run was asked to do, for --resume ---------
+class RunStarted(Event):
+    TYPE: ClassVar[str] = "run_started"
+    run_id: str
+    config: dict[str, Any] = Field(description="the whole mining configuration (search, environment, agents)")
+    tasks: list[dict[str, Any]] = Field(description="the tasks, in mining order")
+    seed: int = 0
+
+
+class RunFinished(Event):
+    TYPE: ClassVar[str] = "run_finished"
+    run_id: str
+    trees: list[str] = Field(default_factory=list)
+    totals: dict[str, float] = Field(default_factory=dict)
+
+
 TREE_EVENTS: tuple[type[Event], ...] = (
     TreeStarted,
     NodeSelected,
@@ -246,7 +265,9 @@ TREE_EVENTS: tuple[type[Event], ...] = (
     TreeFinished,
 )
 
-CATALOG: dict[str, type[Event]] = {cls.TYPE: cls for cls in TREE_EVENTS}
+RUN_EVENTS: tuple[type[Event], ...] = (RunStarted, RunFinished)
+
+CATALOG: dict[str, type[Event]] = {cls.TYPE: cls for cls in TREE_EVENTS + RUN_EVENTS}
 
 
 def register(cls: type[Event]) -> type[Event]:

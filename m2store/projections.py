@@ -33,7 +33,7 @@ _TREE_COLS = (
 _JSON_TREE = {"task", "config", "agents", "environment"}
 _NODE_COLS = (
     "node_id", "parent_id", "depth", "action", "description", "rank", "prior", "candidate",
-    "children", "expanded", "ok", "observation", "status", "reward", "q", "n", "proposed",
+    "children", "expanded", "ok", "observation", "snapshot", "status", "reward", "q", "n", "proposed",
     "valid_proposed",
 )
 _JSON_NODE = {"action", "observation"}
@@ -49,7 +49,7 @@ _NODE_SCHEMA = pa.schema([
     ("tree_id", pa.string()), ("node_id", pa.int32()), ("parent_id", pa.int32()), ("depth", pa.int32()),
     ("action", pa.string()), ("description", pa.string()), ("rank", pa.int32()), ("prior", pa.float64()),
     ("candidate", pa.int32()), ("children", pa.list_(pa.int32())), ("expanded", pa.bool_()), ("ok", pa.bool_()),
-    ("observation", pa.string()), ("status", pa.string()), ("reward", pa.float64()), ("q", pa.float64()),
+    ("observation", pa.string()), ("snapshot", pa.string()), ("status", pa.string()), ("reward", pa.float64()), ("q", pa.float64()),
     ("n", pa.int32()), ("proposed", pa.int32()), ("valid_proposed", pa.int32()),
 ])
 

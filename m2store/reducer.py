@@ -37,6 +37,7 @@ class Node:
     expanded: bool = False  # the action was executed and the result observed
     ok: bool | None = None  # False: the device could not carry the action out
     observation: dict[str, Any] | None = None
+    snapshot: str | None = None  # blob of the environment's exact state here, if it has one
     status: str | None = None  # None until judged; "intermediate" | "success" | "failure"
     reward: float | None = None
     q: float = 0.0
@@ -140,7 +141,7 @@ def _tree_started(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
     s.seed = p.get("seed", 0)
     s.run_id = p.get("run_id")
     s.nodes[ROOT] = Node(ROOT, None, 0, expanded=True, ok=True, observation=p["root"],
-                         status="intermediate")
+                         snapshot=p.get("snapshot"), status="intermediate")
     return (ROOT,)
 
 
@@ -209,6 +210,7 @@ def _node_expanded(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
     node.expanded = True
     node.ok = p.get("ok", True)
     node.observation = p.get("observation")
+    node.snapshot = p.get("snapshot")
     if not node.ok:
         node.status = "failure"
     s.env_steps += (p.get("cost") or {}).get("steps", 0)

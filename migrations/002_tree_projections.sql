@@ -155,6 +155,7 @@ CREATE TABLE proj_nodes (
     expanded    BOOLEAN,
     ok          BOOLEAN,
     observation JSON,
+    snapshot    VARCHAR,
     status      VARCHAR,
     reward      DOUBLE,
     q           DOUBLE,

@@ -17,7 +17,22 @@ _SUBCOMMANDS = [
     ("m2.cli.sim", "sim"),
     ("m2.cli.mine", "mine"),
     ("m2.cli.mine", "show"),
+    ("m2.cli.export", "export"),
+    ("m2.cli.eval", "eval_"),
 ]
+
+
+def _environment_errors() -> tuple[type[BaseException], ...]:
+    from miner.environment import DeviceError
+
+    errors: list[type[BaseException]] = [DeviceError]
+    try:
+        from miner.agents.openai_backend import BackendError
+
+        errors.append(BackendError)
+    except ImportError:  # the openai extra is not installed
+        pass
+    return tuple(errors)
 
 
 class M2Group(click.Group):
@@ -32,6 +47,8 @@ class M2Group(click.Group):
             return super().invoke(ctx)
         except StoreError as err:
             raise UserError(str(err)) from None
+        except _environment_errors() as err:  # a device or model server the user must fix
+            raise UserError(f"{type(err).__name__}: {err}") from None
         except duckdb.Error as err:  # a damaged file surfaces here, past the open checks
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise UserError(f"database error: {first}; the store may be damaged ('m2 db verify' checks it)") from None

@@ -170,3 +170,52 @@ def _summary(step: int, what: str, obs, labels: int) -> None:
     shown = [e.label for e in obs.elements if (e.clickable or e.editable) and e.label and
              not e.package.startswith(("com.android.systemui", "com.m2.keyboard"))]
     click.echo(f"step {step}: {what} -> {obs.foreground_app} | {', '.join(shown[:labels])}")
+
+
+@sim.command("adbd")
+@click.option("--port", type=click.IntRange(0, 65535), default=6520, show_default=True,
+              help="TCP port on 127.0.0.1 (0: any free one; odd ports in 5555-5585 look like emulators to adb).")
+@click.option("--task", "task_id", default=None, help="Task template to provision (default: the home screen).")
+@click.option("--seed", default=0, show_default=True, help="Seed of the task's parameters and the phone's world.")
+@click.option("--width", default=1080, show_default=True)
+@click.option("--height", default=2400, show_default=True)
+@click.option("--idle-timeout", type=click.FloatRange(min=0.1), default=600.0, show_default=True,
+              help="Stop after this many seconds without ADB traffic.")
+@click.option("--adb-keyboard", is_flag=True, help="Pretend the ADBKeyboard IME is installed (non-ASCII typing).")
+@click.option("--console-port", type=click.IntRange(1, 65535), default=None,
+              help="Also answer `adb emu avd snapshot save|load` here, as an emulator's console (PORT - 1).")
+@click.option("--verbose", "-v", is_flag=True, help="Print every shell command the device receives.")
+def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int, idle_timeout: float,
+             adb_keyboard: bool, console_port: int | None, verbose: bool) -> None:
+    """Serve the virtual phone as an ADB device on 127.0.0.1:PORT (then: adb connect 127.0.0.1:PORT)."""
+    import signal
+    import threading
+
+    from miner.adb import VirtualAdbDevice
+    from miner.phone import VirtualPhone, instantiate
+
+    task = None
+    if task_id is not None:
+        _template(task_id)
+        task = instantiate(task_id, seed)
+    try:
+        phone = VirtualPhone(width, height, seed, image_format="png")
+    except ValueError as err:
+        raise UserError(str(err)) from None
+    echo = (lambda line: click.echo(f"adbd: {line}", err=True)) if verbose else None
+    dev = VirtualAdbDevice(phone, task=task, port=port, idle_timeout=idle_timeout, adb_keyboard=adb_keyboard,
+                           console_port=console_port, on_command=echo)
+    try:
+        dev.start()
+    except OSError as err:
+        raise UserError(f"{err}; choose another --port") from None
+    what = f"{task.task_id} ({task.intent})" if task else "the home screen"
+    click.echo(f"serving {what} on {dev.serial}; connect with: adb connect {dev.serial}", err=True)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    while not stop.is_set() and not dev.stopped:
+        stop.wait(0.2)
+    dev.stop()
+    click.echo(f"stopped ({'idle for ' + format(idle_timeout, 'g') + ' s' if not stop.is_set() else 'signal'}; "
+               f"{len(dev.commands)} commands served)", err=True)

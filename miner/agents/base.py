@@ -41,10 +41,13 @@ class Usage:
 
 @dataclass(frozen=True)
 class Step:
-    """One executed step of the path from the root to the current node."""
+    """One executed step of the path from the root to the current node, with the screen it
+    was taken on (agents must be pure functions of what they are given: a resumed search
+    asks them again and must get the same answers)."""
 
     action: Action
     description: str
+    observation: Observation | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)

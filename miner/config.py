@@ -1,0 +1,199 @@
+"""Mining configuration: a TOML file naming the environment, each agent's backend and the
+search parameters, and the factories that build them.
+
+    [search]
+    variant = "m2"          # m2 | orchestra | judge | vanilla
+    k = 4
+    c = 1.0
+    iterations = 40
+    max_depth = 15
+    stop_on_success = true
+
+    [environment]
+    kind = "virtual-phone"  # or "adb" (serial = "emulator-5554")
+    width = 1080
+    height = 2400
+
+    [[agents.infer]]        # several backends, as in the paper (1 from the 7B, K-1 from the 72B)
+    backend = "offline"
+    count = 4
+
+    [agents.orchestra]
+    backend = "offline"
+
+    [agents.judge]
+    backend = "offline"
+
+Unknown keys are errors (a misspelt key would otherwise be silently ignored).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from miner.search import Agents, SearchConfig
+
+
+class ConfigError(ValueError):
+    """A configuration the user must fix; the message says what and where."""
+
+
+@dataclass
+class MiningConfig:
+    search: SearchConfig = field(default_factory=SearchConfig)
+    environment: dict[str, Any] = field(default_factory=lambda: {"kind": "virtual-phone"})
+    agents: dict[str, Any] = field(default_factory=lambda: {
+        "infer": [{"backend": "offline"}], "orchestra": {"backend": "offline"}, "judge": {"backend": "offline"}})
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"search": self.search.to_dict(), "environment": dict(self.environment),
+                "agents": self.agents, "seed": self.seed}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str = "config") -> "MiningConfig":
+        unknown = set(d) - {"search", "environment", "agents", "seed"}
+        if unknown:
+            raise ConfigError(f"{where}: unknown section {sorted(unknown)[0]!r}; expected search, environment, agents, seed")
+        search = d.get("search", {})
+        names = {f.name for f in dataclasses.fields(SearchConfig)}
+        bad = set(search) - names
+        if bad:
+            raise ConfigError(f"{where}: unknown key search.{sorted(bad)[0]}; expected one of {', '.join(sorted(names))}")
+        try:
+            sc = SearchConfig(**search)
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"{where}: [search]: {err}") from None
+        env = dict(d.get("environment", {"kind": "virtual-phone"}))
+        agents = dict(d.get("agents", {}))
+        base = cls()
+        for role in ("orchestra", "judge"):
+            agents.setdefault(role, base.agents[role])
+        agents.setdefault("infer", base.agents["infer"])
+        if isinstance(agents["infer"], dict):
+            agents["infer"] = [agents["infer"]]
+        bad_roles = set(agents) - {"infer", "orchestra", "judge"}
+        if bad_roles:
+            raise ConfigError(f"{where}: unknown agent role {sorted(bad_roles)[0]!r}; expected infer, orchestra, judge")
+        cfg = cls(search=sc, environment=env, agents=agents, seed=int(d.get("seed", 0)))
+        cfg.validate(where)
+        return cfg
+
+    def validate(self, where: str = "config") -> None:
+        kind = self.environment.get("kind", "virtual-phone")
+        if kind not in ENVIRONMENTS:
+            raise ConfigError(f"{where}: unknown environment kind {kind!r}; expected one of {', '.join(ENVIRONMENTS)}")
+        for spec in self.agents["infer"]:
+            _check_backend(spec, "infer", where)
+        for role in ("orchestra", "judge"):
+            _check_backend(self.agents[role], role, where)
+
+
+def load(path: str | Path) -> MiningConfig:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"config file {p} does not exist") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{p} is not valid TOML: {err}") from None
+    return MiningConfig.from_dict(data, where=str(p))
+
+
+# -- factories ---------------------------------------------------------------------
+def _virtual_phone(spec: dict[str, Any], seed: int):
+    from miner.phone import VirtualPhone
+
+    extra = set(spec) - {"kind", "width", "height"}
+    if extra:
+        raise ConfigError(f"environment: unknown key {sorted(extra)[0]!r} for the virtual phone")
+    return VirtualPhone(width=int(spec.get("width", 1080)), height=int(spec.get("height", 2400)), seed=seed)
+
+
+def _adb(spec: dict[str, Any], seed: int):
+    """An Android device or emulator through the adb server (see docs/ADB.md)."""
+    keys = {"kind", "serial", "host", "port", "packages", "emulator_snapshots", "wait_scale", "settle_s",
+            "clear_data", "retries", "timeout_s"}
+    extra = set(spec) - keys
+    if extra:
+        raise ConfigError(f"environment: unknown key {sorted(extra)[0]!r} for adb; expected one of "
+                          f"{', '.join(sorted(keys - {'kind'}))}")
+    packages = spec.get("packages", {})
+    if not isinstance(packages, dict) or not all(isinstance(v, str) for v in packages.values()):
+        raise ConfigError('environment: packages must be a table of app name = "package", '
+                          'e.g. packages = { Clock = "com.google.android.deskclock" }')
+    try:
+        from miner.adb import AdbEnvironment
+        from miner.environment import DeviceError
+
+        return AdbEnvironment(spec.get("serial"), host=str(spec.get("host", "127.0.0.1")), port=spec.get("port"),
+                              packages=packages, emulator_snapshots=bool(spec.get("emulator_snapshots", False)),
+                              **{k: spec[k] for k in ("wait_scale", "settle_s", "clear_data", "retries", "timeout_s")
+                                 if k in spec})
+    except (DeviceError, ValueError, TypeError) as err:
+        raise ConfigError(f"environment (adb): {err}") from None
+
+
+ENVIRONMENTS = {"virtual-phone": _virtual_phone, "adb": _adb}
+
+BACKENDS = ("offline", "random", "openai", "transformers")
+
+
+def _check_backend(spec: Any, role: str, where: str) -> None:
+    if not isinstance(spec, dict) or "backend" not in spec:
+        raise ConfigError(f"{where}: agents.{role} needs a backend, e.g. backend = \"offline\"")
+    if spec["backend"] not in BACKENDS:
+        raise ConfigError(f"{where}: agents.{role}: unknown backend {spec['backend']!r}; expected one of {', '.join(BACKENDS)}")
+    if spec["backend"] == "random" and role != "infer":
+        raise ConfigError(f"{where}: the random backend is only an InferAgent (the vanilla baseline's)")
+
+
+def build_environment(cfg: MiningConfig):
+    spec = cfg.environment
+    return ENVIRONMENTS[spec.get("kind", "virtual-phone")](spec, cfg.seed)
+
+
+def _offline_agent(role: str, spec: dict[str, Any], seed: int):
+    from miner.agents import offline
+    from miner.agents.embedding import get_embedder
+
+    opts = {k: v for k, v in spec.items() if k not in ("backend", "count")}
+    embedder = get_embedder()  # one model per process, shared by the offline agents
+    try:
+        if role == "infer":
+            policy = "random" if spec["backend"] == "random" else "scored"
+            return offline.OfflineInferAgent(seed, policy=policy, embedder=embedder, **opts)
+        cls = offline.OfflineOrchestraAgent if role == "orchestra" else offline.OfflineJudgeAgent
+        return cls(embedder=embedder, **opts)
+    except TypeError as err:
+        raise ConfigError(f"agents.{role}: {err}") from None
+
+
+def make_agent(role: str, spec: dict[str, Any], seed: int):
+    """The agent for ``role`` (infer, orchestra, judge) from its config table."""
+    backend = spec["backend"]
+    if backend in ("offline", "random"):
+        return _offline_agent(role, spec, seed)
+    if backend == "openai":
+        from miner.agents import openai_backend as module
+    else:
+        from miner.agents import hf_backend as module
+    return module.make_agent(role, spec, seed)
+
+
+def build_agents(cfg: MiningConfig) -> Agents:
+    infer_specs = cfg.agents["infer"]
+    pairs = []
+    for spec in infer_specs:
+        count = spec.get("count", cfg.search.k if len(infer_specs) == 1 else 1)
+        pairs.append((make_agent("infer", spec, cfg.seed), int(count)))
+    return Agents(infer=pairs, judge=make_agent("judge", cfg.agents["judge"], cfg.seed),
+                  orchestra=make_agent("orchestra", cfg.agents["orchestra"], cfg.seed))
+
+
+def describe_environment(cfg: MiningConfig) -> dict[str, Any]:
+    return dict(cfg.environment, kind=cfg.environment.get("kind", "virtual-phone"))

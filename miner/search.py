@@ -1,0 +1,536 @@
+"""The search: one MCTS iteration = select → expand → simulate → backpropagate, as events.
+
+:func:`iteration` takes the live tree (the fold of its log), the agents, the environment
+and the configuration, and **returns the events** of one iteration; it never writes to the
+store (``miner.session`` commits each batch in one transaction and folds it back in).
+
+The paper's M²-Miner and the ablation's vanilla MCTS are compositions of one loop with two
+swappable strategies (paper, fig. 4):
+
+=============  ======================================  =====================================
+variant        expansion                               simulation
+=============  ======================================  =====================================
+``m2``         OrchestraAgent merges and ranks         JudgeAgent outcome + process reward
+``orchestra``  OrchestraAgent merges and ranks         rollout with the InferAgent
+``judge``      random order, equal initial values      JudgeAgent outcome + process reward
+``vanilla``    random order, equal initial values      rollout with the InferAgent
+=============  ======================================  =====================================
+
+Selection is UCT over the children of each node (``Q + c·sqrt(ln N_parent / N_child)``);
+a child created but not executed yet has N = 0 and scores as if its initial value by rank
+were one visit's reward, so siblings are tried in rank order when the first one
+disappoints.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import random
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol, Sequence
+
+from m2store import events as E
+from m2store.reducer import ROOT, Node, TreeState
+from miner.actions import Action, ActionError, action_from_json
+from miner.agents.base import Candidate, InferAgent, JudgeAgent, OrchestraAgent, Step, Usage
+from miner.environment import DeviceError, DivergenceError, Environment, Observation, Task
+
+VARIANTS: dict[str, tuple[str, str]] = {
+    "m2": ("orchestrated", "judge"),
+    "orchestra": ("orchestrated", "rollout"),
+    "judge": ("random", "judge"),
+    "vanilla": ("random", "rollout"),
+}
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    variant: str = "m2"
+    k: int = 4  # candidate actions proposed per expansion
+    c: float = 1.0  # UCT exploration constant
+    iterations: int = 40  # iteration budget per tree
+    max_depth: int = 15  # no node deeper than this (the mining-success step limit)
+    stop_on_success: bool = True
+    retries: int = 2  # re-tries of an action after an environment error
+    # Initial values by rank sit below the reward of a step the judge finds on track, so the
+    # search goes deeper along a good first choice and falls back to siblings in rank order
+    # when it disappoints.
+    prior_top: float = 0.5  # initial value of the first-ranked child
+    prior_bottom: float = 0.2  # initial value of the last-ranked child
+    random_prior: float = 0.35  # initial value of every child under random expansion
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {self.variant!r}; choose one of {', '.join(VARIANTS)}")
+        if self.k < 1:
+            raise ValueError("k must be at least 1")
+        if self.iterations < 1 or self.max_depth < 1:
+            raise ValueError("iterations and max-depth must be at least 1")
+        if self.c < 0:
+            raise ValueError("the exploration constant c must not be negative")
+
+    @property
+    def expansion(self) -> str:
+        return VARIANTS[self.variant][0]
+
+    @property
+    def simulation(self) -> str:
+        return VARIANTS[self.variant][1]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class Agents:
+    """The agents of one search.  ``infer`` lists (agent, how many of the K it proposes);
+    the paper uses one proposal of its trained 7B model, then K-1 of the 72B model."""
+
+    infer: list[tuple[InferAgent, int]]
+    judge: JudgeAgent
+    orchestra: OrchestraAgent | None = None
+
+    def proposers(self, k: int) -> list[InferAgent]:
+        out: list[InferAgent] = []
+        for agent, count in self.infer:
+            out.extend([agent] * count)
+        while len(out) < k:  # the last backend fills up to K
+            out.append(self.infer[-1][0])
+        return out[:k]
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "infer": [{"backend": a.name, "count": n} for a, n in self.infer],
+            "orchestra": self.orchestra.name if self.orchestra else None,
+            "judge": self.judge.name,
+        }
+
+
+class Blobs(Protocol):
+    def put(self, data: bytes) -> str: ...
+
+    def get(self, digest: str) -> bytes: ...
+
+
+class ObservationCodec(Protocol):
+    """How observations become blobs and back (UI tree as uiautomator XML)."""
+
+    def encode_ui(self, obs: Observation) -> bytes: ...
+
+    def decode(self, ref: dict[str, Any], screenshot: bytes, ui: bytes) -> Observation: ...
+
+
+@dataclass
+class Counters:
+    """What the search spent, beyond what the events say (for the run summary)."""
+
+    env_steps: int = 0
+    restores: int = 0
+    replayed_steps: int = 0
+
+
+@dataclass
+class SearchContext:
+    """Everything one tree's search needs besides the tree itself."""
+
+    task: Task
+    env: Environment
+    agents: Agents
+    config: SearchConfig
+    blobs: Blobs
+    codec: ObservationCodec
+    seed: int = 0
+    observations: dict[int, Observation] = field(default_factory=dict)
+    snapshots: dict[str, bytes] = field(default_factory=dict)
+    counters: Counters = field(default_factory=Counters)
+    _at: int | None = None  # the node the environment is known to be at
+
+    # -- observations as blobs ---------------------------------------------
+    def record(self, obs: Observation) -> E.ObservationRef:
+        shot = self.blobs.put(obs.screenshot)
+        ui = self.blobs.put(self.codec.encode_ui(obs))
+        return E.ObservationRef(screenshot=shot, ui=ui, ui_hash=obs.ui_hash(), width=obs.width,
+                                height=obs.height, foreground_app=obs.foreground_app,
+                                image_format=obs.image_format)
+
+    def observation(self, tree: TreeState, node_id: int) -> Observation:
+        obs = self.observations.get(node_id)
+        if obs is None:
+            ref = tree.nodes[node_id].observation
+            assert ref is not None, f"node {node_id} has no observation"
+            obs = self.codec.decode(ref, self.blobs.get(ref["screenshot"]), self.blobs.get(ref["ui"]))
+            self.observations[node_id] = obs
+        return obs
+
+    def save_snapshot(self) -> str | None:
+        if not self.env.supports_snapshot:
+            return None
+        data = self.env.snapshot()
+        digest = self.blobs.put(data)
+        self.snapshots[digest] = data
+        return digest
+
+    # -- putting the environment at a node ------------------------------------
+    def restore(self, tree: TreeState, node_id: int, cost: dict[str, float]) -> None:
+        """Bring the environment exactly to ``node_id``'s state.
+
+        With snapshots the restore always happens (it is cheap, and a resumed search then
+        records exactly the costs of an uninterrupted one); a reset-and-replay is skipped
+        when the environment is known to be there already."""
+        node = tree.nodes[node_id]
+        if self.env.supports_snapshot and node.snapshot:
+            data = self.snapshots.get(node.snapshot)
+            if data is None:
+                data = self.blobs.get(node.snapshot)
+                self.snapshots[node.snapshot] = data
+            self.env.restore(data)
+            cost["restores"] += 1
+        elif self._at != node_id:
+            self._replay(tree, node_id, cost)
+        self._at = node_id
+
+    def _replay(self, tree: TreeState, node_id: int, cost: dict[str, float]) -> None:
+        """Reset and replay the node's path, checking each screen against the log."""
+        self._at = None
+        obs = self.env.reset(self.task)
+        cost["restores"] += 1
+        root_ref = tree.nodes[ROOT].observation or {}
+        if obs.ui_hash() != root_ref.get("ui_hash"):
+            raise DivergenceError("after reset the start screen differs from the one the log recorded")
+        for nid in tree.path_to(node_id)[1:]:
+            n = tree.nodes[nid]
+            step = self.env.execute(action_from_json(n.action))
+            cost["steps"] += 1
+            cost["replayed_steps"] += 1
+            cost["device_s"] += step.cost_s
+            if not step.ok:
+                raise DivergenceError(f"replaying node {nid}: {step.error}")
+            now = self.env.observe()
+            if now.ui_hash() != (n.observation or {}).get("ui_hash"):
+                raise DivergenceError(f"replaying the path to node {node_id}: the screen after node {nid} "
+                                      "differs from the one the log recorded")
+
+    def forget_position(self) -> None:
+        self._at = None
+
+
+# -- derived facts about the tree (never stored) --------------------------------
+def history(ctx: SearchContext, tree: TreeState, node_id: int) -> list[Step]:
+    """The executed steps from the root to ``node_id``, each with the screen it was taken on."""
+    path = tree.path_to(node_id)
+    steps = []
+    for parent, nid in zip(path, path[1:]):
+        n = tree.nodes[nid]
+        steps.append(Step(action=action_from_json(n.action), description=n.description,
+                          observation=ctx.observation(tree, parent)))
+    return steps
+
+
+def dead_nodes(tree: TreeState, config: SearchConfig) -> set[int]:
+    """Nodes selection must not enter: terminal, at the depth limit, all proposals invalid,
+    or every child dead."""
+    dead: set[int] = set()
+    order = sorted(tree.nodes.values(), key=lambda n: -n.depth)  # children before parents
+    for n in order:
+        if n.expanded and (n.terminal or (n.status == "success")):
+            dead.add(n.node_id)
+        elif n.expanded and not n.children:
+            if n.depth >= config.max_depth or (n.proposed > 0 and n.valid_proposed == 0):
+                dead.add(n.node_id)
+        elif n.children and all(c in dead for c in n.children):
+            dead.add(n.node_id)
+    return dead
+
+
+def uct(child: Node, parent_n: int, c: float) -> float:
+    """UCT; an unvisited child counts its initial value as one visit's worth of Q."""
+    return child.q + c * math.sqrt(math.log(max(parent_n, 1)) / max(child.n, 1))
+
+
+def select(tree: TreeState, config: SearchConfig) -> tuple[list[int], list[float]] | None:
+    """Descend from the root by UCT to a node to work on: an executed leaf (to expand) or a
+    created-but-unexecuted child (to execute).  None when every node is dead."""
+    dead = dead_nodes(tree, config)
+    if ROOT in dead:
+        return None
+    path, scores = [ROOT], [0.0]
+    node = tree.nodes[ROOT]
+    while node.expanded and node.children:
+        live = [tree.nodes[c] for c in node.children if c not in dead]
+        if not live:
+            return None  # cannot happen: node would be dead
+        best = max(live, key=lambda ch: (uct(ch, node.n, config.c), -ch.node_id))
+        path.append(best.node_id)
+        scores.append(uct(best, node.n, config.c))
+        node = best
+    return path, scores
+
+
+# -- one iteration ----------------------------------------------------------------
+def node_seed(seed: int, tree_key: str, node_id: int, purpose: str) -> int:
+    """A seed for one decision at one node: the same on a resumed run as on the first."""
+    h = hashlib.sha256(f"{seed}:{tree_key}:{node_id}:{purpose}".encode()).digest()
+    return int.from_bytes(h[:8], "big")
+
+
+def _usage(u: Usage) -> E.Usage:
+    return E.Usage(**u.to_dict())
+
+
+def propose(ctx: SearchContext, tree: TreeState, node_id: int) -> tuple[list[Candidate], E.CandidatesProposed]:
+    obs = ctx.observation(tree, node_id)
+    hist = history(ctx, tree, node_id)
+    got: list[Candidate] = []
+    for agent in ctx.agents.proposers(ctx.config.k):
+        try:
+            cand = agent.propose(ctx.task.intent, obs, hist, got)
+        except ActionError as err:  # a backend that let a parse error through
+            cand = Candidate(raw="", action=None, backend=agent.name, error=str(err))
+        if cand.action is not None:
+            try:
+                cand.action.check_on_screen(obs.width, obs.height)
+            except ActionError as err:
+                cand = Candidate(raw=cand.raw, action=None, backend=cand.backend, error=str(err),
+                                 thought=cand.thought, usage=cand.usage)
+        got.append(cand)
+    event = E.CandidatesProposed(node_id=node_id, candidates=[
+        E.ProposedCandidate(index=i, backend=c.backend, raw=c.raw,
+                            action=c.action.to_args() if c.action else None, error=c.error,
+                            description=c.description, thought=c.thought, usage=_usage(c.usage))
+        for i, c in enumerate(got)])
+    return got, event
+
+
+def order_candidates(ctx: SearchContext, tree: TreeState, node_id: int, cands: list[Candidate],
+                     ) -> tuple[list[int], list[E.Event]]:
+    """Candidate indices in the order children are created, with the events that decided it."""
+    valid = [i for i, c in enumerate(cands) if c.valid]
+    if not valid:
+        return [], []
+    obs = ctx.observation(tree, node_id)
+    if ctx.config.expansion == "random" or ctx.agents.orchestra is None:
+        rng = random.Random(node_seed(ctx.seed, ctx.task.task_id, node_id, "expansion"))
+        order = valid[:]
+        rng.shuffle(order)
+        return order, []
+    orchestra = ctx.agents.orchestra
+    merged = orchestra.merge(ctx.task.intent, obs, [cands[i] for i in valid])
+    groups = [[valid[j] for j in g] for g in merged.groups]
+    kept = [g[0] for g in groups]
+    events: list[E.Event] = [E.CandidatesMerged(node_id=node_id, groups=groups, raw=merged.raw,
+                                                usage=_usage(merged.usage))]
+    hist = history(ctx, tree, node_id)
+    remaining, order, queries = kept[:], [], []
+    while len(remaining) > 1:  # K-1 multiple-choice questions
+        choice = orchestra.choose(ctx.task.intent, obs, hist, [cands[i] for i in remaining])
+        pick = remaining[choice.index if 0 <= choice.index < len(remaining) else 0]
+        queries.append(E.RankQuery(options=remaining[:], choice=pick, raw=choice.raw, usage=_usage(choice.usage)))
+        order.append(pick)
+        remaining.remove(pick)
+    order.extend(remaining)
+    events.append(E.CandidatesRanked(node_id=node_id, order=order, queries=queries))
+    return order, events
+
+
+def priors(config: SearchConfig, n: int) -> list[float]:
+    if config.expansion == "random":
+        return [config.random_prior] * n
+    if n == 1:
+        return [config.prior_top]
+    step = (config.prior_top - config.prior_bottom) / (n - 1)
+    return [round(config.prior_top - r * step, 9) for r in range(n)]
+
+
+def execute(ctx: SearchContext, tree: TreeState, node_id: int) -> tuple[list[E.Event], Observation | None]:
+    """Put the environment at the parent, carry out the node's action, observe.  Environment
+    errors become events and retries; after the last retry the node fails (ok=False)."""
+    node = tree.nodes[node_id]
+    action = action_from_json(node.action)
+    events: list[E.Event] = []
+    cost = {"steps": 0, "restores": 0, "replayed_steps": 0, "device_s": 0.0}
+    for attempt in range(1, ctx.config.retries + 2):
+        try:
+            ctx.restore(tree, node.parent_id, cost)
+            step = ctx.env.execute(action)
+            ctx.forget_position()
+            cost["steps"] += 1
+            cost["device_s"] += step.cost_s
+            if not step.ok:
+                events.append(E.NodeExpanded(node_id=node_id, action=node.action, ok=False, error=step.error,
+                                             cost=_cost(cost)))
+                return events, None
+            obs = ctx.env.observe()
+            ref = ctx.record(obs)
+            snap = ctx.save_snapshot()
+            ctx._at = node_id
+            ctx.observations[node_id] = obs
+            events.append(E.NodeExpanded(node_id=node_id, action=node.action, observation=ref, snapshot=snap,
+                                         cost=_cost(cost)))
+            return events, obs
+        except DeviceError as err:
+            ctx.forget_position()
+            retry = attempt <= ctx.config.retries
+            events.append(E.EnvironmentFailed(node_id=node_id, error=str(err), attempt=attempt, will_retry=retry))
+            if not retry:
+                events.append(E.NodeExpanded(node_id=node_id, action=node.action, ok=False,
+                                             error=f"environment error: {err}", cost=_cost(cost)))
+                return events, None
+    raise AssertionError("unreachable")
+
+
+def _cost(cost: dict[str, float]) -> E.EnvironmentCost:
+    return E.EnvironmentCost(steps=int(cost["steps"]), restores=int(cost["restores"]),
+                             replayed_steps=int(cost["replayed_steps"]), device_s=cost["device_s"])
+
+
+def judge(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation, *,
+          process: bool, forced_terminal: bool = False) -> E.NodeJudged:
+    """The JudgeAgent's outcome model, then (for an intermediate node) its process model."""
+    j = ctx.agents.judge
+    hist = history(ctx, tree, node_id)
+    hist_with_node = hist + [_last_step(ctx, tree, node_id)]
+    out = j.outcome(ctx.task.intent, obs, hist_with_node)
+    status = out.status
+    if forced_terminal and status == "intermediate":
+        status = "failure"  # a terminate action ends the episode; not a success means failure
+    outcome = E.OutcomeJudgment(status=out.status, rationale=out.rationale, raw=out.raw, backend=j.name,
+                                usage=_usage(out.usage))
+    if status != "intermediate":
+        return E.NodeJudged(node_id=node_id, status=status, reward=1.0 if status == "success" else 0.0,
+                            outcome=outcome)
+    if not process:
+        return E.NodeJudged(node_id=node_id, status=status, reward=0.0, outcome=outcome)
+    pj = j.process(ctx.task.intent, obs, hist_with_node)
+    reward = min(1.0, max(0.0, pj.reward))
+    return E.NodeJudged(node_id=node_id, status=status, reward=reward, outcome=outcome,
+                        process=E.ProcessJudgmentRecord(logit_valid=pj.logit_valid, logit_invalid=pj.logit_invalid,
+                                                        reward=reward, rationale=pj.rationale, raw=pj.raw,
+                                                        backend=j.name, usage=_usage(pj.usage)))
+
+
+def _last_step(ctx: SearchContext, tree: TreeState, node_id: int) -> Step:
+    n = tree.nodes[node_id]
+    return Step(action=action_from_json(n.action), description=n.description,
+                observation=ctx.observation(tree, n.parent_id))
+
+
+def rollout(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation) -> E.RolloutFinished:
+    """Vanilla simulation: run the (first) InferAgent from the node until it terminates, the
+    JudgeAgent's outcome model calls the state terminal, or the depth limit."""
+    infer = ctx.agents.proposers(1)[0]
+    hist = history(ctx, tree, node_id) + [_last_step(ctx, tree, node_id)]
+    depth = tree.nodes[node_id].depth
+    steps: list[E.RolloutStep] = []
+    calls = Usage(calls=0)
+    cost = {"steps": 0, "restores": 0, "replayed_steps": 0, "device_s": 0.0}
+    status, current = "intermediate", obs
+    while depth < ctx.config.max_depth:
+        cand = infer.propose(ctx.task.intent, current, hist, [])
+        calls = _add(calls, cand.usage)
+        if cand.action is None:
+            steps.append(E.RolloutStep(action=None, raw=cand.raw, description=cand.error or ""))
+            status = "failure"
+            break
+        step = ctx.env.execute(cand.action)
+        ctx.forget_position()
+        cost["steps"] += 1
+        cost["device_s"] += step.cost_s
+        if not step.ok:
+            steps.append(E.RolloutStep(action=cand.action.to_args(), raw=cand.raw, description=step.error or ""))
+            status = "failure"
+            break
+        nxt = ctx.env.observe()
+        steps.append(E.RolloutStep(action=cand.action.to_args(), raw=cand.raw, description=cand.description,
+                                   observation=ctx.record(nxt)))
+        hist = hist + [Step(action=cand.action, description=cand.description, observation=current)]
+        current = nxt
+        depth += 1
+        out = ctx.agents.judge.outcome(ctx.task.intent, current, hist)
+        calls = _add(calls, out.usage)
+        if cand.action.action == "terminate" and out.status == "intermediate":
+            status = "failure"
+            break
+        if out.status != "intermediate":
+            status = out.status
+            break
+    reward = 1.0 if status == "success" else 0.0
+    return E.RolloutFinished(node_id=node_id, steps=steps, status="intermediate" if status == "intermediate" else status,
+                             reward=reward, usage=_usage(calls), cost=_cost(cost))
+
+
+def _add(a: Usage, b: Usage) -> Usage:
+    return Usage(calls=a.calls + b.calls, prompt_tokens=a.prompt_tokens + b.prompt_tokens,
+                 completion_tokens=a.completion_tokens + b.completion_tokens, latency_s=a.latency_s + b.latency_s)
+
+
+def iteration(ctx: SearchContext, tree: TreeState) -> list[E.Event]:
+    """The events of one MCTS iteration (empty when no node is left to work on)."""
+    chosen = select(tree, ctx.config)
+    if chosen is None:
+        return []
+    path, scores = chosen
+    target = path[-1]
+    events: list[E.Event] = [E.NodeSelected(node_id=target, path=path, uct=[round(s, 9) for s in scores])]
+    node = tree.nodes[target]
+    if node.expanded:  # an executed leaf: expansion proper
+        cands, proposed = propose(ctx, tree, target)
+        events.append(proposed)
+        order, decided = order_candidates(ctx, tree, target, cands)
+        events.extend(decided)
+        if not order:
+            return events  # every proposal was invalid: the node is now dead
+        values = priors(ctx.config, len(order))
+        first_id = max(tree.nodes) + 1
+        children = [E.NewChild(node_id=first_id + r, candidate=ci, action=cands[ci].action.to_args(),
+                               description=cands[ci].description or cands[ci].action.describe(), rank=r,
+                               prior=values[r]) for r, ci in enumerate(order)]
+        events.append(E.ChildrenCreated(parent_id=target, children=children))
+        # the new children must exist for execution and judging: fold them into a scratch view
+        for ch in children:
+            tree.nodes[ch.node_id] = Node(ch.node_id, target, node.depth + 1, action=ch.action,
+                                          description=ch.description, rank=ch.rank, prior=ch.prior,
+                                          candidate=ch.candidate, q=ch.prior)
+        try:
+            target = children[0].node_id
+            path = path + [target]
+            return events + _execute_and_evaluate(ctx, tree, target, path)
+        finally:
+            for ch in children:  # the session folds the committed events for real
+                del tree.nodes[ch.node_id]
+    return events + _execute_and_evaluate(ctx, tree, target, path)
+
+
+def _execute_and_evaluate(ctx: SearchContext, tree: TreeState, target: int, path: list[int]) -> list[E.Event]:
+    events, obs = execute(ctx, tree, target)
+    if obs is None:  # the device could not do it: a failed node, reward 0
+        return events + [E.Backpropagated(node_id=target, reward=0.0, path=path)]
+    action = tree.nodes[target].action or {}
+    terminate = action.get("action") == "terminate"
+    if ctx.config.simulation == "judge" or terminate:
+        judged = judge(ctx, tree, target, obs, process=ctx.config.simulation == "judge", forced_terminal=terminate)
+        events.append(judged)
+        reward = judged.reward
+    else:
+        judged = judge(ctx, tree, target, obs, process=False)
+        if judged.status == "intermediate":
+            ro = rollout(ctx, tree, target, obs)
+            events.append(ro)
+            judged = judged.model_copy(update={"reward": ro.reward})
+        events.append(judged)
+        reward = judged.reward
+    events.append(E.Backpropagated(node_id=target, reward=reward, path=path))
+    return events
+
+
+__all__ = [
+    "Agents",
+    "SearchConfig",
+    "SearchContext",
+    "VARIANTS",
+    "dead_nodes",
+    "iteration",
+    "priors",
+    "select",
+    "uct",
+]

@@ -1,0 +1,143 @@
+"""Mining end to end on the virtual phone with the offline agents."""
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from m2.cli import cli
+from m2store import Store
+from m2store.projections import refresh, verify
+
+from .canon import canonical_trees
+
+GOLDEN = Path(__file__).with_name("golden")
+MINE = ["--task", "settings.wifi", "--task", "messages.send_message", "--seed", "3",
+        "--iterations", "8", "--k", "3"]
+
+
+def _mine(store_dir, *args):
+    return CliRunner().invoke(cli, ["mine", "--store", str(store_dir), *MINE, *args])
+
+
+@pytest.fixture(scope="module")
+def mined(tmp_path_factory):
+    store_dir = tmp_path_factory.mktemp("mined") / "store"
+    result = _mine(store_dir)
+    assert result.exit_code == 0, result.output + (result.stderr or "")
+    return store_dir, result
+
+
+def test_mine_prints_a_summary_table(mined):
+    _, result = mined
+    assert "mining success ratio" in result.output and "model calls" in result.output
+    assert "settings.wifi#s3" in result.output
+
+
+def test_every_mined_tree_folds_to_its_projections(mined):
+    store_dir, _ = mined
+    with Store.open(store_dir) as store:
+        refresh(store)
+        report = verify(store)
+        assert report.ok, report.problems
+        assert report.trees == 2
+        # one transaction per iteration: every selection's batch ends with a backpropagation
+        for tid in store.tree_ids():
+            types = [e.type for e in store.events(tid)]
+            assert types[0] == "tree_started" and types[-1] == "tree_finished"
+            assert types.count("node_selected") == store.fold(tid).iterations
+
+
+def test_golden_trees(mined):
+    """A seeded search on fixed tasks reproduces the stored trees (M2_REGEN_GOLDEN=1 rewrites them)."""
+    store_dir, _ = mined
+    with Store.open(store_dir) as store:
+        got = canonical_trees(store)
+    path = GOLDEN / "settings_wifi_messages_send.json"
+    if os.environ.get("M2_REGEN_GOLDEN"):
+        GOLDEN.mkdir(exist_ok=True)
+        path.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
+    expected = json.loads(path.read_text())
+    assert len(got) == len(expected)
+    for g, e in zip(got, expected):
+        assert [t for t, _ in g] == [t for t, _ in e]
+        assert json.loads(json.dumps(g)) == e
+
+
+def test_show_marks_the_success_path(mined):
+    store_dir, _ = mined
+    with Store.open(store_dir) as store:
+        won = store.sql("SELECT tree_id FROM trees WHERE success")[1]
+        any_tree = store.tree_ids()[0]
+    r = CliRunner().invoke(cli, ["show", any_tree, "--store", str(store_dir)])
+    assert r.exit_code == 0 and "[0] root" in r.output
+    data = json.loads(CliRunner().invoke(cli, ["show", any_tree, "--json", "--store", str(store_dir)]).output)
+    assert data["nodes"][0]["node_id"] == 0
+    if won:
+        r = CliRunner().invoke(cli, ["show", won[0][0], "--json", "--store", str(store_dir)])
+        data = json.loads(r.output)
+        marked = [n["node_id"] for n in data["nodes"] if n["on_success_path"]]
+        assert marked == data["best_path"] and data["nodes"][marked[-1]]["status"] == "success"
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--app", "nope"], "unknown app 'nope'; the virtual phone has: calendar"),
+    (["--task", "nope.nothing"], "unknown task 'nope.nothing'; choose from: launcher.open_app"),
+    (["--intent", "do it"], "--intent needs --app"),
+    (["--resume"], "nothing to resume"),
+])
+def test_bad_choices_give_one_line_listing_the_choices(tmp_path, args, needle):
+    r = CliRunner().invoke(cli, ["mine", "--store", str(tmp_path / "s"), *args])
+    assert r.exit_code != 0
+    assert len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr
+
+
+def test_bad_config_file(tmp_path):
+    cfg = tmp_path / "m2.toml"
+    cfg.write_text("[search]\nk = 4\nbudget = 3\n")
+    r = CliRunner().invoke(cli, ["mine", "--store", str(tmp_path / "s"), "--config", str(cfg)])
+    assert r.exit_code == 1 and "unknown key search.budget" in r.stderr
+    cfg.write_text("[search\n")
+    r = CliRunner().invoke(cli, ["mine", "--store", str(tmp_path / "s"), "--config", str(cfg)])
+    assert r.exit_code == 1 and "not valid TOML" in r.stderr
+
+
+def _cli(store_dir, *args):
+    return [sys.executable, "-m", "m2", "mine", "--store", str(store_dir), *args]
+
+
+@pytest.mark.slow
+def test_sigkill_at_random_moments_then_resume_equals_the_uninterrupted_run(tmp_path):
+    args = ["--task", "settings.wifi", "--task", "notes.create_note", "--seed", "5", "--iterations", "6", "--k", "3"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    base = tmp_path / "base"
+    t0 = time.perf_counter()
+    subprocess.run(_cli(base, *args), check=True, env=env, capture_output=True)
+    total = time.perf_counter() - t0
+    with Store.open(base) as store:
+        expected = canonical_trees(store)
+    rng = random.Random(42)
+    for trial in range(3):
+        d = tmp_path / f"trial{trial}"
+        proc = subprocess.Popen(_cli(d, *args), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(rng.uniform(0.35, 0.9) * total)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        done = subprocess.run(_cli(d, "--resume"), env=env, capture_output=True, text=True)
+        if done.returncode != 0:  # killed after the run finished, or before it was recorded
+            assert "nothing to resume" in done.stderr, done.stderr
+            with Store.open(d) as store:
+                recorded_run = bool(store.sql("SELECT 1 FROM events WHERE type = 'run_started'")[1])
+            if not recorded_run:
+                subprocess.run(_cli(d, *args), check=True, env=env, capture_output=True)
+        with Store.open(d) as store:
+            got = canonical_trees(store)
+            assert verify(store).ok
+        assert got == expected, f"trial {trial}: the resumed run differs from the uninterrupted one"
