@@ -72,9 +72,13 @@ class Embedder:
 
                 model = self._load()
                 with torch.inference_mode():
+                    # One text per forward pass: a batch pads texts to a common length, and
+                    # the padded matrix products round differently, so a vector would depend
+                    # on which other texts happened to be encoded with it — and a resumed
+                    # search (cold cache) would score differently from an uninterrupted one.
                     vecs = model.encode(
                         missing,
-                        batch_size=64,
+                        batch_size=1,
                         normalize_embeddings=True,
                         convert_to_numpy=True,
                         show_progress_bar=False,
