@@ -70,6 +70,13 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
     except (mconfig.ConfigError, ValueError) as err:
         raise UserError(str(err)) from None
 
+    if resume:
+        given = [name for name, v in (("--app", app), ("--task", templates), ("--intent", intent),
+                                      ("--seed", seed), ("--variant", variant), ("--k", k),
+                                      ("--iterations", iterations), ("--max-depth", max_depth),
+                                      ("--config", config_file)) if v not in (None, ())]
+        if given:
+            raise UserError(f"--resume continues the run as it was recorded; drop {', '.join(given)}")
     with Store.open(store_dir, create=True) as store:
         if resume:
             found = unfinished_run(store)
