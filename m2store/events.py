@@ -344,7 +344,8 @@ class RecordedEvent(tuple):
         return tuple.__new__(cls, (seq, event_id, stream_id, version, type, payload, recorded_at, run_id))
 
     seq = property(lambda self: self[0])
-    event_id = property(lambda self: self[1])
+    # stored as text, turned into a UUID only when asked (folding never asks)
+    event_id = property(lambda self: self[1] if isinstance(self[1], uuid.UUID) else uuid.UUID(self[1]))
     stream_id = property(lambda self: self[2])
     version = property(lambda self: self[3])
     type = property(lambda self: self[4])

@@ -509,7 +509,7 @@ def _recorded(row: tuple) -> RecordedEvent:
     if cls is not None and schema_version < cls.VERSION:
         data = catalog.upcast(kind, schema_version, data)
     recorded_at = datetime.fromtimestamp(recorded_us / 1e6, timezone.utc)
-    return RecordedEvent(seq, uuid.UUID(event_id), stream_id, version, kind, data, recorded_at, run_id)
+    return RecordedEvent(seq, event_id, stream_id, version, kind, data, recorded_at, run_id)
 
 
 def new_tree_id() -> str:

@@ -18,8 +18,11 @@ def run(*args, input=None):
 
 
 def test_db_migrate_creates_and_reports(store_dir):
+    from m2store.store import known_migrations
+
+    n = len(known_migrations())
     r = run("db", "migrate", "--store", store_dir)
-    assert r.exit_code == 0 and "schema version 2 of 2" in r.output
+    assert r.exit_code == 0 and f"schema version {n} of {n}" in r.output
     r = run("db", "migrate", "--store", store_dir)  # idempotent
     assert r.exit_code == 0
 
@@ -36,7 +39,10 @@ def test_db_info(populated):
     r = run("db", "info", "--json", "--store", store_dir)
     assert r.exit_code == 0, r.output
     info = json.loads(r.output)
-    assert info["trees"] == 3 and info["finished_trees"] == 2 and info["schema_version"] == 2
+    from m2store.store import known_migrations
+
+    assert info["trees"] == 3 and info["finished_trees"] == 2
+    assert info["schema_version"] == len(known_migrations())
     with Store.open(store_dir) as store:
         assert info["events"] == store.last_seq == info["projection_checkpoint"]
 

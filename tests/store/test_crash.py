@@ -114,7 +114,7 @@ def test_reader_snapshot_sees_whole_batches_while_the_writer_runs(tmp_path):
     proc = subprocess.Popen([sys.executable, str(WRITER), str(store_dir), str(seed)],
                             stdout=subprocess.PIPE, text=True)
     try:
-        time.sleep(0.8)
+        assert proc.stdout.readline().startswith("ack ")  # the writer holds the store now
         seen = 0
         for _ in range(3):
             with Store.open(store_dir, snapshot_if_locked=True) as snap:
