@@ -1,0 +1,56 @@
+"""The native format: one trajectory per line, everything the log knows about each step.
+
+``<split>.jsonl`` (``data.jsonl`` without ``--split``), records ordered by tree and node id::
+
+    {"id": "t-…:7", "source": "mined", "tree_id": "t-…", "node_id": 7, "path": [0, 1, 4, 7],
+     "intent": "...", "app": "notes", "task_id": "notes.pin_note#s2", "template": "notes.pin_note",
+     "task_length": 3, "width": 1080, "height": 2400, "length": 3,
+     "steps": [{"step": 0, "node_id": 1, "screenshot": "images/<sha256>.jpg", "ui": "ui/<sha256>.xml",
+                "ui_hash": "...", "foreground_app": "...", "width": 1080, "height": 2400,
+                "action": {"action": "click", "coordinate": [405, 1035]},   # mobile_use, device pixels
+                "description": "click 'Notes'", "thought": "...", "element": {"bounds": [l, t, r, b], ...}},
+               ...,
+               {"step": 3, "node_id": null, ..., "action": {"action": "terminate", "status": "success"},
+                "closing": true}],
+     "final": {"screenshot": ..., "ui": ..., "ui_hash": ..., "foreground_app": ...}}
+
+``length`` counts the executed actions; the closing ``terminate`` (on the screen the judge
+found successful; ``--no-terminate`` leaves it out) is marked ``"closing": true``.
+This is also the gold format of ``m2 eval steps``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+from trainer.export import DatasetWriter, ExportOptions, Screen, Trajectory, by_split
+
+
+def screen(s: Screen, writer: DatasetWriter) -> dict[str, Any]:
+    return {"screenshot": writer.screenshot(s), "ui": writer.ui(s), "ui_hash": s.ui_hash,
+            "foreground_app": s.foreground_app, "width": s.width, "height": s.height}
+
+
+def record(t: Trajectory, writer: DatasetWriter) -> dict[str, Any]:
+    steps = []
+    for st in t.steps:
+        d = {"step": st.index, "node_id": st.node_id, **screen(st.screen, writer), "action": st.action,
+             "description": st.description, "thought": st.thought, "element": st.element}
+        if st.closing:
+            d["closing"] = True
+        steps.append(d)
+    return {"id": t.id, "source": t.source, "tree_id": t.tree_id, "node_id": t.node_id, "path": list(t.path),
+            "intent": t.intent, "app": t.app, "task_id": t.task_id, "template": t.template,
+            "task_length": t.task_length, "width": t.width, "height": t.height, "length": len(t.actions),
+            "steps": steps, "final": screen(t.final, writer)}
+
+
+def write(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> dict[str, int]:
+    records: dict[str, int] = {}
+    for split, ts in by_split(trajs, opts).items():
+        name = f"{split}.jsonl"
+        records[name] = writer.jsonl(name, (record(t, writer) for t in ts))
+    return records
+
+
+__all__ = ["record", "screen", "write"]

@@ -1,0 +1,109 @@
+"""The InferAgent's prompt and answer for one step, exactly as the miner asks it.
+
+The system prompt, the user text and the coordinate space are those of
+:func:`miner.agents.qwen.infer_request` (``miner/prompts/infer_system.txt``,
+``infer_user.txt``, ``mobile_use_tool.txt``): the screen is the smart-resized image the
+model sees (:func:`miner.agents.qwen.model_size` of the device size within the model's
+``min_pixels``/``max_pixels``), the history is "Step 1: {...}; ..." in model pixels, and the
+only image is the current screenshot, placed before the text.  The answer is what the
+prompt asks for: a ``Thought:`` line (where the candidate recorded one), an ``Action:``
+line (the action's description) and one ``<tool_call>`` in model pixels.
+
+Train with the same image limits you export with (``--max-pixels``; LLaMA-Factory's
+``image_max_pixels``, ms-swift's ``MAX_PIXELS``, the processor's ``max_pixels`` in TRL).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from typing import Any, Sequence
+
+from miner import prompts
+from miner.actions import MAX_PIXELS, MIN_PIXELS, action_from_json, to_model
+from miner.agents import qwen
+from miner.agents.base import Step as AgentStep
+from miner.environment import Observation
+
+IMAGE_TAG = "<image>"  # LLaMA-Factory's and ms-swift's image placeholder
+
+
+@functools.lru_cache(maxsize=64)
+def system_prompt(model_w: int, model_h: int) -> str:
+    return qwen.system_prompt(model_w, model_h)
+
+
+@functools.lru_cache(maxsize=64)
+def model_size(width: int, height: int, min_pixels: int, max_pixels: int) -> tuple[int, int]:
+    return qwen.model_size(width, height, min_pixels, max_pixels)
+
+
+def _pixels(opts: Any) -> tuple[int, int]:
+    return (opts.min_pixels or MIN_PIXELS, opts.max_pixels or MAX_PIXELS)
+
+
+def _screen_only(width: int, height: int) -> Observation:
+    return Observation(width=width, height=height, elements=(), foreground_app="", screenshot=b"")
+
+
+@functools.lru_cache(maxsize=65536)
+def _step_text(k: int, action: str, description: str, width: int, height: int, lo: int, hi: int) -> str:
+    """"Step k: {...}; " exactly as :func:`miner.agents.qwen.history_text` writes it."""
+    screen = _screen_only(width, height)
+    one = qwen.history_text([AgentStep(action=action_from_json(json.loads(action)), description=description,
+                                       observation=screen)], screen, lo, hi)
+    assert one.startswith("Step 1: ")
+    return f"Step {k}: " + one[len("Step 1: "):]
+
+
+def history(steps: Sequence[Any], opts: Any) -> str:
+    """The "Task progress" text for the steps before the current one (model pixels)."""
+    lo, hi = _pixels(opts)
+    return "".join(_step_text(k, json.dumps(s.action, sort_keys=True), s.description, s.screen.width,
+                              s.screen.height, lo, hi) for k, s in enumerate(steps, 1))
+
+
+def user_text(intent: str, steps_before: Sequence[Any], opts: Any) -> str:
+    return prompts.load("infer_user").render(intent=intent, history=history(steps_before, opts), previous="")
+
+
+def tool_call(action: dict[str, Any], width: int, height: int, opts: Any) -> str:
+    lo, hi = _pixels(opts)
+    a = to_model(action_from_json(action), (width, height), model_size(width, height, lo, hi))
+    return a.to_tool_call()
+
+
+def answer(action: dict[str, Any], description: str, thought: str, width: int, height: int, opts: Any) -> str:
+    lines = []
+    if thought.strip():
+        lines.append("Thought: " + " ".join(thought.split()))
+    desc = description.strip() or action_from_json(action).describe()
+    lines.append("Action: " + " ".join(desc.split()))
+    lines.append(tool_call(action, width, height, opts))
+    return "\n".join(lines)
+
+
+def step_prompt(traj: Any, i: int, opts: Any) -> tuple[str, str, str]:
+    """(system, user text without the image, assistant answer) for step ``i`` of ``traj``."""
+    step = traj.steps[i]
+    lo, hi = _pixels(opts)
+    mw, mh = model_size(step.screen.width, step.screen.height, lo, hi)
+    system = system_prompt(mw, mh)
+    user = user_text(traj.intent, traj.steps[:i], opts)
+    return system, user, answer(step.action, step.description, step.thought, step.screen.width, step.screen.height, opts)
+
+
+def branch_answer(branch: Any, screen: Any, opts: Any) -> str:
+    """A wrong branch as the InferAgent would have answered it (its raw text if it did not parse)."""
+    if branch.action is None:
+        return branch.raw
+    return answer(branch.action, branch.description, branch.thought, screen.width, screen.height, opts)
+
+
+def process_prompt(intent: str, steps: Sequence[Any], opts: Any) -> tuple[str, str]:
+    """(system, user text) of the JudgeAgent's process model after ``steps`` (``process.txt``)."""
+    return qwen.DEFAULT_SYSTEM, prompts.load("process").render(intent=intent, history=history(steps, opts))
+
+
+__all__ = ["IMAGE_TAG", "answer", "branch_answer", "history", "model_size", "process_prompt", "step_prompt",
+           "system_prompt", "tool_call", "user_text"]
