@@ -1,6 +1,9 @@
 """m2store: the event log (DuckDB), blobs, the one reducer and the projections.
 
-It imports nothing from miner, recycler or trainer.  Public surface::
+It imports nothing from miner, recycler or trainer at import time; event types defined
+outside (intent recycling's) get their meaning through ``reducer.on`` and are loaded by
+name when first folded (``reducer.PLUGINS``), so every process folds a stream alike.
+Public surface::
 
     from m2store import Store, fold, apply, TreeState
     from m2store.events import TreeStarted, NodeSelected, ...

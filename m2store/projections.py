@@ -28,8 +28,9 @@ CHECKPOINT = "trees"
 _TREE_COLS = (
     "tree_id", "version", "last_seq", "intent", "task", "config", "agents", "environment", "seed",
     "run_id", "finished", "outcome", "final_best_path", "iterations", "model_calls", "tokens",
-    "env_steps", "env_failures", "rollouts",
+    "env_steps", "env_failures", "rollouts", "recycle_stage", "recycled",
 )
+_MAP_TREE = {"recycle_stage", "recycled"}  # node id -> text (intent recycling, migration 003)
 _JSON_TREE = {"task", "config", "agents", "environment"}
 _NODE_COLS = (
     "node_id", "parent_id", "depth", "action", "description", "rank", "prior", "candidate",
@@ -44,6 +45,7 @@ _TREE_SCHEMA = pa.schema([
     ("seed", pa.int64()), ("run_id", pa.string()), ("finished", pa.bool_()), ("outcome", pa.string()),
     ("final_best_path", pa.list_(pa.int32())), ("iterations", pa.int32()), ("model_calls", pa.int64()),
     ("tokens", pa.int64()), ("env_steps", pa.int64()), ("env_failures", pa.int32()), ("rollouts", pa.int32()),
+    ("recycle_stage", pa.map_(pa.int32(), pa.string())), ("recycled", pa.map_(pa.int32(), pa.string())),
 ])
 _NODE_SCHEMA = pa.schema([
     ("tree_id", pa.string()), ("node_id", pa.int32()), ("parent_id", pa.int32()), ("depth", pa.int32()),
@@ -71,6 +73,8 @@ def load_state(store: Store, tree_id: str) -> TreeState | None:
     values = dict(zip(_TREE_COLS, row[0]))
     for k in _JSON_TREE:
         values[k] = json.loads(values[k]) if values[k] is not None else {}
+    for k in _MAP_TREE:
+        values[k] = {int(i): v for i, v in (values[k] or {}).items()}
     state = TreeState(**values)
     state.final_best_path = list(values["final_best_path"]) if values["final_best_path"] is not None else None
     for r in store.con.execute(
@@ -133,13 +137,10 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
             if states:
                 con.register("_m2_trees", pa.Table.from_pylist(tree_rows, _TREE_SCHEMA))
                 con.register("_m2_nodes", pa.Table.from_pylist(node_rows, _NODE_SCHEMA))
-                con.execute("DELETE FROM proj_trees WHERE tree_id IN (SELECT tree_id FROM _m2_trees)")
+                # rows keyed by their primary key: replaced in place, no scan for deletes
+                con.execute(f"INSERT OR REPLACE INTO proj_trees SELECT {_casts(_TREE_COLS, _JSON_TREE)} FROM _m2_trees")
                 con.execute(
-                    "DELETE FROM proj_nodes WHERE (tree_id, node_id) IN (SELECT (tree_id, node_id) FROM _m2_nodes)"
-                )
-                con.execute(f"INSERT INTO proj_trees SELECT {_casts(_TREE_COLS, _JSON_TREE)} FROM _m2_trees")
-                con.execute(
-                    f"INSERT INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} FROM _m2_nodes"
+                    f"INSERT OR REPLACE INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} FROM _m2_nodes"
                 )
             con.execute(
                 "INSERT OR REPLACE INTO projection_checkpoints VALUES (?, ?, ?)",
@@ -177,6 +178,8 @@ def _tree_row(s: TreeState) -> dict[str, Any]:
     row = {c: getattr(s, c) for c in _TREE_COLS}
     for k in _JSON_TREE:
         row[k] = json.dumps(row[k])
+    for k in _MAP_TREE:
+        row[k] = sorted(row[k].items())
     return row
 
 
@@ -297,7 +300,7 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
                 f"{(state.version, state.iterations, len(state.nodes))}"
             )
         paths = store.con.execute(
-            "SELECT node_id, path FROM trajectories WHERE tree_id = ?", [tid]
+            "SELECT node_id, path FROM trajectories WHERE tree_id = ? AND source = 'mined'", [tid]
         ).fetchall()
         for nid, path in paths:
             if list(path) != state.path_to(nid):
@@ -306,7 +309,37 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
         expected = sum(1 for n in state.nodes.values() if n.node_id != 0 and _reachable(state, n))
         if len(paths) != expected:
             report.problems.append(f"{tid}: {len(paths)} trajectories, the fold has {expected} expanded paths")
+        _compare_recycled(store, tid, state, report.problems)
     return report
+
+
+def _compare_recycled(store: Store, tid: str, state: TreeState, problems: list[str]) -> None:
+    """Intent recycling: the fold's recycled intents and stages against the ``recycling``
+    view (computed from the events), ``proj_trees`` and the ``trajectories`` view."""
+    rows = store.con.execute(
+        "SELECT node_id, stage, intent FROM recycling WHERE tree_id = ?", [tid]).fetchall()
+    sql_stage = {nid: stage for nid, stage, _ in rows}
+    sql_recycled = {nid: intent for nid, stage, intent in rows if stage == "recycled"}
+    if sql_stage != state.recycle_stage:
+        problems.append(f"{tid}: the recycling view has stages {sql_stage}, the fold {state.recycle_stage}")
+    if sql_recycled != state.recycled:
+        problems.append(f"{tid}: the recycling view has recycled intents {sql_recycled}, the fold {state.recycled}")
+    proj = store.con.execute(
+        "SELECT recycle_stage, recycled FROM proj_trees WHERE tree_id = ?", [tid]).fetchall()
+    if proj:
+        p_stage = {int(k): v for k, v in (proj[0][0] or {}).items()}
+        p_recycled = {int(k): v for k, v in (proj[0][1] or {}).items()}
+        if (p_stage, p_recycled) != (state.recycle_stage, state.recycled):
+            problems.append(f"{tid}: proj_trees has recycled intents {p_recycled}, the fold {state.recycled}")
+    traj = store.con.execute(
+        "SELECT node_id, intent, path FROM trajectories WHERE tree_id = ? AND source = 'recycled'", [tid]).fetchall()
+    got = {nid: intent for nid, intent, _ in traj}
+    if len(traj) != len(got) or got != state.recycled:
+        problems.append(f"{tid}: the trajectories view has recycled rows {got}, the fold {state.recycled}")
+    for nid, _, path in traj:
+        if list(path) != state.path_to(nid):
+            problems.append(f"{tid}: recycled trajectory to node {nid} is {path}, the fold says {state.path_to(nid)}")
+            break
 
 
 def _reachable(state: TreeState, node: Node) -> bool:

@@ -73,6 +73,10 @@ class TreeState:
     env_failures: int = 0
     rollouts: int = 0
     successes: list[int] = field(default_factory=list)  # nodes judged success, in order
+    # intent recycling (recycler.events gives those events their meaning): node -> the stage
+    # its candidate path reached, and node -> the recycled intent the judge verified
+    recycle_stage: dict[int, str] = field(default_factory=dict)
+    recycled: dict[int, str] = field(default_factory=dict)
     last_touched: tuple[int, ...] = ()  # node ids the last event changed (for replay)
 
     @property
@@ -306,6 +310,8 @@ def apply(state: TreeState, event: Any) -> TreeState:
     if state.finished and kind in _TREE_SEARCH_TYPES:
         raise InvalidStream(f"{kind}: the tree has already finished")
     handler = _HANDLERS.get(kind)
+    if handler is None and kind not in _TREE_SEARCH_TYPES and _load_plugins():
+        handler = _HANDLERS.get(kind)
     state.last_touched = handler(state, event.payload) if handler else ()
     state.version = event.version
     state.last_seq = event.seq
@@ -313,6 +319,30 @@ def apply(state: TreeState, event: Any) -> TreeState:
 
 
 _TREE_SEARCH_TYPES = frozenset(_HANDLERS) - {"tree_started"}
+
+# Packages whose event types carry meaning for trees (handlers registered with :func:`on`).
+# They are imported by name the first time an event type without a handler is folded, so
+# that every process folds a stream the same way whether or not it imported them itself
+# (m2store does not depend on them: a package that is not installed is skipped).
+PLUGINS: tuple[str, ...] = ("recycler.events",)
+_plugins_loaded = False
+
+
+def _load_plugins() -> bool:
+    """Import :data:`PLUGINS` once; True the first time (the caller looks its handler up again)."""
+    global _plugins_loaded
+    if _plugins_loaded:
+        return False
+    _plugins_loaded = True
+    import importlib
+
+    for name in PLUGINS:
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if not (err.name and name.startswith(err.name)):
+                raise
+    return True
 
 
 def fold(events: Iterable[Any], tree_id: str | None = None, state: TreeState | None = None) -> TreeState:

@@ -129,6 +129,7 @@ def show(tree_id: str, store_dir: str, as_json: bool) -> None:
     with open_for_reading(store_dir) as store:
         state = store.fold(tree_id)
     best = set(state.best_path()) if state.successes else set()
+    recycled_on = {n for nid in state.recycled for n in state.path_to(nid) if n != 0}
     if as_json:
         echo_json({
             "tree_id": state.tree_id, "intent": state.intent, "task": state.task, "outcome": state.outcome,
@@ -136,7 +137,10 @@ def show(tree_id: str, store_dir: str, as_json: bool) -> None:
             "nodes": [{"node_id": n.node_id, "parent_id": n.parent_id, "depth": n.depth, "action": n.action,
                        "description": n.description, "rank": n.rank, "prior": n.prior, "executed": n.expanded,
                        "status": n.status, "reward": n.reward, "q": n.q, "n": n.n, "children": n.children,
-                       "on_success_path": n.node_id in best} for n in state.nodes.values()],
+                       "on_success_path": n.node_id in best, "on_recycled_path": n.node_id in recycled_on,
+                       "recycled_intent": state.recycled.get(n.node_id)} for n in state.nodes.values()],
+            "recycled": [{"node_id": nid, "intent": intent, "path": state.path_to(nid)}
+                         for nid, intent in sorted(state.recycled.items())],
         })
         return
     click.echo(f"tree {state.tree_id}: {state.intent}")
@@ -145,13 +149,19 @@ def show(tree_id: str, store_dir: str, as_json: bool) -> None:
 
     def line(nid: int, prefix: str, last: bool) -> None:
         n = state.nodes[nid]
-        mark = "*" if nid in best else " "
+        mark = "*" if nid in best else ("+" if nid in recycled_on else " ")
         what = "root" if nid == 0 else (n.description or str(n.action))
         status = n.status or ("not executed" if not n.expanded else "-")
         reward = "" if n.reward is None else f" r={n.reward:.2f}"
         branch = "" if nid == 0 else ("└─ " if last else "├─ ")
         text = f"{prefix}{branch}{mark}[{nid}] {what}  ({status}, Q={n.q:.3f}, N={n.n}{reward})"
-        click.echo(click.style(text, fg="green", bold=True) if nid in best else text)
+        if nid in state.recycled:
+            text += f"  ♻ recycled: {state.recycled[nid]}"
+        if nid in best:
+            text = click.style(text, fg="green", bold=True)
+        elif nid in recycled_on:
+            text = click.style(text, fg="red", bold=nid in state.recycled)
+        click.echo(text)
         kids = n.children
         for i, c in enumerate(kids):
             line(c, prefix + ("" if nid == 0 else ("   " if last else "│  ")), i == len(kids) - 1)
@@ -159,3 +169,5 @@ def show(tree_id: str, store_dir: str, as_json: bool) -> None:
     line(0, "", True)
     if best:
         click.echo("* the success path")
+    if state.recycled:
+        click.echo(f"+ a recycled path (red; ♻ marks its last node and intent): {len(state.recycled)} recycled")

@@ -1,0 +1,166 @@
+"""Intent recycling on the virtual phone: recycled trajectories per tree, their correctness
+against the phone's ground truth, and intent diversity.
+
+    python bench/bench_recycle.py                 # 16 tasks over 9 apps, 10 iterations each
+    python bench/bench_recycle.py --tasks 4       # a smoke run
+
+Mines the tasks with the offline agents (M² variant), recycles every finished tree with
+the offline filter, describer and judge, then replays each recycled path on a fresh phone
+and applies the correctness rule of :mod:`recycler.correctness`.  Baseline in the same run:
+the trajectories the mining gives without recycling (one per successful tree).  Writes the
+"Recycling" section of docs/BENCHMARKS.md and the t-SNE picture docs/recycling_tsne.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shutil
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _report import command_line, write_section  # noqa: E402
+from m2store import Store  # noqa: E402
+from m2store.projections import refresh, verify  # noqa: E402
+from miner import config as mconfig  # noqa: E402
+from miner.phone import instantiate  # noqa: E402
+from miner.session import MiningSession  # noqa: E402
+from recycler.correctness import check  # noqa: E402
+from recycler.diversity import IntentSets, intent_sets, measure, tsne_plot  # noqa: E402
+from recycler.recycle import RecycleConfig, Recycler  # noqa: E402
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+TEMPLATES = (
+    "settings.wifi", "settings.bluetooth", "settings.dark", "settings.font_size", "messages.send_message",
+    "messages.delete_conversation", "contacts.favourite", "music.play_song", "music.like_song", "shop.add_to_cart",
+    "shop.wishlist", "notes.pin_note", "notes.delete_note", "maps.save_place", "mail.archive", "calendar.delete_event",
+    "settings.dnd", "music.pause", "contacts.delete_contact", "shop.remove_from_cart",
+)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tasks", type=int, default=16)
+    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--k", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--min-score", type=float, default=0.5)
+    ap.add_argument("--keep", type=Path, default=None, help="keep the store here")
+    ap.add_argument("--no-write", action="store_true", help="do not touch docs/")
+    args = ap.parse_args()
+
+    tmp = Path(tempfile.mkdtemp(prefix="m2-bench-recycle-"))
+    store_dir = args.keep or tmp / "store"
+    tasks = [instantiate(t, seed=args.seed + i) for i, t in enumerate(TEMPLATES[: args.tasks])]
+    cfg = mconfig.MiningConfig(seed=args.seed)
+    cfg.search = dataclasses.replace(cfg.search, k=args.k, iterations=args.iterations)
+    env = mconfig.build_environment(cfg)
+    agents = mconfig.build_agents(cfg)
+    t0 = time.perf_counter()
+    with Store.open(store_dir, durable=False) as store:
+        session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed)
+        summary = session.run(tasks, config_record=cfg.to_dict(),
+                              progress=lambda i, r: print(f"mined {r.task.task_id:<36} {r.outcome:<9} "
+                                                          f"{r.iterations:>3} it {r.wall_s:6.1f}s", flush=True))
+        mine_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        rs = Recycler(store, RecycleConfig(min_score=args.min_score)).run(
+            progress=lambda tid, s: print(f"recycled {tid}: {s.recycled} so far", flush=True))
+        recycle_s = time.perf_counter() - t1
+        refresh(store)
+        report = verify(store)
+        assert report.ok, report.problems[:5]
+
+        ids = store.tree_ids()
+        states = {tid: store.fold(tid) for tid in ids}
+        finished = [s for s in states.values() if s.finished]
+        successful = [s for s in finished if s.successes]
+        rows, why_bad, per_tree = [], Counter(), Counter()
+        kinds = Counter()
+        for tid, s in states.items():
+            for nid, intent in sorted(s.recycled.items()):
+                v = check(s, nid, intent)
+                per_tree[tid] += 1
+                kinds["effect" if v.effects else "navigation"] += 1
+                rows.append((s.task.get("task_id"), nid, len(s.path_to(nid)) - 1, intent, v.correct, v.why))
+                if not v.correct:
+                    why_bad[v.why] += 1
+        # every generated intent, including those the judge rejected (what the judge saves us from)
+        gen_rows = store.sql("SELECT tree_id, node_id, generated_intent, stage FROM recycling "
+                             "WHERE generated_intent IS NOT NULL AND generated_intent <> ''")[1]
+        gen_ok = Counter()
+        for tid, nid, intent, stage in gen_rows:
+            v = check(states[tid], nid, intent)
+            gen_ok[(stage, v.correct)] += 1
+        sets = intent_sets(store)
+        DOCS.mkdir(exist_ok=True)
+        plot = DOCS / "recycling_tsne.png" if not args.no_write else tmp / "recycling_tsne.png"
+        div = tsne_plot(sets, plot, seed=args.seed)
+        seen = {x.casefold() for x in sets.original}
+        distinct_rec = [x for x in dict.fromkeys(sets.recycled) if x.casefold() not in seen]
+        ddiv = measure(IntentSets(list(dict.fromkeys(sets.original)), distinct_rec))[0]
+        traj_rows = store.sql("SELECT source, count(*) FROM trajectories WHERE status = 'success' GROUP BY 1 ORDER BY 1")[1]
+    env.close()
+
+    n_rec = len(rows)
+    correct = sum(r[4] for r in rows)
+    apps = sorted({t.app for t in tasks})
+    lines = [
+        f"Command: `{command_line()}`",
+        "",
+        f"{len(tasks)} tasks over {len(apps)} apps ({', '.join(apps)}), mined with the offline agents (M², K = {args.k}, "
+        f"{args.iterations} iterations, stop on success) in {mine_s:.0f} s; recycled with the offline filter "
+        f"(threshold {args.min_score}), describer and judge in {recycle_s:.0f} s.",
+        "",
+        "| measure | with recycling | baseline: mining alone (same run) | target |",
+        "| --- | --- | --- | --- |",
+        f"| trajectories with a verified intent | {len(successful) + n_rec} ({len(successful)} mined + {n_rec} recycled) "
+        f"| {len(successful)} (one per successful tree, {len(successful)}/{len(finished)} trees) | |",
+        f"| per finished tree | {(len(successful) + n_rec) / max(len(finished), 1):.2f} | "
+        f"{len(successful) / max(len(finished), 1):.2f} | |",
+        f"| recycled trajectories per finished tree | {n_rec / max(len(finished), 1):.2f} "
+        f"(min {min((per_tree[s.tree_id] for s in finished), default=0)}, max {max(per_tree.values(), default=0)}) "
+        f"| 0 | >= 1 (paper: 2) |",
+        f"| recycled intents correct by the ground-truth rule | {correct}/{n_rec} = {correct / max(n_rec, 1):.0%} "
+        f"({kinds['effect']} name an effect, {kinds['navigation']} a navigation) | | >= 90% |",
+        f"| intent dispersion (mean pairwise cosine distance) | {div.dispersion_all:.3f} over {div.original + div.recycled} "
+        f"intents | {div.dispersion_original:.3f} over {div.original} original intents | |",
+        f"| the same over distinct intents | {ddiv.dispersion_all:.3f} over {ddiv.original + ddiv.recycled} "
+        f"({ddiv.recycled} distinct recycled) | {ddiv.dispersion_original:.3f} over {ddiv.original} | |",
+        f"| distinct intents | {div.distinct_all} | {div.distinct_original} | |",
+        "",
+        f"Candidates: {rs.candidates} paths considered ({sum(rs.skipped.values())} skipped: "
+        + ", ".join(f"{k} {v}" for k, v in sorted(rs.skipped.items())) + f"); {rs.filtered_out} filtered out, "
+        f"{rs.generated} intents generated, {rs.recycled} verified by the judge, {sum(rs.rejected.values())} rejected ("
+        + (", ".join(f"{k} {v}" for k, v in sorted(rs.rejected.items())) or "none") + ").",
+        f"Of the generated intents the judge rejected, {gen_ok[('rejected', True)]} were correct and "
+        f"{gen_ok[('rejected', False)]} wrong by the rule; `trajectories` view, status = 'success': "
+        + ", ".join(f"{src} {n}" for src, n in traj_rows) + ".",
+        "",
+        "Correctness rule (docs/RECYCLING.md): the path is replayed on a fresh phone; with effects, the intent names "
+        "the last effect's kind and key values and every earlier effect's key values; without, it is a navigation "
+        "intent naming the app and screen reached.",
+    ]
+    if why_bad:
+        lines += ["", "Wrong: " + "; ".join(f"{w} ({n})" for w, n in why_bad.most_common(5)) + "."]
+    lines += ["", "| task | node | steps | recycled intent | correct |", "| --- | --- | --- | --- | --- |"]
+    shown = sorted(rows, key=lambda r: (not any(x in r[5] for x in ("names",)), r[0], r[1]))[:16]
+    for task, nid, length, intent, ok, why in shown:
+        lines.append(f"| {task} | {nid} | {length} | {intent} | {'yes' if ok else 'no: ' + why} |")
+    lines += ["", "![t-SNE of original and recycled intents](recycling_tsne.png)"]
+    body = "\n".join(lines)
+    print(body)
+    if not args.no_write:
+        write_section("Recycling", body)
+    if args.keep is None:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,325 @@
+"""Intent recycling over finished trees (paper, section 3.3 and appendix A.5).
+
+For every finished tree, :func:`candidates` lists the root-to-node paths of executed nodes
+worth a look (see its rules); for each one not yet considered, :class:`Recycler` runs
+
+1. the **filter** (quality and relevance score against a threshold),
+2. for a path that passes, **intent generation** (the describer),
+3. for a non-empty, new intent, **verification**: the JudgeAgent's outcome on the path's
+   last node against the generated intent must be ``success``,
+
+and appends what happened as one batch to the tree's stream (one transaction per
+candidate: a crash loses at most the candidate in flight, and a rerun redoes only that
+one).  The fold knows which nodes were considered (``TreeState.recycle_stage``), so
+running the recycler again appends nothing.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+import tomllib
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+from m2store import Store
+from m2store import events as E
+from m2store.errors import ConcurrencyConflict
+from m2store.events import RecordedEvent
+from m2store.reducer import ROOT, TreeState, apply, fold
+from miner.actions import action_from_json
+from miner.agents.base import Step
+from miner.environment import Observation
+from recycler import events as RE
+from recycler.backends import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
+from recycler.reading import PathStep, Trajectory, norm, read_screen
+
+SKIP_REASONS = {
+    "original": "the original intent's own success path",
+    "failed": "the device could not carry the last action out",
+    "unchanged": "the last step did not change the screen (the shorter path is the candidate)",
+    "undo": "the last step is Back / Home / Navigate up (its effect is a shorter path's)",
+    "loading": "the last screen is loading (the path through the wait is the candidate)",
+}
+
+
+class RecycleError(ValueError):
+    """A recycling configuration or request the user must fix."""
+
+
+@dataclass(frozen=True)
+class RecycleConfig:
+    min_score: float = DEFAULT_MIN_SCORE
+    filter: Mapping[str, Any] = field(default_factory=lambda: {"backend": "offline"})
+    describer: Mapping[str, Any] = field(default_factory=lambda: {"backend": "offline"})
+    judge: Mapping[str, Any] = field(default_factory=lambda: {"backend": "offline"})
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.min_score <= 1.0:
+            raise RecycleError(f"the minimum filter score must be between 0 and 1, not {self.min_score}")
+
+    @classmethod
+    def load(cls, path: str | Path, **overrides: Any) -> "RecycleConfig":
+        """A TOML file: ``[recycle]`` min_score, seed; ``[recycle.filter]``,
+        ``[recycle.describer]``, ``[recycle.judge]`` backend tables (as for ``m2 mine``)."""
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise RecycleError(f"config file {p} does not exist") from None
+        except tomllib.TOMLDecodeError as err:
+            raise RecycleError(f"{p} is not valid TOML: {err}") from None
+        sec = data.get("recycle")
+        if not isinstance(sec, dict) or set(data) - {"recycle"}:
+            raise RecycleError(f"{p}: expected one [recycle] section (min_score, seed, filter, describer, judge)")
+        bad = sorted(set(sec) - {"min_score", "seed", "filter", "describer", "judge"})
+        if bad:
+            raise RecycleError(f"{p}: unknown key recycle.{bad[0]}; expected min_score, seed, filter, describer, judge")
+        kw: dict[str, Any] = {k: sec[k] for k in ("filter", "describer", "judge") if k in sec}
+        for k, v in kw.items():
+            if not isinstance(v, dict) or "backend" not in v:
+                raise RecycleError(f'{p}: recycle.{k} needs a backend, e.g. backend = "offline"')
+        if "min_score" in sec:
+            kw["min_score"] = float(sec["min_score"])
+        if "seed" in sec:
+            kw["seed"] = int(sec["seed"])
+        kw.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**kw)
+
+
+@dataclass
+class Summary:
+    trees: int = 0
+    unfinished: int = 0  # trees skipped because they have not finished
+    candidates: int = 0  # paths considered in this run
+    already: int = 0  # candidates considered by an earlier run
+    skipped: Counter = field(default_factory=Counter)  # reason -> paths not considered
+    filtered_out: int = 0
+    generated: int = 0
+    recycled: int = 0
+    rejected: Counter = field(default_factory=Counter)  # reason -> count
+    wall_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"trees": self.trees, "unfinished": self.unfinished, "candidates": self.candidates,
+                "already_considered": self.already, "skipped": dict(self.skipped), "filtered_out": self.filtered_out,
+                "generated": self.generated, "verified": self.recycled, "recycled": self.recycled,
+                "rejected": sum(self.rejected.values()), "rejected_by_reason": dict(self.rejected),
+                "wall_s": round(self.wall_s, 3)}
+
+
+# -- which paths --------------------------------------------------------------------------
+def _is_undo(action: dict[str, Any] | None, description: str) -> bool:
+    a = action or {}
+    if a.get("action") == "system_button" and a.get("button") in ("Back", "Home"):
+        return True
+    if a.get("action") == "key" and str(a.get("text", "")).casefold() in ("back", "home"):
+        return True
+    m = re.search(r"'(.+)'", description or "")
+    return a.get("action") == "click" and bool(m and re.fullmatch(r"(?i)navigate up|back", m.group(1)))
+
+
+def candidates(state: TreeState, loading: Callable[[int], bool] | None = None) -> list[tuple[int, str | None]]:
+    """Every executed node but the root, shallowest first, with the reason it is skipped
+    (None: it is a candidate).  The rules (:data:`SKIP_REASONS`): the original intent's own
+    success paths are not recycled; a path whose last step changed nothing, or undid the
+    screen before (Back), is a longer copy of a shorter candidate; a path that ends on a
+    loading screen is a shorter, unfinished copy of the one through the wait after it.
+    ``loading(node_id)`` says whether a node's screen is loading (reads the observation)."""
+    out: list[tuple[int, str | None]] = []
+    original = set(state.successes)
+    for node in sorted(state.nodes.values(), key=lambda n: (n.depth, n.node_id)):
+        if node.node_id == ROOT or not node.expanded:
+            continue
+        parent = state.nodes[node.parent_id]
+        reason: str | None = None
+        if node.node_id in original:
+            reason = "original"
+        elif node.ok is False or node.observation is None:
+            reason = "failed"
+        elif (node.observation or {}).get("ui_hash") == (parent.observation or {}).get("ui_hash"):
+            reason = "unchanged"
+        elif (node.action or {}).get("action") == "terminate":
+            reason = "unchanged"
+        elif _is_undo(node.action, node.description):
+            reason = "undo"
+        elif loading is not None and loading(node.node_id):
+            reason = "loading"
+        out.append((node.node_id, reason))
+    return out
+
+
+# -- reading a tree's observations ---------------------------------------------------------
+class TreeReader:
+    """Observations of a tree's nodes, decoded from the blobs (cached per tree)."""
+
+    def __init__(self, store: Store, state: TreeState) -> None:
+        from miner.session import UIXmlCodec
+
+        self.store = store
+        self.state = state
+        self.codec = UIXmlCodec()
+        self._obs: dict[int, Observation] = {}
+
+    def observation(self, node_id: int) -> Observation:
+        obs = self._obs.get(node_id)
+        if obs is None:
+            ref = self.state.nodes[node_id].observation
+            if ref is None:
+                raise ValueError(f"node {node_id} has no observation")
+            obs = self.codec.decode(ref, self.store.get_blob(ref["screenshot"]), self.store.get_blob(ref["ui"]))
+            self._obs[node_id] = obs
+        return obs
+
+    def loading(self, node_id: int) -> bool:
+        return read_screen(self.observation(node_id)).loading
+
+    def trajectory(self, node_id: int) -> Trajectory:
+        path = self.state.path_to(node_id)
+        steps = tuple(PathStep(action_from_json(self.state.nodes[n].action), self.state.nodes[n].description)
+                      for n in path[1:])
+        return Trajectory(steps=steps, observations=tuple(self.observation(n) for n in path))
+
+    def history(self, node_id: int) -> list[Step]:
+        """The steps to the node, each with the screen it was taken on (what the judge sees)."""
+        path = self.state.path_to(node_id)
+        return [Step(action=action_from_json(self.state.nodes[n].action), description=self.state.nodes[n].description,
+                     observation=self.observation(p)) for p, n in zip(path, path[1:])]
+
+
+def _usage(u: Any) -> E.Usage:
+    return E.Usage(calls=u.calls, prompt_tokens=u.prompt_tokens, completion_tokens=u.completion_tokens,
+                   latency_s=round(u.latency_s, 6))
+
+
+def _recorded(stream: str, first_seq: int, first_version: int, batch: list[E.Event]) -> list[RecordedEvent]:
+    return [RecordedEvent(first_seq + i, ev.event_id, stream, first_version + i, ev.TYPE, ev.payload())
+            for i, ev in enumerate(batch)]
+
+
+# -- the recycler ------------------------------------------------------------------------------
+class Recycler:
+    def __init__(self, store: Store, config: RecycleConfig = RecycleConfig(), *, filter: Filter | None = None,
+                 describer: Describer | None = None, judge: Any = None) -> None:
+        self.store = store
+        self.config = config
+        self.filter = filter or make_filter(config.filter, config.seed)
+        self.describer = describer or make_describer(config.describer, config.seed)
+        if judge is None:
+            from miner import config as mconfig
+
+            spec = dict(config.judge)
+            if spec.get("backend") not in mconfig.BACKENDS or spec.get("backend") == "random":
+                raise RecycleError(f"recycle.judge: unknown backend {spec.get('backend')!r}; "
+                                   "expected offline, openai or transformers")
+            judge = mconfig.make_agent("judge", spec, config.seed)
+        self.judge = judge
+
+    def trees(self, ids: Iterable[str] | None = None) -> list[str]:
+        """The ids given (prefixes allowed), or every tree of the store."""
+        if ids is None:
+            return self.store.tree_ids()
+        return [self.store.resolve_tree(t) for t in ids]
+
+    def run(self, tree_ids: Iterable[str] | None = None, *,
+            progress: Callable[[str, Summary], None] | None = None) -> Summary:
+        t0 = time.perf_counter()
+        summary = Summary()
+        for tid in self.trees(tree_ids):
+            self.recycle_tree(tid, summary)
+            if progress:
+                progress(tid, summary)
+        summary.wall_s = time.perf_counter() - t0
+        return summary
+
+    def recycle_tree(self, tree_id: str, summary: Summary | None = None) -> Summary:
+        summary = summary if summary is not None else Summary()
+        summary.trees += 1
+        state = fold(self.store.events(tree_id), tree_id)
+        if not state.finished:
+            summary.unfinished += 1
+            return summary
+        reader = TreeReader(self.store, state)
+        for node_id, reason in candidates(state, reader.loading):
+            if reason is not None:
+                summary.skipped[reason] += 1
+                continue
+            if node_id in state.recycle_stage:
+                summary.already += 1
+                continue
+            batch = self.consider(state, reader, node_id)
+            try:
+                res = self.store.append(tree_id, state.version, batch, run_id=state.run_id)
+            except ConcurrencyConflict:  # another recycler got there first: take its word
+                state = fold(self.store.events(tree_id), tree_id)
+                reader.state = state
+                summary.already += node_id in state.recycle_stage
+                continue
+            for ev in _recorded(tree_id, res.first_seq, state.version + 1, batch):
+                apply(state, ev)
+            self._count(summary, batch)
+        return summary
+
+    @staticmethod
+    def _count(summary: Summary, batch: list[E.Event]) -> None:
+        summary.candidates += 1
+        for ev in batch:
+            if isinstance(ev, RE.RecycleFiltered) and not ev.passed:
+                summary.filtered_out += 1
+            elif isinstance(ev, RE.RecycledIntentGenerated):
+                summary.generated += 1
+            elif isinstance(ev, RE.TrajectoryRecycled):
+                summary.recycled += 1
+            elif isinstance(ev, RE.RecycleRejected):
+                summary.rejected[ev.reason] += 1
+
+    def consider(self, state: TreeState, reader: TreeReader, node_id: int) -> list[E.Event]:
+        """The events of one candidate: filter, then (if it passes) intent and verification."""
+        traj = reader.trajectory(node_id)
+        threshold = self.config.min_score
+        v = self.filter.score(traj)
+        score = min(1.0, max(0.0, float(v.score)))
+        passed = score >= threshold
+        batch: list[E.Event] = [RE.RecycleFiltered(
+            node_id=node_id, path=state.path_to(node_id), score=score, threshold=threshold, passed=passed,
+            rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt, usage=_usage(v.usage))]
+        if not passed:
+            return batch
+        d = self.describer.describe(traj)
+        intent = " ".join(d.intent.split())
+        batch.append(RE.RecycledIntentGenerated(node_id=node_id, intent=intent, raw=d.raw, backend=self.describer.name,
+                                                prompt=d.prompt, usage=_usage(d.usage)))
+        if not intent:
+            batch.append(RE.RecycleRejected(node_id=node_id, reason="no_intent", detail="the describer wrote no intent"))
+            return batch
+        if norm(intent) == norm(state.intent):
+            batch.append(RE.RecycleRejected(node_id=node_id, reason="original_intent",
+                                            detail="the intent is the tree's own intent"))
+            return batch
+        same = next((n for n, i in state.recycled.items() if norm(i) == norm(intent)), None)
+        if same is not None:
+            batch.append(RE.RecycleRejected(node_id=node_id, reason="duplicate",
+                                            detail=f"node {same} was already recycled with this intent"))
+            return batch
+        out = self.judge.outcome(intent, reader.observation(node_id), reader.history(node_id))
+        judgment = E.OutcomeJudgment(status=out.status, rationale=out.rationale, raw=out.raw,
+                                     backend=getattr(self.judge, "name", type(self.judge).__name__),
+                                     usage=_usage(out.usage))
+        if out.status == "success":
+            batch.append(RE.TrajectoryRecycled(node_id=node_id, intent=intent, judgment=judgment))
+        else:
+            batch.append(RE.RecycleRejected(node_id=node_id, reason="judge", judgment=judgment,
+                                            detail=f"the judge says {out.status}: {out.rationale}"))
+        return batch
+
+
+def recycled_paths(state: TreeState) -> dict[int, list[int]]:
+    """node -> the path of each recycled trajectory of a folded tree."""
+    return {nid: state.path_to(nid) for nid in state.recycled}
+
+
+__all__ = ["RecycleConfig", "RecycleError", "Recycler", "SKIP_REASONS", "Summary", "TreeReader", "candidates",
+           "recycled_paths"]
