@@ -163,6 +163,12 @@ def _offline_agent(role: str, spec: dict[str, Any], seed: int):
 
     opts = {k: v for k, v in spec.items() if k not in ("backend", "count")}
     embedder = get_embedder()  # one model per process, shared by the offline agents
+    if isinstance(opts.get("scorer"), str):  # a scorer trained by trainer.scorers (m2 loop / m2 train)
+        loaded = load_scorer_file(opts.pop("scorer"), "judge" if role == "judge" else "infer")
+        if role == "judge":
+            opts["weights"] = loaded["weights"]
+        else:
+            opts["scorer"] = offline.TorchScorer(loaded["module"])
     try:
         if role == "infer":
             policy = "random" if spec["backend"] == "random" else "scored"
@@ -171,6 +177,35 @@ def _offline_agent(role: str, spec: dict[str, Any], seed: int):
         return cls(embedder=embedder, **opts)
     except TypeError as err:
         raise ConfigError(f"agents.{role}: {err}") from None
+
+
+def load_scorer_file(path: str | Path, kind: str) -> dict[str, Any]:
+    """A scorer saved by :func:`trainer.scorers.save`: ``{"weights", "module", "metrics"}``.
+
+    ``kind`` is ``infer`` (the action scorer, also the OrchestraAgent's) or ``judge`` (the
+    process scorer); the file's feature names must be the offline backend's."""
+    from miner.agents import offline
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"scorer file {p} does not exist")
+    try:
+        import torch
+
+        data = torch.load(p, map_location="cpu", weights_only=True)
+        names = list(data["features"])
+        weight = data["state_dict"]["weight"].reshape(-1).tolist()
+        file_kind = data["kind"]
+    except Exception as err:  # noqa: BLE001 - any unreadable file is the same user error
+        raise ConfigError(f"scorer file {p} is not a trained scorer ({type(err).__name__})") from None
+    if file_kind != kind:
+        raise ConfigError(f"scorer file {p} holds a {file_kind} scorer, not the {kind} scorer this agent needs")
+    expected = list(offline.FEATURES if kind == "infer" else offline.JUDGE_FEATURES)
+    if names != expected:
+        raise ConfigError(f"scorer file {p} was trained on other features than this offline backend's; retrain it")
+    weights = {n: float(w) for n, w in zip(names, weight)}
+    return {"weights": weights, "module": offline.LinearScorer(weights, names).to_torch(),
+            "metrics": data.get("metrics", {})}
 
 
 def make_agent(role: str, spec: dict[str, Any], seed: int):

@@ -19,6 +19,9 @@ _SUBCOMMANDS = [
     ("m2.cli.mine", "show"),
     ("m2.cli.export", "export"),
     ("m2.cli.eval", "eval_"),
+    ("m2.cli.train", "train"),
+    ("m2.cli.loop", "loop"),
+    ("m2.cli.recycle", "recycle"),
 ]
 
 

@@ -1,0 +1,95 @@
+"""The CPU scorers: datasets from a mined store, training improves held-out accuracy, the saved
+scorer loads through the offline backend's config."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module")
+def data(mined_more):
+    from m2store import Store
+    from trainer.scorers import from_store
+
+    with Store.open(mined_more) as store:
+        return from_store(store)
+
+
+def _split(items, test_every=3):
+    """A fixed held-out split: every third decision point (by key order)."""
+    items = sorted(items, key=lambda d: d.key)
+    test = items[::test_every]
+    train = [d for i, d in enumerate(items) if i % test_every]
+    return train, test
+
+
+def test_dataset_from_mined_store(data):
+    assert data.decisions and data.judge
+    assert {s.label for s in data.judge} == {0, 1}
+    for d in data.decisions:
+        assert d.negatives.ndim == 2 and len(d.negatives) >= 1
+        assert not any(np.array_equal(d.positive, n) for n in d.negatives) or len(d.negatives) > 1
+
+
+def _perturbed(weights, seed=0, scale=2.0):
+    """A weaker starting model: the hand-tuned weights plus seeded noise (on self-mined data the
+    hand-tuned weights are near their ceiling, so the test measures learning from a worse start)."""
+    rng = np.random.default_rng(seed)
+    return {k: v + float(rng.normal(0, scale)) for k, v in weights.items()}
+
+
+def test_infer_scorer_training_improves_heldout_accuracy(data):
+    import dataclasses
+
+    from miner.agents.offline import FEATURES, LinearScorer, WEIGHTS
+    from trainer.scorers import ScorerHyper, decision_accuracy, pair_accuracy, train_infer
+
+    train, test = _split(data.decisions)
+    train = [dataclasses.replace(d, group="train") for d in train]  # the split is fixed above
+    init = _perturbed(WEIGHTS)
+    module, metrics = train_infer(train, init, hyper=ScorerHyper(test_fraction=0.0))
+    start = LinearScorer(init, FEATURES).to_torch()
+    assert pair_accuracy(module, test) > pair_accuracy(start, test)
+    assert decision_accuracy(module, test) >= decision_accuracy(start, test)
+    assert metrics["accuracy_after"]["train"] > metrics["accuracy_before"]["train"]
+
+
+def test_judge_scorer_training_improves_heldout_accuracy(data):
+    import dataclasses
+
+    from miner.agents.offline import JUDGE_FEATURES, JUDGE_WEIGHTS, LinearScorer
+    from trainer.scorers import ScorerHyper, judge_accuracy, train_judge
+
+    train, test = _split(data.judge)
+    train = [dataclasses.replace(s, group="train") for s in train]
+    init = _perturbed(JUDGE_WEIGHTS, seed=1)
+    module, _ = train_judge(train, init, hyper=ScorerHyper(test_fraction=0.0))
+    start = LinearScorer(init, JUDGE_FEATURES).to_torch()
+
+    def balanced(m):
+        a = judge_accuracy(m, test)
+        return (a["positive"] + a["negative"]) / 2
+
+    assert balanced(module) > balanced(start)
+
+
+def test_saved_scorer_loads_through_config(data, tmp_path):
+    from miner import config as mconfig
+    from miner.agents.offline import OfflineInferAgent
+    from trainer import scorers as S
+
+    module, metrics = S.train_infer(data.decisions, hyper=S.ScorerHyper(epochs=20))
+    path = S.save(module, "infer", tmp_path / "infer.pt", metrics)
+    agent = mconfig.make_agent("infer", {"backend": "offline", "scorer": str(path)}, 0)
+    assert isinstance(agent, OfflineInferAgent)
+    x = np.stack([d.positive for d in data.decisions])
+    assert np.allclose(agent.scorer(x), module(__import__("torch").from_numpy(x)).detach().numpy().reshape(-1), atol=1e-5)
+    jm, _ = S.train_judge(data.judge, hyper=S.ScorerHyper(epochs=20))
+    jp = S.save(jm, "judge", tmp_path / "judge.pt")
+    judge = mconfig.make_agent("judge", {"backend": "offline", "scorer": str(jp)}, 0)
+    assert judge.weights == pytest.approx(S.weights_of(jm, "judge"))
+    with pytest.raises(mconfig.ConfigError, match="holds a infer scorer"):
+        mconfig.make_agent("judge", {"backend": "offline", "scorer": str(path)}, 0)
+    with pytest.raises(mconfig.ConfigError, match="does not exist"):
+        mconfig.make_agent("infer", {"backend": "offline", "scorer": str(tmp_path / "nope.pt")}, 0)

@@ -1,0 +1,451 @@
+"""The progressive model-in-the-loop (paper, section 3.4; appendix A.6 / B.1).
+
+Stages, in order (any prefix or subset of them):
+
+``warmup``
+    The paper fine-tunes on public datasets.  Here the warm-up model is the offline agents'
+    hand-tuned weights **trained on the reference solutions of a disjoint set of
+    virtual-phone templates** (none of the held-out templates): positives are the reference
+    actions, negatives the other options the agent scores on the same screens; the judge's
+    valid samples are the screens after reference steps, its invalid ones the screens after
+    the agent's best wrong option.  No mining happens in this stage.
+``basic``
+    Basic intents per app (:mod:`trainer.intents`), mined.
+``complex``
+    Complex intents (conditions and combinations) plus the failed intents of earlier stages.
+``recycled``
+    Intents recycled from the trees mined so far (the recycler, :mod:`recycler`), plus the
+    failed intents of earlier stages.  Without a recycler API the stage says so in its
+    events and mines the failed intents and new complex ones.
+
+Each mining stage generates intents, mines them (a mining run ``<loop>-<stage>``), then
+**retrains on all data so far** (warm-up data + every tree the loop mined) — the CPU scorers
+of :mod:`trainer.scorers` by default, LoRA adapters (:mod:`trainer.train`) with
+``train_models`` — and evaluates on a held-out set of template tasks (mining run
+``<loop>-<stage>-eval``): mining success ratio (the judge's verdict), the share the phone's
+ground truth confirms, data quality (confirmed / mined successes), the judge's accuracy on
+valid and invalid held-out samples (paper figure 6) and the scorer's step accuracy on the
+held-out reference steps.
+
+Everything is an event in ``loop:<id>`` (:mod:`trainer.events`).  A rerun of the same loop
+skips finished stages and continues an unfinished one: its mining runs resume from the log
+and its training runs, deterministic functions of the data, are reused when recorded.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import pickle
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from m2store import Store
+from miner.environment import Task
+
+STAGES = ("warmup", "basic", "complex", "recycled")
+
+
+class LoopError(ValueError):
+    """A loop request the user must change; one line."""
+
+
+@dataclass
+class LoopConfig:
+    stages: tuple[str, ...] = STAGES
+    tasks_per_stage: int = 8
+    iterations: int = 20
+    k: int = 4
+    max_depth: int = 15
+    heldout: int = 6
+    heldout_min_length: int = 9
+    warmup_templates: int = 16
+    seed: int = 0
+    train_models: str | None = None  # a base model directory: train LoRA adapters too
+    lora_max_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        self.stages = tuple(self.stages)
+        bad = [s for s in self.stages if s not in STAGES]
+        if bad:
+            raise LoopError(f"unknown stage {bad[0]!r}; stages are {', '.join(STAGES)}")
+        if len(set(self.stages)) != len(self.stages):
+            raise LoopError("a stage is named twice")
+        if [s for s in STAGES if s in self.stages] != list(self.stages):
+            raise LoopError(f"stages must keep the order {', '.join(STAGES)}")
+        for name in ("tasks_per_stage", "iterations", "k", "max_depth", "heldout"):
+            if getattr(self, name) < 1:
+                raise LoopError(f"{name.replace('_', '-')} must be at least 1")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["stages"] = list(self.stages)
+        return d
+
+
+# -- tasks ---------------------------------------------------------------------------------
+def heldout_tasks(cfg: LoopConfig) -> list[Task]:
+    """Held-out template tasks: the longest-first templates with >= heldout_min_length steps."""
+    from miner.phone import instantiate, list_templates
+
+    found = []
+    for t in sorted(list_templates(), key=lambda t: t.id):
+        task = instantiate(t.id, seed=1000 + cfg.seed)
+        if (task.length or 0) >= cfg.heldout_min_length:
+            found.append(task)
+    # spread over lengths: sort by (hash) so that the choice does not favour one app
+    found.sort(key=lambda t: hashlib.sha256(f"{cfg.seed}:{t.template}".encode()).hexdigest())
+    if not found:
+        raise LoopError(f"no template has a reference solution of >= {cfg.heldout_min_length} steps")
+    return found[:cfg.heldout]
+
+
+def warmup_tasks(cfg: LoopConfig, heldout: Sequence[Task]) -> list[Task]:
+    """Template tasks for warm-up training: none of the held-out templates, shortest first."""
+    from miner.phone import instantiate, list_templates
+
+    held = {t.template for t in heldout}
+    pool = [instantiate(t.id, seed=cfg.seed) for t in sorted(list_templates(), key=lambda t: t.id) if t.id not in held]
+    pool.sort(key=lambda t: (hashlib.sha256(f"w{cfg.seed}:{t.template}".encode()).hexdigest()))
+    return pool[:cfg.warmup_templates]
+
+
+# -- the loop --------------------------------------------------------------------------------
+@dataclass
+class StageResult:
+    stage: str
+    index: int
+    mined: dict[str, Any]
+    evaluation: dict[str, Any]
+    models: dict[str, str]
+    skipped: bool = False
+    notes: list[str] = field(default_factory=list)
+
+
+class Loop:
+    def __init__(self, store: Store, out: str | Path, cfg: LoopConfig, *, loop_id: str = "default",
+                 log: Callable[[str], None] = print) -> None:
+        from trainer import events as _events  # noqa: F401 - registers the loop's events
+
+        self.store = store
+        self.out = Path(out)
+        self.cfg = cfg
+        self.loop_id = loop_id
+        self.stream = f"loop:{loop_id}"
+        self.log = log
+        self._reader = None
+        self._judge_test = None
+        self._ref_test = None
+
+    # -- log helpers ------------------------------------------------------------------------
+    def _events(self) -> list[tuple[str, dict[str, Any]]]:
+        return [(ev.type, ev.payload) for ev in self.store.events(self.stream)]
+
+    def _append(self, event) -> None:
+        self.store.append(self.stream, self.store.stream_version(self.stream), [event])
+
+    @property
+    def reader(self):
+        if self._reader is None:
+            from trainer.scorers import FeatureReader
+
+            self._reader = FeatureReader()
+        return self._reader
+
+    # -- datasets (cached on disk by key: finished trees never change) -------------------------
+    def _cached(self, key: str, build: Callable[[], Any]):
+        p = self.out / "features" / (hashlib.sha256(key.encode()).hexdigest()[:20] + ".pkl")
+        if p.exists():
+            return pickle.loads(p.read_bytes())
+        value = build()
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_suffix(".tmp")
+        tmp.write_bytes(pickle.dumps(value))
+        tmp.replace(p)
+        return value
+
+    def _warmup_data(self, heldout):
+        from trainer.scorers import from_reference
+
+        tasks = warmup_tasks(self.cfg, heldout)
+        return self._cached("warmup:" + ",".join(t.task_id for t in tasks),
+                            lambda: from_reference(tasks, reader=self.reader))
+
+    def _tree_data(self, tree_id: str):
+        from trainer.scorers import from_store
+
+        return self._cached("tree:" + tree_id, lambda: from_store(self.store, [tree_id], reader=self.reader))
+
+    def _mined_trees(self) -> list[str]:
+        from miner.session import trees_of_run
+
+        trees: list[str] = []
+        for stage in self.cfg.stages:
+            if stage == "warmup":
+                continue
+            run = f"{self.loop_id}-{stage}"
+            trees += [tid for _, tid in sorted(trees_of_run(self.store, run).items())]
+        return trees
+
+    # -- agents ------------------------------------------------------------------------------
+    def mining_config(self, models: dict[str, str]):
+        from miner import config as mconfig
+        from miner.search import SearchConfig
+
+        infer = {"backend": "offline"}
+        judge = {"backend": "offline"}
+        if models.get("infer"):
+            infer["scorer"] = models["infer"]
+        if models.get("judge"):
+            judge["scorer"] = models["judge"]
+        return mconfig.MiningConfig(
+            search=SearchConfig(k=self.cfg.k, iterations=self.cfg.iterations, max_depth=self.cfg.max_depth),
+            agents={"infer": [dict(infer)], "orchestra": dict(infer), "judge": judge}, seed=self.cfg.seed)
+
+    def _mine(self, run_id: str, tasks: Sequence[Task], models: dict[str, str]):
+        from miner import config as mconfig
+        from miner.session import MiningSession
+
+        cfg = self.mining_config(models)
+        env = mconfig.build_environment(cfg)
+        agents = mconfig.build_agents(cfg)
+        session = MiningSession(self.store, env, agents, cfg.search, seed=cfg.seed,
+                                environment_info=mconfig.describe_environment(cfg))
+        try:
+            return session.run(list(tasks), config_record=cfg.to_dict(), run_id=run_id,
+                               progress=lambda i, r: self.log(f"  {run_id} [{i + 1}/{len(tasks)}] "
+                                                              f"{'success' if r.success else r.outcome:<9} {r.task.intent[:60]}"))
+        finally:
+            env.close()
+
+    # -- stages ------------------------------------------------------------------------------
+    def run(self) -> list[StageResult]:
+        from trainer.events import LoopStarted
+
+        heldout = heldout_tasks(self.cfg)
+        evs = self._events()
+        if not evs:
+            self._append(LoopStarted(loop_id=self.loop_id, stages=list(self.cfg.stages), config=self.cfg.to_dict(),
+                                     heldout=[t.to_dict() for t in heldout]))
+        else:
+            recorded = evs[0][1]
+            if recorded["config"] != self.cfg.to_dict():
+                diff = sorted(k for k in recorded["config"] if recorded["config"].get(k) != self.cfg.to_dict().get(k))
+                raise LoopError(f"loop {self.loop_id!r} was started with other settings ({', '.join(diff)}); "
+                                f"rerun it with the same ones or pass another --loop-id")
+            heldout = [Task.from_dict(t) for t in recorded["heldout"]]
+        results: list[StageResult] = []
+        models: dict[str, str] = {}
+        failed: list[dict[str, Any]] = []
+        for index, stage in enumerate(self.cfg.stages):
+            evs = self._events()
+            done = next((p for t, p in evs if t == "stage_finished" and p["stage"] == stage), None)
+            if done is not None:
+                self.log(f"stage {stage}: finished earlier, skipped")
+                models = done["models"]
+                failed += done["failed_intents"]
+                results.append(StageResult(stage, index, done["mined"], done["evaluation"], models, skipped=True,
+                                           notes=done["notes"]))
+                continue
+            res = self._stage(index, stage, heldout, models, failed, evs)
+            models = res.models
+            results.append(res)
+        return results
+
+    def _stage(self, index: int, stage: str, heldout, models, failed, evs) -> StageResult:
+        from trainer.events import StageFinished, StageStarted
+
+        started = next((p for t, p in evs if t == "stage_started" and p["stage"] == stage), None)
+        notes: list[str] = []
+        if started is None:
+            tasks, notes = self._generate(stage, index, failed)
+            run_id = f"{self.loop_id}-{stage}" if tasks else None
+            self._append(StageStarted(loop_id=self.loop_id, stage=stage, index=index,
+                                      intents=[t.to_dict() for t in tasks], run_id=run_id, notes=notes))
+            self.log(f"stage {stage} started: {len(tasks)} intents")
+        else:
+            tasks = [Task.from_dict(t) for t in started["intents"]]
+            run_id, notes = started["run_id"], list(started["notes"])
+            self.log(f"stage {stage}: continuing ({len(tasks)} intents)")
+        mined: dict[str, Any] = {"intents": len(tasks)}
+        stage_failed: list[dict[str, Any]] = []
+        if tasks:
+            summary = self._mine(run_id, tasks, models)
+            mined.update(summary.totals())
+            stage_failed = [t.task.to_dict() for t in summary.trees if not t.success]
+        new_models = self._train(stage, index, models)
+        evaluation = self.evaluate(stage, new_models, heldout)
+        self._append(StageFinished(loop_id=self.loop_id, stage=stage, index=index, mined=mined, models=new_models,
+                                   evaluation=evaluation, failed_intents=stage_failed, notes=notes))
+        failed += stage_failed
+        self.log(f"stage {stage} finished: held-out MSR {evaluation['msr']:.2f}")
+        return StageResult(stage, index, mined, evaluation, new_models, notes=notes)
+
+    def _generate(self, stage: str, index: int, failed: list[dict[str, Any]]) -> tuple[list[Task], list[str]]:
+        from trainer import intents as gen
+
+        n = self.cfg.tasks_per_stage
+        seed = self.cfg.seed * 1000 + index
+        notes: list[str] = []
+        if stage == "warmup":
+            return [], ["warm-up: scorers trained on the reference solutions of disjoint templates (no mining)"]
+        views = gen.app_views(seed=self.cfg.seed)
+        old = [Task(task_id=f["task_id"], intent=f["intent"], app=f.get("app")) for f in failed]
+        if stage == "basic":
+            return gen.basic_intents(views, n, seed=seed, stage=stage), notes
+        if stage == "complex":
+            basics = gen.basic_intents(views, max(2 * n, 8), seed=seed, stage="basic")
+            fresh = gen.complex_intents(basics, max(1, n - len(old[: n // 2])), seed=seed, stage=stage, views=views)
+            notes.append(f"{len(old[: n // 2])} failed intents of earlier stages added")
+            return fresh + old[: n // 2], notes
+        # recycled
+        recycled = self._recycled(n)
+        if recycled is None:
+            notes.append("recycler has no public API yet (recycler/ is issue 6): no recycled intents; this stage mines "
+                         "the failed intents of earlier stages and new complex intents instead")
+            basics = gen.basic_intents(views, max(2 * n, 8), seed=seed + 500, stage="basic")
+            fresh = gen.complex_intents(basics, max(1, n - len(old[:n // 2])), seed=seed + 500, stage=stage, views=views)
+            return fresh + old[: n // 2], notes
+        return recycled[:n] + old[: max(0, n - len(recycled))], notes
+
+    def _recycled(self, n: int) -> list[Task] | None:
+        try:
+            import recycler
+        except ImportError:
+            return None
+        fn = getattr(recycler, "recycled_intents", None)
+        if fn is None:
+            return None
+        return [Task(task_id=f"gen-recycled-{i}", intent=r["intent"], app=r.get("app"))
+                for i, r in enumerate(fn(self.store, self._mined_trees())[:n])]
+
+    # -- training -------------------------------------------------------------------------------
+    def _train(self, stage: str, index: int, models: dict[str, str]) -> dict[str, str]:
+        from trainer import scorers as S
+        from trainer.events import TrainingRun
+
+        heldout = [Task.from_dict(t) for t in self._events()[0][1]["heldout"]]
+        data = S.Dataset().extend(self._warmup_data(heldout))
+        trees = self._mined_trees()
+        for tid in trees:
+            data.extend(self._tree_data(tid))
+        fp = data.fingerprint()
+        recorded = {(p["kind"], p["stage"]): p for t, p in self._events() if t == "training_run"}
+        out: dict[str, str] = {}
+        hyper = S.ScorerHyper(seed=self.cfg.seed)
+        for kind, samples, train in (("infer", data.decisions, S.train_infer), ("judge", data.judge, S.train_judge)):
+            path = self.out / f"{index:02d}-{stage}" / f"{kind}.pt"
+            prev = recorded.get((f"{kind}-scorer", stage))
+            if prev and prev["data"]["sha256"] == fp and Path(prev["output"]).exists():
+                out[kind] = prev["output"]
+                continue
+            module, metrics = train(samples, None, hyper)
+            S.save(module, kind, path, metrics)
+            out[kind] = str(path)
+            if not prev:
+                self._append(TrainingRun(kind=f"{kind}-scorer", base="hand-tuned offline weights",
+                                         data={"sha256": fp, "trees": len(trees), **data.sizes()},
+                                         hyper=hyper.to_dict(), metrics=metrics, output=str(path),
+                                         loop_id=self.loop_id, stage=stage))
+        if self.cfg.train_models and stage != "warmup":
+            out.update(self._train_lora(stage, index, trees))
+        return out
+
+    def _train_lora(self, stage: str, index: int, trees: list[str]) -> dict[str, str]:
+        from trainer import train as T
+
+        out = {}
+        for kind in ("sft", "judge"):
+            dest = self.out / f"{index:02d}-{stage}" / f"lora-{kind}"
+            if (dest / "adapter_config.json").exists():
+                out[f"lora_{kind}"] = str(dest)
+                continue
+            hp = T.Hyper(max_steps=self.cfg.lora_max_steps)
+            try:
+                T.train(kind, self.cfg.train_models, dest, store=self.store, hyper=hp, trees=tuple(trees),
+                        loop_id=self.loop_id, stage=stage)
+            except T.TrainError as err:
+                self.log(f"  LoRA {kind}: {err}")
+                continue
+            out[f"lora_{kind}"] = str(dest)
+        return out
+
+    # -- evaluation -----------------------------------------------------------------------------
+    def evaluate(self, stage: str, models: dict[str, str], heldout: Sequence[Task]) -> dict[str, Any]:
+        from miner.config import load_scorer_file
+        from miner.quality import confirmed
+        from trainer import scorers as S
+
+        summary = self._mine(f"{self.loop_id}-{stage}-eval", heldout, models)
+        good = mined = confirmed_trees = 0
+        per_task = []
+        for tr in summary.trees:
+            state = self.store.fold(tr.tree_id)
+            conf = [bool(confirmed(state, nid, tr.task)) for nid in state.successes]
+            good += sum(conf)
+            mined += len(conf)
+            confirmed_trees += any(conf)
+            per_task.append({"task": tr.task.task_id, "length": tr.task.length, "success": tr.success,
+                             "confirmed": any(conf)})
+        n = max(1, len(summary.trees))
+        if self._judge_test is None:
+            ref = self._cached("heldout-ref:" + ",".join(t.task_id for t in heldout),
+                               lambda: S.from_reference(heldout, reader=self.reader))
+            self._ref_test, self._judge_test = ref.decisions, ref.judge
+        inf = load_scorer_file(models["infer"], "infer")["module"]
+        jud = load_scorer_file(models["judge"], "judge")["module"]
+        return {"tasks": len(summary.trees), "msr": summary.success_ratio,
+                "confirmed_sr": confirmed_trees / n,
+                "dqa": good / mined if mined else None,
+                "judge_accuracy": S.judge_accuracy(jud, self._judge_test),
+                "step_accuracy": S.decision_accuracy(inf, self._ref_test), "per_task": per_task}
+
+
+# -- reporting ----------------------------------------------------------------------------------
+def table(results: Sequence[StageResult]) -> str:
+    def pct(v):
+        return "-" if v is None else f"{100 * v:.1f}"
+
+    head = ("| stage | intents mined | mined MSR % | held-out MSR % | confirmed % | DQA % | judge acc + % | "
+            "judge acc − % | step acc % |\n|---|---|---|---|---|---|---|---|---|")
+    rows = [head]
+    for r in results:
+        e = r.evaluation
+        ja = e.get("judge_accuracy", {})
+        rows.append(f"| {r.stage} | {r.mined.get('intents', 0)} | {pct(r.mined.get('mining_success_ratio'))} | "
+                    f"{pct(e.get('msr'))} | {pct(e.get('confirmed_sr'))} | {pct(e.get('dqa'))} | "
+                    f"{pct(ja.get('positive'))} | {pct(ja.get('negative'))} | {pct(e.get('step_accuracy'))} |")
+    return "\n".join(rows)
+
+
+def plot(results: Sequence[StageResult], path: str | Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stages = [r.stage for r in results]
+    msr = [100 * r.evaluation.get("msr", 0) for r in results]
+    dqa = [100 * (r.evaluation.get("dqa") or 0) for r in results]
+    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=120)
+    ax.plot(stages, msr, marker="o", label="held-out MSR")
+    ax.plot(stages, dqa, marker="s", label="DQA")
+    ax.set_ylabel("%")
+    ax.set_ylim(0, 105)
+    ax.set_title("Model-in-the-loop by stage")
+    ax.legend()
+    fig.tight_layout()
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p)
+    plt.close(fig)
+    return p
+
+
+def results_json(results: Sequence[StageResult]) -> str:
+    return json.dumps([dataclasses.asdict(r) for r in results], indent=2, default=str)
+
+
+__all__ = ["Loop", "LoopConfig", "LoopError", "STAGES", "StageResult", "heldout_tasks", "plot", "table", "warmup_tasks"]

@@ -1,0 +1,418 @@
+"""The CPU path of training: the offline agents' small torch scorers, trained on mined data.
+
+The offline InferAgent (and the OrchestraAgent, which ranks with the same scorer) scores every
+option a screen affords with a linear model over :data:`miner.agents.offline.FEATURES`; the
+offline JudgeAgent's process logit is a linear model over ``JUDGE_FEATURES``.  Both start
+from the hand-tuned weights and are trained here from the log, the same data the LoRA path
+exports:
+
+* **action scorer** — one *decision* per node on a success path that has children: the
+  positive is the child on a success path, the negatives are its siblings that were never
+  on one (judged failure, could not be executed, judged lower, or not tried).  Each
+  child's action is matched to the option the agent enumerates on the parent's screen
+  (``OfflineInferAgent.rank`` → options with their feature vectors,
+  :func:`miner.actions.equivalent`).  Loss: softmax cross-entropy of the positive among
+  the decision's options, plus an L2 pull towards the starting weights.
+* **process scorer** — *valid* = every executed step of a success path, *invalid* = the
+  executed wrong branches beside them.  Logistic regression on the judge's features.
+
+The judge's feature vector is read through its public API only: ``OfflineJudgeAgent`` takes
+``weights=``, and with a one-hot weight vector its ``process(...).logit_valid`` is exactly
+that feature.
+
+A scorer file is ``torch.save`` of ``{"kind": "infer" | "judge", "features": [...],
+"state_dict": ..., "metrics": ...}``; ``[agents.infer] backend = "offline"
+scorer = "infer.pt"`` (and ``[agents.judge] ... scorer = "judge.pt"``) loads it
+(:func:`miner.config.load_scorer_file`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from miner.actions import Action, action_from_json, equivalent
+from miner.agents.base import Step
+
+
+class ScorerError(ValueError):
+    """A training request the user must change (no data, bad file); one line."""
+
+
+# -- datasets ----------------------------------------------------------------------------
+@dataclass
+class Decision:
+    """One choice point: the positive option's features and its negatives'."""
+
+    key: str  # tree id (or warm-up task id) and node: the split is by this key's tree
+    group: str  # what keeps related decisions in one split (a tree)
+    positive: np.ndarray
+    negatives: np.ndarray  # (m, n_features)
+
+
+@dataclass
+class JudgeSample:
+    key: str
+    group: str
+    features: np.ndarray
+    label: int  # 1 valid, 0 invalid
+
+
+@dataclass
+class Dataset:
+    decisions: list[Decision] = field(default_factory=list)
+    judge: list[JudgeSample] = field(default_factory=list)
+
+    def extend(self, other: "Dataset") -> "Dataset":
+        self.decisions += other.decisions
+        self.judge += other.judge
+        return self
+
+    def fingerprint(self) -> str:
+        h = hashlib.sha256()
+        for d in self.decisions:
+            h.update(d.key.encode())
+            h.update(d.positive.tobytes())
+            h.update(d.negatives.tobytes())
+        for s in self.judge:
+            h.update(s.key.encode())
+            h.update(s.features.tobytes())
+            h.update(bytes([s.label]))
+        return h.hexdigest()
+
+    def sizes(self) -> dict[str, int]:
+        return {"decisions": len(self.decisions), "negatives": int(sum(len(d.negatives) for d in self.decisions)),
+                "judge_valid": sum(s.label == 1 for s in self.judge),
+                "judge_invalid": sum(s.label == 0 for s in self.judge)}
+
+
+def split_of(group: str, seed: int = 0, test: float = 0.2) -> str:
+    u = int(hashlib.sha256(f"{seed}\x00{group}".encode()).hexdigest()[:12], 16) / float(1 << 48)
+    return "test" if u < test else "train"
+
+
+class FeatureReader:
+    """Feature vectors through the offline agents' public API (one embedder, one memory)."""
+
+    def __init__(self, infer=None, judge_weights: dict[str, float] | None = None):
+        from miner.agents import offline
+
+        self.offline = offline
+        self.infer = infer or offline.OfflineInferAgent(0)
+        emb = self.infer.embedder
+        self._probes = {n: offline.OfflineJudgeAgent(weights={n: 1.0}, embedder=emb)
+                        for n in offline.JUDGE_FEATURES}
+
+    def options(self, intent: str, obs, history: Sequence[Step]):
+        return self.infer.rank(intent, obs, history)
+
+    def judge_features(self, intent: str, obs, history: Sequence[Step]) -> np.ndarray:
+        return np.array([self._probes[n].process(intent, obs, history).logit_valid
+                         for n in self.offline.JUDGE_FEATURES], dtype=np.float32)
+
+
+def _match(action: Action, options, elements) -> int | None:
+    for i, (o, _s) in enumerate(options):
+        if o.action.action == action.action and equivalent(o.action, action, elements):
+            return i
+    return None
+
+
+def _success_set(state) -> set[int]:
+    on = set()
+    for nid in state.successes:
+        on.update(state.path_to(nid))
+    return on
+
+
+def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = True,
+               reader: FeatureReader | None = None, max_negatives: int = 8) -> Dataset:
+    """Decisions and judge samples from the finished trees of ``store`` (all, or ``tree_ids``)."""
+    from miner.session import UIXmlCodec
+
+    if tree_ids is None:
+        _, rows = store.sql("SELECT stream_id FROM events WHERE type = 'tree_finished' ORDER BY seq")
+        tree_ids = [r[0] for r in rows]
+    reader = reader or FeatureReader()
+    codec = UIXmlCodec()
+    out = Dataset()
+    for tid in tree_ids:
+        state = store.fold(tid)
+        on = _success_set(state)
+        if not on:
+            continue
+        cache: dict[int, Any] = {}
+
+        def obs(nid: int):
+            if nid not in cache:
+                ref = state.nodes[nid].observation
+                cache[nid] = codec.decode(ref, store.get_blob(ref["screenshot"]), store.get_blob(ref["ui"]))
+            return cache[nid]
+
+        def hist(nid: int) -> list[Step]:
+            path = state.path_to(nid)
+            return [Step(action=action_from_json(state.nodes[c].action), description=state.nodes[c].description,
+                         observation=obs(p)) for p, c in zip(path, path[1:])]
+
+        for pid in sorted(on, key=lambda n: state.nodes[n].depth):  # root first: the agent's memory fills in order
+            parent = state.nodes[pid]
+            kids = [state.nodes[c] for c in parent.children if state.nodes[c].action is not None]
+            pos = [k for k in kids if k.node_id in on]
+            if not pos or parent.observation is None:
+                continue
+            o = obs(pid)
+            h = hist(pid)
+            options = reader.options(state.intent, o, h)
+            els = o.elements
+            pi = _match(action_from_json(pos[0].action), options, els)
+            negs = []
+            for k in kids:
+                if k.node_id in on:
+                    continue
+                ni = _match(action_from_json(k.action), options, els)
+                if ni is not None and ni != pi and ni not in negs:
+                    negs.append(ni)
+            if pi is not None and negs:
+                out.decisions.append(Decision(f"{tid}/{pid}", tid, options[pi][0].vector(),
+                                              np.stack([options[i][0].vector() for i in negs[:max_negatives]])))
+            if judge:
+                for k in kids:
+                    if not k.expanded or k.observation is None:
+                        continue
+                    label = 1 if k.node_id in on else 0  # an executed sibling off every success path: invalid
+                    out.judge.append(JudgeSample(f"{tid}/{k.node_id}", tid,
+                                                 reader.judge_features(state.intent, obs(k.node_id), hist(k.node_id)),
+                                                 label))
+    return out
+
+
+def from_reference(tasks: Sequence[Any], *, reader: FeatureReader | None = None, judge: bool = True,
+                   max_negatives: int = 8, width: int = 1080, height: int = 2400) -> Dataset:
+    """Decisions from the reference solutions of virtual-phone template tasks (the warm-up data):
+    positive = the reference action, negatives = the options the agent scores above it (else
+    its best others); judge: valid = the screen after each reference step, invalid = the
+    screen after the agent's best wrong option there."""
+    from miner.phone import VirtualPhone, reference_solution
+
+    reader = reader or FeatureReader()
+    out = Dataset()
+    phone = VirtualPhone(width=width, height=height)
+    for task in tasks:
+        obs = phone.reset(task)
+        history: list[Step] = []
+        for i, action in enumerate(reference_solution(task, phone)):
+            options = reader.options(task.intent, obs, history)
+            pi = _match(action, options, obs.elements)
+            desc = options[pi][0].description if pi is not None else action.action
+            if pi is not None:
+                negs = [j for j in range(len(options)) if j != pi][:max_negatives]  # options come best first
+                if negs:
+                    out.decisions.append(Decision(f"{task.task_id}/{i}", task.task_id, options[pi][0].vector(),
+                                                  np.stack([options[j][0].vector() for j in negs])))
+                if judge and negs:
+                    wrong = options[negs[0]][0]
+                    if wrong.action.action not in ("terminate", "wait"):
+                        snap = phone.snapshot()
+                        phone.execute(wrong.action)
+                        wobs = phone.observe()
+                        if wobs.elements != obs.elements:
+                            out.judge.append(JudgeSample(f"{task.task_id}/{i}/wrong", task.task_id,
+                                                         reader.judge_features(task.intent, wobs, history + [
+                                                             Step(wrong.action, wrong.description, obs)]), 0))
+                        phone.restore(snap)
+            phone.execute(action)
+            new = phone.observe()
+            history = history + [Step(action, desc, obs)]
+            obs = new
+            if judge:
+                out.judge.append(JudgeSample(f"{task.task_id}/{i}", task.task_id,
+                                             reader.judge_features(task.intent, obs, history), 1))
+    return out
+
+
+# -- training ----------------------------------------------------------------------------
+def _pad(decisions: Sequence[Decision], n_features: int):
+    import torch
+
+    m = max(len(d.negatives) for d in decisions)
+    x = np.zeros((len(decisions), m + 1, n_features), dtype=np.float32)
+    mask = np.zeros((len(decisions), m + 1), dtype=bool)
+    for i, d in enumerate(decisions):
+        x[i, 0] = d.positive
+        x[i, 1:1 + len(d.negatives)] = d.negatives
+        mask[i, :1 + len(d.negatives)] = True
+    return torch.from_numpy(x), torch.from_numpy(mask)
+
+
+def decision_accuracy(module, decisions: Sequence[Decision]) -> float | None:
+    """Share of decisions whose positive scores strictly above every negative."""
+    import torch
+
+    if not decisions:
+        return None
+    x, mask = _pad(decisions, decisions[0].positive.shape[0])
+    with torch.no_grad():
+        s = module(x).squeeze(-1).masked_fill(~mask, -math.inf)
+    return float((s[:, 0] > s[:, 1:].max(dim=1).values).float().mean())
+
+
+def pair_accuracy(module, decisions: Sequence[Decision]) -> float | None:
+    """Share of (positive, negative) pairs the scorer orders correctly (strictly)."""
+    import torch
+
+    good = total = 0
+    with torch.no_grad():
+        for d in decisions:
+            p = float(module(torch.from_numpy(d.positive[None])).reshape(-1)[0])
+            n = module(torch.from_numpy(d.negatives)).reshape(-1)
+            good += int((n < p).sum())
+            total += len(n)
+    return good / total if total else None
+
+
+def judge_accuracy(module, samples: Sequence[JudgeSample]) -> dict[str, float | None]:
+    """Accuracy on valid (positive) and invalid (negative) samples: logit >= 0 means valid."""
+    import torch
+
+    def acc(ss):
+        if not ss:
+            return None
+        x = torch.from_numpy(np.stack([s.features for s in ss]))
+        with torch.no_grad():
+            pred = module(x).reshape(-1) >= 0
+        y = torch.tensor([s.label == 1 for s in ss])
+        return float((pred == y).float().mean())
+
+    pos = [s for s in samples if s.label == 1]
+    neg = [s for s in samples if s.label == 0]
+    return {"positive": acc(pos), "negative": acc(neg), "all": acc(list(samples)), "n_positive": len(pos),
+            "n_negative": len(neg)}
+
+
+@dataclass
+class ScorerHyper:
+    epochs: int = 300
+    lr: float = 0.05
+    l2_to_init: float = 0.01
+    seed: int = 0
+    test_fraction: float = 0.2
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def _linear(weights: dict[str, float], names: Sequence[str]):
+    import torch
+
+    layer = torch.nn.Linear(len(names), 1, bias=False)
+    with torch.no_grad():
+        layer.weight.copy_(torch.tensor([[float(weights.get(n, 0.0)) for n in names]]))
+    return layer
+
+
+def train_infer(decisions: Sequence[Decision], init: dict[str, float] | None = None,
+                hyper: ScorerHyper = ScorerHyper()) -> tuple[Any, dict[str, Any]]:
+    """Train the action scorer; returns the ``nn.Linear`` and its metrics (held-out accuracy before/after)."""
+    import torch
+
+    from miner.agents.offline import FEATURES, WEIGHTS
+
+    if not decisions:
+        raise ScorerError("no training decisions: the data has no success path with a failed sibling")
+    train = [d for d in decisions if split_of(d.group, hyper.seed, hyper.test_fraction) == "train"] or list(decisions)
+    test = [d for d in decisions if split_of(d.group, hyper.seed, hyper.test_fraction) == "test"]
+    torch.manual_seed(hyper.seed)
+    model = _linear(WEIGHTS if init is None else init, FEATURES)
+    w0 = model.weight.detach().clone()
+    before = {"train": decision_accuracy(model, train), "test": decision_accuracy(model, test)}
+    x, mask = _pad(train, len(FEATURES))
+    opt = torch.optim.Adam(model.parameters(), lr=hyper.lr)
+    loss = torch.tensor(0.0)
+    for _ in range(hyper.epochs):
+        opt.zero_grad()
+        s = model(x).squeeze(-1).masked_fill(~mask, -1e9)
+        loss = torch.nn.functional.cross_entropy(s, torch.zeros(len(train), dtype=torch.long))
+        loss = loss + hyper.l2_to_init * ((model.weight - w0) ** 2).sum()
+        loss.backward()
+        opt.step()
+    after = {"train": decision_accuracy(model, train), "test": decision_accuracy(model, test)}
+    return model, {"accuracy_before": before, "accuracy_after": after, "final_loss": round(float(loss.detach()), 5),
+                   "n_train": len(train), "n_test": len(test)}
+
+
+def train_judge(samples: Sequence[JudgeSample], init: dict[str, float] | None = None,
+                hyper: ScorerHyper = ScorerHyper()) -> tuple[Any, dict[str, Any]]:
+    """Train the process scorer (logistic regression, classes re-weighted to balance)."""
+    import torch
+
+    from miner.agents.offline import JUDGE_FEATURES, JUDGE_WEIGHTS
+
+    labels = {s.label for s in samples}
+    if labels != {0, 1}:
+        raise ScorerError("the judge needs both valid and invalid samples; mine with stop_on_success off or more iterations")
+    train = [s for s in samples if split_of(s.group, hyper.seed, hyper.test_fraction) == "train"] or list(samples)
+    test = [s for s in samples if split_of(s.group, hyper.seed, hyper.test_fraction) == "test"]
+    torch.manual_seed(hyper.seed)
+    model = _linear(JUDGE_WEIGHTS if init is None else init, JUDGE_FEATURES)
+    w0 = model.weight.detach().clone()
+    before = {"train": judge_accuracy(model, train), "test": judge_accuracy(model, test)}
+    x = torch.from_numpy(np.stack([s.features for s in train]))
+    y = torch.tensor([float(s.label) for s in train])
+    npos = float(y.sum())
+    pos_weight = torch.tensor((len(y) - npos) / max(npos, 1.0))
+    opt = torch.optim.Adam(model.parameters(), lr=hyper.lr)
+    loss = torch.tensor(0.0)
+    for _ in range(hyper.epochs):
+        opt.zero_grad()
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(model(x).reshape(-1), y, pos_weight=pos_weight)
+        loss = loss + hyper.l2_to_init * ((model.weight - w0) ** 2).sum()
+        loss.backward()
+        opt.step()
+    after = {"train": judge_accuracy(model, train), "test": judge_accuracy(model, test)}
+    return model, {"accuracy_before": before, "accuracy_after": after, "final_loss": round(float(loss.detach()), 5),
+                   "n_train": len(train), "n_test": len(test)}
+
+
+# -- files ---------------------------------------------------------------------------------
+def save(module, kind: str, path: str | Path, metrics: dict[str, Any] | None = None) -> Path:
+    import torch
+
+    from miner.agents.offline import FEATURES, JUDGE_FEATURES
+
+    if kind not in ("infer", "judge"):
+        raise ScorerError(f"scorer kind must be infer or judge, not {kind!r}")
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    torch.save({"kind": kind, "features": list(FEATURES if kind == "infer" else JUDGE_FEATURES),
+                "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
+                "metrics": metrics or {}}, tmp)
+    tmp.replace(p)
+    return p
+
+
+def weights_of(module, kind: str) -> dict[str, float]:
+    from miner.agents.offline import FEATURES, JUDGE_FEATURES
+
+    names = FEATURES if kind == "infer" else JUDGE_FEATURES
+    w = module.weight.detach().reshape(-1).tolist()
+    return {n: float(v) for n, v in zip(names, w)}
+
+
+def load_weights(path: str | Path | None, kind: str) -> dict[str, float] | None:
+    """The weights of a saved scorer (None: the hand-tuned ones)."""
+    if path is None:
+        return None
+    from miner.config import load_scorer_file
+
+    return load_scorer_file(path, kind)["weights"]
+
+
+__all__ = ["Dataset", "Decision", "FeatureReader", "JudgeSample", "ScorerError", "ScorerHyper", "decision_accuracy", "pair_accuracy",
+           "from_reference", "from_store", "judge_accuracy", "load_weights", "save", "split_of", "train_infer",
+           "train_judge", "weights_of"]
