@@ -127,7 +127,7 @@ WEIGHTS: dict[str, float] = {
     "nowhere": -2.0,
     "loading": 3.0,
     "lost": 0.55,
-    "unseen": 0.6,
+    "unseen": 1.0,
     "scrolled": -0.2,
     "done": 2.6,
     "filled": 0.9,
@@ -149,18 +149,28 @@ JUDGE_FEATURES: tuple[str, ...] = (
     "loop",  # the path revisits a screen
     "nowhere",  # the last step did not change the screen
     "depth",  # steps / 10
+    "advance",  # share of the intent's values that the last step made appear (shown or entered)
+    "right_app",  # the app in front is the one the intent names or belongs in
+    "wrong_app",  # another app than the one the intent belongs in (not the home screen)
+    "ad",  # the last step tapped an advertisement
+    "entry",  # a field on screen fits a value of the intent that is not entered yet (a search box, a form)
 )
 JUDGE_WEIGHTS: dict[str, float] = {
-    "bias": -1.6,
+    "bias": -2.2,
     "relevance": 2.2,
     "screen_sim": 1.5,
     "coverage": 1.6,
     "progress": 0.8,
-    "wrong_typed": -1.5,
+    "wrong_typed": -2.0,
     "error": -1.5,
-    "loop": -1.0,
-    "nowhere": -1.2,
+    "loop": -2.0,
+    "nowhere": -3.0,
     "depth": -0.3,
+    "advance": 2.0,
+    "right_app": 0.8,
+    "wrong_app": -1.5,
+    "ad": -2.5,
+    "entry": 1.2,
 }
 
 # A scorer maps an (n, len(FEATURES)) float32 matrix to n scores.
@@ -222,8 +232,12 @@ _VERBS = frozenset(
     schedule remind mark pin share save archive reply forward write compose type enter select choose
     make give reserve cancel move copy clear install uninstall sort filter view look put jot throw
     recommend invite email mail archive reply respond pause mark like unlike mute unmute start
-    bring take navigate drive walk purchase apply use get""".split()
+    bring take navigate drive walk purchase apply use get reschedule recommend jot""".split()
 )
+_NAME_BREAK = frozenset("""saying says said titled named called about because but when while if x than
+    out that which who whose mode class route directions on off playlist playlists note notes list app needs wants
+    has have chat conversation folder album""".split())
+_NOT_NAMES = frozenset("i i'll i'm i've i'd how what when where why who can could would should will do does".split())
 _RECIPIENT_VERBS = frozenset("text message email mail call phone ring invite tell ask remind".split())
 _MONTHS = (
     "january|february|march|april|may|june|july|august|september|october|november|december|"
@@ -235,7 +249,7 @@ _VALUE_PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
     ("quoted", re.compile(r"(?<![\w])[\"“‘']([^\"“”‘’']{1,200}?)[\"”’'](?![\w])")),
     ("email", re.compile(r"[\w.+-]+@[\w-]+(?:\.[\w-]+)+")),
     ("url", re.compile(r"\bhttps?://\S+|\bwww\.\S+")),
-    ("phone", re.compile(r"(?<![\w:])\+?\d[\d ()-]{5,}\d(?![\w:])")),
+    ("phone", re.compile(r"(?<![\w:])\+?\d[\d ()-]{5,}\d(?!\w)(?!:\d)")),
     ("time", re.compile(r"\b\d{1,2}(?::\d{2})?\s?(?:[ap]\.?m\.?)(?![\w])|\b\d{1,2}:\d{2}\b", re.I)),
     (
         "date",
@@ -253,10 +267,11 @@ _VALUE_PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
 _PHRASE_CUES = re.compile(
     r"\b(saying|that says|with (?:the )?(?:text|message|note|title|subject|body|content|name)"
     r"|titled|named|called|search for|look up|look for|find|type|write|note|reminder to|remind me to"
-    r"|as)\s+(?!the\b|a\b|an\b)",
+    r"|as)\s+(?!the\b|a\b|an\b|called\b|named\b|titled\b|saying\b|with\b)",
     re.I,
 )
-_CLAUSE_END = re.compile(r"[.,;!?]|\s(?:and then|then|and|in the|on the|at|from the|using|via)\s", re.I)
+_CLAUSE_END = re.compile(r"[.,;!?]|\s(?:and then|then|and|in the|on the|at|from the|using|via)\s"
+                         r"|\s(?:in|on|from|with|through|by)\s(?=[A-Z])", re.I)
 _NAME = re.compile(r"\b[A-Z][\w'&.-]*(?:\s+(?:of\s+|de\s+|the\s+|&\s+)?[A-Z][\w'&.-]*)*")
 
 
@@ -323,7 +338,8 @@ def parse_intent(text: str) -> Intent:
                 add(kind, m.start(), m.end(), m.group(0))
     # "Text David: Don't forget the tickets": after a colon comes the message
     m = re.search(r":\s+(?=\S)", text)
-    if m and not re.match(r"\d", text[m.end():]):
+    if m and not re.match(r"\d", text[m.end():]) and re.search(
+            r"\b(text|message|send|e-?mail|write|say|tell|reply|respond|note|jot|post|ask)\b", text[:m.start()], re.I):
         a = m.end()
         end = re.search(r"[;]|\s(?:and then|then)\s", text[a:])
         phrase = text[a: a + end.start()] if end else text[a:]
@@ -351,6 +367,11 @@ def parse_intent(text: str) -> Intent:
                 if not rest:
                     continue
                 a, name = a + name.index(rest), rest
+        lead = re.match(r"(?i)(the|a|an|my|your|our)\s+", name)
+        if lead:  # "the Mystery novel" → "Mystery novel"
+            a, name = a + lead.end(), name[lead.end():]
+        if name.split() and name.split()[0].casefold() in _NOT_NAMES:  # "How do I…", "I'll go…"
+            continue
         if name.casefold() in _STOP or name.casefold() in ("i",) or not free(a, b):
             continue
         if name.endswith(("'s", "’s")):  # "Priya's chat" → Priya
@@ -358,12 +379,16 @@ def parse_intent(text: str) -> Intent:
         else:
             # "to Work phone in About phone": a name runs on through lower-case words until a
             # small word ("in", "as", "and"), punctuation or the end
-            more = ""
+            more, n_more = "", 0
             for w in re.findall(r"\s+([\w'-]+)", text[b:]):
-                if w.casefold() in _STOP or w.casefold() in _VERBS or w[0].isupper() or not re.match(r"[a-z0-9]", w):
+                if (w.casefold() in _STOP or w.casefold() in _VERBS or w.casefold() in _NAME_BREAK or w[0].isupper()
+                        or not re.match(r"[a-z0-9]", w)):
                     break
                 more += " " + w
-            if more and (re.search(r"\b(to|named|called|titled|as)$", cue_before(a)) or more.replace(" ", "").isdigit()):
+                n_more += 1
+            named_cue = re.search(r"\b(to|named|called|titled|as|subject|about)$", cue_before(a))
+            if more and (named_cue or more.replace(" ", "").isdigit() or (n_more <= 2 and len(name.split()) == 1
+                                                                         and not re.search(r"\d", more))):
                 name, b = name + more, b + len(more)
         inner = [v for v in values if a <= v.start < b and v.kind == "number"]  # "Terminal 2"
         if inner:
@@ -594,58 +619,123 @@ def _step_target(step: Step) -> str:
 
 @dataclass(frozen=True)
 class _Seen:
+    """A screen digested for comparisons along the path (a pure function of the observation)."""
+
     hash: str
-    lines: frozenset[str]
+    lines: frozenset[str]  # every visible content label, normalised
+    app: str = ""
+    static: tuple[str, ...] = ()  # texts of elements that are not editable (content shown, not typed)
+    fields: tuple[str, ...] = ()  # texts inside editable fields
+    toasts: tuple[str, ...] = ()
+    dialog: str = ""  # a dialog's title and message
+    switches: tuple[tuple[str, bool], ...] = ()  # (label, checked) of on/off switches
+    slots: tuple[tuple[str, str], ...] = ()  # (where, text) of non-editable texts, to see a value change
+    buttons: tuple[tuple[str, str], ...] = ()  # (where, label) of clickables
+    choices: tuple[tuple[str, bool], ...] = ()  # (label, checked) of options in a row of choices
+    title: str = ""  # the top-most text of the page
+
+    @property
+    def shown(self) -> str:
+        return "\n".join(self.static + self.fields + self.toasts)
+
+    @property
+    def static_text(self) -> str:
+        return "\n".join(self.static + self.toasts)
+
+    def similar(self, other: "_Seen") -> float:
+        a, b = set(self.static), set(other.static)
+        return len(a & b) / max(len(a | b), 1)
 
 
 @dataclass
 class _Memory:
-    """Which screen each path led to (bounded), so later calls can see loops, dead steps and
-    what a step changed on the screen."""
+    """Kept for API compatibility.  The agents are pure functions of their arguments: the
+    screens along the path come from the steps' own observations, never from memory."""
 
-    size: int = 20_000
-    screens: "OrderedDict[str, _Seen]" = field(default_factory=OrderedDict)
-
-    def key(self, intent: str, history: Sequence[Step]) -> str:
-        h = hashlib.sha256(intent.encode())
-        for s in history:
-            h.update(b"\x00" + format_action(s.action).encode())
-        return h.hexdigest()
+    size: int = 0
 
     def record(self, intent: str, history: Sequence[Step], screen: "Screen") -> None:
-        k = self.key(intent, history)
-        self.screens[k] = _Seen(screen.hash, frozenset(_norm(x) for x in screen.text.splitlines()))
-        self.screens.move_to_end(k)
-        while len(self.screens) > self.size:
-            self.screens.popitem(last=False)
+        return None
 
     def path(self, intent: str, history: Sequence[Step]) -> list[_Seen | None]:
-        """The screen before each step of ``history``: the step's own observation when it
-        carries one (then the answer is a pure function of the arguments), else the
-        remembered screen (None where unknown)."""
+        """The screen before each step of ``history`` (None where the step carries none)."""
         out: list[_Seen | None] = []
-        for i, step in enumerate(history):
+        for step in history:
             obs = getattr(step, "observation", None)
-            if obs is not None:
-                out.append(_seen_of(obs))
-            else:
-                out.append(self.screens.get(self.key(intent, history[:i])))
+            out.append(_seen_of(obs) if obs is not None else None)
         return out
 
 
+# a pure cache: the digest of a screen is a function of its UI tree alone
 _SEEN_CACHE: "OrderedDict[str, _Seen]" = OrderedDict()
 
 
 def _seen_of(obs: Observation) -> _Seen:
-    """A step's screen digested (cached by UI hash, not by the observation: screenshots are big)."""
+    """A screen digested (cached by UI hash, not by the observation: screenshots are big)."""
     h = obs.ui_hash()
     seen = _SEEN_CACHE.get(h)
     if seen is None:
-        text = read_screen(obs).text
-        seen = _SEEN_CACHE[h] = _Seen(h, frozenset(_norm(x) for x in text.splitlines()))
+        seen = _SEEN_CACHE[h] = _digest(obs, h)
         while len(_SEEN_CACHE) > 4096:
             _SEEN_CACHE.popitem(last=False)
     return seen
+
+
+def _where(el: UIElement) -> str:
+    l, t, r, b = el.bounds
+    return f"{el.resource_id.rsplit('/', 1)[-1]}@{l // 24},{t // 24}"
+
+
+def _digest(obs: Observation, h: str) -> _Seen:
+    els = obs.elements
+    content = [e for e in els if not _is_key(e) and not _is_chrome(e)]
+    static, fields, toasts, dialog, slots, buttons = [], [], [], [], [], []
+    for e in content:
+        texts = [t for t in dict.fromkeys((e.text, e.content_desc)) if t]
+        if "toast" in e.class_name.casefold():
+            toasts += [_norm(t) for t in texts]
+            continue
+        if e.editable:
+            if e.text:
+                fields.append(_norm(e.text))
+            continue
+        static += [_norm(t) for t in texts]
+        if e.resource_id.endswith(("alertTitle", "id/message")):
+            dialog += [_norm(t) for t in texts]
+        if e.text and not e.clickable:
+            slots.append((_where(e), _norm(e.text)))
+        if e.clickable:
+            lab = element_label(e, els)
+            if lab:
+                buttons.append((_where(e), _norm(lab)))
+    # on/off switches: checkable elements that are not one option of a row of choices (chips, tabs)
+    checks = [e for e in content if e.checkable]
+    switches: dict[str, bool] = {}
+    choices: dict[str, bool] = {}
+    for e in checks:
+        lab = _norm(e.text or e.content_desc)
+        if not lab:
+            continue
+        row = {_norm(o.text or o.content_desc) for o in checks if abs(o.bounds[1] - e.bounds[1]) < 40} - {""}
+        if len(row) <= 1:
+            switches[lab] = e.checked
+        else:
+            choices[lab] = e.checked or choices.get(lab, False)
+    tops = sorted((e for e in content if e.text and not e.clickable and not e.editable), key=lambda e: (e.bounds[1], e.bounds[0]))
+    return _Seen(
+        hash=h,
+        lines=frozenset(_norm(e.label) for e in content if e.label),
+        app=obs.foreground_app or "",
+        static=tuple(dict.fromkeys(static)),
+        fields=tuple(fields),
+        toasts=tuple(toasts),
+        dialog="\n".join(dialog),
+        switches=tuple(switches.items()),
+        slots=tuple(slots),
+        buttons=tuple(buttons),
+        choices=tuple(choices.items()),
+        title=_norm(tops[0].text) if tops else "",
+    )
 
 
 # =============================================================================
@@ -1108,6 +1198,7 @@ def _assess(ctx: _Context) -> _Assessment:
         "nowhere": float(nowhere),
         "depth": len(history) / 10.0,
     }
+    feats.update(_progress_features(ctx))
     last = history[-1] if history else None
     last_target = _step_target(last) if last else ""
     submitted = last is not None and (
@@ -1166,8 +1257,14 @@ def _assess(ctx: _Context) -> _Assessment:
                         for p in ctx.path)):
             used = last_target
 
-    # "Open Music" / "Go to the Music app": done when that app is in front
+    # "Open Music" / "Go to the Music app" / "I want to use Mail, open it": done when that app is in front
     opened = ""
+    if history and not screen.home and re.search(r"\b(open|launch|go to|switch to|use|start)\b", intent.text, re.I):
+        app = _norm(screen.obs.foreground_app.rsplit(".", 1)[-1])
+        rest = set(intent.words) - {"want", "open", "use", "launch", "go", "switch", "start", "please", "app", "it", "i"}
+        names = [n for n in intent.app_names + tuple(v.text for v in intent.values) if _norm(n).replace(" ", "") == app]
+        if names and rest <= set(words_of(names[0])):
+            opened = names[0]
     m = re.fullmatch(r"\W*(?:please\s+)?(?:open|launch|start|go to|switch to|show)\s+(?:the\s+|my\s+)?"
                      r"([\w+ -]+?)(?:\s+app)?\W*", intent.text, re.I)
     if m and history and not screen.home:
@@ -1177,6 +1274,14 @@ def _assess(ctx: _Context) -> _Assessment:
             opened = m.group(1)
 
     status, done, why = "intermediate", 0.0, "the screen does not show the intent achieved yet"
+    judged = _judge_outcome(ctx)
+    if judged is not None:
+        status, done, why = judged
+    elif opened:
+        status, done, why = "success", 0.9, f"the intent asks to open {opened}, and {opened} is on screen"
+    elif history and error_cue and not screen.editables and not screen.clickables:
+        status, done, why = "failure", 0.0, f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do"
+    return _Assessment(status, done, coverage, why, feats)
     confirmed = (success_cue is not None or delivered or appeared) and bool(history) and not unsent
     cue = success_cue.group(0) if success_cue else "the typed text now shows" if delivered else "the value now shows"
     if confirmed:
@@ -1199,6 +1304,319 @@ def _assess(ctx: _Context) -> _Assessment:
     elif history and error_cue and not screen.editables and not screen.clickables:
         status, done, why = "failure", 0.0, f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do"
     return _Assessment(status, done, coverage, why, feats)
+
+
+def _progress_features(ctx: _Context) -> dict[str, float]:
+    """Process-model features that compare the screen with the one the last step was taken on."""
+    out: dict[str, float] = {}
+    intent, scr = ctx.intent, ctx.screen
+    app = _norm((scr.obs.foreground_app or "").rsplit(".", 1)[-1])
+    hints = _app_hints(intent.text)
+    named = {_norm(a).replace(" ", "") for a in intent.app_names}
+    if not scr.home and app:
+        if app in named or hints.get(app, 0.0) >= 0.99:
+            out["right_app"] = 1.0
+        elif (hints or named) and app not in named and hints.get(app, 0.0) < 0.5:
+            out["wrong_app"] = 1.0
+    parent = ctx.path[-1] if ctx.path else None
+    if parent is not None and intent.values:
+        now = _seen_of(scr.obs).shown
+        was = parent.shown
+        new = [v for v in intent.values if _in_text(v, now) and not _in_text(v, was)]
+        out["advance"] = len(new) / len(intent.values)
+    missing = [v for v in intent.values if not _in_text(v, _seen_of(scr.obs).shown)]
+    if missing and scr.editables:
+        fields = [scr.focused] if scr.focused is not None else scr.editables[:3]
+        best = max((f for el in fields for _, f in _value_fits(ctx, el)[:1]), default=0.0)
+        out["entry"] = float(min(max(best - 0.4, 0.0), 1.0))
+    last = ctx.history[-1] if ctx.history else None
+    obs = getattr(last, "observation", None) if last is not None else None
+    if last is not None and obs is not None and last.action.action in ("click", "long_press") and last.action.coordinate:
+        el = element_at(obs.elements, *last.action.coordinate, want="clickable")
+        if el is not None and re.match(r"(sponsored|ad|advertisement)\b", el.content_desc or el.text, re.I):
+            out["ad"] = 1.0
+    return out
+
+
+# =============================================================================
+# The outcome model: has the path made the intent's effect appear?
+# =============================================================================
+
+# state / confirmation words a result screen shows, and the intent words each one confirms
+_RESULT_CUES: tuple[tuple[str, str], ...] = (
+    (r"now playing|playing", r"\bplay\b|\blisten|\bput on\b|\bhear\b"),
+    (r"navigating|navigation started|head (?:north|south|east|west)", r"navigat|direction|route|take me|\bgo\b|\bget to\b|\bstart\b"),
+    (r"thank you|order (?:#?\s?\d+ )?placed|order confirmed|payment (?:complete|successful)",
+     r"\bbuy|order|purchase|\bpay|check ?out|get me"),
+    (r"liked", r"\blike"),
+    (r"pinned", r"\bpin\b"),
+    (r"driver (?:is )?on the way|ride (?:booked|confirmed)|your ride", r"\bbook|\bride\b|\bcar\b|\btaxi|\bcab\b"),
+    (r"cancell?ed|canceled", r"cancel"),
+)
+_SYNONYMS = {"stop": "pause", "pause": "stop", "favourite": "favorite", "favorite": "favourite", "remove": "delete",
+             "delete": "remove", "silence": "mute", "save": "bookmark"}
+_NEGATED_PLAY = re.compile(r"\b(stop|pause|end|quit|cancel)\b", re.I)
+_DELETE_INTENT = re.compile(r"\b(delete|remove|get rid|throw (?:away|out)|trash|discard|erase|cancel|clear)\b", re.I)
+_DELETE_CONTROL = re.compile(r"^(delete|remove|discard|trash|erase|clear|yes|ok|confirm|cancel \w+)", re.I)
+_UPDATE_INTENT = re.compile(r"\b(update|edit|change|modify|reschedule|rename|move|correct|new (?:number|address|email))\b", re.I)
+_NOT_DONE_ERROR = re.compile(r"\b(error|failed|failure|invalid|unable to|can't|cannot|went wrong|declined|try again)\b", re.I)
+# intents that ask a switch to go off without saying "off"
+_WANTS_OFF = re.compile(r"\b(stop|block|silence|mute)\b.*\bnotif|\bno more\b|\bdon'?t\b.*\bnotif|\bunmark\b|\bunfavou?rite\b", re.I)
+
+
+def _wanted_state(intent: Intent) -> bool | None:
+    if intent.wants_on is not None:
+        return intent.wants_on
+    if _WANTS_OFF.search(intent.text):
+        return False
+    return None
+
+
+def _is_navigation(step: Step) -> bool:
+    """A step that leaves the page it was on for another route (Back, Home, open, Navigate up)."""
+    a = step.action
+    if a.action in ("open",) or (a.action == "system_button" and a.button in ("Back", "Home")):
+        return True
+    if a.action == "key" and (a.text or "").casefold() in ("back", "home"):
+        return True
+    return a.action == "click" and bool(re.search(r"navigate up|^back$", _step_target(step), re.I))
+
+
+def _in_text(v: Value, text: str) -> bool:
+    return _value_in(v, _norm(text))
+
+
+def _name_in(v: Value, text: str, path_text: str) -> bool:
+    """A value on screen; a person's name also by its first name ("Carmen" for Carmen Diaz) when
+    the full name showed earlier on the path."""
+    if _in_text(v, text):
+        return True
+    parts = v.text.split()
+    if v.kind == "name" and len(parts) >= 2 and len(parts[0]) >= 3 and _value_in(v, _norm(path_text)):
+        return bool(re.search(rf"(?<![\w]){re.escape(_norm(parts[0]))}(?![\w])", _norm(text)))
+    return False
+
+
+@dataclass
+class _Effect:
+    kind: str
+    why: str
+    done: float = 1.0
+
+
+def _path_facts(ctx: _Context) -> dict:
+    """What the path's own screens tell (pure: from the steps' observations)."""
+    pages = [p for p in ctx.path if p is not None]
+    now = _seen_of(ctx.screen.obs)
+    parent = ctx.path[-1] if ctx.path else None
+    root = ctx.path[0] if ctx.path else None
+    # the forward chain: the screens since the path last navigated away (Back, Home, open…)
+    chain: list[_Seen] = []
+    for step, page in zip(reversed(list(ctx.history)), reversed(ctx.path)):
+        if page is not None:
+            chain.append(page)
+        if _is_navigation(step):
+            break
+    earlier_static = set()
+    for p in pages:
+        earlier_static |= set(p.static) | set(p.toasts)
+    return {"now": now, "parent": parent, "root": root, "pages": pages, "chain": chain,
+            "earlier_static": earlier_static}
+
+
+def _values_accounted(ctx: _Context, facts: dict, vals: Sequence[Value], *, chain_ok: bool) -> tuple[bool, list[Value]]:
+    """Whether each value shows on the result screen, or was what the path settled on before it:
+    in a form's field or a dialog on the screen the submit happened on, or — along the forward
+    chain — the page's own title or the very item the path tapped.  A list that merely shows the
+    value among others does not count (the path may have picked another item)."""
+    now = facts["now"]
+    path_text = "\n".join(x for p in facts["pages"] for x in p.static + p.fields)
+    chosen: list[str] = []  # what the path committed to on each screen of the chain
+    hist = list(ctx.history)
+    n_chain = len(facts["chain"]) if chain_ok else 1
+    for step, page in list(zip(hist, ctx.path))[-n_chain:]:
+        if page is None:
+            continue
+        chosen += list(page.fields) + [page.dialog, page.title]
+        if step.action.action in ("click", "long_press", "type"):
+            chosen.append(_norm(_step_target(step)))
+    chosen_text = "\n".join(x for x in chosen if x)
+    missing = []
+    for v in vals:
+        if _name_in(v, now.shown, path_text) or _name_in(v, chosen_text, path_text):
+            continue
+        missing.append(v)
+    return not missing, missing
+
+
+def _effects(ctx: _Context, facts: dict) -> list[_Effect]:
+    """Every sign on this screen that the path just achieved (part of) the intent."""
+    intent, history = ctx.intent, ctx.history
+    now, parent, root = facts["now"], facts["parent"], facts["root"]
+    if not history:
+        return []
+    out: list[_Effect] = []
+    last = history[-1]
+    last_target = _step_target(last)
+    asked = intent.text
+    for v in intent.values:  # "Call me when you land" is the message, not a request to call
+        if v.kind in ("quoted", "phrase"):
+            asked = asked.replace(v.text, " ")
+    before = set(parent.static) | set(parent.toasts) if parent is not None else set()
+    at_root = set(root.static) | set(root.toasts) if root is not None else set()
+
+    # 1. a confirmation / result text that the last step made appear
+    info = [t for _, t in now.slots]
+    same_app = {x for p in facts["pages"] if p.app == now.app for x in p.static + p.toasts}
+    fresh_lines = [x for x in now.toasts + tuple(info) if x not in before and x not in at_root
+                   and (x not in same_app or x in now.toasts)]
+    small_page = len(now.static) <= 10
+    for x in dict.fromkeys(fresh_lines):
+        if re.search(r"\?|\b(will|would|can|may|if)\b", x):
+            continue
+        trusted = x in now.toasts or x == now.title or small_page or x in now.dialog or len(x.split()) <= 2 or \
+            (parent is not None and parent.similar(now) >= 0.5)
+        if not trusted:
+            continue
+        bare = x
+        for v in intent.values:  # "Ordered by mistake" is the intent's own text, not a confirmation
+            bare = bare.replace(_norm(v.text), " ")
+        m = next((m for m in _SUCCESS.finditer(bare) if _confirms(m.group(0), asked)), None)
+        cue = m.group(0) if m else ""
+        if not m:
+            for pat, wanted in _RESULT_CUES:
+                mm = re.search(rf"\b({pat})\b", bare)
+                if mm and re.search(wanted, asked, re.I):
+                    if pat.startswith("now playing") and _NEGATED_PLAY.search(asked):
+                        continue
+                    cue = mm.group(0)
+                    break
+        if cue and not _NOT_DONE_ERROR.search(x):
+            out.append(_Effect("confirmed", f"the screen now shows {x!r}"))
+            break
+
+    # 2. a switch the intent names, flipped along the path into the asked state
+    want = _wanted_state(intent)
+    for lab, checked in now.switches:
+        if _overlap(lab, intent.words) <= 0:
+            continue
+        target = want if want is not None else True
+        if checked != target:
+            continue
+        was = [dict(p.switches).get(lab) for p in facts["pages"] if p.app == now.app]
+        if any(w is not None and w != checked for w in was):
+            out.append(_Effect("switched", f"the switch {lab!r} is now {'on' if checked else 'off'}", 0.95))
+            break
+
+    # 3. a value shown on the page changed into the intent's value (a setting picked, a stepper moved)
+    if last.action.action == "click" and intent.values:
+        submit_left = any(_SUBMIT.search(lab) for _, lab in now.buttons)
+        same = [p for p in facts["pages"] if p.app == now.app and p.similar(now) >= 0.5]
+        if same and not submit_left and not now.fields:
+            ref = dict(same[-1].slots)
+            for where, text in now.slots:
+                old = ref.get(where)
+                if old is None or old == text:
+                    continue
+                new_vals = [v for v in intent.values if _in_text(v, text) and not _in_text(v, old)]
+                # the setting that changed must be the one the intent names ("Ring volume", not "Media volume")
+                y = int(where.rsplit(",", 1)[-1])
+                above = sorted(((y - int(w.rsplit(",", 1)[-1]), t) for w, t in now.slots + now.buttons
+                                if 0 <= y - int(w.rsplit(",", 1)[-1]) <= 8 and (w, t) != (where, text)),
+                               key=lambda p: p[0])
+                own = text
+                for v in new_vals:
+                    own = own.replace(_norm(v.text), " ")
+                named = _overlap(own, intent.words) > 0 or (above and _overlap(above[0][1], intent.words) > 0)
+                if new_vals and named and all(_in_text(v, now.shown) for v in intent.values):
+                    out.append(_Effect("changed", f"{old!r} became {text!r}", 0.9))
+                    break
+
+    # 4. the control the intent names was used and flipped (Like → Liked, Pin → Unpin, Pause → Play)
+    tw = words_of(last_target)
+    iws = set(intent.words) | {_SYNONYMS[w] for w in intent.words if w in _SYNONYMS}
+    if last.action.action == "click" and parent is not None and tw and parent.similar(now) >= 0.5 and \
+            all(any(w == iw or (len(w) >= 4 and (iw.startswith(w) or w.startswith(iw))) for iw in iws) for w in tw):
+        was = dict(parent.buttons)
+        tgt = _norm(last_target)
+        spots = [w for w, lab in was.items() if lab == tgt]
+        for where in spots:
+            lab = dict(now.buttons).get(where)
+            if lab is not None and lab != tgt:
+                out.append(_Effect("flipped", f"'{last_target}' became {lab!r}", 0.9))
+                break
+
+    # 5. something the intent asks to delete is gone from the page it was on
+    if _DELETE_INTENT.search(asked) and not now.dialog:
+        steps = list(history[-2:])
+        if any(s.action.action == "click" and _DELETE_CONTROL.search(_step_target(s)) for s in steps):
+            objs = [v for v in intent.values if v.kind in ("name", "quoted", "phrase", "number")]
+            gone = []
+            for v in objs:
+                if _in_text(v, now.shown):
+                    continue
+                in_dialog = parent is not None and _in_text(v, parent.dialog)
+                on_page = any(_in_text(v, p.shown) and p.similar(now) >= 0.35 for p in facts["pages"]
+                              if p.app == now.app and not p.dialog)
+                if in_dialog or on_page:
+                    gone.append(v)
+            rest = [v for v in intent.values if v not in gone and not _in_text(v, now.shown)]
+            if gone and not rest:
+                out.append(_Effect("deleted", f"{gone[0].text!r} is gone after '{_step_target(steps[-1])}'", 0.95))
+
+    # 6. what was in a field is now shown as content after a submit (a message sent, a note saved)
+    submitted = (last.action.action == "click" and bool(_SUBMIT.search(last_target))) or \
+        (last.action.action == "system_button" and last.action.button == "Enter") or last.action.action == "key"
+    if submitted and parent is not None and parent.fields and not now.fields:
+        earlier = {x for p in facts["pages"] if p.app == now.app for x in p.static}
+        for f in parent.fields:
+            if len(f) >= 3 and f in now.static and f not in earlier:
+                out.append(_Effect("delivered", f"{f!r} now shows on the page"))
+                break
+    return out
+
+
+def _judge_outcome(ctx: _Context) -> tuple[str, float, str] | None:
+    """(status, done, why) when the path's screens show the intent achieved or ruined; else None."""
+    if not ctx.history:
+        return None
+    facts = _path_facts(ctx)
+    now = facts["now"]
+    effects = _effects(ctx, facts)
+    if not effects:
+        return None
+    if now.fields and not any(e.kind in ("switched", "delivered") for e in effects):
+        return None  # a form still being filled in
+    eff = effects[0]
+    # what the path typed that is neither in the intent nor copied from a screen on the path
+    intent_norm = _norm(ctx.intent.text)
+    seen_text = _norm("\n".join(x for p in facts["pages"] for x in p.static))
+    wrong = [t for t in ctx.typed() if _norm(t) and _norm(t) not in intent_norm and _norm(t) not in seen_text]
+    if wrong:
+        return "failure", 0.0, f"the path typed {wrong[0]!r}, which the intent does not ask for, and {eff.why}"
+    vals = ctx.intent.values
+    # "update the contact", "reschedule the event": the thing to change exists already; typing its
+    # name means a new one was made instead
+    if _UPDATE_INTENT.search(ctx.intent.text):
+        typed = {_norm(t) for t in ctx.typed()}
+        if any(v.kind == "name" and _norm(v.text) in typed and not re.search(r"\b(to|as|named|called|titled)$", v.cue)
+               for v in vals):
+            return None
+    if eff.kind == "deleted":
+        return "success", eff.done, f"{eff.why}"
+    parent = facts["parent"]
+    chain_ok = parent is None or not parent.fields
+    ok, missing = _values_accounted(ctx, facts, vals, chain_ok=chain_ok)
+    if not ok:
+        return None
+    # a choice the intent names (walk, XL, transit) must be the one selected when it was submitted
+    for p in [now] + facts["chain"]:
+        named = [(lab, on) for lab, on in p.choices if set(words_of(lab)) and set(words_of(lab)) <= ctx.intent.words]
+        if p.choices:
+            if any(not on for _, on in named):
+                return None
+            break
+    return "success", eff.done, f"{eff.why}, and the intent's values are accounted for"
 
 
 # =============================================================================

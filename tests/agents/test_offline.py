@@ -195,9 +195,19 @@ def test_an_action_that_led_nowhere_is_not_repeated(embedder):
     agent = offline.OfflineInferAgent(embedder=embedder)
     obs, intent = maps_home(), "Book a ride to the airport"
     first = agent.propose(intent, obs, [], [])
-    # the tap did nothing: the child node shows the very same screen
-    again = agent.propose(intent, obs, [Step(first.action, first.description)], [])
+    # the tap did nothing: the child node shows the very same screen the step was taken on
+    again = agent.propose(intent, obs, [Step(first.action, first.description, observation=obs)], [])
     assert again.action is not None and not equivalent(again.action, first.action, obs.elements)
+
+
+def test_answers_do_not_depend_on_earlier_calls(embedder):
+    """No memory: a step without its screen tells nothing, whatever the agent was asked before."""
+    obs, intent = maps_home(), "Book a ride to the airport"
+    used = offline.OfflineInferAgent(embedder=embedder)
+    first = used.propose(intent, obs, [], [])
+    step = Step(first.action, first.description)
+    fresh = offline.OfflineInferAgent(embedder=embedder)
+    assert used.propose(intent, obs, [step], []).raw == fresh.propose(intent, obs, [step], []).raw
 
 
 def test_steps_with_observations_make_answers_pure(embedder):
@@ -294,13 +304,13 @@ def test_judge_sees_what_the_last_step_changed(embedder):
     after = screen(*before.elements[:2], el((40, 300, 600, 340), "Large"), before.elements[3])
     tap = Step(Action(action="click", coordinate=(500, 270)), "click 'Large'")
     assert judge.outcome(intent, before, []).status == "intermediate"
-    assert judge.outcome(intent, after, [tap]).status == "success"
-    # a fresh judge (a resumed search) sees the same through the step's own observation …
-    fresh = offline.OfflineJudgeAgent(embedder=embedder)
+    assert judge.outcome(intent, before, [tap]).status == "intermediate"
+    # the step's own observation shows what changed …
     with_screen = Step(tap.action, tap.description, observation=before)
-    assert fresh.outcome(intent, after, [with_screen]).status == "success"
-    # … and without either, the same screen is not enough
-    assert offline.OfflineJudgeAgent(embedder=embedder).outcome(intent, after, [tap]).status == "intermediate"
+    assert judge.outcome(intent, after, [with_screen]).status == "success"
+    # … and without it the same screen is not enough (nothing is remembered between calls)
+    assert judge.outcome(intent, after, [tap]).status == "intermediate"
+    assert offline.OfflineJudgeAgent(embedder=embedder).outcome(intent, after, [with_screen]).status == "success"
 
 
 def test_judge_calls_an_unrelated_screen_intermediate(embedder):
@@ -340,3 +350,126 @@ def test_greedy_offline_agents_solve_short_phone_tasks(embedder, template):
         obs = phone.observe()
     assert judge.outcome(task.intent, obs, history).status == "success"
     assert phone.check(task)
+
+
+# -- the outcome model's rules on constructed screens ---------------------------------------
+def click_at(obs: Observation, label: str) -> Action:
+    e = next(e for e in obs.elements if e.clickable and label in (e.text, e.content_desc))
+    return Action(action="click", coordinate=e.center)
+
+
+def songs_list() -> Observation:
+    return screen(el((0, 100, 1080, 200), "Music"),
+                  el((0, 300, 1080, 440), "Last Dance", clickable=True), el((0, 440, 1080, 500), "Lumen"),
+                  el((0, 520, 1080, 660), "City Lights", clickable=True), el((0, 660, 1080, 720), "Nova"),
+                  app="com.m2.music")
+
+
+def player(song: str, artist: str, button: str = "Pause") -> Observation:
+    return screen(el((160, 135, 465, 201), "Now playing"), el((48, 524, 332, 592), song),
+                  el((48, 634, 400, 675), f"{artist} - 3:50"),
+                  el((384, 708, 696, 830), button, clickable=True, resource_id="m:id/play_pause"),
+                  app="com.m2.music")
+
+
+def test_judge_sees_a_song_now_playing(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    before = songs_list()
+    step = Step(click_at(before, "Last Dance"), "click 'Last Dance'", observation=before)
+    assert judge.outcome("Put on Last Dance by Lumen", player("Last Dance", "Lumen"), [step]).status == "success"
+    # another song playing is not the intent's effect
+    other = Step(click_at(before, "City Lights"), "click 'City Lights'", observation=before)
+    assert judge.outcome("Put on Last Dance by Lumen", player("City Lights", "Nova"), [other]).status == "intermediate"
+    # pausing is the opposite of playing: "now playing" does not confirm it, Pause → Play does
+    playing = player("Last Dance", "Lumen")
+    pause = Step(click_at(playing, "Pause"), "click 'Pause'", observation=playing)
+    assert judge.outcome("Stop playing Last Dance", playing, [other]).status == "intermediate"
+    assert judge.outcome("Stop playing Last Dance", player("Last Dance", "Lumen", "Play"), [pause]).status == "success"
+
+
+def app_info(on: bool) -> Observation:
+    return screen(el((0, 100, 1080, 200), "App info"), el((0, 220, 1080, 300), "Messages"),
+                  el((0, 600, 1080, 760), "Notifications", clickable=True, checkable=True, checked=on),
+                  el((0, 1000, 1080, 1100), "Force stop", clickable=True), app="com.m2.settings")
+
+
+def test_judge_sees_a_switch_flipped_along_the_path(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    intent = "Stop Messages from sending notifications"
+    tap = Step(click_at(app_info(True), "Notifications"), "click 'Notifications'", observation=app_info(True))
+    assert judge.outcome(intent, app_info(False), [tap]).status == "success"
+    # already off before the path: nothing the path did shows
+    idle = Step(click_at(app_info(False), "Force stop"), "click 'Force stop'", observation=app_info(False))
+    assert judge.outcome(intent, app_info(False), [idle]).status == "intermediate"
+    # the wrong app's switch
+    assert judge.outcome("Turn off notifications for Mail", app_info(False), [tap]).status == "intermediate"
+
+
+def chat(field: str, bubbles: tuple[str, ...]) -> Observation:
+    els = [el((0, 100, 1080, 200), "David"), el((900, 2100, 1060, 2220), "Send", clickable=True),
+           el((20, 2100, 880, 2220), field, content_desc="Text message", editable=True, clickable=True, focused=True)]
+    els += [el((40, 300 + 120 * i, 1040, 400 + 120 * i), b) for i, b in enumerate(bubbles)]
+    return screen(*els, app="com.m2.messages")
+
+
+def test_judge_sees_a_message_delivered_after_send(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    intent = "Text David: Don't forget the tickets"
+    before = chat("Don't forget the tickets", ("Got the tickets",))
+    send = Step(click_at(before, "Send"), "click 'Send'", observation=before)
+    after = chat("", ("Got the tickets", "Don't forget the tickets"))
+    assert judge.outcome(intent, after, [send]).status == "success"
+    # the bubble was there before the path sent anything
+    old = chat("Don't forget the tickets", ("Don't forget the tickets",))
+    assert judge.outcome(intent, after, [Step(send.action, send.description, observation=old)]).status == "intermediate"
+    # a different text sent is not the intent's message
+    wrong = chat("Forget the tickets", ("Got the tickets",))
+    assert judge.outcome(intent, chat("", ("Got the tickets", "Forget the tickets")),
+                         [Step(send.action, send.description, observation=wrong)]).status != "success"
+
+
+def test_judge_sees_an_item_deleted_from_its_page(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    listing = screen(el((0, 100, 1080, 200), "Notes"), el((0, 300, 1080, 440), "Packing list", clickable=True),
+                     el((0, 460, 1080, 600), "Workout plan", clickable=True), el((0, 620, 1080, 760), "Gift ideas", clickable=True),
+                     app="com.m2.notes")
+    dialog = screen(el((100, 1000, 900, 1060), "Delete note?", resource_id="android:id/alertTitle"),
+                    el((100, 1080, 900, 1140), "\"Packing list\" will be deleted.", resource_id="android:id/message"),
+                    el((600, 1200, 900, 1300), "Delete", clickable=True), el((100, 1200, 400, 1300), "Cancel", clickable=True),
+                    app="com.m2.notes")
+    after = screen(*(e for e in listing.elements if e.text != "Packing list"), app="com.m2.notes")
+    hist = [Step(Action(action="long_press", coordinate=(540, 370), time=1.0), "long press 'Packing list'", observation=listing),
+            Step(click_at(dialog, "Delete"), "click 'Delete'", observation=dialog)]
+    assert judge.outcome('Throw away the "Packing list" note', after, hist).status == "success"
+    # dismissing the dialog deletes nothing
+    cancel = hist[:1] + [Step(click_at(dialog, "Cancel"), "click 'Cancel'", observation=dialog)]
+    assert judge.outcome('Throw away the "Packing list" note', listing, cancel).status == "intermediate"
+
+
+def test_judge_wants_the_named_choice_selected(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+
+    def route(mode: str) -> Observation:
+        return screen(el((0, 100, 1080, 200), "To Lakeside Gym"), el((40, 2130, 1040, 2250), "Start", clickable=True),
+                      *(el((40 + 250 * i, 400, 260 + 250 * i, 500), m, clickable=True, checkable=True, checked=m == mode)
+                        for i, m in enumerate(("Drive", "Transit", "Walk", "Bike"))), app="com.m2.maps")
+
+    nav = screen(el((0, 100, 1080, 200), "Navigating"), el((0, 300, 1080, 400), f"Head north to Lakeside Gym"),
+                 el((40, 2130, 1040, 2250), "End navigation", clickable=True), app="com.m2.maps")
+    intent = "Start bike directions to Lakeside Gym"
+    for mode, want in (("Bike", "success"), ("Drive", "intermediate")):
+        start = Step(click_at(route(mode), "Start"), "click 'Start'", observation=route(mode))
+        assert judge.outcome(intent, nav, [start]).status == want
+
+
+def test_process_reward_separates_progress_from_dead_ends(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    intent = "Put on Last Dance by Lumen"
+    home = screen(el((40, 600, 240, 840), "Music", clickable=True), el((300, 600, 500, 840), "Notes", clickable=True),
+                  app="com.m2.launcher")
+    good = judge.process(intent, songs_list(), [Step(click_at(home, "Music"), "click 'Music'", observation=home)]).reward
+    off = screen(el((0, 100, 1080, 200), "Notes"), el((0, 300, 1080, 440), "Packing list", clickable=True), app="com.m2.notes")
+    bad = judge.process(intent, off, [Step(click_at(home, "Notes"), "click 'Notes'", observation=home)]).reward
+    nowhere = judge.process(intent, songs_list(), [Step(Action(action="click", coordinate=(540, 150)), "click 'Music'",
+                                                        observation=songs_list())]).reward
+    assert good > 0.6 and bad < 0.35 and nowhere < 0.35
