@@ -137,17 +137,20 @@ def bench_refresh(tmp: Path, lines: list[str]) -> None:
     for i in range(20):
         build_tree(store, f"t-{i}", 500, 100 + i)
     full_t, res = timed(refresh, store)
-    # 1,000 new events: continue one tree
-    more = []
-    for b in tree_batches(random.Random(999), 10**9, k=4, finish=False):
-        more.extend(b)
-        if len(more) >= 1000:
-            break
-    more = more[:1000]
-    store.append("t-new", 0, more)
-    inc_t, inc = timed(refresh, store)
-    lines.append(f"| projection refresh of {inc.events:,} new events | {inc_t * 1000:.1f} ms | "
-                 f"full rebuild of {res.events:,} events: {full_t * 1000:.0f} ms | target <= 50 ms |")
+    times = []
+    for round_ in range(5):  # 1,000 new events each time, as a miner appends them
+        more = []
+        for b in tree_batches(random.Random(999 + round_), 10**9, k=4, finish=False):
+            more.extend(b)
+            if len(more) >= 1000:
+                break
+        store.append(f"t-new{round_}", 0, more[:1000])
+        inc_t, inc = timed(refresh, store)
+        assert inc.events == 1000
+        times.append(inc_t)
+    med = sorted(times)[len(times) // 2]
+    lines.append(f"| projection refresh of 1,000 new events (median of 5; first {times[0] * 1000:.0f} ms) | "
+                 f"{med * 1000:.1f} ms | full rebuild of {res.events:,} events: {full_t * 1000:.0f} ms | target <= 50 ms |")
     store.close()
 
 
