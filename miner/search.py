@@ -28,11 +28,11 @@ import hashlib
 import math
 import random
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Protocol
 
 from m2store import events as E
 from m2store.reducer import ROOT, Node, TreeState
-from miner.actions import Action, ActionError, action_from_json
+from miner.actions import ActionError, action_from_json
 from miner.agents.base import Candidate, InferAgent, JudgeAgent, OrchestraAgent, Step, Usage
 from miner.environment import DeviceError, DivergenceError, Environment, Observation, Task
 
@@ -122,15 +122,6 @@ class ObservationCodec(Protocol):
 
 
 @dataclass
-class Counters:
-    """What the search spent, beyond what the events say (for the run summary)."""
-
-    env_steps: int = 0
-    restores: int = 0
-    replayed_steps: int = 0
-
-
-@dataclass
 class SearchContext:
     """Everything one tree's search needs besides the tree itself."""
 
@@ -143,7 +134,6 @@ class SearchContext:
     seed: int = 0
     observations: dict[int, Observation] = field(default_factory=dict)
     snapshots: dict[str, bytes] = field(default_factory=dict)
-    counters: Counters = field(default_factory=Counters)
     _at: int | None = None  # the node the environment is known to be at
 
     # -- observations as blobs ---------------------------------------------

@@ -14,14 +14,14 @@ from __future__ import annotations
 import time
 import uuid
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Sequence
 
 from m2store import Store
 from m2store import events as E
 from m2store.events import RecordedEvent
 from m2store.reducer import TreeState, apply, fold
 from m2store.store import new_tree_id
-from miner.environment import Environment, Observation, Task, UIElement
+from miner.environment import Environment, Observation, Task
 from miner.search import Agents, SearchConfig, SearchContext, iteration
 from miner.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
