@@ -250,11 +250,18 @@ def test_resume_after_sigkill_ends_with_the_events_of_an_uninterrupted_run(prist
     rng = random.Random(int(os.environ.get("M2_KILL_SEED", "6")))
     cmd = [sys.executable, "-m", "m2", "recycle", "--all", "--store", str(copy)]
     env = dict(os.environ, HF_HUB_OFFLINE="1")
+    # time an uninterrupted run on another copy, so the kills land inside a run however fast
+    # or slow this machine is
+    timing = tmp_path / "timing"
+    shutil.copytree(pristine, timing)
+    started = time.perf_counter()
+    subprocess.run(cmd[:-1] + [str(timing)], capture_output=True, env=env, timeout=600, check=True)
+    whole = time.perf_counter() - started
     killed = 0
     for _ in range(3):
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
                                 start_new_session=True)
-        time.sleep(rng.uniform(4.0, 14.0))
+        time.sleep(rng.uniform(0.3, 0.85) * whole)
         if proc.poll() is not None:
             break
         os.kill(proc.pid, signal.SIGKILL)
