@@ -63,7 +63,9 @@ def test_judge_scorer_training_improves_heldout_accuracy(data):
 
     train, test = _split(data.judge)
     train = [dataclasses.replace(s, group="train") for s in train]
-    init = _perturbed(JUDGE_WEIGHTS, seed=1)
+    # a clearly wrong start (the hand-tuned weights with their signs flipped): on a small
+    # held-out split a merely perturbed start can tie with the trained model
+    init = {k: -v for k, v in JUDGE_WEIGHTS.items()}
     module, _ = train_judge(train, init, hyper=ScorerHyper(test_fraction=0.0))
     start = LinearScorer(init, JUDGE_FEATURES).to_torch()
 
