@@ -378,9 +378,8 @@ def judge(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation, *
           process: bool, forced_terminal: bool = False) -> E.NodeJudged:
     """The JudgeAgent's outcome model, then (for an intermediate node) its process model."""
     j = ctx.agents.judge
-    hist = history(ctx, tree, node_id)
-    hist_with_node = hist + [_last_step(ctx, tree, node_id)]
-    out = j.outcome(ctx.task.intent, obs, hist_with_node)
+    hist = history(ctx, tree, node_id)  # ends with the step into node_id
+    out = j.outcome(ctx.task.intent, obs, hist)
     status = out.status
     if forced_terminal and status == "intermediate":
         status = "failure"  # a terminate action ends the episode; not a success means failure
@@ -391,7 +390,7 @@ def judge(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation, *
                             outcome=outcome)
     if not process:
         return E.NodeJudged(node_id=node_id, status=status, reward=0.0, outcome=outcome)
-    pj = j.process(ctx.task.intent, obs, hist_with_node)
+    pj = j.process(ctx.task.intent, obs, hist)
     reward = min(1.0, max(0.0, pj.reward))
     return E.NodeJudged(node_id=node_id, status=status, reward=reward, outcome=outcome,
                         process=E.ProcessJudgmentRecord(logit_valid=pj.logit_valid, logit_invalid=pj.logit_invalid,
@@ -399,17 +398,11 @@ def judge(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation, *
                                                         backend=j.name, usage=_usage(pj.usage)))
 
 
-def _last_step(ctx: SearchContext, tree: TreeState, node_id: int) -> Step:
-    n = tree.nodes[node_id]
-    return Step(action=action_from_json(n.action), description=n.description,
-                observation=ctx.observation(tree, n.parent_id))
-
-
 def rollout(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation) -> E.RolloutFinished:
     """Vanilla simulation: run the (first) InferAgent from the node until it terminates, the
     JudgeAgent's outcome model calls the state terminal, or the depth limit."""
     infer = ctx.agents.proposers(1)[0]
-    hist = history(ctx, tree, node_id) + [_last_step(ctx, tree, node_id)]
+    hist = history(ctx, tree, node_id)  # ends with the step into node_id
     depth = tree.nodes[node_id].depth
     steps: list[E.RolloutStep] = []
     calls = Usage(calls=0)
