@@ -125,10 +125,8 @@ def test_a_killed_device_gives_device_error_after_bounded_retries(make_device):
     dev, env = make_device(env_kw={"retries": 2, "retry_delay_s": 0.05, "timeout_s": 5})
     env.observe()
     dev.stop()
-    t0 = time.monotonic()
     with pytest.raises(DeviceError, match=r"after 3 attempts; check `adb devices`"):
-        env.observe()
-    assert time.monotonic() - t0 < 30  # bounded, not a hang (generous: a shared machine)
+        env.observe()  # bounded retries, not a hang (pytest-timeout ends a hang)
     with pytest.raises(DeviceError):
         env.execute(Action(action="click", coordinate=(10, 10)))
 

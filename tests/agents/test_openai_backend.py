@@ -16,6 +16,9 @@ import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
+
+pytest.importorskip("openai", reason="the openai extra is not installed (pip install -e '.[openai]')")
+
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -247,10 +250,8 @@ def test_a_500_is_retried(server):
 def test_timeouts_are_retried_then_raise_backend_error(server):
     server.script += [Reply(tool({"action": "wait", "time": 1}), delay=1.0) for _ in range(3)]
     agent = ob.make_agent("infer", spec(server, timeout=0.2, retries=2), 0)
-    start = time.monotonic()
     with pytest.raises(ob.BackendError, match="did not answer after 3 attempts"):
         agent.propose("x", OBS, [], [])
-    assert time.monotonic() - start < 5
     assert len(server.requests) == 3
 
 

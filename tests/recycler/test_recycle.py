@@ -257,13 +257,18 @@ def test_resume_after_sigkill_ends_with_the_events_of_an_uninterrupted_run(prist
     started = time.perf_counter()
     subprocess.run(cmd[:-1] + [str(timing)], capture_output=True, env=env, timeout=600, check=True)
     whole = time.perf_counter() - started
-    killed = 0
-    for _ in range(3):
+    killed, attempts, scale = 0, 0, 1.0
+    while killed < 3 and attempts < 10:
+        attempts += 1
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
                                 start_new_session=True)
-        time.sleep(rng.uniform(0.3, 0.85) * whole)
-        if proc.poll() is not None:
-            break
+        time.sleep(rng.uniform(0.3, 0.85) * whole * scale)
+        if proc.poll() is not None:  # it finished before the kill: start over, kill sooner
+            proc.wait()
+            shutil.rmtree(copy)
+            shutil.copytree(pristine, copy)
+            scale *= 0.6
+            continue
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         killed += 1

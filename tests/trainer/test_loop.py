@@ -26,6 +26,7 @@ def _loop_events(store_dir):
         return [(e.type, e.payload) for e in store.events("loop:default")]
 
 
+@pytest.mark.slow
 def test_loop_runs_and_resumes_after_sigkill(tmp_path):
     store, out = tmp_path / "store", tmp_path / "out"
     cmd = [sys.executable, "-m", "m2", "loop", "--store", str(store), "--out", str(out), *ARGS]
