@@ -92,6 +92,9 @@ class Action:
                 raise ActionError(f"{self.action}: 'text' must be a string")
             if not self.text.strip():
                 raise ActionError(f"{self.action}: 'text' is empty")
+        if self.action == "long_press" and self.time is None:
+            # one meaning everywhere: the phone, adb (`input swipe ... MS`) and the log's JSON
+            object.__setattr__(self, "time", DEFAULT_LONG_PRESS_S)
         if self.time is not None:
             t = _coerce_number("time", self.time)
             if not 0 <= t <= MAX_TIME_S:

@@ -117,9 +117,7 @@ class VirtualAdbDevice:
         self.console_port = console_port
         self._console: socket.socket | None = None
         self.avd_snapshots: dict[str, bytes] = {}
-        from miner.phone.apps import APPS
-
-        for app in APPS.values():
+        for app in phone.apps.values():
             self.packages[app.package] = app.id
         self.provision(task)
 
@@ -265,9 +263,7 @@ class VirtualAdbDevice:
         return self.packages.get(package)
 
     def _activity(self, app_id: str) -> str:
-        from miner.phone.apps import APPS
-
-        pkg = APPS[app_id].package
+        pkg = self.phone.apps[app_id].package
         return f"{pkg}/.Launcher" if app_id == "launcher" else f"{pkg}/{pkg}.MainActivity"
 
     # -- sync ------------------------------------------------------------------------
@@ -560,13 +556,9 @@ def _force_stop(dev: VirtualAdbDevice, package: str) -> None:
     from miner.phone import state as S
 
     app_id = dev._app(package)
-    if app_id is None or app_id == S.LAUNCHER:
+    if app_id is None:
         return
-    st = dev.phone._state  # the device owns its phone; force-stop drops the app's back stack
-    st["stacks"].pop(app_id, None)
-    if st["fg"] == app_id:
-        st["fg"] = S.LAUNCHER
-        S.pop_to(st, S.LAUNCHER, "home")
+    S.stop_app(dev.phone._state, app_id)  # the device owns its phone: the phone's own force-stop
     dev.phone._layout = None
     dev.phone._settle()
 

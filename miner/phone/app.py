@@ -26,6 +26,7 @@ class App:
     handlers: Mapping[str, Callable[..., None]] = field(default_factory=dict)
     loading: Mapping[str, float] = field(default_factory=dict)  # screen -> seconds of "Loading…"
     world: Callable[[random.Random, dict], dict] | None = None  # initial data from the seed
+    needs: tuple[str, ...] = ()  # apps whose data this one reads: installed with it, worlds built first
 
     @property
     def package(self) -> str:
@@ -49,6 +50,11 @@ class Ctx:
 
     def app_data(self, app_id: str) -> dict:
         return self.state["data"][app_id]
+
+    @property
+    def apps(self) -> Mapping[str, App]:
+        """The apps installed on this phone (id -> App)."""
+        return self._phone.apps
 
     @property
     def frame_args(self) -> Mapping[str, Any]:
@@ -81,6 +87,11 @@ class Ctx:
 
     def overlay(self, name: str, /, **args: Any) -> None:
         self._phone._open_overlay(self.app_id, name, args)
+
+    def force_stop(self, app_id: str) -> None:
+        """Stop ``app_id`` (its back stack is dropped; the launcher comes forward if it was in front)."""
+        S.stop_app(self.state, app_id)
+        self._phone._layout = None
 
     def dismiss(self) -> None:
         top = S.top(self.state)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 import pickle
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from miner.actions import Action, ActionError
 from miner.environment import DeviceError, Observation, StepResult, Task
@@ -18,7 +18,8 @@ from miner.phone import layout as L
 from miner.phone import state as S
 from miner.phone import ui
 from miner.phone.app import Ctx
-from miner.phone.apps import APPS, app_by_name, build_world
+from miner.phone.app import App
+from miner.phone.apps import APPS, app_by_name, build_world, installed
 from miner.phone.render import Renderer
 
 SNAPSHOT_MAGIC = b"M2VP1\n"
@@ -53,21 +54,27 @@ class GroundTruth:
 
 
 class VirtualPhone:
-    """``VirtualPhone(width=1080, height=2400, seed=0)``; ``reset(task)`` sets up a task."""
+    """``VirtualPhone(width=1080, height=2400, seed=0)``; ``reset(task)`` sets up a task.
+
+    ``apps``: the user apps installed (default: every app in :mod:`miner.phone.apps`); the
+    launcher and Settings are system apps and always there.  A test can declare its own
+    :class:`~miner.phone.app.App` and install it this way (tasks need the default set).
+    """
 
     name = "virtual-phone"
     supports_snapshot = True
 
     def __init__(self, width: int = 1080, height: int = 2400, seed: int = 0, *,
-                 image_format: str = "jpeg", render_cache: int = 96):
+                 image_format: str = "jpeg", render_cache: int = 96, apps: "Sequence[App] | None" = None):
         if not (320 <= width <= 4096 and 480 <= height <= 8192):
             raise ValueError("screen must be between 320x480 and 4096x8192 pixels")
         self.width, self.height, self.seed = width, height, seed
+        self.apps: Mapping[str, App] = APPS if apps is None else installed(apps)
         self.renderer = Renderer(width, height, cache_size=render_cache, image_format=image_format)
         self.ground_truth = GroundTruth(self)
         self.task: Task | None = None
         self._layout: L.Layout | None = None
-        self._state: dict = S.new_state(build_world(seed))
+        self._state: dict = S.new_state(build_world(seed, self.apps))
 
     # -- Environment -------------------------------------------------------------------
     def reset(self, task: Task | None = None) -> Observation:
@@ -79,7 +86,7 @@ class VirtualPhone:
         from miner.phone.tasks import initial_state  # tasks import the phone's apps
 
         self.task = task
-        self._state = initial_state(task, self.seed)
+        self._state = initial_state(task, self.seed, self.apps)
         self._layout = None
         self._settle()
 
@@ -121,6 +128,8 @@ class VirtualPhone:
             raise DeviceError(f"corrupt virtual-phone snapshot: {err}") from None
         if not isinstance(state, dict) or state.get("v") != S.VERSION:
             raise DeviceError("virtual-phone snapshot from another version; take a new one")
+        if not set(state["stacks"]) <= set(self.apps):
+            raise DeviceError("virtual-phone snapshot of a phone with other apps installed")
         self._state = state
         self._layout = None
 
@@ -140,13 +149,13 @@ class VirtualPhone:
     def invariants(self) -> list[str]:
         """What is wrong with the current state (empty when consistent); for tests and fuzzing."""
         st, problems = self._state, []
-        if st["fg"] not in APPS or not st["stacks"].get(st["fg"]):
+        if st["fg"] not in self.apps or not st["stacks"].get(st["fg"]):
             return [f"foreground {st['fg']!r} is not an app with a back stack"]
         for app_id, stack in st["stacks"].items():
             for fr in stack:
-                if fr["screen"] not in APPS[app_id].screens:
+                if fr["screen"] not in self.apps[app_id].screens:
                     problems.append(f"{app_id}: unknown screen {fr['screen']!r}")
-                if fr["overlay"] is not None and fr["overlay"]["name"] not in APPS[app_id].overlays:
+                if fr["overlay"] is not None and fr["overlay"]["name"] not in self.apps[app_id].overlays:
                     problems.append(f"{app_id}: unknown overlay {fr['overlay']['name']!r}")
         frame = S.top(st)
         lay = self.layout()
@@ -175,7 +184,7 @@ class VirtualPhone:
 
     @property
     def foreground_package(self) -> str:
-        return APPS[self._state["fg"]].package
+        return self.apps[self._state["fg"]].package
 
     @property
     def clock(self) -> float:
@@ -190,12 +199,12 @@ class VirtualPhone:
         return self._layout
 
     def _loading_s(self, app_id: str, screen: str) -> float:
-        return APPS[app_id].loading.get(screen, 0.0)
+        return self.apps[app_id].loading.get(screen, 0.0)
 
     # -- building the screen ---------------------------------------------------------
     def _build(self) -> L.Layout:
         st = self._state
-        app = APPS[st["fg"]]
+        app = self.apps[st["fg"]]
         frame = S.top(st)
         assert frame is not None
         ctx = Ctx(self, app.id, frame)
@@ -319,9 +328,9 @@ class VirtualPhone:
         return self._system(a.button)
 
     def _do_open(self, a: Action) -> str | None:
-        app = app_by_name(a.text)
+        app = app_by_name(a.text, self.apps)
         if app is None:
-            names = ", ".join(x.name for x in APPS.values() if x.id != S.LAUNCHER)
+            names = ", ".join(x.name for x in self.apps.values() if x.id != S.LAUNCHER)
             return f"open: no app named {a.text!r}; installed apps: {names}"
         self._launch(app.id, None, {}, None)
         return None
@@ -346,9 +355,7 @@ class VirtualPhone:
                 self._back_in_app()
         elif button == "Home":
             frame["focus"] = None
-            st["fg"] = S.LAUNCHER
-            S.pop_to(st, S.LAUNCHER, "home")
-            S.top(st)["overlay"] = None
+            S.go_home(st)
         elif button == "Menu":
             lay_menu = getattr(self._view(), "menu", None)
             if lay_menu and frame["overlay"] is None and frame["until"] <= st["clock"]:
@@ -365,7 +372,7 @@ class VirtualPhone:
     def _view(self):
         st = self._state
         frame = S.top(st)
-        return APPS[st["fg"]].screens[frame["screen"]](Ctx(self, st["fg"], frame))
+        return self.apps[st["fg"]].screens[frame["screen"]](Ctx(self, st["fg"], frame))
 
     def _back_in_app(self) -> None:
         st = self._state
@@ -377,23 +384,26 @@ class VirtualPhone:
     def _launch(self, app_id: str, screen: str | None, args: Mapping[str, Any],
                 fields: Mapping[str, str] | None) -> None:
         st = self._state
+        if app_id not in self.apps:  # a link into an app this phone does not have
+            Ctx(self, S.LAUNCHER, None).toast("No app can open this")
+            return
         cur = S.top(st)
         if cur is not None:
             cur["focus"] = None
         stack = st["stacks"].get(app_id)
         if not stack:
             st["stacks"][app_id] = []
-            S.push_frame(st, app_id, APPS[app_id].start, {}, self._loading_s(app_id, APPS[app_id].start))
+            S.push_frame(st, app_id, self.apps[app_id].start, {}, self._loading_s(app_id, self.apps[app_id].start))
         st["fg"] = app_id
         if screen is not None:
             S.push_frame(st, app_id, screen, args, self._loading_s(app_id, screen), fields)
 
     def _open_overlay(self, app_id: str, name: str, args: Mapping[str, Any]) -> None:
         frame = S.top(self._state)
-        if name not in APPS[app_id].overlays:
+        if name not in self.apps[app_id].overlays:
             raise KeyError(f"{app_id}: no overlay {name!r}")
         frame["overlay"] = {"name": name, "args": dict(args)}
-        built = APPS[app_id].overlays[name](Ctx(self, app_id, frame, args))
+        built = self.apps[app_id].overlays[name](Ctx(self, app_id, frame, args))
         for w in getattr(built, "body", ()):
             if isinstance(w, ui.Field):
                 frame["fields"].pop(w.id, None)
@@ -414,7 +424,7 @@ class VirtualPhone:
         elif kind == "pop":
             self._back_in_app()
         elif kind == "call":
-            APPS[app_id].handlers[act[1]](Ctx(self, app_id, frame), **act[2])
+            self.apps[app_id].handlers[act[1]](Ctx(self, app_id, frame), **act[2])
         elif kind == "overlay":
             self._open_overlay(app_id, act[1], act[2])
         elif kind == "dismiss":

@@ -66,3 +66,21 @@ def pop_to(state: dict, app_id: str, screen: str) -> None:
     stack = state["stacks"].get(app_id, [])
     while len(stack) > 1 and stack[-1]["screen"] != screen:
         stack.pop()
+
+
+def go_home(state: dict) -> None:
+    """The launcher's home screen comes to the front (what Home does)."""
+    state["fg"] = LAUNCHER
+    pop_to(state, LAUNCHER, "home")
+    top(state)["overlay"] = None
+
+
+def stop_app(state: dict, app_id: str) -> None:
+    """Force-stop ``app_id``: its back stack is gone, and when it was in front the launcher
+    comes forward (as Android shows the home screen when the foreground task dies).  The
+    launcher itself cannot be stopped: it is the screen everything else falls back to."""
+    if app_id == LAUNCHER:
+        return
+    state["stacks"].pop(app_id, None)
+    if state["fg"] == app_id:
+        go_home(state)

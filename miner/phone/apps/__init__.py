@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+from typing import Iterable, Mapping
 
 from miner.phone.app import App
 from miner.phone.apps import (calendar, contacts, launcher, mail, maps, messages, music, notes,
@@ -14,10 +15,41 @@ APPS: dict[str, App] = {m.APP.id: m.APP for m in _ORDER}
 APPS[launcher.APP.id] = launcher.APP
 
 
-def app_by_name(name: str) -> App | None:
+SYSTEM = (launcher.APP, settings.APP)  # on every phone, whatever else is installed
+
+
+def installed(apps: Iterable[App]) -> dict[str, App]:
+    """The app set of a phone with ``apps`` installed (id -> App): the system apps, and
+    before each app the apps it ``needs`` (their worlds are built first)."""
+    out: dict[str, App] = {}
+
+    def add(app: App, chain: tuple[str, ...]) -> None:
+        if not isinstance(app, App):
+            raise TypeError(f"not an App: {app!r}")
+        have = out.get(app.id)
+        if have is not None:
+            if have is not app:
+                raise ValueError(f"two different apps with the id {app.id!r}")
+            return
+        if app.id in chain:
+            raise ValueError(f"apps that need each other: {' -> '.join(chain + (app.id,))}")
+        for dep in app.needs:
+            found = next((a for a in wanted if a.id == dep), None) or APPS.get(dep)
+            if found is None:
+                raise ValueError(f"app {app.id!r} needs {dep!r}, which is neither given nor in miner.phone.apps")
+            add(found, chain + (app.id,))
+        out[app.id] = app
+
+    wanted = list(apps)
+    for app in (*SYSTEM, *wanted):
+        add(app, ())
+    return out
+
+
+def app_by_name(name: str, apps: Mapping[str, App] = APPS) -> App | None:
     """The app whose name, id or package is ``name`` (case- and space-insensitive)."""
     key = "".join(name.split()).casefold()
-    for app in APPS.values():
+    for app in apps.values():
         if app.id == "launcher":
             continue
         if key in ("".join(app.name.split()).casefold(), app.id, app.package):
@@ -25,12 +57,12 @@ def app_by_name(name: str) -> App | None:
     return None
 
 
-def build_world(seed: int) -> dict:
+def build_world(seed: int, apps: Mapping[str, App] = APPS) -> dict:
     """The initial data of every app for ``seed`` (deterministic)."""
     data: dict = {}
-    for app in APPS.values():
+    for app in apps.values():
         data[app.id] = app.world(random.Random(f"{seed}:{app.id}"), data) if app.world else {}
     return data
 
 
-__all__ = ["APPS", "app_by_name", "build_world"]
+__all__ = ["APPS", "SYSTEM", "app_by_name", "build_world", "installed"]

@@ -5,16 +5,16 @@ from __future__ import annotations
 from miner.phone import ui
 from miner.phone.app import App, Ctx
 
+APP_ID = "launcher"
 ORDER = ("messages", "contacts", "maps", "shop", "calendar", "music", "notes", "mail", "settings")
 
 
 def home(ctx: Ctx) -> ui.Home:
-    from miner.phone.apps import APPS
-
+    apps = ctx.apps
+    shown = [a for a in ORDER if a in apps] + [a for a in apps if a not in ORDER and a != APP_ID]
     icons = tuple(
-        ui.AppIcon(APPS[a].name, APPS[a].letter, APPS[a].color, on=ui.launch(a),
-                   long=ui.overlay("icon_menu", app=a))
-        for a in ORDER
+        ui.AppIcon(apps[a].name, apps[a].letter, apps[a].color, on=ui.launch(a), long=ui.overlay("icon_menu", app=a))
+        for a in shown
     )
     promo = ui.Banner("Cloud+ free for 3 months", "Back up your photos automatically",
                       on=ui.launch("settings", "promo"), color="purple")
@@ -26,5 +26,5 @@ def icon_menu(ctx: Ctx) -> ui.Menu:
     return ui.Menu((("Open", ui.launch(app)), ("App info", ui.launch("settings", "app_info", app=app))))
 
 
-APP = App(id="launcher", name="Launcher", letter="L", color="slate", start="home",
-          screens={"home": home}, overlays={"icon_menu": icon_menu})
+APP = App(id=APP_ID, name="Launcher", letter="L", color="slate", start="home",
+          screens={"home": home}, overlays={"icon_menu": icon_menu}, needs=("calendar",))  # the date

@@ -143,6 +143,7 @@ def upgrade(ctx: Ctx) -> None:
 
 APP = App(
     id="mail", name="Mail", letter="@", color="red", start="folder",
+    needs=("contacts",),
     screens={"folder": folder, "email": email, "compose": compose, "pro": pro},
     overlays={"mail_menu": mail_menu, "confirm_delete": confirm_delete},
     handlers={"send": send, "reply": reply, "forward": forward, "archive": archive, "unread": unread,

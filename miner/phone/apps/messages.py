@@ -206,6 +206,7 @@ def mark_read(ctx: Ctx) -> None:
 
 APP = App(
     id="messages", name="Messages", letter="M", color="blue", start="inbox",
+    needs=("contacts",),
     screens={"inbox": inbox, "chat": chat, "compose": compose},
     overlays={"thread_menu": thread_menu, "chat_menu": chat_menu, "inbox_menu": inbox_menu,
               "message_menu": message_menu, "confirm_thread": confirm_thread, "confirm_message": confirm_message},

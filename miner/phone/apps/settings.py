@@ -87,17 +87,13 @@ def usage(ctx: Ctx) -> ui.View:
 
 
 def apps(ctx: Ctx) -> ui.View:
-    from miner.phone.apps import APPS
-
     return ui.View("Apps", body=tuple(
         ui.Row(a.name, sub=a.package, icon=a.letter, color=a.color, on=ui.push("app_info", app=a.id))
-        for a in APPS.values() if a.id not in ("launcher", "settings")))
+        for a in ctx.apps.values() if a.id not in ("launcher", "settings")))
 
 
 def app_info(ctx: Ctx) -> ui.View:
-    from miner.phone.apps import APPS
-
-    app = APPS[ctx.args["app"]]
+    app = ctx.apps[ctx.args["app"]]
     on = ctx.data["notifications"].get(app.id, True)
     return ui.View("App info", body=(
         ui.Row(app.name, sub=f"Version 2.{len(app.id)}.0", icon=app.letter, color=app.color),
@@ -229,7 +225,7 @@ def app_notifications(ctx: Ctx, app: str) -> None:
 
 
 def force_stop(ctx: Ctx, app: str) -> None:
-    ctx.state["stacks"].pop(app, None)
+    ctx.force_stop(app)
     ctx.effect("app_stopped", f"{app} force-stopped", app=app)
     ctx.toast("App stopped")
 

@@ -10,11 +10,13 @@ from __future__ import annotations
 import json
 import random
 from functools import lru_cache
+from typing import Mapping
 
 from miner.actions import Action
 from miner.environment import Task
 from miner.phone import state as S
-from miner.phone.apps import APPS, build_world
+from miner.phone.app import App
+from miner.phone.apps import APPS, app_by_name, build_world
 from miner.phone.tasks import (calendar, contacts, cross_app, launcher, mail, maps, messages, music, notes,
                                settings, shop)
 from miner.phone.tasks.base import Driver, SolutionError, TaskTemplate
@@ -58,31 +60,32 @@ def instantiate(template_id: str, seed: int = 0) -> Task:
     return Task(**{**task.__dict__, "length": length})
 
 
-def initial_state(task: Task | None, phone_seed: int) -> dict:
+def initial_state(task: Task | None, phone_seed: int, apps: Mapping[str, App] = APPS) -> dict:
     """The phone state at a task's start (the home screen of the seeded world without one)."""
     if task is None or task.template is None:
-        state = S.new_state(build_world(phone_seed if task is None else task.seed))
+        state = S.new_state(build_world(phone_seed if task is None else task.seed, apps))
         if task is not None and task.app:
-            from miner.phone.apps import app_by_name
-
-            app = app_by_name(task.app)
+            app = app_by_name(task.app, apps)
             if app is not None:
-                _start_in(state, app.id)
+                _start_in(state, app)
         return state
+    if apps != APPS:
+        raise ValueError(f"task template {task.template!r} needs the default apps; "
+                         "a phone with its own app set takes tasks without a template")
     t = get_task(task.template)
     data = build_world(task.seed)
     if t.setup is not None:
         t.setup(data, dict(task.params))
     state = S.new_state(data)
     if t.start != S.LAUNCHER:
-        _start_in(state, t.start)
+        _start_in(state, APPS[t.start])
     return state
 
 
-def _start_in(state: dict, app_id: str) -> None:
-    state["stacks"][app_id] = []
-    S.push_frame(state, app_id, APPS[app_id].start, {}, 0.0)
-    state["fg"] = app_id
+def _start_in(state: dict, app: App) -> None:
+    state["stacks"][app.id] = []
+    S.push_frame(state, app.id, app.start, {}, 0.0)
+    state["fg"] = app.id
 
 
 def check(task: Task, state: dict) -> bool:
