@@ -16,7 +16,7 @@ A tree's stream, in the order the miner appends it (one transaction per iteratio
     ( NodeSelected  CandidatesProposed  CandidatesMerged?  CandidatesRanked?
       ChildrenCreated  EnvironmentFailed*  NodeExpanded  NodeJudged  RolloutFinished?
       Backpropagated )*
-    TreeFinished
+    ( TreeFinished | TreeErrored )
 """
 
 from __future__ import annotations
@@ -80,7 +80,8 @@ class TreeStarted(Event):
     config: dict[str, Any] = Field(default_factory=dict, description="search parameters (variant, K, c, budgets)")
     agents: dict[str, Any] = Field(default_factory=dict, description="backend of each agent role")
     seed: int = 0
-    root: ObservationRef
+    root: ObservationRef | None = Field(description="the start screen; None when the environment failed before "
+                                                    "showing it (the tree then ends with tree_errored)")
     snapshot: str | None = Field(None, description="blob of the environment's exact snapshot at the root")
     run_id: str | None = None
     run_index: int | None = Field(None, description="position of the task in its mining run")
@@ -234,6 +235,22 @@ class TreeFinished(Event):
     totals: dict[str, float] = Field(default_factory=dict, description="iterations, model calls, env steps, tokens, wall s")
 
 
+class TreeErrored(Event):
+    """An unexpected exception ended the tree's search (from the environment, an agent
+    backend, the parser or m2's own code).  The iteration in flight was not recorded: the
+    tree holds every iteration committed before it, and ends here as ``errored``."""
+
+    TYPE: ClassVar[str] = "tree_errored"
+    kind: str = Field(description="the exception's class, with its module unless builtin (e.g. 'AssertionError')")
+    message: str = Field(description="its message, first line")
+    where: str = Field(description="innermost frame: 'path/to/module.py:LINE in function'")
+    phase: str = Field(description="the step of the search it happened in: start, select, propose, "
+                                   "order_candidates, execute, judge, rollout, or session")
+    node_id: int | None = Field(None, description="the node being worked on, when known")
+    iterations: int = Field(0, description="iterations committed before the failure")
+    traceback: str | None = Field(None, description="sha256 of the blob holding the full traceback (text)")
+
+
 # -- run stream ("run:<run_id>"): what a mining run was asked to do, for --resume ---------
 class RunStarted(Event):
     TYPE: ClassVar[str] = "run_started"
@@ -263,6 +280,7 @@ TREE_EVENTS: tuple[type[Event], ...] = (
     RolloutFinished,
     Backpropagated,
     TreeFinished,
+    TreeErrored,
 )
 
 RUN_EVENTS: tuple[type[Event], ...] = (RunStarted, RunFinished)

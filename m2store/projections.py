@@ -28,10 +28,11 @@ CHECKPOINT = "trees"
 _TREE_COLS = (
     "tree_id", "version", "last_seq", "intent", "task", "config", "agents", "environment", "seed",
     "run_id", "finished", "outcome", "final_best_path", "iterations", "model_calls", "tokens",
-    "env_steps", "env_failures", "rollouts", "recycle_stage", "recycled",
+    "env_steps", "env_failures", "rollouts", "recycle_stage", "recycled", "error",
 )
 _MAP_TREE = {"recycle_stage", "recycled"}  # node id -> text (intent recycling, migration 003)
 _JSON_TREE = {"task", "config", "agents", "environment"}
+_NULLABLE_JSON_TREE = {"error"}  # tree_errored (migration 004): NULL while the tree has no error
 _NODE_COLS = (
     "node_id", "parent_id", "depth", "action", "description", "rank", "prior", "candidate",
     "children", "expanded", "ok", "observation", "snapshot", "status", "reward", "q", "n", "proposed",
@@ -46,6 +47,7 @@ _TREE_SCHEMA = pa.schema([
     ("final_best_path", pa.list_(pa.int32())), ("iterations", pa.int32()), ("model_calls", pa.int64()),
     ("tokens", pa.int64()), ("env_steps", pa.int64()), ("env_failures", pa.int32()), ("rollouts", pa.int32()),
     ("recycle_stage", pa.map_(pa.int32(), pa.string())), ("recycled", pa.map_(pa.int32(), pa.string())),
+    ("error", pa.string()),
 ])
 _NODE_SCHEMA = pa.schema([
     ("tree_id", pa.string()), ("node_id", pa.int32()), ("parent_id", pa.int32()), ("depth", pa.int32()),
@@ -73,6 +75,8 @@ def load_state(store: Store, tree_id: str) -> TreeState | None:
     values = dict(zip(_TREE_COLS, row[0]))
     for k in _JSON_TREE:
         values[k] = json.loads(values[k]) if values[k] is not None else {}
+    for k in _NULLABLE_JSON_TREE:
+        values[k] = json.loads(values[k]) if values[k] is not None else None
     for k in _MAP_TREE:
         values[k] = {int(i): v for i, v in (values[k] or {}).items()}
     state = TreeState(**values)
@@ -138,7 +142,8 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
                 con.register("_m2_trees", pa.Table.from_pylist(tree_rows, _TREE_SCHEMA))
                 con.register("_m2_nodes", pa.Table.from_pylist(node_rows, _NODE_SCHEMA))
                 # rows keyed by their primary key: replaced in place, no scan for deletes
-                con.execute(f"INSERT OR REPLACE INTO proj_trees SELECT {_casts(_TREE_COLS, _JSON_TREE)} FROM _m2_trees")
+                con.execute(f"INSERT OR REPLACE INTO proj_trees ({', '.join(_TREE_COLS)}) "
+                            f"SELECT {_casts(_TREE_COLS, _JSON_TREE | _NULLABLE_JSON_TREE)} FROM _m2_trees")
                 con.execute(
                     f"INSERT OR REPLACE INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} FROM _m2_nodes"
                 )
@@ -178,6 +183,8 @@ def _tree_row(s: TreeState) -> dict[str, Any]:
     row = {c: getattr(s, c) for c in _TREE_COLS}
     for k in _JSON_TREE:
         row[k] = json.dumps(row[k])
+    for k in _NULLABLE_JSON_TREE:
+        row[k] = None if row[k] is None else json.dumps(row[k])
     for k in _MAP_TREE:
         row[k] = sorted(row[k].items())
     return row

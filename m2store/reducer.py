@@ -73,6 +73,8 @@ class TreeState:
     env_failures: int = 0
     rollouts: int = 0
     successes: list[int] = field(default_factory=list)  # nodes judged success, in order
+    # why the search ended early (tree_errored): kind, message, where, phase, node_id, traceback
+    error: dict[str, Any] | None = None
     # intent recycling (recycler.events gives those events their meaning): node -> the stage
     # its candidate path reached, and node -> the recycled intent the judge verified
     recycle_stage: dict[int, str] = field(default_factory=dict)
@@ -144,7 +146,7 @@ def _tree_started(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
     s.environment = p.get("environment") or {}
     s.seed = p.get("seed", 0)
     s.run_id = p.get("run_id")
-    s.nodes[ROOT] = Node(ROOT, None, 0, expanded=True, ok=True, observation=p["root"],
+    s.nodes[ROOT] = Node(ROOT, None, 0, expanded=True, ok=True, observation=p.get("root"),
                          snapshot=p.get("snapshot"), status="intermediate")
     return (ROOT,)
 
@@ -268,6 +270,21 @@ def _tree_finished(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
     return ()
 
 
+def _tree_errored(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
+    """The tree ends as ``errored``: finished (nothing more is searched), its best path what
+    the search had found, and the error kept for ``m2 show`` and the ``trees`` view."""
+    if s.finished:
+        raise InvalidStream("tree_errored: the tree has already finished")
+    node = p.get("node_id")
+    if node is not None and node not in s.nodes:
+        node = None  # a node of the iteration in flight, which was never recorded
+    s.finished = True
+    s.outcome = "errored"
+    s.final_best_path = s.best_path()
+    s.error = {k: p.get(k) for k in ("kind", "message", "where", "phase", "traceback")} | {"node_id": node}
+    return (node,) if node is not None else ()
+
+
 _HANDLERS: dict[str, Callable[[TreeState, dict[str, Any]], tuple[int, ...]]] = {
     "tree_started": _tree_started,
     "node_selected": _node_selected,
@@ -281,6 +298,7 @@ _HANDLERS: dict[str, Callable[[TreeState, dict[str, Any]], tuple[int, ...]]] = {
     "rollout_finished": _rollout_finished,
     "backpropagated": _backpropagated,
     "tree_finished": _tree_finished,
+    "tree_errored": _tree_errored,
 }
 
 

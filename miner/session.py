@@ -11,8 +11,11 @@ snapshots recorded in the log, so a resumed run ends with the same trees.
 
 from __future__ import annotations
 
+import json
 import time
+import traceback
 import uuid
+from pathlib import Path
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -23,6 +26,10 @@ from m2store.reducer import TreeState, apply, fold
 from m2store.store import new_tree_id
 from miner.environment import Environment, Observation, Task
 from miner.search import Agents, SearchConfig, SearchContext, iteration
+
+# where m2's own modules live: tracebacks name frames relative to it
+_ROOT = Path(__file__).resolve().parents[1]
+_SEARCH_FILE = str(Path(__file__).with_name("search.py").resolve())
 from miner.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
 
@@ -49,10 +56,16 @@ class TreeResult:
     env_steps: int
     wall_s: float
     store_s: float
+    error: str | None = None  # one line: what ended an errored tree
+    skipped: bool = False  # an errored tree a resumed run left alone (no --retry-errored)
 
     @property
     def success(self) -> bool:
-        return bool(self.successes)
+        return bool(self.successes) and not self.errored
+
+    @property
+    def errored(self) -> bool:
+        return self.outcome == "errored"
 
 
 @dataclass
@@ -69,10 +82,15 @@ class RunSummary:
     def success_ratio(self) -> float:
         return self.successes / len(self.trees) if self.trees else 0.0
 
+    @property
+    def errored(self) -> list[TreeResult]:
+        return [t for t in self.trees if t.errored]
+
     def totals(self) -> dict[str, float]:
         return {
             "trees": len(self.trees),
             "successes": self.successes,
+            "errored": len(self.errored),
             "mining_success_ratio": round(self.success_ratio, 4),
             "model_calls": sum(t.model_calls for t in self.trees),
             "env_steps": sum(t.env_steps for t in self.trees),
@@ -113,15 +131,23 @@ class MiningSession:
     # -- one tree ------------------------------------------------------------------
     def start(self, task: Task, *, run_id: str | None = None, run_index: int | None = None,
               tree_id: str | None = None) -> tuple[TreeState, SearchContext]:
+        """Reset the environment to the task's start and record ``tree_started``.  If that
+        fails unexpectedly the tree is recorded all the same — without a root observation —
+        and ends ``errored`` (see :meth:`search`)."""
         ctx = self._context(task)
-        obs = self.env.reset(task)
-        root = ctx.record(obs)
-        snap = ctx.save_snapshot()
         tree = TreeState(tree_id or new_tree_id())
-        self.commit(tree, [E.TreeStarted(
-            intent=task.intent, task=task.to_dict(), environment=self.environment_info,
-            config=self.config.to_dict(), agents=self.agents.describe(), seed=self.seed, root=root,
-            snapshot=snap, run_id=run_id, run_index=run_index)], run_id)
+        started = dict(intent=task.intent, task=task.to_dict(), environment=self.environment_info,
+                       config=self.config.to_dict(), agents=self.agents.describe(), seed=self.seed,
+                       run_id=run_id, run_index=run_index)
+        try:
+            obs = self.env.reset(task)
+            root = ctx.record(obs)
+            snap = ctx.save_snapshot()
+        except Exception as err:
+            self.commit(tree, [E.TreeStarted(root=None, **started)], run_id)
+            self._record_error(tree, err, phase="start")
+            return tree, ctx
+        self.commit(tree, [E.TreeStarted(root=root, snapshot=snap, **started)], run_id)
         ctx.observations[0] = obs
         ctx._at = 0
         return tree, ctx
@@ -131,23 +157,68 @@ class MiningSession:
                              blobs=self.store.blobs, codec=self.codec, seed=self.seed)
 
     def search(self, tree: TreeState, ctx: SearchContext) -> TreeResult:
-        """Iterate until a stop condition, then append TreeFinished."""
+        """Iterate until a stop condition, then append TreeFinished.
+
+        An unexpected exception (any ``Exception``: the environment, an agent backend, the
+        parser, m2's own code) ends this tree only: the iteration in flight is dropped —
+        its events were never appended — and ``tree_errored`` records the cause.
+        ``KeyboardInterrupt`` and ``SystemExit`` (SIGTERM in ``m2 mine``) are not caught:
+        they stop the run between two committed iterations, and ``--resume`` continues it."""
         started = time.perf_counter()
         store_before = self.store.store_seconds
         while not tree.finished:
-            done_reason = self._stop_reason(tree)
-            batch = [] if done_reason else iteration(ctx, tree)
-            if not batch:
-                done_reason = done_reason or ("success" if tree.successes else "exhausted")
-            if done_reason:
-                self.commit(tree, [self._finished(tree, done_reason, started)], tree.run_id)
-                break
-            self.commit(tree, batch, tree.run_id)
-            if self.on_iteration:
-                self.on_iteration(tree)
-        return TreeResult(tree.tree_id, ctx.task, tree.outcome or "", tree.success_nodes(), tree.iterations,
-                          tree.model_calls, tree.env_steps, time.perf_counter() - started,
-                          self.store.store_seconds - store_before)
+            try:
+                done_reason = self._stop_reason(tree)
+                batch = [] if done_reason else iteration(ctx, tree)
+                if not batch:
+                    done_reason = done_reason or ("success" if tree.successes else "exhausted")
+                if done_reason:
+                    self.commit(tree, [self._finished(tree, done_reason, started)], tree.run_id)
+                    break
+                self.commit(tree, batch, tree.run_id)
+                if self.on_iteration:
+                    self.on_iteration(tree)
+            except Exception as err:
+                self._record_error(tree, err)
+        return self._result(tree, ctx.task, time.perf_counter() - started, self.store.store_seconds - store_before)
+
+    def _result(self, tree: TreeState, task: Task, wall_s: float = 0.0, store_s: float = 0.0,
+                skipped: bool = False) -> TreeResult:
+        err = tree.error
+        line = f"{err['kind']}: {err['message']} ({err['phase']}, {err['where']})" if err else None
+        return TreeResult(tree.tree_id, task, tree.outcome or "", tree.success_nodes(), tree.iterations,
+                          tree.model_calls, tree.env_steps, wall_s, store_s, error=line, skipped=skipped)
+
+    def _record_error(self, tree: TreeState, err: Exception, phase: str | None = None) -> None:
+        """Append ``tree_errored`` for ``err``.  If even that cannot be written (the store
+        itself is failing) the run cannot go on: the recording error is raised, from ``err``."""
+        tb = "".join(traceback.format_exception(err))
+        frames = traceback.extract_tb(err.__traceback__)
+        search_frames = [f for f in frames if str(Path(f.filename).resolve()) == _SEARCH_FILE]
+        node_id = None
+        tb_obj, deepest_search = err.__traceback__, None
+        while tb_obj is not None:  # the node the deepest search step was working on
+            if str(Path(tb_obj.tb_frame.f_code.co_filename).resolve()) == _SEARCH_FILE:
+                deepest_search = tb_obj.tb_frame
+            tb_obj = tb_obj.tb_next
+        if deepest_search is not None:
+            for name in ("node_id", "target"):
+                value = deepest_search.f_locals.get(name)
+                if isinstance(value, int):
+                    node_id = value
+                    break
+        kind = type(err).__qualname__
+        if type(err).__module__ not in ("builtins", "__main__"):
+            kind = f"{type(err).__module__}.{kind}"
+        message = (str(err).strip().splitlines() or [""])[0][:500]
+        try:
+            digest = self.store.blobs.put(tb.encode("utf-8"))
+            self.commit(tree, [E.TreeErrored(
+                kind=kind, message=message, where=_where(frames[-1]) if frames else "?",
+                phase=phase or (search_frames[-1].name if search_frames else "session"), node_id=node_id,
+                iterations=tree.iterations, traceback=digest)], tree.run_id)
+        except Exception as record_err:
+            raise record_err from err
 
     def _stop_reason(self, tree: TreeState) -> str | None:
         if tree.successes and self.config.stop_on_success:
@@ -183,7 +254,7 @@ class MiningSession:
                               run_id=run_id)
         return self._run_tasks(run_id, tasks, progress)
 
-    def _run_tasks(self, run_id: str, tasks: Sequence[Task], progress) -> RunSummary:
+    def _run_tasks(self, run_id: str, tasks: Sequence[Task], progress, retry_errored: bool = False) -> RunSummary:
         started = time.perf_counter()
         summary = RunSummary(run_id)
         existing = trees_of_run(self.store, run_id)
@@ -192,19 +263,39 @@ class MiningSession:
             if tid is None:
                 result = self.mine(task, run_id=run_id, run_index=i)
             else:
-                result = self.resume_tree(tid, task)
+                tree = fold(self.store.events(tid), tid)
+                if tree.outcome != "errored":
+                    result = self.resume_tree(tid, task)
+                elif retry_errored:  # a fresh tree for the task; the errored one stays in the log
+                    result = self.mine(task, run_id=run_id, run_index=i)
+                else:
+                    result = self._result(tree, task, skipped=True)
             summary.trees.append(result)
             if progress:
                 progress(i, result)
         summary.wall_s = time.perf_counter() - started
         stream = f"run:{run_id}"
-        if not any(ev.type == "run_finished" for ev in self.store.events(stream)):
+        trees = [t.tree_id for t in summary.trees]
+        last = self.store.events(stream)[-1]
+        if last.type != "run_finished" or last.payload.get("trees") != trees:
             self.store.append(stream, self.store.stream_version(stream), [E.RunFinished(
-                run_id=run_id, trees=[t.tree_id for t in summary.trees], totals=summary.totals())], run_id=run_id)
+                run_id=run_id, trees=trees, totals=summary.totals())], run_id=run_id)
         return summary
 
-    def resume(self, run_id: str, tasks: Sequence[Task], progress=None) -> RunSummary:
-        return self._run_tasks(run_id, tasks, progress)
+    def resume(self, run_id: str, tasks: Sequence[Task], progress=None, *, retry_errored: bool = False) -> RunSummary:
+        """Continue a run: unfinished trees go on from their logs, trees never started are
+        mined; an errored tree is left as it is unless ``retry_errored`` (then a new tree is
+        mined for its task)."""
+        return self._run_tasks(run_id, tasks, progress, retry_errored)
+
+
+def _where(frame: traceback.FrameSummary) -> str:
+    path = Path(frame.filename)
+    try:
+        shown = path.resolve().relative_to(_ROOT).as_posix()
+    except ValueError:
+        shown = "/".join(path.parts[-3:])
+    return f"{shown}:{frame.lineno} in {frame.name}"
 
 
 def trees_of_run(store: Store, run_id: str) -> dict[int, str]:
@@ -223,7 +314,23 @@ def unfinished_run(store: Store) -> tuple[str, dict[str, Any]] | None:
         "ORDER BY s.seq DESC LIMIT 1")
     if not rows:
         return None
-    import json
+    payload = json.loads(rows[0][0])
+    return payload["run_id"], payload
 
+
+def run_to_resume(store: Store, retry_errored: bool = False) -> tuple[str, dict[str, Any]] | None:
+    """What ``m2 mine --resume`` continues: the latest unfinished run; with ``retry_errored``,
+    the latest run that is unfinished or whose latest tree for some task errored."""
+    if not retry_errored:
+        return unfinished_run(store)
+    cols, rows = store.sql(
+        "WITH latest AS (SELECT payload ->> '$.run_id' AS run_id, arg_max(stream_id, seq) AS tree_id "
+        "FROM events WHERE type = 'tree_started' GROUP BY run_id, payload ->> '$.run_index') "
+        "SELECT s.payload FROM events s WHERE s.type = 'run_started' AND ("
+        "NOT EXISTS (SELECT 1 FROM events f WHERE f.type = 'run_finished' AND f.stream_id = s.stream_id) "
+        "OR EXISTS (SELECT 1 FROM latest l JOIN events e ON e.stream_id = l.tree_id AND e.type = 'tree_errored' "
+        "WHERE l.run_id = s.payload ->> '$.run_id')) ORDER BY s.seq DESC LIMIT 1")
+    if not rows:
+        return None
     payload = json.loads(rows[0][0])
     return payload["run_id"], payload

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import random
+import signal
 import sys
 
 import click
@@ -50,13 +52,20 @@ def _choose_tasks(app: str | None, templates: tuple[str, ...], intent: str | Non
 @click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None,
               help="TOML file: backends, environment, search parameters.")
 @click.option("--resume", is_flag=True, help="Continue the last interrupted run in the store.")
-def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iterations, max_depth, config_file, resume):
-    """Mine intent → trajectory trees with MCTS (default: the virtual phone, offline agents)."""
+@click.option("--retry-errored", is_flag=True,
+              help="With --resume: mine the run's errored trees again (new trees; the errored ones stay in the log).")
+def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iterations, max_depth, config_file, resume,
+         retry_errored):
+    """Mine intent → trajectory trees with MCTS (default: the virtual phone, offline agents).
+
+    A tree whose search raises an unexpected error is recorded as errored (m2 show TREE says
+    why) and the run goes on; the exit status is then 3.  SIGTERM or Ctrl-C stop the run
+    after the last committed iteration; --resume continues it."""
     import dataclasses
 
     from m2store import Store
     from miner import config as mconfig
-    from miner.session import MiningSession, unfinished_run
+    from miner.session import MiningSession, run_to_resume
 
     try:
         cfg = mconfig.load(config_file) if config_file else mconfig.MiningConfig()
@@ -69,6 +78,8 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
     except (mconfig.ConfigError, ValueError) as err:
         raise UserError(str(err)) from None
 
+    if retry_errored and not resume:
+        raise UserError("--retry-errored goes with --resume: m2 mine --resume --retry-errored")
     if resume:
         given = [name for name, v in (("--app", app), ("--task", templates), ("--intent", intent),
                                       ("--seed", seed), ("--variant", variant), ("--k", k),
@@ -78,9 +89,10 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
             raise UserError(f"--resume continues the run as it was recorded; drop {', '.join(given)}")
     with Store.open(store_dir, create=True) as store:
         if resume:
-            found = unfinished_run(store)
+            found = run_to_resume(store, retry_errored)
             if found is None:
-                raise UserError(f"nothing to resume: every run in {store.root} has finished")
+                what = "finished without errored trees" if retry_errored else "finished"
+                raise UserError(f"nothing to resume: every run in {store.root} has {what}")
             run_id, started = found
             try:
                 cfg = mconfig.MiningConfig.from_dict(started["config"], where="the run's recorded config")
@@ -100,39 +112,85 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
             raise UserError(str(err)) from None
         session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed,
                                 environment_info=mconfig.describe_environment(cfg))
-        with click.progressbar(length=len(tasks), label="mining", file=sys.stderr,
-                               item_show_func=lambda s: s) as bar:
+        with _sigterm_stops_the_run(), click.progressbar(length=len(tasks), label="mining", file=sys.stderr,
+                                                         item_show_func=lambda s: s) as bar:
             def progress(i, result):
                 bar.update(1, f"{result.task.task_id}: {'success' if result.success else result.outcome}")
 
-            if resume:
-                summary = session.resume(run_id, tasks, progress=progress)
-            else:
-                summary = session.run(tasks, config_record=cfg.to_dict(), progress=progress)
-        env.close()
+            try:
+                if resume:
+                    summary = session.resume(run_id, tasks, progress=progress, retry_errored=retry_errored)
+                else:
+                    summary = session.run(tasks, config_record=cfg.to_dict(), progress=progress)
+            finally:
+                env.close()
     rows = [(t.tree_id, t.task.task_id, t.task.length, "yes" if t.success else "no", t.iterations,
              t.model_calls, t.env_steps, f"{t.wall_s:.1f}") for t in summary.trees]
     click.echo(format_table(["tree", "task", "length", "success", "iterations", "model calls", "env steps", "wall s"], rows))
     tot = summary.totals()
+    errored = summary.errored
     click.echo(f"\n{tot['trees']} trees, {tot['successes']} successes, mining success ratio "
                f"{tot['mining_success_ratio']:.0%}, {tot['model_calls']} model calls, {tot['env_steps']} environment "
-               f"steps, {tot['wall_s']:.1f} s wall ({tot['store_s']:.2f} s in the store); run {summary.run_id}")
+               f"steps, {tot['wall_s']:.1f} s wall ({tot['store_s']:.2f} s in the store); run {summary.run_id}"
+               + (f"; {len(errored)} errored" if errored else ""))
+    if errored:
+        skipped = sum(t.skipped for t in errored)
+        click.echo(f"m2: {len(errored)} of {len(summary.trees)} trees errored"
+                   + (f" ({skipped} left from before; m2 mine --resume --retry-errored mines them again)" if skipped else "")
+                   + "; see m2 show TREE for each:", err=True)
+        for t in errored:
+            click.echo(f"  m2 show {t.tree_id}    # {t.task.task_id}: {t.error}", err=True)
+        sys.exit(ERRORED_EXIT)
+
+
+ERRORED_EXIT = 3  # the run finished, but some trees errored
+TERMINATED_EXIT = 128 + signal.SIGTERM
+
+
+@contextlib.contextmanager
+def _sigterm_stops_the_run():
+    """SIGTERM raises SystemExit where the miner is, like Ctrl-C: the iteration in flight is
+    never appended (one transaction per iteration), the store is closed cleanly, and
+    ``--resume`` continues from the last committed iteration."""
+    def stop(signum, frame):
+        click.echo("\nm2: terminated (SIGTERM); every committed iteration is kept: m2 mine --resume continues",
+                   err=True)
+        raise SystemExit(TERMINATED_EXIT)
+
+    try:
+        previous = signal.signal(signal.SIGTERM, stop)
+    except ValueError:  # not the main thread (an embedding application): leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 @click.command()
 @click.argument("tree_id")
 @store_option
 @click.option("--json", "as_json", is_flag=True, help="The tree as JSON (nodes with their children).")
-def show(tree_id: str, store_dir: str, as_json: bool) -> None:
-    """A tree in the terminal: actions, statuses, Q/N, rewards; the success path marked."""
+@click.option("--traceback", "with_traceback", is_flag=True, help="An errored tree: print the full traceback.")
+def show(tree_id: str, store_dir: str, as_json: bool, with_traceback: bool) -> None:
+    """A tree in the terminal: actions, statuses, Q/N, rewards; the success path marked;
+    for an errored tree, what went wrong and where."""
     with open_for_reading(store_dir) as store:
         state = store.fold(tree_id)
+        err = state.error
+        tb = store.get_blob(err["traceback"]).decode("utf-8", "replace") if err and err.get("traceback") else None
+    if with_traceback:
+        if err is None:
+            raise UserError(f"tree {state.tree_id} did not error; it has no traceback")
+        click.echo(tb or "(no traceback was recorded)", nl=False)
+        return
     best = set(state.best_path()) if state.successes else set()
     recycled_on = {n for nid in state.recycled for n in state.path_to(nid) if n != 0}
     if as_json:
         echo_json({
             "tree_id": state.tree_id, "intent": state.intent, "task": state.task, "outcome": state.outcome,
-            "success_nodes": state.success_nodes(), "best_path": state.best_path(),
+            "success_nodes": state.success_nodes(), "best_path": state.best_path(), "error": err,
             "nodes": [{"node_id": n.node_id, "parent_id": n.parent_id, "depth": n.depth, "action": n.action,
                        "description": n.description, "rank": n.rank, "prior": n.prior, "executed": n.expanded,
                        "status": n.status, "reward": n.reward, "q": n.q, "n": n.n, "children": n.children,
@@ -145,6 +203,10 @@ def show(tree_id: str, store_dir: str, as_json: bool) -> None:
     click.echo(f"tree {state.tree_id}: {state.intent}")
     click.echo(f"task {state.task.get('task_id')}  outcome {state.outcome or 'running'}  "
                f"iterations {state.iterations}  nodes {len(state.nodes)}  model calls {state.model_calls}")
+    if err is not None:
+        at = f" at node {err['node_id']}" if err.get("node_id") is not None else ""
+        click.echo(click.style(f"errored in {err['phase']}{at}: {err['kind']}: {err['message']}", fg="red", bold=True))
+        click.echo(f"  where {err['where']}; the full traceback: m2 show {state.tree_id} --traceback")
 
     def line(nid: int, prefix: str, last: bool) -> None:
         n = state.nodes[nid]
@@ -156,6 +218,8 @@ def show(tree_id: str, store_dir: str, as_json: bool) -> None:
         text = f"{prefix}{branch}{mark}[{nid}] {what}  ({status}, Q={n.q:.3f}, N={n.n}{reward})"
         if nid in state.recycled:
             text += f"  ♻ recycled: {state.recycled[nid]}"
+        if err is not None and err.get("node_id") == nid:
+            text += f"  ✗ errored here: {err['kind']}"
         if nid in best:
             text = click.style(text, fg="green", bold=True)
         elif nid in recycled_on:

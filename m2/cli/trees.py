@@ -19,7 +19,8 @@ def trees(store_dir: str, as_json: bool) -> None:
     """List the trees in the store."""
     with open_for_reading(store_dir) as store:
         cols, rows = store.sql(
-            "SELECT tree_id, task_id, variant, outcome, success, iterations, nodes, intent "
+            "SELECT tree_id, task_id, variant, outcome, success, iterations, nodes, "
+            "intent, CASE WHEN error_kind IS NOT NULL THEN error_kind || ': ' || error_message END AS error "
             "FROM trees ORDER BY started_at")
     if as_json:
         echo_json(rows_as_dicts(cols, rows))
