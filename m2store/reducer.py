@@ -275,14 +275,12 @@ def _tree_errored(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
     the search had found, and the error kept for ``m2 show`` and the ``trees`` view."""
     if s.finished:
         raise InvalidStream("tree_errored: the tree has already finished")
-    node = p.get("node_id")
-    if node is not None and node not in s.nodes:
-        node = None  # a node of the iteration in flight, which was never recorded
     s.finished = True
     s.outcome = "errored"
     s.final_best_path = s.best_path()
-    s.error = {k: p.get(k) for k in ("kind", "message", "where", "phase", "traceback")} | {"node_id": node}
-    return (node,) if node is not None else ()
+    s.error = {k: p.get(k) for k in ("kind", "message", "where", "phase", "node_id", "traceback")}
+    node = p.get("node_id")  # may be a node of the iteration in flight, which was never recorded
+    return (node,) if node in s.nodes else ()
 
 
 _HANDLERS: dict[str, Callable[[TreeState, dict[str, Any]], tuple[int, ...]]] = {

@@ -324,8 +324,9 @@ def run_to_resume(store: Store, retry_errored: bool = False) -> tuple[str, dict[
     if not retry_errored:
         return unfinished_run(store)
     cols, rows = store.sql(
-        "WITH latest AS (SELECT payload ->> '$.run_id' AS run_id, arg_max(stream_id, seq) AS tree_id "
-        "FROM events WHERE type = 'tree_started' GROUP BY run_id, payload ->> '$.run_index') "
+        "WITH started AS (SELECT payload ->> '$.run_id' AS run_id, payload ->> '$.run_index' AS run_index, "
+        "stream_id, seq FROM events WHERE type = 'tree_started'), "
+        "latest AS (SELECT run_id, arg_max(stream_id, seq) AS tree_id FROM started GROUP BY run_id, run_index) "
         "SELECT s.payload FROM events s WHERE s.type = 'run_started' AND ("
         "NOT EXISTS (SELECT 1 FROM events f WHERE f.type = 'run_finished' AND f.stream_id = s.stream_id) "
         "OR EXISTS (SELECT 1 FROM latest l JOIN events e ON e.stream_id = l.tree_id AND e.type = 'tree_errored' "

@@ -91,6 +91,9 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
         if resume:
             found = run_to_resume(store, retry_errored)
             if found is None:
+                if not retry_errored and run_to_resume(store, retry_errored=True) is not None:
+                    raise UserError(f"nothing to resume: every run in {store.root} has finished, some with errored "
+                                    "trees; m2 mine --resume --retry-errored mines them again")
                 what = "finished without errored trees" if retry_errored else "finished"
                 raise UserError(f"nothing to resume: every run in {store.root} has {what}")
             run_id, started = found
@@ -204,7 +207,8 @@ def show(tree_id: str, store_dir: str, as_json: bool, with_traceback: bool) -> N
     click.echo(f"task {state.task.get('task_id')}  outcome {state.outcome or 'running'}  "
                f"iterations {state.iterations}  nodes {len(state.nodes)}  model calls {state.model_calls}")
     if err is not None:
-        at = f" at node {err['node_id']}" if err.get("node_id") is not None else ""
+        at = "" if err.get("node_id") is None else f" at node {err['node_id']}" + (
+            "" if err["node_id"] in state.nodes else " (created in the iteration that failed: not in the tree)")
         click.echo(click.style(f"errored in {err['phase']}{at}: {err['kind']}: {err['message']}", fg="red", bold=True))
         click.echo(f"  where {err['where']}; the full traceback: m2 show {state.tree_id} --traceback")
 

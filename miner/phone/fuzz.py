@@ -51,7 +51,7 @@ WEIGHTS: dict[str, int] = {
 TEXT = ("hello", "Rick", "SAVE10", "7", "a b", "é", "ü", "日本", "🙂", "'", '"', "\\", ";", "$(x)", "\n",
         "  x  ", "-", "@", "0", "zzzzzzzzzzzzzzzzzzzz")
 KEYS = KEY_NAMES + ("x", "7", "KEYCODE_ENTER", "Back", "F13", "warp_drive", "é", " ")
-TRAIL = 40  # actions kept to reproduce a failure
+TRAIL = 40  # steps a failure's message shows
 
 
 @dataclass(frozen=True)
@@ -63,11 +63,13 @@ class FuzzFailure:
     start: str  # the task the walk restarted from, or "home"
     action: Action | None
     problem: str
-    trail: tuple[Action, ...] = ()
+    trail: tuple[Action, ...] = ()  # every step since the start: replay them to reproduce
     traceback: str = ""
+    task: Task | None = None  # reset_state(task) on a phone of this seed and apps is the start
 
     def __str__(self) -> str:
-        steps = "\n".join(f"    {a.to_args()}" for a in self.trail)
+        more = f"    ... {len(self.trail) - TRAIL} earlier steps\n" if len(self.trail) > TRAIL else ""
+        steps = more + "\n".join(f"    {a.to_args()}" for a in self.trail[-TRAIL:])
         return (f"seed {self.seed}, step {self.step} (from {self.start}): {self.problem}\n"
                 f"  action: {self.action.to_args() if self.action else None}\n  the steps since that start:\n{steps}"
                 + (f"\n{self.traceback}" if self.traceback else ""))
@@ -193,7 +195,7 @@ class _Walk:
             return
         report.steps += 1
         report.actions[kind] += 1
-        self.trail = (self.trail + [action])[-TRAIL:]
+        self.trail.append(action)
         before = phone.snapshot()
         clock = phone.clock
         try:
@@ -215,7 +217,7 @@ class _Walk:
 
     def _fail(self, action: Action | None, problem: str, tb: str = "") -> None:
         self.report.failures.append(FuzzFailure(self.seed, self.report.steps, self.start, action, problem,
-                                                tuple(self.trail), tb))
+                                                tuple(self.trail), tb, self.task))
 
     def _draw(self, kind: str) -> Action | None:
         rng, phone = self.rng, self.phone
@@ -290,7 +292,7 @@ class _Walk:
         before, clock = self.phone.snapshot(), self.phone.clock
         self.report.steps += 1
         self.report.actions["tap"] += 1
-        self.trail = (self.trail + [action])[-TRAIL:]
+        self.trail.append(action)
         result = self.phone.execute(action)  # an exception here is caught by step()
         problems = self._check(action, result, before, clock)
         if problems:

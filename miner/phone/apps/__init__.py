@@ -19,8 +19,9 @@ SYSTEM = (launcher.APP, settings.APP)  # on every phone, whatever else is instal
 
 
 def installed(apps: Iterable[App]) -> dict[str, App]:
-    """The app set of a phone with ``apps`` installed (id -> App): the system apps, and
-    before each app the apps it ``needs`` (their worlds are built first)."""
+    """The app set of a phone with ``apps`` installed (id -> App): the system apps (an app in
+    ``apps`` with a system app's id replaces it), and before each app the apps it ``needs``
+    (their worlds are built first)."""
     out: dict[str, App] = {}
 
     def add(app: App, chain: tuple[str, ...]) -> None:
@@ -41,7 +42,8 @@ def installed(apps: Iterable[App]) -> dict[str, App]:
         out[app.id] = app
 
     wanted = list(apps)
-    for app in (*SYSTEM, *wanted):
+    system = [next((a for a in wanted if a.id == s.id), s) for s in SYSTEM]  # a given one replaces it
+    for app in (*system, *wanted):
         add(app, ())
     return out
 
