@@ -24,7 +24,7 @@ from m2store import events as E
 from m2store.events import RecordedEvent
 from m2store.reducer import TreeState, apply, fold
 from m2store.store import new_tree_id
-from miner.environment import Environment, Observation, Task
+from miner.environment import DeviceError, Environment, Observation, Task
 from miner.search import Agents, SearchConfig, SearchContext, iteration
 
 # where m2's own modules live: tracebacks name frames relative to it
@@ -140,9 +140,7 @@ class MiningSession:
                        config=self.config.to_dict(), agents=self.agents.describe(), seed=self.seed,
                        run_id=run_id, run_index=run_index)
         try:
-            obs = self.env.reset(task)
-            root = ctx.record(obs)
-            snap = ctx.save_snapshot()
+            obs, root, snap = self._reset(ctx, task)
         except Exception as err:
             self.commit(tree, [E.TreeStarted(root=None, **started)], run_id)
             self._record_error(tree, err, phase="start")
@@ -151,6 +149,18 @@ class MiningSession:
         ctx.observations[0] = obs
         ctx._at = 0
         return tree, ctx
+
+    def _reset(self, ctx: SearchContext, task: Task) -> tuple[Observation, E.ObservationRef, str | None]:
+        """The task's start, observed and recorded; a DeviceError is retried as a node's
+        execution is (there is no node yet to record it on)."""
+        for attempt in range(self.config.retries + 1):
+            try:
+                obs = self.env.reset(task)
+                return obs, ctx.record(obs), ctx.save_snapshot()
+            except DeviceError:
+                if attempt == self.config.retries:
+                    raise
+        raise AssertionError("unreachable")
 
     def _context(self, task: Task) -> SearchContext:
         return SearchContext(task=task, env=self.env, agents=self.agents, config=self.config,

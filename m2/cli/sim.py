@@ -185,14 +185,22 @@ def _summary(step: int, what: str, obs, labels: int) -> None:
 @click.option("--console-port", type=click.IntRange(1, 65535), default=None,
               help="Also answer `adb emu avd snapshot save|load` here, as an emulator's console (PORT - 1).")
 @click.option("--verbose", "-v", is_flag=True, help="Print every shell command the device receives.")
+@click.option("--fault", "faults", multiple=True, metavar="KIND[:times=N|always,after=N,command=PREFIX]",
+              help="Misbehave like a faulty phone (repeatable): truncated_png, malformed_xml, drop, hang.")
 def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int, idle_timeout: float,
-             adb_keyboard: bool, console_port: int | None, verbose: bool) -> None:
+             adb_keyboard: bool, console_port: int | None, verbose: bool, faults: tuple[str, ...]) -> None:
     """Serve the virtual phone as an ADB device on 127.0.0.1:PORT (then: adb connect 127.0.0.1:PORT)."""
     import signal
     import threading
 
     from miner.adb import VirtualAdbDevice
+    from miner.adb.faults import FaultError, parse_spec
     from miner.phone import VirtualPhone, instantiate
+
+    try:
+        fault_specs = [parse_spec(f) for f in faults]
+    except FaultError as err:
+        raise UserError(str(err)) from None
 
     task = None
     if task_id is not None:
@@ -205,6 +213,8 @@ def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int,
     echo = (lambda line: click.echo(f"adbd: {line}", err=True)) if verbose else None
     dev = VirtualAdbDevice(phone, task=task, port=port, idle_timeout=idle_timeout, adb_keyboard=adb_keyboard,
                            console_port=console_port, on_command=echo)
+    for spec in fault_specs:
+        dev.faults.add(**spec)
     try:
         dev.start()
     except OSError as err:
@@ -219,3 +229,34 @@ def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int,
     dev.stop()
     click.echo(f"stopped ({'idle for ' + format(idle_timeout, 'g') + ' s' if not stop.is_set() else 'signal'}; "
                f"{len(dev.commands)} commands served)", err=True)
+
+
+@sim.command("fuzz")
+@click.option("--steps", type=click.IntRange(1), default=10_000, show_default=True, help="Steps per seed.")
+@click.option("--seed", "seeds", type=int, multiple=True, help="A seed (repeatable) [0].")
+@click.option("--width", default=540, show_default=True)
+@click.option("--height", default=1200, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="The report as JSON.")
+def fuzz_cmd(steps: int, seeds: tuple[int, ...], width: int, height: int, as_json: bool) -> None:
+    """Walk every app at random and check the phone's invariants after every step."""
+    from miner.phone.fuzz import FuzzReport, fuzz
+
+    total = FuzzReport()
+    for seed in seeds or (0,):
+        try:
+            report = fuzz(seed=seed, steps=steps, width=width, height=height)
+        except ValueError as err:
+            raise UserError(str(err)) from None
+        total.merge(report)
+        if not as_json:
+            click.echo(f"seed {seed}: {report.summary()}", err=True)
+    if as_json:
+        echo_json({"steps": total.steps, "seeds": total.seeds, "apps": total.apps, "wall_s": round(total.wall_s, 3),
+                   "refused": total.refused, "screens": len(total.screens), "dialogs": len(total.overlays),
+                   "actions": dict(total.actions), "failures": [str(f) for f in total.failures]})
+    else:
+        click.echo(total.summary())
+        for f in total.failures:
+            click.echo(f"\n{f}")
+    if total.failures:
+        raise UserError(f"{len(total.failures)} failure(s): the phone broke an invariant (details above)")

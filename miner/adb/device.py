@@ -45,6 +45,7 @@ from typing import Callable, Iterator
 from miner.actions import Action, ActionError
 from miner.adb import keys as K
 from miner.adb import transport as T
+from miner.adb.faults import HANG_LIMIT_S, Faults
 from miner.adb.sh import Result, Shell
 from miner.environment import Task
 from miner.uitree import to_uiautomator_xml
@@ -117,6 +118,7 @@ class VirtualAdbDevice:
         self.console_port = console_port
         self._console: socket.socket | None = None
         self.avd_snapshots: dict[str, bytes] = {}
+        self.faults = Faults()  # armed fault modes (miner.adb.faults): truncated PNG, bad XML, drops, hangs
         for app in phone.apps.values():
             self.packages[app.package] = app.id
         self.provision(task)
@@ -418,6 +420,8 @@ def cmd_screencap(dev: VirtualAdbDevice, args: list[str], stdin: bytes) -> Resul
     lay = dev.phone.layout()
     if png or (paths and paths[-1].endswith(".png")):
         data = dev.phone.renderer.encode(lay.ops)
+        if dev.faults.take("truncated_png", " ".join(["screencap", *args])):
+            data = data[: len(data) // 2]
     else:  # raw: width, height, format (RGBA_8888), colour space, then pixels
         im = dev.phone.renderer.paint(lay.ops).convert("RGBA")
         data = struct.pack("<4I", im.width, im.height, 1, 0) + im.tobytes()
@@ -469,6 +473,8 @@ def cmd_uiautomator(dev: VirtualAdbDevice, args: list[str], stdin: bytes) -> Res
     paths = [a for a in args[1:] if not a.startswith("--")]
     path = paths[0] if paths else DEFAULT_DUMP
     xml = to_uiautomator_xml(dev.phone.elements()).encode("utf-8")
+    if dev.faults.take("malformed_xml", " ".join(["uiautomator", *args])):
+        xml = xml[: len(xml) // 2] + b"\xff\xfe<node text=\""
     done = f"UI hierchary dumped to: {path}\n".encode()
     if path in ("/dev/tty", "/dev/stdout"):
         return Result(stdout=xml + done)
@@ -724,10 +730,13 @@ class _Stream:
         self.credit = threading.Event()
         self.credit.set()
         self.closed = False
+        self.drop = False  # the "drop" fault: the connection dies halfway through the next write
         self._buf = bytearray()
 
     def write(self, data: bytes) -> None:
         step = self.conn.max_payload
+        if self.drop:
+            data = data[: len(data) // 2]
         for i in range(0, len(data), step):
             if not self.credit.wait(OKAY_TIMEOUT_S) or self.closed:
                 raise ConnectionError("the host stopped reading")
@@ -735,8 +744,17 @@ class _Stream:
             if self.closed:
                 raise ConnectionError("stream closed by the host")
             self.conn.send(T.A_WRTE, self.local_id, self.remote_id, data[i:i + step])
+        if self.drop:
+            self.conn.close()
+            raise ConnectionError("the connection dropped in the middle of a transfer (fault)")
         # the last WRTE's OKAY may still be in flight: wait for it, so CLSE comes after it
         self.credit.wait(OKAY_TIMEOUT_S)
+
+    def hang(self, stopping: threading.Event) -> None:
+        """Answer nothing until the host closes the stream (its timeout) or the device stops."""
+        deadline = time.monotonic() + HANG_LIMIT_S
+        while not self.closed and not stopping.is_set() and time.monotonic() < deadline:
+            time.sleep(0.05)
 
     def read_exact(self, n: int) -> bytes:
         while len(self._buf) < n:
@@ -841,10 +859,21 @@ class _Connection:
                 line = service[len(prefix):]
                 return (lambda s: s.write(b"interactive shells are not supported by the virtual device; "
                                           b"run: adb shell COMMAND\n")) if not line.strip() else \
-                    (lambda s: s.write(self.device.run_shell(line)))
+                    (lambda s: self._shell(s, line))
         if service == "sync:":
             return self._sync
         return None
+
+    def _shell(self, s: _Stream, line: str) -> None:
+        dev = self.device
+        if dev.faults.take("hang", line):
+            with dev._lock:
+                dev.commands.append(line)  # received, never answered
+            s.hang(dev._stopping)
+            return
+        out = dev.run_shell(line)
+        s.drop = dev.faults.take("drop", line)
+        s.write(out)
 
     def _serve(self, stream: _Stream, handler: Callable[[_Stream], None]) -> None:
         self.device._busy_delta(1)
@@ -878,6 +907,7 @@ class _Connection:
                 if data is None:
                     s.write(_sync_fail("No such file or directory"))
                     continue
+                s.drop = dev.faults.take("drop", f"sync:RECV {path}")
                 out = bytearray()
                 for i in range(0, len(data), SYNC_CHUNK):
                     out += b"DATA" + struct.pack("<I", len(data[i:i + SYNC_CHUNK])) + data[i:i + SYNC_CHUNK]

@@ -45,6 +45,7 @@ import os
 import re
 import shlex
 import socket
+import struct
 import subprocess
 import time
 import uuid
@@ -64,6 +65,7 @@ _ORIENTATION = re.compile(r"orientation=(\d)")
 # what the adb server answers when the command never reached the device
 _NOT_DELIVERED = ("not found", "offline", "no devices", "unauthorized", "connection refused",
                   "connect to adb server", "device still authorizing", "closed")
+DUMP_PATH = "/data/local/tmp/uidump.xml"  # where adbutils dumps too
 ADB_KEYBOARD_HINT = ("install ADBKeyboard (https://github.com/senzhk/ADBKeyBoard): `adb install ADBKeyboard.apk`, "
                      f"then `adb shell ime enable {K.ADB_KEYBOARD_IME}`")
 T = TypeVar("T")
@@ -119,6 +121,7 @@ class AdbEnvironment:
         self._last: Observation | None = None
         self._size: tuple[int, int] | None = None
         self._adb_keyboard: bool | None = None
+        self._failed = False
         self._physical_size()  # fails here, loudly, if the device cannot answer
 
     # -- connection ----------------------------------------------------------------------
@@ -164,10 +167,15 @@ class AdbEnvironment:
     def _call(self, what: str, fn: Callable[[Any], T], *, idempotent: bool = True) -> T:
         """``fn(device)`` with bounded reconnect-and-retry; DeviceError when it keeps failing."""
         err: Exception | None = None
+        if self._failed:  # the last call gave up: the transport may be gone, so the search's retry reconnects first
+            self._failed = False
+            self._reconnect()
         for attempt in range(self.retries + 1):
             try:
                 return fn(self._device)
-            except (self._adbutils.AdbError, OSError, socket.timeout, _BadOutput) as e:
+            # adbutils lets a cut transfer surface as EOFError, struct.error or a decoding error
+            except (self._adbutils.AdbError, OSError, socket.timeout, EOFError, struct.error, UnicodeError,
+                    _BadOutput) as e:
                 err = e
                 delivered = not any(s in str(e).lower() for s in _NOT_DELIVERED) and not isinstance(
                     e, ConnectionRefusedError)
@@ -175,6 +183,7 @@ class AdbEnvironment:
                     break
                 time.sleep(self.retry_delay_s * (2 ** attempt))
                 self._reconnect()
+        self._failed = True
         raise DeviceError(f"{what} on {self.serial} failed ({_one_line(err)}) after {attempt + 1} "
                           f"attempt{'s' if attempt else ''}; check `adb devices`")
 
@@ -213,11 +222,7 @@ class AdbEnvironment:
 
     def observe(self) -> Observation:
         png, size = self._call("screencap", self._screencap)
-        xml = self._call("uiautomator dump", lambda d: d.dump_hierarchy())
-        try:
-            elements = parse_uiautomator_xml(xml)
-        except UITreeError as err:
-            raise DeviceError(f"uiautomator dump on {self.serial} is unreadable: {err}") from None
+        elements = self._call("uiautomator dump", self._ui_tree)
         fg = self.foreground_app(elements)
         obs = Observation(width=size[0], height=size[1], elements=elements, foreground_app=fg,
                           screenshot=png, image_format="png")
@@ -326,6 +331,18 @@ class AdbEnvironment:
                               "reset an override with `adb shell wm size reset`")
         return png, size
 
+    def _ui_tree(self, d) -> tuple[UIElement, ...]:
+        """``uiautomator dump`` read back over sync and parsed, within ``timeout_s`` (adbutils'
+        own ``dump_hierarchy`` waits up to 10 minutes); a damaged dump is retried like a cut PNG."""
+        out = d.shell(f"rm -f {DUMP_PATH}; uiautomator dump {DUMP_PATH} && echo success", timeout=self.timeout_s)
+        if "ERROR" in out or "success" not in out:
+            raise _BadOutput(f"uiautomator dump said {_one_line(out)!r}")
+        raw = d.sync.read_bytes(DUMP_PATH)
+        try:
+            return parse_uiautomator_xml(raw.decode("utf-8"))
+        except (UnicodeDecodeError, UITreeError) as err:
+            raise _BadOutput(f"uiautomator dump is unreadable ({_one_line(err)}, {len(raw)} bytes)") from None
+
     # -- actions -------------------------------------------------------------------------
     def _act(self, command: str, what: str) -> str:
         return self.shell(command, what, idempotent=False)
@@ -343,8 +360,7 @@ class AdbEnvironment:
 
     def _do_type(self, a: Action) -> str | None:
         text = a.text or ""
-        last = self._last.elements if self._last is not None else parse_uiautomator_xml(
-            self._call("uiautomator dump", lambda d: d.dump_hierarchy()))
+        last = self._last.elements if self._last is not None else self._call("uiautomator dump", self._ui_tree)
         if not any(e.focused for e in last):
             return "type: no text field is focused (click a field first)"
         if set(text) <= K.TYPABLE:

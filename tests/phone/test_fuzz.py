@@ -228,3 +228,18 @@ def test_random_sequences_keep_invariants(template, steps):
         clock = PHONE.clock
         assert PHONE.invariants() == []
     assert isinstance(PHONE.check(task), bool)
+
+
+def test_m2_sim_fuzz(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from m2.cli import cli
+
+    r = CliRunner().invoke(cli, ["sim", "fuzz", "--steps", "150", "--seed", "4", "--json"])
+    assert r.exit_code == 0, r.output + r.stderr
+    out = json.loads(r.output)
+    assert out["steps"] >= 150 and out["seeds"] == [4] and out["failures"] == [] and "messages" in out["apps"]
+    r = CliRunner().invoke(cli, ["sim", "fuzz", "--steps", "5", "--width", "100"])
+    assert r.exit_code == 1 and r.stderr.strip() == "m2: screen must be between 320x480 and 4096x8192 pixels"
