@@ -298,13 +298,13 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
         _compare(tid, "the nodes view", facts, _sql_nodes(store, "nodes", tid), report.problems)
         _compare(tid, "proj_nodes", facts, _sql_nodes(store, "proj_nodes", tid), report.problems)
         row = store.con.execute(
-            "SELECT version, iterations, nodes FROM trees WHERE tree_id = ?", [tid]
+            "SELECT version, iterations, nodes, outcome FROM trees WHERE tree_id = ?", [tid]
         ).fetchall()
         row = row[0] if row else None
-        if row != (state.version, state.iterations, len(state.nodes)):
+        if row != (state.version, state.iterations, len(state.nodes), state.outcome):
             report.problems.append(
-                f"{tid}: the trees view says (version, iterations, nodes) = {row}, the fold "
-                f"{(state.version, state.iterations, len(state.nodes))}"
+                f"{tid}: the trees view says (version, iterations, nodes, outcome) = {row}, the fold "
+                f"{(state.version, state.iterations, len(state.nodes), state.outcome)}"
             )
         paths = store.con.execute(
             "SELECT node_id, path FROM trajectories WHERE tree_id = ? AND source = 'mined'", [tid]

@@ -292,3 +292,53 @@ def test_the_summary_and_exit_status_say_how_many_trees_errored(tmp_path, script
     r = CliRunner().invoke(cli, ["mine", "--store", store, "--resume", "--retry-errored"])
     assert r.exit_code == 0, r.output + r.stderr
     assert "3 trees, 2 successes" in r.output and "errored" not in r.output
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_run_cleanly_and_resume_finishes_it(tmp_path):
+    """A real `m2 mine` process gets SIGTERM after a few committed iterations: it exits 143,
+    the store is closed cleanly, every tree holds whole iterations, and --resume finishes."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    store_dir = tmp_path / "s"
+    cmd = [sys.executable, "-m", "m2", "mine", "--store", str(store_dir), "--task", "settings.wifi",
+           "--task", "notes.create_note", "--task", "maps.route", "--seed", "5", "--iterations", "8", "--k", "3"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        while True:  # read snapshots of the store while it is written, until iterations are in
+            assert proc.poll() is None, "the run ended before it could be stopped"
+            assert time.monotonic() < deadline, "no iteration was committed in time"
+            if (store_dir / "m2.duckdb").exists():
+                try:
+                    with Store.open(store_dir, create=False, snapshot_if_locked=True) as s:
+                        done = s.sql("SELECT count(*) FROM events WHERE type = 'backpropagated'")[1][0][0]
+                except Exception:  # caught between the file's creation and its schema
+                    done = 0
+                if done >= 3:
+                    break
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "terminated (SIGTERM)" in err and "m2 mine --resume continues" in err
+    assert not (store_dir / "m2.duckdb.wal").exists()  # closed cleanly: the log was checkpointed
+    with Store.open(store_dir) as store:
+        assert verify(store).ok
+        assert run_to_resume(store) is not None
+        for tid in store.tree_ids():  # whole iterations only: no batch was cut short
+            assert store.events(tid)[-1].type in ("tree_started", "backpropagated", "candidates_proposed",
+                                                  "candidates_ranked", "tree_finished")
+    done = subprocess.run(cmd[:6] + ["--resume"], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    with Store.open(store_dir) as store:
+        assert len(store.tree_ids()) == 3 and all(store.fold(t).finished for t in store.tree_ids())
+        assert verify(store).ok
