@@ -15,8 +15,8 @@ import json
 import time
 import traceback
 import uuid
-from pathlib import Path
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from m2store import Store
@@ -26,11 +26,11 @@ from m2store.reducer import TreeState, apply, fold
 from m2store.store import new_tree_id
 from miner.environment import DeviceError, Environment, Observation, Task
 from miner.search import Agents, SearchConfig, SearchContext, iteration
+from miner.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
 # where m2's own modules live: tracebacks name frames relative to it
 _ROOT = Path(__file__).resolve().parents[1]
 _SEARCH_FILE = str(Path(__file__).with_name("search.py").resolve())
-from miner.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
 
 class UIXmlCodec:
@@ -203,20 +203,7 @@ class MiningSession:
         """Append ``tree_errored`` for ``err``.  If even that cannot be written (the store
         itself is failing) the run cannot go on: the recording error is raised, from ``err``."""
         tb = "".join(traceback.format_exception(err))
-        frames = traceback.extract_tb(err.__traceback__)
-        search_frames = [f for f in frames if str(Path(f.filename).resolve()) == _SEARCH_FILE]
-        node_id = None
-        tb_obj, deepest_search = err.__traceback__, None
-        while tb_obj is not None:  # the node the deepest search step was working on
-            if str(Path(tb_obj.tb_frame.f_code.co_filename).resolve()) == _SEARCH_FILE:
-                deepest_search = tb_obj.tb_frame
-            tb_obj = tb_obj.tb_next
-        if deepest_search is not None:
-            for name in ("node_id", "target"):
-                value = deepest_search.f_locals.get(name)
-                if isinstance(value, int):
-                    node_id = value
-                    break
+        where, search_phase, node_id = _locate(err)
         kind = type(err).__qualname__
         if type(err).__module__ not in ("builtins", "__main__"):
             kind = f"{type(err).__module__}.{kind}"
@@ -224,8 +211,7 @@ class MiningSession:
         try:
             digest = self.store.blobs.put(tb.encode("utf-8"))
             self.commit(tree, [E.TreeErrored(
-                kind=kind, message=message, where=_where(frames[-1]) if frames else "?",
-                phase=phase or (search_frames[-1].name if search_frames else "session"), node_id=node_id,
+                kind=kind, message=message, where=where, phase=phase or search_phase, node_id=node_id,
                 iterations=tree.iterations, traceback=digest)], tree.run_id)
         except Exception as record_err:
             raise record_err from err
@@ -299,13 +285,27 @@ class MiningSession:
         return self._run_tasks(run_id, tasks, progress, retry_errored)
 
 
-def _where(frame: traceback.FrameSummary) -> str:
-    path = Path(frame.filename)
-    try:
-        shown = path.resolve().relative_to(_ROOT).as_posix()
-    except ValueError:
-        shown = "/".join(path.parts[-3:])
-    return f"{shown}:{frame.lineno} in {frame.name}"
+def _locate(err: BaseException) -> tuple[str, str, int | None]:
+    """(where, phase, node) of an exception: its innermost frame as ``path:line in function``;
+    the deepest step of :mod:`miner.search` it passed through (``session`` if none); and the
+    node that step was working on (its ``node_id`` or ``target`` local), when it has one."""
+    where, phase, node_id = "?", "session", None
+    tb = err.__traceback__
+    while tb is not None:
+        code = tb.tb_frame.f_code
+        path = Path(code.co_filename).resolve()
+        try:
+            shown = path.relative_to(_ROOT).as_posix()
+        except ValueError:
+            shown = "/".join(path.parts[-3:])
+        where = f"{shown}:{tb.tb_lineno} in {code.co_name}"
+        if str(path) == _SEARCH_FILE:
+            phase = code.co_name
+            found = next((v for v in (tb.tb_frame.f_locals.get(n) for n in ("node_id", "target"))
+                          if isinstance(v, int)), None)
+            node_id = found if found is not None else node_id
+        tb = tb.tb_next
+    return where, phase, node_id
 
 
 def trees_of_run(store: Store, run_id: str) -> dict[int, str]:
