@@ -126,6 +126,7 @@ class Store:
         create: bool = True,
         read_only: bool = False,
         snapshot_if_locked: bool = False,
+        snapshot: bool = False,
         migrate: bool = True,
         durable: bool = True,
     ) -> "Store":
@@ -133,6 +134,8 @@ class Store:
 
         ``read_only``: never write (requires the schema to be current).
         ``snapshot_if_locked``: if another process is writing, read a consistent snapshot.
+        ``snapshot``: always read a private snapshot, locked or not — for long-lived readers
+        (``m2 serve``) that must never hold the file, so that a miner can start at any time.
         ``durable=False`` skips fsync of blobs (benchmarks, throw-away stores).
         """
         root = resolve_store_dir(path)
@@ -140,13 +143,15 @@ class Store:
         if root.exists() and not root.is_dir():
             raise StoreNotFound(f"{root} is a file, not a store directory; pass --store DIR")
         if not db.exists():
-            if not create or read_only:
+            if not create or read_only or snapshot:
                 raise StoreNotFound(
                     f"no m2 store at {root} (no {DB_FILE}); create one with 'm2 db migrate --store {root}' or 'm2 mine'"
                 )
             root.mkdir(parents=True, exist_ok=True)
         else:
             _check_header(db)
+        if snapshot:
+            return cls._open_snapshot(root, None, durable=durable)
         try:
             con = duckdb.connect(str(db), read_only=read_only)
         except duckdb.IOException as err:
@@ -191,12 +196,17 @@ class Store:
             try:
                 con = duckdb.connect(str(tmp / DB_FILE))
                 _prepare(con, root, read_only=False, migrate=True)
+            except SchemaTooNew:  # not a torn copy: no retry helps
+                con.close()
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
             except (duckdb.Error, StoreError):
                 shutil.rmtree(tmp, ignore_errors=True)
                 continue
             store = cls(root, con, read_only=True, snapshot_dir=tmp, snapshot_holder=holder, durable=durable)
             return store
-        raise StoreLocked(f"store {root} is being checkpointed by PID {holder}; try again in a moment", holder)
+        by = f" by PID {holder}" if holder else ""
+        raise StoreLocked(f"store {root} is being checkpointed{by}; try again in a moment", holder)
 
     def make_read_only(self) -> None:
         """Reconnect read-only, so that nothing run on this store can change the log."""

@@ -22,6 +22,10 @@ _SUBCOMMANDS = [
     ("m2.cli.train", "train"),
     ("m2.cli.loop", "loop"),
     ("m2.cli.recycle", "recycle"),
+    ("m2.cli.view", "serve"),
+    ("m2.cli.view", "view"),
+    ("m2.cli.view", "cost"),
+    ("m2.cli.view", "plot"),
 ]
 
 

@@ -1,0 +1,265 @@
+"""``m2 serve``: a local web app over a store (Flask).
+
+Safe by default, because everything it shows comes from untrusted sources (model outputs,
+intents, texts read off real apps' screens):
+
+* **text only**: templates autoescape, the page's script writes data with ``textContent``
+  and never builds HTML from it, and a Content-Security-Policy allows only the viewer's own
+  script and styles (an injected ``<script>`` or ``onerror=`` could not run even if it got
+  into the markup);
+* **read-only**: the store is read through private snapshots (:mod:`viewer.snapshots`);
+  nothing here opens the live database file, so nothing can write to it;
+* **blobs by content hash only**: ``/blobs/<sha256>`` and ``/thumbs/<sha256>`` accept 64 hex
+  digits, read ``blobs/ab/<hash>`` through the store (which verifies the hash) and serve only
+  images — no URL names a path;
+* **404 pages, never a traceback**: unknown trees, nodes, plots and paths are 404s; any
+  other failure is a one-line 500 page (the traceback goes to the server's log);
+* bound to 127.0.0.1 unless told otherwise, and requests for another host name are refused
+  (a web page cannot reach the viewer through DNS rebinding).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import OrderedDict
+from typing import Any
+
+import orjson
+from flask import Flask, Response, abort, render_template, request
+from werkzeug.exceptions import HTTPException
+from werkzeug.serving import make_server
+
+from m2store.errors import BlobCorrupt, BlobMissing, StoreError, UnknownTree
+
+from viewer import cost as costs
+from viewer import listing as lst
+from viewer import plots
+from viewer.images import image_type, thumbnail
+from viewer.snapshots import LiveStore, TreeCache
+from viewer.tree import state_at, tree_payload
+
+log = logging.getLogger("m2.viewer")
+
+CSP = ("default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; connect-src 'self'; "
+       "base-uri 'none'; form-action 'self'; frame-ancestors 'none'")
+_THUMBS_KEPT = 4000
+
+
+def _json(obj: Any, status: int = 200) -> Response:
+    return Response(orjson.dumps(obj, option=orjson.OPT_NON_STR_KEYS), status=status, mimetype="application/json")
+
+
+def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts: list[str] | None = None,
+               refresh_s: float = 1.0) -> Flask:
+    """The viewer's application over the store at ``store_dir`` (read through snapshots)."""
+    app = Flask(__name__)
+    app.config["TRUSTED_HOSTS"] = hosts
+    app.json.sort_keys = False  # type: ignore[attr-defined]
+    live = LiveStore(store_dir, min_interval=refresh_s)
+    prices = prices or costs.PriceTable()
+    thumbs: OrderedDict[str, bytes] = OrderedDict()
+    thumbs_lock = threading.Lock()
+    memo: dict[tuple, Any] = {}
+    memo_lock = threading.Lock()
+    app.extensions["m2_live"] = live
+
+    def memoized(key: tuple, make):
+        """Per snapshot generation: plots, costs and listings are recomputed when the log grew."""
+        key = (live.generation, *key)
+        with memo_lock:
+            if key in memo:
+                return memo[key]
+        value = make()
+        with memo_lock:
+            for k in [k for k in memo if k[0] != live.generation]:
+                del memo[k]
+            memo[key] = value
+        return value
+
+    def tree_or_404(tree_id: str) -> TreeCache:
+        try:
+            return live.tree(tree_id)
+        except UnknownTree:
+            abort(404, description=f"no tree {tree_id!r} in this store")
+
+    def tree_cost(tc: TreeCache) -> costs.TreeCost:
+        return tc.memo("cost", lambda: costs.tree_cost(tc.tree_id, tc.events, prices, tc.state))
+
+    @app.after_request
+    def headers(resp: Response) -> Response:
+        resp.headers["Content-Security-Policy"] = CSP
+        resp.headers["X-Content-Type-Options"] = "nosniff"
+        resp.headers["Referrer-Policy"] = "no-referrer"
+        resp.headers["X-Frame-Options"] = "DENY"
+        resp.headers.setdefault("Cache-Control", "no-store")
+        return resp
+
+    @app.errorhandler(HTTPException)
+    def http_error(err: HTTPException):
+        if request.path.startswith("/api/"):
+            return _json({"error": err.description, "status": err.code}, err.code or 500)
+        return render_template("error.html", code=err.code, message=err.description), err.code
+
+    @app.errorhandler(Exception)
+    def failure(err: Exception):
+        if isinstance(err, StoreError):  # e.g. the store was moved away: say so, in one line
+            message, code = str(err), 503
+        else:
+            log.exception("viewer error on %s", request.path)
+            message, code = f"internal error ({type(err).__name__}); the server's log has the details", 500
+        if request.path.startswith("/api/"):
+            return _json({"error": message, "status": code}, code)
+        return render_template("error.html", code=code, message=message), code
+
+    @app.context_processor
+    def common() -> dict[str, Any]:
+        return {"store_path": str(live.root), "standalone": False}
+
+    # -- pages ---------------------------------------------------------------------------
+    @app.get("/")
+    def index():
+        params = {k: request.args.get(k, "") for k in lst.FILTERS}
+        with live.read() as store:
+            listing = memoized(("listing", tuple(sorted(params.items()))), lambda: lst.listing(store, params))
+            runs = memoized(("runs",), lambda: lst.runs(store))
+            last_seq = store.last_seq
+        return render_template("index.html", listing=listing, runs=runs, filters=lst.FILTERS, last_seq=last_seq)
+
+    @app.get("/trees/<tree_id>")
+    def tree_page(tree_id: str):
+        try:
+            full = live.resolve(tree_id)
+        except UnknownTree:
+            abort(404, description=f"no tree {tree_id!r} in this store")
+        live.prefetch(full, "state")  # while the browser loads the page's script
+        return render_template("tree.html", tree_id=full, intent="", data_json=None)
+
+    @app.get("/cost")
+    def cost_page():
+        with live.read() as store:
+            report = memoized(("cost-report",), lambda: costs.store_cost(store, prices))
+        return render_template("cost.html", report=report, summary=report.summary(), runs=report.runs(),
+                               backends=report.by_backend())
+
+    @app.get("/plots")
+    def plots_page():
+        return render_template("plots.html", names=plots.NAMES)
+
+    # -- data ----------------------------------------------------------------------------
+    @app.get("/api/version")
+    def version():
+        with live.read() as store:
+            return _json({"generation": live.generation, "last_seq": store.last_seq})
+
+    @app.get("/api/trees/<tree_id>")
+    def tree_data(tree_id: str):
+        tc = tree_or_404(tree_id)
+        out = _json(tree_payload(tc.state))
+        # the node panel, the replay and the cost come next: read them while the page draws
+        threading.Thread(target=lambda: (tc.details, tree_cost(tc)), daemon=True).start()
+        return out
+
+    @app.get("/api/trees/<tree_id>/version")
+    def tree_version(tree_id: str):
+        tc = tree_or_404(tree_id)
+        return _json({"version": len(tc.events), "generation": live.generation})
+
+    @app.get("/api/trees/<tree_id>/state")
+    def tree_state(tree_id: str):
+        tc = tree_or_404(tree_id)
+        v = request.args.get("version", type=int)
+        if v is None or not 1 <= v <= len(tc.events):
+            abort(404, description=f"version must be between 1 and {len(tc.events)}")
+        return _json(state_at(tc.tree_id, tc.events, v))
+
+    @app.get("/api/trees/<tree_id>/nodes/<int:node_id>")
+    def node(tree_id: str, node_id: int):
+        tc = tree_or_404(tree_id)
+        if node_id not in tc.state.nodes:
+            abort(404, description=f"tree {tc.tree_id} has no node {node_id}")
+        d = dict(tc.details.get(node_id) or {})
+        spent = tree_cost(tc).by_node.get(node_id)
+        d["cost"] = spent.to_dict() if spent else None
+        return _json(d)
+
+    @app.get("/api/trees/<tree_id>/cost")
+    def tree_cost_data(tree_id: str):
+        tc = tree_or_404(tree_id)
+        c = tree_cost(tc)
+        return _json({**c.to_dict(), **c.summary(), "currency": prices.currency,
+                      "by_trajectory": [t.to_dict() for t in c.trajectories]})
+
+    # -- images --------------------------------------------------------------------------
+    def blob_image(digest: str) -> tuple[bytes, str]:
+        with live.read() as store:
+            try:
+                data = store.get_blob(digest)
+            except (BlobMissing, BlobCorrupt):
+                abort(404, description="no such screenshot")
+        mime = image_type(data)
+        if mime is None:  # a UI dump or an environment snapshot: not for the browser
+            abort(404, description="no such screenshot")
+        return data, mime
+
+    @app.get("/blobs/<digest>")
+    def blob(digest: str):
+        data, mime = blob_image(digest)
+        return Response(data, mimetype=mime, headers={"Cache-Control": "max-age=31536000, immutable"})
+
+    @app.get("/thumbs/<digest>")
+    def thumb(digest: str):
+        with thumbs_lock:
+            small = thumbs.get(digest)
+        if small is None:
+            data, _ = blob_image(digest)
+            small = thumbnail(data)
+            with thumbs_lock:
+                thumbs[digest] = small
+                while len(thumbs) > _THUMBS_KEPT:
+                    thumbs.popitem(last=False)
+        return Response(small, mimetype="image/jpeg", headers={"Cache-Control": "max-age=31536000, immutable"})
+
+    def plot_or_404(name: str) -> bytes:
+        if name not in plots.NAMES:
+            abort(404, description=f"no plot {name!r}; there are: {', '.join(plots.NAMES)}")
+
+        def draw() -> bytes | str:
+            try:
+                with live.read() as store:  # read under the lock, draw outside it (t-SNE takes a while)
+                    data = plots.gather(name, store)
+                return plots.draw(name, data)
+            except plots.NoData as err:
+                return str(err)
+
+        out = memoized(("plot", name), draw)
+        if isinstance(out, str):
+            abort(404, description=out)
+        return out
+
+    @app.get("/plots/<name>.png")
+    def plot_png(name: str):
+        return Response(plot_or_404(name), mimetype="image/png")
+
+    @app.get("/api/plots/<name>")
+    def plot_check(name: str):
+        plot_or_404(name)
+        return _json({"plot": name, "ok": True})
+
+    return app
+
+
+def serve(app: Flask, host: str, port: int, *, ready=None) -> None:
+    """Serve until interrupted (threaded; one snapshot read at a time)."""
+    logging.getLogger("werkzeug").setLevel(logging.WARNING)
+    server = make_server(host, port, app, threaded=True)
+    if ready is not None:
+        ready(server.server_port)
+    try:
+        server.serve_forever()
+    finally:
+        server.server_close()
+        app.extensions["m2_live"].close()
+
+
+__all__ = ["CSP", "create_app", "serve"]

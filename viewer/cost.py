@@ -1,0 +1,353 @@
+"""Cost accounting: what mining (and recycling) cost, from the usage the events record.
+
+Every model answer in the log carries a :class:`m2store.events.Usage` (calls, prompt and
+completion tokens, latency) and every executed action an
+:class:`~m2store.events.EnvironmentCost` (steps, device seconds).  This module adds them
+up per run, tree, mined trajectory and image, and prices them with a table from the
+config::
+
+    [prices]
+    currency = "USD"
+    device_per_hour = 0.40              # an emulator or phone slot
+
+    [prices.openai]                     # every model of a backend kind ...
+    prompt_per_mtok = 0.50
+    completion_per_mtok = 1.50
+
+    [prices.openai."qwen2.5-vl-72b"]    # ... or one model ("openai:qwen2.5-vl-72b" in the log)
+    prompt_per_mtok = 0.80
+    completion_per_mtok = 0.80
+    per_call = 0.0
+    per_hour = 0.0                      # self-hosted: model latency x the GPU's hourly price
+
+    [prices."offline-judge"]            # a backend recorded under a name without a colon
+    per_call = 0.0
+
+A backend is recorded by name (``kind:model`` for the served backends); its price is
+``[prices.kind."model"]``, else ``[prices.kind]``, else ``[prices."name"]``; calls of a
+backend without a price count as unpriced (money 0) and are listed.
+
+Where a call belongs: candidates to the InferAgent's backend named in the candidate;
+merging and ranking to the tree's OrchestraAgent; judgments to the backend in the
+judgment; a vanilla rollout (InferAgent steps and outcome checks) to the first InferAgent.
+
+A **mined trajectory** is the path to a node judged success, or a recycled path (the judge
+verified it against a recycled intent); it has one **image** per step (the screen each
+action was taken on), as in the paper's count (20k images in 2,565 trajectories, $466 in
+all: $0.02 per image).  A trajectory's *share* is its tree's money divided by the tree's
+trajectories; its *path* cost is what was spent at the nodes on its path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Mapping, Sequence
+
+from m2store import Store
+from m2store.reducer import TreeState, fold
+
+_PRICE_KEYS = ("prompt_per_mtok", "completion_per_mtok", "per_call", "per_hour")
+
+
+class PriceError(ValueError):
+    """A price table the user must fix; the message says what and where."""
+
+
+@dataclass(frozen=True)
+class Price:
+    prompt_per_mtok: float = 0.0
+    completion_per_mtok: float = 0.0
+    per_call: float = 0.0
+    per_hour: float = 0.0  # of model latency (a self-hosted GPU's price)
+
+    def of(self, usage: Mapping[str, Any]) -> float:
+        return (usage.get("prompt_tokens", 0) * self.prompt_per_mtok / 1e6
+                + usage.get("completion_tokens", 0) * self.completion_per_mtok / 1e6
+                + usage.get("calls", 0) * self.per_call
+                + usage.get("latency_s", 0.0) * self.per_hour / 3600.0)
+
+
+def _price(table: Mapping[str, Any], where: str) -> Price:
+    values = {}
+    for k, v in table.items():
+        if isinstance(v, dict):
+            continue  # a model's own table, read by the caller
+        if k not in _PRICE_KEYS:
+            raise PriceError(f"{where}: unknown key {k!r}; expected {', '.join(_PRICE_KEYS)}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+            raise PriceError(f"{where}.{k}: a price must be a number >= 0, not {v!r}")
+        values[k] = float(v)
+    return Price(**values)
+
+
+@dataclass(frozen=True)
+class PriceTable:
+    currency: str = "USD"
+    device_per_hour: float = 0.0
+    prices: Mapping[str, Price] = field(default_factory=dict)  # "kind", "kind:model" or a name
+
+    @classmethod
+    def from_config(cls, section: Mapping[str, Any] | None, where: str = "prices") -> "PriceTable":
+        section = dict(section or {})
+        currency = section.pop("currency", "USD")
+        if not isinstance(currency, str) or not currency:
+            raise PriceError(f"{where}.currency must be a name such as \"USD\"")
+        device = section.pop("device_per_hour", 0.0)
+        if isinstance(device, bool) or not isinstance(device, (int, float)) or device < 0:
+            raise PriceError(f"{where}.device_per_hour must be a number >= 0, not {device!r}")
+        prices: dict[str, Price] = {}
+        for kind, table in section.items():
+            if not isinstance(table, dict):
+                raise PriceError(f"{where}.{kind} must be a table of prices, e.g. [{where}.{kind}] per_call = 0.001")
+            if any(not isinstance(v, dict) for v in table.values()):
+                prices[kind] = _price(table, f"{where}.{kind}")
+            for model, sub in table.items():
+                if isinstance(sub, dict):
+                    prices[f"{kind}:{model}"] = _price(sub, f"{where}.{kind}.{model}")
+        return cls(currency, float(device), prices)
+
+    @classmethod
+    def load(cls, path: str | Path | None) -> "PriceTable":
+        """The ``[prices]`` section of a TOML config (a mining config may hold it); none: no prices."""
+        if path is None:
+            return cls()
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise PriceError(f"config file {p} does not exist") from None
+        except tomllib.TOMLDecodeError as err:
+            raise PriceError(f"{p} is not valid TOML: {err}") from None
+        if "prices" not in data:
+            raise PriceError(f"{p} has no [prices] section; add one (see 'm2 cost --help')")
+        return cls.from_config(data["prices"], where=f"{p}: prices")
+
+    def price(self, backend: str) -> Price | None:
+        kind = backend.partition(":")[0]
+        return self.prices.get(backend) or (self.prices.get(kind) if ":" in backend else None)
+
+
+# -- tallies ------------------------------------------------------------------------------
+@dataclass
+class Tally:
+    calls: int = 0
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    latency_s: float = 0.0
+    device_s: float = 0.0
+    env_steps: int = 0
+    money: float = 0.0
+    unpriced_calls: int = 0
+
+    def add(self, other: "Tally") -> "Tally":
+        for f in dataclasses.fields(self):
+            setattr(self, f.name, getattr(self, f.name) + getattr(other, f.name))
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Charge:
+    """One priced record of the log: a model answer or an executed action."""
+
+    node_id: int
+    role: str  # infer | orchestra | judge | rollout | device | another package's event type
+    backend: str
+    tally: Tally
+
+
+def _model(node_id: int, role: str, backend: str, usage: Mapping[str, Any] | None, prices: PriceTable) -> Charge:
+    u = usage or {}
+    price = prices.price(backend)
+    calls = int(u.get("calls", 0))
+    t = Tally(calls=calls, prompt_tokens=int(u.get("prompt_tokens", 0)),
+              completion_tokens=int(u.get("completion_tokens", 0)), latency_s=float(u.get("latency_s", 0.0)),
+              money=price.of(u) if price else 0.0, unpriced_calls=0 if price else calls)
+    return Charge(node_id, role, backend, t)
+
+
+def _device(node_id: int, cost: Mapping[str, Any] | None, prices: PriceTable) -> Charge:
+    c = cost or {}
+    secs = float(c.get("device_s", 0.0))
+    return Charge(node_id, "device", "device", Tally(device_s=secs, env_steps=int(c.get("steps", 0)),
+                                                      money=secs * prices.device_per_hour / 3600.0))
+
+
+def charges(events: Iterable[Any], prices: PriceTable) -> Iterator[Charge]:
+    """Every cost the tree's events record, attributed to a node, a role and a backend."""
+    agents: dict[str, Any] = {}
+    for ev in events:
+        p, t = ev.payload, ev.type
+        if t == "tree_started":
+            agents = p.get("agents") or {}
+        elif t == "candidates_proposed":
+            for c in p["candidates"]:
+                yield _model(p["node_id"], "infer", c.get("backend") or "?", c.get("usage"), prices)
+        elif t == "candidates_merged":
+            yield _model(p["node_id"], "orchestra", agents.get("orchestra") or "?", p.get("usage"), prices)
+        elif t == "candidates_ranked":
+            for q in p.get("queries", ()):
+                yield _model(p["node_id"], "orchestra", agents.get("orchestra") or "?", q.get("usage"), prices)
+        elif t == "node_judged":
+            for part in ("outcome", "process"):
+                j = p.get(part)
+                if j:
+                    yield _model(p["node_id"], "judge", j.get("backend") or agents.get("judge") or "?",
+                                 j.get("usage"), prices)
+        elif t == "node_expanded":
+            yield _device(p["node_id"], p.get("cost"), prices)
+        elif t == "rollout_finished":
+            infer = agents.get("infer") or [{}]
+            yield _model(p["node_id"], "rollout", infer[0].get("backend") or "?", p.get("usage"), prices)
+            yield _device(p["node_id"], p.get("cost"), prices)
+        else:  # another package's events (intent recycling): any usage they carry, by event type
+            for u, backend in _usages(p):
+                yield _model(p.get("node_id", 0), t, backend, u, prices)
+
+
+def _usages(payload: Mapping[str, Any]) -> Iterator[tuple[Mapping[str, Any], str]]:
+    if isinstance(payload.get("usage"), dict):
+        yield payload["usage"], payload.get("backend") or "?"
+    for v in payload.values():
+        if isinstance(v, dict) and isinstance(v.get("usage"), dict):
+            yield v["usage"], v.get("backend") or payload.get("backend") or "?"
+
+
+# -- per tree, trajectory, run ---------------------------------------------------------------
+@dataclass
+class TrajectoryCost:
+    tree_id: str
+    node_id: int
+    source: str  # mined | recycled
+    length: int  # steps = images
+    path: Tally  # spent at the nodes on the path
+    share: float  # the tree's money / the tree's trajectories
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"tree_id": self.tree_id, "node_id": self.node_id, "source": self.source, "length": self.length,
+                "path": self.path.to_dict(), "share": self.share}
+
+
+@dataclass
+class TreeCost:
+    tree_id: str
+    run_id: str | None
+    task_id: str | None
+    variant: str | None
+    task_length: int | None
+    success: bool
+    total: Tally
+    by_backend: dict[str, Tally]
+    by_role: dict[str, Tally]
+    by_node: dict[int, Tally]
+    trajectories: list[TrajectoryCost]
+
+    @property
+    def images(self) -> int:
+        return sum(t.length for t in self.trajectories)
+
+    def summary(self) -> dict[str, Any]:
+        """What the tree page shows: the total, trajectories and images, and the split by role."""
+        return {"total": self.total.to_dict(), "trajectories": len(self.trajectories), "images": self.images,
+                "by_role": {k: v.to_dict() for k, v in sorted(self.by_role.items())}}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"tree_id": self.tree_id, "run_id": self.run_id, "task_id": self.task_id, "variant": self.variant,
+                "task_length": self.task_length, "success": self.success, "total": self.total.to_dict(),
+                "trajectories": len(self.trajectories), "images": self.images,
+                "by_backend": {k: v.to_dict() for k, v in sorted(self.by_backend.items())},
+                "by_role": {k: v.to_dict() for k, v in sorted(self.by_role.items())}}
+
+
+def tree_cost(tree_id: str, events: Sequence[Any], prices: PriceTable, state: TreeState | None = None) -> TreeCost:
+    """The tree's costs (``state``: its fold, if the caller has it)."""
+    state = state if state is not None else fold(events, tree_id)
+    total, by_backend, by_role, by_node = Tally(), {}, {}, {}
+    for ch in charges(events, prices):
+        total.add(ch.tally)
+        by_backend.setdefault(ch.backend, Tally()).add(ch.tally)
+        by_role.setdefault(ch.role, Tally()).add(ch.tally)
+        by_node.setdefault(ch.node_id, Tally()).add(ch.tally)
+    ends = [(n, "mined") for n in state.successes] + [(n, "recycled") for n in sorted(state.recycled)]
+    share = total.money / len(ends) if ends else 0.0
+    trajectories = []
+    for nid, source in ends:
+        path = state.path_to(nid)
+        spent = Tally()
+        for i in path:
+            if i in by_node:
+                spent.add(by_node[i])
+        trajectories.append(TrajectoryCost(tree_id, nid, source, len(path) - 1, spent, share))
+    task = state.task or {}
+    length = task.get("length")
+    return TreeCost(tree_id, state.run_id, task.get("task_id"), state.config.get("variant"),
+                    int(length) if isinstance(length, (int, float)) else None, bool(state.successes),
+                    total, by_backend, by_role, by_node, trajectories)
+
+
+@dataclass
+class CostReport:
+    currency: str
+    trees: list[TreeCost]
+
+    @property
+    def total(self) -> Tally:
+        t = Tally()
+        for tree in self.trees:
+            t.add(tree.total)
+        return t
+
+    def runs(self) -> dict[str, dict[str, Any]]:
+        out: dict[str, dict[str, Any]] = {}
+        for tree in self.trees:
+            r = out.setdefault(tree.run_id or "-", {"trees": 0, "successes": 0, "trajectories": 0, "images": 0,
+                                                   "total": Tally()})
+            r["trees"] += 1
+            r["successes"] += tree.success
+            r["trajectories"] += len(tree.trajectories)
+            r["images"] += tree.images
+            r["total"].add(tree.total)
+        return out
+
+    def by_backend(self) -> dict[str, Tally]:
+        out: dict[str, Tally] = {}
+        for tree in self.trees:
+            for k, v in tree.by_backend.items():
+                out.setdefault(k, Tally()).add(v)
+        return dict(sorted(out.items()))
+
+    def unpriced(self) -> list[str]:
+        return [k for k, v in self.by_backend().items() if v.unpriced_calls]
+
+    def summary(self) -> dict[str, Any]:
+        total = self.total
+        trajectories = sum(len(t.trajectories) for t in self.trees)
+        images = sum(t.images for t in self.trees)
+        return {"currency": self.currency, "trees": len(self.trees), "trajectories": trajectories,
+                "images": images, **total.to_dict(),
+                "money_per_trajectory": total.money / trajectories if trajectories else None,
+                "money_per_image": total.money / images if images else None,
+                "calls_per_trajectory": total.calls / trajectories if trajectories else None,
+                "unpriced_backends": self.unpriced()}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"summary": self.summary(),
+                "runs": {k: {**{kk: vv for kk, vv in v.items() if kk != "total"}, **v["total"].to_dict()}
+                         for k, v in self.runs().items()},
+                "backends": {k: v.to_dict() for k, v in self.by_backend().items()},
+                "trees": [t.to_dict() for t in self.trees],
+                "trajectories": [tr.to_dict() for t in self.trees for tr in t.trajectories]}
+
+
+def store_cost(store: Store, prices: PriceTable, tree_ids: Sequence[str] | None = None) -> CostReport:
+    ids = store.tree_ids() if tree_ids is None else [store.resolve_tree(t) for t in tree_ids]
+    return CostReport(prices.currency, [tree_cost(tid, store.events(tid), prices) for tid in ids])
+
+
+__all__ = ["Charge", "CostReport", "Price", "PriceError", "PriceTable", "Tally", "TrajectoryCost", "TreeCost",
+           "charges", "store_cost", "tree_cost"]

@@ -1,0 +1,190 @@
+"""What the tree page shows, computed by the one reducer (:mod:`m2store.reducer`).
+
+The page never interprets events itself.  It receives
+
+* **records**: one dict per node of a folded :class:`~m2store.reducer.TreeState` (the
+  reducer's fields, plus the screenshot hash of the node's observation);
+* **marks**: the nodes on success paths, on recycled paths and on the best path;
+* **frames** (``m2 view``'s file, which has no server to fold for it): per event, the
+  records of the nodes that event changed, *after* the reducer applied it
+  (``TreeState.last_touched``), and the tree-level fields.  Replacing records frame by frame
+  gives exactly ``fold(events[:v])`` (a property test proves it);
+* **details**: per node, what the agents said there (candidates and raw outputs, merge
+  groups, ranking queries, judgments with rationales, environment errors, recycling).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterable, Sequence
+
+from m2store.reducer import ROOT, TreeState, apply
+from m2store.replay import summarize
+
+# the tree-level fields the page shows (counters of the reducer's state)
+_COUNTERS = ("iterations", "model_calls", "tokens", "env_steps", "env_failures", "rollouts")
+
+
+def describe(ev: Any) -> str:
+    """One line for the replay's label: the store's summary, or for an event another package
+    defines, its node and its short facts."""
+    text = summarize(ev)
+    if text != ev.type:
+        return text
+    p = ev.payload
+    facts = [f"{k} {v}" for k, v in p.items()
+             if k != "node_id" and isinstance(v, (bool, int, float, str)) and len(str(v)) <= 60][:4]
+    where = f"node {p['node_id']}: " if isinstance(p.get("node_id"), int) else ""
+    return where + ev.type.replace("_", " ") + (" — " + ", ".join(facts) if facts else "")
+
+
+def node_record(state: TreeState, node_id: int) -> dict[str, Any]:
+    n = state.nodes[node_id]
+    obs = n.observation or {}
+    return {
+        "id": n.node_id, "parent": n.parent_id, "depth": n.depth, "children": list(n.children),
+        "action": n.action, "description": n.description, "rank": n.rank, "prior": n.prior,
+        "candidate": n.candidate, "expanded": n.expanded, "ok": n.ok, "status": n.status,
+        "reward": n.reward, "q": n.q, "n": n.n, "proposed": n.proposed, "valid_proposed": n.valid_proposed,
+        "shot": obs.get("screenshot"), "width": obs.get("width"), "height": obs.get("height"),
+        "app": obs.get("foreground_app"),
+        "recycle_stage": state.recycle_stage.get(node_id), "recycled_intent": state.recycled.get(node_id),
+    }
+
+
+def marks(state: TreeState) -> dict[str, list[int]]:
+    """Nodes on a success path, on a recycled path, and the best path."""
+    if not state.started:
+        return {"success_path": [], "recycled_path": [], "best_path": []}
+    on_success = {i for s in state.successes for i in state.path_to(s)}
+    on_recycled = {i for r in state.recycled for i in state.path_to(r)}
+    return {"success_path": sorted(on_success), "recycled_path": sorted(on_recycled),
+            "best_path": state.best_path()}
+
+
+def tree_progress(state: TreeState) -> dict[str, Any]:
+    """The tree-level fields that change as events are folded."""
+    return {
+        "version": state.version, "last_seq": state.last_seq, "finished": state.finished,
+        "outcome": state.outcome, "successes": list(state.successes), "nodes": len(state.nodes),
+        "recycled": len(state.recycled), **{k: getattr(state, k) for k in _COUNTERS},
+    }
+
+
+def tree_fields(state: TreeState) -> dict[str, Any]:
+    return {
+        "tree_id": state.tree_id, "intent": state.intent, "task": state.task, "config": state.config,
+        "agents": state.agents, "environment": state.environment, "seed": state.seed, "run_id": state.run_id,
+        **tree_progress(state),
+    }
+
+
+def tree_payload(state: TreeState, event: Any | None = None) -> dict[str, Any]:
+    """The whole folded tree as the page draws it (``event``: the last one folded, if known)."""
+    out = {"tree": tree_fields(state), "marks": marks(state),
+           "nodes": [node_record(state, i) for i in sorted(state.nodes)]}
+    if event is not None:
+        out["event"] = {"seq": event.seq, "version": event.version, "type": event.type,
+                        "summary": describe(event), "touched": list(state.last_touched)}
+    return out
+
+
+# events after which the marks can differ (statuses, successes, recycled intents, the final word)
+_MOVES_MARKS = frozenset({"tree_started", "node_expanded", "node_judged", "backpropagated", "tree_finished",
+                          "trajectory_recycled"})
+
+
+def frames(tree_id: str, events: Sequence[Any]) -> list[dict[str, Any]]:
+    """One frame per event: what the reducer changed, for replaying without a server."""
+    state = TreeState(tree_id)
+    out: list[dict[str, Any]] = []
+    current_marks: dict[str, list[int]] = {}
+    for ev in events:
+        apply(state, ev)
+        frame: dict[str, Any] = {
+            "version": ev.version, "seq": ev.seq, "type": ev.type, "summary": describe(ev),
+            "touched": list(state.last_touched),
+            "nodes": [node_record(state, i) for i in state.last_touched],
+            "tree": tree_progress(state),
+        }
+        if ev.type in _MOVES_MARKS or not current_marks:
+            current_marks = marks(state)
+            frame["marks"] = current_marks
+        out.append(frame)
+    return out
+
+
+def replay_frames(frame_list: Sequence[dict[str, Any]], version: int) -> dict[str, Any]:
+    """The tree after ``version`` events, rebuilt from frames the way the page does it
+    (each frame's records replace the earlier ones; ``tree`` holds the progress fields).
+    For the tests that hold the page's replay to the reducer's fold."""
+    nodes: dict[int, dict[str, Any]] = {}
+    tree: dict[str, Any] = {}
+    mk: dict[str, list[int]] = {}
+    for f in frame_list[:version]:
+        for rec in f["nodes"]:
+            nodes[rec["id"]] = rec
+        tree = f["tree"]
+        mk = f.get("marks", mk)
+    return {"tree": tree, "marks": mk, "nodes": [nodes[i] for i in sorted(nodes)]}
+
+
+def state_at(tree_id: str, events: Sequence[Any], version: int) -> dict[str, Any]:
+    """The folded tree after its first ``version`` events (0 < version <= len(events))."""
+    version = max(1, min(version, len(events)))
+    state = TreeState(tree_id)
+    for ev in events[:version]:
+        apply(state, ev)
+    return tree_payload(state, events[version - 1])
+
+
+# -- node details: what the agents said at each node ----------------------------------------
+def _blank(node_id: int) -> dict[str, Any]:
+    return {"node": node_id, "created": None, "selected": [], "proposed": None, "merged": None,
+            "ranked": None, "children": [], "expanded": None, "env_failures": [], "judged": [],
+            "rollouts": [], "backpropagated": 0, "other": []}
+
+
+def node_details(events: Iterable[Any]) -> dict[int, dict[str, Any]]:
+    """Per node: the events that concern it, as facts (raw outputs included, never parsed here)."""
+    out: dict[int, dict[str, Any]] = {}
+
+    def at(nid: int) -> dict[str, Any]:
+        d = out.get(nid)
+        if d is None:
+            d = out[nid] = _blank(nid)
+        return d
+
+    for ev in events:
+        p, t = ev.payload, ev.type
+        if t == "tree_started":
+            at(ROOT)
+        elif t == "node_selected":
+            at(p["node_id"])["selected"].append({"seq": ev.seq, "path": p["path"], "uct": p.get("uct", [])})
+        elif t == "candidates_proposed":
+            at(p["node_id"])["proposed"] = p["candidates"]
+        elif t == "candidates_merged":
+            at(p["node_id"])["merged"] = {"groups": p["groups"], "raw": p.get("raw", ""), "usage": p.get("usage")}
+        elif t == "candidates_ranked":
+            at(p["node_id"])["ranked"] = {"order": p["order"], "queries": p.get("queries", [])}
+        elif t == "children_created":
+            parent = at(p["parent_id"])
+            for c in p["children"]:
+                parent["children"].append(c)
+                at(c["node_id"])["created"] = {**c, "parent": p["parent_id"], "seq": ev.seq}
+        elif t == "environment_failed":
+            at(p["node_id"])["env_failures"].append(p)
+        elif t == "node_expanded":
+            at(p["node_id"])["expanded"] = {k: p.get(k) for k in ("action", "ok", "error", "cost", "observation")}
+        elif t == "node_judged":
+            at(p["node_id"])["judged"].append(p)
+        elif t == "rollout_finished":
+            at(p["node_id"])["rollouts"].append(p)
+        elif t == "backpropagated":
+            at(p["node_id"])["backpropagated"] += 1
+        elif isinstance(p.get("node_id"), int):  # events of other packages (intent recycling, …)
+            at(p["node_id"])["other"].append({"type": t, "seq": ev.seq, **p})
+    return out
+
+
+__all__ = ["describe", "frames", "marks", "node_details", "node_record", "replay_frames", "state_at", "tree_fields",
+           "tree_payload", "tree_progress"]
