@@ -56,9 +56,11 @@ class MiningConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "config") -> "MiningConfig":
-        unknown = set(d) - {"search", "environment", "agents", "seed"}
+        # [prices] is read by m2 cost / m2 serve (viewer.cost), not by mining
+        unknown = set(d) - {"search", "environment", "agents", "seed", "prices"}
         if unknown:
-            raise ConfigError(f"{where}: unknown section {sorted(unknown)[0]!r}; expected search, environment, agents, seed")
+            raise ConfigError(f"{where}: unknown section {sorted(unknown)[0]!r}; expected search, environment, agents, "
+                              "seed, prices")
         search = d.get("search", {})
         names = {f.name for f in dataclasses.fields(SearchConfig)}
         bad = set(search) - names

@@ -95,11 +95,17 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
         resp.headers.setdefault("Cache-Control", "no-store")
         return resp
 
+    def error_page(code: int, message: str):
+        if request.path.startswith("/api/"):
+            return _json({"error": message, "status": code}, code)
+        try:
+            return render_template("error.html", code=code, message=message), code
+        except Exception:  # noqa: BLE001 - no URL adapter (a refused host name): plain text
+            return Response(f"{code}: {message}\n", status=code, mimetype="text/plain")
+
     @app.errorhandler(HTTPException)
     def http_error(err: HTTPException):
-        if request.path.startswith("/api/"):
-            return _json({"error": err.description, "status": err.code}, err.code or 500)
-        return render_template("error.html", code=err.code, message=err.description), err.code
+        return error_page(err.code or 500, err.description or "")
 
     @app.errorhandler(Exception)
     def failure(err: Exception):
@@ -108,9 +114,7 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
         else:
             log.exception("viewer error on %s", request.path)
             message, code = f"internal error ({type(err).__name__}); the server's log has the details", 500
-        if request.path.startswith("/api/"):
-            return _json({"error": message, "status": code}, code)
-        return render_template("error.html", code=code, message=message), code
+        return error_page(code, message)
 
     @app.context_processor
     def common() -> dict[str, Any]:

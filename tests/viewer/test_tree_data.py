@@ -1,0 +1,61 @@
+"""What the tree page shows comes from the one reducer: the replay frames rebuild exactly the
+fold at every event, and the node details are the events' own facts."""
+
+from __future__ import annotations
+
+import random
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from m2store.reducer import fold
+from m2store.synthetic import recorded, tree_batches
+from viewer.tree import frames, node_details, replay_frames, state_at, tree_payload
+
+
+def _events(seed: int, iterations: int):
+    return recorded("t-prop", list(tree_batches(random.Random(seed), iterations, p_success=0.1)))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), iterations=st.integers(1, 40), data=st.data())
+def test_replaying_frames_gives_the_fold_at_every_version(seed, iterations, data):
+    events = _events(seed, iterations)
+    fs = frames("t-prop", events)
+    assert len(fs) == len(events)
+    versions = data.draw(st.lists(st.integers(1, len(events)), min_size=1, max_size=6)) + [len(events)]
+    for v in versions:
+        want = tree_payload(fold(events[:v], "t-prop"))
+        got = replay_frames(fs, v)
+        assert got["nodes"] == want["nodes"], f"nodes differ after {v} events"
+        assert got["marks"] == want["marks"]
+        assert {k: got["tree"][k] for k in got["tree"]} == {k: want["tree"][k] for k in got["tree"]}
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), iterations=st.integers(1, 30), data=st.data())
+def test_the_state_endpoint_folds_up_to_the_version(seed, iterations, data):
+    events = _events(seed, iterations)
+    v = data.draw(st.integers(1, len(events)))
+    out = state_at("t-prop", events, v)
+    assert out["nodes"] == tree_payload(fold(events[:v], "t-prop"))["nodes"]
+    assert out["event"]["version"] == v and out["event"]["seq"] == events[v - 1].seq
+
+
+def test_node_details_hold_each_nodes_facts():
+    events = _events(5, 30)
+    details = node_details(events)
+    state = fold(events, "t-prop")
+    assert set(details) == set(state.nodes)
+    for ev in events:
+        p = ev.payload
+        if ev.type == "candidates_proposed":
+            assert details[p["node_id"]]["proposed"] == p["candidates"]
+        if ev.type == "children_created":
+            for c in p["children"]:
+                assert details[c["node_id"]]["created"]["parent"] == p["parent_id"]
+                assert details[c["node_id"]]["created"]["candidate"] == c["candidate"]
+        if ev.type == "node_judged":
+            assert p in details[p["node_id"]]["judged"]
+    for nid, node in state.nodes.items():
+        assert len(details[nid]["children"]) == len(node.children)
