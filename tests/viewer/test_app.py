@@ -25,14 +25,24 @@ def _fingerprint(store_dir: Path) -> dict[str, tuple]:
     return out
 
 
-@pytest.fixture
-def client(synth):
-    store_dir, ids = synth
+def _client(store_dir, ids):
     app = create_app(str(store_dir), hosts=["127.0.0.1", "localhost"], refresh_s=0.1)
     with app.test_client() as c:
         c.environ_base["HTTP_HOST"] = "127.0.0.1"
         yield c, store_dir, ids
     app.extensions["m2_live"].close()
+
+
+@pytest.fixture
+def client(synth_session):
+    """The viewer over a store the tests only read."""
+    yield from _client(*synth_session)
+
+
+@pytest.fixture
+def own_client(synth):
+    """The viewer over a store of the test's own (it may damage it)."""
+    yield from _client(*synth)
 
 
 def _shots(store_dir: Path, tree_id: str) -> tuple[str, str]:
@@ -83,8 +93,8 @@ def test_bad_ids_and_paths_are_404_pages_without_a_traceback(client, url):
     assert "root:" not in body and "DUCK" not in body
 
 
-def test_only_screenshots_are_served_and_only_by_hash(client):
-    c, store_dir, ids = client
+def test_only_screenshots_are_served_and_only_by_hash(own_client):
+    c, store_dir, ids = own_client
     shot, ui = _shots(store_dir, ids[0])
     r = c.get(f"/blobs/{shot}")
     assert r.status_code == 200 and r.mimetype == "image/png" and hashlib.sha256(r.data).hexdigest() == shot
@@ -117,6 +127,7 @@ def test_browsing_writes_nothing_to_the_store(client):
     assert _fingerprint(store_dir) == before
 
 
+@pytest.mark.slow
 def test_a_store_being_written_is_read_while_the_writer_holds_it(synth, tmp_path):
     """A writer process holds the store (DuckDB's lock) and appends; the viewer reads
     snapshots, never blocks the writer, and sees the new events."""
