@@ -37,7 +37,7 @@ from viewer import listing as lst
 from viewer import plots
 from viewer.images import image_type, thumbnail
 from viewer.snapshots import LiveStore, TreeCache
-from viewer.tree import state_at, tree_payload
+from viewer.tree import node_details, state_at, tree_payload
 
 log = logging.getLogger("m2.viewer")
 
@@ -159,7 +159,7 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
     @app.get("/api/trees/<tree_id>")
     def tree_data(tree_id: str):
         tc = tree_or_404(tree_id)
-        out = _json(tree_payload(tc.state))
+        out = _json(tree_payload(tc.state, columnar=True))
         # the node panel, the replay and the cost come next: read them while the page draws
         threading.Thread(target=lambda: (tc.details, tree_cost(tc)), daemon=True).start()
         return out
@@ -175,15 +175,18 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
         v = request.args.get("version", type=int)
         if v is None or not 1 <= v <= len(tc.events):
             abort(404, description=f"version must be between 1 and {len(tc.events)}")
-        return _json(state_at(tc.tree_id, tc.events, v))
+        return _json(state_at(tc.tree_id, tc.events, v, columnar=True))
 
     @app.get("/api/trees/<tree_id>/nodes/<int:node_id>")
     def node(tree_id: str, node_id: int):
         tc = tree_or_404(tree_id)
         if node_id not in tc.state.nodes:
             abort(404, description=f"tree {tc.tree_id} has no node {node_id}")
-        d = dict(tc.details.get(node_id) or {})
-        spent = tree_cost(tc).by_node.get(node_id)
+        # the whole tree's index when it is there, else this node's own facts (a first click
+        # on a large tree need not wait for all of them)
+        d = dict((tc.details if tc.has("details") else node_details(tc.events, only=node_id)).get(node_id) or {})
+        spent = tree_cost(tc).by_node.get(node_id) if tc.has("cost") else \
+            costs.node_tally(tc.events, node_id, prices)
         d["cost"] = spent.to_dict() if spent else None
         return _json(d)
 

@@ -218,6 +218,15 @@ def _usages(payload: Mapping[str, Any]) -> Iterator[tuple[Mapping[str, Any], str
             yield v["usage"], v.get("backend") or payload.get("backend") or "?"
 
 
+def node_tally(events: Iterable[Any], node_id: int, prices: PriceTable) -> Tally:
+    """What was spent at one node (the tree's own charges, filtered)."""
+    t = Tally()
+    for ch in charges(events, prices):
+        if ch.node_id == node_id:
+            t.add(ch.tally)
+    return t
+
+
 # -- per tree, trajectory, run ---------------------------------------------------------------
 @dataclass
 class TrajectoryCost:
@@ -350,4 +359,4 @@ def store_cost(store: Store, prices: PriceTable, tree_ids: Sequence[str] | None 
 
 
 __all__ = ["Charge", "CostReport", "Price", "PriceError", "PriceTable", "Tally", "TrajectoryCost", "TreeCost",
-           "charges", "store_cost", "tree_cost"]
+           "charges", "node_tally", "store_cost", "tree_cost"]

@@ -62,6 +62,10 @@ class TreeCache:
                 self._memo[key] = make()
             return self._memo[key]
 
+    def has(self, key: str) -> bool:
+        """Whether ``key`` was computed already (asking for it would not wait)."""
+        return key in self._memo
+
     @property
     def events(self) -> list[Any]:
         def read() -> list[Any]:

@@ -78,10 +78,39 @@ def tree_fields(state: TreeState) -> dict[str, Any]:
     }
 
 
-def tree_payload(state: TreeState, event: Any | None = None) -> dict[str, Any]:
-    """The whole folded tree as the page draws it (``event``: the last one folded, if known)."""
+_COLUMNS = ("id", "parent", "depth", "children", "action", "description", "rank", "prior", "candidate", "expanded",
+            "ok", "status", "reward", "q", "n", "proposed", "valid_proposed", "shot", "width", "height", "app",
+            "recycle_stage", "recycled_intent")
+
+
+def node_columns(state: TreeState) -> dict[str, list[Any]]:
+    """Every node's record as one list per field (the wire format of a whole tree: a large
+    tree costs a tenth of the dicts and half the bytes; the page turns it back into records)."""
+    cols: dict[str, list[Any]] = {k: [] for k in _COLUMNS}
+    stage, recycled = state.recycle_stage, state.recycled
+    add = [cols[k].append for k in _COLUMNS]
+    for i in sorted(state.nodes):
+        n = state.nodes[i]
+        obs = n.observation or {}
+        for f, v in zip(add, (n.node_id, n.parent_id, n.depth, n.children, n.action, n.description, n.rank, n.prior,
+                              n.candidate, n.expanded, n.ok, n.status, n.reward, n.q, n.n, n.proposed,
+                              n.valid_proposed, obs.get("screenshot"), obs.get("width"), obs.get("height"),
+                              obs.get("foreground_app"), stage.get(i), recycled.get(i))):
+            f(v)
+    return cols
+
+
+def records(columns: dict[str, list[Any]]) -> list[dict[str, Any]]:
+    """The records of :func:`node_columns` (what the page does with them)."""
+    keys = list(columns)
+    return [dict(zip(keys, row)) for row in zip(*(columns[k] for k in keys))]
+
+
+def tree_payload(state: TreeState, event: Any | None = None, *, columnar: bool = False) -> dict[str, Any]:
+    """The whole folded tree as the page draws it (``event``: the last one folded, if known;
+    ``columnar``: nodes as :func:`node_columns`)."""
     out = {"tree": tree_fields(state), "marks": marks(state),
-           "nodes": [node_record(state, i) for i in sorted(state.nodes)]}
+           "nodes": node_columns(state) if columnar else [node_record(state, i) for i in sorted(state.nodes)]}
     if event is not None:
         out["event"] = {"seq": event.seq, "version": event.version, "type": event.type,
                         "summary": describe(event), "touched": list(state.last_touched)}
@@ -128,13 +157,13 @@ def replay_frames(frame_list: Sequence[dict[str, Any]], version: int) -> dict[st
     return {"tree": tree, "marks": mk, "nodes": [nodes[i] for i in sorted(nodes)]}
 
 
-def state_at(tree_id: str, events: Sequence[Any], version: int) -> dict[str, Any]:
+def state_at(tree_id: str, events: Sequence[Any], version: int, *, columnar: bool = False) -> dict[str, Any]:
     """The folded tree after its first ``version`` events (0 < version <= len(events))."""
     version = max(1, min(version, len(events)))
     state = TreeState(tree_id)
     for ev in events[:version]:
         apply(state, ev)
-    return tree_payload(state, events[version - 1])
+    return tree_payload(state, events[version - 1], columnar=columnar)
 
 
 # -- node details: what the agents said at each node ----------------------------------------
@@ -144,11 +173,25 @@ def _blank(node_id: int) -> dict[str, Any]:
             "rollouts": [], "backpropagated": 0, "other": []}
 
 
-def node_details(events: Iterable[Any]) -> dict[int, dict[str, Any]]:
-    """Per node: the events that concern it, as facts (raw outputs included, never parsed here)."""
+class _Discard(dict):
+    """The facts of a node nobody asked about: written and forgotten."""
+
+    def __getitem__(self, key: str) -> Any:
+        return 0 if key == "backpropagated" else []
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        pass
+
+
+def node_details(events: Iterable[Any], only: int | None = None) -> dict[int, dict[str, Any]]:
+    """Per node (or for node ``only``): the events that concern it, as facts (raw outputs
+    included, never parsed here)."""
     out: dict[int, dict[str, Any]] = {}
+    discard = _Discard()
 
     def at(nid: int) -> dict[str, Any]:
+        if only is not None and nid != only:
+            return discard
         d = out.get(nid)
         if d is None:
             d = out[nid] = _blank(nid)
@@ -186,5 +229,5 @@ def node_details(events: Iterable[Any]) -> dict[int, dict[str, Any]]:
     return out
 
 
-__all__ = ["describe", "frames", "marks", "node_details", "node_record", "replay_frames", "state_at", "tree_fields",
+__all__ = ["describe", "frames", "marks", "node_columns", "node_details", "node_record", "records", "replay_frames", "state_at", "tree_fields",
            "tree_payload", "tree_progress"]

@@ -13,6 +13,7 @@ import pytest
 
 from m2store import Store
 from viewer.app import create_app
+from viewer.tree import records
 
 from tests.viewer.conftest import REPO
 
@@ -60,10 +61,15 @@ def test_pages_and_data(client):
     page = c.get(f"/trees/{ids[0]}")
     assert page.status_code == 200 and ids[0].encode() in page.data
     data = c.get(f"/api/trees/{ids[0]}").get_json()
-    assert data["tree"]["tree_id"] == ids[0] and data["nodes"][0]["id"] == 0
+    nodes = records(data["nodes"])
+    with Store.open(c.application.extensions["m2_live"].root, create=False, snapshot=True) as s:
+        state = s.fold(ids[0])
+    assert data["tree"]["tree_id"] == ids[0] and [n["id"] for n in nodes] == sorted(state.nodes)
+    assert [(n["q"], n["n"], n["status"]) for n in nodes] == [(m.q, m.n, m.status) for _, m in sorted(state.nodes.items())]
     v = data["tree"]["version"]
     first = c.get(f"/api/trees/{ids[0]}/state?version=1").get_json()
-    assert [n["id"] for n in first["nodes"]] == [0] and first["event"]["type"] == "tree_started"
+    assert records(first["nodes"])[0]["id"] == 0 and len(first["nodes"]["id"]) == 1
+    assert first["event"]["type"] == "tree_started"
     assert c.get(f"/api/trees/{ids[0]}/state?version={v}").get_json()["nodes"] == data["nodes"]
     node = c.get(f"/api/trees/{ids[0]}/nodes/0").get_json()
     assert node["proposed"] and node["cost"]["calls"] > 0
@@ -117,7 +123,7 @@ def test_browsing_writes_nothing_to_the_store(client):
     before = _fingerprint(store_dir)
     for tid in ids:
         data = c.get(f"/api/trees/{tid}").get_json()
-        for n in data["nodes"][:10]:
+        for n in records(data["nodes"])[:10]:
             c.get(f"/api/trees/{tid}/nodes/{n['id']}")
             if n["shot"]:
                 c.get(f"/thumbs/{n['shot']}")

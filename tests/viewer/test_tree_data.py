@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from m2store.reducer import fold
 from m2store.synthetic import recorded, tree_batches
-from viewer.tree import frames, node_details, replay_frames, state_at, tree_payload
+from viewer.tree import frames, node_details, records, replay_frames, state_at, tree_payload
 
 
 def _events(seed: int, iterations: int):
@@ -38,7 +38,9 @@ def test_the_state_endpoint_folds_up_to_the_version(seed, iterations, data):
     events = _events(seed, iterations)
     v = data.draw(st.integers(1, len(events)))
     out = state_at("t-prop", events, v)
-    assert out["nodes"] == tree_payload(fold(events[:v], "t-prop"))["nodes"]
+    want = tree_payload(fold(events[:v], "t-prop"))
+    assert out["nodes"] == want["nodes"]
+    assert records(state_at("t-prop", events, v, columnar=True)["nodes"]) == want["nodes"]
     assert out["event"]["version"] == v and out["event"]["seq"] == events[v - 1].seq
 
 
@@ -59,3 +61,4 @@ def test_node_details_hold_each_nodes_facts():
             assert p in details[p["node_id"]]["judged"]
     for nid, node in state.nodes.items():
         assert len(details[nid]["children"]) == len(node.children)
+        assert node_details(events, only=nid) == {nid: details[nid]}  # one node's facts alone

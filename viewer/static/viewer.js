@@ -138,8 +138,20 @@
     collapsed: new Set(), sizes: new Map(), autoCollapsed: false,
   };
 
+  // a whole tree may come as one list per field (m2 serve's wire format for large trees)
+  function nodeRecords(nodes) {
+    if (Array.isArray(nodes)) return nodes;
+    const keys = Object.keys(nodes), n = nodes.id.length, out = new Array(n);
+    for (let i = 0; i < n; i++) {
+      const r = {};
+      for (const k of keys) r[k] = nodes[k][i];
+      out[i] = r;
+    }
+    return out;
+  }
+
   function setState(payload) {
-    view.records = new Map(payload.nodes.map(r => [r.id, r]));
+    view.records = new Map(nodeRecords(payload.nodes).map(r => [r.id, r]));
     const m = payload.marks || {};
     view.marks = {success: new Set(m.success_path || []), recycled: new Set(m.recycled_path || []),
                   best: new Set(m.best_path || [])};
@@ -261,21 +273,16 @@
       });
     const sel = gNodes.selectAll("g.node").data(nodes, d => d.data.id).join(enter => {
       const g = enter.append("g");
-      g.append("title");
       g.append("rect").attr("class", "card").attr("width", CARD_W).attr("height", CARD_H).attr("rx", 7);
-      g.append("rect").attr("class", "thumb-frame").attr("x", 5).attr("y", 5)
-        .attr("width", THUMB_W).attr("height", CARD_H - 10).attr("rx", 3);
       g.append("image").attr("class", "thumb").attr("x", 5).attr("y", 5).attr("width", THUMB_W)
         .attr("height", CARD_H - 10).attr("preserveAspectRatio", "xMidYMid slice");
       for (let i = 0; i < 4; i++) g.append("text").attr("class", `l${i + 1}`).attr("x", THUMB_W + 12).attr("y", 17 + i * 15);
-      const tag = g.append("g").attr("class", "recycled-tag").attr("transform", `translate(${CARD_W - 62},-7)`);
-      tag.append("rect").attr("width", 56).attr("height", 14).attr("rx", 7);
-      tag.append("text").attr("x", 28).attr("y", 10.5).attr("text-anchor", "middle").text("recycled");
-      const t = g.append("g").attr("class", "toggle").attr("transform", `translate(${CARD_W},${CARD_H / 2})`);
-      t.append("circle").attr("r", 10);
-      t.append("text").attr("text-anchor", "middle").attr("dy", "0.35em");
       g.on("click", (ev, d) => { ev.stopPropagation(); select(d.data.id); });
-      t.on("click", (ev, d) => { ev.stopPropagation(); toggle(d.data.id); });
+      g.on("mouseenter", function (ev, d) {  // the full label, made when first wanted
+        const r = d.data, t = d3.select(this).selectAll("title").data([0]).join("title");
+        t.text(`#${r.id} ${r.id === 0 ? "root" : (r.description || actionLabel(r.action))}` +
+               (r.recycled_intent ? `\nrecycled intent: ${r.recycled_intent}` : ""));
+      });
       return g;
     });
     sel.attr("class", d => nodeClass(d.data))
@@ -283,14 +290,22 @@
       .attr("transform", d => `translate(${d.y},${d.x - CARD_H / 2})`);
     sel.each(function (d) {
       const r = d.data, g = d3.select(this), lines = cardLines(r);
-      g.select("title").text(`#${r.id} ${r.id === 0 ? "root" : (r.description || actionLabel(r.action))}` +
-        (r.recycled_intent ? `\nrecycled intent: ${r.recycled_intent}` : ""));
-      g.select("g.recycled-tag").attr("display", r.recycled_intent ? null : "none");
       for (let i = 0; i < 4; i++) g.select(`text.l${i + 1}`).text(lines[i]);
-      const kids = r.children.length, closed = view.collapsed.has(r.id);
-      g.select("g.toggle").attr("display", kids ? null : "none")
-        .select("text").text(closed ? `+${(view.sizes.get(r.id) || 1) - 1}` : "−");
-      g.select("g.toggle").classed("closed", closed);
+      // the recycled tag and the collapse toggle exist only on the nodes that need them
+      g.selectAll("g.recycled-tag").data(r.recycled_intent ? [0] : []).join(enter => {
+        const tag = enter.append("g").attr("class", "recycled-tag").attr("transform", `translate(${CARD_W - 62},-7)`);
+        tag.append("rect").attr("width", 56).attr("height", 14).attr("rx", 7);
+        tag.append("text").attr("x", 28).attr("y", 10.5).attr("text-anchor", "middle").text("recycled");
+        return tag;
+      });
+      const closed = view.collapsed.has(r.id);
+      g.selectAll("g.toggle").data(r.children.length ? [0] : []).join(enter => {
+        const t = enter.append("g").attr("class", "toggle").attr("transform", `translate(${CARD_W},${CARD_H / 2})`);
+        t.append("circle").attr("r", 10);
+        t.append("text").attr("text-anchor", "middle").attr("dy", "0.35em");
+        t.on("click", (ev) => { ev.stopPropagation(); toggle(d3.select(ev.currentTarget.parentNode).datum().data.id); });
+        return t;
+      }).classed("closed", closed).select("text").text(closed ? `+${(view.sizes.get(r.id) || 1) - 1}` : "−");
       const img = g.select("image.thumb");
       if (!r.shot && img.attr("href")) img.attr("href", null);
       if (r.shot && img.attr("data-shot") !== r.shot) img.attr("href", null).attr("data-shot", r.shot);
