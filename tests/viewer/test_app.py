@@ -138,8 +138,9 @@ def test_a_store_being_written_is_read_while_the_writer_holds_it(synth, tmp_path
     """A writer process holds the store (DuckDB's lock) and appends; the viewer reads
     snapshots, never blocks the writer, and sees the new events."""
     store_dir, _ = synth
-    writer = subprocess.Popen([sys.executable, str(REPO / "tests/store/_writer.py"), str(store_dir), "11"],
-                              stdout=subprocess.PIPE, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""})
+    writer = subprocess.Popen([sys.executable, str(REPO / "tests/viewer/_slow_writer.py"), str(store_dir), "t-11-0",
+                               "0.05"], stdout=subprocess.PIPE, text=True, cwd=REPO,
+                              env={"PYTHONPATH": str(REPO), "PATH": ""})
     try:
         assert writer.stdout.readline().startswith("ack")  # it holds the lock and has committed a batch
         app = create_app(str(store_dir), refresh_s=0.05)
@@ -155,7 +156,7 @@ def test_a_store_being_written_is_read_while_the_writer_holds_it(synth, tmp_path
         assert len(set(seen)) >= 3 and seen == sorted(seen), seen  # it followed the writer
         tree = c.get("/api/trees/t-11-0")
         assert tree.status_code == 200 and tree.get_json()["tree"]["version"] > 0
-        assert writer.poll() is None or writer.returncode == 0  # the writer was never blocked by the viewer
+        assert writer.poll() is None  # still writing: the viewer never stood in its way
         app.extensions["m2_live"].close()
     finally:
         writer.kill()

@@ -159,14 +159,17 @@ def test_the_page_follows_a_store_being_written(browser, serve, tmp_path):
     from tests.viewer.conftest import synthetic_store
 
     store, _ = synthetic_store(tmp_path / "store", trees=1, iterations=5)
-    writer = subprocess.Popen([sys.executable, str(REPO / "tests/store/_writer.py"), str(store), "4"],
+    writer = subprocess.Popen([sys.executable, str(REPO / "tests/viewer/_slow_writer.py"), str(store), "t-live", "0.2"],
                               stdout=subprocess.PIPE, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""})
     try:
-        assert writer.stdout.readline().startswith("ack")
+        assert writer.stdout.readline().startswith("ack")  # it holds the lock and has committed
         server = serve(store)
-        _open_tree(browser, f"{server.url}/trees/t-4-0")
+        _open_tree(browser, f"{server.url}/trees/t-live")
         first = int(browser.execute_script("return document.getElementById('tree-page').dataset.version"))
+        nodes = browser.execute_script("return document.querySelectorAll('g.node').length")
         wait_for(browser, f"Number(document.getElementById('tree-page').dataset.version) > {first}", timeout=60)
+        wait_for(browser, f"document.querySelectorAll('g.node').length > {nodes}", timeout=60)
+        assert writer.poll() is None  # still writing: the viewer never stood in its way
     finally:
         writer.kill()
         writer.wait(10)
