@@ -323,15 +323,17 @@ class Store:
         return self.con.execute("SELECT coalesce(max(seq), 0) + 1 FROM events").fetchall()[0][0]
 
     # -- reading -------------------------------------------------------------
-    def events(self, stream_id: str, until_seq: int | None = None) -> list[RecordedEvent]:
-        """A stream's events in version order (up to and including ``until_seq``)."""
-        if until_seq is None:
-            rows = self.con.execute(_SELECT + " WHERE stream_id = ? ORDER BY version", [stream_id]).fetchall()
-        else:
-            rows = self.con.execute(
-                _SELECT + " WHERE stream_id = ? AND seq <= ? ORDER BY version", [stream_id, until_seq]
-            ).fetchall()
-        return _decode(rows)
+    def events(self, stream_id: str, until_seq: int | None = None, after_version: int = 0) -> list[RecordedEvent]:
+        """A stream's events in version order (up to and including ``until_seq``; only those
+        past ``after_version``, for a reader that has the earlier ones)."""
+        q, args = _SELECT + " WHERE stream_id = ?", [stream_id]
+        if until_seq is not None:
+            q += " AND seq <= ?"
+            args.append(until_seq)
+        if after_version:
+            q += " AND version > ?"
+            args.append(after_version)
+        return _decode(self.con.execute(q + " ORDER BY version", args).fetchall())
 
     def events_since(self, seq: int, limit: int | None = None) -> list[RecordedEvent]:
         """Every event with a ``seq`` greater than ``seq``, in global order."""

@@ -49,12 +49,17 @@ class TreeCache:
     """One tree of one snapshot: its events, its state, its node details, … — each read or
     computed once, by whichever request needs it first."""
 
-    def __init__(self, live: "LiveStore", tree_id: str, version: int) -> None:
+    def __init__(self, live: "LiveStore", tree_id: str, version: int, earlier: "TreeCache | None" = None) -> None:
         self.live = live
         self.tree_id = tree_id
         self.version = version  # events of the tree in this snapshot
         self._lock = threading.RLock()  # a derived value may need another (cost needs the fold)
         self._memo: dict[str, Any] = {}
+        # the same tree in the previous snapshot: while m2 mine writes, only its new events
+        # are read and folded (onto a copy: requests may still be reading the old state)
+        self._earlier = earlier if earlier is not None and earlier.version <= version else None
+        if earlier is not None:
+            earlier._earlier = None  # no chain of snapshots kept alive
 
     def memo(self, key: str, make: Callable[[], Any]) -> Any:
         with self._lock:
@@ -69,14 +74,26 @@ class TreeCache:
     @property
     def events(self) -> list[Any]:
         def read() -> list[Any]:
+            earlier = self._earlier
+            before = earlier.events if earlier is not None and earlier.has("events") else []
             with self.live.read() as store:
-                return store.events(self.tree_id)[: self.version]
+                new = store.events(self.tree_id, after_version=len(before))
+            return (before + new)[: self.version]
 
         return self.memo("events", read)
 
     @property
     def state(self) -> TreeState:
         def make() -> TreeState:
+            earlier = self._earlier
+            if earlier is not None and earlier.has("state"):
+                base = earlier.state.copy()
+                if self.has("events"):
+                    new = self.events[base.version:]
+                else:
+                    with self.live.read() as store:
+                        new = store.events(self.tree_id, after_version=base.version)[: self.version - base.version]
+                return fold(new, self.tree_id, state=base)
             with self.live.read() as store:
                 projected = _projected(store, self.tree_id, self.version)
             return projected if projected is not None else fold(self.events, self.tree_id)
@@ -108,6 +125,7 @@ class LiveStore:
         self._checked = time.monotonic()
         self.generation = 1
         self._trees: OrderedDict[str, TreeCache] = OrderedDict()
+        self._earlier: OrderedDict[str, TreeCache] = OrderedDict()  # the previous snapshot's
 
     def _open(self) -> Store:
         store = Store.open(self.root, create=False, snapshot=True)
@@ -126,7 +144,7 @@ class LiveStore:
         old, self._store = self._store, fresh
         self._stamp = stamp
         self.generation += 1
-        self._trees.clear()
+        self._earlier, self._trees = self._trees, OrderedDict()
         old.close()
 
     @contextmanager
@@ -148,7 +166,7 @@ class LiveStore:
             cached = self._trees.get(tree_id)
             if cached is None:
                 version = store.stream_version(tree_id)
-                cached = self._trees[tree_id] = TreeCache(self, tree_id, version)
+                cached = self._trees[tree_id] = TreeCache(self, tree_id, version, self._earlier.pop(tree_id, None))
                 while len(self._trees) > _TREES_KEPT:
                     self._trees.popitem(last=False)
             else:

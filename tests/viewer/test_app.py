@@ -161,3 +161,33 @@ def test_a_store_being_written_is_read_while_the_writer_holds_it(synth, tmp_path
     finally:
         writer.kill()
         writer.wait(10)
+
+
+@pytest.mark.slow
+def test_live_snapshots_fold_only_the_new_events_and_agree_with_the_fold(tmp_path):
+    """While a writer appends, each new snapshot continues the previous one's state; at
+    every step it equals the fold of the whole log (whatever was computed before)."""
+    import random
+
+    from m2store.synthetic import tree_batches
+    from viewer.snapshots import LiveStore
+    from viewer.tree import tree_payload
+
+    writer = Store.open(tmp_path / "s", durable=False)
+    batches = list(tree_batches(random.Random(2), 30))
+    v = writer.append("t-g", 0, batches[0]).version
+    live = LiveStore(tmp_path / "s", min_interval=0)
+    try:
+        for i, b in enumerate(batches[1:]):
+            v = writer.append("t-g", v, b).version
+            tc = live.tree("t-g")
+            if i % 3 == 1:
+                tc.events  # sometimes the events were read before the state
+            want = writer.fold("t-g")
+            assert tc.version == v and tc.state.version == v
+            assert tree_payload(tc.state)["nodes"] == tree_payload(want)["nodes"], f"after batch {i}"
+            assert [e.version for e in tc.events] == list(range(1, v + 1))
+        assert live.generation >= len(batches) - 1
+    finally:
+        live.close()
+        writer.close()
