@@ -191,3 +191,30 @@ def test_live_snapshots_fold_only_the_new_events_and_agree_with_the_fold(tmp_pat
     finally:
         live.close()
         writer.close()
+
+
+def test_the_index_filters_with_counts_and_escapes_what_it_shows(client, injected):
+    c, _, ids = client
+    page = c.get("/?app=clock").get_data(as_text=True)
+    assert "t-synth0001" in page and "t-synth0000" not in page
+    assert "clock (1)" in page and "notes (1)" in page  # counts of the other values under the other filters
+    assert "1 of 2" in page
+    store, tid = injected
+    app = create_app(str(store))
+    html = app.test_client().get("/", headers={"Host": "127.0.0.1"}).get_data(as_text=True)
+    assert "&lt;img src=x onerror=" in html and "<img src=x" not in html and "<script>window" not in html
+    app.extensions["m2_live"].close()
+
+
+def test_a_miner_can_start_while_the_viewer_is_open(synth):
+    """The viewer holds no lock on the live file: a writer process starts and commits."""
+    store_dir, _ = synth
+    app = create_app(str(store_dir))
+    try:
+        assert app.test_client().get("/", headers={"Host": "127.0.0.1"}).status_code == 200
+        done = subprocess.run([sys.executable, str(REPO / "tests/viewer/_slow_writer.py"), str(store_dir), "t-new",
+                               "0", "3"], capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO)},
+                              timeout=120)
+        assert done.returncode == 0 and done.stdout.splitlines()[-1] == "done", done.stderr
+    finally:
+        app.extensions["m2_live"].close()
