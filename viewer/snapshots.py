@@ -53,7 +53,10 @@ class TreeCache:
         self.live = live
         self.tree_id = tree_id
         self.version = version  # events of the tree in this snapshot
-        self._lock = threading.RLock()  # a derived value may need another (cost needs the fold)
+        # one lock per value: a value may need another (cost needs the fold, the fold the
+        # events), never in a cycle; a request for the events need not wait for the details
+        self._guard = threading.Lock()
+        self._locks: dict[str, threading.Lock] = {}
         self._memo: dict[str, Any] = {}
         # the same tree in the previous snapshot: while m2 mine writes, only its new events
         # are read and folded (onto a copy: requests may still be reading the old state)
@@ -62,7 +65,11 @@ class TreeCache:
             earlier._earlier = None  # no chain of snapshots kept alive
 
     def memo(self, key: str, make: Callable[[], Any]) -> Any:
-        with self._lock:
+        if key in self._memo:
+            return self._memo[key]
+        with self._guard:
+            lock = self._locks.setdefault(key, threading.Lock())
+        with lock:
             if key not in self._memo:
                 self._memo[key] = make()
             return self._memo[key]
