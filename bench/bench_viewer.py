@@ -115,6 +115,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.quick:
         args.iterations, args.rounds = 1100, 1
+    load_before = os.getloadavg()[0]
     tmp = Path(tempfile.mkdtemp(prefix="m2-bench-viewer-"))
     stale, current = tmp / "stale", tmp / "current"
     try:
@@ -172,7 +173,9 @@ def main() -> None:
         f"headless Chromium (Debian's chromium, selenium). The page opens with {drawn} nodes drawn (breadth-first, "
         "the best and success paths open; the rest collapsed under +N), thumbnails only for the cards on screen. "
         f"Target: interactive in <= 2 s — {'met' if worst <= 2.0 else 'NOT met'} (worst case {worst:.2f} s). "
-        f"Median of {args.rounds} round(s), baseline and page alternated.\n\nCommand: `{command_line()}`\n")
+        f"Median of {args.rounds} round(s), baseline and page alternated; load average {load_before:.1f} before and "
+        f"{os.getloadavg()[0]:.1f} after (other jobs on the machine slow both sides alike).\n\n"
+        f"Command: `{command_line()}`\n")
     print(body)
     if not args.quick:
         write_section("Viewer", body)

@@ -37,7 +37,7 @@ from viewer import listing as lst
 from viewer import plots
 from viewer.images import image_type, thumbnail
 from viewer.snapshots import LiveStore, TreeCache
-from viewer.tree import node_details, state_at, tree_payload
+from viewer.tree import node_details, state_at
 
 log = logging.getLogger("m2.viewer")
 
@@ -136,7 +136,7 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
             full = live.resolve(tree_id)
         except UnknownTree:
             abort(404, description=f"no tree {tree_id!r} in this store")
-        live.prefetch(full, "state")  # while the browser loads the page's script
+        live.prefetch(full, "state", "payload")  # while the browser loads the page's script
         return render_template("tree.html", tree_id=full, intent="", data_json=None)
 
     @app.get("/cost")
@@ -159,7 +159,7 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
     @app.get("/api/trees/<tree_id>")
     def tree_data(tree_id: str):
         tc = tree_or_404(tree_id)
-        out = _json(tree_payload(tc.state, columnar=True))
+        out = Response(tc.payload, mimetype="application/json")
         # the node panel, the replay and the cost come next: read them while the page draws
         threading.Thread(target=lambda: (tc.details, tree_cost(tc)), daemon=True).start()
         return out

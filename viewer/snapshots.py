@@ -23,12 +23,14 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
+import orjson
+
 from m2store import Store
 from m2store.projections import load_state
 from m2store.reducer import TreeState, fold
 from m2store.store import DB_FILE, resolve_store_dir
 
-from viewer.tree import node_details
+from viewer.tree import node_details, tree_payload
 
 _TREES_KEPT = 8
 
@@ -108,6 +110,12 @@ class TreeCache:
         return self.memo("state", make)
 
     @property
+    def payload(self) -> bytes:
+        """The whole tree as the page asks for it (JSON, nodes as columns), made once."""
+        return self.memo("payload", lambda: orjson.dumps(tree_payload(self.state, columnar=True),
+                                                          option=orjson.OPT_NON_STR_KEYS))
+
+    @property
     def details(self) -> dict[int, dict[str, Any]]:
         return self.memo("details", lambda: node_details(self.events))
 
@@ -181,7 +189,7 @@ class LiveStore:
             return cached
 
     def prefetch(self, tree_id: str, *parts: str) -> None:
-        """Compute a tree's ``parts`` (``state``, ``events``, ``details``) in the background."""
+        """Compute a tree's ``parts`` (``state``, ``payload``, ``events``, ``details``) in the background."""
         def work() -> None:
             tc = self.tree(tree_id)
             for p in parts:

@@ -17,7 +17,7 @@
 
   const HEX = /^[0-9a-f]{64}$/;
   const CARD_W = 206, CARD_H = 76, THUMB_W = 34, ROW = 92, COL = 256, TOOLBAR_H = 48;
-  const VISIBLE_LIMIT = 300;     // a larger tree opens collapsed below this many nodes
+  const VISIBLE_LIMIT = 160;     // a larger tree opens collapsed below this many nodes
   const THUMB_MIN_SCALE = 0.22;  // no thumbnails when zoomed out further than this
   const POLL_MS = 2000;
 
@@ -65,7 +65,7 @@
 
   // -- where the data comes from ---------------------------------------------------------
   async function getJSON(url) {
-    const r = await fetch(url, {headers: {"Accept": "application/json"}});
+    const r = await fetch(url, {credentials: "same-origin", mode: "cors"});  // as the page's preload asked
     if (!r.ok) {
       let msg = `${r.status}`;
       try { msg = (await r.json()).error || msg; } catch (e) { /* not JSON */ }
@@ -139,13 +139,15 @@
   };
 
   // a whole tree may come as one list per field (m2 serve's wire format for large trees)
-  function nodeRecords(nodes) {
-    if (Array.isArray(nodes)) return nodes;
-    const keys = Object.keys(nodes), n = nodes.id.length, out = new Array(n);
-    for (let i = 0; i < n; i++) {
-      const r = {};
-      for (const k of keys) r[k] = nodes[k][i];
-      out[i] = r;
+  function nodeRecords(c) {
+    if (Array.isArray(c)) return c;
+    const n = c.id.length, out = new Array(n);
+    for (let i = 0; i < n; i++) {  // one object literal: one shape for all records (fast in V8)
+      out[i] = {id: c.id[i], parent: c.parent[i], depth: c.depth[i], children: c.children[i], action: c.action[i],
+        description: c.description[i], rank: c.rank[i], prior: c.prior[i], candidate: c.candidate[i],
+        expanded: c.expanded[i], ok: c.ok[i], status: c.status[i], reward: c.reward[i], q: c.q[i], n: c.n[i],
+        proposed: c.proposed[i], valid_proposed: c.valid_proposed[i], shot: c.shot[i], width: c.width[i],
+        height: c.height[i], app: c.app[i], recycle_stage: c.recycle_stage[i], recycled_intent: c.recycled_intent[i]};
     }
     return out;
   }
@@ -691,12 +693,16 @@
   (async function start() {
     try {
       const payload = await source.tree();
+      performance.mark("m2:data");
       setState(payload);
+      performance.mark("m2:records");
       view.latest = view.version;
       slider.max = String(view.latest);
       slider.value = String(view.latest);
       autoCollapse();
+      performance.mark("m2:state");
       render();
+      performance.mark("m2:drawn");
       fit(false);
       showEvent();
       page.dataset.version = String(view.version);
