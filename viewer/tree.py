@@ -67,6 +67,8 @@ def tree_progress(state: TreeState) -> dict[str, Any]:
         "version": state.version, "last_seq": state.last_seq, "finished": state.finished,
         "outcome": state.outcome, "successes": list(state.successes), "nodes": len(state.nodes),
         "recycled": len(state.recycled), **{k: getattr(state, k) for k in _COUNTERS},
+        # why an errored tree ended (tree_errored); the traceback stays in its blob
+        "error": {k: v for k, v in state.error.items() if k != "traceback"} if state.error else None,
     }
 
 

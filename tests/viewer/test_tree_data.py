@@ -62,3 +62,15 @@ def test_node_details_hold_each_nodes_facts():
     for nid, node in state.nodes.items():
         assert len(details[nid]["children"]) == len(node.children)
         assert node_details(events, only=nid) == {nid: details[nid]}  # one node's facts alone
+
+
+def test_an_errored_tree_shows_why_it_ended():
+    from m2store import events as E
+
+    batches = list(tree_batches(random.Random(3), 4, finish=False))
+    batches.append([E.TreeErrored(kind="AssertionError", message="frame is None <b>", where="phone.py:200 in _build",
+                                  phase="execute", node_id=1, iterations=4, traceback="ab" * 32)])
+    tree = tree_payload(fold(recorded("t-err", batches), "t-err"))["tree"]
+    assert tree["outcome"] == "errored" and tree["finished"]
+    assert tree["error"] == {"kind": "AssertionError", "message": "frame is None <b>", "where": "phone.py:200 in _build",
+                             "phase": "execute", "node_id": 1}

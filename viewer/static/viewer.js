@@ -386,6 +386,9 @@
       chip("successes", String((t.successes || []).length)),
       chip("recycled", String(t.recycled || 0)),
     ];
+    if (t.error) {
+      items.push(chip("error", `${t.error.kind || "error"}: ${t.error.message || ""} (${t.error.where || "?"})`, "outcome-errored"));
+    }
     const c = view.cost;
     if (c && c.total) {
       const unpriced = c.total.unpriced_calls && !c.total.money;
