@@ -116,9 +116,19 @@ class FeatureReader:
                          for n in self.offline.JUDGE_FEATURES], dtype=np.float32)
 
 
+def _same(a: Action, b: Action, elements) -> bool:
+    """Equivalent actions; the Enter key and the Enter button are one thing."""
+    enter = {("key", "enter"), ("system_button", "enter")}
+    ka = (a.action, (a.text or a.button or "").casefold())
+    kb = (b.action, (b.text or b.button or "").casefold())
+    if ka in enter and kb in enter:
+        return True
+    return a.action == b.action and equivalent(a, b, elements)
+
+
 def _match(action: Action, options, elements) -> int | None:
     for i, (o, _s) in enumerate(options):
-        if o.action.action == action.action and equivalent(o.action, action, elements):
+        if _same(o.action, action, elements):
             return i
     return None
 

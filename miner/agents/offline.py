@@ -246,7 +246,8 @@ _MONTHS = (
 _WEEKDAYS = "monday|tuesday|wednesday|thursday|friday|saturday|sunday"
 
 _VALUE_PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
-    ("quoted", re.compile(r"(?<![\w])[\"“‘']([^\"“”‘’']{1,200}?)[\"”’'](?![\w])")),
+    # double quotes may hold apostrophes ("I'll be there"); single quotes may not
+    ("quoted", re.compile(r"(?<![\w])\"([^\"]{1,200}?)\"|“([^”]{1,200}?)”|(?<![\w])[‘']([^‘’'\"]{1,200}?)[’'](?![\w])")),
     ("email", re.compile(r"[\w.+-]+@[\w-]+(?:\.[\w-]+)+")),
     ("url", re.compile(r"\bhttps?://\S+|\bwww\.\S+")),
     ("phone", re.compile(r"(?<![\w:])\+?\d[\d ()-]{5,}\d(?!\w)(?!:\d)")),
@@ -270,6 +271,9 @@ _PHRASE_CUES = re.compile(
     r"|as)\s+(?!the\b|a\b|an\b|called\b|named\b|titled\b|saying\b|with\b)",
     re.I,
 )
+# cues after which the whole rest of the sentence is the message ("saying I'll be late, sorry")
+_SAYING = re.compile(r"\b(saying|that says|and say|say|with the (?:text|message)"
+                     r"|(?:tell|text|message|remind|ask)\s+[A-Z][\w ]{0,30}?\s+that)\s+(?!the\b|a\b|an\b)", re.I)
 _CLAUSE_END = re.compile(r"[.,;!?]|\s(?:and then|then|and|in the|on the|at|from the|using|via)\s"
                          r"|\s(?:in|on|from|with|through|by)\s(?=[A-Z])", re.I)
 _NAME = re.compile(r"\b[A-Z][\w'&.-]*(?:\s+(?:of\s+|de\s+|the\s+|&\s+)?[A-Z][\w'&.-]*)*")
@@ -330,12 +334,16 @@ def parse_intent(text: str) -> Intent:
             taken.append((a, b))
             values.append(Value(value, kind, cue_before(a), a))
 
-    for kind, pat in _VALUE_PATTERNS:
-        for m in pat.finditer(text):
-            if kind == "quoted":
-                add(kind, m.start(), m.end(), m.group(1))
-            else:
-                add(kind, m.start(), m.end(), m.group(0))
+    def patterns(kinds: tuple[str, ...]) -> None:
+        for kind, pat in _VALUE_PATTERNS:
+            if kind in kinds:
+                for m in pat.finditer(text):
+                    got = next(g for g in m.groups() if g is not None) if kind == "quoted" else m.group(0)
+                    add(kind, m.start(), m.end(), got)
+
+    # well-formed values first; then the free-text message, which owns the times and numbers
+    # inside it ("… saying can we move lunch to 1pm?"); then the loose kinds
+    patterns(("quoted", "email", "url", "phone"))
     # "Text David: Don't forget the tickets": after a colon comes the message
     m = re.search(r":\s+(?=\S)", text)
     if m and not re.match(r"\d", text[m.end():]) and re.search(
@@ -346,6 +354,20 @@ def parse_intent(text: str) -> Intent:
         if phrase.strip(" .") and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
             taken.append((a, a + len(phrase)))
             values.append(Value(phrase.strip().rstrip("."), "phrase", "saying", a))
+    elif m and re.match(r"[A-Za-z]", text[m.end():]):  # "mode: walk", "class: XL": a label and its value
+        word = re.match(r"[^,;.!?]+", text[m.end():])
+        first = word.group(0).split()[0].casefold() if word else ""
+        n_words = len(word.group(0).split()) if word else 0
+        if word and n_words <= 5 and first not in _STOP and (first not in _VERBS or n_words == 1):
+            add("name", m.end(), m.end() + len(word.group(0).rstrip()), word.group(0))
+    for m in _SAYING.finditer(text):
+        a = m.end()
+        rest = text[a:]
+        end = re.search(r"[;!?]|\.(?:\s|$)|\s(?:and then|then)\s", rest)
+        phrase = rest[: end.start()] if end else rest
+        if phrase.strip() and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
+            add("phrase", a, a + len(phrase), phrase)
+    patterns(("time", "date", "number"))
     # "2 x Desk lamp": an item with a quantity
     for m in re.finditer(r"\b\d+\s*x\s+([A-Za-z][\w'-]*(?:\s+[A-Za-z][\w'-]*)*?)(?=\s+(?:in|to|into|from|on|at|for)\b|[,.;]|$)", text):
         if free(m.start(1), m.end(1)):
@@ -910,12 +932,25 @@ def _fit(value: Value, label: str, sim: float) -> float:
     return fit
 
 
+def _name_part(v: Value, label: str) -> Value:
+    """A person's first or last name for a first- / last-name field ("Lucas" of "Lucas Reed")."""
+    parts = v.text.split()
+    if v.kind != "name" or len(parts) < 2:
+        return v
+    if _FIRST_NAME.search(label):
+        return Value(parts[0], "name", v.cue, v.start)
+    if _LAST_NAME.search(label):
+        return Value(" ".join(parts[1:]), "name", v.cue, v.start + len(parts[0]) + 1)
+    return v
+
+
 def _value_fits(ctx: _Context, el: UIElement) -> list[tuple[Value, float]]:
     """Intent values not yet in ``el`` or typed on this path, best fit first."""
     label = field_label(el)
-    current = _norm(el.text)
+    current = _norm(el.text) if el.text != el.content_desc else ""
     typed = {_norm(t) for t in ctx.typed()}
-    values = [v for v in ctx.intent.values if _norm(v.text) != current]
+    values = [_name_part(v, label) for v in ctx.intent.values]
+    values = [v for v in values if _norm(v.text) != current]
     if not values:
         return []
     cue_texts = [f"{v.cue} {v.text}" for v in values]
@@ -1576,6 +1611,98 @@ def _effects(ctx: _Context, facts: dict) -> list[_Effect]:
     return out
 
 
+# what kinds of value a field takes, by its label (general form knowledge, first match wins;
+# None: free text, anything goes)
+_FIELD_KINDS: tuple[tuple[re.Pattern[str], frozenset[str] | None], ...] = tuple(
+    (re.compile(p, re.I), None if k is None else frozenset(k.split())) for p, k in (
+        (r"\b(to|cc|bcc|recipients?|guests?|invitees?|attendees?|participants?|share with)\b", "name email phone"),
+        (r"search|find|query|look up", None),
+        (r"compose|message|body|\btext\b|note|content|comment|description|caption|reply|reason", None),
+        (r"e-?mail", "email"),
+        (r"phone|mobile|\btel\b|number", "phone number"),
+        (r"\btime\b|\bhour|\bat\b", "time number"),
+        (r"\bdate\b|\bday\b|\bwhen\b", "date number"),
+        (r"location|address|where|place|destination|city|street", "name phrase quoted number"),
+        (r"title|subject|name|label", "name quoted phrase number date"),
+    ))
+_FIRST_NAME = re.compile(r"\b(first|given)\s*name\b", re.I)
+_LAST_NAME = re.compile(r"\b(last|family|sur)\s*name\b", re.I)
+
+
+def _field_takes(label: str) -> tuple[str, frozenset[str] | None]:
+    for i, (pat, kinds) in enumerate(_FIELD_KINDS):
+        if pat.search(label):
+            return ("recipient", "search", "free")[i] if i < 3 else "typed", kinds
+    return "", None
+
+
+def _kind_of(text: str) -> str:
+    for kind, pat in _VALUE_PATTERNS[1:]:
+        m = pat.fullmatch(text.strip())
+        if m:
+            return kind
+    return "phrase"
+
+
+def _entries(ctx: _Context) -> list[tuple[str, str]]:
+    """(field label, the field's content after typing) for every type step of the path."""
+    out = []
+    for step in ctx.history:
+        obs = step.observation
+        if step.action.action != "type" or obs is None:
+            continue
+        el = next((e for e in obs.elements if e.editable and e.focused), None)
+        if el is None:
+            continue
+        before = el.text if el.text != el.content_desc else ""
+        out.append((field_label(el), before + (step.action.text or "")))
+    return out
+
+
+def _form_misfit(ctx: _Context, seen_text: str) -> str:
+    """Why the path's typing cannot be what the intent asks for ("" when it can): a field's
+    content that is no intent value (two values run together), a value in a field that does
+    not take its kind (a subject in To, a time in Location), a whole name in a first- or
+    last-name field, a recipient typed into the message, one value in two fields."""
+    vals = ctx.intent.values
+    has_message = any(v.kind in ("quoted", "phrase") for v in vals)
+    placed: dict[str, str] = {}
+    for label, content in _entries(ctx):
+        c = _norm(content)
+        if not c:
+            continue
+        role, takes = _field_takes(label)
+        v = next((v for v in vals if _norm(v.text) == c), None)
+        part = v is None and next((v for v in vals if re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", _norm(v.text))), None)
+        if v is None and part:
+            v = part
+        if v is None:
+            if len(c) >= 3 and c in seen_text:  # copied from a screen on the path
+                kind = _kind_of(content)
+            else:
+                if role == "search" and any(w in ctx.intent.words for w in words_of(c)):
+                    continue
+                return f"the field '{label}' holds {content!r}, which is not one of the intent's values"
+        else:
+            kind = v.kind
+        if role == "search":
+            continue
+        if takes is not None and kind not in takes:
+            return f"the field '{label}' got {content!r}, a {kind} it does not take"
+        if v is not None and v.kind == "name" and len(v.text.split()) >= 2 and not part and (
+                _FIRST_NAME.search(label) or _LAST_NAME.search(label)):
+            return f"the whole name {v.text!r} went into '{label}'"
+        if role == "free" and has_message and v is not None and v.kind in ("name", "email", "phone") and \
+                not any(_norm(v.text) in _norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
+            return f"{v.text!r} went into the message field '{label}' instead of the message"
+        if v is not None and not part:
+            key = _norm(v.text)
+            if placed.get(key, label) != label:
+                return f"{v.text!r} went into both '{placed[key]}' and '{label}'"
+            placed[key] = label
+    return ""
+
+
 def _judge_outcome(ctx: _Context) -> tuple[str, float, str] | None:
     """(status, done, why) when the path's screens show the intent achieved or ruined; else None."""
     if not ctx.history:
@@ -1594,6 +1721,9 @@ def _judge_outcome(ctx: _Context) -> tuple[str, float, str] | None:
     wrong = [t for t in ctx.typed() if _norm(t) and _norm(t) not in intent_norm and _norm(t) not in seen_text]
     if wrong:
         return "failure", 0.0, f"the path typed {wrong[0]!r}, which the intent does not ask for, and {eff.why}"
+    misfit = _form_misfit(ctx, seen_text)
+    if misfit:
+        return "failure", 0.0, f"{misfit}, although {eff.why}"
     vals = ctx.intent.values
     # "update the contact", "reschedule the event": the thing to change exists already; typing its
     # name means a new one was made instead
