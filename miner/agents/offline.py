@@ -15,12 +15,11 @@ How a proposal is made
     best option not equivalent to an earlier candidate; ``choose`` returns the option
     among the given candidates with the best score.
 
-Screen memory
-    The agents remember (in a bounded per-agent map) which screen each path led to.  The
-    search expands a node's parent before the node, so when a path comes back the agent
-    knows whether its last step changed the screen ("led nowhere") and whether it is on a
-    screen the path has already visited (a loop).  Without the memory (a fresh process)
-    the agents fall back on the step descriptions alone.
+The path
+    Every step of the history carries the screen it was taken on, so the agents know
+    whether the last step changed the screen ("led nowhere"), whether the path is back on
+    a screen it has visited (a loop), and what each step made appear.  They keep no
+    memory between calls: a resumed search asks them again and gets the same answers.
 """
 
 from __future__ import annotations
@@ -669,25 +668,6 @@ class _Seen:
         return len(a & b) / max(len(a | b), 1)
 
 
-@dataclass
-class _Memory:
-    """Kept for API compatibility.  The agents are pure functions of their arguments: the
-    screens along the path come from the steps' own observations, never from memory."""
-
-    size: int = 0
-
-    def record(self, intent: str, history: Sequence[Step], screen: "Screen") -> None:
-        return None
-
-    def path(self, intent: str, history: Sequence[Step]) -> list[_Seen | None]:
-        """The screen before each step of ``history`` (None where the step carries none)."""
-        out: list[_Seen | None] = []
-        for step in history:
-            obs = getattr(step, "observation", None)
-            out.append(_seen_of(obs) if obs is not None else None)
-        return out
-
-
 # a pure cache: the digest of a screen is a function of its UI tree alone
 _SEEN_CACHE: "OrderedDict[str, _Seen]" = OrderedDict()
 
@@ -1210,13 +1190,6 @@ def _assess(ctx: _Context) -> _Assessment:
         changed = new if len(new) <= max(3, len(lines) // 4) else []
     fresh = "\n".join(x for x in dict.fromkeys(changed + notes)
                       if not re.search(r"\?|\b(will|would|can|may|if)\b", x, re.I))
-    # a confirmation counts only when it confirms what the intent asks ("Calling Kenji…" does not
-    # confirm muting Kenji)
-    asked = intent.text
-    for v in vals:  # "Call me when you land" is the message, not a request to call
-        if v.kind in ("quoted", "phrase"):
-            asked = asked.replace(v.text, " ")
-    success_cue = next((m for m in _SUCCESS.finditer(fresh) if _confirms(m.group(0), asked)), None)
     error_cue = _ERROR.search(fresh)
     path_screens = ctx.path_screens
     loop = any(h == screen.hash for h in path_screens)
@@ -1234,63 +1207,6 @@ def _assess(ctx: _Context) -> _Assessment:
         "depth": len(history) / 10.0,
     }
     feats.update(_progress_features(ctx))
-    last = history[-1] if history else None
-    last_target = _step_target(last) if last else ""
-    submitted = last is not None and (
-        bool(_SUBMIT.search(last_target)) or (last.action.action == "system_button" and last.action.button == "Enter")
-        or last.action.action == "key")
-    unsent = any(_norm(e.text) for e in screen.editables)  # a form still being filled in
-    # typed text that now shows as content after a submit: a message sent, a note saved…
-    searched = any(re.search(r"search|find|query|look", s.description or "", re.I)
-                   for s in history if s.action.action == "type")
-    inert_new = {_norm(e.label) for e in screen.obs.elements if e.label and not e.clickable and not e.editable}
-    delivered = submitted and not unsent and not searched and any(
-        _norm(t) and any(_norm(t) in _norm(x) for x in (new or []) if _norm(x) in inert_new) for t in typed)
-    # a switch the intent asks to flip, now in the asked state after the path touched it
-    toggled = False
-    if intent.wants_on is not None and history:
-        touched = {_norm(_step_target(s)) for s in history}
-        for el in screen.obs.elements:
-            if (el.checkable and el.checked == intent.wants_on and el.label and _norm(el.label) in touched
-                    and _overlap(el.label, intent.words) > 0):
-                toggled = True
-    # something the intent asks to delete was on the previous screen and is gone after a delete
-    removed = False
-    if (intent.long_press and ctx.parent is not None and re.search(r"delete|remove|discard", last_target, re.I)
-            and re.search(r"\b(delete|remove)\b", intent.text, re.I)):
-        shown_text = _norm("\n".join(e.label for e in screen.obs.elements
-                                     if e.label and not e.editable and not _is_key(e) and not _is_chrome(e)))
-        gone = [v for v in vals if any(_norm(v.text) in x for x in ctx.parent.lines) and not _value_in(v, shown_text)]
-        removed = bool(gone)
-
-    # a value the intent asks for appeared in a small change a tap made ("Font size: Large", "8 of 10")
-    appeared = False
-    if last is not None and last.action.action == "click" and vals:
-        now = {_norm(x) for x in lines}
-        for seen in reversed(ctx.path):
-            if seen is None or not seen.lines:
-                continue
-            common = len(now & seen.lines) / max(len(now | seen.lines), 1)
-            if common >= 0.5:  # the same page, before the step(s) that changed it
-                diff = _norm("\n".join(x for x in lines if _norm(x) not in seen.lines))
-                earlier = "\n".join(x for p in ctx.path if p is not None for x in p.lines)
-                appeared = bool(diff) and any(
-                    _value_in(v, diff) and not _value_in(v, "\n".join(seen.lines))
-                    and (_value_in(v, _norm(last_target)) or not _value_in(v, earlier)) for v in vals)
-                break
-
-    # the control the intent names (Pause, Pin, Archive, Add to favourites) was used on the item the
-    # intent names, and the page is back with the control gone or flipped (Pause → Play, Pin → Unpin)
-    used = ""
-    if last is not None and last.action.action == "click" and last_target and ctx.parent is not None:
-        tw = words_of(last_target)
-        now = {_norm(x) for x in lines}
-        if (tw and all(w in intent.words for w in tw) and _norm(last_target) not in now
-                and not any(_value_in(v, _norm(last_target)) for v in vals)
-                and all(_value_in(v, text_norm) or any(_value_in(v, x) for x in ctx.parent.lines) for v in vals)
-                and any(p is not None and len(now & p.lines) / max(len(now | p.lines), 1) >= 0.5
-                        for p in ctx.path)):
-            used = last_target
 
     # "Open Music" / "Go to the Music app" / "I want to use Mail, open it": done when that app is in front
     opened = ""
@@ -1314,28 +1230,6 @@ def _assess(ctx: _Context) -> _Assessment:
         status, done, why = judged
     elif opened:
         status, done, why = "success", 0.9, f"the intent asks to open {opened}, and {opened} is on screen"
-    elif history and error_cue and not screen.editables and not screen.clickables:
-        status, done, why = "failure", 0.0, f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do"
-    return _Assessment(status, done, coverage, why, feats)
-    confirmed = (success_cue is not None or delivered or appeared) and bool(history) and not unsent
-    cue = success_cue.group(0) if success_cue else "the typed text now shows" if delivered else "the value now shows"
-    if confirmed:
-        if wrong:
-            status, done, why = "failure", 0.0, (
-                f"the path typed {wrong[0]!r}, which the intent does not ask for, and the screen confirms it ({cue!r})")
-        elif shown >= 0.999 or (not vals and relevance > 0.45):
-            status, done, why = "success", 1.0, f"the screen confirms ({cue!r}) and shows the intent's values"
-        else:
-            done = 0.3 + 0.5 * shown
-            why = f"the screen confirms ({cue!r}) but shows only {len(present)}/{len(vals)} of the intent's values"
-    elif toggled:
-        status, done, why = "success", 0.9, "the switch the intent names is now in the asked state"
-    elif used and not unsent:
-        status, done, why = "success", 0.8, f"the path used {used!r}, which the intent asks for, and the page shows the result"
-    elif opened:
-        status, done, why = "success", 0.9, f"the intent asks to open {opened}, and {opened} is on screen"
-    elif removed:
-        status, done, why = "success", 0.9, "what the intent asks to delete is gone after the delete"
     elif history and error_cue and not screen.editables and not screen.clickables:
         status, done, why = "failure", 0.0, f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do"
     return _Assessment(status, done, coverage, why, feats)
@@ -1760,9 +1654,8 @@ def _stable_seed(*parts: object) -> int:
 
 
 class _OfflineBase:
-    def __init__(self, embedder: Embedder | None = None, memory: _Memory | None = None):
+    def __init__(self, embedder: Embedder | None = None):
         self._embedder = embedder
-        self.memory = memory if memory is not None else _Memory()
 
     @property
     def embedder(self) -> Embedder:
@@ -1772,12 +1665,11 @@ class _OfflineBase:
 
     def _context(self, intent: str, obs: Observation, history: Sequence[Step]) -> _Context:
         screen = read_screen(obs)
-        self.memory.record(intent, history, screen)
         return _Context(
             intent=parse_intent(intent),
             screen=screen,
             history=list(history),
-            path=self.memory.path(intent, history),
+            path=[_seen_of(s.observation) if s.observation is not None else None for s in history],
             embedder=self.embedder,
         )
 
@@ -1809,13 +1701,12 @@ class OfflineInferAgent(_OfflineBase):
         scorer: Scorer | None = None,
         name: str | None = None,
         embedder: Embedder | None = None,
-        memory: _Memory | None = None,
     ):
         if policy not in ("scored", "random"):
             raise ValueError(f"policy must be 'scored' or 'random', not {policy!r}")
         if temperature < 0 or not math.isfinite(temperature):
             raise ValueError("temperature must be a finite number >= 0")
-        super().__init__(embedder, memory)
+        super().__init__(embedder)
         self.seed = seed
         self.policy = policy
         self.temperature = temperature
@@ -1949,9 +1840,8 @@ class OfflineOrchestraAgent(_OfflineBase):
 
     name = "offline-orchestra"
 
-    def __init__(self, *, scorer: Scorer | None = None, embedder: Embedder | None = None,
-                 memory: _Memory | None = None):
-        super().__init__(embedder, memory)
+    def __init__(self, *, scorer: Scorer | None = None, embedder: Embedder | None = None):
+        super().__init__(embedder)
         self.scorer: Scorer = scorer if scorer is not None else LinearScorer()
 
     def merge(self, intent: str, observation: Observation, candidates: Sequence[Candidate]) -> MergeResult:
@@ -2016,9 +1906,8 @@ class OfflineJudgeAgent(_OfflineBase):
 
     name = "offline-judge"
 
-    def __init__(self, *, weights: dict[str, float] | None = None, embedder: Embedder | None = None,
-                 memory: _Memory | None = None):
-        super().__init__(embedder, memory)
+    def __init__(self, *, weights: dict[str, float] | None = None, embedder: Embedder | None = None):
+        super().__init__(embedder)
         w = JUDGE_WEIGHTS if weights is None else weights
         unknown = set(w) - set(JUDGE_FEATURES)
         if unknown:
@@ -2047,13 +1936,12 @@ class OfflineJudgeAgent(_OfflineBase):
 
 
 def offline_agents(seed: int = 0, *, policy: Policy = "scored") -> tuple[OfflineInferAgent, OfflineOrchestraAgent, OfflineJudgeAgent]:
-    """The three offline agents sharing one embedder and one screen memory."""
-    memory = _Memory()
+    """The three offline agents sharing one embedder."""
     embedder = get_embedder()
     return (
-        OfflineInferAgent(seed, policy=policy, embedder=embedder, memory=memory),
-        OfflineOrchestraAgent(embedder=embedder, memory=memory),
-        OfflineJudgeAgent(embedder=embedder, memory=memory),
+        OfflineInferAgent(seed, policy=policy, embedder=embedder),
+        OfflineOrchestraAgent(embedder=embedder),
+        OfflineJudgeAgent(embedder=embedder),
     )
 
 
