@@ -1,0 +1,342 @@
+"""The offline InferAgent, OrchestraAgent and JudgeAgent: pure functions of what they are
+shown (the intent, the observation's UI tree, the path), scored with a real sentence
+embedder and the linear scorers of :mod:`~miner.agents.offline.features`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import random
+import re
+import time
+from typing import Literal, Sequence
+
+import numpy as np
+
+from miner.actions import Action, equivalent, format_action
+from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
+from miner.agents.embedding import Embedder, get_embedder
+from miner.agents.offline.context import Context
+from miner.agents.offline.features import JUDGE_FEATURES, JUDGE_WEIGHTS, LinearScorer, Scorer
+from miner.agents.offline.intent import STOP, norm, parse_intent
+from miner.agents.offline.options import Option, describe, enumerate_options, option_for_action, shorten, swipe
+from miner.agents.offline.outcome import Assessment, assess
+from miner.agents.offline.screen import element_label, field_label, read_screen, tap_point
+from miner.environment import Observation
+
+def _stable_seed(*parts: object) -> int:
+    h = hashlib.sha256("\x1f".join(map(str, parts)).encode()).digest()
+    return int.from_bytes(h[:8], "big")
+
+
+class _OfflineBase:
+    def __init__(self, embedder: Embedder | None = None):
+        self._embedder = embedder
+
+    @property
+    def embedder(self) -> Embedder:
+        if self._embedder is None:
+            self._embedder = get_embedder()
+        return self._embedder
+
+    def _context(self, intent: str, obs: Observation, history: Sequence[Step]) -> Context:
+        screen = read_screen(obs)
+        return Context(
+            intent=parse_intent(intent),
+            screen=screen,
+            history=list(history),
+            path=[read_screen(s.observation) if s.observation is not None else None for s in history],
+            embedder=self.embedder,
+        )
+
+    def _scored(self, ctx: Context, scorer: Scorer) -> tuple[list[Option], np.ndarray, Assessment]:
+        judged = assess(ctx)
+        options = enumerate_options(ctx, judged.done)
+        scores = scorer(np.stack([o.vector() for o in options])) if options else np.zeros(0)
+        return options, np.asarray(scores, dtype=np.float64), judged
+
+
+Policy = Literal["scored", "random"]
+
+
+class OfflineInferAgent(_OfflineBase):
+    """Propose the best action (by :data:`WEIGHTS`) not equivalent to any earlier candidate.
+
+    ``policy="random"`` makes the vanilla-MCTS expansion policy instead: uniform over the
+    screen's plain actions (click a clickable, swipe a list, type an intent value into the
+    focused field, Back).  ``temperature > 0`` samples the scored policy instead of taking
+    its maximum (diversity across several offline InferAgents with different seeds).
+    """
+
+    def __init__(
+        self,
+        seed: int = 0,
+        *,
+        policy: Policy = "scored",
+        temperature: float = 0.0,
+        scorer: Scorer | None = None,
+        name: str | None = None,
+        embedder: Embedder | None = None,
+    ):
+        if policy not in ("scored", "random"):
+            raise ValueError(f"policy must be 'scored' or 'random', not {policy!r}")
+        if temperature < 0 or not math.isfinite(temperature):
+            raise ValueError("temperature must be a finite number >= 0")
+        super().__init__(embedder)
+        self.seed = seed
+        self.policy = policy
+        self.temperature = temperature
+        self.scorer: Scorer = scorer if scorer is not None else LinearScorer()
+        self.name = name or ("offline-random" if policy == "random" else "offline-infer")
+
+    def propose(
+        self,
+        intent: str,
+        observation: Observation,
+        history: Sequence[Step],
+        previous: Sequence[Candidate],
+    ) -> Candidate:
+        t0 = time.perf_counter()
+        ctx = self._context(intent, observation, history)
+        rng = random.Random(_stable_seed(self.seed, self.policy, intent, ctx.screen.hash,
+                                         *(format_action(s.action) for s in history), len(previous)))
+        els = observation.elements
+        taken = [c.action for c in previous if c.action is not None]
+        if self.policy == "random":
+            options = [o for o in _plain_options(ctx, rng) if not any(equivalent(o.action, p, els) for p in taken)]
+            pick = rng.choice(options) if options else None
+            thought = "I pick one of the screen's actions at random." if pick else ""
+        else:
+            options, scores, _ = self._scored(ctx, self.scorer)
+            keep = [i for i, o in enumerate(options) if not any(equivalent(o.action, p, els) for p in taken)]
+            pick = None
+            if keep:
+                s = scores[keep]
+                if self.temperature > 0:
+                    z = (s - s.max()) / self.temperature
+                    w = np.exp(z)
+                    i = keep[_weighted_index(rng, w / w.sum())]
+                else:
+                    # ties: a seeded, stable jitter far below any real difference
+                    jitter = np.array([rng.random() for _ in keep]) * 1e-9
+                    i = keep[int(np.argmax(s + jitter))]
+                pick = options[i]
+                thought = _thought(pick, ctx)
+        latency = time.perf_counter() - t0
+        usage = Usage(calls=1, latency_s=latency)
+        if pick is None:
+            return Candidate(
+                raw="Thought: every action I can see on this screen has been proposed already.",
+                action=None,
+                backend=self.name,
+                error="no action left that is not equivalent to an earlier candidate",
+                usage=usage,
+            )
+        raw = f"Thought: {thought}\n{format_action(pick.action)}"
+        return Candidate(raw=raw, action=pick.action, backend=self.name, description=pick.description,
+                         thought=thought, usage=usage)
+
+    def rank(self, intent: str, observation: Observation, history: Sequence[Step]) -> list[tuple[Option, float]]:
+        """Every option on the screen with its score, best first (for inspection and training)."""
+        ctx = self._context(intent, observation, history)
+        options, scores, _ = self._scored(ctx, self.scorer)
+        order = sorted(range(len(options)), key=lambda i: -scores[i])
+        return [(options[i], float(scores[i])) for i in order]
+
+
+def _weighted_index(rng: random.Random, p: np.ndarray) -> int:
+    r, acc = rng.random(), 0.0
+    for i, pi in enumerate(p):
+        acc += float(pi)
+        if r < acc:
+            return i
+    return len(p) - 1
+
+
+def _plain_options(ctx: Context, rng: random.Random) -> list[Option]:
+    """The random policy's action set: clicks, swipes on lists, typing into the focused field, Back."""
+    scr = ctx.screen
+    els = scr.elements
+    out: list[Option] = []
+    for el, label in scr.clickables:
+        p = tap_point(el, els, "clickable" if el.clickable else "editable")
+        if p is None or not (0 <= p[0] < scr.width and 0 <= p[1] < scr.height):
+            continue
+        a = Action(action="click", coordinate=p)
+        if not any(equivalent(a, o.action, els) for o in out):
+            out.append(Option(a, describe(a, label), label, {}))
+    for el in scr.scrollables:
+        for d in ("up", "down", "left", "right"):
+            a = swipe(el, d)
+            out.append(Option(a, describe(a, element_label(el, els) or "list"), "", {}))
+    if scr.focused is not None:
+        pool = [v.text for v in ctx.intent.values] or [w for w in re.findall(r"[A-Za-z0-9]+", ctx.intent.text) if w.casefold() not in STOP]
+        pool = [t for t in pool if norm(t) != norm(scr.focused.text)]
+        if pool:
+            a = Action(action="type", text=rng.choice(pool))
+            out.append(Option(a, describe(a, field_name=field_label(scr.focused)), a.text or "", {}))
+    if not scr.home:
+        a = Action(action="system_button", button="Back")
+        out.append(Option(a, "press Back", "Back", {}))
+    return out
+
+
+def _thought(o: Option, ctx: Context) -> str:
+    f = o.features
+    a = o.action.action
+    if o.why:
+        return f"I should type into the focused field: {o.why}."
+    if f.get("loading"):
+        return "The screen is still loading; I should wait."
+    if a == "terminate":
+        return "The screen shows the task is done." if o.action.status == "success" else "Nothing here can achieve the task."
+    if a == "open":
+        return f"The task needs the {o.target} app, and no icon for it is on this screen."
+    if a == "swipe":
+        return "What the task needs is not visible; I should scroll the list."
+    if a == "system_button" and o.action.button == "Back":
+        return "This screen does not look relevant to the task; I should go back."
+    if a == "system_button" and o.action.button == "Enter":
+        return "The field holds what the task asks for; I should submit it."
+    if a in ("click", "long_press"):
+        verb = "long-press" if a == "long_press" else "tap"
+        if f.get("toggle"):
+            return f"The task asks to switch '{shorten(o.target)}'; I should {verb} it."
+        if f.get("submit", 0) > 0.5:
+            return f"The task's values are entered; I should {verb} '{shorten(o.target)}' to confirm."
+        if f.get("field_fit", 0) > 0:
+            return f"I should {verb} the '{shorten(o.target)}' field to enter the task's value."
+        return f"'{shorten(o.target)}' is the element on this screen closest to the task; I should {verb} it."
+    return f"I should {o.description}."
+
+
+class OfflineOrchestraAgent(_OfflineBase):
+    """Merge equivalent candidates; answer "which option is most likely to achieve the intent?"
+    with the InferAgent's scoring."""
+
+    name = "offline-orchestra"
+
+    def __init__(self, *, scorer: Scorer | None = None, embedder: Embedder | None = None):
+        super().__init__(embedder)
+        self.scorer: Scorer = scorer if scorer is not None else LinearScorer()
+
+    def merge(self, intent: str, observation: Observation, candidates: Sequence[Candidate]) -> MergeResult:
+        t0 = time.perf_counter()
+        els = observation.elements
+        groups: list[list[int]] = []
+        for i, c in enumerate(candidates):
+            if c.action is not None:
+                for g in groups:
+                    head = candidates[g[0]].action
+                    if head is not None and equivalent(c.action, head, els):
+                        g.append(i)
+                        break
+                else:
+                    groups.append([i])
+            else:
+                groups.append([i])  # an invalid candidate is never merged
+        raw = "\n".join(
+            f"group {n + 1}: " + ", ".join(f"[{i}] {candidates[i].description or _raw_head(candidates[i])}" for i in g)
+            for n, g in enumerate(groups)
+        )
+        return MergeResult(groups=tuple(tuple(g) for g in groups), raw=raw,
+                           usage=Usage(calls=1, latency_s=time.perf_counter() - t0))
+
+    def choose(self, intent: str, observation: Observation, history: Sequence[Step],
+               options: Sequence[Candidate]) -> Choice:
+        t0 = time.perf_counter()
+        if not options:
+            raise ValueError("choose needs at least one option")
+        scores = self.scores(intent, observation, history, options)
+        best = int(np.argmax(scores))  # ties: the earliest option
+        letter = _letter(best)
+        raw = f"Answer: ({letter}) {options[best].description or _raw_head(options[best])}"
+        return Choice(index=best, raw=raw, usage=Usage(calls=1, latency_s=time.perf_counter() - t0))
+
+    def scores(self, intent: str, observation: Observation, history: Sequence[Step],
+               options: Sequence[Candidate]) -> np.ndarray:
+        """The score of each option (``-inf`` for an invalid one)."""
+        ctx = self._context(intent, observation, history)
+        enumerated, _, _ = self._scored(ctx, self.scorer)
+        out = np.full(len(options), -np.inf)
+        valid = [(i, c.action) for i, c in enumerate(options) if c.action is not None]
+        if valid:
+            opts = [option_for_action(a, ctx, enumerated) for _, a in valid]
+            s = self.scorer(np.stack([o.vector() for o in opts]))
+            for (i, _), si in zip(valid, s):
+                out[i] = float(si)
+        return out
+
+
+def _letter(i: int) -> str:
+    return chr(ord("A") + i) if i < 26 else str(i + 1)
+
+
+def _raw_head(c: Candidate) -> str:
+    return (c.raw or "").strip().splitlines()[-1][:60] if c.raw else "(empty)"
+
+
+class OfflineJudgeAgent(_OfflineBase):
+    """Outcome from confirmation / error cues and the intent's values on screen; process reward
+    from how close the screen and the path are to the intent."""
+
+    name = "offline-judge"
+
+    def __init__(self, *, weights: dict[str, float] | None = None, embedder: Embedder | None = None):
+        super().__init__(embedder)
+        w = JUDGE_WEIGHTS if weights is None else weights
+        unknown = set(w) - set(JUDGE_FEATURES)
+        if unknown:
+            raise ValueError(f"unknown judge feature(s): {', '.join(sorted(unknown))}")
+        self.weights = {n: float(w.get(n, 0.0)) for n in JUDGE_FEATURES}
+
+    def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome:
+        t0 = time.perf_counter()
+        ctx = self._context(intent, observation, history)
+        a = assess(ctx)
+        raw = f"Status: {a.status}\nReason: {a.rationale}"
+        return Outcome(status=a.status, rationale=a.rationale, raw=raw,
+                       usage=Usage(calls=1, latency_s=time.perf_counter() - t0))
+
+    def process(self, intent: str, observation: Observation, history: Sequence[Step]) -> ProcessJudgment:
+        t0 = time.perf_counter()
+        ctx = self._context(intent, observation, history)
+        a = assess(ctx)
+        lv = sum(self.weights[n] * a.features.get(n, 0.0) for n in JUDGE_FEATURES)
+        top = sorted(((self.weights[n] * a.features.get(n, 0.0), n) for n in JUDGE_FEATURES if n != "bias"),
+                     key=lambda p: -abs(p[0]))[:3]
+        rationale = ", ".join(f"{n} {v:+.2f}" for v, n in top)
+        raw = f"{'valid' if lv >= 0 else 'invalid'}\n({rationale})"
+        return ProcessJudgment(logit_valid=float(lv), logit_invalid=0.0, rationale=rationale, raw=raw,
+                               usage=Usage(calls=1, latency_s=time.perf_counter() - t0))
+
+
+def offline_agents(seed: int = 0, *, policy: Policy = "scored") -> tuple[OfflineInferAgent, OfflineOrchestraAgent, OfflineJudgeAgent]:
+    """The three offline agents sharing one embedder."""
+    embedder = get_embedder()
+    return (
+        OfflineInferAgent(seed, policy=policy, embedder=embedder),
+        OfflineOrchestraAgent(embedder=embedder),
+        OfflineJudgeAgent(embedder=embedder),
+    )
+
+
+__all__ = [
+    "FEATURES",
+    "JUDGE_FEATURES",
+    "JUDGE_WEIGHTS",
+    "WEIGHTS",
+    "Intent",
+    "LinearScorer",
+    "OfflineInferAgent",
+    "OfflineJudgeAgent",
+    "OfflineOrchestraAgent",
+    "Option",
+    "Scorer",
+    "TorchScorer",
+    "Value",
+    "offline_agents",
+    "parse_intent",
+    "read_screen",
+]

@@ -1,0 +1,176 @@
+"""Features and weights of the offline agents' scorers: the one place their numbers live.
+
+The InferAgent (and the OrchestraAgent, which ranks with it) scores each option a screen
+affords with a linear model over :data:`FEATURES`; the JudgeAgent's process logit is a
+linear model over :data:`JUDGE_FEATURES`.  :data:`WEIGHTS` / :data:`JUDGE_WEIGHTS` are the
+shipped defaults; ``trainer.scorers`` learns them (``warm_start``: on the reference
+solutions of the virtual phone's templates) and writes ``weights.json`` beside this
+module, which the defaults are read from when present.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+FEATURES: tuple[str, ...] = (
+    # one-hot action kind (acts as a per-kind bias)
+    "is_click",
+    "is_long_press",
+    "is_type",
+    "is_enter",
+    "is_scroll",
+    "is_back",
+    "is_home",
+    "is_wait",
+    "is_open",
+    "is_done",
+    "is_give_up",
+    # what the option targets, against the intent
+    "sim",  # cosine(intent, target text)
+    "sim_gap",  # sim minus the best sim on this screen (<= 0)
+    "overlap",  # fraction of the target's words found in the intent
+    "value",  # the target shows one of the intent's values (a name, a number, a quoted text)
+    "field_fit",  # type / focus: how well the best unused value fits the field
+    "field_done",  # click a field whose content is already an intent value
+    "pending",  # click elsewhere while the focused field still waits for a value that fits it
+    "clear",  # clear a field that holds text the intent does not ask for
+    "submit",  # a submit-like button (Save, Send, OK) once the intent's values are entered
+    "toggle",  # a switch the intent asks to flip, in the wrong state
+    "toggle_ok",  # a switch already in the state the intent asks for
+    "long_press_cue",  # the intent says delete / remove / pin / long press
+    "sponsored",  # an advertisement (a distractor)
+    # what the path did
+    "visited",  # this target was acted on earlier in the path
+    "loop",  # doing this again from a screen the path has already been on
+    "nowhere",  # the same action as the previous step, which did not change the screen
+    # the screen as a whole
+    "loading",  # the screen shows a loading indicator (wait)
+    "lost",  # 1 - best match of anything on screen to the intent (back)
+    "unseen",  # scroll: wanted values / words are not visible yet
+    "scrolled",  # scroll: how many times the path already scrolled this way
+    "done",  # the judge's confidence that the intent is achieved (terminate)
+    "filled",  # enter: the focused field holds an intent value
+    "app_named",  # open: the intent names an app that no icon on this screen shows
+    "app_hint",  # a launcher icon of the app this kind of intent belongs in (email → Mail)
+    "home_screen",  # the screen is the launcher
+    "depth",  # steps in the path so far / 10
+)
+
+WEIGHTS: dict[str, float] = {
+    "is_click": 0.0,
+    "is_long_press": -0.9,
+    "is_type": 0.2,
+    "is_enter": -0.4,
+    "is_scroll": -0.15,
+    "is_back": -0.55,
+    "is_home": -1.2,
+    "is_wait": -1.5,
+    "is_open": -1.0,
+    "is_done": -1.4,
+    "is_give_up": -2.5,
+    "sim": 1.0,
+    "sim_gap": 0.6,
+    "overlap": 0.6,
+    "value": 0.8,
+    "field_fit": 1.3,
+    "field_done": -0.8,
+    "pending": -0.8,
+    "clear": 1.4,
+    "submit": 0.7,
+    "toggle": 0.9,
+    "toggle_ok": -0.8,
+    "long_press_cue": 1.0,
+    "sponsored": -1.0,
+    "visited": -0.35,
+    "loop": -1.2,
+    "nowhere": -2.0,
+    "loading": 3.0,
+    "lost": 0.55,
+    "unseen": 1.0,
+    "scrolled": -0.2,
+    "done": 2.6,
+    "filled": 0.9,
+    "app_named": 1.6,
+    "app_hint": 0.9,
+    "home_screen": 0.0,
+    "depth": 0.0,
+}
+
+# The process model's logit_valid is a weighted sum of these (logit_invalid = 0).
+JUDGE_FEATURES: tuple[str, ...] = (
+    "bias",
+    "relevance",  # best cosine of an element on screen with the intent
+    "screen_sim",  # cosine of the whole screen text with the intent
+    "coverage",  # fraction of the intent's values / key words visible or typed
+    "progress",  # the path's step descriptions against the intent
+    "wrong_typed",  # texts typed that are not in the intent
+    "error",  # the screen shows an error
+    "loop",  # the path revisits a screen
+    "nowhere",  # the last step did not change the screen
+    "depth",  # steps / 10
+    "advance",  # share of the intent's values that the last step made appear (shown or entered)
+    "right_app",  # the app in front is the one the intent names or belongs in
+    "wrong_app",  # another app than the one the intent belongs in (not the home screen)
+    "ad",  # the last step tapped an advertisement
+    "entry",  # a field on screen fits a value of the intent that is not entered yet (a search box, a form)
+)
+JUDGE_WEIGHTS: dict[str, float] = {
+    "bias": -2.2,
+    "relevance": 2.2,
+    "screen_sim": 1.5,
+    "coverage": 1.6,
+    "progress": 0.8,
+    "wrong_typed": -2.0,
+    "error": -1.5,
+    "loop": -2.0,
+    "nowhere": -3.0,
+    "depth": -0.3,
+    "advance": 2.0,
+    "right_app": 0.8,
+    "wrong_app": -1.5,
+    "ad": -2.5,
+    "entry": 1.2,
+}
+
+# A scorer maps an (n, len(FEATURES)) float32 matrix to n scores.
+Scorer = Callable[[np.ndarray], np.ndarray]
+
+
+class LinearScorer:
+    """``features @ weights``: the default, hand-tuned scorer."""
+
+    def __init__(self, weights: dict[str, float] | None = None, names: Sequence[str] = FEATURES):
+        weights = WEIGHTS if weights is None else weights
+        unknown = set(weights) - set(names)
+        if unknown:
+            raise ValueError(f"unknown feature(s) in weights: {', '.join(sorted(unknown))}")
+        self.names = tuple(names)
+        self.weights = np.array([weights.get(n, 0.0) for n in self.names], dtype=np.float32)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x, dtype=np.float32) @ self.weights
+
+    def to_torch(self):
+        """An ``nn.Linear(len(FEATURES), 1)`` initialised with these weights (for fine-tuning)."""
+        import torch
+
+        layer = torch.nn.Linear(len(self.names), 1, bias=False)
+        with torch.no_grad():
+            layer.weight.copy_(torch.from_numpy(self.weights)[None, :])
+        return layer
+
+
+class TorchScorer:
+    """Wrap a trained ``torch.nn.Module`` (features → one score per row) as a :data:`Scorer`."""
+
+    def __init__(self, module):
+        self.module = module.eval()
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        import torch
+
+        with torch.inference_mode():
+            out = self.module(torch.as_tensor(np.asarray(x, dtype=np.float32)))
+        return out.reshape(-1).cpu().numpy().astype(np.float32)

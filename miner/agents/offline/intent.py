@@ -1,0 +1,272 @@
+"""Reading the intent: the values it wants entered or found, its content words, the apps it
+names, the direction of a switch, whether it suggests a long press.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+STOP = frozenset(
+    """a an the to of in on at for from with by and or into onto my me i you your it its this that
+    these those is are be as up down all any some new please then than so just now can could would
+    should will app application using use via named called titled saying says which who what
+    set make go open tap click press find search select choose show view add create turn
+    through about before after until there them anymore now right again too also instead here""".split()
+)
+_VERBS = frozenset(
+    """open send call text message set add create delete remove turn switch enable disable book
+    order buy find search show play pause start stop go navigate get check change rename edit update
+    schedule remind mark pin share save archive reply forward write compose type enter select choose
+    make give reserve cancel move copy clear install uninstall sort filter view look put jot throw
+    recommend invite email mail archive reply respond pause mark like unlike mute unmute start
+    bring take navigate drive walk purchase apply use get reschedule recommend jot""".split()
+)
+_NAME_BREAK = frozenset("""saying says said titled named called about because but when while if x than
+    out that which who whose mode class route directions on off playlist playlists note notes list app needs wants
+    has have chat conversation folder album""".split())
+_NOT_NAMES = frozenset("i i'll i'm i've i'd how what when where why who can could would should will do does".split())
+_RECIPIENT_VERBS = frozenset("text message email mail call phone ring invite tell ask remind".split())
+_MONTHS = (
+    "january|february|march|april|may|june|july|august|september|october|november|december|"
+    "jan|feb|mar|apr|jun|jul|aug|sep|sept|oct|nov|dec"
+)
+_WEEKDAYS = "monday|tuesday|wednesday|thursday|friday|saturday|sunday"
+
+_VALUE_PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
+    # double quotes may hold apostrophes ("I'll be there"); single quotes may not
+    ("quoted", re.compile(r"(?<![\w])\"([^\"]{1,200}?)\"|“([^”]{1,200}?)”|(?<![\w])[‘']([^‘’'\"]{1,200}?)[’'](?![\w])")),
+    ("email", re.compile(r"[\w.+-]+@[\w-]+(?:\.[\w-]+)+")),
+    ("url", re.compile(r"\bhttps?://\S+|\bwww\.\S+")),
+    ("phone", re.compile(r"(?<![\w:])\+?\d[\d ()-]{5,}\d(?!\w)(?!:\d)")),
+    ("time", re.compile(r"\b\d{1,2}(?::\d{2})?\s?(?:[ap]\.?m\.?)(?![\w])|\b\d{1,2}:\d{2}\b", re.I)),
+    (
+        "date",
+        re.compile(
+            rf"\b(?:(?:{_MONTHS})\.?\s+\d{{1,2}}(?:st|nd|rd|th)?(?:,?\s+\d{{4}})?"
+            rf"|\d{{1,2}}(?:st|nd|rd|th)?\s+(?:of\s+)?(?:{_MONTHS})(?:,?\s+\d{{4}})?"
+            rf"|\d{{4}}-\d{{2}}-\d{{2}}|\d{{1,2}}/\d{{1,2}}(?:/\d{{2,4}})?"
+            rf"|(?:next\s+)?(?:{_WEEKDAYS})|today|tomorrow|tonight)\b",
+            re.I,
+        ),
+    ),
+    ("number", re.compile(r"(?<![\w.])\$?\d+(?:[.,]\d+)?%?(?![\w])")),
+)
+# words after which the rest of a clause is a free-text value ("saying see you soon")
+_PHRASE_CUES = re.compile(
+    r"\b(saying|that says|with (?:the )?(?:text|message|note|title|subject|body|content|name)"
+    r"|titled|named|called|search for|look up|look for|find|type|write|note|reminder to|remind me to"
+    r"|as)\s+(?!the\b|a\b|an\b|called\b|named\b|titled\b|saying\b|with\b)",
+    re.I,
+)
+# cues after which the whole rest of the sentence is the message ("saying I'll be late, sorry")
+_SAYING = re.compile(r"\b(saying|that says|and say|say|with the (?:text|message)"
+                     r"|(?:tell|text|message|remind|ask)\s+[A-Z][\w ]{0,30}?\s+that)\s+(?!the\b|a\b|an\b)", re.I)
+_CLAUSE_END = re.compile(r"[.,;!?]|\s(?:and then|then|and|in the|on the|at|from the|using|via)\s"
+                         r"|\s(?:in|on|from|with|through|by)\s(?=[A-Z])", re.I)
+_NAME = re.compile(r"\b[A-Z][\w'&.-]*(?:\s+(?:of\s+|de\s+|the\s+|&\s+)?[A-Z][\w'&.-]*)*")
+
+
+@dataclass(frozen=True)
+class Value:
+    """One thing the intent wants entered or found: a name, a number, a quoted text…"""
+
+    text: str
+    kind: str  # quoted | email | url | phone | time | date | number | name | phrase
+    cue: str  # the words right before it in the intent, e.g. "message saying"
+    start: int = 0
+
+
+@dataclass(frozen=True)
+class Intent:
+    text: str
+    values: tuple[Value, ...]
+    words: frozenset[str]  # content words, normalised
+    app_names: tuple[str, ...]  # apps the intent may be naming ("in Maps", "open Calendar")
+    wants_on: bool | None  # "turn on" / "enable" → True, "turn off" / "disable" → False
+    long_press: bool  # the intent suggests a long press (delete, remove, pin…)
+
+
+def norm(s: str) -> str:
+    return " ".join(s.split()).casefold()
+
+
+def stem(w: str) -> str:
+    for suf in ("ing", "ies", "es", "ed", "s"):
+        if len(w) > len(suf) + 2 and w.endswith(suf):
+            return w[: -len(suf)] + ("y" if suf == "ies" else "")
+    return w
+
+
+def words_of(text: str) -> list[str]:
+    return [stem(w) for w in re.findall(r"[a-z0-9]+", text.casefold()) if w not in STOP]
+
+
+def parse_intent(text: str) -> Intent:
+    """The values, content words, app names and switch direction of an intent."""
+    taken: list[tuple[int, int]] = []
+    values: list[Value] = []
+
+    def free(a: int, b: int) -> bool:
+        return all(b <= s or a >= e for s, e in taken)
+
+    def cue_before(i: int) -> str:
+        before = [w.casefold() for w in re.findall(r"[A-Za-z]+", text[:i])]
+        if before and before[-1] in _RECIPIENT_VERBS:  # "Text David", "Email Bob": a recipient
+            before.append("to")
+        return " ".join(before[-3:])
+
+    def add(kind: str, a: int, b: int, value: str) -> None:
+        value = value.strip(" .,;:!?")
+        if value and free(a, b):
+            taken.append((a, b))
+            values.append(Value(value, kind, cue_before(a), a))
+
+    def patterns(kinds: tuple[str, ...]) -> None:
+        for kind, pat in _VALUE_PATTERNS:
+            if kind in kinds:
+                for m in pat.finditer(text):
+                    got = next(g for g in m.groups() if g is not None) if kind == "quoted" else m.group(0)
+                    add(kind, m.start(), m.end(), got)
+
+    # well-formed values first; then the free-text message, which owns the times and numbers
+    # inside it ("… saying can we move lunch to 1pm?"); then the loose kinds
+    patterns(("quoted", "email", "url", "phone"))
+    # "Text David: Don't forget the tickets": after a colon comes the message
+    m = re.search(r":\s+(?=\S)", text)
+    if m and not re.match(r"\d", text[m.end():]) and re.search(
+            r"\b(text|message|send|e-?mail|write|say|tell|reply|respond|note|jot|post|ask)\b", text[:m.start()], re.I):
+        a = m.end()
+        end = re.search(r"[;]|\s(?:and then|then)\s", text[a:])
+        phrase = text[a: a + end.start()] if end else text[a:]
+        if phrase.strip(" .") and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
+            taken.append((a, a + len(phrase)))
+            values.append(Value(phrase.strip().rstrip("."), "phrase", "saying", a))
+    elif m and re.match(r"[A-Za-z]", text[m.end():]):  # "mode: walk", "class: XL": a label and its value
+        word = re.match(r"[^,;.!?]+", text[m.end():])
+        first = word.group(0).split()[0].casefold() if word else ""
+        n_words = len(word.group(0).split()) if word else 0
+        if word and n_words <= 5 and first not in STOP and (first not in _VERBS or n_words == 1):
+            add("name", m.end(), m.end() + len(word.group(0).rstrip()), word.group(0))
+    for m in _SAYING.finditer(text):
+        a = m.end()
+        rest = text[a:]
+        end = re.search(r"[;!?]|\.(?:\s|$)|\s(?:and then|then)\s", rest)
+        phrase = rest[: end.start()] if end else rest
+        if phrase.strip() and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
+            add("phrase", a, a + len(phrase), phrase)
+    patterns(("time", "date", "number"))
+    # "2 x Desk lamp": an item with a quantity
+    for m in re.finditer(r"\b\d+\s*x\s+([A-Za-z][\w'-]*(?:\s+[A-Za-z][\w'-]*)*?)(?=\s+(?:in|to|into|from|on|at|for)\b|[,.;]|$)", text):
+        if free(m.start(1), m.end(1)):
+            add("name", m.start(1), m.end(1), m.group(1))
+    for m in _PHRASE_CUES.finditer(text):
+        a = m.end()
+        rest = text[a:]
+        end = _CLAUSE_END.search(rest)
+        phrase = rest[: end.start()] if end else rest
+        if phrase.strip() and free(a, a + len(phrase)):
+            add("phrase", a, a + len(phrase), phrase)
+    for m in _NAME.finditer(text):
+        a, b = m.start(), m.end()
+        name = m.group(0)
+        first = name.split()[0]
+        if a == 0 or text[:a].rstrip().endswith((".", "!", "?")):
+            if first.casefold() in _VERBS or first.casefold() in STOP:
+                rest = name[len(first):].strip()
+                if not rest:
+                    continue
+                a, name = a + name.index(rest), rest
+        lead = re.match(r"(?i)(the|a|an|my|your|our)\s+", name)
+        if lead:  # "the Mystery novel" → "Mystery novel"
+            a, name = a + lead.end(), name[lead.end():]
+        if name.split() and name.split()[0].casefold() in _NOT_NAMES:  # "How do I…", "I'll go…"
+            continue
+        if name.casefold() in STOP or name.casefold() in ("i",) or not free(a, b):
+            continue
+        if name.endswith(("'s", "’s")):  # "Priya's chat" → Priya
+            name, b = name[:-2], b - 2
+        else:
+            # "to Work phone in About phone": a name runs on through lower-case words until a
+            # small word ("in", "as", "and"), punctuation or the end
+            more, n_more = "", 0
+            for w in re.findall(r"\s+([\w'-]+)", text[b:]):
+                if (w.casefold() in STOP or w.casefold() in _VERBS or w.casefold() in _NAME_BREAK or w[0].isupper()
+                        or not re.match(r"[a-z0-9]", w)):
+                    break
+                more += " " + w
+                n_more += 1
+            named_cue = re.search(r"\b(to|named|called|titled|as|subject|about)$", cue_before(a))
+            if more and (named_cue or more.replace(" ", "").isdigit() or (n_more <= 2 and len(name.split()) == 1
+                                                                         and not re.search(r"\d", more))):
+                name, b = name + more, b + len(more)
+        inner = [v for v in values if a <= v.start < b and v.kind == "number"]  # "Terminal 2"
+        if inner:
+            values[:] = [v for v in values if v not in inner]
+            taken[:] = [(x, y) for x, y in taken if not any(x == v.start for v in inner)]
+        add("name", a, b, name)
+    apps: list[str] = []
+    for m in re.finditer(r"\b(?:in|using|open|launch|via|go to|switch to|from|through)\s+(?:the\s+)?([A-Z][\w]*(?:\s+[A-Z][\w]*)?)(?:\s+app)?", text):
+        apps.append(m.group(1))
+    for m in re.finditer(r"\b(?:the\s+)?([A-Za-z]+)\s+app\b", text):
+        apps.append(m.group(1))
+    # "… in Maps": the app is where to go, not a value to enter
+    app_set = {a.casefold() for a in apps}
+    values = [v for v in values if not (v.kind == "name" and v.text.casefold() in app_set
+                                        and re.search(r"\b(in|on|with|using|open|launch|start|via|the|from|through)$", v.cue))]
+    values.sort(key=lambda v: v.start)
+    low = text.casefold()
+    wants_on: bool | None = None
+    if re.search(r"\b(enable|activate|turn on|switch on)\b|\b(turn|switch|set|put|make|have)\b.{1,30}\bon\b", low):
+        wants_on = True
+    if re.search(r"\b(disable|deactivate|turn off|switch off)\b|\b(turn|switch|set|put|make|have)\b.{1,30}\boff\b", low):
+        wants_on = False
+    long_press = bool(re.search(r"\b(delete|remove|long[- ]press|pin|unpin|select multiple)\b", low))
+    return Intent(
+        text=text,
+        values=tuple(values),
+        words=frozenset(words_of(text)),
+        app_names=tuple(dict.fromkeys(apps)),
+        wants_on=wants_on,
+        long_press=long_press,
+    )
+
+
+# what any phone user knows about where things live: intent words → the usual app's name
+_APP_WORDS: dict[str, tuple[str, str]] = {  # app → (strong words, weak words)
+    "settings": (r"volume|ring(er|tone)?|wi-?fi|bluetooth|airplane|flight mode|dark (theme|mode)|font|text size|"
+                 r"brightness|battery|do[- ]not[- ]disturb|dnd|location|vibrat\w*|device name|phone's name|"
+                 r"screen timeout|force stop|app info", r"notifications|network|storage"),
+    "messages": (r"text|sms|chat|conversation", r"messages?|send"),
+    "mail": (r"e-?mail|mail|inbox|archive|reply|respond|forward|cc|subject", r"messages?|send"),
+    "contacts": (r"contacts?|favou?rite|phone number|new number|address book", r"address"),
+    "music": (r"songs?|playlists?|pause|listen|album|artist|track", r"play(ing)?"),
+    "notes": (r"notes?|jot|write down", r"list"),
+    "calendar": (r"calendar|events?|schedule|reschedule|meeting|appointment|invite", r"on \w+day"),
+    "shop": (r"buy|cart|order|purchase|wishlist|coupon|checkout|check out|shop(ping)?", r"item"),
+    "maps": (r"maps?|directions|route|ride|navigat\w*|bike|transit|place", r"drive|walk|home"),
+}
+
+
+def app_hints(intent: str) -> dict[str, float]:
+    """How strongly the intent points at each usual app (1.0 = the best match)."""
+    counts = {app: 2 * len(re.findall(rf"\b({strong})\b", intent, re.I)) + len(re.findall(rf"\b({weak})\b", intent, re.I))
+              for app, (strong, weak) in _APP_WORDS.items()}
+    best = max(counts.values(), default=0)
+    return {app: c / best for app, c in counts.items() if best and c}
+
+
+
+FIRST_NAME = re.compile(r"\b(first|given)\s*name\b", re.I)
+LAST_NAME = re.compile(r"\b(last|family|sur)\s*name\b", re.I)
+
+
+
+
+def overlap(target: str, intent_words: frozenset[str]) -> float:
+    ws = words_of(target)
+    if not ws:
+        return 0.0
+    return sum(w in intent_words for w in ws) / len(ws)
+
+

@@ -1,0 +1,345 @@
+"""Options: every action a screen affords (click each clickable, type an intent value into
+the focused field, scroll each list, Back, Home, wait, open an app, terminate), each with
+its feature vector over :data:`~miner.agents.offline.features.FEATURES`.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from miner.actions import Action, equivalent, swipe_direction
+from miner.agents.offline.context import Context
+from miner.agents.offline.features import FEATURES
+from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, norm, overlap, stem)
+from miner.agents.offline.screen import (SUBMIT, element_label, field_label, field_text, inside, tap_point,
+                                         value_in)
+from miner.environment import UIElement, element_at
+
+@dataclass
+class Option:
+    action: Action
+    description: str
+    target: str  # the text the option is about (a label, a value)
+    features: dict[str, float]
+    why: str = ""
+
+    def vector(self) -> np.ndarray:
+        return np.array([self.features.get(n, 0.0) for n in FEATURES], dtype=np.float32)
+
+
+def shorten(label: str, limit: int = 40) -> str:
+    label = " ".join(label.split())
+    return label if len(label) <= limit else label[: limit - 1] + "…"
+
+
+def describe(action: Action, target: str = "", field_name: str = "") -> str:
+    a = action.action
+    if a == "click":
+        return f"click '{shorten(target)}'" if target else action.describe()
+    if a == "long_press":
+        return f"long press '{shorten(target)}'" if target else action.describe()
+    if a == "type":
+        return f"type '{action.text}' into '{shorten(field_name)}'" if field_name else f"type '{action.text}'"
+    if a == "swipe":
+        direction = swipe_direction(action)
+        scroll = {"up": "down", "down": "up", "left": "right", "right": "left"}[direction]
+        on = f" on '{shorten(target)}'" if target else ""
+        return f"swipe {direction}{on} (scroll {scroll})"
+    return action.describe()
+
+
+def swipe(el: UIElement, direction: str) -> Action:
+    l, t, r, b = el.bounds
+    cx, cy = el.center
+    dx, dy = (r - l) * 0.3, (b - t) * 0.3
+    a, z = {
+        "up": ((cx, cy + dy), (cx, cy - dy)),
+        "down": ((cx, cy - dy), (cx, cy + dy)),
+        "left": ((cx + dx, cy), (cx - dx, cy)),
+        "right": ((cx - dx, cy), (cx + dx, cy)),
+    }[direction]
+    return Action(action="swipe", coordinate=a, coordinate2=z)
+
+
+# the word right before a value says which field it belongs in ("to Alice" → the To field)
+_CUE_FIELDS: dict[str, str] = {
+    "to": "to recipient contact name destination where address",
+    "from": "from origin start pickup",
+    "saying": "message text body content compose",
+    "says": "message text body content compose",
+    "message": "message text body content",
+    "text": "message text body content",
+    "titled": "title name subject",
+    "named": "name title label",
+    "called": "name title label",
+    "subject": "subject title",
+    "note": "note body text description",
+    "for": "search query find name",
+    "at": "time when location where",
+    "on": "date day when",
+    "by": "date day when time",
+    "as": "name title label",
+    "with": "note message text",
+    "find": "search query find",
+    "up": "search query find",
+}
+_KIND_FIELDS: dict[str, str] = {
+    "email": r"mail",
+    "phone": r"phone|number|mobile|tel",
+    "time": r"time|hour|when|alarm",
+    "date": r"date|day|when",
+    "number": r"amount|number|qty|quantity|count|price|age|min|duration|how many|value",
+    "url": r"url|link|address|web",
+}
+
+
+def _fit(value: Value, label: str, sim: float) -> float:
+    """How well ``value`` fits a field labelled ``label`` (about 0..2)."""
+    lab_words = set(re.findall(r"[a-z]+", label.casefold()))
+    lab_words |= {stem(w) for w in lab_words}
+    fit = 0.5 * sim
+    pattern = _KIND_FIELDS.get(value.kind)
+    if pattern and re.search(pattern, label.casefold()):
+        fit += 0.6
+    cue = re.findall(r"[a-z]+", value.cue)
+    if cue:
+        last = cue[-1]
+        if last in lab_words or set(_CUE_FIELDS.get(last, "").split()) & lab_words:
+            fit += 0.7
+        if set(cue[:-1]) & lab_words:
+            fit += 0.15
+    if value.kind in ("quoted", "phrase") and lab_words & {"message", "text", "note", "body", "title", "subject",
+                                                           "search", "name", "content", "comment", "description"}:
+        fit += 0.2
+    if value.kind == "name" and lab_words & {"to", "name", "contact", "recipient", "search", "city", "place",
+                                             "destination", "location", "where", "title"}:
+        fit += 0.2
+    return fit
+
+
+def _name_part(v: Value, label: str) -> Value:
+    """A person's first or last name for a first- / last-name field ("Lucas" of "Lucas Reed")."""
+    parts = v.text.split()
+    if v.kind != "name" or len(parts) < 2:
+        return v
+    if FIRST_NAME.search(label):
+        return Value(parts[0], "name", v.cue, v.start)
+    if LAST_NAME.search(label):
+        return Value(" ".join(parts[1:]), "name", v.cue, v.start + len(parts[0]) + 1)
+    return v
+
+
+def value_fits(ctx: Context, el: UIElement) -> list[tuple[Value, float]]:
+    """Intent values not yet in ``el`` or typed on this path, best fit first."""
+    label = field_label(el)
+    current = norm(field_text(el))
+    typed = {norm(t) for t in ctx.typed()}
+    values = [_name_part(v, label) for v in ctx.intent.values]
+    values = [v for v in values if norm(v.text) != current]
+    if not values:
+        return []
+    cue_texts = [f"{v.cue} {v.text}" for v in values]
+    sims = ctx.embedder.encode([label, *cue_texts])
+    cos = sims[1:] @ sims[0]
+    out = []
+    for v, s in zip(values, cos):
+        f = _fit(v, label, float(s))
+        if norm(v.text) in typed:
+            f -= 0.8
+        elif value_in(v, ctx.screen.text_norm):
+            f -= 0.3  # shown somewhere already (maybe entered in another field)
+        out.append((v, f))
+    out.sort(key=lambda p: -p[1])
+    return out
+
+
+def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
+    """Every action this screen affords, with features, in a stable order."""
+    scr, intent = ctx.screen, ctx.intent
+    els = scr.elements
+    opts: list[Option] = []
+    acted = ctx.acted_on()
+    loop_actions = [s.action for s in ctx.loop_steps()]
+    last = ctx.last
+    nowhere = ctx.last_led_nowhere()
+    entered = [v for v in intent.values if value_in(v, scr.text_norm) or norm(v.text) in {norm(t) for t in ctx.typed()}]
+    frac_entered = len(entered) / len(intent.values) if intent.values else 0.0
+    depth = len(ctx.history) / 10.0
+
+    def path_features(action: Action, target: str) -> dict[str, float]:
+        f: dict[str, float] = {"depth": depth, "home_screen": float(scr.home)}
+        if target and norm(target) in acted:
+            f["visited"] = float(min(acted[norm(target)], 3))
+        if any(equivalent(action, a, els) for a in loop_actions):
+            f["loop"] = 1.0
+        if nowhere and last is not None and equivalent(action, last.action, els):
+            f["nowhere"] = 1.0
+        return f
+
+    hints = app_hints(intent.text) if scr.home else {}
+    focused_fits = value_fits(ctx, scr.focused) if scr.focused is not None else []
+    pending = float(bool(focused_fits) and focused_fits[0][1] >= 0.6 and not norm(scr.focused.text))
+
+    # -- clicks (and focusing fields) -------------------------------------------------
+    seen_points: list[Action] = []
+    click_items: list[tuple[Action, UIElement, str]] = []
+    for el, label in scr.clickables:
+        want = "clickable" if el.clickable else "editable"
+        p = tap_point(el, els, want)
+        if p is None or not (0 <= p[0] < scr.width and 0 <= p[1] < scr.height):
+            continue
+        a = Action(action="click", coordinate=p)
+        if any(equivalent(a, b, els) for b in seen_points):
+            continue
+        seen_points.append(a)
+        click_items.append((a, el, label))
+    labels = [lab or "unlabeled" for _, _, lab in click_items]
+    sims = ctx.sims(labels) if labels else []
+    best_sim = max(sims, default=0.0)
+    for (a, el, label), s in zip(click_items, sims):
+        f = path_features(a, label)
+        f.update(is_click=1.0, sim=s if label else 0.0, sim_gap=(s - best_sim) if label else -1.0,
+                 overlap=overlap(label, intent.words), pending=0.0 if el.focused else pending)
+        full = norm(" ".join([label, element_label(el, els) if el.clickable else el.text]))
+        if any(value_in(v, full) for v in intent.values):
+            f["value"] = 1.0
+        if scr.home and label:
+            named = any(norm(a) == norm(label) for a in intent.app_names)
+            f["app_hint"] = 1.5 if named else hints.get(norm(label), 0.0)
+        if re.match(r"clear\b", label, re.I):
+            host = next((e for e in scr.editables if inside(el, e)), None)
+            if host is not None and norm(host.text) and not any(norm(v.text) == norm(host.text) for v in intent.values):
+                f["clear"] = 1.0 if host.focused else 0.5
+        if re.match(r"(sponsored|ad|advertisement)\b", el.content_desc or el.text, re.I):
+            f["sponsored"] = 1.0
+        if el.editable:
+            fits = value_fits(ctx, el)
+            f["field_fit"] = max(fits[0][1], 0.0) if fits else 0.0
+            if norm(el.text) and any(norm(v.text) == norm(el.text) for v in intent.values):
+                f["field_done"] = 1.0
+            if el.focused:
+                f["nowhere"] = max(f.get("nowhere", 0.0), 0.5)  # already focused
+        if SUBMIT.search(label or "") and intent.values:
+            f["submit"] = frac_entered
+        if el.checkable and intent.wants_on is not None and (s > 0.4 or f["overlap"] > 0.5):
+            if el.checked != intent.wants_on:
+                f["toggle"] = 1.0
+            else:
+                f["toggle_ok"] = 1.0
+        opts.append(Option(a, describe(a, label), label, f))
+        if el.long_clickable:
+            lp = Action(action="long_press", coordinate=a.coordinate, time=1.0)
+            g = dict(f, is_click=0.0, is_long_press=1.0, long_press_cue=float(intent.long_press and not scr.home),
+                     app_hint=0.0)
+            g.pop("nowhere", None)
+            opts.append(Option(lp, describe(lp, label), label, g))
+    for el in els:  # long-clickable elements that are not clickable
+        if el.long_clickable and not el.clickable:
+            p = tap_point(el, els, "long_clickable")
+            if p is None:
+                continue
+            label = element_label(el, els)
+            lp = Action(action="long_press", coordinate=p, time=1.0)
+            s = ctx.sims([label or "unlabeled"])[0]
+            f = path_features(lp, label)
+            f.update(is_long_press=1.0, sim=s, sim_gap=s - best_sim, overlap=overlap(label, intent.words),
+                     long_press_cue=float(intent.long_press))
+            opts.append(Option(lp, describe(lp, label), label, f))
+
+    # -- typing into the focused field -----------------------------------------------
+    if scr.focused is not None:
+        fl = field_label(scr.focused)
+        for v, fit in focused_fits[:4]:
+            a = Action(action="type", text=v.text)
+            f = path_features(a, v.text)
+            f.pop("visited", None)
+            f.update(is_type=1.0, field_fit=fit)
+            opts.append(Option(a, describe(a, field_name=fl), v.text, f, why=f"the intent's {v.kind} {v.text!r} fits '{fl}'"))
+        if norm(scr.focused.text):
+            a = Action(action="system_button", button="Enter")
+            f = path_features(a, "Enter")
+            filled = any(norm(v.text) == norm(scr.focused.text) for v in intent.values)
+            f.update(is_enter=1.0, filled=float(filled))
+            opts.append(Option(a, "press Enter", "Enter", f))
+
+    # -- scrolling ----------------------------------------------------------------------
+    wanted = [v for v in intent.values if not value_in(v, scr.text_norm)]
+    unseen = (len(wanted) / len(intent.values)) if intent.values else 0.0
+    unseen = max(unseen, 1.0 - max(best_sim, 0.0) * 1.6)
+    for el in scr.scrollables:
+        l, t, r, b = el.bounds
+        dirs = ("up", "down") if (b - t) >= (r - l) * 0.5 else ("left", "right")
+        label = element_label(el, els) if el.label else (el.resource_id.rsplit("/", 1)[-1] or "list")
+        for d in dirs:
+            a = swipe(el, d)
+            f = path_features(a, "")
+            same = sum(1 for s in ctx.history if s.action.action == "swipe" and swipe_direction(s.action) == d)
+            f.update(is_scroll=1.0, unseen=max(0.0, unseen) * (1.0 if d in ("up", "left") else 0.5),
+                     scrolled=float(same))
+            opts.append(Option(a, describe(a, shorten(label, 20)), "", f))
+
+    # -- system buttons, wait, open, terminate ------------------------------------------
+    lost = 1.0 - max(best_sim, 0.0)
+    if not scr.home:
+        a = Action(action="system_button", button="Back")
+        f = path_features(a, "Back")
+        f.pop("visited", None)
+        f.update(is_back=1.0, lost=lost)
+        opts.append(Option(a, "press Back", "Back", f))
+        a = Action(action="system_button", button="Home")
+        f = path_features(a, "Home")
+        f.pop("visited", None)
+        f.update(is_home=1.0, lost=lost)
+        opts.append(Option(a, "press Home", "Home", f))
+    a = Action(action="wait", time=2.0)
+    f = path_features(a, "")
+    f.update(is_wait=1.0, loading=float(scr.loading))
+    opts.append(Option(a, "wait 2 s", "", f))
+    icon_labels = norm(" | ".join(lab for _, lab in scr.clickables))
+    for app in intent.app_names:
+        a = Action(action="open", text=app)
+        f = path_features(a, app)
+        f.update(is_open=1.0, app_named=float(scr.home and norm(app) not in icon_labels) * (1.0 if not ctx.history else 0.6))
+        opts.append(Option(a, f"open app {app}", app, f))
+    a = Action(action="terminate", status="success")
+    opts.append(Option(a, "terminate: success", "", {"is_done": 1.0, "done": judge_done, "depth": depth}))
+    a = Action(action="terminate", status="failure")
+    opts.append(Option(a, "terminate: failure", "", {"is_give_up": 1.0, "depth": depth}))
+    return opts
+
+
+def option_for_action(action: Action, ctx: Context, options: Sequence[Option]) -> Option:
+    """The enumerated option equivalent to ``action``, else one built for it (a dead tap, odd text…)."""
+    els = ctx.screen.elements
+    for o in options:
+        if equivalent(action, o.action, els):
+            return o
+    kind = action.action
+    f: dict[str, float] = {}
+    target = ""
+    if kind in ("click", "long_press"):
+        el = None
+        if action.coordinate:
+            el = element_at(els, *action.coordinate, want="enabled")
+        target = element_label(el, els) if el else ""
+        s = ctx.sims([target])[0] if target else 0.0
+        f = {"is_click" if kind == "click" else "is_long_press": 1.0, "sim": s * 0.5, "sim_gap": -1.0}
+    elif kind == "type":
+        target = action.text or ""
+        f = {"is_type": 1.0, "sim": ctx.sims([target])[0], "field_fit": -0.5 if ctx.screen.focused is None else 0.0}
+    elif kind == "swipe":
+        f = {"is_scroll": 1.0, "nowhere": 0.5}
+    elif kind == "system_button":
+        f = {"is_enter" if action.button == "Enter" else "is_back" if action.button == "Back" else "is_home": 1.0}
+    elif kind == "open":
+        target = action.text or ""
+        f = {"is_open": 1.0}
+    elif kind == "key":
+        f = {"is_enter": 1.0}
+    elif kind == "wait":
+        f = {"is_wait": 1.0}
+    return Option(action, describe(action, target), target, f)

@@ -1,0 +1,548 @@
+"""The JudgeAgent's reading of a path: the outcome model (has the path made the intent's
+effect appear, or ruined it?) and the process model's features.
+
+The outcome is a success only on evidence on the path's own screens: a confirmation the
+last step made appear that confirms what the intent asks, a switch flipped into the asked
+state, a value that changed into the intent's, a control that flipped, something deleted
+that is gone, typed text delivered as content — and every intent value accounted for,
+each typed value in a field that takes it.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from miner.agents.base import Step
+from miner.agents.offline.context import Context, step_target
+from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
+                                         overlap, words_of)
+from miner.agents.offline.options import value_fits
+from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text,
+                                         value_in)
+from miner.environment import element_at
+
+# confirmation word → the intent words it confirms (a confirmation not listed confirms anything)
+_CONFIRMS: tuple[tuple[str, str], ...] = (
+    (r"sent|forwarded", r"send|sent|text|message|e-?mail|reply|respond|forward|tell|share|recommend"),
+    (r"saved", r"save|add|create|new|jot|write|note|store|keep|update|edit|change|set"),
+    (r"added", r"add|put|save|create|new|include|invite"),
+    (r"calling", r"call|ring|phone|dial"),
+    (r"muted|unmuted", r"mute|unmute|silence|notification"),
+    (r"booked|reserved|confirmed", r"book|reserve|ride|order|table"),
+    (r"deleted|removed|cancell?ed|canceled", r"delete|remove|cancel|get rid|throw|discard|clear"),
+    (r"renamed", r"rename|name"),
+    (r"ordered|placed|paid|purchased", r"buy|order|purchase|pay|check ?out|get me"),
+    (r"copied", r"copy"),
+    (r"archived", r"archive"),
+    (r"marked as read", r"read"),
+    (r"stopped", r"stop|force"),
+    (r"enabled|disabled|turned on|turned off", r"turn|enable|disable|switch|set|on|off"),
+    (r"scheduled|created|updated", r"schedule|create|new|add|update|change|reschedule|set|move|put"),
+)
+
+
+def _confirms(cue: str, intent: str) -> bool:
+    for cues, wanted in _CONFIRMS:
+        if re.fullmatch(cues, cue, re.I):
+            return bool(re.search(rf"\b({wanted})", intent, re.I))
+    return True
+
+
+
+
+@dataclass(frozen=True)
+class Assessment:
+    status: str  # success | failure | intermediate
+    done: float  # confidence the intent is achieved (0..1)
+    coverage: float
+    rationale: str
+    features: dict[str, float]
+
+
+def assess(ctx: Context) -> Assessment:
+    intent, screen, history, embedder = ctx.intent, ctx.screen, ctx.history, ctx.embedder
+    text_norm = screen.text_norm
+    typed = ctx.typed()
+    vals = intent.values
+    present = [v for v in vals if value_in(v, text_norm)]
+    typed_norm = {norm(t) for t in typed}
+    entered = [v for v in vals if value_in(v, text_norm) or norm(v.text) in typed_norm]
+    intent_norm = norm(intent.text)
+    wrong = [t for t in typed if norm(t) and norm(t) not in intent_norm]
+    labels = [line for line in screen.text.splitlines() if line]
+    if labels:
+        sims = embedder.similarity(intent.text, labels + [screen.text[:2000]])
+        relevance, screen_sim = float(np.max(sims[:-1])), float(sims[-1])
+    else:
+        relevance = screen_sim = 0.0
+    if vals:
+        coverage = len(entered) / len(vals)
+        shown = len(present) / len(vals)
+    else:
+        ws = set(words_of(screen.text))
+        coverage = shown = (len(intent.words & ws) / len(intent.words)) if intent.words else 0.0
+    progress = 0.0
+    if history:
+        descs = " ; ".join(s.description for s in history if s.description)
+        if descs:
+            progress = float(embedder.similarity(intent.text, [descs])[0])
+
+    # what the last step made appear: new lines (when the parent screen is remembered) and toasts
+    # (a whole new page is mostly "new": only its toasts and dialog titles count then)
+    notes = [e.label for e in screen.elements if e.label and (
+        "toast" in e.class_name.casefold() or e.resource_id.endswith(("alertTitle", "id/message")))]
+    new = ctx.new_lines()
+    lines = [x for x in screen.text.splitlines() if x]
+    if new is None:  # parent unknown: only toasts and dialogs
+        changed: list[str] = []
+    else:
+        changed = new if len(new) <= max(3, len(lines) // 4) else []
+    fresh = "\n".join(x for x in dict.fromkeys(changed + notes)
+                      if not re.search(r"\?|\b(will|would|can|may|if)\b", x, re.I))
+    error_cue = ERROR.search(fresh)
+    path_screens = ctx.path_screens
+    loop = any(h == screen.hash for h in path_screens)
+    nowhere = ctx.last_led_nowhere()
+    feats = {
+        "bias": 1.0,
+        "relevance": relevance,
+        "screen_sim": screen_sim,
+        "coverage": coverage,
+        "progress": progress,
+        "wrong_typed": float(len(wrong) > 0),
+        "error": float(bool(error_cue)),
+        "loop": float(loop),
+        "nowhere": float(nowhere),
+        "depth": len(history) / 10.0,
+    }
+    feats.update(_progress_features(ctx))
+
+    # "Open Music" / "Go to the Music app" / "I want to use Mail, open it": done when that app is in front
+    opened = ""
+    if history and not screen.home and re.search(r"\b(open|launch|go to|switch to|use|start)\b", intent.text, re.I):
+        app = norm(screen.app.rsplit(".", 1)[-1])
+        rest = set(intent.words) - {"want", "open", "use", "launch", "go", "switch", "start", "please", "app", "it", "i"}
+        names = [n for n in intent.app_names + tuple(v.text for v in intent.values) if norm(n).replace(" ", "") == app]
+        if names and rest <= set(words_of(names[0])):
+            opened = names[0]
+    m = re.fullmatch(r"\W*(?:please\s+)?(?:open|launch|start|go to|switch to|show)\s+(?:the\s+|my\s+)?"
+                     r"([\w+ -]+?)(?:\s+app)?\W*", intent.text, re.I)
+    if m and history and not screen.home:
+        name = norm(m.group(1))
+        app = norm(screen.app.rsplit(".", 1)[-1])
+        if name == app or name.replace(" ", "") == app:
+            opened = m.group(1)
+
+    status, done, why = "intermediate", 0.0, "the screen does not show the intent achieved yet"
+    judged = _judge_outcome(ctx)
+    if judged is not None:
+        status, done, why = judged
+    elif opened:
+        status, done, why = "success", 0.9, f"the intent asks to open {opened}, and {opened} is on screen"
+    elif history and error_cue and not screen.editables and not screen.clickables:
+        status, done, why = "failure", 0.0, f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do"
+    return Assessment(status, done, coverage, why, feats)
+
+
+def _progress_features(ctx: Context) -> dict[str, float]:
+    """Process-model features that compare the screen with the one the last step was taken on."""
+    out: dict[str, float] = {}
+    intent, scr = ctx.intent, ctx.screen
+    app = norm((scr.app or "").rsplit(".", 1)[-1])
+    hints = app_hints(intent.text)
+    named = {norm(a).replace(" ", "") for a in intent.app_names}
+    if not scr.home and app:
+        if app in named or hints.get(app, 0.0) >= 0.99:
+            out["right_app"] = 1.0
+        elif (hints or named) and app not in named and hints.get(app, 0.0) < 0.5:
+            out["wrong_app"] = 1.0
+    parent = ctx.path[-1] if ctx.path else None
+    if parent is not None and intent.values:
+        now = scr.shown
+        was = parent.shown
+        new = [v for v in intent.values if in_text(v, now) and not in_text(v, was)]
+        out["advance"] = len(new) / len(intent.values)
+    missing = [v for v in intent.values if not in_text(v, scr.shown)]
+    if missing and scr.editables:
+        fields = [scr.focused] if scr.focused is not None else scr.editables[:3]
+        best = max((f for el in fields for _, f in value_fits(ctx, el)[:1]), default=0.0)
+        out["entry"] = float(min(max(best - 0.4, 0.0), 1.0))
+    last = ctx.history[-1] if ctx.history else None
+    obs = getattr(last, "observation", None) if last is not None else None
+    if last is not None and obs is not None and last.action.action in ("click", "long_press") and last.action.coordinate:
+        el = element_at(obs.elements, *last.action.coordinate, want="clickable")
+        if el is not None and re.match(r"(sponsored|ad|advertisement)\b", el.content_desc or el.text, re.I):
+            out["ad"] = 1.0
+    return out
+
+
+# state / confirmation words a result screen shows, and the intent words each one confirms
+_RESULT_CUES: tuple[tuple[str, str], ...] = (
+    (r"now playing|playing", r"\bplay\b|\blisten|\bput on\b|\bhear\b"),
+    (r"navigating|navigation started|head (?:north|south|east|west)", r"navigat|direction|route|take me|\bgo\b|\bget to\b|\bstart\b"),
+    (r"thank you|order (?:#?\s?\d+ )?placed|order confirmed|payment (?:complete|successful)",
+     r"\bbuy|order|purchase|\bpay|check ?out|get me"),
+    (r"liked", r"\blike"),
+    (r"pinned", r"\bpin\b"),
+    (r"driver (?:is )?on the way|ride (?:booked|confirmed)|your ride", r"\bbook|\bride\b|\bcar\b|\btaxi|\bcab\b"),
+    (r"cancell?ed|canceled", r"cancel"),
+)
+_SYNONYMS = {"stop": "pause", "pause": "stop", "favourite": "favorite", "favorite": "favourite", "remove": "delete",
+             "delete": "remove", "silence": "mute", "save": "bookmark"}
+_NEGATED_PLAY = re.compile(r"\b(stop|pause|end|quit|cancel)\b", re.I)
+_DELETE_INTENT = re.compile(r"\b(delete|remove|get rid|throw (?:away|out)|trash|discard|erase|cancel|clear)\b", re.I)
+_DELETE_CONTROL = re.compile(r"^(delete|remove|discard|trash|erase|clear|yes|ok|confirm|cancel \w+)", re.I)
+_UPDATE_INTENT = re.compile(r"\b(update|edit|change|modify|reschedule|rename|move|correct|new (?:number|address|email))\b", re.I)
+_NOT_DONE_ERROR = re.compile(r"\b(error|failed|failure|invalid|unable to|can't|cannot|went wrong|declined|try again)\b", re.I)
+# intents that ask a switch to go off without saying "off"
+_WANTS_OFF = re.compile(r"\b(stop|block|silence|mute)\b.*\bnotif|\bno more\b|\bdon'?t\b.*\bnotif|\bunmark\b|\bunfavou?rite\b", re.I)
+
+
+def _wanted_state(intent: Intent) -> bool | None:
+    if intent.wants_on is not None:
+        return intent.wants_on
+    if _WANTS_OFF.search(intent.text):
+        return False
+    return None
+
+
+def _is_navigation(step: Step) -> bool:
+    """A step that leaves the page it was on for another route (Back, Home, open, Navigate up)."""
+    a = step.action
+    if a.action in ("open",) or (a.action == "system_button" and a.button in ("Back", "Home")):
+        return True
+    if a.action == "key" and (a.text or "").casefold() in ("back", "home"):
+        return True
+    return a.action == "click" and bool(re.search(r"navigate up|^back$", step_target(step), re.I))
+
+
+def in_text(v: Value, text: str) -> bool:
+    return value_in(v, norm(text))
+
+
+def _name_in(v: Value, text: str, path_text: str) -> bool:
+    """A value on screen; a person's name also by its first name ("Carmen" for Carmen Diaz) when
+    the full name showed earlier on the path."""
+    if in_text(v, text):
+        return True
+    parts = v.text.split()
+    if v.kind == "name" and len(parts) >= 2 and len(parts[0]) >= 3 and value_in(v, norm(path_text)):
+        return bool(re.search(rf"(?<![\w]){re.escape(norm(parts[0]))}(?![\w])", norm(text)))
+    return False
+
+
+@dataclass
+class _Effect:
+    kind: str
+    why: str
+    done: float = 1.0
+
+
+def _path_facts(ctx: Context) -> dict:
+    """What the path's own screens tell (pure: from the steps' observations)."""
+    pages = [p for p in ctx.path if p is not None]
+    now = ctx.screen
+    parent = ctx.path[-1] if ctx.path else None
+    root = ctx.path[0] if ctx.path else None
+    # the forward chain: the screens since the path last navigated away (Back, Home, open…)
+    chain: list[Screen] = []
+    for step, page in zip(reversed(list(ctx.history)), reversed(ctx.path)):
+        if page is not None:
+            chain.append(page)
+        if _is_navigation(step):
+            break
+    earlier_static = set()
+    for p in pages:
+        earlier_static |= set(p.static) | set(p.toasts)
+    return {"now": now, "parent": parent, "root": root, "pages": pages, "chain": chain,
+            "earlier_static": earlier_static}
+
+
+def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain_ok: bool) -> tuple[bool, list[Value]]:
+    """Whether each value shows on the result screen, or was what the path settled on before it:
+    in a form's field or a dialog on the screen the submit happened on, or — along the forward
+    chain — the page's own title or the very item the path tapped.  A list that merely shows the
+    value among others does not count (the path may have picked another item)."""
+    now = facts["now"]
+    path_text = "\n".join(x for p in facts["pages"] for x in p.static + p.fields)
+    chosen: list[str] = []  # what the path committed to on each screen of the chain
+    hist = list(ctx.history)
+    n_chain = len(facts["chain"]) if chain_ok else 1
+    for step, page in list(zip(hist, ctx.path))[-n_chain:]:
+        if page is None:
+            continue
+        chosen += list(page.fields) + [page.dialog, page.title]
+        if step.action.action in ("click", "long_press", "type"):
+            chosen.append(norm(step_target(step)))
+    chosen_text = "\n".join(x for x in chosen if x)
+    missing = []
+    for v in vals:
+        if _name_in(v, now.shown, path_text) or _name_in(v, chosen_text, path_text):
+            continue
+        missing.append(v)
+    return not missing, missing
+
+
+def _effects(ctx: Context, facts: dict) -> list[_Effect]:
+    """Every sign on this screen that the path just achieved (part of) the intent."""
+    intent, history = ctx.intent, ctx.history
+    now, parent, root = facts["now"], facts["parent"], facts["root"]
+    if not history:
+        return []
+    out: list[_Effect] = []
+    last = history[-1]
+    last_target = step_target(last)
+    asked = intent.text
+    for v in intent.values:  # "Call me when you land" is the message, not a request to call
+        if v.kind in ("quoted", "phrase"):
+            asked = asked.replace(v.text, " ")
+    before = set(parent.static) | set(parent.toasts) if parent is not None else set()
+    at_root = set(root.static) | set(root.toasts) if root is not None else set()
+
+    # 1. a confirmation / result text that the last step made appear
+    info = [t for _, t in now.slots]
+    same_app = {x for p in facts["pages"] if p.app == now.app for x in p.static + p.toasts}
+    fresh_lines = [x for x in now.toasts + tuple(info) if x not in before and x not in at_root
+                   and (x not in same_app or x in now.toasts)]
+    small_page = len(now.static) <= 10
+    for x in dict.fromkeys(fresh_lines):
+        if re.search(r"\?|\b(will|would|can|may|if)\b", x):
+            continue
+        trusted = x in now.toasts or x == now.title or small_page or x in now.dialog or len(x.split()) <= 2 or \
+            (parent is not None and parent.similar(now) >= 0.5)
+        if not trusted:
+            continue
+        bare = x
+        for v in intent.values:  # "Ordered by mistake" is the intent's own text, not a confirmation
+            bare = bare.replace(norm(v.text), " ")
+        m = next((m for m in SUCCESS.finditer(bare) if _confirms(m.group(0), asked)), None)
+        cue = m.group(0) if m else ""
+        if not m:
+            for pat, wanted in _RESULT_CUES:
+                mm = re.search(rf"\b({pat})\b", bare)
+                if mm and re.search(wanted, asked, re.I):
+                    if pat.startswith("now playing") and _NEGATED_PLAY.search(asked):
+                        continue
+                    cue = mm.group(0)
+                    break
+        if cue and not _NOT_DONE_ERROR.search(x):
+            out.append(_Effect("confirmed", f"the screen now shows {x!r}"))
+            break
+
+    # 2. a switch the intent names, flipped along the path into the asked state
+    want = _wanted_state(intent)
+    for lab, checked in now.switches:
+        if overlap(lab, intent.words) <= 0:
+            continue
+        target = want if want is not None else True
+        if checked != target:
+            continue
+        was = [dict(p.switches).get(lab) for p in facts["pages"] if p.app == now.app]
+        if any(w is not None and w != checked for w in was):
+            out.append(_Effect("switched", f"the switch {lab!r} is now {'on' if checked else 'off'}", 0.95))
+            break
+
+    # 3. a value shown on the page changed into the intent's value (a setting picked, a stepper moved)
+    if last.action.action == "click" and intent.values:
+        submit_left = any(SUBMIT.search(lab) for _, lab in now.buttons)
+        same = [p for p in facts["pages"] if p.app == now.app and p.similar(now) >= 0.5]
+        if same and not submit_left and not now.fields:
+            ref = dict(same[-1].slots)
+            for where, text in now.slots:
+                old = ref.get(where)
+                if old is None or old == text:
+                    continue
+                new_vals = [v for v in intent.values if in_text(v, text) and not in_text(v, old)]
+                # the setting that changed must be the one the intent names ("Ring volume", not "Media volume")
+                y = int(where.rsplit(",", 1)[-1])
+                above = sorted(((y - int(w.rsplit(",", 1)[-1]), t) for w, t in now.slots + now.buttons
+                                if 0 <= y - int(w.rsplit(",", 1)[-1]) <= 8 and (w, t) != (where, text)),
+                               key=lambda p: p[0])
+                own = text
+                for v in new_vals:
+                    own = own.replace(norm(v.text), " ")
+                named = overlap(own, intent.words) > 0 or (above and overlap(above[0][1], intent.words) > 0)
+                if new_vals and named and all(in_text(v, now.shown) for v in intent.values):
+                    out.append(_Effect("changed", f"{old!r} became {text!r}", 0.9))
+                    break
+
+    # 4. the control the intent names was used and flipped (Like → Liked, Pin → Unpin, Pause → Play)
+    tw = words_of(last_target)
+    iws = set(intent.words) | {_SYNONYMS[w] for w in intent.words if w in _SYNONYMS}
+    if last.action.action == "click" and parent is not None and tw and parent.similar(now) >= 0.5 and \
+            all(any(w == iw or (len(w) >= 4 and (iw.startswith(w) or w.startswith(iw))) for iw in iws) for w in tw):
+        was = dict(parent.buttons)
+        tgt = norm(last_target)
+        spots = [w for w, lab in was.items() if lab == tgt]
+        for where in spots:
+            lab = dict(now.buttons).get(where)
+            if lab is not None and lab != tgt:
+                out.append(_Effect("flipped", f"'{last_target}' became {lab!r}", 0.9))
+                break
+
+    # 5. something the intent asks to delete is gone from the page it was on
+    if _DELETE_INTENT.search(asked) and not now.dialog:
+        steps = list(history[-2:])
+        if any(s.action.action == "click" and _DELETE_CONTROL.search(step_target(s)) for s in steps):
+            objs = [v for v in intent.values if v.kind in ("name", "quoted", "phrase", "number")]
+            gone = []
+            for v in objs:
+                if in_text(v, now.shown):
+                    continue
+                in_dialog = parent is not None and in_text(v, parent.dialog)
+                on_page = any(in_text(v, p.shown) and p.similar(now) >= 0.35 for p in facts["pages"]
+                              if p.app == now.app and not p.dialog)
+                if in_dialog or on_page:
+                    gone.append(v)
+            rest = [v for v in intent.values if v not in gone and not in_text(v, now.shown)]
+            if gone and not rest:
+                out.append(_Effect("deleted", f"{gone[0].text!r} is gone after '{step_target(steps[-1])}'", 0.95))
+
+    # 6. what was in a field is now shown as content after a submit (a message sent, a note saved)
+    submitted = (last.action.action == "click" and bool(SUBMIT.search(last_target))) or \
+        (last.action.action == "system_button" and last.action.button == "Enter") or last.action.action == "key"
+    if submitted and parent is not None and parent.fields and not now.fields:
+        earlier = {x for p in facts["pages"] if p.app == now.app for x in p.static}
+        for f in parent.fields:
+            if len(f) >= 3 and f in now.static and f not in earlier:
+                out.append(_Effect("delivered", f"{f!r} now shows on the page"))
+                break
+    return out
+
+
+# what kinds of value a field takes, by its label (general form knowledge, first match wins;
+# None: free text, anything goes)
+_FIELD_KINDS: tuple[tuple[re.Pattern[str], frozenset[str] | None], ...] = tuple(
+    (re.compile(p, re.I), None if k is None else frozenset(k.split())) for p, k in (
+        (r"\b(to|cc|bcc|recipients?|guests?|invitees?|attendees?|participants?|share with)\b", "name email phone"),
+        (r"search|find|query|look up", None),
+        (r"compose|message|body|\btext\b|note|content|comment|description|caption|reply|reason", None),
+        (r"e-?mail", "email"),
+        (r"phone|mobile|\btel\b|number", "phone number"),
+        (r"\btime\b|\bhour|\bat\b", "time number"),
+        (r"\bdate\b|\bday\b|\bwhen\b", "date number"),
+        (r"location|address|where|place|destination|city|street", "name phrase quoted number"),
+        (r"title|subject|name|label", "name quoted phrase number date"),
+    ))
+def _field_takes(label: str) -> tuple[str, frozenset[str] | None]:
+    for i, (pat, kinds) in enumerate(_FIELD_KINDS):
+        if pat.search(label):
+            return ("recipient", "search", "free")[i] if i < 3 else "typed", kinds
+    return "", None
+
+
+def _kind_of(text: str) -> str:
+    for kind, pat in _VALUE_PATTERNS[1:]:
+        m = pat.fullmatch(text.strip())
+        if m:
+            return kind
+    return "phrase"
+
+
+def _entries(ctx: Context) -> list[tuple[str, str]]:
+    """(field label, the field's content after typing) for every type step of the path."""
+    out = []
+    for step in ctx.history:
+        obs = step.observation
+        if step.action.action != "type" or obs is None:
+            continue
+        el = next((e for e in obs.elements if e.editable and e.focused), None)
+        if el is None:
+            continue
+        before = field_text(el)
+        out.append((field_label(el), before + (step.action.text or "")))
+    return out
+
+
+def _form_misfit(ctx: Context, seen_text: str) -> str:
+    """Why the path's typing cannot be what the intent asks for ("" when it can): a field's
+    content that is no intent value (two values run together), a value in a field that does
+    not take its kind (a subject in To, a time in Location), a whole name in a first- or
+    last-name field, a recipient typed into the message, one value in two fields."""
+    vals = ctx.intent.values
+    has_message = any(v.kind in ("quoted", "phrase") for v in vals)
+    placed: dict[str, str] = {}
+    for label, content in _entries(ctx):
+        c = norm(content)
+        if not c:
+            continue
+        role, takes = _field_takes(label)
+        v = next((v for v in vals if norm(v.text) == c), None)
+        part = v is None and next((v for v in vals if re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", norm(v.text))), None)
+        if v is None and part:
+            v = part
+        if v is None:
+            if len(c) >= 3 and c in seen_text:  # copied from a screen on the path
+                kind = _kind_of(content)
+            else:
+                if role == "search" and any(w in ctx.intent.words for w in words_of(c)):
+                    continue
+                return f"the field '{label}' holds {content!r}, which is not one of the intent's values"
+        else:
+            kind = v.kind
+        if role == "search":
+            continue
+        if takes is not None and kind not in takes:
+            return f"the field '{label}' got {content!r}, a {kind} it does not take"
+        if v is not None and v.kind == "name" and len(v.text.split()) >= 2 and not part and (
+                FIRST_NAME.search(label) or LAST_NAME.search(label)):
+            return f"the whole name {v.text!r} went into '{label}'"
+        if role == "free" and has_message and v is not None and v.kind in ("name", "email", "phone") and \
+                not any(norm(v.text) in norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
+            return f"{v.text!r} went into the message field '{label}' instead of the message"
+        if v is not None and not part:
+            key = norm(v.text)
+            if placed.get(key, label) != label:
+                return f"{v.text!r} went into both '{placed[key]}' and '{label}'"
+            placed[key] = label
+    return ""
+
+
+def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
+    """(status, done, why) when the path's screens show the intent achieved or ruined; else None."""
+    if not ctx.history:
+        return None
+    facts = _path_facts(ctx)
+    now = facts["now"]
+    effects = _effects(ctx, facts)
+    if not effects:
+        return None
+    if now.fields and not any(e.kind in ("switched", "delivered") for e in effects):
+        return None  # a form still being filled in
+    eff = effects[0]
+    # what the path typed that is neither in the intent nor copied from a screen on the path
+    intent_norm = norm(ctx.intent.text)
+    seen_text = norm("\n".join(x for p in facts["pages"] for x in p.static))
+    wrong = [t for t in ctx.typed() if norm(t) and norm(t) not in intent_norm and norm(t) not in seen_text]
+    if wrong:
+        return "failure", 0.0, f"the path typed {wrong[0]!r}, which the intent does not ask for, and {eff.why}"
+    misfit = _form_misfit(ctx, seen_text)
+    if misfit:
+        return "failure", 0.0, f"{misfit}, although {eff.why}"
+    vals = ctx.intent.values
+    # "update the contact", "reschedule the event": the thing to change exists already; typing its
+    # name means a new one was made instead
+    if _UPDATE_INTENT.search(ctx.intent.text):
+        typed = {norm(t) for t in ctx.typed()}
+        if any(v.kind == "name" and norm(v.text) in typed and not re.search(r"\b(to|as|named|called|titled)$", v.cue)
+               for v in vals):
+            return None
+    if eff.kind == "deleted":
+        return "success", eff.done, f"{eff.why}"
+    parent = facts["parent"]
+    chain_ok = parent is None or not parent.fields
+    ok, missing = _values_accounted(ctx, facts, vals, chain_ok=chain_ok)
+    if not ok:
+        return None
+    # a choice the intent names (walk, XL, transit) must be the one selected when it was submitted
+    for p in [now] + facts["chain"]:
+        named = [(lab, on) for lab, on in p.choices if set(words_of(lab)) and set(words_of(lab)) <= ctx.intent.words]
+        if p.choices:
+            if any(not on for _, on in named):
+                return None
+            break
+    return "success", eff.done, f"{eff.why}, and the intent's values are accounted for"
