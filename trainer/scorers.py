@@ -97,23 +97,20 @@ def split_of(group: str, seed: int = 0, test: float = 0.2) -> str:
 
 
 class FeatureReader:
-    """Feature vectors through the offline agents' public API (one embedder, one memory)."""
+    """Feature vectors through the offline agents' public API (one embedder)."""
 
     def __init__(self, infer=None, judge_weights: dict[str, float] | None = None):
         from miner.agents import offline
 
         self.offline = offline
         self.infer = infer or offline.OfflineInferAgent(0)
-        emb = self.infer.embedder
-        self._probes = {n: offline.OfflineJudgeAgent(weights={n: 1.0}, embedder=emb)
-                        for n in offline.JUDGE_FEATURES}
+        self.judge = offline.OfflineJudgeAgent(embedder=self.infer.embedder)
 
     def options(self, intent: str, obs, history: Sequence[Step]):
         return self.infer.rank(intent, obs, history)
 
     def judge_features(self, intent: str, obs, history: Sequence[Step]) -> np.ndarray:
-        return np.array([self._probes[n].process(intent, obs, history).logit_valid
-                         for n in self.offline.JUDGE_FEATURES], dtype=np.float32)
+        return self.judge.features(intent, obs, history)
 
 
 def _same(a: Action, b: Action, elements) -> bool:
@@ -388,6 +385,56 @@ def train_judge(samples: Sequence[JudgeSample], init: dict[str, float] | None = 
                    "n_train": len(train), "n_test": len(test)}
 
 
+# -- warm start on the reference solutions ------------------------------------------------
+def reference_tasks(seeds: Sequence[int], *, apps: Sequence[str] | None = None,
+                    exclude_apps: Sequence[str] = ()) -> list[Any]:
+    """Virtual-phone template tasks for ``seeds``: every template, or those touching ``apps``,
+    minus those touching ``exclude_apps`` (a leave-apps-out split)."""
+    from miner.phone.tasks import TASKS, instantiate
+
+    out = []
+    for tid, t in TASKS.items():
+        touched = {t.app, *t.apps}
+        if apps is not None and not touched & set(apps):
+            continue
+        if touched & set(exclude_apps):
+            continue
+        out += [instantiate(tid, s) for s in seeds]
+    return out
+
+
+def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
+               reader: FeatureReader | None = None) -> dict[str, Any]:
+    """Learn both scorers from the reference solutions of ``tasks`` (the paper warm-starts its
+    agents on open data; the offline agents warm-start on the virtual phone's templates), from
+    the hand-set weights.  Returns ``{"infer": ..., "judge": ...}`` as :func:`save_weights` writes it."""
+    from miner.agents.offline.features import FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES
+
+    hyper = hyper or ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, test_fraction=0.2)
+    data = from_reference(tasks, reader=reader, judge=True, max_negatives=40)
+    infer, im = train_infer(data.decisions, init=HAND_WEIGHTS, hyper=hyper)
+    judge, jm = train_judge(data.judge, init=HAND_JUDGE_WEIGHTS, hyper=hyper)
+    return {
+        "infer": {"features": list(FEATURES), "weights": [round(w, 5) for w in weights_of(infer, "infer").values()],
+                  "metrics": im},
+        "judge": {"features": list(JUDGE_FEATURES),
+                  "weights": [round(w, 5) for w in weights_of(judge, "judge").values()], "metrics": jm},
+        "trained_on": {"tasks": len(tasks), "templates": len({t.template for t in tasks}), **data.sizes()},
+    }
+
+
+def save_weights(learned: dict[str, Any], path: str | Path) -> Path:
+    """Write learned weights as JSON (atomically): the offline agents' defaults when it is
+    ``miner/agents/offline/weights.json``."""
+    import json
+
+    p = Path(path)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    tmp.write_text(json.dumps(learned, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    tmp.replace(p)
+    return p
+
+
 # -- files ---------------------------------------------------------------------------------
 def save(module, kind: str, path: str | Path, metrics: dict[str, Any] | None = None) -> Path:
     import torch
@@ -423,6 +470,33 @@ def load_weights(path: str | Path | None, kind: str) -> dict[str, float] | None:
     return load_scorer_file(path, kind)["weights"]
 
 
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m trainer.scorers warm-start``: learn the offline agents' default weights."""
+    import argparse
+
+    from miner.agents.offline.features import LEARNED
+
+    ap = argparse.ArgumentParser(prog="python -m trainer.scorers", description=main.__doc__)
+    ap.add_argument("command", choices=["warm-start"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[3, 4, 5],
+                    help="template seeds to learn from (the benchmarks measure seeds 0 1 2)")
+    ap.add_argument("--exclude-apps", nargs="*", default=[], help="leave these apps out")
+    ap.add_argument("--out", default=str(LEARNED))
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    learned = warm_start(reference_tasks(args.seeds, exclude_apps=args.exclude_apps))
+    learned["trained_on"].update(seeds=list(args.seeds), exclude_apps=list(args.exclude_apps))
+    print(f"wrote {save_weights(learned, args.out)}: infer {learned['infer']['metrics']['accuracy_after']}, "
+          f"judge {learned['judge']['metrics']['accuracy_after']}")
+    return 0
+
+
 __all__ = ["Dataset", "Decision", "FeatureReader", "JudgeSample", "ScorerError", "ScorerHyper", "decision_accuracy", "pair_accuracy",
            "from_reference", "from_store", "judge_accuracy", "load_weights", "save", "split_of", "train_infer",
-           "train_judge", "weights_of"]
+           "train_judge", "weights_of", "warm_start", "save_weights", "reference_tasks"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

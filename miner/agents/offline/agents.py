@@ -10,6 +10,8 @@ import math
 import random
 import re
 import time
+from collections import OrderedDict
+from dataclasses import dataclass
 from typing import Literal, Sequence
 
 import numpy as np
@@ -18,7 +20,7 @@ from miner.actions import Action, equivalent, format_action
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.agents.embedding import Embedder, get_embedder
 from miner.agents.offline.context import Context
-from miner.agents.offline.features import JUDGE_FEATURES, JUDGE_WEIGHTS, LinearScorer, Scorer
+from miner.agents.offline.features import FEATURES, JUDGE_FEATURES, JUDGE_WEIGHTS, LinearScorer, Scorer
 from miner.agents.offline.intent import STOP, norm, parse_intent
 from miner.agents.offline.options import Option, describe, enumerate_options, option_for_action, shorten, swipe
 from miner.agents.offline.outcome import Assessment, assess
@@ -28,6 +30,24 @@ from miner.environment import Observation
 def _stable_seed(*parts: object) -> int:
     h = hashlib.sha256("\x1f".join(map(str, parts)).encode()).digest()
     return int.from_bytes(h[:8], "big")
+
+
+@dataclass
+class _Reading:
+    """One decision's reading: its context, the judge's assessment and the options with their
+    feature matrix (filled on first use).  ``keep`` holds the observations whose ids key it."""
+
+    ctx: Context
+    keep: tuple
+    judged: Assessment | None = None
+    options: list[Option] | None = None
+    matrix: np.ndarray | None = None
+
+
+# A pure cache: the K proposals, the K-1 ranking questions and the judge's two questions at one
+# node all read the same screen and path; reading them once keeps an iteration cheap.
+_READINGS: "OrderedDict[tuple, _Reading]" = OrderedDict()
+_READINGS_SIZE = 16
 
 
 class _OfflineBase:
@@ -41,20 +61,39 @@ class _OfflineBase:
         return self._embedder
 
     def _context(self, intent: str, obs: Observation, history: Sequence[Step]) -> Context:
-        screen = read_screen(obs)
-        return Context(
+        return self._reading(intent, obs, history).ctx
+
+    def _reading(self, intent: str, obs: Observation, history: Sequence[Step]) -> _Reading:
+        key = (id(self.embedder), intent, id(obs),
+               tuple((id(s.observation), s.action, s.description) for s in history))
+        got = _READINGS.get(key)
+        if got is not None:
+            _READINGS.move_to_end(key)
+            return got
+        ctx = Context(
             intent=parse_intent(intent),
-            screen=screen,
+            screen=read_screen(obs),
             history=list(history),
             path=[read_screen(s.observation) if s.observation is not None else None for s in history],
             embedder=self.embedder,
         )
+        got = _READINGS[key] = _Reading(ctx, keep=(obs, *(s.observation for s in history)))
+        while len(_READINGS) > _READINGS_SIZE:
+            _READINGS.popitem(last=False)
+        return got
 
-    def _scored(self, ctx: Context, scorer: Scorer) -> tuple[list[Option], np.ndarray, Assessment]:
-        judged = assess(ctx)
-        options = enumerate_options(ctx, judged.done)
-        scores = scorer(np.stack([o.vector() for o in options])) if options else np.zeros(0)
-        return options, np.asarray(scores, dtype=np.float64), judged
+    def _assessed(self, r: _Reading) -> Assessment:
+        if r.judged is None:
+            r.judged = assess(r.ctx)
+        return r.judged
+
+    def _scored(self, r: _Reading, scorer: Scorer) -> tuple[list[Option], np.ndarray, Assessment]:
+        judged = self._assessed(r)
+        if r.options is None:
+            r.options = enumerate_options(r.ctx, judged.done)
+            r.matrix = np.stack([o.vector() for o in r.options]) if r.options else np.zeros((0, len(FEATURES)))
+        scores = scorer(r.matrix) if r.options else np.zeros(0)
+        return r.options, np.asarray(scores, dtype=np.float64), judged
 
 
 Policy = Literal["scored", "random"]
@@ -98,7 +137,8 @@ class OfflineInferAgent(_OfflineBase):
         previous: Sequence[Candidate],
     ) -> Candidate:
         t0 = time.perf_counter()
-        ctx = self._context(intent, observation, history)
+        reading = self._reading(intent, observation, history)
+        ctx = reading.ctx
         rng = random.Random(_stable_seed(self.seed, self.policy, intent, ctx.screen.hash,
                                          *(format_action(s.action) for s in history), len(previous)))
         els = observation.elements
@@ -108,7 +148,7 @@ class OfflineInferAgent(_OfflineBase):
             pick = rng.choice(options) if options else None
             thought = "I pick one of the screen's actions at random." if pick else ""
         else:
-            options, scores, _ = self._scored(ctx, self.scorer)
+            options, scores, _ = self._scored(reading, self.scorer)
             keep = [i for i, o in enumerate(options) if not any(equivalent(o.action, p, els) for p in taken)]
             pick = None
             if keep:
@@ -139,8 +179,7 @@ class OfflineInferAgent(_OfflineBase):
 
     def rank(self, intent: str, observation: Observation, history: Sequence[Step]) -> list[tuple[Option, float]]:
         """Every option on the screen with its score, best first (for inspection and training)."""
-        ctx = self._context(intent, observation, history)
-        options, scores, _ = self._scored(ctx, self.scorer)
+        options, scores, _ = self._scored(self._reading(intent, observation, history), self.scorer)
         order = sorted(range(len(options)), key=lambda i: -scores[i])
         return [(options[i], float(scores[i])) for i in order]
 
@@ -257,8 +296,9 @@ class OfflineOrchestraAgent(_OfflineBase):
     def scores(self, intent: str, observation: Observation, history: Sequence[Step],
                options: Sequence[Candidate]) -> np.ndarray:
         """The score of each option (``-inf`` for an invalid one)."""
-        ctx = self._context(intent, observation, history)
-        enumerated, _, _ = self._scored(ctx, self.scorer)
+        reading = self._reading(intent, observation, history)
+        ctx = reading.ctx
+        enumerated, _, _ = self._scored(reading, self.scorer)
         out = np.full(len(options), -np.inf)
         valid = [(i, c.action) for i, c in enumerate(options) if c.action is not None]
         if valid:
@@ -293,16 +333,19 @@ class OfflineJudgeAgent(_OfflineBase):
 
     def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome:
         t0 = time.perf_counter()
-        ctx = self._context(intent, observation, history)
-        a = assess(ctx)
+        a = self._assessed(self._reading(intent, observation, history))
         raw = f"Status: {a.status}\nReason: {a.rationale}"
         return Outcome(status=a.status, rationale=a.rationale, raw=raw,
                        usage=Usage(calls=1, latency_s=time.perf_counter() - t0))
 
+    def features(self, intent: str, observation: Observation, history: Sequence[Step]) -> np.ndarray:
+        """The process model's feature vector (over ``JUDGE_FEATURES``): what its logit weighs."""
+        a = self._assessed(self._reading(intent, observation, history))
+        return np.array([a.features.get(n, 0.0) for n in JUDGE_FEATURES], dtype=np.float32)
+
     def process(self, intent: str, observation: Observation, history: Sequence[Step]) -> ProcessJudgment:
         t0 = time.perf_counter()
-        ctx = self._context(intent, observation, history)
-        a = assess(ctx)
+        a = self._assessed(self._reading(intent, observation, history))
         lv = sum(self.weights[n] * a.features.get(n, 0.0) for n in JUDGE_FEATURES)
         top = sorted(((self.weights[n] * a.features.get(n, 0.0), n) for n in JUDGE_FEATURES if n != "bias"),
                      key=lambda p: -abs(p[0]))[:3]

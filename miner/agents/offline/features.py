@@ -10,6 +10,8 @@ module, which the defaults are read from when present.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
@@ -41,6 +43,9 @@ FEATURES: tuple[str, ...] = (
     "toggle_ok",  # a switch already in the state the intent asks for
     "long_press_cue",  # the intent says delete / remove / pin / long press
     "sponsored",  # an advertisement (a distractor)
+    "item",  # a row whose inner texts hold an intent value (the email with that subject)
+    "nav_up",  # the app's own Back ("Navigate up")
+    "dismiss",  # Cancel / No / Close: dismisses what is open
     # what the path did
     "visited",  # this target was acted on earlier in the path
     "loop",  # doing this again from a screen the path has already been on
@@ -58,7 +63,7 @@ FEATURES: tuple[str, ...] = (
     "depth",  # steps in the path so far / 10
 )
 
-WEIGHTS: dict[str, float] = {
+HAND_WEIGHTS: dict[str, float] = {  # the starting point of learning
     "is_click": 0.0,
     "is_long_press": -0.9,
     "is_type": 0.2,
@@ -83,6 +88,9 @@ WEIGHTS: dict[str, float] = {
     "toggle_ok": -0.8,
     "long_press_cue": 1.0,
     "sponsored": -1.0,
+    "item": 0.8,
+    "nav_up": -0.6,
+    "dismiss": -0.6,
     "visited": -0.35,
     "loop": -1.2,
     "nowhere": -2.0,
@@ -116,7 +124,7 @@ JUDGE_FEATURES: tuple[str, ...] = (
     "ad",  # the last step tapped an advertisement
     "entry",  # a field on screen fits a value of the intent that is not entered yet (a search box, a form)
 )
-JUDGE_WEIGHTS: dict[str, float] = {
+HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "bias": -2.2,
     "relevance": 2.2,
     "screen_sim": 1.5,
@@ -133,6 +141,24 @@ JUDGE_WEIGHTS: dict[str, float] = {
     "ad": -2.5,
     "entry": 1.2,
 }
+
+# The shipped weights: learned on the reference solutions of the virtual phone's task templates
+# (``python -m trainer.scorers warm-start``); the hand-set ones where no learned file is present.
+LEARNED = Path(__file__).with_name("weights.json")
+
+
+def _learned(kind: str, names: Sequence[str], hand: dict[str, float]) -> dict[str, float]:
+    try:
+        data = json.loads(LEARNED.read_text(encoding="utf-8"))[kind]
+    except (FileNotFoundError, KeyError):
+        return dict(hand)
+    if list(data["features"]) != list(names):  # features changed since: the hand-set ones
+        return dict(hand)
+    return {n: float(w) for n, w in zip(names, data["weights"])}
+
+
+WEIGHTS: dict[str, float] = _learned("infer", FEATURES, HAND_WEIGHTS)
+JUDGE_WEIGHTS: dict[str, float] = _learned("judge", JUDGE_FEATURES, HAND_JUDGE_WEIGHTS)
 
 # A scorer maps an (n, len(FEATURES)) float32 matrix to n scores.
 Scorer = Callable[[np.ndarray], np.ndarray]

@@ -15,7 +15,7 @@ from miner.actions import Action, equivalent, swipe_direction
 from miner.agents.offline.context import Context
 from miner.agents.offline.features import FEATURES
 from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, norm, overlap, stem)
-from miner.agents.offline.screen import (SUBMIT, element_label, field_label, field_text, inside, tap_point,
+from miner.agents.offline.screen import (CANCEL, NAV_UP, SUBMIT, element_label, field_label, field_text, inside, tap_point,
                                          value_in)
 from miner.environment import UIElement, element_at
 
@@ -207,6 +207,16 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         full = norm(" ".join([label, element_label(el, els) if el.clickable else el.text]))
         if any(value_in(v, full) for v in intent.values):
             f["value"] = 1.0
+        if el.clickable and not el.editable:
+            # a row names what it opens with the texts inside it (sender, subject, date…)
+            row = norm(" ".join(e.label for e in els if e.label and e is not el and inside(e, el)))
+            hit = [v for v in intent.values if value_in(v, row) and not value_in(v, norm(label))]
+            if hit:
+                f["item"] = 1.0
+        if NAV_UP.match(label):
+            f["nav_up"] = 1.0
+        elif CANCEL.match(label):
+            f["dismiss"] = 1.0
         if scr.home and label:
             named = any(norm(a) == norm(label) for a in intent.app_names)
             f["app_hint"] = 1.5 if named else hints.get(norm(label), 0.0)

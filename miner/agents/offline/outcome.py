@@ -21,12 +21,13 @@ from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
                                          overlap, words_of)
 from miner.agents.offline.options import value_fits
-from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text,
+from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
                                          value_in)
 from miner.environment import element_at
 
 # confirmation word → the intent words it confirms (a confirmation not listed confirms anything)
 _CONFIRMS: tuple[tuple[str, str], ...] = (
+    (r"thank you|all set|completed|success\w*", r"buy|order|purchase|pay|check ?out|get me|book|reserve|rent"),
     (r"sent|forwarded", r"send|sent|text|message|e-?mail|reply|respond|forward|tell|share|recommend"),
     (r"saved", r"save|add|create|new|jot|write|note|store|keep|update|edit|change|set"),
     (r"added", r"add|put|save|create|new|include|invite"),
@@ -196,6 +197,7 @@ _SYNONYMS = {"stop": "pause", "pause": "stop", "favourite": "favorite", "favorit
 _NEGATED_PLAY = re.compile(r"\b(stop|pause|end|quit|cancel)\b", re.I)
 _DELETE_INTENT = re.compile(r"\b(delete|remove|get rid|throw (?:away|out)|trash|discard|erase|cancel|clear)\b", re.I)
 _DELETE_CONTROL = re.compile(r"^(delete|remove|discard|trash|erase|clear|yes|ok|confirm|cancel \w+)", re.I)
+_DELETED = re.compile(r"delet|remov|cancel|discard|clear|trash|eras|archiv", re.I)
 _UPDATE_INTENT = re.compile(r"\b(update|edit|change|modify|reschedule|rename|move|correct|new (?:number|address|email))\b", re.I)
 _NOT_DONE_ERROR = re.compile(r"\b(error|failed|failure|invalid|unable to|can't|cannot|went wrong|declined|try again)\b", re.I)
 # intents that ask a switch to go off without saying "off"
@@ -262,6 +264,23 @@ def _path_facts(ctx: Context) -> dict:
             "earlier_static": earlier_static}
 
 
+def asked_of(intent: Intent) -> str:
+    """The intent without its free texts and without the words that name a field ("with phone
+    +1 555…", "and email ann@…"): what it asks to be done ("Call me when you land" is the
+    message, not a request to call; "email" before an address is no request to send one)."""
+    asked = intent.text
+    for v in sorted(intent.values, key=lambda v: -v.start):
+        if v.kind in ("quoted", "phrase"):
+            asked = asked.replace(v.text, " ")
+        elif v.kind in ("email", "phone", "url"):
+            head = asked[: v.start] if asked[v.start: v.start + len(v.text)] == v.text else None
+            if head is not None:
+                m = re.search(r"(\w+)\W*$", head)
+                if m and m.group(1).casefold() in ("email", "e-mail", "mail", "phone", "number", "mobile", "url"):
+                    asked = head[: m.start()] + " " + asked[v.start:]
+    return asked
+
+
 def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain_ok: bool) -> tuple[bool, list[Value]]:
     """Whether each value shows on the result screen, or was what the path settled on before it:
     in a form's field or a dialog on the screen the submit happened on, or — along the forward
@@ -279,9 +298,16 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
         if step.action.action in ("click", "long_press", "type"):
             chosen.append(norm(step_target(step)))
     chosen_text = "\n".join(x for x in chosen if x)
+    parent = facts["parent"]
+    # a bare number ("2 x Desk lamp") shows everywhere (prices, counters): it counts only where the
+    # path put it, or as the whole of a small slot (a quantity, a level) on the last two screens
+    small = [t for p in (now, parent) if p is not None for _, t in p.slots if len(t.split()) <= 5]
     missing = []
     for v in vals:
-        if _name_in(v, now.shown, path_text) or _name_in(v, chosen_text, path_text):
+        if v.kind == "number":
+            if in_text(v, chosen_text) or any(re.sub(r"\D", "", t) == re.sub(r"\D", "", v.text) for t in small):
+                continue
+        elif _name_in(v, now.shown, path_text) or _name_in(v, chosen_text, path_text):
             continue
         missing.append(v)
     return not missing, missing
@@ -296,10 +322,7 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
     out: list[_Effect] = []
     last = history[-1]
     last_target = step_target(last)
-    asked = intent.text
-    for v in intent.values:  # "Call me when you land" is the message, not a request to call
-        if v.kind in ("quoted", "phrase"):
-            asked = asked.replace(v.text, " ")
+    asked = asked_of(intent)
     before = set(parent.static) | set(parent.toasts) if parent is not None else set()
     at_root = set(root.static) | set(root.toasts) if root is not None else set()
 
@@ -329,6 +352,11 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
                         continue
                     cue = mm.group(0)
                     break
+        picked = [norm(step_target(s)) for s in history[-2:] if s.action.action in ("click", "long_press")]
+        if cue and any(t and t in bare and not set(words_of(t)) <= intent.words for t in picked):
+            cue = ""  # "Added to Chill": the confirmation names what the path picked, not what was asked
+        if cue and _DELETE_INTENT.search(asked) and not _DELETED.search(cue):
+            cue = ""  # "Driver on the way" confirms a booking, not the cancellation asked for
         if cue and not _NOT_DONE_ERROR.search(x):
             out.append(_Effect("confirmed", f"the screen now shows {x!r}"))
             break
@@ -336,7 +364,9 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
     # 2. a switch the intent names, flipped along the path into the asked state
     want = _wanted_state(intent)
     for lab, checked in now.switches:
-        if overlap(lab, intent.words) <= 0:
+        # the switch the intent names: all its words in the intent, or close in meaning
+        # ("flight mode" / "Airplane mode"), not merely sharing a word ("dark mode" / "Airplane mode")
+        if overlap(lab, intent.words) < 0.99 and ctx.sims([lab])[0] < 0.45:
             continue
         target = want if want is not None else True
         if checked != target:
@@ -502,6 +532,31 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
     return ""
 
 
+_THE_ITEM = re.compile(r"\bthe\s+[a-z]+(?:\s+(?:titled|named|called|about|with|from))?\s*[\"“‘']?$", re.I)
+
+
+def _refers(text: str, v: Value) -> bool:
+    """Whether the intent names ``v`` as an existing item ("the email "Rent reminder"")."""
+    return v.kind in ("name", "quoted", "phrase") and bool(_THE_ITEM.search(text[: v.start]))
+
+
+def _picked_text(ctx: Context) -> str:
+    """What the path picked: every tapped element with the texts inside it, and the titles and
+    dialogs of the pages it went through (normalised, one per line)."""
+    out = []
+    for step, page in zip(ctx.history, ctx.path):
+        if page is None:
+            continue
+        out += [page.title, page.dialog]
+        if step.action.action in ("click", "long_press") and step.action.coordinate and step.observation is not None:
+            els = step.observation.elements
+            el = element_at(els, *step.action.coordinate, want="enabled")
+            if el is not None:
+                out.append(norm(" ".join(e.label for e in els if e.label and inside(e, el))))
+    out.append(ctx.screen.title)
+    return "\n".join(x for x in out if x)
+
+
 def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     """(status, done, why) when the path's screens show the intent achieved or ruined; else None."""
     if not ctx.history:
@@ -531,8 +586,22 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
         if any(v.kind == "name" and norm(v.text) in typed and not re.search(r"\b(to|as|named|called|titled)$", v.cue)
                for v in vals):
             return None
+    # "the email 'Rent reminder'", "the contact Laura Bennett": an item that exists already; the
+    # path must have picked it (tapped it, opened its page), not typed it or merely passed it
+    picked = _picked_text(ctx)
+    for v in vals:
+        if _refers(ctx.intent.text, v):
+            if any(norm(v.text) == norm(c) for label, c in _entries(ctx) if _field_takes(label)[0] != "search"):
+                return None
+            if not in_text(v, picked):
+                return None
     if eff.kind == "deleted":
         return "success", eff.done, f"{eff.why}"
+    if eff.kind in ("flipped", "switched"):  # on the page of the very item the intent names
+        absent = [v for v in vals if v.kind in ("name", "quoted", "phrase") and len(v.text.split()[0]) >= 3
+                  and not re.search(rf"(?<![\w]){re.escape(norm(v.text.split()[0]))}(?![\w])", facts["now"].shown)]
+        if absent:
+            return None
     parent = facts["parent"]
     chain_ok = parent is None or not parent.fields
     ok, missing = _values_accounted(ctx, facts, vals, chain_ok=chain_ok)
