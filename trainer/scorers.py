@@ -482,14 +482,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="template seeds to learn from (the benchmarks measure seeds 0 1 2)")
     ap.add_argument("--exclude-apps", nargs="*", default=[], help="leave these apps out")
     ap.add_argument("--out", default=str(LEARNED))
+    ap.add_argument("--judge", action="store_true",
+                    help="also ship the learned process weights (the search's priors are set for the hand-set ones)")
     args = ap.parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
     learned = warm_start(reference_tasks(args.seeds, exclude_apps=args.exclude_apps))
     learned["trained_on"].update(seeds=list(args.seeds), exclude_apps=list(args.exclude_apps))
-    print(f"wrote {save_weights(learned, args.out)}: infer {learned['infer']['metrics']['accuracy_after']}, "
-          f"judge {learned['judge']['metrics']['accuracy_after']}")
+    if not args.judge:
+        learned.pop("judge")
+    print(f"wrote {save_weights(learned, args.out)}: infer decision accuracy "
+          f"{learned['infer']['metrics']['accuracy_before']} -> {learned['infer']['metrics']['accuracy_after']}")
     return 0
 
 

@@ -117,6 +117,20 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
     click.echo(f"\n{tot['trees']} trees, {tot['successes']} successes, mining success ratio "
                f"{tot['mining_success_ratio']:.0%}, {tot['model_calls']} model calls, {tot['env_steps']} environment "
                f"steps, {tot['wall_s']:.1f} s wall ({tot['store_s']:.2f} s in the store); run {summary.run_id}")
+    click.echo(_next_steps(store_dir, summary))
+
+
+def _next_steps(store_dir, summary) -> str:
+    """Where the data is and what to run next."""
+    store = "" if str(store_dir) in ("m2data", "./m2data") else f" --store {store_dir}"
+    won = next((t for t in summary.trees if t.success), None)
+    example = (won or summary.trees[0]).tree_id if summary.trees else "TREE_ID"
+    return "\n".join([
+        f"\nThe trees are in {store_dir}/ (event log m2.duckdb, screenshots in blobs/). Next:",
+        f"  m2 show {example}{store}        # a tree, its success path marked",
+        f"  m2 export jsonl out/{store}     # the mined trajectories as a dataset",
+        f"  m2 recycle --all{store}         # new intents from the trees' other paths",
+    ])
 
 
 @click.command()

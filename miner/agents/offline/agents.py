@@ -323,8 +323,11 @@ class OfflineJudgeAgent(_OfflineBase):
 
     name = "offline-judge"
 
-    def __init__(self, *, weights: dict[str, float] | None = None, embedder: Embedder | None = None):
+    def __init__(self, *, weights: dict[str, float] | None = None, embedder: Embedder | None = None,
+                 scorer: Scorer | None = None):
         super().__init__(embedder)
+        # the action scorer, to read how sensible the last step was where it was taken
+        self.scorer: Scorer = scorer if scorer is not None else LinearScorer()
         w = JUDGE_WEIGHTS if weights is None else weights
         unknown = set(w) - set(JUDGE_FEATURES)
         if unknown:
@@ -338,16 +341,35 @@ class OfflineJudgeAgent(_OfflineBase):
         return Outcome(status=a.status, rationale=a.rationale, raw=raw,
                        usage=Usage(calls=1, latency_s=time.perf_counter() - t0))
 
+    def _features(self, intent: str, observation: Observation, history: Sequence[Step]) -> dict[str, float]:
+        a = self._assessed(self._reading(intent, observation, history))
+        return {**a.features, "policy": self._policy(intent, history)}
+
+    def _policy(self, intent: str, history: Sequence[Step]) -> float:
+        """The softmax probability of the last step among the options of the screen it was taken
+        on: a step the action scorer would have taken is on track until the screens say otherwise."""
+        if not history or history[-1].observation is None:
+            return 0.0
+        last = history[-1]
+        parent = self._reading(intent, last.observation, history[:-1])
+        options, scores, _ = self._scored(parent, self.scorer)
+        if not options:
+            return 0.0
+        mine = option_for_action(last.action, parent.ctx, options)
+        s = float(self.scorer(mine.vector()[None, :])[0])
+        z = np.exp(np.concatenate([scores, [s]]) - max(float(scores.max()), s))
+        return float(z[-1] / (z[:-1].sum() + (0.0 if any(o is mine for o in options) else z[-1])))
+
     def features(self, intent: str, observation: Observation, history: Sequence[Step]) -> np.ndarray:
         """The process model's feature vector (over ``JUDGE_FEATURES``): what its logit weighs."""
-        a = self._assessed(self._reading(intent, observation, history))
-        return np.array([a.features.get(n, 0.0) for n in JUDGE_FEATURES], dtype=np.float32)
+        f = self._features(intent, observation, history)
+        return np.array([f.get(n, 0.0) for n in JUDGE_FEATURES], dtype=np.float32)
 
     def process(self, intent: str, observation: Observation, history: Sequence[Step]) -> ProcessJudgment:
         t0 = time.perf_counter()
-        a = self._assessed(self._reading(intent, observation, history))
-        lv = sum(self.weights[n] * a.features.get(n, 0.0) for n in JUDGE_FEATURES)
-        top = sorted(((self.weights[n] * a.features.get(n, 0.0), n) for n in JUDGE_FEATURES if n != "bias"),
+        f = self._features(intent, observation, history)
+        lv = sum(self.weights[n] * f.get(n, 0.0) for n in JUDGE_FEATURES)
+        top = sorted(((self.weights[n] * f.get(n, 0.0), n) for n in JUDGE_FEATURES if n != "bias"),
                      key=lambda p: -abs(p[0]))[:3]
         rationale = ", ".join(f"{n} {v:+.2f}" for v, n in top)
         raw = f"{'valid' if lv >= 0 else 'invalid'}\n({rationale})"

@@ -123,6 +123,7 @@ JUDGE_FEATURES: tuple[str, ...] = (
     "wrong_app",  # another app than the one the intent belongs in (not the home screen)
     "ad",  # the last step tapped an advertisement
     "entry",  # a field on screen fits a value of the intent that is not entered yet (a search box, a form)
+    "policy",  # how likely the action scorer found the last step on the screen it was taken on (0..1)
 )
 HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "bias": -2.2,
@@ -140,6 +141,7 @@ HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "wrong_app": -1.5,
     "ad": -2.5,
     "entry": 1.2,
+    "policy": 2.0,
 }
 
 # The shipped weights: learned on the reference solutions of the virtual phone's task templates

@@ -172,7 +172,10 @@ def parse_intent(text: str) -> Intent:
         name = m.group(0)
         first = name.split()[0]
         if a == 0 or text[:a].rstrip().endswith((".", "!", "?")):
-            if first.casefold() in _VERBS or first.casefold() in STOP:
+            words = name.split()
+            # a sentence opens with its verb: "Water the Aloe", "Repot the Fern" (known or not)
+            if first.casefold() in _VERBS or first.casefold() in STOP or (
+                    len(words) > 1 and words[1].casefold() in ("the", "of", "de", "&", "my", "a", "an")):
                 rest = name[len(first):].strip()
                 if not rest:
                     continue

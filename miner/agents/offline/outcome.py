@@ -18,7 +18,7 @@ import numpy as np
 
 from miner.agents.base import Step
 from miner.agents.offline.context import Context, step_target
-from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
+from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
                                          overlap, words_of)
 from miner.agents.offline.options import value_fits
 from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
@@ -264,6 +264,15 @@ def _path_facts(ctx: Context) -> dict:
             "earlier_static": earlier_static}
 
 
+def _past(verb: str) -> tuple[str, ...]:
+    """Regular past forms of a word ("water" → "watered", "save" → "saved", "stop" → "stopped")."""
+    if verb.endswith("e"):
+        return (verb + "d",)
+    if verb.endswith("y") and verb[-2:-1] not in "aeiou":
+        return (verb[:-1] + "ied",)
+    return (verb + "ed", verb + verb[-1] + "ed")
+
+
 def asked_of(intent: Intent) -> str:
     """The intent without its free texts and without the words that name a field ("with phone
     +1 555…", "and email ann@…"): what it asks to be done ("Call me when you land" is the
@@ -344,6 +353,10 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
             bare = bare.replace(norm(v.text), " ")
         m = next((m for m in SUCCESS.finditer(bare) if _confirms(m.group(0), asked)), None)
         cue = m.group(0) if m else ""
+        if not cue and (x in now.toasts or x in now.dialog):
+            # a toast saying the intent's own verb is done ("Aloe watered" for "Water the Aloe")
+            done = [w for w in re.findall(r"[a-z]+", asked.casefold()) if len(w) >= 3 and w not in STOP]
+            cue = next((p for w in done for p in _past(w) if re.search(rf"\b{p}\b", bare)), "")
         if not m:
             for pat, wanted in _RESULT_CUES:
                 mm = re.search(rf"\b({pat})\b", bare)
@@ -379,7 +392,8 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
     # 3. a value shown on the page changed into the intent's value (a setting picked, a stepper moved)
     if last.action.action == "click" and intent.values:
         submit_left = any(SUBMIT.search(lab) for _, lab in now.buttons)
-        same = [p for p in facts["pages"] if p.app == now.app and p.similar(now) >= 0.5]
+        # the same page (same title) before the change, not another item's page of the same layout
+        same = [p for p in facts["pages"] if p.app == now.app and p.similar(now) >= 0.5 and p.title == now.title]
         if same and not submit_left and not now.fields:
             ref = dict(same[-1].slots)
             for where, text in now.slots:
@@ -532,12 +546,14 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
     return ""
 
 
+_CREATES = re.compile(r"\b(add|create|write|make|compose|start|jot(?: down)?|new)\s+(?:a|an|the)\s+\w+\s*[\"“‘']?$", re.I)
 _THE_ITEM = re.compile(r"\bthe\s+[a-z]+(?:\s+(?:titled|named|called|about|with|from))?\s*[\"“‘']?$", re.I)
 
 
 def _refers(text: str, v: Value) -> bool:
     """Whether the intent names ``v`` as an existing item ("the email "Rent reminder"")."""
-    return v.kind in ("name", "quoted", "phrase") and bool(_THE_ITEM.search(text[: v.start]))
+    head = text[: v.start]
+    return v.kind in ("name", "quoted", "phrase") and bool(_THE_ITEM.search(head)) and not _CREATES.search(head)
 
 
 def _picked_text(ctx: Context) -> str:
