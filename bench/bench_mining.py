@@ -1,157 +1,206 @@
-"""Mining on the virtual phone: success ratio, data quality, and the efficiency ablation.
+"""Mining on the virtual phone with the embedded offline agents: the new agents against the
+agents of a baseline revision, side by side, and a leave-apps-out split.
 
-    python bench/bench_mining.py                      # lengths 3 6 9 12, all four variants
-    python bench/bench_mining.py --tasks 2 --quick    # a smoke run
+    python bench/bench_mining.py                         # every template x seeds 0 1 2, both agent sets
+    python bench/bench_mining.py --templates 12 --quick  # a smoke run (not written to the docs)
 
-For every variant (vanilla, +OrchestraAgent, +JudgeAgent, M²) on the same tasks and seeds,
-per task length: the mining success ratio within the budget, model calls / environment
-steps (restores and replays counted) / wall time per successfully mined trajectory, the
-data quality (share of mined successes the phone's ground truth confirms), and the share of
-wall time spent in the store.  Writes the "Mining" section of docs/BENCHMARKS.md.
+Per task-length band (1-3, 4-6, 7-9, 10-12, 13-15): the mining success ratio (a tree that
+found a success within the budget), the data quality (mined successes the phone's ground
+truth confirms), the JudgeAgent's success precision, model calls and environment steps per
+mined trajectory; and the agents' own cost per MCTS iteration (median, one torch thread).
+The two agent sets run in one process, task by task in alternating order, after the
+embedding model is loaded and warmed once.  The search is ``miner.search`` exactly as
+``m2 mine`` runs it, kept in memory (``miner.scratch``: no event log, no painted
+screenshots: the offline agents read the UI tree only).
+
+Leave-apps-out (``--leave-out``): the action scorer is warm-started on the reference solutions
+of every template that touches none of the held-out apps, and mining success is measured on
+the templates of the held-out apps, against the hand-set weights and the shipped weights.
+Writes the "Mining" section of docs/BENCHMARKS.md.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import random
-import shutil
+import importlib.util
+import os
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import command_line, write_section  # noqa: E402
-from m2store import Store  # noqa: E402
-from miner import config as mconfig  # noqa: E402
-from miner.phone import instantiate, list_templates  # noqa: E402
+from miner import scratch  # noqa: E402
 from miner.quality import confirmed  # noqa: E402
-from miner.session import MiningSession  # noqa: E402
+from miner.search import Agents, SearchConfig  # noqa: E402
 
-VARIANTS = ("vanilla", "orchestra", "judge", "m2")
-
-
-def tasks_of_length(length: int, n: int, seed: int):
-    """n tasks (distinct templates where possible) whose reference solution has ``length`` steps."""
-    found = []
-    for t in list_templates():
-        for s in range(4):
-            task = instantiate(t.id, seed=s)
-            if task.length == length:
-                found.append(task)
-                break
-    if len(found) < n:  # widen to +-1 step
-        for t in list_templates():
-            for s in range(4):
-                task = instantiate(t.id, seed=s)
-                if abs((task.length or 0) - length) == 1 and all(f.template != task.template for f in found):
-                    found.append(task)
-                    break
-    random.Random(seed + length).shuffle(found)
-    return found[:n]
+BANDS = ((1, 3), (4, 6), (7, 9), (10, 12), (13, 15))
+BASELINE = "3b17591"  # the agents before issue 13 (miner/agents/offline.py)
 
 
-def run_variant(store_dir: Path, variant: str, tasks, args) -> list[dict]:
-    cfg = mconfig.MiningConfig(seed=args.seed)
-    cfg.search = dataclasses.replace(cfg.search, variant=variant, k=args.k, iterations=args.iterations,
-                                     max_depth=args.max_depth, **({"c": args.c} if args.c is not None else {}))
-    env = mconfig.build_environment(cfg)
-    agents = mconfig.build_agents(cfg)
-    rows = []
-    with Store.open(store_dir) as store:
-        session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed)
-        for task in tasks:
-            s0, b0 = store.store_seconds, store.blobs.seconds
-            t0 = time.perf_counter()
-            result = session.mine(task)
-            wall = time.perf_counter() - t0
-            state = store.fold(result.tree_id)
-            ok = [confirmed(state, nid, task) for nid in state.successes]
-            rows.append({"variant": variant, "length": task.length, "task": task.task_id,
-                         "success": bool(state.successes), "confirmed": sum(bool(x) for x in ok),
-                         "mined": len(ok), "model_calls": state.model_calls, "env_steps": state.env_steps,
-                         "wall_s": wall, "store_s": (store.store_seconds - s0) + (store.blobs.seconds - b0)})
-            print(f"{variant:>9} L{task.length:<2} {task.task_id:<34} success={rows[-1]['success']!s:<5} "
-                  f"calls={state.model_calls:<5} steps={state.env_steps:<5} {wall:6.1f}s", flush=True)
-    env.close()
-    return rows
+def band_of(length: int) -> str:
+    return next(f"{lo}-{hi}" for lo, hi in BANDS if lo <= length <= hi)
 
 
-def per_success(total: float, successes: int) -> str:
-    return f"{total / successes:,.0f}" if successes else f"∞ (≥{total:,.0f})"
+def baseline_module(rev: str):
+    """The offline agents module of revision ``rev``, imported from git under another name."""
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:miner/agents/offline.py"], check=True,
+                         capture_output=True, text=True).stdout
+    path = Path(tempfile.mkdtemp(prefix="m2-baseline-")) / "offline_baseline.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location("offline_baseline", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up while it is being defined
+    spec.loader.exec_module(mod)
+    return mod
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--lengths", type=int, nargs="+", default=[3, 6, 9, 12])
-    ap.add_argument("--tasks", type=int, default=4, help="tasks per length")
-    ap.add_argument("--iterations", type=int, default=40)
-    ap.add_argument("--k", type=int, default=4)
-    ap.add_argument("--max-depth", type=int, default=15)
-    ap.add_argument("--c", type=float, default=None, help="UCT exploration constant (default: SearchConfig's)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
-    ap.add_argument("--quick", action="store_true", help="do not write docs/BENCHMARKS.md")
-    args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix="m2-bench-mining-"))
-    rows: list[dict] = []
-    try:
-        for length in args.lengths:
-            tasks = tasks_of_length(length, args.tasks, args.seed)
-            for variant in args.variants:
-                rows += run_variant(tmp / variant, variant, tasks, args)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+def agents_of(module, k: int, *, weights: dict | None = None) -> Agents:
+    if weights is None:
+        infer, orchestra, judge = module.offline_agents()
+    else:
+        scorer = module.LinearScorer(weights)
+        from miner.agents.embedding import get_embedder
 
-    by = defaultdict(list)
-    for r in rows:
-        by[(r["variant"], r["length"])].append(r)
-    lines = ["| length | variant | trees | success ratio | model calls / success | env steps / success | "
-             "wall s / success | data quality | store share |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    calls_per = {}
-    for length in sorted({r["length"] for r in rows}):
-        for variant in args.variants:
-            rs = by.get((variant, length), [])
+        emb = get_embedder()
+        infer = module.OfflineInferAgent(0, scorer=scorer, embedder=emb)
+        orchestra = module.OfflineOrchestraAgent(scorer=scorer, embedder=emb)
+        judge = module.OfflineJudgeAgent(embedder=emb, scorer=scorer)
+    return Agents(infer=[(infer, k)], orchestra=orchestra, judge=judge)
+
+
+def mine_one(task, agents: Agents, config: SearchConfig) -> dict:
+    from miner.phone import VirtualPhone
+
+    phone = VirtualPhone(seed=task.seed)
+    phone.renderer.encode = lambda ops: b""  # the offline agents never look at pixels
+    t0 = time.perf_counter()
+    got = scratch.mine(task, phone, agents, config, seed=0)
+    tree = got.tree
+    ok = [bool(confirmed(tree, nid, task)) for nid in tree.successes]
+    return {"task": task.task_id, "app": task.app, "length": task.length, "success": bool(tree.successes),
+            "confirmed": sum(ok), "mined": len(ok), "model_calls": tree.model_calls, "env_steps": tree.env_steps,
+            "iterations": tree.iterations, "agent_s": got.agent_s, "wall_s": time.perf_counter() - t0}
+
+
+def per(total: float, n: int) -> str:
+    return f"{total / n:,.0f}" if n else f"∞ (≥{total:,.0f})"
+
+
+def band_table(rows_by_set: dict[str, list[dict]]) -> list[str]:
+    out = ["| band | agents | trees | mining success | data quality | judge precision | model calls / mined | "
+           "env steps / mined |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for lo, hi in BANDS:
+        for name, rows in rows_by_set.items():
+            rs = [r for r in rows if lo <= r["length"] <= hi]
             if not rs:
                 continue
             wins = sum(r["success"] for r in rs)
+            good = sum(r["success"] and r["confirmed"] > 0 for r in rs)
             mined, conf = sum(r["mined"] for r in rs), sum(r["confirmed"] for r in rs)
-            calls = sum(r["model_calls"] for r in rs)
-            calls_per[(variant, length)] = (calls, wins)
-            wall = sum(r["wall_s"] for r in rs)
-            lines.append(
-                f"| {length} | {variant} | {len(rs)} | {wins / len(rs):.0%} | {per_success(calls, wins)} | "
-                f"{per_success(sum(r['env_steps'] for r in rs), wins)} | {per_success(wall, wins)} | "
-                f"{(f'{conf / mined:.0%} ({conf}/{mined})' if mined else 'n/a')} | "
-                f"{sum(r['store_s'] for r in rs) / wall:.1%} |")
-    ratios = []
-    for length in sorted({r["length"] for r in rows}):
-        if ("vanilla", length) in calls_per and ("m2", length) in calls_per:
-            (vc, vw), (mc, mw) = calls_per[("vanilla", length)], calls_per[("m2", length)]
-            if mw:
-                if vw:
-                    ratios.append(f"length {length}: {(vc / vw) / (mc / mw):.1f}x fewer model calls per success")
+            out.append(f"| {lo}-{hi} | {name} | {len(rs)} | {wins / len(rs):.0%} ({wins}) | "
+                       f"{f'{conf / mined:.0%} ({conf}/{mined})' if mined else 'n/a'} | "
+                       f"{f'{good / wins:.0%}' if wins else 'n/a'} | "
+                       f"{per(sum(r['model_calls'] for r in rs), good)} | {per(sum(r['env_steps'] for r in rs), good)} |")
+    return out
+
+
+def summary_line(name: str, rows: list[dict]) -> str:
+    short = [r for r in rows if r["length"] <= 9]
+    long = [r for r in rows if r["length"] >= 10]
+    mined = sum(r["mined"] for r in rows)
+    conf = sum(r["confirmed"] for r in rows)
+    cost = [s for r in rows for s in r["agent_s"]]
+    return (f"{name}: mining success {sum(r['success'] for r in short)}/{len(short)} "
+            f"({sum(r['success'] for r in short) / max(len(short), 1):.0%}) on <= 9 steps, "
+            f"{sum(r['success'] for r in long)}/{len(long)} ({sum(r['success'] for r in long) / max(len(long), 1):.0%}) "
+            f"on >= 10 steps; data quality {conf}/{mined} ({conf / max(mined, 1):.0%}); agents' cost per iteration "
+            f"median {statistics.median(cost) * 1000:.0f} ms (mean {statistics.fmean(cost) * 1000:.0f} ms, "
+            f"{len(cost)} iterations)")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--templates", type=int, default=0, help="only the first N templates (0: all)")
+    ap.add_argument("--iterations", type=int, default=40)
+    ap.add_argument("--k", type=int, default=4)
+    ap.add_argument("--max-depth", type=int, default=15)
+    ap.add_argument("--c", type=float, default=0.3, help="UCT exploration constant")
+    ap.add_argument("--baseline", default=BASELINE, help="git revision of the agents to compare with ('' : none)")
+    ap.add_argument("--leave-out", nargs="*", default=["maps", "music"], help="apps held out of the warm start")
+    ap.add_argument("--quick", action="store_true", help="do not write docs/BENCHMARKS.md")
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    from miner.agents import offline
+    from miner.agents.embedding import get_embedder
+    from miner.phone.tasks import TASKS, instantiate
+
+    emb = get_embedder()
+    emb.similarity("warm up", ["the model", "loads once, before any timing"])
+    config = SearchConfig(k=args.k, iterations=args.iterations, max_depth=args.max_depth, c=args.c)
+    templates = list(TASKS)[: args.templates or None]
+    tasks = [instantiate(t, s) for t in templates for s in args.seeds]
+    sets = {"new": agents_of(offline, args.k)}
+    if args.baseline:
+        sets[f"baseline {args.baseline}"] = agents_of(baseline_module(args.baseline), args.k)
+    rows: dict[str, list[dict]] = defaultdict(list)
+    t0 = time.perf_counter()
+    for i, task in enumerate(tasks):
+        order = list(sets.items()) if i % 2 == 0 else list(sets.items())[::-1]
+        for name, agents in order:
+            r = mine_one(task, agents, config)
+            rows[name].append(r)
+            print(f"{name:>18} {'ok' if r['success'] and r['confirmed'] else 'FP' if r['success'] else '--'} "
+                  f"{task.task_id:40s} L{task.length:<2} it={r['iterations']}", flush=True)
+    body = "\n".join(band_table(rows)) + "\n\n" + "\n\n".join(summary_line(n, rs) for n, rs in rows.items())
+
+    if args.leave_out:
+        from trainer.scorers import reference_tasks, warm_start
+
+        held = [t for t in tasks if {TASKS[t.template].app, *TASKS[t.template].apps} & set(args.leave_out)]
+        learned = warm_start(reference_tasks([3], exclude_apps=args.leave_out))
+        out_w = dict(zip(learned["infer"]["features"], learned["infer"]["weights"]))
+        lao = {"warm-started without the held-out apps": agents_of(offline, args.k, weights=out_w),
+               "hand-set weights": agents_of(offline, args.k, weights=dict(offline.features.HAND_WEIGHTS)),
+               "shipped weights (all apps, seeds 3-5)": sets["new"]}
+        lrows: dict[str, list[dict]] = defaultdict(list)
+        for task in held:
+            for name, agents in lao.items():
+                if name.startswith("shipped"):
+                    lrows[name].append(next(r for r in rows["new"] if r["task"] == task.task_id))
                 else:
-                    ratios.append(f"length {length}: vanilla mined nothing; at least {vc / (mc / mw):.1f}x")
-    short = [r for r in rows if r["variant"] == "m2" and r["length"] <= 9]
-    body = "\n".join(lines)
-    body += "\n\nEfficiency of M² over vanilla MCTS (model calls per successfully mined trajectory): " + \
-        ("; ".join(ratios) if ratios else "n/a") + "."
-    if short:
-        body += f"\n\nM² success ratio on tasks of <= 9 steps: {sum(r['success'] for r in short) / len(short):.0%} " \
-                f"({sum(r['success'] for r in short)}/{len(short)})."
-    body += (f"\n\nSettings: K={args.k}, c={args.c if args.c is not None else mconfig.SearchConfig().c}, {args.iterations} iterations per tree, depth limit {args.max_depth}, "
-             f"{args.tasks} tasks per length, seed {args.seed}, offline agents, virtual phone 1080x2400."
-             f"\n\nCommand: `{command_line()}`\n")
+                    lrows[name].append(mine_one(task, agents, config))
+        lines = ["| held-out apps | weights | trees | mining success <= 9 steps | >= 10 steps | data quality |",
+                 "| --- | --- | --- | --- | --- | --- |"]
+        for name, rs in lrows.items():
+            short = [r for r in rs if r["length"] <= 9]
+            long = [r for r in rs if r["length"] >= 10]
+            mined, conf = sum(r["mined"] for r in rs), sum(r["confirmed"] for r in rs)
+            lines.append(f"| {', '.join(args.leave_out)} | {name} | {len(rs)} | "
+                         f"{sum(r['success'] for r in short)}/{len(short)} | {sum(r['success'] for r in long)}/{len(long)} | "
+                         f"{f'{conf}/{mined}' if mined else 'n/a'} |")
+        body += ("\n\nLeave-apps-out: the action scorer warm-started on the reference solutions (seed 3) of the "
+                 f"{learned['trained_on']['templates']} templates that touch none of {', '.join(args.leave_out)}; "
+                 f"mining measured on the {len(held)} held-out trees.\n\n" + "\n".join(lines))
+    body += (f"\n\nSettings: K={args.k}, c={args.c}, {args.iterations} iterations, depth limit {args.max_depth}, "
+             f"{len(templates)} templates x seeds {' '.join(map(str, args.seeds))}; one torch thread; "
+             f"{time.perf_counter() - t0:.0f} s.\n\nCommand: `{command_line()}`\n")
     print(body)
     if not args.quick:
         write_section("Mining", body)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

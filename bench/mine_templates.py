@@ -13,7 +13,6 @@ against the template's ground truth.  A measurement, not a test.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import sys
@@ -24,11 +23,9 @@ from pathlib import Path
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from m2store import events as E  # noqa: E402
-from m2store.events import RecordedEvent  # noqa: E402
-from m2store.reducer import TreeState, apply  # noqa: E402
+from miner import scratch  # noqa: E402
 from miner.quality import confirmed  # noqa: E402
-from miner.search import Agents, SearchConfig, SearchContext, iteration  # noqa: E402
+from miner.search import Agents, SearchConfig  # noqa: E402
 
 BANDS = ((1, 3), (4, 6), (7, 9), (10, 12), (13, 15))
 
@@ -40,69 +37,24 @@ def band_of(length: int) -> str:
     return f"{length}"
 
 
-class MemoryBlobs:
-    def __init__(self) -> None:
-        self.data: dict[str, bytes] = {}
-
-    def put(self, data: bytes) -> str:
-        h = hashlib.sha256(data).hexdigest()
-        self.data[h] = data
-        return h
-
-    def get(self, digest: str) -> bytes:
-        return self.data[digest]
-
-
-class KeepCodec:
-    """Observations stay in memory (the search keeps every node's observation anyway)."""
-
-    def encode_ui(self, obs) -> bytes:
-        return obs.ui_hash().encode()
-
-    def decode(self, ref, screenshot, ui):  # pragma: no cover - never asked: all observations kept
-        raise RuntimeError("observation not kept")
-
-
 def no_paint(phone) -> None:
     """The offline agents never look at pixels: skip painting (a measurement shortcut)."""
     phone.renderer.encode = lambda ops: b""
 
 
 def mine_tree(task, env, agents: Agents, config: SearchConfig, seed: int = 0) -> dict:
-    ctx = SearchContext(task=task, env=env, agents=agents, config=config, blobs=MemoryBlobs(),
-                        codec=KeepCodec(), seed=seed)
-    obs = env.reset(task)
-    tree = TreeState("t-bench")
-    seq = 0
-
-    why: dict[int, str] = {}
-
-    def commit(batch):
-        nonlocal seq
-        for ev in batch:
-            if isinstance(ev, E.NodeJudged):
-                why[ev.node_id] = ev.outcome.rationale
-            seq += 1
-            apply(tree, RecordedEvent(seq, ev.event_id, tree.tree_id, tree.version + 1, ev.TYPE, ev.payload(),
-                                      None, None))
-
-    commit([E.TreeStarted(intent=task.intent, task=task.to_dict(), environment={"kind": "virtual-phone"},
-                          config=config.to_dict(), agents=agents.describe(), seed=seed, root=ctx.record(obs),
-                          snapshot=ctx.save_snapshot(), run_id=None, run_index=None)])
-    ctx.observations[0] = obs
-    ctx._at = 0
     t0 = time.perf_counter()
-    while tree.iterations < config.iterations and not (tree.successes and config.stop_on_success):
-        batch = iteration(ctx, tree)
-        if not batch:
-            break
-        commit(batch)
+    got = scratch.mine(task, env, agents, config, seed)
+    tree, why = got.tree, got.rationale
     wall = time.perf_counter() - t0
     ok = [bool(confirmed(tree, nid, task)) for nid in tree.successes]
+    # where ground truth says the task is done but the judge did not say success (judge recall)
+    missed = [] if tree.successes else [nid for nid, n in tree.nodes.items()
+                                        if nid and n.expanded and n.ok is not False and confirmed(tree, nid, task)]
     return {"task": task.task_id, "template": task.template, "length": task.length, "intent": task.intent,
             "success": bool(tree.successes), "confirmed": sum(ok), "mined": len(ok),
             "iterations": tree.iterations, "model_calls": tree.model_calls, "env_steps": tree.env_steps,
-            "wall_s": wall, "tree": tree, "why": why}
+            "wall_s": wall, "missed": len(missed), "tree": tree, "why": why}
 
 
 def summarise(rows: list[dict]) -> list[str]:
@@ -157,7 +109,7 @@ def main(argv=None) -> int:
             no_paint(phone)
             r = mine_tree(task, phone, Agents(infer=[(infer, args.k)], orchestra=orchestra, judge=judge), cfg)
             tree, why = r.pop("tree"), r.pop("why")
-            mark = "ok" if r["success"] and r["confirmed"] else "FP" if r["success"] else "--"
+            mark = "ok" if r["success"] and r["confirmed"] else "FP" if r["success"] else "MS" if r["missed"] else "--"
             print(f"{mark} {r['task']:38s} L{r['length']:<2} it={r['iterations']:<3} "
                   f"{r['wall_s'] / max(r['iterations'], 1) * 1000:4.0f}ms/it  {r['intent']}", flush=True)
             if args.verbose:
@@ -174,7 +126,8 @@ def main(argv=None) -> int:
     judged = sum(r["mined"] for r in rows)
     print(f"<=9 steps: {sum(r['success'] for r in short)}/{len(short)}; >=10 steps: "
           f"{sum(r['success'] for r in long)}/{len(long)}; judge precision "
-          f"{sum(r['confirmed'] for r in rows)}/{judged}; {time.perf_counter() - t0:.0f} s; c={cfg.c}")
+          f"{sum(r['confirmed'] for r in rows)}/{judged}; judge missed a done task in {sum(bool(r['missed']) for r in rows)} "
+          f"trees; {time.perf_counter() - t0:.0f} s; c={cfg.c}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0

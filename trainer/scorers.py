@@ -242,6 +242,39 @@ def from_reference(tasks: Sequence[Any], *, reader: FeatureReader | None = None,
     return out
 
 
+def from_search(tasks: Sequence[Any], *, reader: FeatureReader | None = None, config: Any = None,
+                width: int = 1080, height: int = 2400) -> Dataset:
+    """Judge samples from search trees on virtual-phone template tasks: every executed node, valid
+    when its path is a prefix of the task's reference solution, invalid otherwise — the branches
+    the search really explores, which the reference alone does not show."""
+    from miner import scratch
+    from miner.agents.offline import OfflineOrchestraAgent
+    from miner.phone import VirtualPhone, reference_solution
+    from miner.search import Agents, SearchConfig, history
+
+    reader = reader or FeatureReader()
+    config = config or SearchConfig(c=0.3)
+    agents = Agents(infer=[(reader.infer, config.k)], judge=reader.judge,
+                    orchestra=OfflineOrchestraAgent(embedder=reader.infer.embedder, scorer=reader.infer.scorer))
+    out = Dataset()
+    for task in tasks:
+        phone = VirtualPhone(width=width, height=height, seed=task.seed)
+        phone.renderer.encode = lambda ops: b""  # the offline agents read the UI tree, never pixels
+        ref = reference_solution(task, phone)
+        got = scratch.mine(task, phone, agents, config, seed=task.seed)
+        tree, ctx = got.tree, got.context
+        for nid, node in tree.nodes.items():
+            if not nid or not node.expanded or node.ok is False or node.status in ("success", "failure"):
+                continue
+            steps = history(ctx, tree, nid)
+            on_ref = len(steps) <= len(ref) and all(
+                _same(st.action, r, st.observation.elements) for st, r in zip(steps, ref))
+            out.judge.append(JudgeSample(f"{task.task_id}/search/{nid}", task.task_id,
+                                         reader.judge_features(task.intent, ctx.observations[nid], steps),
+                                         int(on_ref)))
+    return out
+
+
 # -- training ----------------------------------------------------------------------------
 def _pad(decisions: Sequence[Decision], n_features: int):
     import torch
@@ -408,11 +441,17 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
     """Learn both scorers from the reference solutions of ``tasks`` (the paper warm-starts its
     agents on open data; the offline agents warm-start on the virtual phone's templates), from
     the hand-set weights.  Returns ``{"infer": ..., "judge": ...}`` as :func:`save_weights` writes it."""
-    from miner.agents.offline.features import FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES
+    from miner.agents.offline.features import (FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES,
+                                               LinearScorer)
 
     hyper = hyper or ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, test_fraction=0.2)
+    reader = reader or FeatureReader()
     data = from_reference(tasks, reader=reader, judge=True, max_negatives=40)
     infer, im = train_infer(data.decisions, init=HAND_WEIGHTS, hyper=hyper)
+    # the process model learns from the branches a search with the learned action scorer explores
+    reader.infer.scorer = LinearScorer(weights_of(infer, "infer"))
+    reader.judge.scorer = reader.infer.scorer
+    data.judge += from_search(tasks, reader=reader).judge
     judge, jm = train_judge(data.judge, init=HAND_JUDGE_WEIGHTS, hyper=hyper)
     return {
         "infer": {"features": list(FEATURES), "weights": [round(w, 5) for w in weights_of(infer, "infer").values()],

@@ -582,8 +582,9 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     effects = _effects(ctx, facts)
     if not effects:
         return None
-    if now.fields and not any(e.kind in ("switched", "delivered") for e in effects):
-        return None  # a form still being filled in
+    filling = [e for e in ctx.screen.editables if field_text(e) and _field_takes(field_label(e))[0] != "search"]
+    if filling and not any(e.kind in ("switched", "delivered") for e in effects):
+        return None  # a form still being filled in (a search box holding its query is no form)
     eff = effects[0]
     # what the path typed that is neither in the intent nor copied from a screen on the path
     intent_norm = norm(ctx.intent.text)
