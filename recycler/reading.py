@@ -15,18 +15,14 @@ import re
 from dataclasses import dataclass, field
 
 from miner.actions import Action
+from miner.agents.offline import screen as screen_words
+from miner.agents.offline.screen import app_name_of, is_chrome, is_key
 from miner.environment import Observation, UIElement, element_at
 
-_SYSTEM_UI = "com.android.systemui"
-_KEYBOARD = re.compile(r"keyboard|inputmethod", re.I)
 _SWITCH = re.compile(r"switch|checkbox|toggle", re.I)
-_SUBMIT = re.compile(r"^(send|save|done|ok|create|add|apply|confirm|pay|place order|buy now|start|post|reply|"
-                     r"submit|search|go|book|update)\b", re.I)
-_CANCEL = re.compile(r"^(cancel|no|not now|dismiss|close|keep\b.*)$", re.I)
-_ERROR = re.compile(r"\b(first|not valid|invalid|failed|error|unable|can't|cannot|no network|not in your|"
-                    r"nothing to|try again|went wrong|declined|choose a)\b", re.I)
-_LOADING = re.compile(r"\b(loading|please wait|connecting|processing|refreshing|syncing)\b", re.I)
-_NAV_UP = re.compile(r"^(navigate up|back)$", re.I)
+# the word lists are the one screen reader's (miner.agents.offline.screen), shared by every reader
+_SUBMIT, _CANCEL, _ERROR, _LOADING, _NAV_UP = screen_words.SUBMIT, screen_words.CANCEL, screen_words.ERROR, \
+    screen_words.LOADING, screen_words.NAV_UP
 _GENERIC_OBJECT = re.compile(r"^(list|map|artwork|text|title|summary|more options|navigate up|search|clear text)$", re.I)
 
 
@@ -72,18 +68,8 @@ def norm(text: str) -> str:
     return " ".join(re.sub(r"[^\w@.+'#&$-]+", " ", str(text).casefold()).split())
 
 
-def app_name_of(package: str) -> str:
-    """"com.m2.settings" -> "Settings"; the launcher is the home screen ("")."""
-    last = (package or "").rsplit(".", 1)[-1]
-    if not last or re.search(r"launcher|home", last, re.I):
-        return ""
-    return last[:1].upper() + last[1:]
-
-
 def _content(obs: Observation) -> list[UIElement]:
-    return [e for e in obs.elements
-            if not (e.package == _SYSTEM_UI and "toast" not in e.class_name.casefold())
-            and not _KEYBOARD.search(e.package) and not _KEYBOARD.search(e.class_name)]
+    return [e for e in obs.elements if not is_key(e) and not is_chrome(e)]
 
 
 def _rid(e: UIElement) -> str:
@@ -91,7 +77,10 @@ def _rid(e: UIElement) -> str:
 
 
 def read_screen(obs: Observation) -> Screen:
-    els = _content(obs)
+    """The recycler's view of the one screen reader's digest: labels as the screen shows them
+    (not normalised), keyed by resource id, for writing intents in the app's own words."""
+    shared = screen_words.read_screen(obs)
+    els = [e for e in shared.elements if not is_key(e) and not is_chrome(e)]
     toasts = tuple(e.label for e in els if "toast" in e.class_name.casefold() and e.label)
     dialog_title = next((e.label for e in els if _rid(e) == "alertTitle" and e.label), "")
     dialog_message = next((e.label for e in els if _rid(e) == "message" and e.label
@@ -123,12 +112,10 @@ def read_screen(obs: Observation) -> Screen:
     texts = tuple(e.label for e in els if e.label and _rid(e) not in ("list",))
     static = tuple(e.label for e in els if e.label and not e.clickable and not e.editable
                    and "toast" not in e.class_name.casefold() and _rid(e) not in ("list",))
-    app = obs.foreground_app or ""
-    name = app_name_of(app)
-    return Screen(hash=obs.ui_hash(), app=app, app_name=name, home=not name, title=title, texts=texts,
-                  static=static, toasts=toasts, dialog_title=dialog_title, dialog_message=dialog_message,
-                  switches=switches, choices=choices, buttons=buttons, fields=fields, slots=slots,
-                  loading=bool(_LOADING.search("\n".join(texts))))
+    return Screen(hash=shared.hash, app=shared.app, app_name=app_name_of(shared.app), home=shared.home,
+                  title=title, texts=texts, static=static, toasts=toasts, dialog_title=dialog_title,
+                  dialog_message=dialog_message, switches=switches, choices=choices, buttons=buttons, fields=fields,
+                  slots=slots, loading=shared.loading)
 
 
 # -- a path ------------------------------------------------------------------------------

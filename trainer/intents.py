@@ -51,7 +51,7 @@ def _task_id(stage: str, intent: str, app: str | None) -> str:
 
 def app_views(apps: Sequence[str] | None = None, *, width: int = 1080, height: int = 2400, seed: int = 0) -> list[AppView]:
     """The home screen of each app on a fresh virtual phone (observations only)."""
-    from miner.agents.offline import read_screen
+    from miner.agents.offline.screen import is_chrome, is_key, read_screen
     from miner.phone import VirtualPhone, list_apps
 
     phone = VirtualPhone(width=width, height=height, seed=seed)
@@ -60,9 +60,9 @@ def app_views(apps: Sequence[str] | None = None, *, width: int = 1080, height: i
         obs = phone.reset(Task(task_id=f"home-{app}", intent="", app=app))
         scr = read_screen(obs)
         labels = tuple(dict.fromkeys(l.strip() for _, l in scr.clickables if l and l.strip()))
-        texts = tuple(dict.fromkeys(e.label.strip() for e in obs.elements  # not the status bar
+        texts = tuple(dict.fromkeys(e.label.strip() for e in scr.elements  # not the status bar, not the keyboard
                                     if e.label and not e.clickable and len(e.label.strip()) > 1
-                                    and getattr(e, "package", "") != "com.android.systemui"))
+                                    and not is_chrome(e) and not is_key(e)))
         out.append(AppView(app, obs, labels, texts))
     return out
 

@@ -30,7 +30,8 @@ SUCCESS = re.compile(
 )
 ERROR = re.compile(
     r"\b(error|failed|failure|invalid|not valid|not found|unable to|can't|cannot|denied|went wrong|"
-    r"incorrect|declined|unavailable|no results|try again|no network)\b",
+    r"incorrect|declined|unavailable|no results|try again|no network|nothing to|choose a|not in your)\b"
+    r"|\S+ first\b(?! name)",  # "Add a title first"
     re.I,
 )
 # a control that commits what a form holds
