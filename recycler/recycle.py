@@ -322,4 +322,21 @@ def recycled_paths(state: TreeState) -> dict[int, list[int]]:
 
 
 __all__ = ["RecycleConfig", "RecycleError", "Recycler", "SKIP_REASONS", "Summary", "TreeReader", "candidates",
-           "recycled_paths"]
+           "recycled_paths", "recycled_intents"]
+
+
+def recycled_intents(store: Store, tree_ids: Iterable[str], *, config: RecycleConfig | None = None,
+                     recycle: bool = True) -> list[dict[str, Any]]:
+    """The intents the recycler verified on ``tree_ids`` (recycling those trees first unless
+    ``recycle`` is false; recycling is idempotent), one per recycled trajectory, in tree order:
+    ``{"intent", "tree_id", "node_id", "steps"}``.  What the model-in-the-loop's "recycled" stage mines."""
+    ids = list(tree_ids)
+    if recycle and ids:
+        Recycler(store, config or RecycleConfig()).run(ids)
+    out: list[dict[str, Any]] = []
+    for tid in ids:
+        state = store.fold(tid)
+        for node_id, intent in sorted(state.recycled.items()):
+            out.append({"intent": intent, "tree_id": tid, "node_id": node_id,
+                        "steps": state.nodes[node_id].depth})
+    return out

@@ -14,9 +14,9 @@ Stages, in order (any prefix or subset of them):
 ``complex``
     Complex intents (conditions and combinations) plus the failed intents of earlier stages.
 ``recycled``
-    Intents recycled from the trees mined so far (the recycler, :mod:`recycler`), plus the
-    failed intents of earlier stages.  Without a recycler API the stage says so in its
-    events and mines the failed intents and new complex ones.
+    Intents the recycler verified on the trees mined so far
+    (:func:`recycler.recycle.recycled_intents`; it recycles them first), longest paths first,
+    plus the failed intents of earlier stages when there are too few.
 
 Each mining stage generates intents, mines them (a mining run ``<loop>-<stage>``), then
 **retrains on all data so far** (warm-up data + every tree the loop mined) — the CPU scorers
@@ -302,24 +302,24 @@ class Loop:
             return fresh + old[: n // 2], notes
         # recycled
         recycled = self._recycled(n)
-        if recycled is None:
-            notes.append("recycler has no public API yet (recycler/ is issue 6): no recycled intents; this stage mines "
-                         "the failed intents of earlier stages and new complex intents instead")
-            basics = gen.basic_intents(views, max(2 * n, 8), seed=seed + 500, stage="basic")
-            fresh = gen.complex_intents(basics, max(1, n - len(old[:n // 2])), seed=seed + 500, stage=stage, views=views)
-            return fresh + old[: n // 2], notes
+        notes.append(f"{len(recycled)} verified recycled intents from {len(self._mined_trees())} mined trees")
         return recycled[:n] + old[: max(0, n - len(recycled))], notes
 
-    def _recycled(self, n: int) -> list[Task] | None:
-        try:
-            import recycler
-        except ImportError:
-            return None
-        fn = getattr(recycler, "recycled_intents", None)
-        if fn is None:
-            return None
-        return [Task(task_id=f"gen-recycled-{i}", intent=r["intent"], app=r.get("app"))
-                for i, r in enumerate(fn(self.store, self._mined_trees())[:n])]
+    def _recycled(self, n: int) -> list[Task]:
+        """The recycler's verified intents on the trees mined so far (recycled now, idempotently);
+        longer recycled paths first (a one-step app opening teaches least)."""
+        from recycler.recycle import recycled_intents
+
+        found = recycled_intents(self.store, self._mined_trees())
+        found.sort(key=lambda r: (-r["steps"], r["tree_id"], r["node_id"]))
+        seen: set[str] = set()
+        out = []
+        for r in found:
+            key = " ".join(r["intent"].casefold().split())
+            if key not in seen:
+                seen.add(key)
+                out.append(Task(task_id=f"gen-recycled-{len(out)}", intent=r["intent"], app=None))
+        return out[:n]
 
     # -- training -------------------------------------------------------------------------------
     def _train(self, stage: str, index: int, models: dict[str, str]) -> dict[str, str]:

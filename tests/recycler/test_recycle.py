@@ -19,7 +19,7 @@ from m2.cli import cli
 from m2store import Store
 from m2store.projections import refresh, verify
 from m2store.reducer import InvalidStream, fold
-from recycler.recycle import Recycler
+from recycler.recycle import Recycler, recycled_intents
 
 from .tree import build
 
@@ -98,6 +98,20 @@ def test_the_fold_knows_each_nodes_recycled_intent(recycled):
                               8: "Like Golden Hour", 9: "Open Mail"}
     assert state.recycle_stage[10] == "filtered_out" and state.recycle_stage[11] == "rejected"
     assert 4 not in state.recycle_stage
+
+
+def test_recycled_intents_are_the_verified_ones_and_recycling_them_is_idempotent(pristine, tmp_path):
+    d = tmp_path / "store"
+    shutil.copytree(pristine, d)
+    with Store.open(d) as store:
+        got = recycled_intents(store, ["t-constructed"])  # recycles first
+        before = store.stream_version("t-constructed")
+        again = recycled_intents(store, ["t-constructed"])
+        assert store.stream_version("t-constructed") == before
+        state = store.fold("t-constructed")
+    assert got == again
+    assert {r["node_id"]: r["intent"] for r in got} == state.recycled
+    assert all(r["steps"] == state.nodes[r["node_id"]].depth and r["tree_id"] == "t-constructed" for r in got)
 
 
 def test_a_second_run_appends_nothing(recycled, tmp_path):
