@@ -169,7 +169,7 @@ def main(argv=None) -> int:
         from trainer.scorers import reference_tasks, warm_start
 
         held = [t for t in tasks if {TASKS[t.template].app, *TASKS[t.template].apps} & set(args.leave_out)]
-        learned = warm_start(reference_tasks([3], exclude_apps=args.leave_out))
+        learned = warm_start(reference_tasks([3, 4, 5], exclude_apps=args.leave_out), judge=False)
         out_w = dict(zip(learned["infer"]["features"], learned["infer"]["weights"]))
         lao = {"warm-started without the held-out apps": agents_of(offline, args.k, weights=out_w),
                "hand-set weights": agents_of(offline, args.k, weights=dict(offline.features.HAND_WEIGHTS)),
@@ -190,7 +190,7 @@ def main(argv=None) -> int:
             lines.append(f"| {', '.join(args.leave_out)} | {name} | {len(rs)} | "
                          f"{sum(r['success'] for r in short)}/{len(short)} | {sum(r['success'] for r in long)}/{len(long)} | "
                          f"{f'{conf}/{mined}' if mined else 'n/a'} |")
-        body += ("\n\nLeave-apps-out: the action scorer warm-started on the reference solutions (seed 3) of the "
+        body += ("\n\nLeave-apps-out: the action scorer warm-started on the reference solutions (seeds 3-5) of the "
                  f"{learned['trained_on']['templates']} templates that touch none of {', '.join(args.leave_out)}; "
                  f"mining measured on the {len(held)} held-out trees.\n\n" + "\n".join(lines))
     body += (f"\n\nSettings: K={args.k}, c={args.c}, {args.iterations} iterations, depth limit {args.max_depth}, "

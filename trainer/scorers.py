@@ -437,7 +437,7 @@ def reference_tasks(seeds: Sequence[int], *, apps: Sequence[str] | None = None,
 
 
 def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
-               reader: FeatureReader | None = None) -> dict[str, Any]:
+               reader: FeatureReader | None = None, judge: bool = True) -> dict[str, Any]:
     """Learn both scorers from the reference solutions of ``tasks`` (the paper warm-starts its
     agents on open data; the offline agents warm-start on the virtual phone's templates), from
     the hand-set weights.  Returns ``{"infer": ..., "judge": ...}`` as :func:`save_weights` writes it."""
@@ -446,20 +446,22 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
 
     hyper = hyper or ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, test_fraction=0.2)
     reader = reader or FeatureReader()
-    data = from_reference(tasks, reader=reader, judge=True, max_negatives=40)
+    data = from_reference(tasks, reader=reader, judge=judge, max_negatives=40)
     infer, im = train_infer(data.decisions, init=HAND_WEIGHTS, hyper=hyper)
+    learned = {"infer": {"features": list(FEATURES),
+                         "weights": [round(w, 5) for w in weights_of(infer, "infer").values()], "metrics": im},
+               "trained_on": {"tasks": len(tasks), "templates": len({t.template for t in tasks}), **data.sizes()}}
+    if not judge:
+        return learned
     # the process model learns from the branches a search with the learned action scorer explores
     reader.infer.scorer = LinearScorer(weights_of(infer, "infer"))
     reader.judge.scorer = reader.infer.scorer
     data.judge += from_search(tasks, reader=reader).judge
-    judge, jm = train_judge(data.judge, init=HAND_JUDGE_WEIGHTS, hyper=hyper)
-    return {
-        "infer": {"features": list(FEATURES), "weights": [round(w, 5) for w in weights_of(infer, "infer").values()],
-                  "metrics": im},
-        "judge": {"features": list(JUDGE_FEATURES),
-                  "weights": [round(w, 5) for w in weights_of(judge, "judge").values()], "metrics": jm},
-        "trained_on": {"tasks": len(tasks), "templates": len({t.template for t in tasks}), **data.sizes()},
-    }
+    model, jm = train_judge(data.judge, init=HAND_JUDGE_WEIGHTS, hyper=hyper)
+    learned["judge"] = {"features": list(JUDGE_FEATURES),
+                        "weights": [round(w, 5) for w in weights_of(model, "judge").values()], "metrics": jm}
+    learned["trained_on"].update(data.sizes())
+    return learned
 
 
 def save_weights(learned: dict[str, Any], path: str | Path) -> Path:
@@ -527,10 +529,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    learned = warm_start(reference_tasks(args.seeds, exclude_apps=args.exclude_apps))
+    learned = warm_start(reference_tasks(args.seeds, exclude_apps=args.exclude_apps), judge=args.judge)
     learned["trained_on"].update(seeds=list(args.seeds), exclude_apps=list(args.exclude_apps))
-    if not args.judge:
-        learned.pop("judge")
     print(f"wrote {save_weights(learned, args.out)}: infer decision accuracy "
           f"{learned['infer']['metrics']['accuracy_before']} -> {learned['infer']['metrics']['accuracy_after']}")
     return 0

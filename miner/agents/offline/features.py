@@ -46,6 +46,8 @@ FEATURES: tuple[str, ...] = (
     "item",  # a row whose inner texts hold an intent value (the email with that subject)
     "nav_up",  # the app's own Back ("Navigate up")
     "dismiss",  # Cancel / No / Close: dismisses what is open
+    "choice",  # an unselected option in a row of choices that the intent names (Walk, XL)
+    "slot_fit",  # a control named like the kind of an intent value not shown yet ("Time" for 10:30)
     # what the path did
     "visited",  # this target was acted on earlier in the path
     "loop",  # doing this again from a screen the path has already been on
@@ -91,6 +93,8 @@ HAND_WEIGHTS: dict[str, float] = {  # the starting point of learning
     "item": 0.8,
     "nav_up": -0.6,
     "dismiss": -0.6,
+    "choice": 1.0,
+    "slot_fit": 0.8,
     "visited": -0.35,
     "loop": -1.2,
     "nowhere": -2.0,

@@ -117,7 +117,8 @@ def parse_intent(text: str) -> Intent:
         return " ".join(before[-3:])
 
     def add(kind: str, a: int, b: int, value: str) -> None:
-        value = value.strip(" .,;:!?")
+        # a message keeps its own question or exclamation mark ("Can we move lunch to 1pm?")
+        value = value.strip().rstrip(".,;:").strip() if kind in ("quoted", "phrase") else value.strip(" .,;:!?")
         if value and free(a, b):
             taken.append((a, b))
             values.append(Value(value, kind, cue_before(a), a))
@@ -151,7 +152,7 @@ def parse_intent(text: str) -> Intent:
     for m in _SAYING.finditer(text):
         a = m.end()
         rest = text[a:]
-        end = re.search(r"[;!?]|\.(?:\s|$)|\s(?:and then|then)\s", rest)
+        end = re.search(r"[;]|\.(?:\s|$)|(?<=[!?])(?:\s|$)|\s(?:and then|then)\s", rest)
         phrase = rest[: end.start()] if end else rest
         if phrase.strip() and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
             add("phrase", a, a + len(phrase), phrase)

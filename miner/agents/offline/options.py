@@ -14,7 +14,8 @@ import numpy as np
 from miner.actions import Action, equivalent, swipe_direction
 from miner.agents.offline.context import Context
 from miner.agents.offline.features import FEATURES
-from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, norm, overlap, stem)
+from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, norm, overlap, stem,
+                                         words_of)
 from miner.agents.offline.screen import (CANCEL, NAV_UP, SUBMIT, element_label, field_label, field_text, inside, tap_point,
                                          value_in)
 from miner.environment import UIElement, element_at
@@ -183,6 +184,9 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     hints = app_hints(intent.text) if scr.home else {}
     focused_fits = value_fits(ctx, scr.focused) if scr.focused is not None else []
     pending = float(bool(focused_fits) and focused_fits[0][1] >= 0.6 and not norm(scr.focused.text))
+    checks = [e for e in scr.elements if e.checkable and (e.text or e.content_desc)]
+    choice_labels = {norm(e.text or e.content_desc) for e in checks
+                     if sum(abs(o.bounds[1] - e.bounds[1]) < 40 for o in checks) > 1}  # rows of choices
 
     # -- clicks (and focusing fields) -------------------------------------------------
     seen_points: list[Action] = []
@@ -235,6 +239,14 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
                 f["nowhere"] = max(f.get("nowhere", 0.0), 0.5)  # already focused
         if SUBMIT.search(label or "") and intent.values:
             f["submit"] = frac_entered
+        if el.checkable and not el.checked and label and set(words_of(label)) and \
+                set(words_of(label)) <= intent.words and norm(label) in choice_labels:
+            f["choice"] = 1.0  # one of a row of choices (a mode, a size) that the intent names
+        if el.clickable and not el.editable and label and len(label.split()) <= 3:
+            # a control that opens a picker for a value the intent gives ("Time" for "at 10:30")
+            kinds = {v.kind for v in intent.values if not value_in(v, scr.text_norm)}
+            if any(re.search(_KIND_FIELDS[k], label.casefold()) for k in kinds if k in _KIND_FIELDS):
+                f["slot_fit"] = 1.0
         if el.checkable and intent.wants_on is not None and (s > 0.4 or f["overlap"] > 0.5):
             if el.checked != intent.wants_on:
                 f["toggle"] = 1.0
@@ -289,7 +301,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             f = path_features(a, "")
             same = sum(1 for s in ctx.history if s.action.action == "swipe" and swipe_direction(s.action) == d)
             f.update(is_scroll=1.0, unseen=max(0.0, unseen) * (1.0 if d in ("up", "left") else 0.5),
-                     scrolled=float(same))
+                     scrolled=float(same), pending=pending)
             opts.append(Option(a, describe(a, shorten(label, 20)), "", f))
 
     # -- system buttons, wait, open, terminate ------------------------------------------
@@ -298,7 +310,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         a = Action(action="system_button", button="Back")
         f = path_features(a, "Back")
         f.pop("visited", None)
-        f.update(is_back=1.0, lost=lost)
+        f.update(is_back=1.0, lost=lost, pending=pending)
         opts.append(Option(a, "press Back", "Back", f))
         a = Action(action="system_button", button="Home")
         f = path_features(a, "Home")

@@ -20,7 +20,7 @@ from miner.agents.base import Step
 from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
                                          overlap, words_of)
-from miner.agents.offline.options import value_fits
+from miner.agents.offline.options import _KIND_FIELDS, value_fits
 from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
                                          value_in)
 from miner.environment import element_at
@@ -279,7 +279,7 @@ def asked_of(intent: Intent) -> str:
     message, not a request to call; "email" before an address is no request to send one)."""
     asked = intent.text
     for v in sorted(intent.values, key=lambda v: -v.start):
-        if v.kind in ("quoted", "phrase"):
+        if v.kind in ("quoted", "phrase", "name"):  # objects, not requests ("Notes", "Call me…")
             asked = asked.replace(v.text, " ")
         elif v.kind in ("email", "phone", "url"):
             head = asked[: v.start] if asked[v.start: v.start + len(v.text)] == v.text else None
@@ -449,7 +449,10 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
     # 6. what was in a field is now shown as content after a submit (a message sent, a note saved)
     submitted = (last.action.action == "click" and bool(SUBMIT.search(last_target))) or \
         (last.action.action == "system_button" and last.action.button == "Enter") or last.action.action == "key"
-    if submitted and parent is not None and parent.fields and not now.fields:
+    # the control says what was done with it ("Send" → sent): that must be what the intent asks
+    verb = (re.findall(r"[a-z]+", last_target.casefold()) or ["enter"])[0]
+    fits = any(_confirms(p, asked) for p in (*_past(verb), "sent" if verb == "send" else verb))
+    if submitted and fits and parent is not None and parent.fields and not now.fields:
         earlier = {x for p in facts["pages"] if p.app == now.app for x in p.static}
         for f in parent.fields:
             if len(f) >= 3 and f in now.static and f not in earlier:
@@ -530,6 +533,10 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
             kind = v.kind
         if role == "search":
             continue
+        if part and v.kind in ("quoted", "phrase"):
+            return f"the field '{label}' holds only part of the message {v.text!r}"
+        if kind == "number" and role != "free" and not re.search(_KIND_FIELDS["number"], label.casefold()):
+            return f"the number {content!r} went into '{label}', which is not a field for a number"
         if takes is not None and kind not in takes:
             return f"the field '{label}' got {content!r}, a {kind} it does not take"
         if v is not None and v.kind == "name" and len(v.text.split()) >= 2 and not part and (
