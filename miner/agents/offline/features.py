@@ -48,6 +48,7 @@ FEATURES: tuple[str, ...] = (
     "dismiss",  # Cancel / No / Close: dismisses what is open
     "choice",  # an unselected option in a row of choices that the intent names (Walk, XL)
     "slot_fit",  # a control named like the kind of an intent value not shown yet ("Time" for 10:30)
+    "append",  # type into a field that holds text already (typing appends to it)
     # what the path did
     "visited",  # this target was acted on earlier in the path
     "loop",  # doing this again from a screen the path has already been on
@@ -95,6 +96,7 @@ HAND_WEIGHTS: dict[str, float] = {  # the starting point of learning
     "dismiss": -0.6,
     "choice": 1.0,
     "slot_fit": 0.8,
+    "append": -0.8,
     "visited": -0.35,
     "loop": -1.2,
     "nowhere": -2.0,

@@ -279,7 +279,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             a = Action(action="type", text=v.text)
             f = path_features(a, v.text)
             f.pop("visited", None)
-            f.update(is_type=1.0, field_fit=fit)
+            f.update(is_type=1.0, field_fit=fit, append=float(bool(norm(field_text(scr.focused)))))
             opts.append(Option(a, describe(a, field_name=fl), v.text, f, why=f"the intent's {v.kind} {v.text!r} fits '{fl}'"))
         if norm(scr.focused.text):
             a = Action(action="system_button", button="Enter")

@@ -314,7 +314,8 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
     missing = []
     for v in vals:
         if v.kind == "number":
-            if in_text(v, chosen_text) or any(re.sub(r"\D", "", t) == re.sub(r"\D", "", v.text) for t in small):
+            token = rf"(?<![\w.,]){re.escape(norm(v.text))}(?![\w.,])"
+            if in_text(v, chosen_text) or any(len(t.split()) <= 4 and re.search(token, t) for t in small):
                 continue
         elif _name_in(v, now.shown, path_text) or _name_in(v, chosen_text, path_text):
             continue
@@ -451,7 +452,9 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
         (last.action.action == "system_button" and last.action.button == "Enter") or last.action.action == "key"
     # the control says what was done with it ("Send" → sent): that must be what the intent asks
     verb = (re.findall(r"[a-z]+", last_target.casefold()) or ["enter"])[0]
-    fits = any(_confirms(p, asked) for p in (*_past(verb), "sent" if verb == "send" else verb))
+    forms = [p for p in ("sent" if verb == "send" else verb, *_past(verb))
+             if any(re.fullmatch(c, p) for c, _ in _CONFIRMS)]  # the confirmation words it is known for
+    fits = not forms or any(_confirms(p, asked) for p in forms)
     if submitted and fits and parent is not None and parent.fields and not now.fields:
         earlier = {x for p in facts["pages"] if p.app == now.app for x in p.static}
         for f in parent.fields:
@@ -560,7 +563,10 @@ _THE_ITEM = re.compile(r"\bthe\s+[a-z]+(?:\s+(?:titled|named|called|about|with|f
 def _refers(text: str, v: Value) -> bool:
     """Whether the intent names ``v`` as an existing item ("the email "Rent reminder"")."""
     head = text[: v.start]
-    return v.kind in ("name", "quoted", "phrase") and bool(_THE_ITEM.search(head)) and not _CREATES.search(head)
+    # "with the text …", "and the subject …" name a field to fill, not an item that exists
+    attribute = re.search(r"\b(with|and|saying)\s+the\s+\w+\s*[\"“‘']?$", head, re.I)
+    return (v.kind in ("name", "quoted", "phrase") and bool(_THE_ITEM.search(head)) and not _CREATES.search(head)
+            and not attribute)
 
 
 def _picked_text(ctx: Context) -> str:
