@@ -44,6 +44,11 @@ TEMPLATES = (
 )
 
 
+def _opening(row) -> bool:
+    """A one-step recycled path whose intent opens an app ("Open Settings")."""
+    return row[2] == 1 and row[3].casefold().startswith(("open ", "launch ", "start "))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", type=int, default=16)
@@ -127,6 +132,10 @@ def main() -> None:
         f"| recycled trajectories per finished tree | {n_rec / max(len(finished), 1):.2f} "
         f"(min {min((per_tree[s.tree_id] for s in finished), default=0)}, max {max(per_tree.values(), default=0)}) "
         f"| 0 | >= 1 (paper: 2) |",
+        f"| recycled trajectories of >= 2 steps per finished tree | "
+        f"{sum(r[2] >= 2 for r in rows) / max(len(finished), 1):.2f} | 0 | >= 1 |",
+        f"| one-step app openings among the recycled | {sum(_opening(r) for r in rows)}/{n_rec} = "
+        f"{sum(_opening(r) for r in rows) / max(n_rec, 1):.0%} | | <= 30% |",
         f"| recycled intents correct by the ground-truth rule | {correct}/{n_rec} = {correct / max(n_rec, 1):.0%} "
         f"({kinds['effect']} name an effect, {kinds['navigation']} a navigation) | | >= 90% |",
         f"| intent dispersion (mean pairwise cosine distance) | {div.dispersion_all:.3f} over {div.original + div.recycled} "

@@ -44,6 +44,11 @@ class Context:
                 self._sims[t] = float(s)
         return [self._sims[t] for t in texts]
 
+    def sims_between(self, a: str, b: str) -> float:
+        """Cosine of two texts (cached vectors)."""
+        va, vb = self.embedder.encode([a, b])
+        return float(va @ vb)
+
     # -- the path ----------------------------------------------------------------
     @property
     def last(self) -> Step | None:

@@ -20,7 +20,7 @@ from miner.agents.base import Step
 from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
                                          overlap, words_of)
-from miner.agents.offline.options import _KIND_FIELDS, value_fits
+from miner.agents.offline.options import _KIND_FIELDS, _fit, value_fits
 from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
                                          value_in)
 from miner.environment import element_at
@@ -311,13 +311,17 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
     # a bare number ("2 x Desk lamp") shows everywhere (prices, counters): it counts only where the
     # path put it, or as the whole of a small slot (a quantity, a level) on the last two screens
     small = [t for p in (now, parent) if p is not None for _, t in p.slots if len(t.split()) <= 5]
+    # a value the path did not type must be what it picked (tapped, opened) or what the result
+    # says (a toast, a dialog, the page's title): a list that merely shows it proves nothing
+    picked = _picked_text(ctx)
+    result = "\n".join((*now.toasts, now.dialog, now.title))
     missing = []
     for v in vals:
         if v.kind == "number":
             token = rf"(?<![\w.,]){re.escape(norm(v.text))}(?![\w.,])"
             if in_text(v, chosen_text) or any(len(t.split()) <= 4 and re.search(token, t) for t in small):
                 continue
-        elif _name_in(v, now.shown, path_text) or _name_in(v, chosen_text, path_text):
+        elif _name_in(v, result, path_text) or _name_in(v, chosen_text, path_text) or _name_in(v, picked, path_text):
             continue
         missing.append(v)
     return not missing, missing
@@ -493,8 +497,9 @@ def _kind_of(text: str) -> str:
     return "phrase"
 
 
-def _entries(ctx: Context) -> list[tuple[str, str]]:
-    """(field label, the field's content after typing) for every type step of the path."""
+def _entries(ctx: Context) -> list[tuple[str, str, tuple[str, ...]]]:
+    """(field label, the field's content after typing, the labels of the form's fields) for
+    every type step of the path."""
     out = []
     for step in ctx.history:
         obs = step.observation
@@ -504,7 +509,8 @@ def _entries(ctx: Context) -> list[tuple[str, str]]:
         if el is None:
             continue
         before = field_text(el)
-        out.append((field_label(el), before + (step.action.text or "")))
+        form = tuple(field_label(e) for e in obs.elements if e.editable and e.enabled)
+        out.append((field_label(el), before + (step.action.text or ""), form))
     return out
 
 
@@ -516,7 +522,11 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
     vals = ctx.intent.values
     has_message = any(v.kind in ("quoted", "phrase") for v in vals)
     placed: dict[str, str] = {}
-    for label, content in _entries(ctx):
+
+    def fit_of(v: Value, label: str) -> float:
+        return _fit(v, label, ctx.sims_between(label, f"{v.cue} {v.text}"))
+
+    for label, content, fields in _entries(ctx):
         c = norm(content)
         if not c:
             continue
@@ -545,9 +555,16 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
         if v is not None and v.kind == "name" and len(v.text.split()) >= 2 and not part and (
                 FIRST_NAME.search(label) or LAST_NAME.search(label)):
             return f"the whole name {v.text!r} went into '{label}'"
-        if role == "free" and has_message and v is not None and v.kind in ("name", "email", "phone") and \
-                not any(norm(v.text) in norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
+        recipient = v is not None and v.kind in ("name", "email", "phone") and v.cue.endswith(" to")
+        if role == "free" and (has_message or recipient) and v is not None and v.kind in ("name", "email", "phone") \
+                and not any(norm(v.text) in norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
             return f"{v.text!r} went into the message field '{label}' instead of the message"
+        if v is not None and not part and len(fields) > 1:
+            # another field of the same form fits the value far better ("Trip ideas", titled, in the body)
+            here = fit_of(v, label)
+            better = [f for f in fields if f != label and fit_of(v, f) > here + 0.3]
+            if better:
+                return f"{v.text!r} went into '{label}', though '{better[0]}' is the field for it"
         if v is not None and not part:
             key = norm(v.text)
             if placed.get(key, label) != label:
@@ -621,7 +638,7 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     picked = _picked_text(ctx)
     for v in vals:
         if _refers(ctx.intent.text, v):
-            if any(norm(v.text) == norm(c) for label, c in _entries(ctx) if _field_takes(label)[0] != "search"):
+            if any(norm(v.text) == norm(c) for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
                 return None
             if not in_text(v, picked):
                 return None
