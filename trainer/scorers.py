@@ -448,13 +448,21 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
     reader = reader or FeatureReader()
     data = from_reference(tasks, reader=reader, judge=judge, max_negatives=40)
     infer, im = train_infer(data.decisions, init=HAND_WEIGHTS, hyper=hyper)
-    learned = {"infer": {"features": list(FEATURES),
-                         "weights": [round(w, 5) for w in weights_of(infer, "infer").values()], "metrics": im},
+    # a feature that no reference step shows (e.g. "open" an app missing from the home screen:
+    # every template's app has an icon) has only negatives to learn from; it keeps its hand weight
+    seen = np.zeros(len(FEATURES), dtype=bool)
+    for d in data.decisions:
+        seen |= d.positive != 0
+    learned_w = weights_of(infer, "infer")
+    kept = [n for n, s in zip(FEATURES, seen) if not s]
+    weights = [round(HAND_WEIGHTS.get(n, 0.0) if n in kept else w, 5) for n, w in learned_w.items()]
+    im["kept_hand_weights"] = kept
+    learned = {"infer": {"features": list(FEATURES), "weights": weights, "metrics": im},
                "trained_on": {"tasks": len(tasks), "templates": len({t.template for t in tasks}), **data.sizes()}}
     if not judge:
         return learned
     # the process model learns from the branches a search with the learned action scorer explores
-    reader.infer.scorer = LinearScorer(weights_of(infer, "infer"))
+    reader.infer.scorer = LinearScorer(dict(zip(FEATURES, weights)))
     reader.judge.scorer = reader.infer.scorer
     data.judge += from_search(tasks, reader=reader).judge
     model, jm = train_judge(data.judge, init=HAND_JUDGE_WEIGHTS, hyper=hyper)

@@ -315,6 +315,8 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
     # says (a toast, a dialog, the page's title): a list that merely shows it proves nothing
     picked = _picked_text(ctx)
     result = "\n".join((*now.toasts, now.dialog, now.title))
+    if len(now.static) <= 12:  # a detail page (a player, an app's info, a conversation), not a list
+        result += "\n" + now.shown
     missing = []
     for v in vals:
         if v.kind == "number":
