@@ -130,6 +130,7 @@ JUDGE_FEATURES: tuple[str, ...] = (
     "ad",  # the last step tapped an advertisement
     "entry",  # a field on screen fits a value of the intent that is not entered yet (a search box, a form)
     "policy",  # how likely the action scorer found the last step on the screen it was taken on (0..1)
+    "misfit",  # a field holds text the intent cannot want there (two values run together, a value in the wrong field)
 )
 HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "bias": -2.2,
@@ -148,6 +149,7 @@ HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "ad": -2.5,
     "entry": 1.2,
     "policy": 2.0,
+    "misfit": -3.0,
 }
 
 # The shipped weights: learned on the reference solutions of the virtual phone's task templates

@@ -121,6 +121,9 @@ def assess(ctx: Context) -> Assessment:
         "depth": len(history) / 10.0,
     }
     feats.update(_progress_features(ctx))
+    if any(s.action.action == "type" for s in history):
+        seen_text = norm("\n".join(x for p in ctx.path if p is not None for x in p.static))
+        feats["misfit"] = float(bool(_form_misfit(ctx, seen_text)))  # a field holds what no form asks
 
     # "Open Music" / "Go to the Music app" / "I want to use Mail, open it": done when that app is in front
     opened = ""
