@@ -32,13 +32,6 @@ def test_dataset_from_mined_store(data):
         assert not any(np.array_equal(d.positive, n) for n in d.negatives) or len(d.negatives) > 1
 
 
-def _perturbed(weights, seed=0, scale=2.0):
-    """A weaker starting model: the hand-tuned weights plus seeded noise (on self-mined data the
-    hand-tuned weights are near their ceiling, so the test measures learning from a worse start)."""
-    rng = np.random.default_rng(seed)
-    return {k: v + float(rng.normal(0, scale)) for k, v in weights.items()}
-
-
 def test_infer_scorer_training_improves_heldout_accuracy(data):
     import dataclasses
 
@@ -47,7 +40,9 @@ def test_infer_scorer_training_improves_heldout_accuracy(data):
 
     train, test = _split(data.decisions)
     train = [dataclasses.replace(d, group="train") for d in train]  # the split is fixed above
-    init = _perturbed(WEIGHTS)
+    # a clearly wrong start (the shipped weights are learned already, near their ceiling on
+    # this small self-mined set): the test measures learning, not a tie on 15 held-out pairs
+    init = {k: -v for k, v in WEIGHTS.items()}
     module, metrics = train_infer(train, init, hyper=ScorerHyper(test_fraction=0.0))
     start = LinearScorer(init, FEATURES).to_torch()
     assert pair_accuracy(module, test) > pair_accuracy(start, test)
