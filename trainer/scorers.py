@@ -97,28 +97,35 @@ def split_of(group: str, seed: int = 0, test: float = 0.2) -> str:
 
 
 class FeatureReader:
-    """Feature vectors through the offline agents' public API (one embedder, one memory)."""
+    """Feature vectors through the offline agents' public API (one embedder)."""
 
     def __init__(self, infer=None, judge_weights: dict[str, float] | None = None):
         from miner.agents import offline
 
         self.offline = offline
         self.infer = infer or offline.OfflineInferAgent(0)
-        emb = self.infer.embedder
-        self._probes = {n: offline.OfflineJudgeAgent(weights={n: 1.0}, embedder=emb)
-                        for n in offline.JUDGE_FEATURES}
+        self.judge = offline.OfflineJudgeAgent(embedder=self.infer.embedder)
 
     def options(self, intent: str, obs, history: Sequence[Step]):
         return self.infer.rank(intent, obs, history)
 
     def judge_features(self, intent: str, obs, history: Sequence[Step]) -> np.ndarray:
-        return np.array([self._probes[n].process(intent, obs, history).logit_valid
-                         for n in self.offline.JUDGE_FEATURES], dtype=np.float32)
+        return self.judge.features(intent, obs, history)
+
+
+def _same(a: Action, b: Action, elements) -> bool:
+    """Equivalent actions; the Enter key and the Enter button are one thing."""
+    enter = {("key", "enter"), ("system_button", "enter")}
+    ka = (a.action, (a.text or a.button or "").casefold())
+    kb = (b.action, (b.text or b.button or "").casefold())
+    if ka in enter and kb in enter:
+        return True
+    return a.action == b.action and equivalent(a, b, elements)
 
 
 def _match(action: Action, options, elements) -> int | None:
     for i, (o, _s) in enumerate(options):
-        if o.action.action == action.action and equivalent(o.action, action, elements):
+        if _same(o.action, action, elements):
             return i
     return None
 
@@ -232,6 +239,39 @@ def from_reference(tasks: Sequence[Any], *, reader: FeatureReader | None = None,
             if judge:
                 out.judge.append(JudgeSample(f"{task.task_id}/{i}", task.task_id,
                                              reader.judge_features(task.intent, obs, history), 1))
+    return out
+
+
+def from_search(tasks: Sequence[Any], *, reader: FeatureReader | None = None, config: Any = None,
+                width: int = 1080, height: int = 2400) -> Dataset:
+    """Judge samples from search trees on virtual-phone template tasks: every executed node, valid
+    when its path is a prefix of the task's reference solution, invalid otherwise — the branches
+    the search really explores, which the reference alone does not show."""
+    from miner import scratch
+    from miner.agents.offline import OfflineOrchestraAgent
+    from miner.phone import VirtualPhone, reference_solution
+    from miner.search import Agents, SearchConfig, history
+
+    reader = reader or FeatureReader()
+    config = config or SearchConfig(c=0.3)
+    agents = Agents(infer=[(reader.infer, config.k)], judge=reader.judge,
+                    orchestra=OfflineOrchestraAgent(embedder=reader.infer.embedder, scorer=reader.infer.scorer))
+    out = Dataset()
+    for task in tasks:
+        phone = VirtualPhone(width=width, height=height, seed=task.seed)
+        phone.renderer.encode = lambda ops: b""  # the offline agents read the UI tree, never pixels
+        ref = reference_solution(task, phone)
+        got = scratch.mine(task, phone, agents, config, seed=task.seed)
+        tree, ctx = got.tree, got.context
+        for nid, node in tree.nodes.items():
+            if not nid or not node.expanded or node.ok is False or node.status in ("success", "failure"):
+                continue
+            steps = history(ctx, tree, nid)
+            on_ref = len(steps) <= len(ref) and all(
+                _same(st.action, r, st.observation.elements) for st, r in zip(steps, ref))
+            out.judge.append(JudgeSample(f"{task.task_id}/search/{nid}", task.task_id,
+                                         reader.judge_features(task.intent, ctx.observations[nid], steps),
+                                         int(on_ref)))
     return out
 
 
@@ -378,6 +418,72 @@ def train_judge(samples: Sequence[JudgeSample], init: dict[str, float] | None = 
                    "n_train": len(train), "n_test": len(test)}
 
 
+# -- warm start on the reference solutions ------------------------------------------------
+def reference_tasks(seeds: Sequence[int], *, apps: Sequence[str] | None = None,
+                    exclude_apps: Sequence[str] = ()) -> list[Any]:
+    """Virtual-phone template tasks for ``seeds``: every template, or those touching ``apps``,
+    minus those touching ``exclude_apps`` (a leave-apps-out split)."""
+    from miner.phone.tasks import TASKS, instantiate
+
+    out = []
+    for tid, t in TASKS.items():
+        touched = {t.app, *t.apps}
+        if apps is not None and not touched & set(apps):
+            continue
+        if touched & set(exclude_apps):
+            continue
+        out += [instantiate(tid, s) for s in seeds]
+    return out
+
+
+def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
+               reader: FeatureReader | None = None, judge: bool = True) -> dict[str, Any]:
+    """Learn both scorers from the reference solutions of ``tasks`` (the paper warm-starts its
+    agents on open data; the offline agents warm-start on the virtual phone's templates), from
+    the hand-set weights.  Returns ``{"infer": ..., "judge": ...}`` as :func:`save_weights` writes it."""
+    from miner.agents.offline.features import (FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES,
+                                               LinearScorer)
+
+    hyper = hyper or ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, test_fraction=0.2)
+    reader = reader or FeatureReader()
+    data = from_reference(tasks, reader=reader, judge=judge, max_negatives=40)
+    infer, im = train_infer(data.decisions, init=HAND_WEIGHTS, hyper=hyper)
+    # a feature that no reference step shows (e.g. "open" an app missing from the home screen:
+    # every template's app has an icon) has only negatives to learn from; it keeps its hand weight
+    seen = np.zeros(len(FEATURES), dtype=bool)
+    for d in data.decisions:
+        seen |= d.positive != 0
+    learned_w = weights_of(infer, "infer")
+    kept = [n for n, s in zip(FEATURES, seen) if not s]
+    weights = [round(HAND_WEIGHTS.get(n, 0.0) if n in kept else w, 5) for n, w in learned_w.items()]
+    im["kept_hand_weights"] = kept
+    learned = {"infer": {"features": list(FEATURES), "weights": weights, "metrics": im},
+               "trained_on": {"tasks": len(tasks), "templates": len({t.template for t in tasks}), **data.sizes()}}
+    if not judge:
+        return learned
+    # the process model learns from the branches a search with the learned action scorer explores
+    reader.infer.scorer = LinearScorer(dict(zip(FEATURES, weights)))
+    reader.judge.scorer = reader.infer.scorer
+    data.judge += from_search(tasks, reader=reader).judge
+    model, jm = train_judge(data.judge, init=HAND_JUDGE_WEIGHTS, hyper=hyper)
+    learned["judge"] = {"features": list(JUDGE_FEATURES),
+                        "weights": [round(w, 5) for w in weights_of(model, "judge").values()], "metrics": jm}
+    learned["trained_on"].update(data.sizes())
+    return learned
+
+
+def save_weights(learned: dict[str, Any], path: str | Path) -> Path:
+    """Write learned weights as JSON (atomically): the offline agents' defaults when it is
+    ``miner/agents/offline/weights.json``."""
+    import json
+
+    p = Path(path)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    tmp.write_text(json.dumps(learned, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    tmp.replace(p)
+    return p
+
+
 # -- files ---------------------------------------------------------------------------------
 def save(module, kind: str, path: str | Path, metrics: dict[str, Any] | None = None) -> Path:
     import torch
@@ -413,6 +519,35 @@ def load_weights(path: str | Path | None, kind: str) -> dict[str, float] | None:
     return load_scorer_file(path, kind)["weights"]
 
 
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m trainer.scorers warm-start``: learn the offline agents' default weights."""
+    import argparse
+
+    from miner.agents.offline.features import LEARNED
+
+    ap = argparse.ArgumentParser(prog="python -m trainer.scorers", description=main.__doc__)
+    ap.add_argument("command", choices=["warm-start"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[3, 4, 5],
+                    help="template seeds to learn from (the benchmarks measure seeds 0 1 2)")
+    ap.add_argument("--exclude-apps", nargs="*", default=[], help="leave these apps out")
+    ap.add_argument("--out", default=str(LEARNED))
+    ap.add_argument("--judge", action="store_true",
+                    help="also ship the learned process weights (the search's priors are set for the hand-set ones)")
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    learned = warm_start(reference_tasks(args.seeds, exclude_apps=args.exclude_apps), judge=args.judge)
+    learned["trained_on"].update(seeds=list(args.seeds), exclude_apps=list(args.exclude_apps))
+    print(f"wrote {save_weights(learned, args.out)}: infer decision accuracy "
+          f"{learned['infer']['metrics']['accuracy_before']} -> {learned['infer']['metrics']['accuracy_after']}")
+    return 0
+
+
 __all__ = ["Dataset", "Decision", "FeatureReader", "JudgeSample", "ScorerError", "ScorerHyper", "decision_accuracy", "pair_accuracy",
            "from_reference", "from_store", "judge_accuracy", "load_weights", "save", "split_of", "train_infer",
-           "train_judge", "weights_of"]
+           "train_judge", "weights_of", "warm_start", "save_weights", "reference_tasks"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

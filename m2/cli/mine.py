@@ -136,6 +136,7 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
                f"{tot['mining_success_ratio']:.0%}, {tot['model_calls']} model calls, {tot['env_steps']} environment "
                f"steps, {tot['wall_s']:.1f} s wall ({tot['store_s']:.2f} s in the store); run {summary.run_id}"
                + (f"; {len(errored)} errored" if errored else ""))
+    click.echo(_next_steps(store_dir, summary))
     if errored:
         skipped = sum(t.skipped for t in errored)
         click.echo(f"m2: {len(errored)} of {len(summary.trees)} trees errored"
@@ -169,6 +170,19 @@ def _sigterm_stops_the_run():
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _next_steps(store_dir, summary) -> str:
+    """Where the data is and what to run next."""
+    store = "" if str(store_dir) in ("m2data", "./m2data") else f" --store {store_dir}"
+    won = next((t for t in summary.trees if t.success), None)
+    example = (won or summary.trees[0]).tree_id if summary.trees else "TREE_ID"
+    return "\n".join([
+        f"\nThe trees are in {store_dir}/ (event log m2.duckdb, screenshots in blobs/). Next:",
+        f"  m2 show {example}{store}        # a tree, its success path marked",
+        f"  m2 export jsonl out/{store}     # the mined trajectories as a dataset",
+        f"  m2 recycle --all{store}         # new intents from the trees' other paths",
+    ])
 
 
 @click.command()
