@@ -44,6 +44,7 @@ class Node:
     n: int = 0
     proposed: int = 0  # candidates proposed at this node
     valid_proposed: int = 0
+    rounds: int = 0  # rounds of proposals here (more than one: progressive widening)
 
     @property
     def terminal(self) -> bool:
@@ -167,6 +168,7 @@ def _check_chain(s: TreeState, path: list[int], kind: str) -> None:
 
 def _candidates_proposed(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
     node = _node(s, p["node_id"], "candidates_proposed")
+    node.rounds += 1
     for c in p["candidates"]:
         _usage(s, c.get("usage"))
         node.proposed += 1

@@ -6,6 +6,7 @@ search parameters, and the factories that build them.
     k = 4
     c = 1.0
     iterations = 40
+    max_calls = 2000        # optional: model-call budget per tree
     max_depth = 15
     stop_on_success = true
 
@@ -24,6 +25,30 @@ search parameters, and the factories that build them.
     [agents.judge]
     backend = "offline"
 
+The ``simulated`` backend (virtual phone only; agents of set quality that read ground
+truth through the phone's oracle, to measure the search — see ``miner.agents.simulated``)
+takes its quality from keys of each role's table::
+
+    [[agents.infer]]
+    backend = "simulated"
+    hit_rate = 0.5          # chance a fresh proposal is a correct step
+    duplicate_rate = 0.2    # chance a proposal repeats an earlier one at another point
+    [agents.orchestra]
+    backend = "simulated"
+    ranking_accuracy = 0.8  # chance a ranking question is answered with a correct option
+    [agents.judge]
+    backend = "simulated"
+    outcome_precision = 0.99   # at equal prevalence of successes and non-successes
+    outcome_recall = 0.95
+    reward_correct = 0.8       # process reward ~ N(mean, noise), clipped
+    reward_wrong = 0.3
+    reward_noise = 0.15
+
+``[search] max_calls = N`` stops a tree after N model calls (beside ``iterations``);
+``widen = true`` turns on progressive widening (``widen_below``, ``max_widenings``).
+``[environment] render = false`` leaves the virtual phone's screenshots unpainted (for
+agents that read no pixels, such as the simulated ones).
+
 Unknown keys are errors (a misspelt key would otherwise be silently ignored).
 """
 
@@ -35,6 +60,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from miner.agents import simulated
+from miner.phone.oracle import Oracle, OracleError
 from miner.search import Agents, SearchConfig
 
 
@@ -91,6 +118,14 @@ class MiningConfig:
             _check_backend(spec, "infer", where)
         for role in ("orchestra", "judge"):
             _check_backend(self.agents[role], role, where)
+        if self.uses_simulated and kind != "virtual-phone":
+            raise ConfigError(f"{where}: the simulated backend reads the virtual phone's ground truth and cannot run "
+                              f"on {kind!r}; use the offline, openai or transformers backend there")
+
+    @property
+    def uses_simulated(self) -> bool:
+        specs = [*self.agents["infer"], self.agents["orchestra"], self.agents["judge"]]
+        return any(isinstance(s, dict) and s.get("backend") == "simulated" for s in specs)
 
 
 def load(path: str | Path) -> MiningConfig:
@@ -108,10 +143,11 @@ def load(path: str | Path) -> MiningConfig:
 def _virtual_phone(spec: dict[str, Any], seed: int):
     from miner.phone import VirtualPhone
 
-    extra = set(spec) - {"kind", "width", "height"}
+    extra = set(spec) - {"kind", "width", "height", "render"}
     if extra:
         raise ConfigError(f"environment: unknown key {sorted(extra)[0]!r} for the virtual phone")
-    return VirtualPhone(width=int(spec.get("width", 1080)), height=int(spec.get("height", 2400)), seed=seed)
+    return VirtualPhone(width=int(spec.get("width", 1080)), height=int(spec.get("height", 2400)), seed=seed,
+                        render=bool(spec.get("render", True)))
 
 
 def _adb(spec: dict[str, Any], seed: int):
@@ -140,7 +176,7 @@ def _adb(spec: dict[str, Any], seed: int):
 
 ENVIRONMENTS = {"virtual-phone": _virtual_phone, "adb": _adb}
 
-BACKENDS = ("offline", "random", "openai", "transformers")
+BACKENDS = ("offline", "random", "openai", "transformers", "simulated")
 
 
 def _check_backend(spec: Any, role: str, where: str) -> None:
@@ -150,6 +186,15 @@ def _check_backend(spec: Any, role: str, where: str) -> None:
         raise ConfigError(f"{where}: agents.{role}: unknown backend {spec['backend']!r}; expected one of {', '.join(BACKENDS)}")
     if spec["backend"] == "random" and role != "infer":
         raise ConfigError(f"{where}: the random backend is only an InferAgent (the vanilla baseline's)")
+    if spec["backend"] == "simulated":
+        bad = set(spec) - {"backend", "count", *simulated.KEYS[role]}
+        if bad:
+            raise ConfigError(f"{where}: agents.{role}: unknown key {sorted(bad)[0]!r} for the simulated backend; "
+                              f"expected {', '.join(simulated.KEYS[role])}")
+        try:
+            simulated.Quality(**{k: v for k, v in spec.items() if k in simulated.KEYS[role]})
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"{where}: agents.{role}: {err}") from None
 
 
 def build_environment(cfg: MiningConfig):
@@ -208,9 +253,12 @@ def load_scorer_file(path: str | Path, kind: str) -> dict[str, Any]:
             "metrics": data.get("metrics", {})}
 
 
-def make_agent(role: str, spec: dict[str, Any], seed: int):
-    """The agent for ``role`` (infer, orchestra, judge) from its config table."""
+def make_agent(role: str, spec: dict[str, Any], seed: int, env=None):
+    """The agent for ``role`` (infer, orchestra, judge) from its config table; the simulated
+    backend also needs the environment (a virtual phone: it reads the phone's oracle)."""
     backend = spec["backend"]
+    if backend == "simulated":
+        return _simulated_agent(role, spec, seed, env)
     if backend in ("offline", "random"):
         return _offline_agent(role, spec, seed)
     if backend == "openai":
@@ -220,14 +268,32 @@ def make_agent(role: str, spec: dict[str, Any], seed: int):
     return module.make_agent(role, spec, seed)
 
 
-def build_agents(cfg: MiningConfig) -> Agents:
+_ORACLES: dict[int, Any] = {}  # one oracle per environment, shared by its simulated agents
+
+
+def _simulated_agent(role: str, spec: dict[str, Any], seed: int, env):
+    if env is None:
+        raise ConfigError(f"agents.{role}: the simulated backend needs the environment it reads (build_agents(cfg, env))")
+    try:
+        oracle = _ORACLES.get(id(env))
+        if oracle is None or oracle.phone is not env:
+            oracle = _ORACLES[id(env)] = Oracle(env)
+        return simulated.make_agent(role, spec, seed, oracle)
+    except OracleError:
+        raise ConfigError(f"agents.{role}: the simulated backend reads the virtual phone's ground truth; "
+                          f"it cannot drive {getattr(env, 'name', type(env).__name__)!r}") from None
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"agents.{role}: {err}") from None
+
+
+def build_agents(cfg: MiningConfig, env=None) -> Agents:
     infer_specs = cfg.agents["infer"]
     pairs = []
     for spec in infer_specs:
         count = spec.get("count", cfg.search.k if len(infer_specs) == 1 else 1)
-        pairs.append((make_agent("infer", spec, cfg.seed), int(count)))
-    return Agents(infer=pairs, judge=make_agent("judge", cfg.agents["judge"], cfg.seed),
-                  orchestra=make_agent("orchestra", cfg.agents["orchestra"], cfg.seed))
+        pairs.append((make_agent("infer", spec, cfg.seed, env), int(count)))
+    return Agents(infer=pairs, judge=make_agent("judge", cfg.agents["judge"], cfg.seed, env),
+                  orchestra=make_agent("orchestra", cfg.agents["orchestra"], cfg.seed, env))
 
 
 def describe_environment(cfg: MiningConfig) -> dict[str, Any]:

@@ -28,11 +28,11 @@ import hashlib
 import math
 import random
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, Sequence
 
 from m2store import events as E
 from m2store.reducer import ROOT, Node, TreeState
-from miner.actions import ActionError, action_from_json
+from miner.actions import ActionError, action_from_json, format_action
 from miner.agents.base import Candidate, InferAgent, JudgeAgent, OrchestraAgent, Step, Usage
 from miner.environment import DeviceError, DivergenceError, Environment, Observation, Task
 
@@ -50,6 +50,7 @@ class SearchConfig:
     k: int = 4  # candidate actions proposed per expansion
     c: float = 1.0  # UCT exploration constant
     iterations: int = 40  # iteration budget per tree
+    max_calls: int | None = None  # model-call budget per tree (None: only the iteration budget)
     max_depth: int = 15  # no node deeper than this (the mining-success step limit)
     stop_on_success: bool = True
     retries: int = 2  # re-tries of an action after an environment error
@@ -59,6 +60,12 @@ class SearchConfig:
     prior_top: float = 0.5  # initial value of the first-ranked child
     prior_bottom: float = 0.2  # initial value of the last-ranked child
     random_prior: float = 0.35  # initial value of every child under random expansion
+    # Progressive widening (beyond the paper): a node whose children were all executed and
+    # all hold Q below ``widen_below`` asks the InferAgent for K more candidates, showing it
+    # every earlier one, at most ``max_widenings`` times.
+    widen: bool = False
+    widen_below: float = 0.5
+    max_widenings: int = 2
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -67,8 +74,12 @@ class SearchConfig:
             raise ValueError("k must be at least 1")
         if self.iterations < 1 or self.max_depth < 1:
             raise ValueError("iterations and max-depth must be at least 1")
+        if self.max_calls is not None and self.max_calls < 1:
+            raise ValueError("max-calls must be at least 1")
         if self.c < 0:
             raise ValueError("the exploration constant c must not be negative")
+        if self.max_widenings < 0:
+            raise ValueError("max_widenings must not be negative")
 
     @property
     def expansion(self) -> str:
@@ -99,12 +110,23 @@ class Agents:
             out.append(self.infer[-1][0])
         return out[:k]
 
+    def all(self) -> list[Any]:
+        return [a for a, _ in self.infer] + [self.judge] + ([self.orchestra] if self.orchestra else [])
+
     def describe(self) -> dict[str, Any]:
-        return {
+        """What ``tree_started`` records of the agents; ``simulated`` marks a tree whose agents
+        read ground truth (the simulated backend), which datasets leave out by default."""
+        out: dict[str, Any] = {
             "infer": [{"backend": a.name, "count": n} for a, n in self.infer],
             "orchestra": self.orchestra.name if self.orchestra else None,
             "judge": self.judge.name,
         }
+        if any(getattr(a, "simulated", False) for a in self.all()):
+            out["simulated"] = True
+            out["quality"] = {role: getattr(a, "describe")()["quality"] for role, a in
+                              (("infer", self.infer[0][0]), ("orchestra", self.orchestra), ("judge", self.judge))
+                              if a is not None and getattr(a, "simulated", False)}
+        return out
 
 
 class Blobs(Protocol):
@@ -219,7 +241,7 @@ def history(ctx: SearchContext, tree: TreeState, node_id: int) -> list[Step]:
 
 def dead_nodes(tree: TreeState, config: SearchConfig) -> set[int]:
     """Nodes selection must not enter: terminal, at the depth limit, all proposals invalid,
-    or every child dead."""
+    or every child dead (unless progressive widening may still ask for more)."""
     dead: set[int] = set()
     order = sorted(tree.nodes.values(), key=lambda n: -n.depth)  # children before parents
     for n in order:
@@ -228,9 +250,20 @@ def dead_nodes(tree: TreeState, config: SearchConfig) -> set[int]:
         elif n.expanded and not n.children:
             if n.depth >= config.max_depth or (n.proposed > 0 and n.valid_proposed == 0):
                 dead.add(n.node_id)
-        elif n.children and all(c in dead for c in n.children):
+        elif n.children and all(c in dead for c in n.children) and not may_widen(tree, n, config):
             dead.add(n.node_id)
     return dead
+
+
+def may_widen(tree: TreeState, node: Node, config: SearchConfig) -> bool:
+    """Progressive widening: every child of ``node`` was executed and none holds Q of at
+    least ``widen_below``, and the node has rounds of proposals left."""
+    if not config.widen or not node.children or node.rounds > config.max_widenings:
+        return False
+    if node.depth >= config.max_depth or (node.status not in (None, "intermediate")):
+        return False
+    kids = [tree.nodes[c] for c in node.children]
+    return all(k.expanded for k in kids) and max(k.q for k in kids) < config.widen_below
 
 
 def uct(child: Node, parent_n: int, c: float) -> float:
@@ -239,14 +272,17 @@ def uct(child: Node, parent_n: int, c: float) -> float:
 
 
 def select(tree: TreeState, config: SearchConfig) -> tuple[list[int], list[float]] | None:
-    """Descend from the root by UCT to a node to work on: an executed leaf (to expand) or a
-    created-but-unexecuted child (to execute).  None when every node is dead."""
+    """Descend from the root by UCT to a node to work on: an executed leaf (to expand), a
+    created-but-unexecuted child (to execute) or a node to widen.  None when every node is
+    dead."""
     dead = dead_nodes(tree, config)
     if ROOT in dead:
         return None
     path, scores = [ROOT], [0.0]
     node = tree.nodes[ROOT]
     while node.expanded and node.children:
+        if may_widen(tree, node, config):
+            break
         live = [tree.nodes[c] for c in node.children if c not in dead]
         if not live:
             return None  # cannot happen: node would be dead
@@ -255,6 +291,19 @@ def select(tree: TreeState, config: SearchConfig) -> tuple[list[int], list[float
         scores.append(uct(best, node.n, config.c))
         node = best
     return path, scores
+
+
+def stop_reason(tree: TreeState, config: SearchConfig) -> str | None:
+    """Why the search of ``tree`` stops before another iteration (None: it goes on).  The
+    budgets are checked between iterations, so the last one may pass ``max_calls`` by the
+    calls of one iteration."""
+    if tree.successes and config.stop_on_success:
+        return "success"
+    spent = tree.iterations >= config.iterations or (
+        config.max_calls is not None and tree.model_calls >= config.max_calls)
+    if spent:
+        return "success" if tree.successes else "budget"
+    return None
 
 
 # -- one iteration ----------------------------------------------------------------
@@ -268,13 +317,17 @@ def _usage(u: Usage) -> E.Usage:
     return E.Usage(**u.to_dict())
 
 
-def propose(ctx: SearchContext, tree: TreeState, node_id: int) -> tuple[list[Candidate], E.CandidatesProposed]:
+def propose(ctx: SearchContext, tree: TreeState, node_id: int, earlier: Sequence[Candidate] = (),
+            ) -> tuple[list[Candidate], E.CandidatesProposed]:
+    """K proposals at ``node_id``; the InferAgent is shown ``earlier`` (the candidates of
+    previous rounds, when widening) and the ones of this round so far."""
     obs = ctx.observation(tree, node_id)
     hist = history(ctx, tree, node_id)
+    offset = tree.nodes[node_id].proposed
     got: list[Candidate] = []
     for agent in ctx.agents.proposers(ctx.config.k):
         try:
-            cand = agent.propose(ctx.task.intent, obs, hist, got)
+            cand = agent.propose(ctx.task.intent, obs, hist, [*earlier, *got])
         except ActionError as err:  # a backend that let a parse error through
             cand = Candidate(raw="", action=None, backend=agent.name, error=str(err))
         if cand.action is not None:
@@ -285,29 +338,46 @@ def propose(ctx: SearchContext, tree: TreeState, node_id: int) -> tuple[list[Can
                                  thought=cand.thought, usage=cand.usage)
         got.append(cand)
     event = E.CandidatesProposed(node_id=node_id, candidates=[
-        E.ProposedCandidate(index=i, backend=c.backend, raw=c.raw,
+        E.ProposedCandidate(index=offset + i, backend=c.backend, raw=c.raw,
                             action=c.action.to_args() if c.action else None, error=c.error,
                             description=c.description, thought=c.thought, usage=_usage(c.usage))
         for i, c in enumerate(got)])
     return got, event
 
 
+def earlier_candidates(tree: TreeState, node_id: int) -> list[tuple[int, Candidate]]:
+    """(candidate index, candidate) of the children ``node_id`` already has."""
+    out = []
+    for cid in tree.nodes[node_id].children:
+        ch = tree.nodes[cid]
+        action = action_from_json(ch.action)
+        out.append((ch.candidate if ch.candidate is not None else -1,
+                    Candidate(raw=format_action(action), action=action, backend="earlier", description=ch.description)))
+    return out
+
+
 def order_candidates(ctx: SearchContext, tree: TreeState, node_id: int, cands: list[Candidate],
+                     earlier: Sequence[tuple[int, Candidate]] = (), offset: int = 0,
                      ) -> tuple[list[int], list[E.Event]]:
-    """Candidate indices in the order children are created, with the events that decided it."""
+    """Indices into ``cands`` in the order children are created, with the events that
+    decided it (their candidate indices are ``offset`` + the index into ``cands``).  When
+    widening, a candidate equivalent to an ``earlier`` child is merged into it and dropped."""
     valid = [i for i, c in enumerate(cands) if c.valid]
     if not valid:
         return [], []
     obs = ctx.observation(tree, node_id)
     if ctx.config.expansion == "random" or ctx.agents.orchestra is None:
-        rng = random.Random(node_seed(ctx.seed, ctx.task.task_id, node_id, "expansion"))
+        rng = random.Random(node_seed(ctx.seed, ctx.task.task_id, node_id, f"expansion{offset or ''}"))
         order = valid[:]
         rng.shuffle(order)
         return order, []
     orchestra = ctx.agents.orchestra
-    merged = orchestra.merge(ctx.task.intent, obs, [cands[i] for i in valid])
-    groups = [[valid[j] for j in g] for g in merged.groups]
-    kept = [g[0] for g in groups]
+    shown = [c for _, c in earlier] + [cands[i] for i in valid]
+    index_of = [ci for ci, _ in earlier] + [offset + i for i in valid]  # position in ``shown`` -> index
+    merged = orchestra.merge(ctx.task.intent, obs, shown)
+    groups = [[index_of[j] for j in g] for g in merged.groups]
+    # a group holding an earlier child is that child again; of the others, the first is kept
+    kept = [valid[g[0] - len(earlier)] for g in merged.groups if all(j >= len(earlier) for j in g)]
     events: list[E.Event] = [E.CandidatesMerged(node_id=node_id, groups=groups, raw=merged.raw,
                                                 usage=_usage(merged.usage))]
     hist = history(ctx, tree, node_id)
@@ -315,11 +385,12 @@ def order_candidates(ctx: SearchContext, tree: TreeState, node_id: int, cands: l
     while len(remaining) > 1:  # K-1 multiple-choice questions
         choice = orchestra.choose(ctx.task.intent, obs, hist, [cands[i] for i in remaining])
         pick = remaining[choice.index if 0 <= choice.index < len(remaining) else 0]
-        queries.append(E.RankQuery(options=remaining[:], choice=pick, raw=choice.raw, usage=_usage(choice.usage)))
+        queries.append(E.RankQuery(options=[offset + i for i in remaining], choice=offset + pick, raw=choice.raw,
+                                   usage=_usage(choice.usage)))
         order.append(pick)
         remaining.remove(pick)
     order.extend(remaining)
-    events.append(E.CandidatesRanked(node_id=node_id, order=order, queries=queries))
+    events.append(E.CandidatesRanked(node_id=node_id, order=[offset + i for i in order], queries=queries))
     return order, events
 
 
@@ -399,21 +470,29 @@ def judge(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation, *
 
 
 def rollout(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation) -> E.RolloutFinished:
-    """Vanilla simulation: run the (first) InferAgent from the node until it terminates, the
-    JudgeAgent's outcome model calls the state terminal, or the depth limit."""
+    """Vanilla simulation (paper, section 4.4 and appendix A.1): the (first) InferAgent acts
+    from the node, one proposal a step, until it outputs ``terminate`` or the depth limit is
+    reached; then the JudgeAgent's outcome model scores the state the rollout ended in, once
+    (success: reward 1, anything else: 0).  An output that does not parse or a step the
+    device refuses ends the rollout with reward 0 and no judgment.
+
+    Model calls: one per rollout step (the terminating output included) plus one judgment."""
     infer = ctx.agents.proposers(1)[0]
     hist = history(ctx, tree, node_id)  # ends with the step into node_id
     depth = tree.nodes[node_id].depth
     steps: list[E.RolloutStep] = []
     calls = Usage(calls=0)
     cost = {"steps": 0, "restores": 0, "replayed_steps": 0, "device_s": 0.0}
-    status, current = "intermediate", obs
+    status, current, ended = "intermediate", obs, True
     while depth < ctx.config.max_depth:
         cand = infer.propose(ctx.task.intent, current, hist, [])
         calls = _add(calls, cand.usage)
         if cand.action is None:
             steps.append(E.RolloutStep(action=None, raw=cand.raw, description=cand.error or ""))
-            status = "failure"
+            status, ended = "failure", False
+            break
+        if cand.action.action == "terminate":
+            steps.append(E.RolloutStep(action=cand.action.to_args(), raw=cand.raw, description=cand.description))
             break
         step = ctx.env.execute(cand.action)
         ctx.forget_position()
@@ -421,7 +500,7 @@ def rollout(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation)
         cost["device_s"] += step.cost_s
         if not step.ok:
             steps.append(E.RolloutStep(action=cand.action.to_args(), raw=cand.raw, description=step.error or ""))
-            status = "failure"
+            status, ended = "failure", False
             break
         nxt = ctx.env.observe()
         steps.append(E.RolloutStep(action=cand.action.to_args(), raw=cand.raw, description=cand.description,
@@ -429,17 +508,13 @@ def rollout(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation)
         hist = hist + [Step(action=cand.action, description=cand.description, observation=current)]
         current = nxt
         depth += 1
+    if ended and steps:
         out = ctx.agents.judge.outcome(ctx.task.intent, current, hist)
         calls = _add(calls, out.usage)
-        if cand.action.action == "terminate" and out.status == "intermediate":
-            status = "failure"
-            break
-        if out.status != "intermediate":
-            status = out.status
-            break
+        status = "success" if out.status == "success" else "failure"
     reward = 1.0 if status == "success" else 0.0
-    return E.RolloutFinished(node_id=node_id, steps=steps, status="intermediate" if status == "intermediate" else status,
-                             reward=reward, usage=_usage(calls), cost=_cost(cost))
+    return E.RolloutFinished(node_id=node_id, steps=steps, status=status, reward=reward, usage=_usage(calls),
+                             cost=_cost(cost))
 
 
 def _add(a: Usage, b: Usage) -> Usage:
@@ -456,16 +531,18 @@ def iteration(ctx: SearchContext, tree: TreeState) -> list[E.Event]:
     target = path[-1]
     events: list[E.Event] = [E.NodeSelected(node_id=target, path=path, uct=[round(s, 9) for s in scores])]
     node = tree.nodes[target]
-    if node.expanded:  # an executed leaf: expansion proper
-        cands, proposed = propose(ctx, tree, target)
+    if node.expanded:  # an executed leaf: expansion proper (or, with children, widening)
+        earlier = earlier_candidates(tree, target) if node.children else []
+        offset = node.proposed
+        cands, proposed = propose(ctx, tree, target, [c for _, c in earlier])
         events.append(proposed)
-        order, decided = order_candidates(ctx, tree, target, cands)
+        order, decided = order_candidates(ctx, tree, target, cands, earlier, offset)
         events.extend(decided)
         if not order:
-            return events  # every proposal was invalid: the node is now dead
+            return events  # every proposal was invalid (or, widening, nothing new): nothing to try
         values = priors(ctx.config, len(order))
         first_id = max(tree.nodes) + 1
-        children = [E.NewChild(node_id=first_id + r, candidate=ci, action=cands[ci].action.to_args(),
+        children = [E.NewChild(node_id=first_id + r, candidate=offset + ci, action=cands[ci].action.to_args(),
                                description=cands[ci].description or cands[ci].action.describe(), rank=r,
                                prior=values[r]) for r, ci in enumerate(order)]
         events.append(E.ChildrenCreated(parent_id=target, children=children))
@@ -508,6 +585,8 @@ def _execute_and_evaluate(ctx: SearchContext, tree: TreeState, target: int, path
 
 __all__ = [
     "Agents",
+    "may_widen",
+    "stop_reason",
     "SearchConfig",
     "SearchContext",
     "VARIANTS",

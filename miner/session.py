@@ -22,7 +22,7 @@ from m2store.events import RecordedEvent
 from m2store.reducer import TreeState, apply, fold
 from m2store.store import new_tree_id
 from miner.environment import Environment, Observation, Task
-from miner.search import Agents, SearchConfig, SearchContext, iteration
+from miner.search import Agents, SearchConfig, SearchContext, iteration, stop_reason
 from miner.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
 
@@ -150,11 +150,7 @@ class MiningSession:
                           self.store.store_seconds - store_before)
 
     def _stop_reason(self, tree: TreeState) -> str | None:
-        if tree.successes and self.config.stop_on_success:
-            return "success"
-        if tree.iterations >= self.config.iterations:
-            return "success" if tree.successes else "budget"
-        return None
+        return stop_reason(tree, self.config)
 
     def _finished(self, tree: TreeState, reason: str, started: float) -> E.TreeFinished:
         return E.TreeFinished(outcome=reason, success_nodes=tree.success_nodes(), best_path=tree.best_path(),

@@ -203,9 +203,10 @@ def _recorded(stream: str, first_seq: int, first_version: int, batch: list[E.Eve
 # -- the recycler ------------------------------------------------------------------------------
 class Recycler:
     def __init__(self, store: Store, config: RecycleConfig = RecycleConfig(), *, filter: Filter | None = None,
-                 describer: Describer | None = None, judge: Any = None) -> None:
+                 describer: Describer | None = None, judge: Any = None, include_simulated: bool = False) -> None:
         self.store = store
         self.config = config
+        self.include_simulated = include_simulated  # else trees of the simulated backend are skipped
         self.filter = filter or make_filter(config.filter, config.seed)
         self.describer = describer or make_describer(config.describer, config.seed)
         if judge is None:
@@ -219,10 +220,15 @@ class Recycler:
         self.judge = judge
 
     def trees(self, ids: Iterable[str] | None = None) -> list[str]:
-        """The ids given (prefixes allowed), or every tree of the store."""
-        if ids is None:
-            return self.store.tree_ids()
-        return [self.store.resolve_tree(t) for t in ids]
+        """The ids given (prefixes allowed), or every tree of the store; without
+        ``include_simulated``, not the trees mined with the simulated backend."""
+        found = self.store.tree_ids() if ids is None else [self.store.resolve_tree(t) for t in ids]
+        if self.include_simulated:
+            return found
+        simulated = {r[0] for r in self.store.sql(
+            "SELECT stream_id FROM events WHERE type = 'tree_started' "
+            "AND coalesce(TRY_CAST(payload -> '$.agents' ->> '$.simulated' AS BOOLEAN), false)")[1]}
+        return [t for t in found if t not in simulated]
 
     def run(self, tree_ids: Iterable[str] | None = None, *,
             progress: Callable[[str, Summary], None] | None = None) -> Summary:

@@ -180,6 +180,7 @@ class ExportOptions:
     apps: tuple[str, ...] = ()
     since: str | None = None  # a seq (integer) or an ISO timestamp: trajectories completed after it
     include_recycled: bool = False
+    include_simulated: bool = False  # trees mined with the simulated backend (agents that read ground truth)
     split: Split | None = None
     split_by: str = "tree"  # tree | trajectory
     seed: int = 0
@@ -283,6 +284,8 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
     params: list[Any] = []
     if not opts.include_recycled:
         where.append("t.source = 'mined'")
+    if not opts.include_simulated:  # see miner.agents.simulated: such trees measure the search, not data
+        where.append("NOT coalesce(TRY_CAST(p.agents ->> '$.simulated' AS BOOLEAN), false)")
     if opts.trees:
         ids = _resolve_trees(store, opts.trees)
         where.append("t.tree_id IN (SELECT unnest(?))")

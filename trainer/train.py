@@ -64,12 +64,14 @@ def fingerprint(export_dir: Path) -> dict[str, Any]:
     return {"sha256": h.hexdigest(), "files": n, "bytes": size, "dir": str(export_dir)}
 
 
-def export_for(kind: str, store, out: Path, *, trees: Sequence[str] = (), hyper: Hyper = Hyper()) -> Path:
+def export_for(kind: str, store, out: Path, *, trees: Sequence[str] = (), hyper: Hyper = Hyper(),
+               include_simulated: bool = False) -> Path:
     from m2store.projections import refresh
     from trainer.export import ExportOptions, export
 
     refresh(store)  # the trajectories view reads the projection tables
-    opts = ExportOptions(trees=tuple(trees), min_pixels=hyper.min_pixels, max_pixels=hyper.max_pixels, force=True)
+    opts = ExportOptions(trees=tuple(trees), min_pixels=hyper.min_pixels, max_pixels=hyper.max_pixels, force=True,
+                         include_simulated=include_simulated)
     export(store, KINDS[kind], out, opts)
     return out
 
@@ -153,8 +155,9 @@ class TrainResult:
 
 def train(kind: str, base: str | Path, out: str | Path, *, store=None, data: str | Path | None = None,
           hyper: Hyper = Hyper(), resume: bool = False, trees: Sequence[str] = (), loop_id: str | None = None,
-          stage: str | None = None) -> TrainResult:
-    """Train a LoRA adapter of ``kind`` (sft, dpo, judge) on ``base``; save it in ``out``."""
+          stage: str | None = None, include_simulated: bool = False) -> TrainResult:
+    """Train a LoRA adapter of ``kind`` (sft, dpo, judge) on ``base``; save it in ``out``
+    (trees of the simulated backend are left out of the data unless ``include_simulated``)."""
     import torch
     from transformers import Qwen2_5_VLForConditionalGeneration
 
@@ -169,7 +172,8 @@ def train(kind: str, base: str | Path, out: str | Path, *, store=None, data: str
     if data is None and store is None:
         raise TrainError("give the data: --store (exported here) or --data EXPORT_DIR")
     out.mkdir(parents=True, exist_ok=True)
-    export_dir = Path(data) if data is not None else export_for(kind, store, out / f"data-{kind}", trees=trees, hyper=hyper)
+    export_dir = Path(data) if data is not None else export_for(kind, store, out / f"data-{kind}", trees=trees, hyper=hyper,
+                                                                    include_simulated=include_simulated)
     if not export_dir.is_dir():
         raise TrainError(f"--data {export_dir} is not a directory")
     fp = fingerprint(export_dir)

@@ -17,6 +17,8 @@ _FORMATS = ("jsonl", "llamafactory", "swift", "trl-sft", "trl-dpo", "judge", "an
 @click.option("--apps", multiple=True, help="Only trees of these apps (repeatable, or comma-separated).")
 @click.option("--since", default=None, help="Only trajectories completed after this seq (an integer) or ISO timestamp.")
 @click.option("--include-recycled", is_flag=True, help="Also the recycled trajectories (source = 'recycled').")
+@click.option("--include-simulated", is_flag=True,
+              help="Also trees mined with the simulated backend (agents that read ground truth; left out by default).")
 @click.option("--split", "split_spec", default=None, help="Splits, e.g. train=0.9,test=0.1 (judge: 9:1 by default).")
 @click.option("--split-by", type=click.Choice(["tree", "trajectory"]), default="tree", show_default=True,
               help="What a split keeps together.")
@@ -27,7 +29,7 @@ _FORMATS = ("jsonl", "llamafactory", "swift", "trl-sft", "trl-dpo", "judge", "an
 @click.option("--max-pixels", type=click.IntRange(1), default=None, help="The model's max_pixels [Qwen2.5-VL's].")
 @click.option("--force", is_flag=True, help="Replace OUT if it exists.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
-def export(fmt, out, store_dir, trees, apps, since, include_recycled, split_spec, split_by, seed, link,
+def export(fmt, out, store_dir, trees, apps, since, include_recycled, include_simulated, split_spec, split_by, seed, link,
            no_terminate, min_pixels, max_pixels, force, as_json) -> None:
     """Write the success trajectories as a dataset: FORMAT is one of jsonl, llamafactory,
     swift, trl-sft, trl-dpo, judge, androidcontrol (docs/DATASETS.md describes each)."""
@@ -39,6 +41,7 @@ def export(fmt, out, store_dir, trees, apps, since, include_recycled, split_spec
 
     try:
         opts = ExportOptions(trees=many(trees), apps=many(apps), since=since, include_recycled=include_recycled,
+                             include_simulated=include_simulated,
                              split=Split.parse(split_spec), split_by=split_by, seed=seed, link=link,
                              terminate=not no_terminate, min_pixels=min_pixels, max_pixels=max_pixels, force=force)
         with open_for_reading(store_dir) as store:

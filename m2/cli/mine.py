@@ -46,11 +46,14 @@ def _choose_tasks(app: str | None, templates: tuple[str, ...], intent: str | Non
               help="Search variant [m2].")
 @click.option("--k", type=click.IntRange(1), default=None, help="Candidate actions per expansion [4].")
 @click.option("--iterations", type=click.IntRange(1), default=None, help="Iteration budget per tree [40].")
+@click.option("--max-calls", type=click.IntRange(1), default=None,
+              help="Model-call budget per tree, beside --iterations (compare variants at equal cost).")
 @click.option("--max-depth", type=click.IntRange(1), default=None, help="Depth limit (steps) [15].")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None,
               help="TOML file: backends, environment, search parameters.")
 @click.option("--resume", is_flag=True, help="Continue the last interrupted run in the store.")
-def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iterations, max_depth, config_file, resume):
+def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iterations, max_calls, max_depth, config_file,
+         resume):
     """Mine intent → trajectory trees with MCTS (default: the virtual phone, offline agents)."""
     import dataclasses
 
@@ -61,7 +64,7 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
     try:
         cfg = mconfig.load(config_file) if config_file else mconfig.MiningConfig()
         overrides = {k2: v for k2, v in {"variant": variant, "k": k, "iterations": iterations,
-                                          "max_depth": max_depth}.items() if v is not None}
+                                          "max_calls": max_calls, "max_depth": max_depth}.items() if v is not None}
         if overrides:
             cfg.search = dataclasses.replace(cfg.search, **overrides)
         if seed is not None:
@@ -72,7 +75,8 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
     if resume:
         given = [name for name, v in (("--app", app), ("--task", templates), ("--intent", intent),
                                       ("--seed", seed), ("--variant", variant), ("--k", k),
-                                      ("--iterations", iterations), ("--max-depth", max_depth),
+                                      ("--iterations", iterations), ("--max-calls", max_calls),
+                                      ("--max-depth", max_depth),
                                       ("--config", config_file)) if v not in (None, ())]
         if given:
             raise UserError(f"--resume continues the run as it was recorded; drop {', '.join(given)}")
@@ -95,7 +99,7 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
             run_id = None
         try:
             env = mconfig.build_environment(cfg)
-            agents = mconfig.build_agents(cfg)
+            agents = mconfig.build_agents(cfg, env)
         except mconfig.ConfigError as err:
             raise UserError(str(err)) from None
         session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed,

@@ -19,8 +19,10 @@ from m2.cli._common import UserError, echo_json, format_table, store_option
               help="TOML file with a [recycle] section: min_score, filter / describer / judge backends.")
 @click.option("--diversity-plot", "plot", type=click.Path(dir_okay=False), default=None,
               help="Also write a t-SNE picture (PNG) of the original and recycled intents of these trees.")
+@click.option("--include-simulated", is_flag=True,
+              help="Also trees mined with the simulated backend (agents that read ground truth; skipped by default).")
 @click.option("--json", "as_json", is_flag=True, help="The summary as JSON.")
-def recycle(tree_ids, all_trees, store_dir, min_score, config_file, plot, as_json):
+def recycle(tree_ids, all_trees, store_dir, min_score, config_file, plot, include_simulated, as_json):
     """Recycle intents from finished trees: filter each candidate path, describe it as a new
     intent, keep it if the JudgeAgent verifies it.  Idempotent: a rerun recycles nothing twice."""
     from m2store import Store
@@ -38,12 +40,13 @@ def recycle(tree_ids, all_trees, store_dir, min_score, config_file, plot, as_jso
         raise UserError(str(err)) from None
     with Store.open(store_dir, create=False) as store:
         try:
-            recycler = Recycler(store, cfg)
+            recycler = Recycler(store, cfg, include_simulated=include_simulated)
         except (RecycleError, ConfigError) as err:
             raise UserError(str(err)) from None
         ids = recycler.trees(None if all_trees else tree_ids)
         if not ids:
-            raise UserError(f"no trees in {store.root}; mine some with 'm2 mine'")
+            raise UserError(f"no trees to recycle in {store.root}; mine some with 'm2 mine' (trees of the "
+                            "simulated backend need --include-simulated)")
         with click.progressbar(length=len(ids), label="recycling", file=sys.stderr,
                                item_show_func=lambda s: s) as bar:
             def progress(tid, summary):

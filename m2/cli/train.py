@@ -27,9 +27,11 @@ from m2.cli._common import UserError, echo_json, store_option
 @click.option("--max-pixels", type=click.IntRange(1), default=None, help="Image size limit (export and processor).")
 @click.option("--save-steps", type=click.IntRange(1), default=200, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--include-simulated", is_flag=True,
+              help="Also train on trees of the simulated backend (agents that read ground truth; left out by default).")
 @click.option("--json", "as_json", is_flag=True)
 def train(kind, base, out, store_dir, data, resume, rank, alpha, lr, epochs, max_steps, batch_size, grad_accum,
-          target_modules, max_pixels, save_steps, seed, as_json) -> None:
+          target_modules, max_pixels, save_steps, seed, include_simulated, as_json) -> None:
     """Train a LoRA adapter: sft / dpo (the InferAgent) or judge (the process model)."""
     from m2store import Store
     from trainer.export import ExportError
@@ -45,7 +47,8 @@ def train(kind, base, out, store_dir, data, resume, rank, alpha, lr, epochs, max
                   grad_accum=grad_accum, target_modules=targets, max_pixels=max_pixels, save_steps=save_steps, seed=seed)
     try:
         with Store.open(store_dir, create=True) as store:
-            res = run(kind, base, out, store=store, data=data, hyper=hyper, resume=resume)
+            res = run(kind, base, out, store=store, data=data, hyper=hyper, resume=resume,
+                      include_simulated=include_simulated)
     except (TrainError, ExportError) as err:
         raise UserError(str(err)) from None
     except ValueError as err:  # peft: target modules that match nothing

@@ -59,15 +59,19 @@ class VirtualPhone:
     supports_snapshot = True
 
     def __init__(self, width: int = 1080, height: int = 2400, seed: int = 0, *,
-                 image_format: str = "jpeg", render_cache: int = 96):
+                 image_format: str = "jpeg", render_cache: int = 96, render: bool = True):
         if not (320 <= width <= 4096 and 480 <= height <= 8192):
             raise ValueError("screen must be between 320x480 and 4096x8192 pixels")
         self.width, self.height, self.seed = width, height, seed
         self.renderer = Renderer(width, height, cache_size=render_cache, image_format=image_format)
+        # render=False: screenshots are one blank image (for agents that read no pixels, such
+        # as the simulated backend, whose searches would otherwise spend most time painting)
+        self.render = render
         self.ground_truth = GroundTruth(self)
         self.task: Task | None = None
         self._layout: L.Layout | None = None
         self._state: dict = S.new_state(build_world(seed))
+        self._layouts: dict[bytes, L.Layout] = {}  # snapshot -> its layout (see snapshot())
 
     # -- Environment -------------------------------------------------------------------
     def reset(self, task: Task | None = None) -> Observation:
@@ -85,8 +89,9 @@ class VirtualPhone:
 
     def observe(self) -> Observation:
         lay = self.layout()
+        shot = self.renderer.encode(lay.ops) if self.render else self.renderer.encode(())
         return Observation(width=self.width, height=self.height, elements=lay.elements,
-                           foreground_app=self.foreground_package, screenshot=self.renderer.encode(lay.ops),
+                           foreground_app=self.foreground_package, screenshot=shot,
                            image_format=self.renderer.image_format)
 
     def execute(self, action: Action) -> StepResult:
@@ -110,7 +115,13 @@ class VirtualPhone:
         return StepResult(ok=True, cost_s=cost)
 
     def snapshot(self) -> bytes:
-        return SNAPSHOT_MAGIC + pickle.dumps(self._state, protocol=5)
+        data = SNAPSHOT_MAGIC + pickle.dumps(self._state, protocol=5)
+        # a search restores the same few snapshots again and again: keep their layouts (a
+        # layout is a function of the state) so a restore does not lay the screen out anew
+        self._layouts[data] = self.layout()
+        if len(self._layouts) > 256:
+            self._layouts.pop(next(iter(self._layouts)))
+        return data
 
     def restore(self, snapshot: bytes) -> None:
         if not isinstance(snapshot, (bytes, bytearray)) or not snapshot.startswith(SNAPSHOT_MAGIC):
@@ -122,7 +133,7 @@ class VirtualPhone:
         if not isinstance(state, dict) or state.get("v") != S.VERSION:
             raise DeviceError("virtual-phone snapshot from another version; take a new one")
         self._state = state
-        self._layout = None
+        self._layout = self._layouts.get(snapshot)
 
     def close(self) -> None:
         self._layout = None

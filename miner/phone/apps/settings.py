@@ -230,6 +230,8 @@ def app_notifications(ctx: Ctx, app: str) -> None:
 
 def force_stop(ctx: Ctx, app: str) -> None:
     ctx.state["stacks"].pop(app, None)
+    if ctx.state["fg"] == app:  # Settings stopping itself: the phone falls back to the home screen
+        ctx.state["fg"] = "launcher"
     ctx.effect("app_stopped", f"{app} force-stopped", app=app)
     ctx.toast("App stopped")
 
