@@ -73,6 +73,24 @@ def naive_png(phone) -> bytes:
     return buf.getvalue()
 
 
+def encode_ms(work, n) -> dict[str, float]:
+    """Milliseconds to encode one painted 1080x2400 frame (the median screen of a task)."""
+    phone = VirtualPhone()
+    task, actions = next((t, a) for t, a in work if t.template == "shop.buy_with_coupon")
+    phone.reset_state(task)
+    for a in actions[:6]:
+        phone.execute(a)
+    im = phone.renderer.paint(phone.layout().ops)
+    out = {}
+    for name, kw in (("jpeg", {"format": "JPEG", "quality": 88}), ("png1", {"format": "PNG", "compress_level": 1}),
+                     ("png", {"format": "PNG"})):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            im.save(io.BytesIO(), **kw)
+        out[name] = (time.perf_counter() - t0) / n * 1000
+    return out
+
+
 def micro(fn, n) -> float:
     t0 = time.perf_counter()
     for _ in range(n):
@@ -129,12 +147,14 @@ def main() -> None:
     tr_deep = transitions(work, lambda p: copy.deepcopy(p._state))
     tr_snap = transitions(work, lambda p: p.restore(p.snapshot()))
 
-    obs_work = work if not args.quick else work[:30]
+    # every observed-steps figure, m2's and the baseline's, runs the same workload
+    obs_work = workload((0,)) if not args.quick else work[:30]
+    obs_steps = sum(len(a) for _, a in obs_work)
     ob = observed(obs_work, VirtualPhone)
     ob_nocache = observed(obs_work, lambda: VirtualPhone(render_cache=0))
     ob_png = observed(obs_work, lambda: VirtualPhone(render_cache=0, image_format="png"))
-    naive_work = obs_work[:12]
-    ob_naive = observed(naive_work, VirtualPhone, naive_png)
+    ob_naive = observed(obs_work, VirtualPhone, naive_png)
+    ms_encode = encode_ms(work, 5 if args.quick else 20)
 
     phone = VirtualPhone()
     task, actions = next((t, a) for t, a in work if t.template == "shop.buy_with_coupon")
@@ -166,7 +186,8 @@ def main() -> None:
     lines = ["## Virtual phone", "",
              f"`{cmd}` — {platform.python_implementation()} {platform.python_version()}, Pillow {PIL.__version__}, "
              f"{os.cpu_count()} CPUs, one core used. Workload: the reference solutions of all {len(TASKS)} templates "
-             f"for seeds {', '.join(map(str, seeds))} ({steps} steps); each figure's baseline ran in the same process.",
+             f"for seeds {', '.join(map(str, seeds))} ({steps} steps; the observed-steps rows, baseline included, all "
+             f"run the same {obs_steps} steps); each figure's baseline ran in the same process.",
              "", "| measure | m2 | baseline | target |", "| --- | ---: | --- | --- |"]
     lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
     lines += ["",
@@ -174,10 +195,13 @@ def main() -> None:
               "LRU cache keyed by its draw operations (identical screens share one image); text masks and the "
               "keyboard tile are cached, so a new frame is a few pastes. Screenshots are **JPEG, quality 88** "
               f"(`Observation.image_format == \"jpeg\"`, ~{sizes['jpeg'] // 1024} KB for the home screen vs "
-              f"~{sizes['png'] // 1024} KB as PNG level 1): encoding a 1080x2400 frame costs ~9 ms as JPEG, ~65 ms as "
-              "PNG level 1 and ~95 ms with Pillow's PNG defaults. `VirtualPhone(image_format=\"png\")` gives lossless "
+              f"~{sizes['png'] // 1024} KB as PNG level 1): encoding a 1080x2400 frame measured {ms_encode['jpeg']:.1f} ms "
+              f"as JPEG, {ms_encode['png1']:.1f} ms as PNG level 1 and {ms_encode['png']:.1f} ms with Pillow's PNG "
+              "defaults. `VirtualPhone(image_format=\"png\")` gives lossless "
               "frames when they matter more than speed. Snapshots are `pickle` (protocol 5) of a plain-data state "
-              "with a 6-byte header, so snapshot ≈ pickle by construction; deepcopy is the slower alternative.",
+              "with a 6-byte header; the phone also remembers the screen layout of its last 256 snapshots, so a "
+              "restore that a search repeats needs no new layout (that bookkeeping is the gap between snapshot "
+              "and pickle above); deepcopy is the slower alternative.",
               "", "![screens](phone.png)", ""]
     text = "\n".join(lines)
     print(text)

@@ -156,80 +156,116 @@ def fmt(v: float, bound: bool = False, budget: int | None = None) -> str:
 
 
 # -- the parts of the bench ----------------------------------------------------------
-def efficiency(args, task_sets) -> tuple[str, dict]:
-    settings = [(h, args.precision[0]) for h in args.hit_rates] + [(0.5, p) for p in args.precision[1:]]
-    results: dict = {}
-    lines = ["| hit rate | judge precision | length | variant | success ratio | model calls / mined | "
-             "calls: median [95% interval] | env steps / mined | steps: median [95% interval] | iterations/s |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for hit, prec in settings:
+def settings_of(args) -> list[tuple[float, float]]:
+    if args.settings:
+        return [tuple(float(x) for x in item.split(":")) for item in args.settings]
+    return [(h, args.precision[0]) for h in args.hit_rates] + [(0.5, p) for p in args.precision[1:]]
+
+
+def budget_of(args, length: int) -> int:
+    for item in args.budgets or ():
+        L, B = item.split(":")
+        if int(L) == length:
+            return int(B)
+    return args.budget
+
+
+def measure(args, task_sets) -> list[dict]:
+    """Run every cell (setting x length x variant) and return its rows, each row tagged."""
+    out = []
+    for hit, prec in settings_of(args):
         quality = dataclasses.replace(args.quality, hit_rate=hit, outcome_precision=prec)
         for length, (tasks, _) in task_sets.items():
-            order = list(VARIANTS) if (length // 3) % 2 else list(reversed(VARIANTS))  # alternate the order
+            variants = [v for v in VARIANTS if v in args.variants]
+            order = variants if (length // 3) % 2 else variants[::-1]  # alternate the order
+            budget = budget_of(args, length)
             for variant in order:
-                search = dataclasses.replace(args.search, variant=variant, max_calls=args.budget,
-                                             iterations=10 ** 7)
+                search = dataclasses.replace(args.search, variant=variant, max_calls=budget, iterations=10 ** 7)
                 rows = run_trees(tasks, search, quality, args.seed)
-                results[(hit, prec, length, variant)] = rows
-                print(f"hit={hit} prec={prec} L{length:<2} {variant:>9}: mined {sum(r['mined'] for r in rows)}/"
-                      f"{len(rows)} calls {sum(r['calls'] for r in rows):>8,} "
+                for r in rows:
+                    r.update(hit=hit, precision=prec, budget=budget, bucket=length)
+                out += rows
+                print(f"hit={hit} prec={prec} L{length:<2} {variant:>9} budget {budget:,}: mined "
+                      f"{sum(r['mined'] for r in rows)}/{len(rows)} calls {sum(r['calls'] for r in rows):>8,} "
                       f"it/s {sum(r['iterations'] for r in rows) / sum(r['wall_s'] for r in rows):6.0f}", flush=True)
-        for length in task_sets:
-            for variant in VARIANTS:
-                rows = results[(hit, prec, length, variant)]
-                c, cb = per_mined(rows, "calls")
-                s, sb = per_mined(rows, "steps")
-                cq, sq = quantiles(rows, "calls"), quantiles(rows, "steps")
-                its = sum(r["iterations"] for r in rows) / sum(r["wall_s"] for r in rows)
-                lines.append(
-                    f"| {hit} | {prec} | {length} | {variant} | {sum(r['mined'] for r in rows) / len(rows):.0%} | "
-                    f"{fmt(c, cb)} | {fmt(cq[0], budget=args.budget)} [{fmt(cq[1], budget=args.budget)}, "
-                    f"{fmt(cq[2], budget=args.budget)}] | {fmt(s, sb)} | {fmt(sq[0], budget=args.budget)} "
-                    f"[{fmt(sq[1], budget=args.budget)}, {fmt(sq[2], budget=args.budget)}] | {its:,.0f} |")
-    return "\n".join(lines), results
-
-
-def speedups(results: dict, task_sets) -> list[str]:
-    out = []
-    for (hit, prec, length, variant), rows in sorted(results.items()):
-        if variant != "m2":
-            continue
-        van = results[(hit, prec, length, "vanilla")]
-        (mc, mb), (vc, vb) = per_mined(rows, "calls"), per_mined(van, "calls")
-        if mb:
-            out.append(f"hit rate {hit}, precision {prec}, length {length}: M² mined nothing")
-        else:
-            out.append(f"hit rate {hit}, precision {prec}, length {length}: "
-                       f"{'≥' if vb else ''}{vc / mc:,.0f}x fewer model calls per mined trajectory than vanilla")
     return out
 
 
-def plot(results: dict, task_sets, path: Path, settings_shown) -> None:
+def cells(rows: list[dict]) -> dict:
+    by = defaultdict(list)
+    for r in rows:
+        by[(r["hit"], r["precision"], r["bucket"], r["variant"], r["budget"])].append(r)
+    return by
+
+
+def table(grid: dict) -> str:
+    lines = ["| hit rate | judge precision | length | variant | budget / tree | success ratio | model calls / mined | "
+             "calls: median [95% interval] | env steps / mined | steps: median [95% interval] | iterations/s |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    order = {v: i for i, v in enumerate(VARIANTS)}
+    for (hit, prec, L, variant, budget), rows in sorted(grid.items(), key=lambda kv: (
+            kv[0][0], -kv[0][1], kv[0][2], order[kv[0][3]], kv[0][4])):
+        c, cb = per_mined(rows, "calls")
+        s, sb = per_mined(rows, "steps")
+        cq, sq = quantiles(rows, "calls"), quantiles(rows, "steps")
+        its = sum(r["iterations"] for r in rows) / sum(r["wall_s"] for r in rows)
+        q = lambda v: fmt(v, budget=budget)  # noqa: E731
+        lines.append(f"| {hit} | {prec} | {L} | {variant} | {budget:,} | "
+                     f"{sum(r['mined'] for r in rows) / len(rows):.0%} | {fmt(c, cb)} | {q(cq[0])} [{q(cq[1])}, "
+                     f"{q(cq[2])}] | {fmt(s, sb)} | {q(sq[0])} [{q(sq[1])}, {q(sq[2])}] | {its:,.0f} |")
+    return "\n".join(lines)
+
+
+def speedups(grid: dict) -> list[str]:
+    """M² against vanilla per setting and length: at equal budget, and against vanilla's
+    largest budget where it ran with more."""
+    out = []
+    for (hit, prec, L, variant, budget), rows in sorted(grid.items()):
+        if variant != "m2":
+            continue
+        (mc, mb) = per_mined(rows, "calls")
+        mined = sum(r["mined"] for r in rows)
+        vans = sorted((b, rs) for (h, p, l, v, b), rs in grid.items() if (h, p, l, v) == (hit, prec, L, "vanilla"))
+        for vb_budget, van in vans:
+            vc, vb = per_mined(van, "calls")
+            vm = sum(r["mined"] for r in van)
+            head = f"hit rate {hit}, precision {prec}, length {L}, vanilla budget {vb_budget:,} (M² {budget:,})"
+            if mb:
+                out.append(f"{head}: M² mined nothing")
+            else:
+                out.append(f"{head}: {'≥' if vb else ''}{vc / mc:,.0f}x fewer model calls per mined trajectory "
+                           f"(M² {mc:,.0f}, {mined}/{len(rows)} mined; vanilla {'≥' if vb else ''}{vc:,.0f}, "
+                           f"{vm}/{len(van)} mined)")
+    return out
+
+
+def plot(grid: dict, path: Path, settings_shown) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(settings_shown), figsize=(4.2 * len(settings_shown), 3.8), sharey=True)
-    lengths = sorted(task_sets)
-    for ax, (hit, prec) in zip(axes, settings_shown):
+    fig, axes = plt.subplots(1, len(settings_shown), figsize=(4.2 * len(settings_shown), 3.8), sharey=True,
+                             squeeze=False)
+    for ax, (hit, prec) in zip(axes[0], settings_shown):
         for variant, style in zip(VARIANTS, ("o-", "s-", "^-", "D-")):
-            ys, bounds = [], []
-            for L in lengths:
-                v, b = per_mined(results[(hit, prec, L, variant)], "calls")
-                ys.append(v)
-                bounds.append(b)
-            ax.plot(lengths, ys, style, label=variant)
-            for L, y, b in zip(lengths, ys, bounds):
-                if b:
-                    ax.annotate("≥", (L, y), textcoords="offset points", xytext=(4, 4), fontsize=9)
+            pts = {}
+            for (h, p, L, v, b), rows in grid.items():
+                if (h, p, v) == (hit, prec, variant) and (L not in pts or b > pts[L][2]):
+                    c, bound = per_mined(rows, "calls")
+                    pts[L] = (c, bound, b)
+            Ls = sorted(pts)
+            ax.plot(Ls, [pts[L][0] for L in Ls], style, label=variant)
+            for L in Ls:
+                if pts[L][1]:
+                    ax.annotate("≥", (L, pts[L][0]), textcoords="offset points", xytext=(4, 4), fontsize=9)
         ax.set_yscale("log")
-        ax.set_xticks(lengths)
+        ax.set_xticks(sorted({k[2] for k in grid}))
         ax.set_xlabel("task length (reference steps)")
-        ax.set_title(f"hit rate {hit}, judge precision {prec}")
+        ax.set_title(f"hit rate {hit}, judge precision {prec}", fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("model calls per mined trajectory")
-    axes[0].legend()
+    axes[0][0].set_ylabel("model calls per mined trajectory")
+    axes[0][0].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -263,7 +299,10 @@ def sweep(args, task_sets) -> tuple[str, SearchConfig]:
             lines.append(f"| {name} | {desc} | " + " | ".join(cells) +
                          f" | {mined / len(allrows):.0%}, {fmt(c, b)} |")
             print(lines[-1], flush=True)
-        winner = min(scored, key=lambda x: x[0])[1]
+        # the fewest calls per mined trajectory wins; a setting within 5% of it that comes
+        # earlier in the list (a smaller K, the base initial values) is preferred, as noise
+        top = min(scored, key=lambda x: x[0])[0]
+        winner = next(ch for (calls, neg_mined), ch in scored if calls <= top[0] * 1.05 and neg_mined <= top[1])
         best = dataclasses.replace(best, **winner)
         lines.append(f"| **{name}: chosen** | {', '.join(f'{k}={v}' for k, v in winner.items())} |" +
                      " |" * (len(task_sets) + 1))
@@ -313,69 +352,92 @@ def main() -> None:
     ap.add_argument("--hit-rates", type=float, nargs="+", default=[0.3, 0.5, 0.7])
     ap.add_argument("--precision", type=float, nargs="+", default=[0.999, 0.99],
                     help="judge outcome precision: the first at every hit rate, the others at hit rate 0.5")
-    ap.add_argument("--budget", type=int, default=3000, help="model-call budget per tree (every variant)")
+    ap.add_argument("--settings", nargs="+", default=None, help="HIT:PRECISION pairs instead of the two above")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    ap.add_argument("--budget", type=int, default=1500, help="model-call budget per tree (every variant)")
+    ap.add_argument("--budgets", nargs="+", default=None, help="LENGTH:BUDGET pairs overriding --budget")
     ap.add_argument("--sweep-budget", type=int, default=1500)
     ap.add_argument("--sweep-tasks", type=int, default=20)
-    ap.add_argument("--only", choices=["efficiency", "sweep", "widening"], default=None,
-                    help="run one part (with --quick: print it)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--sweep", action="store_true")
-    ap.add_argument("--widening", action="store_true")
+    ap.add_argument("--only", choices=["efficiency", "sweep", "widening", "speed"], default="efficiency")
+    ap.add_argument("--json-out", default=None, help="efficiency: write the rows here (and nothing to docs/)")
+    ap.add_argument("--report", nargs="+", default=None, metavar="ROWS.json",
+                    help="write the efficiency section from rows files of earlier runs")
     ap.add_argument("--quick", action="store_true", help="do not write docs/")
     args = ap.parse_args()
     args.search = SearchConfig()
     args.quality = Quality()
+    started = time.perf_counter()
+    if args.report:
+        rows = [r for f in args.report for r in json.loads(Path(f).read_text())["rows"]]
+        notes = sorted({n for f in args.report for n in json.loads(Path(f).read_text())["tasks"]})
+        speed = next((json.loads(Path(f).read_text()).get("speed") for f in args.report
+                      if json.loads(Path(f).read_text()).get("speed")), "")
+        grid = cells(rows)
+        body = efficiency_text(args, notes, table(grid), speedups(grid), speed, args.report)
+        print(body)
+        if not args.quick:
+            shown = sorted({(k[0], k[1]) for k in grid}, key=lambda x: (x[1] != max(k[1] for k in grid), x[0]))
+            plot(grid, PLOT, shown)
+            write_section("Search (simulated agents)", body)
+        return
     task_sets = {L: tasks_of_length(L, args.tasks) for L in args.lengths}
     for L, (_, note) in task_sets.items():
         print(note, flush=True)
-    started = time.perf_counter()
-    parts = [args.only] if args.only else ["efficiency"] + (["sweep"] if args.sweep else []) + \
-        (["widening"] if args.widening else [])
-    body = ""
-    if "efficiency" in parts:
-        speed = store_speed(args, task_sets[args.lengths[min(1, len(args.lengths) - 1)]][0][:5])
-        print(speed, flush=True)
-        table, results = efficiency(args, task_sets)
-        ups = speedups(results, task_sets)
-        body += efficiency_text(args, task_sets, table, ups, speed)
-        if not args.quick:
-            plot(results, task_sets, PLOT, [(h, args.precision[0]) for h in args.hit_rates] +
-                 [(0.5, p) for p in args.precision[1:]])
-    if "sweep" in parts:
+    if args.only == "speed":
+        print(store_speed(args, task_sets[args.lengths[0]][0][:5]))
+        return
+    if args.only == "efficiency":
+        rows = measure(args, task_sets)
+        payload = {"rows": rows, "tasks": [n for _, n in task_sets.values()], "command": command_line()}
+        if args.json_out:
+            payload["speed"] = store_speed(args, task_sets[9][0][:5]) if 9 in task_sets and "m2" in args.variants else ""
+            Path(args.json_out).write_text(json.dumps(payload))
+            print(table(cells(rows)))
+            print("\n".join(speedups(cells(rows))))
+            return
+        grid = cells(rows)
+        body = efficiency_text(args, payload["tasks"], table(grid), speedups(grid), "", None)
+    elif args.only == "sweep":
         st, chosen = sweep(args, {L: (ts[:args.sweep_tasks], n) for L, (ts, n) in task_sets.items() if L >= 6})
-        body += ("\n\n### Sweep: c, K and initial values (M², hit rate 0.5, "
-                 f"{args.sweep_budget:,} calls per tree, {args.sweep_tasks} tasks per length)\n\n" + st +
-                 f"\n\nChosen: c={chosen.c}, K={chosen.k}, initial values {chosen.prior_top}..{chosen.prior_bottom}.")
+        body = (f"M², hit rate 0.5, {args.sweep_budget:,} calls per tree, {args.sweep_tasks} tasks per length; "
+                "one factor at a time, each around the best so far (the fewest model calls per mined trajectory; "
+                "within 5% of it, the earlier setting of the list).\n\n" + st +
+                f"\n\nChosen: c={chosen.c}, K={chosen.k}, initial values {chosen.prior_top}..{chosen.prior_bottom}.")
         print(f"chosen: c={chosen.c} k={chosen.k} priors {chosen.prior_top}..{chosen.prior_bottom}", flush=True)
-    if "widening" in parts:
-        body += ("\n\n### Progressive widening at equal calls (M², "
-                 f"{args.sweep_budget:,} calls per tree)\n\n" + widening(args, {L: ts for L, ts in task_sets.items()
-                                                                             if L >= 9}))
+    else:
+        body = (f"M² at equal model calls ({args.sweep_budget:,} per tree), with and without progressive widening."
+                "\n\n" + widening(args, {L: ts for L, ts in task_sets.items() if L >= 9}))
     body += f"\n\nWall time {time.perf_counter() - started:,.0f} s.\n\nCommand: `{command_line()}`\n"
     print(body)
     if not args.quick:
-        title = "Search (simulated agents)" + ("" if parts == ["efficiency"] or "efficiency" in parts and
-                                               len(parts) == 3 else ": " + ", ".join(parts))
+        title = {"efficiency": "Search (simulated agents)", "sweep": "Search: the K, c and initial-value sweep",
+                 "widening": "Search: progressive widening"}[args.only]
         write_section(title, body)
 
 
-def efficiency_text(args, task_sets, table, ups, speed) -> str:
+def efficiency_text(args, notes, table_text, ups, speed, sources) -> str:
     s, q = args.search, args.quality
-    return ("Figure 5 of the paper, measured with simulated agents (`miner.agents.simulated`) on the virtual "
-            "phone; every variant has the same model-call budget per tree.\n\n" + table +
+    cmds = ""
+    if sources:
+        cmds = "Commands: " + "; ".join(f"`{json.loads(Path(f).read_text())['command']}`" for f in sources) + \
+            f"; then `{command_line()}`."
+    return ("The paper's figure 5, measured with simulated agents (`miner.agents.simulated`) on the virtual "
+            "phone. Within a row every variant had the same model-call budget per tree (`--max-calls`); vanilla "
+            "also ran with larger budgets where noted, so that a figure it never reached is a meaningful lower "
+            "bound.\n\n" + table_text +
             "\n\n![model calls per mined trajectory](search_efficiency.png)\n\n"
-            "M² against vanilla MCTS:\n\n" + "\n".join(f"- {u}" for u in ups) +
-            f"\n\n{speed}\n\nTasks: " + "; ".join(n for _, n in task_sets.values()) + ". "
-            f"Budget: {args.budget:,} model calls per tree for every variant (a '≥' figure: nothing was mined "
-            "within it, so the mean spend per tree is a lower bound; '>N' in a quantile: that share of "
-            f"tasks was not mined within N calls). Search: K={s.k}, c={s.c}, initial values {s.prior_top}..{s.prior_bottom} by "
-            f"rank ({s.random_prior} under random expansion), depth limit {s.max_depth}, widening "
-            f"{'on' if s.widen else 'off'}. Agents: duplicate rate {q.duplicate_rate}, ranking accuracy "
-            f"{q.ranking_accuracy}, outcome recall {q.outcome_recall}, process reward "
+            "M² against vanilla MCTS (model calls per mined trajectory):\n\n" + "\n".join(f"- {u}" for u in ups) +
+            (f"\n\n{speed}" if speed else "") + "\n\nTasks: " + "; ".join(notes) + ". "
+            "A '≥' figure: nothing was mined, so the mean spend per tree is a lower bound; '>N' in a quantile: "
+            f"that share of tasks was not mined within the budget N. Search: K={s.k}, c={s.c}, initial values "
+            f"{s.prior_top}..{s.prior_bottom} by rank ({s.random_prior} under random expansion), depth limit "
+            f"{s.max_depth}, widening {'on' if s.widen else 'off'}. Agents: duplicate rate {q.duplicate_rate}, "
+            f"ranking accuracy {q.ranking_accuracy}, outcome recall {q.outcome_recall}, process reward "
             f"N({q.reward_correct}, {q.reward_noise}) for a correct step and N({q.reward_wrong}, {q.reward_noise}) "
-            "for a wrong one. Model calls per iteration of vanilla: K proposals when it expands, one outcome "
+            "for a wrong one. Vanilla's model calls per iteration: K proposals when it expands, one outcome "
             "judgment of the new node, then (if intermediate) one InferAgent call per rollout step and one "
-            "outcome judgment of the rollout's end.")
+            "outcome judgment of the rollout's end. " + cmds)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import argparse
 import os
 import random
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -74,24 +75,46 @@ def m2_append(store, stream, batches):
         v = store.append(stream, v, b).version
 
 
-def bench_append(tmp: Path, n_events: int, lines: list[str]) -> None:
+def _rounds(tmp: Path, name: str, batches, rounds: int) -> tuple[float, float]:
+    """Median seconds (raw, m2) over ``rounds`` rounds, each on fresh files, after one
+    warm-up round of each; the order of the two alternates from round to round, so neither
+    is always the one that runs cold or second."""
+    raw_times, m2_times = [], []
+
+    def raw(i):
+        return timed(raw_append, raw_db(tmp / f"{name}-raw{i}.duckdb"), "t", batches)[0]
+
+    def ours(i):
+        store = Store.open(tmp / f"{name}-m2-{i}")
+        try:
+            return timed(m2_append, store, "t", batches)[0]
+        finally:
+            store.close()
+
+    raw("warm"), ours("warm")
+    for i in range(rounds):
+        if i % 2 == 0:
+            raw_times.append(raw(i))
+            m2_times.append(ours(i))
+        else:
+            m2_times.append(ours(i))
+            raw_times.append(raw(i))
+    return statistics.median(raw_times), statistics.median(m2_times)
+
+
+def bench_append(tmp: Path, n_events: int, rounds: int, lines: list[str]) -> None:
     evs = events_of(1, n_events // 6)[:n_events]
     batches = chunk(evs, 10)
-    raw_t, _ = timed(raw_append, raw_db(tmp / "raw.duckdb"), "t", batches)
-    store = Store.open(tmp / "s1")
-    m2_t, _ = timed(m2_append, store, "t", batches)
-    store.close()
+    raw_t, m2_t = _rounds(tmp, "batched", batches, rounds)
     n = len(evs)
-    lines.append(f"| append, batches of 10 (durable commit each) | {n / m2_t:,.0f} events/s | "
-                 f"raw Arrow insert, same rows and batches: {n / raw_t:,.0f} events/s | "
-                 f"{m2_t and raw_t / m2_t:.0%} of raw (target >= 50%) |")
+    lines.append(f"| append, batches of 10 (durable commit each; median of {rounds} rounds, order alternated, "
+                 f"both warmed up) | {n / m2_t:,.0f} events/s | raw Arrow insert, same rows and batches: "
+                 f"{n / raw_t:,.0f} events/s | {raw_t / m2_t:.0%} of raw (target >= 50%) |")
     bulk = events_of(2, 20000)
-    raw_t, _ = timed(raw_append, raw_db(tmp / "raw2.duckdb"), "t", [bulk])
-    store = Store.open(tmp / "s2")
-    m2_t, _ = timed(m2_append, store, "t", [bulk])
-    store.close()
-    lines.append(f"| append, one bulk batch of {len(bulk):,} | {len(bulk) / m2_t:,.0f} events/s | "
-                 f"raw Arrow insert: {len(bulk) / raw_t:,.0f} events/s | {raw_t / m2_t:.0%} of raw |")
+    raw_t, m2_t = _rounds(tmp, "bulk", [bulk], rounds)
+    lines.append(f"| append, one bulk batch of {len(bulk):,} (median of {rounds} rounds) | "
+                 f"{len(bulk) / m2_t:,.0f} events/s | raw Arrow insert: {len(bulk) / raw_t:,.0f} events/s | "
+                 f"{raw_t / m2_t:.0%} of raw |")
 
 
 def build_tree(store: Store, tree_id: str, nodes: int, seed: int) -> int:
@@ -177,12 +200,13 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--events", type=int, default=None, help="events for the aggregate query")
+    ap.add_argument("--rounds", type=int, default=5, help="measured rounds of each append benchmark")
     args = ap.parse_args()
     n_agg = args.events or (50_000 if args.quick else 1_000_000)
     tmp = Path(tempfile.mkdtemp(prefix="m2-bench-"))
     lines = ["| what | m2 | baseline (same run) | note |", "| --- | --- | --- | --- |"]
     try:
-        bench_append(tmp, 2000 if args.quick else 10_000, lines)
+        bench_append(tmp, 1000 if args.quick else 5_000, max(args.rounds, 1), lines)
         bench_fold_replay(tmp, lines)
         bench_refresh(tmp, lines)
         bench_aggregate(tmp, n_agg, lines)

@@ -3,8 +3,8 @@ search parameters, and the factories that build them.
 
     [search]
     variant = "m2"          # m2 | orchestra | judge | vanilla
-    k = 4
-    c = 1.0
+    k = 5
+    c = 0.1
     iterations = 40
     max_calls = 2000        # optional: model-call budget per tree
     max_depth = 15

@@ -7,6 +7,7 @@ Nothing here knows about ADB or about the simulator.  Agents receive
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -101,6 +102,17 @@ class Observation:
 
 
 def ui_hash(elements: Sequence[UIElement], foreground_app: str) -> str:
+    if isinstance(elements, tuple):  # an observation's: hashable, and a search sees the same screens often
+        return _ui_hash_cached(elements, foreground_app)
+    return _ui_hash(elements, foreground_app)
+
+
+@functools.lru_cache(maxsize=2048)
+def _ui_hash_cached(elements: tuple[UIElement, ...], foreground_app: str) -> str:
+    return _ui_hash(elements, foreground_app)
+
+
+def _ui_hash(elements: Sequence[UIElement], foreground_app: str) -> str:
     canon = json.dumps(
         [foreground_app, [e.to_dict() for e in elements]], sort_keys=True, separators=(",", ":")
     )

@@ -47,8 +47,8 @@ VARIANTS: dict[str, tuple[str, str]] = {
 @dataclass(frozen=True)
 class SearchConfig:
     variant: str = "m2"
-    k: int = 4  # candidate actions proposed per expansion
-    c: float = 1.0  # UCT exploration constant
+    k: int = 5  # candidate actions proposed per expansion (bench_search sweep)
+    c: float = 0.1  # UCT exploration constant (bench_search sweep; 1.0 made the search breadth-first)
     iterations: int = 40  # iteration budget per tree
     max_calls: int | None = None  # model-call budget per tree (None: only the iteration budget)
     max_depth: int = 15  # no node deeper than this (the mining-success step limit)

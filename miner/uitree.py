@@ -12,6 +12,8 @@ cannot carry at all (these are dropped, as uiautomator itself does).
 
 from __future__ import annotations
 
+import functools
+
 import re
 import xml.etree.ElementTree as ET
 from typing import Iterable
@@ -45,6 +47,17 @@ def _bool(value: bool) -> str:
 
 def to_uiautomator_xml(elements: Iterable[UIElement], rotation: int = 0) -> str:
     """The elements as one ``uiautomator dump`` document."""
+    if isinstance(elements, tuple):  # an observation's (hashable): a search records the same screens often
+        return _cached_xml(elements, rotation)
+    return _xml(elements, rotation)
+
+
+@functools.lru_cache(maxsize=2048)
+def _cached_xml(elements: tuple[UIElement, ...], rotation: int) -> str:
+    return _xml(elements, rotation)
+
+
+def _xml(elements: Iterable[UIElement], rotation: int) -> str:
     parts = [XML_HEADER, f'<hierarchy rotation="{int(rotation)}">']
     for i, e in enumerate(elements):
         l, t, r, b = e.bounds

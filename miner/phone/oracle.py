@@ -24,7 +24,7 @@ and process reward are measured against):
   as far along as the node's progress (undoing the detour without losing ground), or to a
   state where the check passes.  Any step is judged by this rule (:meth:`Oracle.is_correct`).
   The correct step the oracle *offers* (:meth:`Oracle.correct_step`) is the first correct
-  one of Back, the reference steps from the progress onwards, and Home; when none of them
+  one of Back, the reference step after the progress, and Home; when none of them
   is, the node counts as *lost* and none is offered (a bounded search, one phone step per
   candidate, so that a rollout deep in a detour costs a handful of steps, not a scan of
   the screen; an element that would have led back, such as a dialog's Cancel, is still
@@ -260,7 +260,7 @@ class Oracle:
             elif sit.on_path and sit.anchor < len(self._reference):
                 found = [self._reference[sit.anchor]]
             else:
-                tried = [BACK, *self._reference[sit.progress:], HOME]
+                tried = [BACK, *self._reference[sit.progress:sit.progress + 1], HOME]
                 step = next((a for a in dict.fromkeys(tried) if self._leads_right(sit, a)), None)
                 found = [step] if step is not None else []  # empty: the node is lost
             self._correct[cache] = found

@@ -71,20 +71,44 @@ def test_golden_trees(mined):
         assert json.loads(json.dumps(g)) == e
 
 
-def test_show_marks_the_success_path(mined):
+SURE_WIN = ('[search]\nk = 3\niterations = 20\n[environment]\nrender = false\n'
+            '[[agents.infer]]\nbackend = "simulated"\nhit_rate = 1.0\nduplicate_rate = 0.0\n'
+            '[agents.orchestra]\nbackend = "simulated"\nranking_accuracy = 1.0\n'
+            '[agents.judge]\nbackend = "simulated"\noutcome_precision = 1.0\noutcome_recall = 1.0\n')
+
+
+@pytest.fixture(scope="module")
+def won(tmp_path_factory):
+    """A store whose one tree certainly has a success: agents that always know the next step."""
+    d = tmp_path_factory.mktemp("won")
+    (d / "win.toml").write_text(SURE_WIN)
+    r = CliRunner().invoke(cli, ["mine", "--store", str(d / "s"), "--config", str(d / "win.toml"),
+                                 "--task", "settings.wifi"])
+    assert r.exit_code == 0, r.output + r.stderr
+    return d / "s"
+
+
+def test_show_prints_any_tree(mined):
     store_dir, _ = mined
     with Store.open(store_dir) as store:
-        won = store.sql("SELECT tree_id FROM trees WHERE success")[1]
         any_tree = store.tree_ids()[0]
     r = CliRunner().invoke(cli, ["show", any_tree, "--store", str(store_dir)])
     assert r.exit_code == 0 and "[0] root" in r.output
     data = json.loads(CliRunner().invoke(cli, ["show", any_tree, "--json", "--store", str(store_dir)]).output)
-    assert data["nodes"][0]["node_id"] == 0
-    if won:
-        r = CliRunner().invoke(cli, ["show", won[0][0], "--json", "--store", str(store_dir)])
-        data = json.loads(r.output)
-        marked = [n["node_id"] for n in data["nodes"] if n["on_success_path"]]
-        assert marked == data["best_path"] and data["nodes"][marked[-1]]["status"] == "success"
+    assert data["nodes"][0]["node_id"] == 0 and data["tree_id"] == any_tree
+
+
+def test_show_marks_the_success_path(won):
+    with Store.open(won) as store:
+        tree = store.sql("SELECT tree_id FROM trees WHERE success")[1]
+    assert len(tree) == 1
+    tid = tree[0][0]
+    data = json.loads(CliRunner().invoke(cli, ["show", tid, "--json", "--store", str(won)]).output)
+    marked = [n["node_id"] for n in data["nodes"] if n["on_success_path"]]
+    assert len(marked) >= 2 and marked == data["best_path"] and data["nodes"][marked[-1]]["status"] == "success"
+    assert all(not n["on_success_path"] for n in data["nodes"] if n["node_id"] not in marked)
+    text = CliRunner().invoke(cli, ["show", tid, "--store", str(won)]).output
+    assert "* the success path" in text and "*[0] root" in text
 
 
 @pytest.mark.parametrize("args,needle", [

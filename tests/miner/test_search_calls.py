@@ -189,3 +189,28 @@ def test_no_widening_without_the_option_or_past_its_rounds(tmp_path):
             session = MiningSession(store, VirtualPhone(render=False), agents, cfg)
             state = store.fold(session.mine(instantiate("settings.dark", seed=0)).tree_id)
         assert state.nodes[0].rounds == rounds and state.outcome == "exhausted"
+
+
+def test_the_recyclers_judge_sees_each_step_of_the_path_once(tmp_path):
+    """Intent recycling asks the JudgeAgent about a node with its path: depth-many steps."""
+    from recycler.recycle import RecycleConfig, Recycler
+
+    store, state, _ = _mine(tmp_path, "m2", "calendar.create_event", 15)
+    judged = []
+    judge = Recording(mconfig.make_agent("judge", {"backend": "simulated"}, 0, _phone_for(state)), judged, "judge")
+    recycler = Recycler(store, RecycleConfig(min_score=0.0), judge=judge, include_simulated=True)
+    recycler.run([state.tree_id])
+    assert judged, "the recycler asked the judge nothing"
+    screens = _screens(store, state)
+    for _, _, acts, screen in judged:
+        assert (acts, screen) in screens
+    store.close()
+
+
+def _phone_for(state):
+    from miner.environment import Task
+    from miner.phone import VirtualPhone
+
+    phone = VirtualPhone(render=False)
+    phone.reset(Task.from_dict(state.task))
+    return phone

@@ -50,8 +50,9 @@ def test_infer_scorer_training_improves_heldout_accuracy(data):
     init = _perturbed(WEIGHTS)
     module, metrics = train_infer(train, init, hyper=ScorerHyper(test_fraction=0.0))
     start = LinearScorer(init, FEATURES).to_torch()
+    print("INFER", pair_accuracy(start, test), pair_accuracy(module, test), decision_accuracy(start, test), decision_accuracy(module, test), len(test))
     assert pair_accuracy(module, test) > pair_accuracy(start, test)
-    assert decision_accuracy(module, test) >= decision_accuracy(start, test)
+    assert decision_accuracy(module, test) > decision_accuracy(start, test)
     assert metrics["accuracy_after"]["train"] > metrics["accuracy_before"]["train"]
 
 
@@ -63,9 +64,9 @@ def test_judge_scorer_training_improves_heldout_accuracy(data):
 
     train, test = _split(data.judge)
     train = [dataclasses.replace(s, group="train") for s in train]
-    # a clearly wrong start (the hand-tuned weights with their signs flipped): on a small
-    # held-out split a merely perturbed start can tie with the trained model
-    init = {k: -v for k, v in JUDGE_WEIGHTS.items()}
+    # a start that knows nothing: every weight 0, so every step is called valid (balanced
+    # accuracy exactly 0.5); training must find the signal in the mined data, by a margin
+    init = {k: 0.0 for k in JUDGE_WEIGHTS}
     module, _ = train_judge(train, init, hyper=ScorerHyper(test_fraction=0.0))
     start = LinearScorer(init, JUDGE_FEATURES).to_torch()
 
@@ -73,7 +74,9 @@ def test_judge_scorer_training_improves_heldout_accuracy(data):
         a = judge_accuracy(m, test)
         return (a["positive"] + a["negative"]) / 2
 
-    assert balanced(module) > balanced(start)
+    print("JUDGE", balanced(start), balanced(module), len(train), len(test))
+    assert balanced(start) == pytest.approx(0.5)
+    assert balanced(module) >= 0.6
 
 
 def test_saved_scorer_loads_through_config(data, tmp_path):
