@@ -327,22 +327,35 @@ def widening(args, task_sets) -> str:
     return "\n".join(lines)
 
 
-def store_speed(args, tasks) -> str:
-    """The same trees with the DuckDB store (durable=False) beside the in-memory log."""
+def store_speed(args, tasks, rounds: int = 3) -> str:
+    """M² iterations per second on the same trees: the log in memory and the DuckDB store
+    (durable=False), after a warm-up round of each, order alternated, median of ``rounds``;
+    wall time and CPU time of this process (the second is what a quiet core would give)."""
     import tempfile
 
     search = dataclasses.replace(args.search, variant="m2", max_calls=args.sweep_budget, iterations=10 ** 7)
     quality = dataclasses.replace(args.quality, hit_rate=0.5)
-    out = {}
+    wall, cpu = defaultdict(list), defaultdict(list)
     with tempfile.TemporaryDirectory() as d:
-        for kind in ("memory", "duckdb", "memory", "duckdb"):  # warm-up round, then the measured one
-            store = Store.open(Path(d) / f"s{len(out)}", durable=False) if kind == "duckdb" else None
+        plan = ["memory", "duckdb"] + [k for i in range(rounds) for k in (("memory", "duckdb") if i % 2 else
+                                                                            ("duckdb", "memory"))]
+        for i, kind in enumerate(plan):
+            store = Store.open(Path(d) / f"s{i}", durable=False) if kind == "duckdb" else None
+            c0 = time.process_time()
             rows = run_trees(tasks, search, quality, args.seed, store=store)
+            c1 = time.process_time()
             if store is not None:
                 store.close()
-            out[kind] = sum(r["iterations"] for r in rows) / sum(r["wall_s"] for r in rows)
-    return (f"M² iterations per second with simulated agents: {out['memory']:,.0f} with the log in memory, "
-            f"{out['duckdb']:,.0f} with the DuckDB store (one transaction per iteration, blobs not fsynced).")
+            if i >= 2:  # the first two are the warm-up
+                its = sum(r["iterations"] for r in rows)
+                wall[kind].append(its / sum(r["wall_s"] for r in rows))
+                cpu[kind].append(its / (c1 - c0))
+    m = {k: (statistics.median(wall[k]), statistics.median(cpu[k])) for k in wall}
+    return (f"M² iterations per second with simulated agents ({len(tasks)} tasks of {tasks[0].length} steps, median "
+            f"of {rounds} rounds after a warm-up, order alternated): {m['memory'][0]:,.0f} by wall clock "
+            f"({m['memory'][1]:,.0f} per CPU-second) with the log in memory; {m['duckdb'][0]:,.0f} "
+            f"({m['duckdb'][1]:,.0f} per CPU-second) with the DuckDB store, one transaction per iteration, "
+            "blobs not fsynced (the store's own cost: the Event log section).")
 
 
 def main() -> None:

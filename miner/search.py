@@ -16,6 +16,13 @@ variant        expansion                               simulation
 ``vanilla``    random order, equal initial values      rollout with the InferAgent
 =============  ======================================  =====================================
 
+Vanilla is the paper's (section 4.4): the InferAgent's K proposals kept unranked and in random
+order, and rollouts by the InferAgent until it outputs ``terminate`` or the depth limit, the
+rollout's end judged once by the outcome model (docs/SEARCH.md counts each variant's calls).
+Budgets: ``iterations`` and ``max_calls`` per tree (:func:`stop_reason`).  Progressive
+widening (``widen``, beyond the paper) asks for K more candidates at a node whose children
+all disappointed.
+
 Selection is UCT over the children of each node (``Q + c·sqrt(ln N_parent / N_child)``);
 a child created but not executed yet has N = 0 and scores as if its initial value by rank
 were one visit's reward, so siblings are tried in rank order when the first one

@@ -225,3 +225,15 @@ def test_max_calls_is_a_config_key_and_an_option():
         SearchConfig(max_calls=0)
     with pytest.raises(mconfig.ConfigError):
         mconfig.MiningConfig.from_dict({"search": {"max_calls": 0}})
+
+
+def test_max_calls_on_the_command_line(tmp_path):
+    cfg = tmp_path / "sim.toml"
+    cfg.write_text(SIM.replace("hit_rate = 0.9", "hit_rate = 0.0"))
+    r = CliRunner().invoke(cli, ["mine", "--store", str(tmp_path / "s"), "--config", str(cfg), "--task", "maps.route",
+                                 "--max-calls", "25"])
+    assert r.exit_code == 0, r.output + r.stderr
+    with Store.open(tmp_path / "s") as store:
+        state = store.fold(store.tree_ids()[0])
+    assert state.outcome == "budget" and 25 <= state.model_calls < 25 + 20
+    assert state.config["max_calls"] == 25
