@@ -237,3 +237,17 @@ def test_max_calls_on_the_command_line(tmp_path):
         state = store.fold(store.tree_ids()[0])
     assert state.outcome == "budget" and 25 <= state.model_calls < 25 + 20
     assert state.config["max_calls"] == 25
+
+
+def test_only_the_simulated_backend_reads_the_oracle():
+    """Ground truth reaches an agent through one named interface, and one backend uses it."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    users = {str(p.relative_to(root)) for pkg in ("miner", "m2", "m2store", "recycler", "trainer")
+             for p in (root / pkg).rglob("*.py") if "phone.oracle" in p.read_text(encoding="utf-8")}
+    assert users == {"miner/agents/simulated.py", "miner/config.py"}
+    for agent in (root / "miner" / "agents").glob("*.py"):
+        if agent.name != "simulated.py":
+            text = agent.read_text(encoding="utf-8")
+            assert "ground_truth" not in text and "oracle" not in text.lower(), agent.name
