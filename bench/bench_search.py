@@ -183,8 +183,11 @@ def measure(args, task_sets) -> list[dict]:
                 search = dataclasses.replace(args.search, variant=variant, max_calls=budget, iterations=10 ** 7)
                 rows = run_trees(tasks, search, quality, args.seed)
                 for r in rows:
-                    r.update(hit=hit, precision=prec, budget=budget, bucket=length)
+                    r.update(hit=hit, precision=prec, budget=budget, bucket=length, dup=quality.duplicate_rate)
                 out += rows
+                if args.json_out:  # after every cell, so that a stopped run keeps what it measured
+                    Path(args.json_out).write_text(json.dumps({"rows": out, "tasks": [n for _, n in task_sets.values()],
+                                                               "command": command_line()}))
                 print(f"hit={hit} prec={prec} L{length:<2} {variant:>9} budget {budget:,}: mined "
                       f"{sum(r['mined'] for r in rows)}/{len(rows)} calls {sum(r['calls'] for r in rows):>8,} "
                       f"it/s {sum(r['iterations'] for r in rows) / sum(r['wall_s'] for r in rows):6.0f}", flush=True)
@@ -194,23 +197,24 @@ def measure(args, task_sets) -> list[dict]:
 def cells(rows: list[dict]) -> dict:
     by = defaultdict(list)
     for r in rows:
-        by[(r["hit"], r["precision"], r["bucket"], r["variant"], r["budget"])].append(r)
+        by[(r["hit"], r["precision"], r.get("dup", Quality().duplicate_rate), r["bucket"], r["variant"],
+            r["budget"])].append(r)
     return by
 
 
 def table(grid: dict) -> str:
-    lines = ["| hit rate | judge precision | length | variant | budget / tree | success ratio | model calls / mined | "
-             "calls: median [95% interval] | env steps / mined | steps: median [95% interval] | iterations/s |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| hit rate | judge precision | duplicates | length | variant | budget / tree | success ratio | "
+             "model calls / mined | calls: median [95% interval] | env steps / mined | steps: median [95% interval] | "
+             "iterations/s |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     order = {v: i for i, v in enumerate(VARIANTS)}
-    for (hit, prec, L, variant, budget), rows in sorted(grid.items(), key=lambda kv: (
-            kv[0][0], -kv[0][1], kv[0][2], order[kv[0][3]], kv[0][4])):
+    for (hit, prec, dup, L, variant, budget), rows in sorted(grid.items(), key=lambda kv: (
+            kv[0][2], kv[0][0], -kv[0][1], kv[0][3], order[kv[0][4]], kv[0][5])):
         c, cb = per_mined(rows, "calls")
         s, sb = per_mined(rows, "steps")
         cq, sq = quantiles(rows, "calls"), quantiles(rows, "steps")
         its = sum(r["iterations"] for r in rows) / sum(r["wall_s"] for r in rows)
         q = lambda v: fmt(v, budget=budget)  # noqa: E731
-        lines.append(f"| {hit} | {prec} | {L} | {variant} | {budget:,} | "
+        lines.append(f"| {hit} | {prec} | {dup} | {L} | {variant} | {budget:,} | "
                      f"{sum(r['mined'] for r in rows) / len(rows):.0%} | {fmt(c, cb)} | {q(cq[0])} [{q(cq[1])}, "
                      f"{q(cq[2])}] | {fmt(s, sb)} | {q(sq[0])} [{q(sq[1])}, {q(sq[2])}] | {its:,.0f} |")
     return "\n".join(lines)
@@ -220,16 +224,18 @@ def speedups(grid: dict) -> list[str]:
     """M² against vanilla per setting and length: at equal budget, and against vanilla's
     largest budget where it ran with more."""
     out = []
-    for (hit, prec, L, variant, budget), rows in sorted(grid.items()):
+    for (hit, prec, dup, L, variant, budget), rows in sorted(grid.items()):
         if variant != "m2":
             continue
         (mc, mb) = per_mined(rows, "calls")
         mined = sum(r["mined"] for r in rows)
-        vans = sorted((b, rs) for (h, p, l, v, b), rs in grid.items() if (h, p, l, v) == (hit, prec, L, "vanilla"))
+        vans = sorted((b, rs) for (h, p, d, l, v, b), rs in grid.items()
+                      if (h, p, d, l, v) == (hit, prec, dup, L, "vanilla"))
         for vb_budget, van in vans:
             vc, vb = per_mined(van, "calls")
             vm = sum(r["mined"] for r in van)
-            head = f"hit rate {hit}, precision {prec}, length {L}, vanilla budget {vb_budget:,} (M² {budget:,})"
+            head = (f"hit rate {hit}, precision {prec}, duplicates {dup}, length {L}, vanilla budget {vb_budget:,} "
+                    f"(M² {budget:,})")
             if mb:
                 out.append(f"{head}: M² mined nothing")
             else:
@@ -250,8 +256,8 @@ def plot(grid: dict, path: Path, settings_shown) -> None:
     for ax, (hit, prec) in zip(axes[0], settings_shown):
         for variant, style in zip(VARIANTS, ("o-", "s-", "^-", "D-")):
             pts = {}
-            for (h, p, L, v, b), rows in grid.items():
-                if (h, p, v) == (hit, prec, variant) and (L not in pts or b > pts[L][2]):
+            for (h, p, d, L, v, b), rows in grid.items():
+                if (h, p, d, v) == (hit, prec, Quality().duplicate_rate, variant) and (L not in pts or b > pts[L][2]):
                     c, bound = per_mined(rows, "calls")
                     pts[L] = (c, bound, b)
             Ls = sorted(pts)
@@ -260,7 +266,7 @@ def plot(grid: dict, path: Path, settings_shown) -> None:
                 if pts[L][1]:
                     ax.annotate("≥", (L, pts[L][0]), textcoords="offset points", xytext=(4, 4), fontsize=9)
         ax.set_yscale("log")
-        ax.set_xticks(sorted({k[2] for k in grid}))
+        ax.set_xticks(sorted({k[3] for k in grid}))
         ax.set_xlabel("task length (reference steps)")
         ax.set_title(f"hit rate {hit}, judge precision {prec}", fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
@@ -368,6 +374,7 @@ def main() -> None:
     ap.add_argument("--settings", nargs="+", default=None, help="HIT:PRECISION pairs instead of the two above")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
     ap.add_argument("--budget", type=int, default=1500, help="model-call budget per tree (every variant)")
+    ap.add_argument("--duplicate-rate", type=float, default=None, help="the InferAgent's duplicate rate [Quality's]")
     ap.add_argument("--budgets", nargs="+", default=None, help="LENGTH:BUDGET pairs overriding --budget")
     ap.add_argument("--sweep-budget", type=int, default=1500)
     ap.add_argument("--sweep-tasks", type=int, default=20)
@@ -379,7 +386,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="do not write docs/")
     args = ap.parse_args()
     args.search = SearchConfig()
-    args.quality = Quality()
+    args.quality = Quality() if args.duplicate_rate is None else Quality(duplicate_rate=args.duplicate_rate)
     started = time.perf_counter()
     if args.report:
         rows = [r for f in args.report for r in json.loads(Path(f).read_text())["rows"]]
@@ -390,7 +397,8 @@ def main() -> None:
         body = efficiency_text(args, notes, table(grid), speedups(grid), speed, args.report)
         print(body)
         if not args.quick:
-            shown = sorted({(k[0], k[1]) for k in grid}, key=lambda x: (x[1] != max(k[1] for k in grid), x[0]))
+            shown = sorted({(k[0], k[1]) for k in grid if k[2] == Quality().duplicate_rate},
+                           key=lambda x: (x[1] != max(k[1] for k in grid), x[0]))
             plot(grid, PLOT, shown)
             write_section("Search (simulated agents)", body)
         return
