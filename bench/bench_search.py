@@ -183,38 +183,50 @@ def measure(args, task_sets) -> list[dict]:
                 search = dataclasses.replace(args.search, variant=variant, max_calls=budget, iterations=10 ** 7)
                 rows = run_trees(tasks, search, quality, args.seed)
                 for r in rows:
-                    r.update(hit=hit, precision=prec, budget=budget, bucket=length, dup=quality.duplicate_rate)
+                    r.update(hit=hit, precision=prec, budget=budget, bucket=length, dup=quality.duplicate_rate,
+                             tag=tag_of(quality))
                 out += rows
                 if args.json_out:  # after every cell, so that a stopped run keeps what it measured
                     Path(args.json_out).write_text(json.dumps({"rows": out, "tasks": [n for _, n in task_sets.values()],
-                                                               "command": command_line()}))
+                                                               "command": command_line(),
+                                                               "search": args.search.to_dict()}))
                 print(f"hit={hit} prec={prec} L{length:<2} {variant:>9} budget {budget:,}: mined "
                       f"{sum(r['mined'] for r in rows)}/{len(rows)} calls {sum(r['calls'] for r in rows):>8,} "
                       f"it/s {sum(r['iterations'] for r in rows) / sum(r['wall_s'] for r in rows):6.0f}", flush=True)
     return out
 
 
+BASE_TAG = "ranking 0.8, reward 0.8/0.3 ± 0.15"
+
+
+def tag_of(q: Quality) -> str:
+    """The OrchestraAgent's and the process reward's parameters (vanilla uses neither)."""
+    return f"ranking {q.ranking_accuracy}, reward {q.reward_correct}/{q.reward_wrong} ± {q.reward_noise}"
+
+
 def cells(rows: list[dict]) -> dict:
     by = defaultdict(list)
     for r in rows:
-        by[(r["hit"], r["precision"], r.get("dup", Quality().duplicate_rate), r["bucket"], r["variant"],
-            r["budget"])].append(r)
+        by[(r["hit"], r["precision"], r.get("dup", Quality().duplicate_rate), r.get("tag", BASE_TAG), r["bucket"],
+            r["variant"], r["budget"])].append(r)
     return by
 
 
 def table(grid: dict) -> str:
-    lines = ["| hit rate | judge precision | duplicates | length | variant | budget / tree | success ratio | "
-             "model calls / mined | calls: median [95% interval] | env steps / mined | steps: median [95% interval] | "
-             "iterations/s |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| hit rate | judge precision | duplicates | orchestra / process reward | length | variant | budget / tree | "
+             "success ratio | model calls / mined | calls: median [95% interval] | env steps / mined | "
+             "steps: median [95% interval] | iterations/s |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     order = {v: i for i, v in enumerate(VARIANTS)}
-    for (hit, prec, dup, L, variant, budget), rows in sorted(grid.items(), key=lambda kv: (
-            kv[0][2], kv[0][0], -kv[0][1], kv[0][3], order[kv[0][4]], kv[0][5])):
+    for (hit, prec, dup, tag, L, variant, budget), rows in sorted(grid.items(), key=lambda kv: (
+            kv[0][2], kv[0][3] != BASE_TAG, kv[0][3], kv[0][0], -kv[0][1], kv[0][4], order[kv[0][5]], kv[0][6])):
         c, cb = per_mined(rows, "calls")
         s, sb = per_mined(rows, "steps")
         cq, sq = quantiles(rows, "calls"), quantiles(rows, "steps")
         its = sum(r["iterations"] for r in rows) / sum(r["wall_s"] for r in rows)
         q = lambda v: fmt(v, budget=budget)  # noqa: E731
-        lines.append(f"| {hit} | {prec} | {dup} | {L} | {variant} | {budget:,} | "
+        lines.append(f"| {hit} | {prec} | {dup} | {tag if variant not in ('vanilla', 'judge') else '—'} | {L} | "
+                     f"{variant} | {budget:,} | "
                      f"{sum(r['mined'] for r in rows) / len(rows):.0%} | {fmt(c, cb)} | {q(cq[0])} [{q(cq[1])}, "
                      f"{q(cq[2])}] | {fmt(s, sb)} | {q(sq[0])} [{q(sq[1])}, {q(sq[2])}] | {its:,.0f} |")
     return "\n".join(lines)
@@ -224,18 +236,19 @@ def speedups(grid: dict) -> list[str]:
     """M² against vanilla per setting and length: at equal budget, and against vanilla's
     largest budget where it ran with more."""
     out = []
-    for (hit, prec, dup, L, variant, budget), rows in sorted(grid.items()):
+    for (hit, prec, dup, tag, L, variant, budget), rows in sorted(grid.items()):
         if variant != "m2":
             continue
         (mc, mb) = per_mined(rows, "calls")
         mined = sum(r["mined"] for r in rows)
-        vans = sorted((b, rs) for (h, p, d, l, v, b), rs in grid.items()
+        # vanilla asks no OrchestraAgent and no process reward: its rows serve every such setting
+        vans = sorted((b, rs) for (h, p, d, t, l, v, b), rs in grid.items()
                       if (h, p, d, l, v) == (hit, prec, dup, L, "vanilla"))
         for vb_budget, van in vans:
             vc, vb = per_mined(van, "calls")
             vm = sum(r["mined"] for r in van)
-            head = (f"hit rate {hit}, precision {prec}, duplicates {dup}, length {L}, vanilla budget {vb_budget:,} "
-                    f"(M² {budget:,})")
+            head = (f"hit rate {hit}, precision {prec}, duplicates {dup}, {tag}, length {L}, vanilla budget "
+                    f"{vb_budget:,} (M² {budget:,})")
             if mb:
                 out.append(f"{head}: M² mined nothing")
             else:
@@ -256,8 +269,9 @@ def plot(grid: dict, path: Path, settings_shown) -> None:
     for ax, (hit, prec) in zip(axes[0], settings_shown):
         for variant, style in zip(VARIANTS, ("o-", "s-", "^-", "D-")):
             pts = {}
-            for (h, p, d, L, v, b), rows in grid.items():
-                if (h, p, d, v) == (hit, prec, Quality().duplicate_rate, variant) and (L not in pts or b > pts[L][2]):
+            for (h, p, d, t, L, v, b), rows in grid.items():
+                if (h, p, d, t, v) == (hit, prec, Quality().duplicate_rate, BASE_TAG, variant) and \
+                        (L not in pts or b > pts[L][2]):
                     c, bound = per_mined(rows, "calls")
                     pts[L] = (c, bound, b)
             Ls = sorted(pts)
@@ -266,7 +280,7 @@ def plot(grid: dict, path: Path, settings_shown) -> None:
                 if pts[L][1]:
                     ax.annotate("≥", (L, pts[L][0]), textcoords="offset points", xytext=(4, 4), fontsize=9)
         ax.set_yscale("log")
-        ax.set_xticks(sorted({k[3] for k in grid}))
+        ax.set_xticks(sorted({k[4] for k in grid}))
         ax.set_xlabel("task length (reference steps)")
         ax.set_title(f"hit rate {hit}, judge precision {prec}", fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
@@ -375,6 +389,10 @@ def main() -> None:
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
     ap.add_argument("--budget", type=int, default=1500, help="model-call budget per tree (every variant)")
     ap.add_argument("--duplicate-rate", type=float, default=None, help="the InferAgent's duplicate rate [Quality's]")
+    ap.add_argument("--k", type=int, default=None, help="K [SearchConfig's]")
+    ap.add_argument("--slice", default=None, metavar="A:B", help="only tasks A..B-1 of each length (split a run)")
+    ap.add_argument("--quality", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="other simulated-agent parameters, e.g. ranking_accuracy=0.9 reward_noise=0.1")
     ap.add_argument("--budgets", nargs="+", default=None, help="LENGTH:BUDGET pairs overriding --budget")
     ap.add_argument("--sweep-budget", type=int, default=1500)
     ap.add_argument("--sweep-tasks", type=int, default=20)
@@ -385,8 +403,11 @@ def main() -> None:
                     help="write the efficiency section from rows files of earlier runs")
     ap.add_argument("--quick", action="store_true", help="do not write docs/")
     args = ap.parse_args()
-    args.search = SearchConfig()
-    args.quality = Quality() if args.duplicate_rate is None else Quality(duplicate_rate=args.duplicate_rate)
+    args.search = SearchConfig() if args.k is None else SearchConfig(k=args.k)
+    extra = {k: float(v) for k, v in (item.split("=", 1) for item in args.quality)}
+    if args.duplicate_rate is not None:
+        extra["duplicate_rate"] = args.duplicate_rate
+    args.quality = Quality(**extra)
     started = time.perf_counter()
     if args.report:
         rows = [r for f in args.report for r in json.loads(Path(f).read_text())["rows"]]
@@ -394,15 +415,22 @@ def main() -> None:
         speed = next((json.loads(Path(f).read_text()).get("speed") for f in args.report
                       if json.loads(Path(f).read_text()).get("speed")), "")
         grid = cells(rows)
+        searches = {json.dumps(json.loads(Path(f).read_text()).get("search"), sort_keys=True) for f in args.report}
+        if len(searches) != 1 or "null" in searches:
+            raise SystemExit("the rows files were measured with different (or unrecorded) search settings")
+        args.search = SearchConfig(**json.loads(searches.pop()))
         body = efficiency_text(args, notes, table(grid), speedups(grid), speed, args.report)
         print(body)
         if not args.quick:
-            shown = sorted({(k[0], k[1]) for k in grid if k[2] == Quality().duplicate_rate},
+            shown = sorted({(k[0], k[1]) for k in grid if k[2] == Quality().duplicate_rate and k[3] == BASE_TAG},
                            key=lambda x: (x[1] != max(k[1] for k in grid), x[0]))
             plot(grid, PLOT, shown)
             write_section("Search (simulated agents)", body)
         return
     task_sets = {L: tasks_of_length(L, args.tasks) for L in args.lengths}
+    if args.slice:
+        a, b = (int(x) for x in args.slice.split(":"))
+        task_sets = {L: (ts[a:b], note) for L, (ts, note) in task_sets.items()}
     for L, (_, note) in task_sets.items():
         print(note, flush=True)
     if args.only == "speed":
@@ -410,7 +438,8 @@ def main() -> None:
         return
     if args.only == "efficiency":
         rows = measure(args, task_sets)
-        payload = {"rows": rows, "tasks": [n for _, n in task_sets.values()], "command": command_line()}
+        payload = {"rows": rows, "tasks": [n for _, n in task_sets.values()], "command": command_line(),
+                   "search": args.search.to_dict()}
         if args.json_out:
             payload["speed"] = store_speed(args, task_sets[9][0][:5]) if 9 in task_sets and "m2" in args.variants else ""
             Path(args.json_out).write_text(json.dumps(payload))
@@ -427,7 +456,11 @@ def main() -> None:
                 f"\n\nChosen: c={chosen.c}, K={chosen.k}, initial values {chosen.prior_top}..{chosen.prior_bottom}.")
         print(f"chosen: c={chosen.c} k={chosen.k} priors {chosen.prior_top}..{chosen.prior_bottom}", flush=True)
     else:
-        body = (f"M² at equal model calls ({args.sweep_budget:,} per tree), with and without progressive widening."
+        s_ = args.search
+        body = (f"M² at equal model calls ({args.sweep_budget:,} per tree), with and without progressive widening "
+                f"(widen_below {s_.widen_below}, at most {s_.max_widenings} widenings; K={s_.k}, c={s_.c}, "
+                f"initial values {s_.prior_top}..{s_.prior_bottom}; other agent parameters as in the efficiency "
+                "section)."
                 "\n\n" + widening(args, {L: ts for L, ts in task_sets.items() if L >= 9}))
     body += f"\n\nWall time {time.perf_counter() - started:,.0f} s.\n\nCommand: `{command_line()}`\n"
     print(body)

@@ -54,7 +54,7 @@ VARIANTS: dict[str, tuple[str, str]] = {
 @dataclass(frozen=True)
 class SearchConfig:
     variant: str = "m2"
-    k: int = 5  # candidate actions proposed per expansion (bench_search sweep)
+    k: int = 6  # candidate actions proposed per expansion (bench_search sweep)
     c: float = 0.1  # UCT exploration constant (bench_search sweep; 1.0 made the search breadth-first)
     iterations: int = 40  # iteration budget per tree
     max_calls: int | None = None  # model-call budget per tree (None: only the iteration budget)
