@@ -275,14 +275,17 @@ def plot(grid: dict, path: Path, settings_shown) -> None:
                     c, bound = per_mined(rows, "calls")
                     pts[L] = (c, bound, b)
             Ls = sorted(pts)
-            ax.plot(Ls, [pts[L][0] for L in Ls], style, label=variant)
+            line, = ax.plot(Ls, [pts[L][0] for L in Ls], style, label=variant)
             for L in Ls:
-                if pts[L][1]:
-                    ax.annotate("≥", (L, pts[L][0]), textcoords="offset points", xytext=(4, 4), fontsize=9)
+                if pts[L][1]:  # nothing mined: a lower bound, drawn hollow with an arrow up
+                    ax.plot([L], [pts[L][0]], style[0], markerfacecolor="white", color=line.get_color())
+                    ax.annotate("", (L, pts[L][0] * 2.2), (L, pts[L][0]),
+                                arrowprops={"arrowstyle": "->", "color": line.get_color()})
         ax.set_yscale("log")
         ax.set_xticks(sorted({k[4] for k in grid}))
         ax.set_xlabel("task length (reference steps)")
-        ax.set_title(f"hit rate {hit}, judge precision {prec}", fontsize=10)
+        ax.set_title(f"hit rate {hit}, judge precision {prec}\n(hollow, arrow: nothing mined, a lower bound)",
+                     fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
     axes[0][0].set_ylabel("model calls per mined trajectory")
     axes[0][0].legend()
