@@ -190,7 +190,9 @@ def main() -> None:
              f"run the same {obs_steps} steps); each figure's baseline ran in the same process.",
              "", "| measure | m2 | baseline | target |", "| --- | ---: | --- | --- |"]
     lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
-    lines += ["",
+    lines += ["", f"Load average at the end of the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (other "
+              "jobs share this machine: compare each figure with its baseline, not with other runs).",
+              "",
               "Why these choices: `execute()` never renders; `observe()` lays out once and looks the frame up in an "
               "LRU cache keyed by its draw operations (identical screens share one image); text masks and the "
               "keyboard tile are cached, so a new frame is a few pastes. Screenshots are **JPEG, quality 88** "

@@ -212,7 +212,10 @@ def main() -> None:
         bench_aggregate(tmp, n_agg, lines)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    body = "\n".join(lines) + f"\n\nCommand: `{command_line()}`\n"
+    load = os.getloadavg()[0]
+    body = "\n".join(lines) + (f"\n\nLoad average at the end of the run: {load:.1f} on {os.cpu_count()} cores "
+                                "(other jobs share this machine: compare ratios, not absolute rates, across runs)."
+                                f"\n\nCommand: `{command_line()}`\n")
     print(body)
     write_section("Event log", body)
 
