@@ -25,7 +25,7 @@ from m2store.events import RecordedEvent
 from m2store.reducer import TreeState, apply, fold
 from m2store.store import new_tree_id
 from miner.environment import DeviceError, Environment, Observation, Task
-from miner.search import Agents, SearchConfig, SearchContext, iteration
+from miner.search import Agents, SearchConfig, SearchContext, iteration, stop_reason
 from miner.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
 # where m2's own modules live: tracebacks name frames relative to it
@@ -217,11 +217,7 @@ class MiningSession:
             raise record_err from err
 
     def _stop_reason(self, tree: TreeState) -> str | None:
-        if tree.successes and self.config.stop_on_success:
-            return "success"
-        if tree.iterations >= self.config.iterations:
-            return "success" if tree.successes else "budget"
-        return None
+        return stop_reason(tree, self.config)
 
     def _finished(self, tree: TreeState, reason: str, started: float) -> E.TreeFinished:
         return E.TreeFinished(outcome=reason, success_nodes=tree.success_nodes(), best_path=tree.best_path(),

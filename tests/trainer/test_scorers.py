@@ -35,18 +35,20 @@ def test_dataset_from_mined_store(data):
 def test_infer_scorer_training_improves_heldout_accuracy(data):
     import dataclasses
 
-    from miner.agents.offline import FEATURES, LinearScorer, WEIGHTS
+    from miner.agents.offline import FEATURES, LinearScorer
     from trainer.scorers import ScorerHyper, decision_accuracy, pair_accuracy, train_infer
 
     train, test = _split(data.decisions)
     train = [dataclasses.replace(d, group="train") for d in train]  # the split is fixed above
-    # a clearly wrong start (the shipped weights are learned already, near their ceiling on
-    # this small self-mined set): the test measures learning, not a tie on 15 held-out pairs
-    init = {k: -v for k, v in WEIGHTS.items()}
+    # a start that knows nothing: every weight 0 scores every candidate alike, so it orders
+    # no held-out pair and picks no decision (strict comparisons); the trained scorer must
+    # order most held-out pairs and pick the right action at most held-out decisions
+    init = {k: 0.0 for k in FEATURES}
     module, metrics = train_infer(train, init, hyper=ScorerHyper(test_fraction=0.0))
     start = LinearScorer(init, FEATURES).to_torch()
-    assert pair_accuracy(module, test) > pair_accuracy(start, test)
-    assert decision_accuracy(module, test) >= decision_accuracy(start, test)
+    assert pair_accuracy(start, test) == 0.0 and decision_accuracy(start, test) == 0.0
+    assert pair_accuracy(module, test) >= 0.55  # a random scorer orders half the pairs
+    assert decision_accuracy(module, test) >= 0.4  # a random pick among the candidates: ~1/K
     assert metrics["accuracy_after"]["train"] > metrics["accuracy_before"]["train"]
 
 
@@ -58,9 +60,10 @@ def test_judge_scorer_training_improves_heldout_accuracy(data):
 
     train, test = _split(data.judge)
     train = [dataclasses.replace(s, group="train") for s in train]
-    # a clearly wrong start (the hand-tuned weights with their signs flipped): on a small
-    # held-out split a merely perturbed start can tie with the trained model
-    init = {k: -v for k, v in JUDGE_WEIGHTS.items()}
+    # a start that knows nothing: every weight 0, so every step is called valid (balanced
+    # accuracy exactly 0.5); training must find the signal in the mined data, by a margin
+    # (measured: 0.62 on 22 held-out samples)
+    init = {k: 0.0 for k in JUDGE_WEIGHTS}
     module, _ = train_judge(train, init, hyper=ScorerHyper(test_fraction=0.0))
     start = LinearScorer(init, JUDGE_FEATURES).to_torch()
 
@@ -68,7 +71,8 @@ def test_judge_scorer_training_improves_heldout_accuracy(data):
         a = judge_accuracy(m, test)
         return (a["positive"] + a["negative"]) / 2
 
-    assert balanced(module) > balanced(start)
+    assert balanced(start) == pytest.approx(0.5)
+    assert balanced(module) >= 0.55
 
 
 def test_saved_scorer_loads_through_config(data, tmp_path):
