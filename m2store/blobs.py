@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -41,7 +42,7 @@ class BlobStore:
         target = self.path(digest)
         if not target.exists():
             target.parent.mkdir(parents=True, exist_ok=True)
-            tmp = target.with_name(f".{digest}.{os.getpid()}.tmp")
+            tmp = target.with_name(f".{digest}.{os.getpid()}.{threading.get_ident()}.tmp")  # threads of one pool may write one blob at once
             with open(tmp, "wb") as f:
                 f.write(data)
                 if self.durable:

@@ -267,6 +267,42 @@ class RunFinished(Event):
     totals: dict[str, float] = Field(default_factory=dict)
 
 
+# -- a run mined on a pool of devices (miner.pool): which device works on which tree ------
+class DeviceInfo(_Model):
+    name: str = Field(description="the device's name in the pool (an ADB serial, or phone-N)")
+    kind: str = Field(description="its environment kind: virtual-phone or adb")
+
+
+class PoolStarted(Event):
+    """A pool (re)started mining the run: its devices and engine (threads or ray).  A resumed
+    run records it again, with the devices it has now."""
+
+    TYPE: ClassVar[str] = "pool_started"
+    engine: str = "threads"
+    devices: list[DeviceInfo] = Field(default_factory=list)
+
+
+class TreeAssigned(Event):
+    """``device`` works on the tree from here on (first, or after its last device was lost,
+    or on resume): it continues the tree from the log."""
+
+    TYPE: ClassVar[str] = "tree_assigned"
+    tree_id: str
+    run_index: int
+    device: str
+
+
+class DeviceQuarantined(Event):
+    """``device`` kept failing its health check and left the pool; its tree (if any) goes on
+    on another device from the last committed iteration (the iteration in flight was dropped)."""
+
+    TYPE: ClassVar[str] = "device_quarantined"
+    device: str
+    reason: str = Field(description="the last failed health check, one line")
+    checks: int = Field(description="health checks tried before giving up")
+    tree_id: str | None = Field(None, description="the tree it was working on, if any")
+
+
 TREE_EVENTS: tuple[type[Event], ...] = (
     TreeStarted,
     NodeSelected,
@@ -283,7 +319,7 @@ TREE_EVENTS: tuple[type[Event], ...] = (
     TreeErrored,
 )
 
-RUN_EVENTS: tuple[type[Event], ...] = (RunStarted, RunFinished)
+RUN_EVENTS: tuple[type[Event], ...] = (RunStarted, RunFinished, PoolStarted, TreeAssigned, DeviceQuarantined)
 
 CATALOG: dict[str, type[Event]] = {cls.TYPE: cls for cls in TREE_EVENTS + RUN_EVENTS}
 

@@ -374,4 +374,79 @@ def fold(events: Iterable[Any], tree_id: str | None = None, state: TreeState | N
     return state
 
 
-__all__ = ["InvalidStream", "Node", "ROOT", "TreeState", "apply", "fold", "on"]
+# -- a run's stream: the pool's devices and who works on which tree ----------------------
+@dataclass
+class DeviceState:
+    """One device of a run's pool, as its run stream records it."""
+
+    name: str
+    kind: str
+    tree_id: str | None = None  # the tree it was last assigned (None: idle)
+    assigned_seq: int = 0  # the seq of that assignment: the tree's events after it are its work
+    first_seq: int | None = None  # its first assignment in the run
+    quarantined: str | None = None  # why it left the pool
+    trees: list[str] = field(default_factory=list)
+
+
+@dataclass
+class PoolState:
+    """The fold of a run stream's pool events (``pool_started``, ``tree_assigned``,
+    ``device_quarantined``).  A tree belongs to the device of its latest assignment; a
+    ``pool_started`` (a resumed run) begins a new pool: devices it lists are back, others
+    are gone."""
+
+    run_id: str = ""
+    engine: str = ""
+    devices: dict[str, DeviceState] = field(default_factory=dict)
+    owner: dict[str, str] = field(default_factory=dict)  # tree id -> device of its latest assignment
+    # (seq, tree id, device) of every assignment, in order: what the status attributes work by
+    assignments: list[tuple[int, str, str]] = field(default_factory=list)
+    finished: bool = False
+
+    @property
+    def live(self) -> list[DeviceState]:
+        return [d for d in self.devices.values() if d.quarantined is None]
+
+
+def apply_run(state: PoolState, event: Any) -> PoolState:
+    """Fold one event of a run stream (``run:<id>``) into its pool state."""
+    p = event.payload
+    if event.type == "run_started":
+        state.run_id = p["run_id"]
+    elif event.type == "pool_started":
+        state.engine = p.get("engine", "threads")
+        state.devices = {d["name"]: DeviceState(d["name"], d["kind"]) for d in p.get("devices", [])}
+    elif event.type == "tree_assigned":
+        dev = state.devices.get(p["device"])
+        if dev is None:
+            raise InvalidStream(f"tree_assigned: device {p['device']!r} is not in the pool")
+        for other in state.devices.values():
+            if other.tree_id == p["tree_id"]:
+                other.tree_id = None
+        dev.tree_id, dev.assigned_seq = p["tree_id"], event.seq
+        dev.first_seq = event.seq if dev.first_seq is None else dev.first_seq
+        if p["tree_id"] not in dev.trees:
+            dev.trees.append(p["tree_id"])
+        state.owner[p["tree_id"]] = dev.name
+        state.assignments.append((event.seq, p["tree_id"], dev.name))
+    elif event.type == "device_quarantined":
+        dev = state.devices.get(p["device"])
+        if dev is not None:
+            dev.quarantined = p["reason"]
+            dev.tree_id = None
+    elif event.type == "run_finished":
+        state.finished = True
+        for dev in state.devices.values():
+            dev.tree_id = None
+    return state
+
+
+def fold_run(events: Iterable[Any]) -> PoolState:
+    state = PoolState()
+    for ev in events:
+        apply_run(state, ev)
+    return state
+
+
+__all__ = ["DeviceState", "InvalidStream", "Node", "PoolState", "ROOT", "TreeState", "apply", "apply_run", "fold",
+           "fold_run", "on"]

@@ -24,6 +24,9 @@ search parameters, and the factories that build them.
     [agents.judge]
     backend = "offline"
 
+    [[devices]]             # optional: mine on a pool of devices at once (see miner.devices)
+    serial = "emulator-5554"
+
 Unknown keys are errors (a misspelt key would otherwise be silently ignored).
 """
 
@@ -35,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from miner.devices import DeviceSpecError, device_specs
 from miner.search import Agents, SearchConfig
 
 
@@ -49,16 +53,21 @@ class MiningConfig:
     agents: dict[str, Any] = field(default_factory=lambda: {
         "infer": [{"backend": "offline"}], "orchestra": {"backend": "offline"}, "judge": {"backend": "offline"}})
     seed: int = 0
+    devices: list[dict[str, Any]] = field(default_factory=list)  # a pool (miner.devices); empty: one device
 
     def to_dict(self) -> dict[str, Any]:
-        return {"search": self.search.to_dict(), "environment": dict(self.environment),
-                "agents": self.agents, "seed": self.seed}
+        d = {"search": self.search.to_dict(), "environment": dict(self.environment),
+             "agents": self.agents, "seed": self.seed}
+        if self.devices:
+            d["devices"] = [dict(x) for x in self.devices]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "config") -> "MiningConfig":
-        unknown = set(d) - {"search", "environment", "agents", "seed"}
+        unknown = set(d) - {"search", "environment", "agents", "seed", "devices"}
         if unknown:
-            raise ConfigError(f"{where}: unknown section {sorted(unknown)[0]!r}; expected search, environment, agents, seed")
+            raise ConfigError(f"{where}: unknown section {sorted(unknown)[0]!r}; expected search, environment, agents, "
+                              "seed, devices")
         search = d.get("search", {})
         names = {f.name for f in dataclasses.fields(SearchConfig)}
         bad = set(search) - names
@@ -79,7 +88,10 @@ class MiningConfig:
         bad_roles = set(agents) - {"infer", "orchestra", "judge"}
         if bad_roles:
             raise ConfigError(f"{where}: unknown agent role {sorted(bad_roles)[0]!r}; expected infer, orchestra, judge")
-        cfg = cls(search=sc, environment=env, agents=agents, seed=int(d.get("seed", 0)))
+        devices = d.get("devices", [])
+        if not isinstance(devices, list):
+            raise ConfigError(f"{where}: devices must be a list of tables: [[devices]] serial = \"emulator-5554\"")
+        cfg = cls(search=sc, environment=env, agents=agents, seed=int(d.get("seed", 0)), devices=list(devices))
         cfg.validate(where)
         return cfg
 
@@ -91,6 +103,13 @@ class MiningConfig:
             _check_backend(spec, "infer", where)
         for role in ("orchestra", "judge"):
             _check_backend(self.agents[role], role, where)
+        try:
+            for spec in device_specs(self.devices, self.environment):
+                if spec.kind not in ENVIRONMENTS:
+                    raise ConfigError(f"{where}: device {spec.name}: unknown environment kind {spec.kind!r}; "
+                                      f"expected one of {', '.join(ENVIRONMENTS)}")
+        except DeviceSpecError as err:
+            raise ConfigError(f"{where}: {err}") from None
 
 
 def load(path: str | Path) -> MiningConfig:

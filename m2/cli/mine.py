@@ -6,6 +6,7 @@ import contextlib
 import random
 import signal
 import sys
+import threading
 
 import click
 
@@ -54,8 +55,11 @@ def _choose_tasks(app: str | None, templates: tuple[str, ...], intent: str | Non
 @click.option("--resume", is_flag=True, help="Continue the last interrupted run in the store.")
 @click.option("--retry-errored", is_flag=True,
               help="With --resume: mine the run's errored trees again (new trees; the errored ones stay in the log).")
+@click.option("--devices", "n_devices", type=click.IntRange(1), default=None,
+              help="Mine on N virtual phones at once (several trees in parallel, one writer); "
+                   "list ADB devices in the config's [[devices]] instead.")
 def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iterations, max_depth, config_file, resume,
-         retry_errored):
+         retry_errored, n_devices):
     """Mine intent → trajectory trees with MCTS (default: the virtual phone, offline agents).
 
     A tree whose search raises an unexpected error is recorded as errored (m2 show TREE says
@@ -65,6 +69,7 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
 
     from m2store import Store
     from miner import config as mconfig
+    from miner.pool import PoolExhausted
     from miner.session import MiningSession, run_to_resume
 
     try:
@@ -78,6 +83,13 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
     except (mconfig.ConfigError, ValueError) as err:
         raise UserError(str(err)) from None
 
+    if n_devices is not None and not resume:
+        from miner.devices import DeviceSpecError, virtual_phones
+
+        try:
+            cfg.devices = virtual_phones(n_devices, cfg.environment)
+        except DeviceSpecError as err:
+            raise UserError(str(err)) from None
     if retry_errored and not resume:
         raise UserError("--retry-errored goes with --resume: m2 mine --resume --retry-errored")
     if resume:
@@ -104,27 +116,42 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
             from miner.environment import Task
 
             tasks = [Task.from_dict(t) for t in started["tasks"]]
+            if n_devices is not None:  # resume on another pool than the one recorded
+                from miner.devices import DeviceSpecError, virtual_phones
+
+                try:
+                    cfg.devices = virtual_phones(n_devices, cfg.environment)
+                except DeviceSpecError as err:
+                    raise UserError(str(err)) from None
             click.echo(f"resuming run {run_id}: {len(tasks)} tasks", err=True)
         else:
             tasks = _choose_tasks(app, templates, intent, n_tasks, cfg.seed)
             run_id = None
         try:
-            env = mconfig.build_environment(cfg)
-            agents = mconfig.build_agents(cfg)
+            if cfg.devices:
+                session = env = _pool(store, cfg)  # the pool closes its devices' environments
+            else:
+                env = mconfig.build_environment(cfg)
+                agents = mconfig.build_agents(cfg)
+                session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed,
+                                        environment_info=mconfig.describe_environment(cfg))
         except mconfig.ConfigError as err:
             raise UserError(str(err)) from None
-        session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed,
-                                environment_info=mconfig.describe_environment(cfg))
         with _sigterm_stops_the_run(), click.progressbar(length=len(tasks), label="mining", file=sys.stderr,
                                                          item_show_func=lambda s: s) as bar:
+            lock = threading.Lock()  # a pool reports from several threads
+
             def progress(i, result):
-                bar.update(1, f"{result.task.task_id}: {'success' if result.success else result.outcome}")
+                with lock:
+                    bar.update(1, f"{result.task.task_id}: {'success' if result.success else result.outcome}")
 
             try:
                 if resume:
                     summary = session.resume(run_id, tasks, progress=progress, retry_errored=retry_errored)
                 else:
                     summary = session.run(tasks, config_record=cfg.to_dict(), progress=progress)
+            except PoolExhausted as err:
+                raise UserError(str(err)) from None
             finally:
                 env.close()
     rows = [(t.tree_id, t.task.task_id, t.task.length, "yes" if t.success else "no", t.iterations,
@@ -144,6 +171,17 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
         for t in errored:
             click.echo(f"  m2 show {t.tree_id}    # {t.task.task_id}: {t.error}", err=True)
         sys.exit(ERRORED_EXIT)
+
+
+def _pool(store, cfg):
+    from miner import config as mconfig
+    from miner.devices import DeviceError, DeviceSpecError, device_specs
+    from miner.pool import build_pool
+
+    try:
+        return build_pool(store, cfg, device_specs(cfg.devices, cfg.environment))
+    except (DeviceSpecError, DeviceError) as err:
+        raise mconfig.ConfigError(f"devices: {err}") from None
 
 
 ERRORED_EXIT = 3  # the run finished, but some trees errored

@@ -220,6 +220,14 @@ class AdbEnvironment:
         self._settle()
         return self.observe()
 
+    def health_check(self) -> None:
+        """What mining needs of the device (a pool's health check): its state is ``device``,
+        and a screencap and a UI dump come back.  Raises DeviceError otherwise."""
+        state = self._call("get-state", lambda d: d.get_state())
+        if state != "device":
+            raise DeviceError(f"device {self.serial} is {state}, not ready; check `adb devices`")
+        self.observe()
+
     def observe(self) -> Observation:
         png, size = self._call("screencap", self._screencap)
         elements = self._call("uiautomator dump", self._ui_tree)

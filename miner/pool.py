@@ -1,0 +1,344 @@
+"""Mining on a pool of devices: several trees at once, one writer.
+
+Each device (a virtual phone, an ADB device or emulator) has its own environment, its own
+agents and its own :class:`~miner.session.MiningSession`, and works on one tree at a time
+in a thread of its own: model calls and device calls are I/O, so the threads overlap where
+it matters.  The search is the session's own loop (``MiningSession.search`` over
+``miner.search.iteration``), unchanged: a tree mined in a pool is the tree mined alone.
+
+One :class:`Writer` owns the store: every append of every device goes through its single
+thread, one transaction per iteration, with the tree's expected version checked as always.
+The run stream records the pool (``pool_started``), which device works on which tree
+(``tree_assigned``) and which device left the pool (``device_quarantined``); ``m2 status``
+reads the live state back from these and the trees' own events.
+
+A device is health-checked (:func:`miner.devices.healthy`) before it takes a tree and
+whenever an iteration it produced holds an environment failure or an error.  If the check
+keeps failing, the iteration in flight is dropped (it was never appended), the device is
+quarantined, and its tree goes back to the queue: the next device folds it from the log
+and continues it (the search restores the environment from the logged snapshot, or resets
+and replays the path with the divergence check).  When no device is left the run stops
+with :class:`PoolExhausted`; ``m2 mine --resume`` continues it later.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+from m2store import Store
+from m2store import events as E
+from m2store.reducer import TreeState, fold
+from m2store.store import AppendResult, new_tree_id
+from miner import devices as D
+from miner.environment import Environment, Task
+from miner.search import Agents, SearchConfig
+from miner.session import MiningSession, RunSummary, TreeResult, trees_of_run
+
+
+class DeviceLost(BaseException):
+    """Raised in a device's search when the device failed its health check.  Not an
+    ``Exception``, so the session's per-tree loop does not record it as the tree's error:
+    it unwinds the search, dropping the iteration in flight."""
+
+
+class RunStopped(BaseException):
+    """The run is stopping (Ctrl-C, SIGTERM, a fatal error elsewhere): stop between iterations."""
+
+
+class PoolExhausted(RuntimeError):
+    """Every device of the pool was quarantined before the run finished."""
+
+
+class Writer:
+    """The store's single writer: one thread runs every call on the store, in order."""
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="m2-writer")
+        self.seconds = 0.0  # time spent appending (the store's share of the run)
+        self.appends = 0
+
+    def call(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
+        return self._thread.submit(fn, *args, **kw).result()
+
+    def append(self, stream: str, expected: int, batch: Sequence[E.Event], run_id: str | None) -> tuple[AppendResult, float]:
+        """Append one batch in its own transaction; (result, seconds it took in the store)."""
+        def do() -> tuple[AppendResult, float]:
+            t0 = time.perf_counter()
+            result = self.store.append(stream, expected, batch, run_id=run_id)
+            dt = time.perf_counter() - t0
+            self.seconds += dt
+            self.appends += 1
+            return result, dt
+        return self.call(do)
+
+    def append_run(self, stream: str, batch: Sequence[E.Event], run_id: str) -> AppendResult:
+        """Append to a run stream at its current version (only this writer appends to it)."""
+        return self.call(lambda: self.store.append(stream, self.store.stream_version(stream), batch, run_id=run_id))
+
+    def fold(self, tree_id: str) -> TreeState:
+        return self.call(lambda: fold(self.store.events(tree_id), tree_id))
+
+    def close(self) -> None:
+        self._thread.shutdown(wait=True)
+
+
+class WriterView:
+    """What a device's session sees of the store: appends go to the writer, blobs straight
+    to the content-addressed directory (written before the events that name them)."""
+
+    def __init__(self, writer: Writer) -> None:
+        self.writer = writer
+        self.blobs = writer.store.blobs
+        self.store_seconds = 0.0
+
+    def append(self, stream_id: str, expected_version: int, events: Sequence[E.Event], *,
+               run_id: str | None = None) -> AppendResult:
+        result, dt = self.writer.append(stream_id, expected_version, events, run_id)
+        self.store_seconds += dt
+        return result
+
+
+def _suspicious(batch: Sequence[E.Event]) -> bool:
+    """A batch that may show a failing device rather than a failing action."""
+    return any(isinstance(ev, (E.EnvironmentFailed, E.TreeErrored)) or (isinstance(ev, E.TreeStarted) and ev.root is None)
+               for ev in batch)
+
+
+@dataclass
+class Device:
+    """One device of the pool, with what mines on it."""
+
+    spec: D.DeviceSpec
+    env: Environment
+    agents: Agents
+    quarantined: str | None = None
+    tree_id: str | None = None
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+
+class PooledSession(MiningSession):
+    """A device's session: checks the device before committing a batch that may be its
+    fault, and stops between iterations when the run is stopping."""
+
+    def __init__(self, pool: "DevicePool", device: Device, view: WriterView, **kw: Any) -> None:
+        super().__init__(view, device.env, device.agents, pool.config, **kw)  # type: ignore[arg-type]
+        self.pool = pool
+        self.device = device
+
+    def commit(self, tree: TreeState, batch: Sequence[E.Event], run_id: str | None) -> None:
+        if self.pool.stopping.is_set():
+            raise RunStopped()
+        if _suspicious(batch):
+            fit, reason, checks = D.healthy(self.device.env, self.pool.health_attempts, self.pool.health_delay_s)
+            if not fit:
+                raise DeviceLost(reason, checks)
+        super().commit(tree, batch, run_id)
+
+
+@dataclass
+class _Work:
+    index: int
+    task: Task
+    tree_id: str | None = None  # set once assigned; the tree may not have started yet
+
+
+@dataclass
+class DevicePool:
+    """Mines a run's tasks on several devices at once (threads; one writer)."""
+
+    store: Store
+    devices: list[Device]
+    config: SearchConfig
+    seed: int = 0
+    environment_info: Callable[[Device], dict[str, Any]] | None = None
+    health_attempts: int = 3
+    health_delay_s: float = 0.2
+    engine: str = "threads"
+    stopping: threading.Event = field(default_factory=threading.Event)
+
+    def __post_init__(self) -> None:
+        if not self.devices:
+            raise ValueError("a pool needs at least one device")
+        self.writer = Writer(self.store)
+        self._cond = threading.Condition()
+        self._queue: deque[_Work] = deque()
+        self._busy = 0
+        self._results: dict[int, TreeResult] = {}
+        self._fatal: BaseException | None = None
+        self._progress: Callable[[int, TreeResult], None] | None = None
+        self._sessions = [PooledSession(self, d, WriterView(self.writer), seed=self.seed,
+                                        environment_info=self.environment_info(d) if self.environment_info else None)
+                          for d in self.devices]
+
+    # -- a run ----------------------------------------------------------------------
+    def run(self, tasks: Sequence[Task], *, config_record: dict[str, Any], run_id: str | None = None,
+            progress: Callable[[int, TreeResult], None] | None = None) -> RunSummary:
+        run_id = run_id or "r-" + uuid.uuid4().hex[:12]
+        stream = f"run:{run_id}"
+        if self.writer.call(self.store.stream_version, stream) == 0:
+            self.writer.append_run(stream, [E.RunStarted(run_id=run_id, config=config_record,
+                                                         tasks=[t.to_dict() for t in tasks], seed=self.seed)], run_id)
+        return self._run_tasks(run_id, tasks, progress)
+
+    def resume(self, run_id: str, tasks: Sequence[Task], progress=None, *, retry_errored: bool = False) -> RunSummary:
+        return self._run_tasks(run_id, tasks, progress, retry_errored)
+
+    def _run_tasks(self, run_id: str, tasks: Sequence[Task], progress, retry_errored: bool = False) -> RunSummary:
+        started = time.perf_counter()
+        stream = f"run:{run_id}"
+        self._progress = progress
+        self.writer.append_run(stream, [E.PoolStarted(engine=self.engine, devices=[
+            E.DeviceInfo(name=d.name, kind=d.spec.kind) for d in self.devices])], run_id)
+        existing = self.writer.call(trees_of_run, self.store, run_id)
+        for i, task in enumerate(tasks):
+            tid = existing.get(i)
+            tree = self.writer.fold(tid) if tid is not None else None
+            if tree is not None and tree.finished and not (retry_errored and tree.outcome == "errored"):
+                self._results[i] = self._sessions[0]._result(tree, task, skipped=tree.outcome == "errored")
+                continue
+            fresh = tree is None or tree.outcome == "errored"
+            self._queue.append(_Work(i, task, None if fresh else tid))
+        try:
+            self._mine_all(run_id)
+            summary = RunSummary(run_id, [self._results[i] for i in sorted(self._results)],
+                                 wall_s=time.perf_counter() - started)
+            trees = [t.tree_id for t in summary.trees]
+            last = self.writer.call(self.store.events, stream)[-1]
+            if last.type != "run_finished" or last.payload.get("trees") != trees:
+                self.writer.append_run(stream, [E.RunFinished(run_id=run_id, trees=trees, totals=summary.totals())],
+                                       run_id)
+            return summary
+        finally:
+            self.writer.close()  # after every queued append: nothing committed is left behind
+
+    def _mine_all(self, run_id: str) -> None:
+        threads = [threading.Thread(target=self._device_loop, args=(s, run_id), name=f"m2-{s.device.name}",
+                                    daemon=True) for s in self._sessions]
+        for t in threads:
+            t.start()
+        try:
+            while any(t.is_alive() for t in threads):
+                for t in threads:
+                    t.join(0.2)  # short joins: Ctrl-C and SIGTERM reach the main thread
+        except BaseException:
+            self.stopping.set()  # the devices stop between iterations; committed work is kept
+            with self._cond:
+                self._cond.notify_all()
+            for t in threads:
+                t.join(60.0)
+            raise
+        if self._fatal is not None:
+            raise self._fatal
+        if self._queue:
+            lost = [d for d in self.devices if d.quarantined]
+            why = "; ".join(f"{d.name}: {d.quarantined}" for d in lost[-3:])
+            raise PoolExhausted(f"every device of the pool was quarantined ({why}); {len(self._queue)} trees are "
+                                "unfinished: fix the devices, then m2 mine --resume continues the run")
+
+    # -- one device -------------------------------------------------------------------
+    def _take(self) -> _Work | None:
+        """The next tree to work on; waits while another device may still hand one back."""
+        with self._cond:
+            while not self._queue and self._busy and not self.stopping.is_set():
+                self._cond.wait(0.5)
+            if not self._queue or self.stopping.is_set():
+                return None
+            self._busy += 1
+            return self._queue.popleft()
+
+    def _done(self, work: _Work, result: TreeResult | None) -> None:
+        with self._cond:
+            self._busy -= 1
+            if result is None:
+                self._queue.appendleft(work)  # its device was lost: another one continues it
+            else:
+                self._results[work.index] = result
+                if self._progress:
+                    self._progress(work.index, result)
+            self._cond.notify_all()
+
+    def _device_loop(self, session: PooledSession, run_id: str) -> None:
+        dev = session.device
+        while True:
+            fit, reason, checks = D.healthy(dev.env, self.health_attempts, self.health_delay_s)
+            if not fit:
+                self._quarantine(dev, reason, checks, run_id, None)
+                return
+            work = self._take()
+            if work is None:
+                return
+            try:
+                result = self._mine(session, work, run_id)
+            except DeviceLost as lost:
+                self._done(work, None)
+                self._quarantine(dev, lost.args[0], lost.args[1], run_id, work.tree_id)
+                return
+            except RunStopped:
+                self._done(work, None)
+                return
+            except BaseException as err:  # the store failed, or a bug outside the search: stop the run
+                self._fatal = self._fatal or err
+                self.stopping.set()
+                self._done(work, None)
+                return
+            self._done(work, result)
+
+    def _mine(self, session: PooledSession, work: _Work, run_id: str) -> TreeResult:
+        dev = session.device
+        if work.tree_id is None:
+            work.tree_id = new_tree_id()
+        dev.tree_id = work.tree_id
+        self.writer.append_run(f"run:{run_id}", [E.TreeAssigned(tree_id=work.tree_id, run_index=work.index,
+                                                                 device=dev.name)], run_id)
+        tree = self.writer.fold(work.tree_id)
+        if not tree.started:
+            tree, ctx = session.start(work.task, run_id=run_id, run_index=work.index, tree_id=work.tree_id)
+        else:  # continue it from the log (after a lost device, or on resume)
+            ctx = session._context(work.task)
+        try:
+            return session.search(tree, ctx)
+        finally:
+            dev.tree_id = None
+
+    def _quarantine(self, dev: Device, reason: str, checks: int, run_id: str, tree_id: str | None) -> None:
+        dev.quarantined = reason or "failed its health check"
+        self.writer.append_run(f"run:{run_id}", [E.DeviceQuarantined(device=dev.name, reason=dev.quarantined,
+                                                                     checks=checks, tree_id=tree_id)], run_id)
+
+    def close(self) -> None:
+        for d in self.devices:
+            try:
+                d.env.close()
+            except Exception:  # noqa: BLE001 - a lost device may not close cleanly; the run is over
+                pass
+
+
+def build_pool(store: Store, cfg: Any, specs: Sequence[D.DeviceSpec], **kw: Any) -> DevicePool:
+    """A pool of ``specs`` for a :class:`miner.config.MiningConfig`: an environment and a
+    set of agents per device."""
+    from miner import config as mconfig
+
+    devices = []
+    try:
+        for spec in specs:
+            env = mconfig.ENVIRONMENTS[spec.kind](spec.environment, cfg.seed)
+            devices.append(Device(spec, env, mconfig.build_agents(cfg)))
+    except BaseException:
+        for d in devices:
+            d.env.close()
+        raise
+
+    def info(d: Device) -> dict[str, Any]:
+        return dict(d.spec.environment, kind=d.spec.kind)
+
+    return DevicePool(store, devices, cfg.search, seed=cfg.seed, environment_info=info, **kw)

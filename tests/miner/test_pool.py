@@ -1,0 +1,198 @@
+"""Mining on a pool of devices (issue 11): several trees at once through one writer give,
+tree by tree, the trees of a sequential run; a device that starts failing is quarantined and
+its tree goes on on another device from the log; losing every device stops the run in one
+line and --resume finishes it."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from click.testing import CliRunner
+
+from m2.cli import cli
+from m2store import Store
+from m2store.projections import verify
+from m2store.reducer import fold_run
+from miner import config as mconfig
+from miner.devices import DeviceSpec, DeviceSpecError, device_specs, virtual_phones
+from miner.environment import DeviceError
+from miner.phone import VirtualPhone, instantiate
+from miner.pool import Device, DevicePool, PoolExhausted
+from miner.search import SearchConfig
+from miner.session import MiningSession, unfinished_run
+
+from .canon import canonical_trees
+
+TEMPLATES = ["settings.wifi", "notes.create_note", "calendar.create_event", "music.add_to_playlist"]
+
+
+def _cfg() -> mconfig.MiningConfig:
+    return mconfig.MiningConfig(search=SearchConfig(k=3, iterations=5, max_depth=6), seed=3)
+
+
+def _tasks():
+    return [instantiate(t, seed=3 + i) for i, t in enumerate(TEMPLATES)]
+
+
+class FailingPhone(VirtualPhone):
+    """A virtual phone that stops answering after ``fail_after`` actions (every call then
+    raises DeviceError), as a device that crashes or hangs up does."""
+
+    def __init__(self, fail_after: int, **kw):
+        super().__init__(**kw)
+        self.fail_after = fail_after
+        self.actions = 0
+
+    def _check(self):
+        if self.actions >= self.fail_after:
+            raise DeviceError("the phone stopped answering")
+
+    def reset(self, task):
+        self._check()
+        return super().reset(task)
+
+    def observe(self):
+        self._check()
+        return super().observe()
+
+    def execute(self, action):
+        self._check()
+        self.actions += 1
+        return super().execute(action)
+
+    def restore(self, snapshot):
+        self._check()
+        return super().restore(snapshot)
+
+
+def _pool(store, cfg, envs) -> DevicePool:
+    devices = [Device(DeviceSpec(f"phone-{i}", {"kind": "virtual-phone"}), env, mconfig.build_agents(cfg))
+               for i, env in enumerate(envs)]
+    return DevicePool(store, devices, cfg.search, seed=cfg.seed, health_delay_s=0.0,
+                      environment_info=lambda d: mconfig.describe_environment(cfg))
+
+
+@pytest.fixture(scope="module")
+def sequential(tmp_path_factory):
+    cfg = _cfg()
+    d = tmp_path_factory.mktemp("seq") / "store"
+    with Store.open(d, durable=False) as store:
+        session = MiningSession(store, mconfig.build_environment(cfg), mconfig.build_agents(cfg), cfg.search,
+                                seed=cfg.seed, environment_info=mconfig.describe_environment(cfg))
+        session.run(_tasks(), config_record=cfg.to_dict())
+        return canonical_trees(store)
+
+
+@pytest.mark.slow
+def test_a_pooled_run_equals_the_sequential_run_tree_by_tree(tmp_path, sequential):
+    cfg = _cfg()
+    with Store.open(tmp_path / "s", durable=False) as store:
+        summary = _pool(store, cfg, [VirtualPhone(seed=cfg.seed) for _ in range(3)]).run(
+            _tasks(), config_record=cfg.to_dict())
+        assert len(summary.trees) == len(TEMPLATES)
+        assert canonical_trees(store) == sequential
+        assert verify(store).ok
+        run = fold_run(store.events(f"run:{summary.run_id}"))
+        assert run.finished and set(run.devices) == {"phone-0", "phone-1", "phone-2"}
+        # every tree was assigned once, and more than one device did the work
+        assert sorted(t for _, t, _ in run.assignments) == sorted(t.tree_id for t in summary.trees)
+        assert len({d for _, _, d in run.assignments}) > 1
+
+
+@pytest.mark.slow
+def test_a_phone_that_starts_failing_is_quarantined_and_its_tree_goes_on_elsewhere(tmp_path, sequential):
+    cfg = _cfg()
+    failing = FailingPhone(3, seed=cfg.seed)
+    with Store.open(tmp_path / "s", durable=False) as store:
+        summary = _pool(store, cfg, [failing, VirtualPhone(seed=cfg.seed)]).run(_tasks(), config_record=cfg.to_dict())
+        assert not summary.errored
+        run = fold_run(store.events(f"run:{summary.run_id}"))
+        assert run.devices["phone-0"].quarantined == "DeviceError: the phone stopped answering"
+        lost = [e.payload for e in store.events(f"run:{summary.run_id}") if e.type == "device_quarantined"]
+        assert len(lost) == 1 and lost[0]["tree_id"] is not None
+        moved = lost[0]["tree_id"]
+        assert [d for _, t, d in run.assignments if t == moved] == ["phone-0", "phone-1"]
+        # the iteration the failing phone was in was dropped, and redone identically elsewhere
+        assert not store.sql("SELECT 1 FROM events WHERE type = 'environment_failed'")[1]
+        assert canonical_trees(store) == sequential
+        assert verify(store).ok
+
+
+@pytest.mark.slow
+def test_losing_every_device_stops_the_run_and_resume_finishes_it(tmp_path, sequential):
+    cfg = _cfg()
+    d = tmp_path / "s"
+    with Store.open(d, durable=False) as store:
+        with pytest.raises(PoolExhausted, match="every device of the pool was quarantined .* m2 mine --resume"):
+            _pool(store, cfg, [FailingPhone(2, seed=cfg.seed), FailingPhone(4, seed=cfg.seed)]).run(
+                _tasks(), config_record=cfg.to_dict())
+        run_id, started = unfinished_run(store)
+        summary = _pool(store, cfg, [VirtualPhone(seed=cfg.seed)]).resume(run_id, _tasks())
+        assert len(summary.trees) == len(TEMPLATES) and not summary.errored
+        assert canonical_trees(store) == sequential
+        assert verify(store).ok
+
+
+def test_device_entries_over_the_environment_table():
+    env = {"kind": "adb", "port": 5038, "settle_s": 0.1}
+    specs = device_specs([{"serial": "emulator-5554"}, {"console_port": 5556}, {"kind": "virtual-phone"},
+                          {"serial": "127.0.0.1:6000", "name": "lab-1"}], env)
+    assert [s.name for s in specs] == ["emulator-5554", "emulator-5556", "phone-2", "lab-1"]
+    assert specs[1].environment == {"kind": "adb", "port": 5038, "settle_s": 0.1, "serial": "emulator-5556"}
+    assert specs[2].environment == {"kind": "virtual-phone"}  # another kind: the adb options do not apply
+    with pytest.raises(DeviceSpecError, match="listed twice"):
+        device_specs([{"serial": "a"}, {"serial": "a"}], env)
+    with pytest.raises(DeviceSpecError, match="console_port must be a port number"):
+        device_specs([{"console_port": "x"}], env)
+    with pytest.raises(DeviceSpecError, match="list the devices to mine on in \\[\\[devices\\]\\]"):
+        virtual_phones(2, env)
+
+
+def test_devices_needs_virtual_phones_or_a_device_list(tmp_path):
+    cfg = tmp_path / "m2.toml"
+    cfg.write_text('[environment]\nkind = "adb"\nserial = "emulator-5554"\n')
+    r = CliRunner().invoke(cli, ["mine", "--store", str(tmp_path / "s"), "--config", str(cfg), "--devices", "2"])
+    assert r.exit_code == 1
+    assert r.stderr.strip().splitlines()[-1].startswith("m2: --devices 2 makes N virtual phones")
+    cfg.write_text('[[devices]]\nconsole_port = "a"\n')
+    r = CliRunner().invoke(cli, ["mine", "--store", str(tmp_path / "s"), "--config", str(cfg)])
+    assert r.exit_code == 1 and "console_port must be a port number" in r.stderr
+
+
+def _mine(store_dir, *args):
+    return [sys.executable, "-m", "m2", "mine", "--store", str(store_dir), *args]
+
+
+@pytest.mark.slow
+def test_sigkill_of_a_pooled_run_then_resume_equals_the_uninterrupted_pooled_run(tmp_path):
+    args = ["--task", "settings.wifi", "--task", "notes.create_note", "--task", "calendar.create_event",
+            "--seed", "5", "--iterations", "5", "--k", "3", "--devices", "2"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    base = tmp_path / "base"
+    subprocess.run(_mine(base, *args), check=True, env=env, capture_output=True)
+    with Store.open(base) as store:
+        expected = canonical_trees(store)
+    d = tmp_path / "killed"
+    proc = subprocess.Popen(_mine(d, *args), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # kill it once some iterations of several trees are committed
+        time.sleep(0.5)
+        try:
+            with Store.open(d, snapshot_if_locked=True) as store:
+                n = store.sql("SELECT count(DISTINCT stream_id) FROM events WHERE type = 'node_selected'")[1][0][0]
+        except Exception:  # noqa: BLE001 - not created yet
+            continue
+        if n >= 2:
+            break
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = subprocess.run(_mine(d, "--resume"), env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    with Store.open(d) as store:
+        assert canonical_trees(store) == expected
+        assert verify(store).ok
