@@ -22,6 +22,7 @@ _SUBCOMMANDS = [
     ("m2.cli.train", "train"),
     ("m2.cli.loop", "loop"),
     ("m2.cli.recycle", "recycle"),
+    ("m2.cli.status", "status"),
 ]
 
 

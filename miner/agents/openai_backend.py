@@ -17,6 +17,11 @@ Process reward
     of the first token's "valid" / "invalid" log-probabilities, a missing one counting as
     :data:`~miner.agents.qwen.LOGPROB_FLOOR`.
 
+Concurrency
+    ``max_concurrency`` (default 8) bounds the requests in flight to one server (one base URL)
+    from this process, over every agent and every device of a pool; below it, requests from
+    the threads of a pool go out at once (the client is thread-safe).
+
 Structured output (``structured_output = true``)
     merge and rank send ``extra_body={"structured_outputs": {"json": schema}}`` /
     ``{"choice": ["A", "B", ...]}`` (current vLLM).  Off by default: hosted APIs reject it.
@@ -26,6 +31,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from dataclasses import dataclass, fields
 from typing import Any, Mapping, Sequence
@@ -33,6 +39,27 @@ from typing import Any, Mapping, Sequence
 from miner.agents import qwen
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.environment import Observation
+
+
+_SLOTS: dict[str, tuple[int, threading.BoundedSemaphore]] = {}
+_SLOTS_LOCK = threading.Lock()
+
+
+def server_slots(base_url: str, limit: int) -> threading.BoundedSemaphore:
+    """The one semaphore of a server in this process: every agent (of every device of a pool)
+    that talks to ``base_url`` shares it, so the server never has more than ``limit`` of our
+    requests at once."""
+    from miner.config import ConfigError
+
+    key = base_url.rstrip("/")
+    with _SLOTS_LOCK:
+        known = _SLOTS.get(key)
+        if known is None:
+            known = _SLOTS[key] = (limit, threading.BoundedSemaphore(limit))
+        elif known[0] != limit:
+            raise ConfigError(f"backend openai: {key} is given max_concurrency {known[0]} and {limit}; "
+                              "give every table of one server the same value")
+        return known[1]
 
 
 class BackendError(RuntimeError):
@@ -61,6 +88,7 @@ class ClientConfig:
     max_pixels: int = qwen.MAX_PIXELS
     image_format: str = "png"  # how the resized screenshot is sent: png | jpeg
     name: str = ""  # the agent's name in events; default "openai:<model>"
+    max_concurrency: int = 8  # requests in flight to this server at once, over every agent and device
 
     def __post_init__(self) -> None:
         from miner.config import ConfigError
@@ -74,12 +102,12 @@ class ClientConfig:
         for key in ("timeout", "backoff_s"):
             if not isinstance(getattr(self, key), (int, float)) or getattr(self, key) < 0:
                 raise ConfigError(f"backend openai: {key} must be a non-negative number")
-        for key in ("max_tokens", "retries", "top_logprobs", "min_pixels", "max_pixels"):
+        for key in ("max_tokens", "retries", "top_logprobs", "min_pixels", "max_pixels", "max_concurrency"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ConfigError(f"backend openai: {key} must be a non-negative integer")
-        if self.top_logprobs < 1 or self.max_tokens < 1:
-            raise ConfigError("backend openai: top_logprobs and max_tokens must be at least 1")
+        if self.top_logprobs < 1 or self.max_tokens < 1 or self.max_concurrency < 1:
+            raise ConfigError("backend openai: top_logprobs, max_tokens and max_concurrency must be at least 1")
         if isinstance(self.temperature, bool) or not isinstance(self.temperature, (int, float)) or self.temperature < 0:
             raise ConfigError("backend openai: temperature must be a non-negative number")
         if not isinstance(self.structured_output, bool):
@@ -108,6 +136,7 @@ class Client:
         self._openai = openai
         self._client = openai.OpenAI(base_url=config.base_url, api_key=os.environ.get(config.api_key_env) or "EMPTY",
                                      timeout=config.timeout, max_retries=0)
+        self._slots = server_slots(config.base_url, config.max_concurrency)
 
     def _retryable(self, err: Exception) -> bool:
         o = self._openai
@@ -128,7 +157,8 @@ class Client:
         while True:
             attempt += 1
             try:
-                resp = self._client.chat.completions.create(**body)
+                with self._slots:  # at most max_concurrency requests in flight to this server
+                    resp = self._client.chat.completions.create(**body)
                 break
             except self._openai.OpenAIError as err:
                 if not self._retryable(err):

@@ -5,6 +5,7 @@ line and --resume finishes it."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -25,6 +26,7 @@ from miner.phone import VirtualPhone, instantiate
 from miner.pool import Device, DevicePool, PoolExhausted
 from miner.search import SearchConfig
 from miner.session import MiningSession, unfinished_run
+from miner.status import run_status
 
 from .canon import canonical_trees
 
@@ -121,6 +123,13 @@ def test_a_phone_that_starts_failing_is_quarantined_and_its_tree_goes_on_elsewhe
         assert not store.sql("SELECT 1 FROM events WHERE type = 'environment_failed'")[1]
         assert canonical_trees(store) == sequential
         assert verify(store).ok
+        st = run_status(store)
+        assert st.state == "finished" and st.trees_finished == len(TEMPLATES) and st.trees_errored == 0
+        lost, good = st.devices
+        assert lost.quarantined and lost.last_error == "DeviceError: the phone stopped answering"
+        assert not good.quarantined and good.last_error is None
+        assert lost.iterations + good.iterations == st.iterations == sum(t.iterations for t in summary.trees)
+        assert good.trees == len(TEMPLATES) - lost.trees + 1  # it finished the tree the lost phone had
 
 
 @pytest.mark.slow
@@ -170,8 +179,8 @@ def _mine(store_dir, *args):
 
 @pytest.mark.slow
 def test_sigkill_of_a_pooled_run_then_resume_equals_the_uninterrupted_pooled_run(tmp_path):
-    args = ["--task", "settings.wifi", "--task", "notes.create_note", "--task", "calendar.create_event",
-            "--seed", "5", "--iterations", "5", "--k", "3", "--devices", "2"]
+    args = [a for t in TEMPLATES for a in ("--task", t)] + ["--seed", "5", "--iterations", "8", "--k", "3",
+                                                            "--devices", "2"]
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     base = tmp_path / "base"
     subprocess.run(_mine(base, *args), check=True, env=env, capture_output=True)
@@ -180,19 +189,52 @@ def test_sigkill_of_a_pooled_run_then_resume_equals_the_uninterrupted_pooled_run
     d = tmp_path / "killed"
     proc = subprocess.Popen(_mine(d, *args), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:  # kill it once some iterations of several trees are committed
-        time.sleep(0.5)
+    while time.monotonic() < deadline:  # kill it once the first iterations are committed
+        time.sleep(0.1)
         try:
             with Store.open(d, snapshot_if_locked=True) as store:
-                n = store.sql("SELECT count(DISTINCT stream_id) FROM events WHERE type = 'node_selected'")[1][0][0]
+                n = store.sql("SELECT count(*) FROM events WHERE type = 'node_selected'")[1][0][0]
         except Exception:  # noqa: BLE001 - not created yet
             continue
         if n >= 2:
             break
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    with Store.open(d) as store:
+        assert unfinished_run(store) is not None, "the run finished before the kill: the test proves nothing"
     done = subprocess.run(_mine(d, "--resume"), env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     with Store.open(d) as store:
         assert canonical_trees(store) == expected
         assert verify(store).ok
+
+
+@pytest.mark.slow
+def test_m2_status_on_a_live_pooled_run(tmp_path):
+    d = tmp_path / "live"
+    args = [a for t in TEMPLATES for a in ("--task", t)] + ["--seed", "5", "--iterations", "8", "--devices", "2"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    proc = subprocess.Popen(_mine(d, *args), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    live = None
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+            r = CliRunner().invoke(cli, ["status", "--store", str(d), "--json"])
+            if r.exit_code == 0:
+                st = json.loads(r.stdout)
+                if st["state"] == "running" and st["iterations"] > 0:
+                    live = st
+                    break
+    finally:
+        proc.wait(timeout=300)
+    assert live is not None, "never saw the run live"
+    assert [x["device"] for x in live["devices"]] == ["phone-0", "phone-1"]
+    assert any(x["tree"] for x in live["devices"]) and not any(x["quarantined"] for x in live["devices"])
+    assert sum(x["iterations"] for x in live["devices"]) == live["iterations"]
+    r = CliRunner().invoke(cli, ["status", "--store", str(d)])
+    assert r.exit_code == 0
+    with Store.open(d) as store:
+        total = store.sql("SELECT count(*) FROM events WHERE type = 'node_selected'")[1][0][0]
+    assert f"finished (threads): {len(TEMPLATES)} of {len(TEMPLATES)} trees done" in r.stdout
+    assert f" {total} iterations" in r.stdout

@@ -1,0 +1,54 @@
+"""max_concurrency (issue 11): the OpenAI-compatible backend really sends requests from
+several threads at once, and never more than max_concurrency to one server."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+pytest.importorskip("openai", reason="the openai extra is not installed (pip install -e '.[openai]')")
+
+from miner.agents import openai_backend as ob
+from miner.agents.loopback import LoopbackModelServer
+from miner.config import ConfigError
+from miner.phone import VirtualPhone
+
+
+def _ask_from_threads(url: str, limit: int, threads: int) -> list[str]:
+    obs = VirtualPhone().reset(None)
+    spec = {"backend": "openai", "base_url": url, "model": "qwen", "max_concurrency": limit, "retries": 0}
+    agents = [ob.make_agent("judge", spec) for _ in range(threads)]  # one per device, as in a pool
+    answers: list[str] = []
+    lock = threading.Lock()
+
+    def ask(agent):
+        out = agent.outcome("Open the settings", obs, [])
+        with lock:
+            answers.append(out.status)
+
+    workers = [threading.Thread(target=ask, args=(a,)) for a in agents]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(30)
+    return answers
+
+
+@pytest.mark.parametrize("limit", [3, 8])
+def test_requests_overlap_up_to_max_concurrency(limit):
+    with LoopbackModelServer(latency_s=0.4, lifetime_s=60) as server:
+        answers = _ask_from_threads(server.url, limit, threads=8)
+        assert answers == ["intermediate"] * 8
+        assert server.requests == 8
+        assert server.max_in_flight == limit  # at once (not one after another), but never more
+
+
+def test_one_server_one_limit():
+    url = "http://127.0.0.1:9/v1"
+    ob.ClientConfig(base_url=url, model="m", max_concurrency=2)
+    ob.Client(ob.ClientConfig(base_url=url, model="m", max_concurrency=2))
+    with pytest.raises(ConfigError, match="max_concurrency 2 and 5"):
+        ob.Client(ob.ClientConfig(base_url=url, model="m", max_concurrency=5))
+    with pytest.raises(ConfigError, match="max_concurrency must be at least 1"):
+        ob.ClientConfig(base_url=url, model="m", max_concurrency=0)
