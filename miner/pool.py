@@ -23,6 +23,7 @@ with :class:`PoolExhausted`; ``m2 mine --resume`` continues it later.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 import uuid
@@ -39,6 +40,9 @@ from miner import devices as D
 from miner.environment import Environment, Task
 from miner.search import Agents, SearchConfig
 from miner.session import MiningSession, RunSummary, TreeResult, trees_of_run
+
+
+SWITCH_INTERVAL_S = 0.0005
 
 
 class DeviceLost(BaseException):
@@ -222,6 +226,17 @@ class DevicePool:
             self.writer.close()  # after every queued append: nothing committed is left behind
 
     def _mine_all(self, run_id: str) -> None:
+        previous = sys.getswitchinterval()
+        # The writer and the devices' I/O threads wait for the GIL after every blocking call
+        # (a commit, a socket read); at the default 5 ms switch interval a thread busy with a
+        # screenshot holds them up that long each time, which alone was ~30 ms per commit.
+        sys.setswitchinterval(min(previous, SWITCH_INTERVAL_S))
+        try:
+            self._run_devices(run_id)
+        finally:
+            sys.setswitchinterval(previous)
+
+    def _run_devices(self, run_id: str) -> None:
         threads = [threading.Thread(target=self._device_loop, args=(s, run_id), name=f"m2-{s.device.name}",
                                     daemon=True) for s in self._sessions]
         for t in threads:
