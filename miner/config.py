@@ -27,6 +27,9 @@ search parameters, and the factories that build them.
     [[devices]]             # optional: mine on a pool of devices at once (see miner.devices)
     serial = "emulator-5554"
 
+    engine = "ray"          # optional, at the top: an actor per device on a Ray cluster
+    ray = "10.0.0.5:6379"   # its head (default "auto": the cluster running on this machine)
+
 Unknown keys are errors (a misspelt key would otherwise be silently ignored).
 """
 
@@ -54,20 +57,27 @@ class MiningConfig:
         "infer": [{"backend": "offline"}], "orchestra": {"backend": "offline"}, "judge": {"backend": "offline"}})
     seed: int = 0
     devices: list[dict[str, Any]] = field(default_factory=list)  # a pool (miner.devices); empty: one device
+    engine: str = "threads"  # threads (one process) | ray (an actor per device: miner.ray_engine)
+    ray: str = "auto"  # the Ray cluster's address, with engine = "ray"
 
     def to_dict(self) -> dict[str, Any]:
         d = {"search": self.search.to_dict(), "environment": dict(self.environment),
              "agents": self.agents, "seed": self.seed}
         if self.devices:
             d["devices"] = [dict(x) for x in self.devices]
+        if self.engine != "threads":
+            d["engine"], d["ray"] = self.engine, self.ray
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "config") -> "MiningConfig":
-        unknown = set(d) - {"search", "environment", "agents", "seed", "devices"}
+        unknown = set(d) - {"search", "environment", "agents", "seed", "devices", "engine", "ray"}
         if unknown:
             raise ConfigError(f"{where}: unknown section {sorted(unknown)[0]!r}; expected search, environment, agents, "
-                              "seed, devices")
+                              "seed, devices, engine, ray")
+        engine = d.get("engine", "threads")
+        if engine not in ("threads", "ray"):
+            raise ConfigError(f"{where}: engine must be \"threads\" or \"ray\", not {engine!r}")
         search = d.get("search", {})
         names = {f.name for f in dataclasses.fields(SearchConfig)}
         bad = set(search) - names
@@ -91,7 +101,8 @@ class MiningConfig:
         devices = d.get("devices", [])
         if not isinstance(devices, list):
             raise ConfigError(f"{where}: devices must be a list of tables: [[devices]] serial = \"emulator-5554\"")
-        cfg = cls(search=sc, environment=env, agents=agents, seed=int(d.get("seed", 0)), devices=list(devices))
+        cfg = cls(search=sc, environment=env, agents=agents, seed=int(d.get("seed", 0)), devices=list(devices),
+                  engine=engine, ray=str(d.get("ray", "auto")))
         cfg.validate(where)
         return cfg
 

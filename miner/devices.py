@@ -8,6 +8,9 @@ A pool's devices come from ``m2 mine --devices N`` (N virtual phones) or from a 
     console_port = 5556             # an emulator by its console port: serial emulator-5556
     [[devices]]
     kind = "virtual-phone"
+    [[devices]]
+    serial = "emulator-5554"
+    node = "10.0.0.7"               # with engine = "ray": the host the emulator runs on
 
 Each entry is an environment spec (``miner.config.ENVIRONMENTS``) laid over the
 ``[environment]`` table when both are of the same kind.
@@ -34,6 +37,7 @@ class DeviceSpecError(ValueError):
 class DeviceSpec:
     name: str
     environment: dict[str, Any]  # the environment spec that builds it
+    node: str | None = None  # on Ray: the IP of the node the device is attached to (its actor runs there)
 
     @property
     def kind(self) -> str:
@@ -49,6 +53,7 @@ def device_specs(entries: list[dict[str, Any]], environment: dict[str, Any]) -> 
             raise DeviceSpecError(f"devices[{i}] must be a table, e.g. {{ serial = \"emulator-5554\" }}")
         entry = dict(raw)
         name = entry.pop("name", None)
+        node = entry.pop("node", None)
         if "console_port" in entry:
             port = entry.pop("console_port")
             if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
@@ -62,7 +67,7 @@ def device_specs(entries: list[dict[str, Any]], environment: dict[str, Any]) -> 
             raise DeviceSpecError(f"devices[{i}]: an emulator is given by console_port = PORT (kind adb)")
         spec = {**environment, **entry} if kind == base_kind else entry
         name = str(name or spec.get("serial") or f"phone-{i}")
-        specs.append(DeviceSpec(name, spec))
+        specs.append(DeviceSpec(name, spec, str(node) if node is not None else None))
     names = [s.name for s in specs]
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup is not None:

@@ -180,9 +180,13 @@ class DevicePool:
         self._results: dict[int, TreeResult] = {}
         self._fatal: BaseException | None = None
         self._progress: Callable[[int, TreeResult], None] | None = None
-        self._sessions = [PooledSession(self, d, WriterView(self.writer), seed=self.seed,
-                                        environment_info=self.environment_info(d) if self.environment_info else None)
-                          for d in self.devices]
+        self._workers = self._build_workers()
+
+    def _build_workers(self) -> list[Any]:
+        """What each device's thread drives: here its session (a Ray pool: its actor)."""
+        return [PooledSession(self, d, WriterView(self.writer), seed=self.seed,
+                              environment_info=self.environment_info(d) if self.environment_info else None)
+                for d in self.devices]
 
     # -- a run ----------------------------------------------------------------------
     def run(self, tasks: Sequence[Task], *, config_record: dict[str, Any], run_id: str | None = None,
@@ -208,7 +212,7 @@ class DevicePool:
             tid = existing.get(i)
             tree = self.writer.fold(tid) if tid is not None else None
             if tree is not None and tree.finished and not (retry_errored and tree.outcome == "errored"):
-                self._results[i] = self._sessions[0]._result(tree, task, skipped=tree.outcome == "errored")
+                self._results[i] = MiningSession._result(tree, task, skipped=tree.outcome == "errored")
                 continue
             fresh = tree is None or tree.outcome == "errored"
             self._queue.append(_Work(i, task, None if fresh else tid))
@@ -237,8 +241,8 @@ class DevicePool:
             sys.setswitchinterval(previous)
 
     def _run_devices(self, run_id: str) -> None:
-        threads = [threading.Thread(target=self._device_loop, args=(s, run_id), name=f"m2-{s.device.name}",
-                                    daemon=True) for s in self._sessions]
+        threads = [threading.Thread(target=self._device_loop, args=(w, run_id), name=f"m2-{d.name}", daemon=True)
+                   for w, d in zip(self._workers, self.devices)]
         for t in threads:
             t.start()
         try:

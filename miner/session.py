@@ -192,7 +192,8 @@ class MiningSession:
                 self._record_error(tree, err)
         return self._result(tree, ctx.task, time.perf_counter() - started, self.store.store_seconds - store_before)
 
-    def _result(self, tree: TreeState, task: Task, wall_s: float = 0.0, store_s: float = 0.0,
+    @staticmethod
+    def _result(tree: TreeState, task: Task, wall_s: float = 0.0, store_s: float = 0.0,
                 skipped: bool = False) -> TreeResult:
         err = tree.error
         line = f"{err['kind']}: {err['message']} ({err['phase']}, {err['where']})" if err else None

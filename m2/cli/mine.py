@@ -58,8 +58,10 @@ def _choose_tasks(app: str | None, templates: tuple[str, ...], intent: str | Non
 @click.option("--devices", "n_devices", type=click.IntRange(1), default=None,
               help="Mine on N virtual phones at once (several trees in parallel, one writer); "
                    "list ADB devices in the config's [[devices]] instead.")
+@click.option("--ray", "ray_address", default=None, metavar="auto|ADDRESS",
+              help="Mine on a Ray cluster: each device in an actor, this process the one writer.")
 def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iterations, max_depth, config_file, resume,
-         retry_errored, n_devices):
+         retry_errored, n_devices, ray_address):
     """Mine intent → trajectory trees with MCTS (default: the virtual phone, offline agents).
 
     A tree whose search raises an unexpected error is recorded as errored (m2 show TREE says
@@ -90,6 +92,8 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
             cfg.devices = virtual_phones(n_devices, cfg.environment)
         except DeviceSpecError as err:
             raise UserError(str(err)) from None
+    if ray_address is not None and not resume:
+        cfg.engine, cfg.ray = "ray", ray_address
     if retry_errored and not resume:
         raise UserError("--retry-errored goes with --resume: m2 mine --resume --retry-errored")
     if resume:
@@ -116,6 +120,8 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
             from miner.environment import Task
 
             tasks = [Task.from_dict(t) for t in started["tasks"]]
+            if ray_address is not None:  # resume on another cluster than the one recorded
+                cfg.engine, cfg.ray = "ray", ray_address
             if n_devices is not None:  # resume on another pool than the one recorded
                 from miner.devices import DeviceSpecError, virtual_phones
 
@@ -128,7 +134,7 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
             tasks = _choose_tasks(app, templates, intent, n_tasks, cfg.seed)
             run_id = None
         try:
-            if cfg.devices:
+            if cfg.devices or cfg.engine == "ray":
                 session = env = _pool(store, cfg)  # the pool closes its devices' environments
             else:
                 env = mconfig.build_environment(cfg)
@@ -179,7 +185,15 @@ def _pool(store, cfg):
     from miner.pool import build_pool
 
     try:
-        return build_pool(store, cfg, device_specs(cfg.devices, cfg.environment))
+        specs = device_specs(cfg.devices or [{}], cfg.environment)  # no list: the [environment] device
+        if cfg.engine == "ray":
+            from miner.ray_engine import RayUnreachable, build_ray_pool
+
+            try:
+                return build_ray_pool(store, cfg, specs, cfg.ray)
+            except RayUnreachable as err:
+                raise UserError(str(err)) from None
+        return build_pool(store, cfg, specs)
     except (DeviceSpecError, DeviceError) as err:
         raise mconfig.ConfigError(f"devices: {err}") from None
 

@@ -1,0 +1,91 @@
+"""Mining on a real local Ray cluster (issue 11): each device in an actor, the driver the
+one writer.  A pooled run on Ray equals the sequential run tree by tree; killing an actor
+mid-tree quarantines its device and its tree goes on on another actor from the log,
+nothing lost or duplicated; an unreachable cluster is one clear line."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+from click.testing import CliRunner
+
+from m2.cli import cli
+from m2store import Store
+from m2store.projections import verify
+from m2store.reducer import fold_run
+from miner import config as mconfig
+from miner.devices import device_specs
+
+from ..miner.canon import canonical_trees
+from ..miner.test_pool import TEMPLATES, _cfg, _tasks, sequential  # noqa: F401  (the fixture)
+
+
+def test_an_unreachable_ray_address_is_one_clear_line(tmp_path):
+    r = CliRunner().invoke(cli, ["mine", "--store", str(tmp_path / "s"), "--ray", "127.0.0.1:1", "--tasks", "1"])
+    assert r.exit_code == 1
+    assert r.stderr.strip().splitlines()[-1].startswith("m2: cannot reach the Ray cluster at 127.0.0.1:1")
+
+
+def _ray_pool(store, cfg, n, address):
+    from miner.ray_engine import build_ray_pool
+
+    return build_ray_pool(store, cfg, device_specs([{"kind": "virtual-phone"}] * n, cfg.environment), address,
+                          health_delay_s=0.0)
+
+
+@pytest.mark.slow
+def test_a_ray_pooled_run_equals_the_sequential_run(ray_cluster, tmp_path, sequential):  # noqa: F811
+    import ray
+
+    cfg = _cfg()
+    with Store.open(tmp_path / "s", durable=False) as store:
+        pool = _ray_pool(store, cfg, 2, ray_cluster.address)
+        try:
+            summary = pool.run(_tasks(), config_record=cfg.to_dict())
+            nodes = set(ray.get([w.actor.__ray_call__.remote(lambda self: ray.get_runtime_context().get_node_id())
+                                 for w in pool._workers]))
+        finally:
+            pool.close()
+        assert len(summary.trees) == len(TEMPLATES) and not summary.errored
+        assert canonical_trees(store) == sequential
+        assert verify(store).ok
+        run = fold_run(store.events(f"run:{summary.run_id}"))
+        assert run.engine == "ray" and not any(d.quarantined for d in run.devices.values())
+        assert len(nodes) == 2  # one actor per CPU: the two nodes both mine
+
+
+@pytest.mark.slow
+def test_killing_an_actor_mid_tree_continues_its_tree_elsewhere(ray_cluster, tmp_path, sequential):  # noqa: F811
+    import ray
+
+    cfg = _cfg()
+    with Store.open(tmp_path / "s", durable=False) as store:
+        pool = _ray_pool(store, cfg, 2, ray_cluster.address)
+        out = {}
+        t = threading.Thread(target=lambda: out.update(summary=pool.run(_tasks(), config_record=cfg.to_dict())))
+        t.start()
+        victim = pool._workers[0]
+        deadline = time.monotonic() + 180
+        killed = False
+        while time.monotonic() < deadline and t.is_alive():
+            time.sleep(0.1)
+            tree = victim.device.tree_id if hasattr(victim.device, "tree_id") else None
+            n = pool.writer.call(lambda: store.sql(
+                "SELECT count(*) FROM events e JOIN events a ON a.type = 'tree_assigned' "
+                "AND a.payload ->> '$.device' = ? AND e.stream_id = a.payload ->> '$.tree_id' "
+                "WHERE e.type = 'node_selected'", [victim.device.name])[1][0][0])
+            if n >= 1:
+                ray.kill(victim.actor)
+                killed = True
+                break
+        t.join(300)
+        pool.close()
+        assert killed, "the victim never committed an iteration"
+        summary = out["summary"]
+        assert len(summary.trees) == len(TEMPLATES) and not summary.errored
+        run = fold_run(store.events(f"run:{summary.run_id}"))
+        assert run.devices[victim.device.name].quarantined.startswith("the actor is gone")
+        assert canonical_trees(store) == sequential  # nothing lost, nothing twice
+        assert verify(store).ok
