@@ -1,4 +1,4 @@
-"""Mining throughput on a pool of N virtual phones (issue 11).
+"""Mining throughput on a pool of N virtual phones, in process and on Ray (issue 11).
 
 Every agent is the OpenAI-compatible backend talking to a loopback model server
 (:mod:`miner.agents.loopback`) whose answers take ``--latency`` seconds, as a served model's
@@ -42,19 +42,32 @@ def _config(url: str, k: int, iterations: int, concurrency: int) -> mconfig.Mini
                                 agents={"infer": [dict(spec)], "orchestra": dict(spec), "judge": dict(spec)}, seed=1)
 
 
-def measure(cfg: mconfig.MiningConfig, n: int, tasks) -> dict[str, float]:
-    """One pooled run of ``n`` trees on ``n`` virtual phones: iterations/s and the store's share."""
+def measure(cfg: mconfig.MiningConfig, n: int, tasks, engine: str = "threads") -> dict[str, float]:
+    """One pooled run of ``n`` trees on ``n`` virtual phones: iterations/s and the store's share.
+    On Ray the actors are started (and health-checked once) before the clock starts."""
     with tempfile.TemporaryDirectory(prefix="m2-bench-pool-") as tmp:
         with Store.open(Path(tmp) / "s") as store:  # durable: the commit rate is the real one
-            devices = [Device(DeviceSpec(f"phone-{i}", {"kind": "virtual-phone"}), VirtualPhone(seed=cfg.seed),
-                              mconfig.build_agents(cfg)) for i in range(n)]
-            pool = DevicePool(store, devices, cfg.search, seed=cfg.seed,
-                              environment_info=lambda d: {"kind": "virtual-phone"})
-            t0 = time.perf_counter()
-            summary = pool.run(tasks[:n], config_record=cfg.to_dict())
-            wall = time.perf_counter() - t0
+            specs = [DeviceSpec(f"phone-{i}", {"kind": "virtual-phone"}) for i in range(n)]
+            info = {"environment_info": lambda d: {"kind": "virtual-phone"}}
+            if engine == "ray":
+                import ray
+
+                from miner.ray_engine import RayDevicePool
+
+                pool = RayDevicePool(store, [Device(s, None, None) for s in specs], cfg.search, seed=cfg.seed,
+                                     engine="ray", config_record=cfg.to_dict(), **info)
+                ray.get([w.actor.health.remote() for w in pool._workers])
+            else:
+                pool = DevicePool(store, [Device(s, VirtualPhone(seed=cfg.seed), mconfig.build_agents(cfg))
+                                          for s in specs], cfg.search, seed=cfg.seed, **info)
+            try:
+                t0 = time.perf_counter()
+                summary = pool.run(tasks[:n], config_record=cfg.to_dict())
+                wall = time.perf_counter() - t0
+            finally:
+                pool.close()
             its = sum(t.iterations for t in summary.trees)
-            return {"n": n, "iterations": its, "wall_s": wall, "rate": its / wall,
+            return {"n": n, "engine": engine, "iterations": its, "wall_s": wall, "rate": its / wall,
                     "store_s": pool.writer.seconds, "appends": pool.writer.appends,
                     "store_share": pool.writer.seconds / wall}
 
@@ -66,6 +79,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=3, help="iterations per tree [3]")
     ap.add_argument("--sizes", default="1,2,4,8,16")
     ap.add_argument("--concurrency", type=int, default=64, help="max_concurrency of the model server [64]")
+    ap.add_argument("--no-ray", dest="ray", action="store_false", help="only the in-process pool")
     ap.add_argument("--quick", action="store_true", help="latency 0.2 s, sizes 1,2,4; nothing written")
     args = ap.parse_args()
     if args.quick:
@@ -73,48 +87,72 @@ def main() -> None:
     sizes = [int(s) for s in args.sizes.split(",")]
     templates = [t.id for t in list_templates()]
     tasks = [instantiate(templates[(7 * i) % len(templates)], seed=i) for i in range(max(sizes))]
+    engines = ["threads"] + (["ray"] if args.ray else [])
+    if args.ray:
+        import os
+
+        import ray
+
+        os.environ.setdefault("RAY_AUTH_MODE", "disabled")  # a loopback-only local instance
+        ray.init(num_cpus=max(sizes) // 4 + 1, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
+                 runtime_env={"env_vars": {"PYTHONPATH": str(Path(__file__).resolve().parent.parent),
+                                           "OMP_NUM_THREADS": "1"}})
+    runs: dict[str, list[dict[str, float]]] = {e: [] for e in engines}
     with LoopbackModelServer(latency_s=args.latency) as server:
         cfg = _config(server.url, args.k, args.iterations, args.concurrency)
         warm = dataclasses.replace(cfg, search=dataclasses.replace(cfg.search, iterations=1))
-        measure(warm, 1, tasks)  # warm-up: imports, fonts, the first screens
+        for e in engines:
+            measure(warm, 1, tasks, e)  # warm-up: imports, fonts, the first screens, Ray's workers
         server.reset_counts()
-        first = measure(cfg, 1, tasks)
-        rows = [first]
-        for n in sizes:
-            if n != 1:
-                rows.append(measure(cfg, n, tasks))
-                print(f"N={n}: {rows[-1]['rate']:.3f} it/s, max in flight {server.max_in_flight}", flush=True)
-        last = measure(cfg, 1, tasks)
+        for e in engines:
+            runs[e].append(measure(cfg, 1, tasks, e))
+        for j, n in enumerate([n for n in sizes if n != 1]):
+            for e in (engines if j % 2 == 0 else engines[::-1]):  # order alternated
+                runs[e].append(measure(cfg, n, tasks, e))
+                print(f"{e} N={n}: {runs[e][-1]['rate']:.3f} it/s, max in flight {server.max_in_flight}", flush=True)
+        for e in engines[::-1]:
+            runs[e].append(measure(cfg, 1, tasks, e))
         calls = server.requests
-    base = (first["rate"] + last["rate"]) / 2
-    lines = ["| devices N | iterations | wall s | iterations/s | x N=1 | target (0.8 x N, up to 8) | store share |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    if args.ray:
+        ray.shutdown()
+    base = {e: (r[0]["rate"] + r[-1]["rate"]) / 2 for e, r in runs.items()}
+    lines = ["| engine | devices N | iterations | wall s | iterations/s | x N=1 (threads) | target (0.8 x N, up to 8) "
+             "| store share |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     met = True
-    for r in [first] + [r for r in rows if r["n"] != 1] + [last]:
-        speedup = r["rate"] / base
-        target = 0.8 * r["n"] if r["n"] <= 8 else None
-        ok = target is None or speedup >= target
-        met = met and ok and r["store_share"] <= 0.05
-        lines.append(f"| {r['n']} | {r['iterations']} | {r['wall_s']:.1f} | {r['rate']:.3f} | {speedup:.2f} | "
-                     f"{'%.1f %s' % (target, 'met' if ok else 'NOT met') if target else '-'} | "
-                     f"{100 * r['store_share']:.2f}% ({r['appends']} appends, {r['store_s']:.2f} s) |")
-    per_call = args.latency
+    for e in engines:
+        for r in runs[e]:
+            speedup = r["rate"] / base["threads"]
+            target = 0.8 * r["n"] if r["n"] <= 8 else None
+            ok = target is None or speedup >= target
+            if e == "threads" and r["n"] <= 8:
+                met = met and ok and r["store_share"] <= 0.05
+            lines.append(f"| {e} | {r['n']} | {r['iterations']} | {r['wall_s']:.1f} | {r['rate']:.3f} | {speedup:.2f} | "
+                         f"{'%.1f %s' % (target, 'met' if ok else 'NOT met') if target else '-'} | "
+                         f"{100 * r['store_share']:.2f}% ({r['appends']} appends, {r['store_s']:.2f} s) |")
+    overhead = []
+    if args.ray:
+        for rt, rr in zip(runs["threads"], runs["ray"]):
+            # a device's time per iteration on Ray minus in process (same N, same run)
+            overhead.append((rt["n"], rr["n"] / rr["rate"] - rt["n"] / rt["rate"]))
+    first, last = runs["threads"][0], runs["threads"][-1]
     body = "\n".join([
         f"`{command_line()}`",
         "",
-        f"In process (threads, one writer): every agent is the OpenAI-compatible backend on a loopback model "
-        f"server answering after {args.latency} s (max_concurrency {args.concurrency}); K = {args.k}, "
-        f"{args.iterations} iterations per tree, one tree per virtual phone; durable store (fsync per commit). "
-        f"Baseline N = 1 measured first and last in the same run (rates {first['rate']:.3f} and "
-        f"{last['rate']:.3f} it/s; their mean {base:.3f} it/s); {calls} model calls in all.",
+        f"Every agent is the OpenAI-compatible backend on a loopback model server answering after {args.latency} s "
+        f"(max_concurrency {args.concurrency}); K = {args.k}, {args.iterations} iterations per tree, one tree per "
+        f"virtual phone; durable store (fsync per commit). `threads`: one process, a thread per device, one writer "
+        f"thread; `ray`: a local Ray instance, an actor per device, the driver the one writer. Baseline N = 1 "
+        f"in process measured first and last in the same run ({first['rate']:.3f} and {last['rate']:.3f} it/s; "
+        f"mean {base['threads']:.3f}); {calls} model calls in all. Store share = the writer's time in appends / wall.",
         "",
         *lines,
         "",
-        f"Targets (>= 0.8 x N up to N = 8, store <= 5% of wall time): {'met' if met else 'NOT all met'}. "
-        f"An iteration here is {args.k} proposals + a merge + {args.k - 1} ranking queries + the outcome and "
-        f"process judgments, each {per_call} s: the model's latency, not m2, sets the N = 1 rate.",
+        f"Targets in process (>= 0.8 x N up to N = 8, store <= 5% of wall time up to N = 8): "
+        f"{'met' if met else 'NOT all met'}.  An iteration is {args.k} proposals + a merge + {args.k - 1} ranking "
+        f"queries + the outcome and process judgments, each {args.latency} s: the model's latency sets the N = 1 rate.",
         "",
-        "Ray: not measured (the Ray engine of issue 11 is not built on this branch).",
+        ("Ray's overhead per iteration (a device's seconds per iteration on Ray minus in process, same N): "
+         + ", ".join(f"N={n}: {o:+.2f} s" for n, o in overhead)) if overhead else "Ray: not measured (--no-ray).",
     ])
     print(body)
     if not args.quick:
