@@ -41,25 +41,20 @@ from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJu
 from miner.environment import Observation
 
 
-_SLOTS: dict[str, tuple[int, threading.BoundedSemaphore]] = {}
+_SLOTS: dict[tuple[str, int], threading.BoundedSemaphore] = {}
 _SLOTS_LOCK = threading.Lock()
 
 
 def server_slots(base_url: str, limit: int) -> threading.BoundedSemaphore:
-    """The one semaphore of a server in this process: every agent (of every device of a pool)
-    that talks to ``base_url`` shares it, so the server never has more than ``limit`` of our
-    requests at once."""
-    from miner.config import ConfigError
-
-    key = base_url.rstrip("/")
+    """The semaphore of a server in this process: every agent (of every device of a pool)
+    that talks to ``base_url`` with the same ``max_concurrency`` shares it, so the server
+    never has more than ``limit`` of their requests at once."""
+    key = (base_url.rstrip("/"), limit)
     with _SLOTS_LOCK:
-        known = _SLOTS.get(key)
-        if known is None:
-            known = _SLOTS[key] = (limit, threading.BoundedSemaphore(limit))
-        elif known[0] != limit:
-            raise ConfigError(f"backend openai: {key} is given max_concurrency {known[0]} and {limit}; "
-                              "give every table of one server the same value")
-        return known[1]
+        slots = _SLOTS.get(key)
+        if slots is None:
+            slots = _SLOTS[key] = threading.BoundedSemaphore(limit)
+        return slots
 
 
 class BackendError(RuntimeError):

@@ -44,11 +44,12 @@ def test_requests_overlap_up_to_max_concurrency(limit):
         assert server.max_in_flight == limit  # at once (not one after another), but never more
 
 
-def test_one_server_one_limit():
+def test_agents_of_one_server_share_its_bound():
     url = "http://127.0.0.1:9/v1"
-    ob.ClientConfig(base_url=url, model="m", max_concurrency=2)
-    ob.Client(ob.ClientConfig(base_url=url, model="m", max_concurrency=2))
-    with pytest.raises(ConfigError, match="max_concurrency 2 and 5"):
-        ob.Client(ob.ClientConfig(base_url=url, model="m", max_concurrency=5))
+    a = ob.Client(ob.ClientConfig(base_url=url, model="m", max_concurrency=2))
+    b = ob.Client(ob.ClientConfig(base_url=url + "/", model="other", max_concurrency=2))
+    assert a._slots is b._slots
+    assert ob.Client(ob.ClientConfig(base_url="http://127.0.0.1:10/v1", model="m", max_concurrency=2))._slots \
+        is not a._slots
     with pytest.raises(ConfigError, match="max_concurrency must be at least 1"):
         ob.ClientConfig(base_url=url, model="m", max_concurrency=0)

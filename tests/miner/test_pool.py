@@ -177,49 +177,79 @@ def _mine(store_dir, *args):
     return [sys.executable, "-m", "m2", "mine", "--store", str(store_dir), *args]
 
 
-@pytest.mark.slow
-def test_sigkill_of_a_pooled_run_then_resume_equals_the_uninterrupted_pooled_run(tmp_path):
-    args = [a for t in TEMPLATES for a in ("--task", t)] + ["--seed", "5", "--iterations", "8", "--k", "3",
-                                                            "--devices", "2"]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    base = tmp_path / "base"
-    subprocess.run(_mine(base, *args), check=True, env=env, capture_output=True)
+POOLED = [a for t in TEMPLATES for a in ("--task", t)] + ["--seed", "5", "--iterations", "8", "--k", "3",
+                                                          "--devices", "2"]
+ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@pytest.fixture(scope="module")
+def pooled_base(tmp_path_factory):
+    """The trees of an uninterrupted pooled run (a real m2 mine process)."""
+    base = tmp_path_factory.mktemp("pooled") / "base"
+    subprocess.run(_mine(base, *POOLED), check=True, env=ENV, capture_output=True)
     with Store.open(base) as store:
-        expected = canonical_trees(store)
-    d = tmp_path / "killed"
-    proc = subprocess.Popen(_mine(d, *args), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return canonical_trees(store)
+
+
+def _start_and_stop(d, sig) -> subprocess.Popen:
+    """Start a pooled m2 mine and send ``sig`` once its first iterations are committed."""
+    proc = subprocess.Popen(_mine(d, *POOLED), env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:  # kill it once the first iterations are committed
+    while time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.1)
+        if not (d / "m2.duckdb").exists():  # opening it first would take the miner's lock
+            continue
         try:
-            with Store.open(d, snapshot_if_locked=True) as store:
+            with Store.open(d, create=False, snapshot_if_locked=True) as store:
                 n = store.sql("SELECT count(*) FROM events WHERE type = 'node_selected'")[1][0][0]
         except Exception:  # noqa: BLE001 - not created yet
             continue
         if n >= 2:
             break
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    proc.send_signal(sig)
+    proc.communicate(timeout=120)
+    return proc
+
+
+@pytest.mark.slow
+def test_sigkill_of_a_pooled_run_then_resume_equals_the_uninterrupted_pooled_run(tmp_path, pooled_base):
+    d = tmp_path / "killed"
+    _start_and_stop(d, signal.SIGKILL)
     with Store.open(d) as store:
         assert unfinished_run(store) is not None, "the run finished before the kill: the test proves nothing"
-    done = subprocess.run(_mine(d, "--resume"), env=env, capture_output=True, text=True)
+    done = subprocess.run(_mine(d, "--resume"), env=ENV, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     with Store.open(d) as store:
-        assert canonical_trees(store) == expected
+        assert canonical_trees(store) == pooled_base
+        assert verify(store).ok
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_pooled_run_cleanly_and_resume_finishes_it(tmp_path, pooled_base):
+    d = tmp_path / "stopped"
+    proc = _start_and_stop(d, signal.SIGTERM)
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert not (d / "m2.duckdb.wal").exists()  # every device stopped, the writer drained, the store closed
+    with Store.open(d) as store:
+        assert unfinished_run(store) is not None and verify(store).ok
+    done = subprocess.run(_mine(d, "--resume", "--devices", "3"), env=ENV, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr  # resumed on another pool: the same trees
+    with Store.open(d) as store:
+        assert canonical_trees(store) == pooled_base
         assert verify(store).ok
 
 
 @pytest.mark.slow
 def test_m2_status_on_a_live_pooled_run(tmp_path):
     d = tmp_path / "live"
-    args = [a for t in TEMPLATES for a in ("--task", t)] + ["--seed", "5", "--iterations", "8", "--devices", "2"]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    proc = subprocess.Popen(_mine(d, *args), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(_mine(d, *POOLED), env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     live = None
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.2)
+            if not (d / "m2.duckdb").exists():
+                continue
             r = CliRunner().invoke(cli, ["status", "--store", str(d), "--json"])
             if r.exit_code == 0:
                 st = json.loads(r.stdout)
