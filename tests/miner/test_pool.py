@@ -268,3 +268,36 @@ def test_m2_status_on_a_live_pooled_run(tmp_path):
         total = store.sql("SELECT count(*) FROM events WHERE type = 'node_selected'")[1][0][0]
     assert f"finished (threads): {len(TEMPLATES)} of {len(TEMPLATES)} trees done" in r.stdout
     assert f" {total} iterations" in r.stdout
+
+
+def test_an_error_in_one_tree_errors_that_tree_only_and_its_device_goes_on(tmp_path):
+    """The session's per-tree rule holds on every device: an unexpected exception is the
+    tree's tree_errored, the device is healthy, so it is not quarantined and mines on."""
+    from .test_errors import CONFIG, STOP_SETTINGS, TASKS, _agents
+
+    class Raising:
+        name = "raising-infer"
+
+        def __init__(self, inner):
+            self.inner = inner
+
+        def propose(self, intent, observation, history, previous):
+            if intent == STOP_SETTINGS:
+                raise RuntimeError("the model server sent nonsense")
+            return self.inner.propose(intent, observation, history, previous)
+
+    def agents():
+        a = _agents()
+        a.infer = [(Raising(a.infer[0][0]), 1)]
+        return a
+
+    devices = [Device(DeviceSpec(f"phone-{i}", {"kind": "virtual-phone"}), VirtualPhone(), agents()) for i in range(2)]
+    with Store.open(tmp_path / "s", durable=False) as store:
+        pool = DevicePool(store, devices, CONFIG, seed=1, health_delay_s=0.0)
+        summary = pool.run(TASKS, config_record={})
+        assert [t.outcome == "errored" for t in summary.trees] == [t.intent == STOP_SETTINGS for t in TASKS]
+        assert "RuntimeError: the model server sent nonsense (propose" in summary.errored[0].error
+        st = run_status(store)
+        assert not any(d.quarantined for d in st.devices) and st.trees_errored == 1
+        assert [d.last_error for d in st.devices if d.last_error] == ["RuntimeError: the model server sent nonsense"]
+        assert verify(store).ok
