@@ -80,6 +80,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="1,2,4,8,16")
     ap.add_argument("--concurrency", type=int, default=64, help="max_concurrency of the model server [64]")
     ap.add_argument("--no-ray", dest="ray", action="store_false", help="only the in-process pool")
+    ap.add_argument("--no-write", dest="write", action="store_false", help="print, leave docs/BENCHMARKS.md alone")
     ap.add_argument("--quick", action="store_true", help="latency 0.2 s, sizes 1,2,4; nothing written")
     args = ap.parse_args()
     if args.quick:
@@ -155,7 +156,7 @@ def main() -> None:
          + ", ".join(f"N={n}: {o:+.2f} s" for n, o in overhead)) if overhead else "Ray: not measured (--no-ray).",
     ])
     print(body)
-    if not args.quick:
+    if args.write and not args.quick:
         write_section("Mining on a pool of devices (bench_pool.py)", body)
 
 

@@ -42,7 +42,7 @@ from miner.search import Agents, SearchConfig
 from miner.session import MiningSession, RunSummary, TreeResult, trees_of_run
 
 
-SWITCH_INTERVAL_S = 0.0005
+SWITCH_INTERVAL_S = 0.0001
 
 
 class DeviceLost(BaseException):
@@ -233,7 +233,8 @@ class DevicePool:
         previous = sys.getswitchinterval()
         # The writer and the devices' I/O threads wait for the GIL after every blocking call
         # (a commit, a socket read); at the default 5 ms switch interval a thread busy with a
-        # screenshot holds them up that long each time, which alone was ~30 ms per commit.
+        # screenshot holds them up that long each time (~30 ms a commit with 4 devices;
+        # bench_pool: 0.5 ms -> 8.2%, 0.1 ms -> 6.2% store share at 16 devices).
         sys.setswitchinterval(min(previous, SWITCH_INTERVAL_S))
         try:
             self._run_devices(run_id)
