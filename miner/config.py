@@ -49,6 +49,14 @@ takes its quality from keys of each role's table::
 ``[environment] render = false`` leaves the virtual phone's screenshots unpainted (for
 agents that read no pixels, such as the simulated ones).
 
+A pool of devices and the engine::
+
+    [[devices]]             # optional: mine on a pool of devices at once (see miner.devices)
+    serial = "emulator-5554"
+
+    engine = "ray"          # optional, at the top: an actor per device on a Ray cluster
+    ray = "10.0.0.5:6379"   # its head (default "auto": the cluster running on this machine)
+
 Unknown keys are errors (a misspelt key would otherwise be silently ignored).
 """
 
@@ -62,6 +70,7 @@ from typing import Any
 
 from miner.agents import simulated
 from miner.phone.oracle import Oracle, OracleError
+from miner.devices import DeviceSpecError, device_specs
 from miner.search import Agents, SearchConfig
 
 
@@ -76,18 +85,29 @@ class MiningConfig:
     agents: dict[str, Any] = field(default_factory=lambda: {
         "infer": [{"backend": "offline"}], "orchestra": {"backend": "offline"}, "judge": {"backend": "offline"}})
     seed: int = 0
+    devices: list[dict[str, Any]] = field(default_factory=list)  # a pool (miner.devices); empty: one device
+    engine: str = "threads"  # threads (one process) | ray (an actor per device: miner.ray_engine)
+    ray: str = "auto"  # the Ray cluster's address, with engine = "ray"
 
     def to_dict(self) -> dict[str, Any]:
-        return {"search": self.search.to_dict(), "environment": dict(self.environment),
-                "agents": self.agents, "seed": self.seed}
+        d = {"search": self.search.to_dict(), "environment": dict(self.environment),
+             "agents": self.agents, "seed": self.seed}
+        if self.devices:
+            d["devices"] = [dict(x) for x in self.devices]
+        if self.engine != "threads":
+            d["engine"], d["ray"] = self.engine, self.ray
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "config") -> "MiningConfig":
         # [prices] is read by m2 cost / m2 serve (viewer.cost), not by mining
-        unknown = set(d) - {"search", "environment", "agents", "seed", "prices"}
+        unknown = set(d) - {"search", "environment", "agents", "seed", "prices", "devices", "engine", "ray"}
         if unknown:
             raise ConfigError(f"{where}: unknown section {sorted(unknown)[0]!r}; expected search, environment, agents, "
-                              "seed, prices")
+                              "seed, prices, devices, engine, ray")
+        engine = d.get("engine", "threads")
+        if engine not in ("threads", "ray"):
+            raise ConfigError(f"{where}: engine must be \"threads\" or \"ray\", not {engine!r}")
         search = d.get("search", {})
         names = {f.name for f in dataclasses.fields(SearchConfig)}
         bad = set(search) - names
@@ -108,7 +128,11 @@ class MiningConfig:
         bad_roles = set(agents) - {"infer", "orchestra", "judge"}
         if bad_roles:
             raise ConfigError(f"{where}: unknown agent role {sorted(bad_roles)[0]!r}; expected infer, orchestra, judge")
-        cfg = cls(search=sc, environment=env, agents=agents, seed=int(d.get("seed", 0)))
+        devices = d.get("devices", [])
+        if not isinstance(devices, list):
+            raise ConfigError(f"{where}: devices must be a list of tables: [[devices]] serial = \"emulator-5554\"")
+        cfg = cls(search=sc, environment=env, agents=agents, seed=int(d.get("seed", 0)), devices=list(devices),
+                  engine=engine, ray=str(d.get("ray", "auto")))
         cfg.validate(where)
         return cfg
 
@@ -120,9 +144,19 @@ class MiningConfig:
             _check_backend(spec, "infer", where)
         for role in ("orchestra", "judge"):
             _check_backend(self.agents[role], role, where)
-        if self.uses_simulated and kind != "virtual-phone":
+        try:
+            specs = device_specs(self.devices, self.environment)
+        except DeviceSpecError as err:
+            raise ConfigError(f"{where}: {err}") from None
+        for spec in specs:
+            if spec.kind not in ENVIRONMENTS:
+                raise ConfigError(f"{where}: device {spec.name}: unknown environment kind {spec.kind!r}; "
+                                  f"expected one of {', '.join(ENVIRONMENTS)}")
+        kinds = {kind, *(spec.kind for spec in specs)}
+        if self.uses_simulated and kinds != {"virtual-phone"}:
+            other = sorted(kinds - {"virtual-phone"})[0]
             raise ConfigError(f"{where}: the simulated backend reads the virtual phone's ground truth and cannot run "
-                              f"on {kind!r}; use the offline, openai or transformers backend there")
+                              f"on {other!r}; use the offline, openai or transformers backend there")
 
     @property
     def uses_simulated(self) -> bool:

@@ -26,6 +26,7 @@ _SUBCOMMANDS = [
     ("m2.cli.view", "view"),
     ("m2.cli.view", "cost"),
     ("m2.cli.view", "plot"),
+    ("m2.cli.status", "status"),
 ]
 
 

@@ -268,7 +268,7 @@ def scripted_cli(monkeypatch):
     import miner.config as mconfig
 
     agents = {"now": _agents(RaisingJudge(STOP_SETTINGS))}
-    monkeypatch.setattr(mconfig, "build_agents", lambda cfg: agents["now"])
+    monkeypatch.setattr(mconfig, "build_agents", lambda cfg, env=None: agents["now"])
     tasks = [{"task_id": t.task_id, "intent": t.intent} for t in TASKS]
     monkeypatch.setattr("m2.cli.mine._choose_tasks", lambda *a: [Task.from_dict(t) for t in tasks])
     return agents
