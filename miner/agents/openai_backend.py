@@ -34,6 +34,7 @@ import os
 import threading
 import time
 from dataclasses import dataclass, fields
+import typing
 from typing import Any, Mapping, Sequence
 
 from miner.agents import qwen
@@ -43,6 +44,39 @@ from miner.environment import Observation
 
 _SLOTS: dict[tuple[str, int], threading.BoundedSemaphore] = {}
 _SLOTS_LOCK = threading.Lock()
+
+
+_MODELS_LOCK = threading.Lock()
+_models_built = False
+
+
+def _build_response_models() -> None:
+    """Build the pydantic schemas of openai's chat-completion response models once, up front.
+
+    The library builds them lazily on first use, and two threads doing that at once race
+    (``AttributeError: ... __pydantic_core_schema__``): a pool's first concurrent answers
+    would fail at random."""
+    global _models_built
+    with _MODELS_LOCK:
+        if _models_built:
+            return
+        import pydantic
+        from openai.types.chat import ChatCompletion
+
+        seen: set[type] = set()
+        todo: list[Any] = [ChatCompletion]
+        while todo:
+            t = todo.pop()
+            if isinstance(t, type) and issubclass(t, pydantic.BaseModel):
+                if t in seen:
+                    continue
+                seen.add(t)
+                t.model_rebuild()
+                _ = t.__pydantic_core_schema__  # forces the lazy build, here, under the lock
+                todo.extend(f.annotation for f in t.model_fields.values())
+            else:
+                todo.extend(typing.get_args(t))
+        _models_built = True
 
 
 def server_slots(base_url: str, limit: int) -> threading.BoundedSemaphore:
@@ -129,6 +163,7 @@ class Client:
         self.config = config
         self.seed = seed
         self._openai = openai
+        _build_response_models()
         self._client = openai.OpenAI(base_url=config.base_url, api_key=os.environ.get(config.api_key_env) or "EMPTY",
                                      timeout=config.timeout, max_retries=0)
         self._slots = server_slots(config.base_url, config.max_concurrency)
