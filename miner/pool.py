@@ -287,10 +287,14 @@ class DevicePool:
                     self._progress(work.index, result)
             self._cond.notify_all()
 
-    def _device_loop(self, session: PooledSession, run_id: str) -> None:
-        dev = session.device
+    def _device_loop(self, worker: Any, run_id: str) -> None:
+        """One device's life: health check, take the next tree, mine it, until the work runs
+        out, the device is lost, or the run stops.  ``worker`` is what :meth:`_build_workers`
+        made for the device; :meth:`_health` and :meth:`_mine` are the two steps an engine
+        (threads here, Ray actors in :mod:`miner.ray_engine`) does its own way."""
+        dev = worker.device
         while True:
-            fit, reason, checks = D.healthy(dev.env, self.health_attempts, self.health_delay_s)
+            fit, reason, checks = self._health(worker)
             if not fit:
                 self._quarantine(dev, reason, checks, run_id, None)
                 return
@@ -298,7 +302,7 @@ class DevicePool:
             if work is None:
                 return
             try:
-                result = self._mine(session, work, run_id)
+                result = self._mine(worker, work, run_id)
             except DeviceLost as lost:
                 self._done(work, None)
                 self._quarantine(dev, lost.args[0], lost.args[1], run_id, work.tree_id)
@@ -306,12 +310,15 @@ class DevicePool:
             except RunStopped:
                 self._done(work, None)
                 return
-            except BaseException as err:  # the store failed, or a bug outside the search: stop the run
+            except BaseException as err:  # noqa: BLE001 - the store failed, or a bug outside the search: stop the run
                 self._fatal = self._fatal or err
                 self.stopping.set()
                 self._done(work, None)
                 return
             self._done(work, result)
+
+    def _health(self, session: PooledSession) -> tuple[bool, str, int]:
+        return D.healthy(session.device.env, self.health_attempts, self.health_delay_s)
 
     def _mine(self, session: PooledSession, work: _Work, run_id: str) -> TreeResult:
         dev = session.device

@@ -184,38 +184,15 @@ class RayDevicePool(DevicePool):
             self.config_record, d.spec.environment, blob_root,
             self.environment_info(d) if self.environment_info else {"kind": d.spec.kind})) for d in self.devices]
 
-    def _device_loop(self, handle: _ActorHandle, run_id: str) -> None:
+    def _health(self, handle: _ActorHandle) -> tuple[bool, str, int]:
         import ray
 
-        dev = handle.device
-        while True:
-            try:
-                fit, reason, checks = ray.get(handle.actor.health.remote())
-            except ray.exceptions.RayError as err:
-                fit, reason, checks = False, f"the actor is gone: {_first_line(err)}", 1
-            if not fit:
-                self._quarantine(dev, reason, checks, run_id, None)
-                return
-            work = self._take()
-            if work is None:
-                return
-            try:
-                result = self._mine_remote(handle, work, run_id)
-            except DeviceLost as lost:
-                self._done(work, None)
-                self._quarantine(dev, lost.args[0], lost.args[1], run_id, work.tree_id)
-                return
-            except RunStopped:
-                self._done(work, None)
-                return
-            except BaseException as err:  # noqa: BLE001 - the store failed, or a bug: stop the run
-                self._fatal = self._fatal or err
-                self.stopping.set()
-                self._done(work, None)
-                return
-            self._done(work, result)
+        try:
+            return ray.get(handle.actor.health.remote())
+        except ray.exceptions.RayError as err:
+            return False, f"the actor is gone: {_first_line(err)}", 1
 
-    def _mine_remote(self, handle: _ActorHandle, work: _Work, run_id: str) -> TreeResult:
+    def _mine(self, handle: _ActorHandle, work: _Work, run_id: str) -> TreeResult:  # type: ignore[override]
         import ray
 
         from m2store.store import new_tree_id

@@ -16,6 +16,7 @@ from miner.adb import AdbEnvironment, VirtualAdbDevice, virtual_packages
 from .conftest import free_port
 
 
+@pytest.mark.slow  # fast siblings stay in the fast tier
 def test_sim_adbd_serves_until_idle(adb_server):
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-c", "from m2.cli import main; main()", "sim", "adbd", "--port",

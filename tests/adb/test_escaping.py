@@ -75,6 +75,7 @@ DUMP = [("rm", "-f", "/data/local/tmp/uidump.xml"), ("uiautomator", "dump", "/da
         ("echo", "success")]
 
 
+@pytest.mark.slow  # fast siblings stay in the fast tier
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.text(st.sampled_from(sorted(K.TYPABLE)), min_size=1, max_size=30).filter(str.strip))
 @_examples(*NASTY)

@@ -56,6 +56,7 @@ def test_a_passing_fault_is_retried_away(make_device, kind, command):
     assert again.ui_hash() == good.ui_hash() and again.screenshot == good.screenshot
 
 
+@pytest.mark.slow  # fast siblings stay in the fast tier
 @pytest.mark.parametrize("kind,command", FAULTS, ids=IDS)
 def test_a_lasting_fault_is_one_device_error(make_device, kind, command):
     dev, env = make_device(task=instantiate("settings.wifi", seed=1), env_kw={**FAST, "retries": 1})

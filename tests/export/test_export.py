@@ -254,6 +254,7 @@ def test_links_instead_of_copies(mined, tmp_path):
     assert img.stat().st_nlink >= 2
 
 
+@pytest.mark.slow  # fast siblings stay in the fast tier
 def test_split_proportions_by_tree_and_by_trajectory(mined, tmp_path):
     from m2store import Store
     from m2store.projections import refresh

@@ -130,6 +130,7 @@ QUIZ = App(id="quiz", name="Quiz", letter="Q", color="green", start="home",
            loading={"question": 1.5}, world=_quiz_world)
 
 
+@pytest.mark.slow  # fast siblings stay in the fast tier
 def test_the_harness_walks_an_app_declared_in_a_test():
     phone = VirtualPhone(apps=[QUIZ])
     assert list(phone.apps) == ["calendar", "launcher", "settings", "quiz"]  # system apps and what they need
@@ -144,6 +145,7 @@ def _stop_myself(ctx: Ctx) -> None:
     ctx.state["stacks"].pop(ctx.app_id, None)  # what Settings' force-stop did before issue 12
 
 
+@pytest.mark.slow  # fast siblings stay in the fast tier
 def test_the_harness_finds_a_planted_crash_and_says_how_to_reach_it():
     buggy = dataclasses.replace(QUIZ, handlers={**QUIZ.handlers, "reset": _stop_myself})
     report = fuzz([buggy], seed=0, steps=3_000, max_failures=1)

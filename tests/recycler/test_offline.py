@@ -66,6 +66,7 @@ def test_the_describer_names_what_a_path_did(template, intent):
     assert OfflineFilter().score(traj).score >= 0.5
 
 
+@pytest.mark.slow  # fast siblings stay in the fast tier
 def test_described_reference_paths_are_correct_by_the_ground_truth_rule():
     """Every template's reference solution: the intents the filter lets through name what the
     phone's ground truth says happened."""
