@@ -106,7 +106,7 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
                                       ("--config", config_file)) if v not in (None, ())]
         if given:
             raise UserError(f"--resume continues the run as it was recorded; drop {', '.join(given)}")
-    with Store.open(store_dir, create=True) as store:
+    with _exit_at_once_after_sigterm(), Store.open(store_dir, create=True) as store:
         if resume:
             found = run_to_resume(store, retry_errored)
             if found is None:
@@ -206,6 +206,27 @@ ERRORED_EXIT = 3  # the run finished, but some trees errored
 TERMINATED_EXIT = 128 + signal.SIGTERM
 
 
+class _Terminated(SystemExit):
+    """The SystemExit our SIGTERM handler raises (told apart from any other exit)."""
+
+
+@contextlib.contextmanager
+def _exit_at_once_after_sigterm():
+    """After SIGTERM, once the run has stopped and the store is closed (this context is
+    entered before the store), leave without the interpreter's finalization: native threads
+    of the libraries a pool's device threads used (a model's, the database's) can abort the
+    process there ('terminate called without an active exception'), turning a clean stop
+    into a crash exit status.  Nothing is left to write at that point."""
+    import os
+
+    try:
+        yield
+    except _Terminated:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(TERMINATED_EXIT)
+
+
 @contextlib.contextmanager
 def _sigterm_stops_the_run():
     """SIGTERM raises SystemExit where the miner is, like Ctrl-C: the iteration in flight is
@@ -214,7 +235,7 @@ def _sigterm_stops_the_run():
     def stop(signum, frame):
         click.echo("\nm2: terminated (SIGTERM); every committed iteration is kept: m2 mine --resume continues",
                    err=True)
-        raise SystemExit(TERMINATED_EXIT)
+        raise _Terminated(TERMINATED_EXIT)
 
     try:
         previous = signal.signal(signal.SIGTERM, stop)

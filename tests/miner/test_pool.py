@@ -207,7 +207,7 @@ def _start_and_stop(d, sig) -> subprocess.Popen:
         if n >= 2:
             break
     proc.send_signal(sig)
-    proc.communicate(timeout=120)
+    proc.out, proc.err = proc.communicate(timeout=120)
     return proc
 
 
@@ -228,7 +228,7 @@ def test_sigkill_of_a_pooled_run_then_resume_equals_the_uninterrupted_pooled_run
 def test_sigterm_stops_a_pooled_run_cleanly_and_resume_finishes_it(tmp_path, pooled_base):
     d = tmp_path / "stopped"
     proc = _start_and_stop(d, signal.SIGTERM)
-    assert proc.returncode == 128 + signal.SIGTERM
+    assert proc.returncode == 128 + signal.SIGTERM, proc.err[-3000:]
     assert not (d / "m2.duckdb.wal").exists()  # every device stopped, the writer drained, the store closed
     with Store.open(d) as store:
         assert unfinished_run(store) is not None and verify(store).ok
