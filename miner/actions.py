@@ -337,6 +337,25 @@ def _norm_text(s: str | None) -> str:
     return " ".join((s or "").split()).casefold()
 
 
+def group_equivalent(actions: Sequence[Action | None], elements: Iterable[Any] = ()) -> tuple[tuple[int, ...], ...]:
+    """Indices of ``actions`` grouped by :func:`equivalent`, each group led by its first
+    member, in order of first appearance; a missing action (``None``) is never merged."""
+    groups: list[list[int]] = []
+    els = list(elements)
+    for i, a in enumerate(actions):
+        if a is not None:
+            for g in groups:
+                head = actions[g[0]]
+                if head is not None and equivalent(a, head, els):
+                    g.append(i)
+                    break
+            else:
+                groups.append([i])
+        else:
+            groups.append([i])
+    return tuple(tuple(g) for g in groups)
+
+
 def equivalent(a: Action, b: Action, elements: Iterable[Any] = (), tolerance_px: int = 24) -> bool:
     """Whether ``a`` and ``b`` do the same thing on a screen whose UI elements are ``elements``.
 
@@ -379,6 +398,7 @@ __all__ = [
     "ActionError",
     "action_from_json",
     "equivalent",
+    "group_equivalent",
     "format_action",
     "parse_action",
     "smart_resize",

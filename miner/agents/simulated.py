@@ -40,7 +40,7 @@ import random
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Sequence
 
-from miner.actions import Action, equivalent, format_action
+from miner.actions import Action, equivalent, format_action, group_equivalent
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.environment import Observation, element_at
 from miner.phone.oracle import Oracle, Situation
@@ -179,15 +179,8 @@ class SimulatedOrchestraAgent(_Simulated):
     role = "orchestra"
 
     def merge(self, intent: str, observation: Observation, candidates: Sequence[Candidate]) -> MergeResult:
-        groups: list[list[int]] = []
-        for i, c in enumerate(candidates):
-            for g in groups:
-                if equivalent(candidates[g[0]].action, c.action, observation.elements):
-                    g.append(i)
-                    break
-            else:
-                groups.append([i])
-        return MergeResult(groups=tuple(tuple(g) for g in groups), raw=str(groups), usage=Usage(calls=1))
+        groups = group_equivalent([c.action for c in candidates], observation.elements)
+        return MergeResult(groups=groups, raw=str([list(g) for g in groups]), usage=Usage(calls=1))
 
     def choose(self, intent: str, observation: Observation, history: Sequence[Step],
                options: Sequence[Candidate]) -> Choice:

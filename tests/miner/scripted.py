@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from miner.actions import equivalent, format_action, parse_action, ActionError
+from miner.actions import format_action, group_equivalent, parse_action, ActionError
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment
 
 
@@ -35,15 +35,8 @@ class ScriptedOrchestra:
         self.queries = []
 
     def merge(self, intent, observation, candidates):
-        groups = []
-        for i, c in enumerate(candidates):
-            for g in groups:
-                if equivalent(candidates[g[0]].action, c.action, observation.elements):
-                    g.append(i)
-                    break
-            else:
-                groups.append([i])
-        return MergeResult(groups=tuple(tuple(g) for g in groups), raw=str(groups))
+        groups = group_equivalent([c.action for c in candidates], observation.elements)
+        return MergeResult(groups=groups, raw=str([list(g) for g in groups]))
 
     def choose(self, intent, observation, history, options):
         self.queries.append([o.action.action for o in options])

@@ -16,7 +16,7 @@ from typing import Literal, Sequence
 
 import numpy as np
 
-from miner.actions import Action, equivalent, format_action
+from miner.actions import Action, equivalent, format_action, group_equivalent
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.agents.embedding import Embedder, get_embedder
 from miner.agents.offline.context import Context
@@ -262,24 +262,12 @@ class OfflineOrchestraAgent(_OfflineBase):
 
     def merge(self, intent: str, observation: Observation, candidates: Sequence[Candidate]) -> MergeResult:
         t0 = time.perf_counter()
-        els = observation.elements
-        groups: list[list[int]] = []
-        for i, c in enumerate(candidates):
-            if c.action is not None:
-                for g in groups:
-                    head = candidates[g[0]].action
-                    if head is not None and equivalent(c.action, head, els):
-                        g.append(i)
-                        break
-                else:
-                    groups.append([i])
-            else:
-                groups.append([i])  # an invalid candidate is never merged
+        groups = group_equivalent([c.action for c in candidates], observation.elements)
         raw = "\n".join(
             f"group {n + 1}: " + ", ".join(f"[{i}] {candidates[i].description or _raw_head(candidates[i])}" for i in g)
             for n, g in enumerate(groups)
         )
-        return MergeResult(groups=tuple(tuple(g) for g in groups), raw=raw,
+        return MergeResult(groups=groups, raw=raw,
                            usage=Usage(calls=1, latency_s=time.perf_counter() - t0))
 
     def choose(self, intent: str, observation: Observation, history: Sequence[Step],
