@@ -140,6 +140,37 @@ def per_mined(rows: list[dict], what: str, budget: int | None = None) -> tuple[f
     return (total / mined, False) if mined else (total / len(rows), True)
 
 
+def _binom_cdf(x: int, n: int, p: float) -> float:
+    return sum(math.comb(n, i) * p ** i * (1 - p) ** (n - i) for i in range(x + 1))
+
+
+def success_bounds(mined: int, n: int, alpha: float = 0.025) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) one-sided bounds on the chance that a tree is mined, each at
+    confidence 1 - alpha: (lower, upper).  With 0 of 20 mined the upper bound is 0.17."""
+    def solve(f) -> float:  # f is increasing in p; bisection to 1e-9
+        lo, hi = 0.0, 1.0
+        for _ in range(60):
+            mid = (lo + hi) / 2
+            lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
+        return (lo + hi) / 2
+    upper = 1.0 if mined == n else solve(lambda p: alpha - _binom_cdf(mined, n, p))
+    lower = 0.0 if mined == 0 else solve(lambda p: (1 - _binom_cdf(mined - 1, n, p)) - alpha)
+    return lower, upper
+
+
+def ratio_bound(m2_rows: list[dict], van_rows: list[dict], what: str = "calls") -> float:
+    """A lower bound on (vanilla's cost per mined trajectory) / (M²'s), at >= 95% confidence
+    jointly: cost per mined = mean spend per tree / chance a tree is mined, with vanilla's
+    chance at its upper and M²'s at its lower 97.5% bound.  Defined when nothing was mined by
+    vanilla too (that is what makes it useful: 0 of n mined is not an infinite ratio, nor the
+    mean-spend bound, which assumes every unmined tree was about to succeed)."""
+    def spend(rows):
+        return sum(r[what] for r in rows) / len(rows)
+    m_lo, _ = success_bounds(sum(r["mined"] for r in m2_rows), len(m2_rows))
+    _, v_hi = success_bounds(sum(r["mined"] for r in van_rows), len(van_rows))
+    return (spend(van_rows) / v_hi) / (spend(m2_rows) / m_lo) if m_lo > 0 else 0.0
+
+
 def quantiles(rows: list[dict], what: str) -> tuple[float, float, float]:
     """Median and 95% interval over tasks of the cost to mine one (inf where not mined)."""
     vals = sorted(r[what] if r["mined"] else math.inf for r in rows)
@@ -254,7 +285,7 @@ def speedups(grid: dict) -> list[str]:
             else:
                 out.append(f"{head}: {'≥' if vb else ''}{vc / mc:,.0f}x fewer model calls per mined trajectory "
                            f"(M² {mc:,.0f}, {mined}/{len(rows)} mined; vanilla {'≥' if vb else ''}{vc:,.0f}, "
-                           f"{vm}/{len(van)} mined)")
+                           f"{vm}/{len(van)} mined); at 95% confidence ≥{ratio_bound(rows, van):,.0f}x")
     return out
 
 
@@ -487,7 +518,11 @@ def efficiency_text(args, notes, table_text, ups, speed, sources) -> str:
             "M² against vanilla MCTS (model calls per mined trajectory):\n\n" + "\n".join(f"- {u}" for u in ups) +
             (f"\n\n{speed}" if speed else "") + "\n\nTasks: " + "; ".join(notes) + ". "
             "A '≥' figure: nothing was mined, so the mean spend per tree is a lower bound; '>N' in a quantile: "
-            f"that share of tasks was not mined within the budget N. Search: K={s.k}, c={s.c}, initial values "
+            "that share of tasks was not mined within the budget N. 'At 95% confidence ≥Rx': cost per mined "
+            "trajectory is the mean spend per tree over the chance that a tree is mined; R puts vanilla's "
+            "chance at its exact (Clopper-Pearson) upper 97.5% bound and M²'s at its lower one, so the ratio "
+            "holds at >= 95% confidence even where vanilla mined nothing. "
+            f"Search: K={s.k}, c={s.c}, initial values "
             f"{s.prior_top}..{s.prior_bottom} by rank ({s.random_prior} under random expansion), depth limit "
             f"{s.max_depth}, widening {'on' if s.widen else 'off'}. Agents: duplicate rate {q.duplicate_rate}, "
             f"ranking accuracy {q.ranking_accuracy}, outcome recall {q.outcome_recall}, process reward "
