@@ -23,6 +23,9 @@ import re
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
 
+from m2.errors import UsageError
+
+
 ACTION_TYPES: tuple[str, ...] = (
     "click",
     "long_press",
@@ -55,7 +58,7 @@ DEFAULT_LONG_PRESS_S = 1.0
 MAX_TIME_S = 60.0
 
 
-class ActionError(ValueError):
+class ActionError(UsageError):
     """An action that cannot be parsed or is not valid; ``str(err)`` says why."""
 
 

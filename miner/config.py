@@ -63,19 +63,17 @@ Unknown keys are errors (a misspelt key would otherwise be silently ignored).
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from miner.agents import simulated
-from miner.phone.oracle import Oracle, OracleError
+from m2 import configfile
+from m2.errors import ConfigError, DeviceError
+from miner.adb import AdbEnvironment
+from miner.agents import backends
 from miner.devices import DeviceSpecError, device_specs
+from miner.phone import VirtualPhone
 from miner.search import Agents, SearchConfig
-
-
-class ConfigError(ValueError):
-    """A configuration the user must fix; the message says what and where."""
 
 
 @dataclass
@@ -141,9 +139,9 @@ class MiningConfig:
         if kind not in ENVIRONMENTS:
             raise ConfigError(f"{where}: unknown environment kind {kind!r}; expected one of {', '.join(ENVIRONMENTS)}")
         for spec in self.agents["infer"]:
-            _check_backend(spec, "infer", where)
+            backends.check_spec(spec, "infer", where)
         for role in ("orchestra", "judge"):
-            _check_backend(self.agents[role], role, where)
+            backends.check_spec(self.agents[role], role, where)
         try:
             specs = device_specs(self.devices, self.environment)
         except DeviceSpecError as err:
@@ -165,20 +163,11 @@ class MiningConfig:
 
 
 def load(path: str | Path) -> MiningConfig:
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"config file {p} does not exist") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{p} is not valid TOML: {err}") from None
-    return MiningConfig.from_dict(data, where=str(p))
+    return MiningConfig.from_dict(configfile.read_toml(path), where=str(path))
 
 
 # -- factories ---------------------------------------------------------------------
 def _virtual_phone(spec: dict[str, Any], seed: int):
-    from miner.phone import VirtualPhone
-
     extra = set(spec) - {"kind", "width", "height", "render"}
     if extra:
         raise ConfigError(f"environment: unknown key {sorted(extra)[0]!r} for the virtual phone")
@@ -199,9 +188,6 @@ def _adb(spec: dict[str, Any], seed: int):
         raise ConfigError('environment: packages must be a table of app name = "package", '
                           'e.g. packages = { Clock = "com.google.android.deskclock" }')
     try:
-        from miner.adb import AdbEnvironment
-        from miner.environment import DeviceError
-
         return AdbEnvironment(spec.get("serial"), host=str(spec.get("host", "127.0.0.1")), port=spec.get("port"),
                               packages=packages, emulator_snapshots=bool(spec.get("emulator_snapshots", False)),
                               **{k: spec[k] for k in ("wait_scale", "settle_s", "clear_data", "retries", "timeout_s")
@@ -212,114 +198,9 @@ def _adb(spec: dict[str, Any], seed: int):
 
 ENVIRONMENTS = {"virtual-phone": _virtual_phone, "adb": _adb}
 
-BACKENDS = ("offline", "random", "openai", "transformers", "simulated")
-
-
-def _check_backend(spec: Any, role: str, where: str) -> None:
-    if not isinstance(spec, dict) or "backend" not in spec:
-        raise ConfigError(f"{where}: agents.{role} needs a backend, e.g. backend = \"offline\"")
-    if spec["backend"] not in BACKENDS:
-        raise ConfigError(f"{where}: agents.{role}: unknown backend {spec['backend']!r}; expected one of {', '.join(BACKENDS)}")
-    if spec["backend"] == "random" and role != "infer":
-        raise ConfigError(f"{where}: the random backend is only an InferAgent (the vanilla baseline's)")
-    if spec["backend"] == "simulated":
-        bad = set(spec) - {"backend", "count", *simulated.KEYS[role]}
-        if bad:
-            raise ConfigError(f"{where}: agents.{role}: unknown key {sorted(bad)[0]!r} for the simulated backend; "
-                              f"expected {', '.join(simulated.KEYS[role])}")
-        try:
-            simulated.Quality(**{k: v for k, v in spec.items() if k in simulated.KEYS[role]})
-        except (TypeError, ValueError) as err:
-            raise ConfigError(f"{where}: agents.{role}: {err}") from None
-
-
 def build_environment(cfg: MiningConfig):
     spec = cfg.environment
     return ENVIRONMENTS[spec.get("kind", "virtual-phone")](spec, cfg.seed)
-
-
-def _offline_agent(role: str, spec: dict[str, Any], seed: int):
-    from miner.agents import offline
-    from miner.agents.embedding import get_embedder
-
-    opts = {k: v for k, v in spec.items() if k not in ("backend", "count")}
-    embedder = get_embedder()  # one model per process, shared by the offline agents
-    if isinstance(opts.get("scorer"), str):  # a scorer trained by trainer.scorers (m2 loop / m2 train)
-        loaded = load_scorer_file(opts.pop("scorer"), "judge" if role == "judge" else "infer")
-        if role == "judge":
-            opts["weights"] = loaded["weights"]
-        else:
-            opts["scorer"] = offline.TorchScorer(loaded["module"])
-    try:
-        if role == "infer":
-            policy = "random" if spec["backend"] == "random" else "scored"
-            return offline.OfflineInferAgent(seed, policy=policy, embedder=embedder, **opts)
-        cls = offline.OfflineOrchestraAgent if role == "orchestra" else offline.OfflineJudgeAgent
-        return cls(embedder=embedder, **opts)
-    except TypeError as err:
-        raise ConfigError(f"agents.{role}: {err}") from None
-
-
-def load_scorer_file(path: str | Path, kind: str) -> dict[str, Any]:
-    """A scorer saved by :func:`trainer.scorers.save`: ``{"weights", "module", "metrics"}``.
-
-    ``kind`` is ``infer`` (the action scorer, also the OrchestraAgent's) or ``judge`` (the
-    process scorer); the file's feature names must be the offline backend's."""
-    from miner.agents import offline
-
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"scorer file {p} does not exist")
-    try:
-        import torch
-
-        data = torch.load(p, map_location="cpu", weights_only=True)
-        names = list(data["features"])
-        weight = data["state_dict"]["weight"].reshape(-1).tolist()
-        file_kind = data["kind"]
-    except Exception as err:  # noqa: BLE001 - any unreadable file is the same user error
-        raise ConfigError(f"scorer file {p} is not a trained scorer ({type(err).__name__})") from None
-    if file_kind != kind:
-        raise ConfigError(f"scorer file {p} holds a {file_kind} scorer, not the {kind} scorer this agent needs")
-    expected = list(offline.FEATURES if kind == "infer" else offline.JUDGE_FEATURES)
-    if names != expected:
-        raise ConfigError(f"scorer file {p} was trained on other features than this offline backend's; retrain it")
-    weights = {n: float(w) for n, w in zip(names, weight)}
-    return {"weights": weights, "module": offline.LinearScorer(weights, names).to_torch(),
-            "metrics": data.get("metrics", {})}
-
-
-def make_agent(role: str, spec: dict[str, Any], seed: int, env=None):
-    """The agent for ``role`` (infer, orchestra, judge) from its config table; the simulated
-    backend also needs the environment (a virtual phone: it reads the phone's oracle)."""
-    backend = spec["backend"]
-    if backend == "simulated":
-        return _simulated_agent(role, spec, seed, env)
-    if backend in ("offline", "random"):
-        return _offline_agent(role, spec, seed)
-    if backend == "openai":
-        from miner.agents import openai_backend as module
-    else:
-        from miner.agents import hf_backend as module
-    return module.make_agent(role, spec, seed)
-
-
-_ORACLES: dict[int, Any] = {}  # one oracle per environment, shared by its simulated agents
-
-
-def _simulated_agent(role: str, spec: dict[str, Any], seed: int, env):
-    if env is None:
-        raise ConfigError(f"agents.{role}: the simulated backend needs the environment it reads (build_agents(cfg, env))")
-    try:
-        oracle = _ORACLES.get(id(env))
-        if oracle is None or oracle.phone is not env:
-            oracle = _ORACLES[id(env)] = Oracle(env)
-        return simulated.make_agent(role, spec, seed, oracle)
-    except OracleError:
-        raise ConfigError(f"agents.{role}: the simulated backend reads the virtual phone's ground truth; "
-                          f"it cannot drive {getattr(env, 'name', type(env).__name__)!r}") from None
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"agents.{role}: {err}") from None
 
 
 def build_agents(cfg: MiningConfig, env=None) -> Agents:
@@ -327,9 +208,9 @@ def build_agents(cfg: MiningConfig, env=None) -> Agents:
     pairs = []
     for spec in infer_specs:
         count = spec.get("count", cfg.search.k if len(infer_specs) == 1 else 1)
-        pairs.append((make_agent("infer", spec, cfg.seed, env), int(count)))
-    return Agents(infer=pairs, judge=make_agent("judge", cfg.agents["judge"], cfg.seed, env),
-                  orchestra=make_agent("orchestra", cfg.agents["orchestra"], cfg.seed, env))
+        pairs.append((backends.make_agent("infer", spec, cfg.seed, env), int(count)))
+    return Agents(infer=pairs, judge=backends.make_agent("judge", cfg.agents["judge"], cfg.seed, env),
+                  orchestra=backends.make_agent("orchestra", cfg.agents["orchestra"], cfg.seed, env))
 
 
 def describe_environment(cfg: MiningConfig) -> dict[str, Any]:

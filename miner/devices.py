@@ -26,10 +26,11 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from m2.errors import ConfigError
 from miner.environment import DeviceError, Environment
 
 
-class DeviceSpecError(ValueError):
+class DeviceSpecError(ConfigError):
     """A ``[[devices]]`` entry the user must fix."""
 
 

@@ -13,6 +13,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
 
+from m2.errors import DeviceError
 from miner.actions import Action
 
 
@@ -160,10 +161,6 @@ class StepResult:
     ok: bool = True
     error: str | None = None
     cost_s: float = 0.0  # simulated or measured time the step took on the device
-
-
-class DeviceError(RuntimeError):
-    """The environment failed (device gone, screenshot unreadable); the message says what to do."""
 
 
 class DivergenceError(DeviceError):

@@ -32,6 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from m2.errors import PoolError
 from m2store import Store
 from m2store import events as E
 from m2store.reducer import TreeState, fold
@@ -55,7 +56,7 @@ class RunStopped(BaseException):
     """The run is stopping (Ctrl-C, SIGTERM, a fatal error elsewhere): stop between iterations."""
 
 
-class PoolExhausted(RuntimeError):
+class PoolExhausted(PoolError):
     """Every device of the pool was quarantined before the run finished."""
 
 

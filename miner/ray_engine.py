@@ -24,6 +24,7 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+from m2.errors import PoolError
 from m2store import Store
 from m2store import events as E
 from m2store.blobs import BlobStore, sha256
@@ -37,7 +38,7 @@ from miner.session import MiningSession, TreeResult
 ACTOR_CPUS = 0.25  # an actor waits on models and devices: four share a CPU of the cluster
 
 
-class RayUnreachable(RuntimeError):
+class RayUnreachable(PoolError):
     """The Ray cluster named by --ray cannot be reached (or ray is not installed)."""
 
 

@@ -15,11 +15,12 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from m2.errors import NotFound
 from m2store import Store
 from m2store.reducer import fold_run
 
 
-class NoRun(LookupError):
+class NoRun(NotFound):
     """The store holds no (such) run."""
 
 

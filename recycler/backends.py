@@ -26,6 +26,9 @@ import time
 from dataclasses import dataclass
 from typing import Any, Mapping, Protocol
 
+from m2.errors import ConfigError
+from miner import prompts
+from miner.agents import backends, qwen
 from miner.agents.base import Step, Usage
 from recycler.reading import PathReading, Trajectory, norm, read_path
 
@@ -163,9 +166,6 @@ class ModelFilter:
         self.name = f"{getattr(agent, 'name', type(agent).__name__)}:recycle_filter"
 
     def score(self, traj: Trajectory) -> FilterVerdict:
-        from miner import prompts
-        from miner.agents import qwen
-
         p = prompts.load("recycle_filter")
         final = traj.observations[-1]
         text = p.render(steps=qwen.history_text(_history(traj), final))
@@ -186,9 +186,6 @@ class ModelDescriber:
         self.name = f"{getattr(agent, 'name', type(agent).__name__)}:recycle_intent"
 
     def describe(self, traj: Trajectory) -> Description:
-        from miner import prompts
-        from miner.agents import qwen
-
         p = prompts.load("recycle_intent")
         final = traj.observations[-1]
         raw, usage = self.agent.ask(p.render(steps=qwen.history_text(_history(traj), final)), final)
@@ -197,15 +194,7 @@ class ModelDescriber:
 
 # -- factories --------------------------------------------------------------------------
 def _model_agent(spec: Mapping[str, Any], seed: int, role: str):
-    from miner import config as mconfig
-
-    if spec.get("backend") not in ("openai", "transformers"):
-        raise mconfig.ConfigError(
-            f"recycle.{role}: unknown backend {spec.get('backend')!r}; expected offline, openai or transformers")
-    agent = mconfig.make_agent("judge", dict(spec), seed)
-    if not hasattr(agent, "ask"):
-        raise mconfig.ConfigError(f"recycle.{role}: the {spec['backend']} agent cannot answer free-form prompts")
-    return agent
+    return backends.model_agent(spec, seed, f"recycle.{role}")
 
 
 def make_filter(spec: Mapping[str, Any] | None = None, seed: int = 0) -> Filter:
@@ -227,8 +216,6 @@ def make_describer(spec: Mapping[str, Any] | None = None, seed: int = 0) -> Desc
 def _no_options(spec: Mapping[str, Any], role: str) -> None:
     extra = sorted(set(spec) - {"backend"})
     if extra:
-        from miner.config import ConfigError
-
         raise ConfigError(f"recycle.{role}: the offline backend takes no option {extra[0]!r}")
 
 

@@ -18,18 +18,20 @@ from __future__ import annotations
 
 import re
 import time
-import tomllib
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
+from m2 import configfile
+from m2.errors import UsageError
 from m2store import Store
 from m2store import events as E
 from m2store.errors import ConcurrencyConflict
 from m2store.events import RecordedEvent
 from m2store.reducer import ROOT, TreeState, apply, fold
 from miner.actions import action_from_json
+from miner.agents import backends
 from miner.agents.base import Step
 from miner.environment import Observation
 from recycler import events as RE
@@ -45,7 +47,7 @@ SKIP_REASONS = {
 }
 
 
-class RecycleError(ValueError):
+class RecycleError(UsageError):
     """A recycling configuration or request the user must fix."""
 
 
@@ -66,12 +68,7 @@ class RecycleConfig:
         """A TOML file: ``[recycle]`` min_score, seed; ``[recycle.filter]``,
         ``[recycle.describer]``, ``[recycle.judge]`` backend tables (as for ``m2 mine``)."""
         p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise RecycleError(f"config file {p} does not exist") from None
-        except tomllib.TOMLDecodeError as err:
-            raise RecycleError(f"{p} is not valid TOML: {err}") from None
+        data = configfile.read_toml(p, RecycleError)
         sec = data.get("recycle")
         if not isinstance(sec, dict) or set(data) - {"recycle"}:
             raise RecycleError(f"{p}: expected one [recycle] section (min_score, seed, filter, describer, judge)")
@@ -210,13 +207,11 @@ class Recycler:
         self.filter = filter or make_filter(config.filter, config.seed)
         self.describer = describer or make_describer(config.describer, config.seed)
         if judge is None:
-            from miner import config as mconfig
-
             spec = dict(config.judge)
-            if spec.get("backend") not in mconfig.BACKENDS or spec.get("backend") == "random":
+            if spec.get("backend") not in backends.BACKENDS or spec.get("backend") == "random":
                 raise RecycleError(f"recycle.judge: unknown backend {spec.get('backend')!r}; "
                                    "expected offline, openai or transformers")
-            judge = mconfig.make_agent("judge", spec, config.seed)
+            judge = backends.make_agent("judge", spec, config.seed)
         self.judge = judge
 
     def trees(self, ids: Iterable[str] | None = None) -> list[str]:

@@ -46,12 +46,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from m2.errors import UsageError
 from miner.actions import Action, ActionError, action_from_json, parse_action, swipe_direction
 
 TYPES = ("click", "long_press", "swipe", "type", "system_button", "wait", "terminate", "open", "key")
 
 
-class EvalError(ValueError):
+class EvalError(UsageError):
     """A file the user must fix; the message names the file and line."""
 
 

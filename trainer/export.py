@@ -37,6 +37,7 @@ from typing import Any, Iterable, Sequence
 
 import orjson
 
+from m2.errors import UsageError
 from m2store import Store
 
 # A sibling whose process reward is below this was judged off track ("invalid").
@@ -45,7 +46,7 @@ FORMAT_VERSION = 1
 _SPLIT_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
-class ExportError(ValueError):
+class ExportError(UsageError):
     """A request the user must change (bad filter, bad split, existing output); one line."""
 
 

@@ -23,10 +23,11 @@ import re
 from dataclasses import dataclass
 from typing import Any, Protocol, Sequence
 
+from m2.errors import UsageError
 from miner.environment import Observation, Task
 
 
-class IntentError(ValueError):
+class IntentError(UsageError):
     """Intent generation failed in a way the user must fix; one line."""
 
 

@@ -374,7 +374,7 @@ class Loop:
 
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, stage: str, models: dict[str, str], heldout: Sequence[Task]) -> dict[str, Any]:
-        from miner.config import load_scorer_file
+        from miner.agents.scorer_file import load as load_scorer_file
         from miner.quality import confirmed
         from trainer import scorers as S
 

@@ -23,7 +23,7 @@ that feature.
 A scorer file is ``torch.save`` of ``{"kind": "infer" | "judge", "features": [...],
 "state_dict": ..., "metrics": ...}``; ``[agents.infer] backend = "offline"
 scorer = "infer.pt"`` (and ``[agents.judge] ... scorer = "judge.pt"``) loads it
-(:func:`miner.config.load_scorer_file`).
+(:func:`miner.agents.scorer_file.load`).
 """
 
 from __future__ import annotations
@@ -514,7 +514,7 @@ def load_weights(path: str | Path | None, kind: str) -> dict[str, float] | None:
     """The weights of a saved scorer (None: the hand-tuned ones)."""
     if path is None:
         return None
-    from miner.config import load_scorer_file
+    from miner.agents.scorer_file import load as load_scorer_file
 
     return load_scorer_file(path, kind)["weights"]
 

@@ -22,11 +22,14 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from m2.errors import UsageError
+
+
 KINDS = {"sft": "trl-sft", "dpo": "trl-dpo", "judge": "judge"}
 LANGUAGE_LINEAR = r".*language_model\.layers\.\d+\.(self_attn\.(q_proj|k_proj|v_proj|o_proj)|mlp\.(gate_proj|up_proj|down_proj))"
 
 
-class TrainError(ValueError):
+class TrainError(UsageError):
     """A training request the user must change; one line."""
 
 

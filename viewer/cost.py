@@ -41,18 +41,19 @@ trajectories; its *path* cost is what was spent at the nodes on its path.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence
 
+from m2 import configfile
+from m2.errors import UsageError
 from m2store import Store
 from m2store.reducer import TreeState, fold
 
 _PRICE_KEYS = ("prompt_per_mtok", "completion_per_mtok", "per_call", "per_hour")
 
 
-class PriceError(ValueError):
+class PriceError(UsageError):
     """A price table the user must fix; the message says what and where."""
 
 
@@ -115,12 +116,7 @@ class PriceTable:
         if path is None:
             return cls()
         p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise PriceError(f"config file {p} does not exist") from None
-        except tomllib.TOMLDecodeError as err:
-            raise PriceError(f"{p} is not valid TOML: {err}") from None
+        data = configfile.read_toml(p, PriceError)
         if "prices" not in data:
             raise PriceError(f"{p} has no [prices] section; add one (see 'm2 cost --help')")
         return cls.from_config(data["prices"], where=f"{p}: prices")

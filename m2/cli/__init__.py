@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import importlib
+import sys
 
 import click
 
 from m2.cli._common import UserError, run_cli
+from m2.errors import M2Error
 
 _SUBCOMMANDS = [
     # (module, attribute)
@@ -30,34 +32,21 @@ _SUBCOMMANDS = [
 ]
 
 
-def _environment_errors() -> tuple[type[BaseException], ...]:
-    from miner.environment import DeviceError
-
-    errors: list[type[BaseException]] = [DeviceError]
-    try:
-        from miner.agents.openai_backend import BackendError
-
-        errors.append(BackendError)
-    except ImportError:  # the openai extra is not installed
-        pass
-    return tuple(errors)
-
-
 class M2Group(click.Group):
-    """Turns the libraries' user-facing errors into one clear line (also under CliRunner)."""
+    """Turns every user-facing error of the libraries (an :class:`~m2.errors.M2Error`) into
+    one clear line, exit status 1 (also under CliRunner); anything else is a bug and keeps
+    its stack trace."""
 
     def invoke(self, ctx: click.Context):  # type: ignore[override]
-        import duckdb
-
-        from m2store.errors import StoreError
-
         try:
             return super().invoke(ctx)
-        except StoreError as err:
-            raise UserError(str(err)) from None
-        except _environment_errors() as err:  # a device or model server the user must fix
-            raise UserError(f"{type(err).__name__}: {err}") from None
-        except duckdb.Error as err:  # a damaged file surfaces here, past the open checks
+        except M2Error as err:
+            raise UserError(err.user_message()) from None
+        except Exception as err:
+            duckdb = sys.modules.get("duckdb")  # not imported: no duckdb error (and `m2 --help` stays fast)
+            if duckdb is None or not isinstance(err, duckdb.Error):
+                raise
+            # a damaged file surfaces here, past the open checks
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise UserError(f"database error: {first}; the store may be damaged ('m2 db verify' checks it)") from None
 

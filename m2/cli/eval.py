@@ -24,12 +24,9 @@ def steps(predictions: str, gold: str, rules: str, as_json: bool) -> None:
     """Action-type accuracy (TP), step success rate (SR) and episode success of PREDICTIONS
     (JSONL: id, step, action or output) against GOLD (an 'm2 export jsonl' or
     'm2 export androidcontrol' file)."""
-    from trainer.evaluate import EvalError, evaluate, format_report
+    from trainer.evaluate import evaluate, format_report
 
-    try:
-        report = evaluate(predictions, gold, rules)
-    except EvalError as err:
-        raise UserError(str(err)) from None
+    report = evaluate(predictions, gold, rules)
     if as_json:
         echo_json(report.to_dict())
     else:
@@ -47,7 +44,7 @@ def steps(predictions: str, gold: str, rules: str, as_json: bool) -> None:
 def run(backend: str, config_file: str | None, data_dir: str, split: str | None, out: str) -> None:
     """Predict every step of an exported split with an agent backend (its top proposal)."""
     from miner import config as mconfig
-    from trainer.evaluate import EvalError, predict
+    from trainer.evaluate import predict
 
     data = Path(data_dir)
     if not data.is_dir():
@@ -63,13 +60,11 @@ def run(backend: str, config_file: str | None, data_dir: str, split: str | None,
     try:
         cfg = mconfig.load(config_file) if config_file else mconfig.MiningConfig()
         agents = mconfig.build_agents(cfg)
-    except (mconfig.ConfigError, ValueError) as err:
+    except ValueError as err:  # a bad value a backend refuses (a ConfigError says the same)
         raise UserError(str(err)) from None
     agent = agents.infer[0][0]
     try:
         n = predict(agent, f, out)
-    except EvalError as err:
-        raise UserError(str(err)) from None
     except FileNotFoundError as err:
         raise UserError(f"{err.filename} is missing; the export directory is incomplete (export it again)") from None
     click.echo(f"{n} predictions by {getattr(agent, 'name', backend)} for {f} written to {out}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from m2.cli._common import UserError, echo_json, open_for_reading, store_option
+from m2.cli._common import echo_json, open_for_reading, store_option
 
 _FORMATS = ("jsonl", "llamafactory", "swift", "trl-sft", "trl-dpo", "judge", "androidcontrol")
 
@@ -33,21 +33,18 @@ def export(fmt, out, store_dir, trees, apps, since, include_recycled, include_si
            no_terminate, min_pixels, max_pixels, force, as_json) -> None:
     """Write the success trajectories as a dataset: FORMAT is one of jsonl, llamafactory,
     swift, trl-sft, trl-dpo, judge, androidcontrol (docs/DATASETS.md describes each)."""
-    from trainer.export import ExportError, ExportOptions, Split
+    from trainer.export import ExportOptions, Split
     from trainer.export import export as run_export
 
     def many(values: tuple[str, ...]) -> tuple[str, ...]:
         return tuple(v.strip() for vs in values for v in vs.split(",") if v.strip())
 
-    try:
-        opts = ExportOptions(trees=many(trees), apps=many(apps), since=since, include_recycled=include_recycled,
-                             include_simulated=include_simulated,
-                             split=Split.parse(split_spec), split_by=split_by, seed=seed, link=link,
-                             terminate=not no_terminate, min_pixels=min_pixels, max_pixels=max_pixels, force=force)
-        with open_for_reading(store_dir) as store:
-            report = run_export(store, fmt, out, opts)
-    except ExportError as err:
-        raise UserError(str(err)) from None
+    opts = ExportOptions(trees=many(trees), apps=many(apps), since=since, include_recycled=include_recycled,
+                         include_simulated=include_simulated,
+                         split=Split.parse(split_spec), split_by=split_by, seed=seed, link=link,
+                         terminate=not no_terminate, min_pixels=min_pixels, max_pixels=max_pixels, force=force)
+    with open_for_reading(store_dir) as store:
+        report = run_export(store, fmt, out, opts)
     if as_json:
         echo_json(report.to_dict())
         return

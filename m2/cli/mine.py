@@ -11,6 +11,7 @@ import threading
 import click
 
 from m2.cli._common import UserError, echo_json, format_table, open_for_reading, store_option
+from m2.errors import ConfigError, DeviceError
 
 
 def _choose_tasks(app: str | None, templates: tuple[str, ...], intent: str | None, n: int, seed: int):
@@ -73,7 +74,6 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
 
     from m2store import Store
     from miner import config as mconfig
-    from miner.pool import PoolExhausted
     from miner.session import MiningSession, run_to_resume
 
     try:
@@ -84,16 +84,13 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
             cfg.search = dataclasses.replace(cfg.search, **overrides)
         if seed is not None:
             cfg.seed = seed
-    except (mconfig.ConfigError, ValueError) as err:
+    except ValueError as err:  # a search parameter out of range (a ConfigError says the same)
         raise UserError(str(err)) from None
 
     if n_devices is not None and not resume:
-        from miner.devices import DeviceSpecError, virtual_phones
+        from miner.devices import virtual_phones
 
-        try:
-            cfg.devices = virtual_phones(n_devices, cfg.environment)
-        except DeviceSpecError as err:
-            raise UserError(str(err)) from None
+        cfg.devices = virtual_phones(n_devices, cfg.environment)
     if ray_address is not None and not resume:
         cfg.engine, cfg.ray = "ray", ray_address
     if retry_errored and not resume:
@@ -116,36 +113,27 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
                 what = "finished without errored trees" if retry_errored else "finished"
                 raise UserError(f"nothing to resume: every run in {store.root} has {what}")
             run_id, started = found
-            try:
-                cfg = mconfig.MiningConfig.from_dict(started["config"], where="the run's recorded config")
-            except mconfig.ConfigError as err:
-                raise UserError(str(err)) from None
+            cfg = mconfig.MiningConfig.from_dict(started["config"], where="the run's recorded config")
             from miner.environment import Task
 
             tasks = [Task.from_dict(t) for t in started["tasks"]]
             if ray_address is not None:  # resume on another cluster than the one recorded
                 cfg.engine, cfg.ray = "ray", ray_address
             if n_devices is not None:  # resume on another pool than the one recorded
-                from miner.devices import DeviceSpecError, virtual_phones
+                from miner.devices import virtual_phones
 
-                try:
-                    cfg.devices = virtual_phones(n_devices, cfg.environment)
-                except DeviceSpecError as err:
-                    raise UserError(str(err)) from None
+                cfg.devices = virtual_phones(n_devices, cfg.environment)
             click.echo(f"resuming run {run_id}: {len(tasks)} tasks", err=True)
         else:
             tasks = _choose_tasks(app, templates, intent, n_tasks, cfg.seed)
             run_id = None
-        try:
-            if cfg.devices or cfg.engine == "ray":
-                session = env = _pool(store, cfg)  # the pool closes its devices' environments
-            else:
-                env = mconfig.build_environment(cfg)
-                agents = mconfig.build_agents(cfg, env)
-                session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed,
-                                        environment_info=mconfig.describe_environment(cfg))
-        except mconfig.ConfigError as err:
-            raise UserError(str(err)) from None
+        if cfg.devices or cfg.engine == "ray":
+            session = env = _pool(store, cfg)  # the pool closes its devices' environments
+        else:
+            env = mconfig.build_environment(cfg)
+            agents = mconfig.build_agents(cfg, env)
+            session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed,
+                                    environment_info=mconfig.describe_environment(cfg))
         with _sigterm_stops_the_run(), click.progressbar(length=len(tasks), label="mining", file=sys.stderr,
                                                          item_show_func=lambda s: s) as bar:
             lock = threading.Lock()  # a pool reports from several threads
@@ -159,8 +147,6 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
                     summary = session.resume(run_id, tasks, progress=progress, retry_errored=retry_errored)
                 else:
                     summary = session.run(tasks, config_record=cfg.to_dict(), progress=progress)
-            except PoolExhausted as err:
-                raise UserError(str(err)) from None
             finally:
                 env.close()
     rows = [(t.tree_id, t.task.task_id, t.task.length, "yes" if t.success else "no", t.iterations,
@@ -184,22 +170,18 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
 
 
 def _pool(store, cfg):
-    from miner import config as mconfig
-    from miner.devices import DeviceError, DeviceSpecError, device_specs
+    from miner.devices import DeviceSpecError, device_specs
     from miner.pool import build_pool
 
     try:
         specs = device_specs(cfg.devices or [{}], cfg.environment)  # no list: the [environment] device
         if cfg.engine == "ray":
-            from miner.ray_engine import RayUnreachable, build_ray_pool
+            from miner.ray_engine import build_ray_pool
 
-            try:
-                return build_ray_pool(store, cfg, specs, cfg.ray)
-            except RayUnreachable as err:
-                raise UserError(str(err)) from None
+            return build_ray_pool(store, cfg, specs, cfg.ray)
         return build_pool(store, cfg, specs)
     except (DeviceSpecError, DeviceError) as err:
-        raise mconfig.ConfigError(f"devices: {err}") from None
+        raise ConfigError(f"devices: {err}") from None
 
 
 ERRORED_EXIT = 3  # the run finished, but some trees errored

@@ -26,23 +26,16 @@ def recycle(tree_ids, all_trees, store_dir, min_score, config_file, plot, includ
     """Recycle intents from finished trees: filter each candidate path, describe it as a new
     intent, keep it if the JudgeAgent verifies it.  Idempotent: a rerun recycles nothing twice."""
     from m2store import Store
-    from miner.config import ConfigError
-    from recycler.recycle import RecycleConfig, RecycleError, Recycler
+    from recycler.recycle import RecycleConfig, Recycler
 
     if bool(tree_ids) == all_trees:
         raise UserError("give tree ids (or unique prefixes) or --all, not both and not neither")
     if min_score is not None and not 0.0 <= min_score <= 1.0:
         raise UserError(f"--min-score must be between 0 and 1, not {min_score}")
-    try:
-        cfg = RecycleConfig.load(config_file, min_score=min_score) if config_file else \
-            RecycleConfig(**({"min_score": min_score} if min_score is not None else {}))
-    except (RecycleError, ConfigError) as err:
-        raise UserError(str(err)) from None
+    cfg = RecycleConfig.load(config_file, min_score=min_score) if config_file else \
+        RecycleConfig(**({"min_score": min_score} if min_score is not None else {}))
     with Store.open(store_dir, create=False) as store:
-        try:
-            recycler = Recycler(store, cfg, include_simulated=include_simulated)
-        except (RecycleError, ConfigError) as err:
-            raise UserError(str(err)) from None
+        recycler = Recycler(store, cfg, include_simulated=include_simulated)
         ids = recycler.trees(None if all_trees else tree_ids)
         if not ids:
             raise UserError(f"no trees to recycle in {store.root}; mine some with 'm2 mine' (trees of the "

@@ -20,12 +20,8 @@ def sim() -> None:
 
 def _template(template_id: str):
     from miner.phone import get_task
-    from miner.phone.tasks import UnknownTemplate
 
-    try:
-        return get_task(template_id)
-    except UnknownTemplate as err:
-        raise UserError(str(err)) from None
+    return get_task(template_id)
 
 
 @sim.command("apps")
@@ -194,13 +190,10 @@ def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int,
     import threading
 
     from miner.adb import VirtualAdbDevice
-    from miner.adb.faults import FaultError, parse_spec
+    from miner.adb.faults import parse_spec
     from miner.phone import VirtualPhone, instantiate
 
-    try:
-        fault_specs = [parse_spec(f) for f in faults]
-    except FaultError as err:
-        raise UserError(str(err)) from None
+    fault_specs = [parse_spec(f) for f in faults]
 
     task = None
     if task_id is not None:

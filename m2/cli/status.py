@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from m2.cli._common import UserError, echo_json, format_table, store_option
+from m2.cli._common import echo_json, format_table, store_option
 
 
 @click.command()
@@ -15,13 +15,10 @@ def status(store_dir: str, run_id: str | None, as_json: bool) -> None:
     """Per device its tree, iterations done, iterations/s, last error and whether it is
     quarantined; the run's totals.  Works while m2 mine writes the store (it reads a snapshot)."""
     from m2store import Store
-    from miner.status import NoRun, run_status
+    from miner.status import run_status
 
     with Store.open(store_dir, create=False, snapshot_if_locked=True) as store:
-        try:
-            st = run_status(store, run_id, writing=store.snapshot_dir is not None)
-        except NoRun as err:
-            raise UserError(str(err)) from None
+        st = run_status(store, run_id, writing=store.snapshot_dir is not None)
     if as_json:
         echo_json(st.to_dict())
         return

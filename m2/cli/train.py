@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from m2.cli._common import UserError, echo_json, store_option
+from m2.errors import M2Error
 
 
 @click.command("train")
@@ -34,8 +35,7 @@ def train(kind, base, out, store_dir, data, resume, rank, alpha, lr, epochs, max
           target_modules, max_pixels, save_steps, seed, include_simulated, as_json) -> None:
     """Train a LoRA adapter: sft / dpo (the InferAgent) or judge (the process model)."""
     from m2store import Store
-    from trainer.export import ExportError
-    from trainer.train import LANGUAGE_LINEAR, Hyper, TrainError
+    from trainer.train import LANGUAGE_LINEAR, Hyper
     from trainer.train import train as run
 
     if lr <= 0 or epochs <= 0:
@@ -49,10 +49,8 @@ def train(kind, base, out, store_dir, data, resume, rank, alpha, lr, epochs, max
         with Store.open(store_dir, create=True) as store:
             res = run(kind, base, out, store=store, data=data, hyper=hyper, resume=resume,
                       include_simulated=include_simulated)
-    except (TrainError, ExportError) as err:
-        raise UserError(str(err)) from None
-    except ValueError as err:  # peft: target modules that match nothing
-        if "target modules" in str(err).lower() or "target_modules" in str(err):
+    except ValueError as err:  # peft: target modules that match nothing (an M2Error: the group prints it)
+        if not isinstance(err, M2Error) and ("target modules" in str(err).lower() or "target_modules" in str(err)):
             raise UserError(f"--target-modules: {str(err).splitlines()[0]}") from None
         raise
     if as_json:

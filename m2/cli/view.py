@@ -16,12 +16,9 @@ _PLOTS = ("success", "calls", "stages", "tsne")
 
 
 def _prices(config_file: str | None):
-    from viewer.cost import PriceError, PriceTable
+    from viewer.cost import PriceTable
 
-    try:
-        return PriceTable.load(config_file)
-    except PriceError as err:
-        raise UserError(str(err)) from None
+    return PriceTable.load(config_file)
 
 
 def _config_option(f):

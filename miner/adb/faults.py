@@ -19,6 +19,9 @@ import threading
 from collections import Counter
 from dataclasses import dataclass
 
+from m2.errors import UsageError
+
+
 KINDS: dict[str, str] = {
     "truncated_png": "screencap answers only the first half of its PNG",
     "malformed_xml": "uiautomator dump writes an XML file cut short, with a byte that is not UTF-8",
@@ -30,7 +33,7 @@ DEFAULT_COMMAND = {"truncated_png": "screencap", "malformed_xml": "uiautomator d
 HANG_LIMIT_S = 120.0  # a hung command's thread gives up by itself after this long
 
 
-class FaultError(ValueError):
+class FaultError(UsageError):
     """A fault specification that cannot be used; the message says what is wrong."""
 
 

@@ -17,12 +17,15 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from m2.errors import BackendError
+
+
 DIM = 384
 DEFAULT_THREADS = 2
 DEFAULT_CACHE_SIZE = 50_000
 
 
-class EmbedderUnavailable(RuntimeError):
+class EmbedderUnavailable(BackendError):
     """The embedding model cannot be loaded; the message says which package to install."""
 
 

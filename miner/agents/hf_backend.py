@@ -29,6 +29,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from m2.errors import ConfigError
 from miner.agents import qwen
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.environment import Observation
@@ -54,8 +55,6 @@ class ModelConfig:
     name: str = ""  # the agent's name in events; default "transformers:<dir name>"
 
     def __post_init__(self) -> None:
-        from miner.config import ConfigError
-
         if not self.model_dir or not isinstance(self.model_dir, str):
             raise ConfigError("backend transformers: model_dir is required (a local Qwen2.5-VL directory)")
         if not (Path(self.model_dir) / "config.json").is_file():
@@ -312,8 +311,6 @@ _CLASSES = {"infer": HFInferAgent, "orchestra": HFOrchestraAgent, "judge": HFJud
 
 
 def config_from_spec(spec: Mapping[str, Any], where: str = "backend transformers") -> ModelConfig:
-    from miner.config import ConfigError
-
     opts = {k: v for k, v in spec.items() if k not in ("backend", "count")}
     bad = sorted(set(opts) - set(KEYS))
     if bad:
@@ -324,16 +321,12 @@ def config_from_spec(spec: Mapping[str, Any], where: str = "backend transformers
 
 
 def make_agent(role: str, spec: Mapping[str, Any], seed: int = 0):
-    """The agent for ``role`` ("infer", "orchestra" or "judge") from an ``[agents.*]`` table;
-    a judge table may hold a ``process`` sub-table with its own backend."""
-    from miner.config import ConfigError
-
+    """The agent for ``role`` ("infer", "orchestra" or "judge") from an ``[agents.*]`` table
+    (a judge's ``process`` sub-table: :mod:`miner.agents.backends`)."""
     if role not in _CLASSES:
         raise ConfigError(f"unknown agent role {role!r}; expected one of {', '.join(ROLES)}")
     if spec.get("backend", "transformers") != "transformers":
         raise ConfigError(f"agents.{role}: backend {spec.get('backend')!r} is not the transformers backend")
-    if role == "judge" and "process" in spec:
-        return qwen.make_split_judge(spec, seed, lambda outer: make_agent("judge", outer, seed))
     cfg = config_from_spec(spec, f"agents.{role} (backend transformers)")
     try:
         model = QwenModel.get(cfg)

@@ -37,6 +37,7 @@ from dataclasses import dataclass, fields
 import typing
 from typing import Any, Mapping, Sequence
 
+from m2.errors import BackendError, ConfigError
 from miner.agents import qwen
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.environment import Observation
@@ -91,11 +92,6 @@ def server_slots(base_url: str, limit: int) -> threading.BoundedSemaphore:
         return slots
 
 
-class BackendError(RuntimeError):
-    """The model server could not answer (down, timing out, refusing the request); the message
-    names the server and says what to check."""
-
-
 ROLES = ("infer", "orchestra", "judge")
 
 
@@ -120,8 +116,6 @@ class ClientConfig:
     max_concurrency: int = 8  # requests in flight to this server at once, over every agent and device
 
     def __post_init__(self) -> None:
-        from miner.config import ConfigError
-
         if not self.base_url or not isinstance(self.base_url, str):
             raise ConfigError("backend openai: base_url is required, e.g. \"http://localhost:8000/v1\"")
         if not self.model or not isinstance(self.model, str):
@@ -344,8 +338,6 @@ _CLASSES = {"infer": OpenAIInferAgent, "orchestra": OpenAIOrchestraAgent, "judge
 
 
 def config_from_spec(spec: Mapping[str, Any], where: str = "backend openai") -> ClientConfig:
-    from miner.config import ConfigError
-
     opts = {k: v for k, v in spec.items() if k not in ("backend", "count")}
     bad = sorted(set(opts) - set(KEYS))
     if bad:
@@ -362,16 +354,12 @@ def config_from_spec(spec: Mapping[str, Any], where: str = "backend openai") -> 
 def make_agent(role: str, spec: Mapping[str, Any], seed: int = 0):
     """The agent for ``role`` ("infer", "orchestra" or "judge") from an ``[agents.*]`` table.
 
-    A judge table may hold a ``process`` sub-table with its own backend (the paper's
-    process model is the trained 7B, its outcome model the 72B)."""
-    from miner.config import ConfigError
-
+    A judge's ``process`` sub-table (the paper's process model is the trained 7B, its outcome
+    model the 72B) is :mod:`miner.agents.backends`' to build."""
     if role not in _CLASSES:
         raise ConfigError(f"unknown agent role {role!r}; expected one of {', '.join(ROLES)}")
     if spec.get("backend", "openai") != "openai":
         raise ConfigError(f"agents.{role}: backend {spec.get('backend')!r} is not the openai backend")
-    if role == "judge" and "process" in spec:
-        return qwen.make_split_judge(spec, seed, lambda outer: make_agent("judge", outer, seed))
     return _CLASSES[role](config_from_spec(spec, f"agents.{role} (backend openai)"), seed=seed)
 
 

@@ -503,55 +503,6 @@ def process_logprobs(top: Sequence[tuple[str, float]]) -> tuple[float, float, st
     return lv, li, (f"{' and '.join(repr(w) for w in missing)} not among the top log-probabilities" if missing else None)
 
 
-# =============================================================================
-# A judge whose two models live on different backends (the paper: outcome on the 72B,
-# process model on the trained 7B)
-# =============================================================================
-class SplitJudgeAgent:
-    """Outcome from one JudgeAgent, process reward from another."""
-
-    def __init__(self, outcome_agent: Any, process_agent: Any):
-        self.outcome_agent = outcome_agent
-        self.process_agent = process_agent
-        self.name = f"{outcome_agent.name}+{process_agent.name}"
-
-    @property
-    def prompts(self) -> dict[str, str]:
-        return {**getattr(self.outcome_agent, "prompts", {}), **getattr(self.process_agent, "prompts", {})}
-
-    def outcome(self, intent: str, observation: Observation, history: Sequence[Step]):
-        return self.outcome_agent.outcome(intent, observation, history)
-
-    def process(self, intent: str, observation: Observation, history: Sequence[Step]):
-        return self.process_agent.process(intent, observation, history)
-
-    def process_batch(self, intent: str, observations: Sequence[Observation], histories: Sequence[Sequence[Step]]):
-        batch = getattr(self.process_agent, "process_batch", None)
-        if batch is not None:
-            return batch(intent, observations, histories)
-        return [self.process_agent.process(intent, o, h) for o, h in zip(observations, histories)]
-
-
-def make_split_judge(spec: Mapping[str, Any], seed: int, build_outcome) -> Any:
-    """``[agents.judge]`` with a ``[agents.judge.process]`` sub-table: the outcome model from
-    the table itself (``build_outcome(spec_without_process)``), the process model from the
-    sub-table, whatever its backend."""
-    from miner.config import ConfigError
-
-    sub = spec["process"]
-    if not isinstance(sub, Mapping) or "backend" not in sub:
-        raise ConfigError("agents.judge.process needs a backend, e.g. backend = \"transformers\"")
-    outer = {k: v for k, v in spec.items() if k != "process"}
-    backend = sub["backend"]
-    if backend == "openai":
-        from miner.agents import openai_backend as mod
-    elif backend == "transformers":
-        from miner.agents import hf_backend as mod  # type: ignore[no-redef]
-    else:
-        raise ConfigError(f"agents.judge.process: unknown backend {backend!r}; expected openai or transformers")
-    return SplitJudgeAgent(build_outcome(outer), mod.make_agent("judge", dict(sub), seed))
-
-
 __all__ = [
     "DEFAULT_SYSTEM",
     "LETTERS",
@@ -559,11 +510,9 @@ __all__ = [
     "ModelImage",
     "Pixels",
     "Request",
-    "SplitJudgeAgent",
     "history_text",
     "infer_request",
     "judge_request",
-    "make_split_judge",
     "merge_request",
     "merge_schema",
     "mobile_use_tool",

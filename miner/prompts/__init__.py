@@ -33,6 +33,8 @@ from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
+from m2.errors import NotFound
+
 NAMES: tuple[str, ...] = (
     "mobile_use_tool",
     "infer_system",
@@ -49,11 +51,8 @@ NAMES: tuple[str, ...] = (
 )
 
 
-class PromptError(KeyError):
+class PromptError(NotFound, KeyError):
     """A prompt that does not exist, or was rendered with the wrong variables."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0]) if self.args else ""
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ pytest.importorskip("transformers")
 from PIL import Image  # noqa: E402
 
 from miner.actions import Action  # noqa: E402
+from miner.agents import backends  # noqa: E402
 from miner.agents import hf_backend as hb  # noqa: E402
 from miner.agents import qwen  # noqa: E402
 from miner.agents.base import Candidate, Step  # noqa: E402
@@ -184,7 +185,7 @@ def test_missing_model_dir(tmp_path):
 
 
 def test_split_judge_with_a_transformers_process_model(model_dir):
-    judge = hb.make_agent("judge", spec(model_dir, max_new_tokens=8, process=spec(model_dir)), 0)
-    assert isinstance(judge, qwen.SplitJudgeAgent)
+    judge = backends.make_agent("judge", spec(model_dir, max_new_tokens=8, process=spec(model_dir)), 0)
+    assert isinstance(judge, backends.SplitJudgeAgent)
     out = judge.process_batch("x", [observation()], [[]])
     assert len(out) == 1 and 0.0 <= out[0].reward <= 1.0

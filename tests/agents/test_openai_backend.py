@@ -25,6 +25,7 @@ from PIL import Image
 
 from miner import prompts
 from miner.actions import Action, smart_resize
+from miner.agents import backends
 from miner.agents import openai_backend as ob
 from miner.agents import qwen
 from miner.agents.base import Candidate, Step
@@ -418,9 +419,9 @@ def test_make_agent_roles():
     assert isinstance(ob.make_agent("judge", base, 0), ob.OpenAIJudgeAgent)
     with pytest.raises(ConfigError, match="unknown agent role"):
         ob.make_agent("critic", base, 0)
-    split = ob.make_agent("judge", {**base, "process": {"backend": "openai", "base_url": "http://127.0.0.1:9/v1",
+    split = backends.make_agent("judge", {**base, "process": {"backend": "openai", "base_url": "http://127.0.0.1:9/v1",
                                                         "model": "judge-7b"}}, 0)
-    assert isinstance(split, qwen.SplitJudgeAgent)
+    assert isinstance(split, backends.SplitJudgeAgent)
     assert split.outcome_agent.config.model == "m" and split.process_agent.config.model == "judge-7b"
 
 
@@ -434,7 +435,7 @@ def test_the_documented_paper_config_builds_its_agents():
     assert [s["count"] for s in cfg["agents"]["infer"]] == [1, cfg["search"]["k"] - 1]
     assert {a.config.model for a in infer} == {"m2-infer", "qwen2.5-vl-72b"}
     orch = ob.make_agent("orchestra", cfg["agents"]["orchestra"], 0)
-    judge = ob.make_agent("judge", cfg["agents"]["judge"], 0)
+    judge = backends.make_agent("judge", cfg["agents"]["judge"], 0)
     assert orch.config.structured_output and judge.outcome_agent.config.model == "qwen2.5-vl-72b"
     assert judge.process_agent.config.model == "m2-judge"
 

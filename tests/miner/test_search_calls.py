@@ -4,6 +4,7 @@ import pytest
 
 from m2store import Store
 from miner import config as mconfig
+from miner.agents import backends
 from miner.actions import action_from_json
 from miner.phone import instantiate
 from miner.search import SearchConfig
@@ -197,7 +198,7 @@ def test_the_recyclers_judge_sees_each_step_of_the_path_once(tmp_path):
 
     store, state, _ = _mine(tmp_path, "m2", "calendar.create_event", 15)
     judged = []
-    judge = Recording(mconfig.make_agent("judge", {"backend": "simulated"}, 0, _phone_for(state)), judged, "judge")
+    judge = Recording(backends.make_agent("judge", {"backend": "simulated"}, 0, _phone_for(state)), judged, "judge")
     recycler = Recycler(store, RecycleConfig(min_score=0.0), judge=judge, include_simulated=True)
     recycler.run([state.tree_id])
     assert judged, "the recycler asked the judge nothing"

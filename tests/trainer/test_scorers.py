@@ -77,20 +77,21 @@ def test_judge_scorer_training_improves_heldout_accuracy(data):
 
 def test_saved_scorer_loads_through_config(data, tmp_path):
     from miner import config as mconfig
+    from miner.agents import backends
     from miner.agents.offline import OfflineInferAgent
     from trainer import scorers as S
 
     module, metrics = S.train_infer(data.decisions, hyper=S.ScorerHyper(epochs=20))
     path = S.save(module, "infer", tmp_path / "infer.pt", metrics)
-    agent = mconfig.make_agent("infer", {"backend": "offline", "scorer": str(path)}, 0)
+    agent = backends.make_agent("infer", {"backend": "offline", "scorer": str(path)}, 0)
     assert isinstance(agent, OfflineInferAgent)
     x = np.stack([d.positive for d in data.decisions])
     assert np.allclose(agent.scorer(x), module(__import__("torch").from_numpy(x)).detach().numpy().reshape(-1), atol=1e-5)
     jm, _ = S.train_judge(data.judge, hyper=S.ScorerHyper(epochs=20))
     jp = S.save(jm, "judge", tmp_path / "judge.pt")
-    judge = mconfig.make_agent("judge", {"backend": "offline", "scorer": str(jp)}, 0)
+    judge = backends.make_agent("judge", {"backend": "offline", "scorer": str(jp)}, 0)
     assert judge.weights == pytest.approx(S.weights_of(jm, "judge"))
     with pytest.raises(mconfig.ConfigError, match="holds a infer scorer"):
-        mconfig.make_agent("judge", {"backend": "offline", "scorer": str(path)}, 0)
+        backends.make_agent("judge", {"backend": "offline", "scorer": str(path)}, 0)
     with pytest.raises(mconfig.ConfigError, match="does not exist"):
-        mconfig.make_agent("infer", {"backend": "offline", "scorer": str(tmp_path / "nope.pt")}, 0)
+        backends.make_agent("infer", {"backend": "offline", "scorer": str(tmp_path / "nope.pt")}, 0)

@@ -12,6 +12,7 @@ import random
 from functools import lru_cache
 from typing import Mapping
 
+from m2.errors import NotFound
 from miner.actions import Action
 from miner.environment import Task
 from miner.phone import state as S
@@ -30,9 +31,8 @@ for _m in _MODULES:
         TASKS[_t.id] = _t
 
 
-class UnknownTemplate(KeyError):
-    def __str__(self) -> str:
-        return str(self.args[0])
+class UnknownTemplate(NotFound, KeyError):
+    """No task template with that id."""
 
 
 def get_task(template_id: str) -> TaskTemplate:
