@@ -2,7 +2,7 @@
 
 The store: a few trees mined on the virtual phone (offline agents, siblings explored so
 that wrong branches exist), replicated under new tree ids until it holds at least 10,000
-success trajectories (:func:`trainer.synthetic.replicate_store`: the same events, the same
+success trajectories (:func:`dataset.replicate.replicate_store`: the same events, the same
 real screenshot and UI blobs).  Baseline, in the same run: ``SELECT * FROM trajectories``
 (the success rows) fetched and written to a file with ``json.dumps``, one row a line —
 what a hand-written export would do before it copies a single image or parses a UI tree.
@@ -51,8 +51,9 @@ def main() -> None:
 
     from m2store import Store
     from m2store.projections import refresh
-    from trainer.export import ExportOptions, export
-    from trainer.synthetic import replicate_store
+    from dataset import ExportOptions
+    from dataset.export import export
+    from dataset.replicate import replicate_store
 
     tmp = Path(tempfile.mkdtemp(prefix="m2-bench-export-"))
     try:

@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import command_line, write_section  # noqa: E402
 from miner import scratch  # noqa: E402
-from miner.quality import confirmed  # noqa: E402
+from evaluation.ground_truth import confirmed  # noqa: E402
 from miner.search import Agents, SearchConfig  # noqa: E402
 
 BANDS = ((1, 3), (4, 6), (7, 9), (10, 12), (13, 15))
@@ -144,7 +144,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     from miner.agents import offline
     from miner.agents.embedding import get_embedder
-    from miner.phone.tasks import TASKS, instantiate
+    from miner.phone import TASKS, instantiate
 
     emb = get_embedder()
     emb.similarity("warm up", ["the model", "loads once, before any timing"])

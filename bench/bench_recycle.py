@@ -6,7 +6,7 @@ against the phone's ground truth, and intent diversity.
 
 Mines the tasks with the offline agents (M² variant), recycles every finished tree with
 the offline filter, describer and judge, then replays each recycled path on a fresh phone
-and applies the correctness rule of :mod:`recycler.correctness`.  Baseline in the same run:
+and applies the correctness rule of :mod:`evaluation.recycling`.  Baseline in the same run:
 the trajectories the mining gives without recycling (one per successful tree).  Writes the
 "Recycling" section of docs/BENCHMARKS.md and the t-SNE picture docs/recycling_tsne.png.
 """
@@ -31,8 +31,8 @@ from m2store.projections import refresh, verify  # noqa: E402
 from miner import config as mconfig  # noqa: E402
 from miner.phone import instantiate  # noqa: E402
 from miner.session import MiningSession  # noqa: E402
-from recycler.correctness import check  # noqa: E402
-from recycler.diversity import IntentSets, intent_sets, measure, tsne_plot  # noqa: E402
+from evaluation.recycling import check  # noqa: E402
+from evaluation.diversity import IntentSets, intent_sets, measure, tsne_plot  # noqa: E402
 from recycler.recycle import RecycleConfig, Recycler  # noqa: E402
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"

@@ -24,7 +24,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from miner import scratch  # noqa: E402
-from miner.quality import confirmed  # noqa: E402
+from evaluation.ground_truth import confirmed  # noqa: E402
 from miner.search import Agents, SearchConfig  # noqa: E402
 
 BANDS = ((1, 3), (4, 6), (7, 9), (10, 12), (13, 15))
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     from miner.agents.embedding import get_embedder
     from miner.agents.offline import offline_agents
     from miner.phone import VirtualPhone
-    from miner.phone.tasks import TASKS, instantiate
+    from miner.phone import TASKS, instantiate
 
     get_embedder()
     infer, orchestra, judge = offline_agents()

@@ -19,39 +19,9 @@ from collections import defaultdict
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from miner.agents.base import Step  # noqa: E402
+from evaluation.greedy import run_episode  # noqa: E402
 from miner.agents.offline import offline_agents  # noqa: E402
-
-
-def run_episode(phone, task, infer, judge, max_steps: int, verbose: bool = False) -> dict:
-    obs = phone.reset(task)
-    history: list[Step] = []
-    verdict = "intermediate"
-    for _ in range(max_steps):
-        out = judge.outcome(task.intent, obs, history)
-        if out.status != "intermediate":
-            verdict = out.status
-            if verbose:
-                print(f"    judge: {out.status}: {out.rationale}")
-            break
-        cand = infer.propose(task.intent, obs, history, [])
-        if verbose:
-            print(f"    {len(history)}: [{obs.foreground_app}] {cand.description or cand.error}")
-        if cand.action is None:
-            break
-        if cand.action.action == "terminate":
-            verdict = "terminated-" + (cand.action.status or "")
-            break
-        res = phone.execute(cand.action)
-        if verbose and not res.ok:
-            print(f"       error: {res.error}")
-        history.append(Step(cand.action, cand.description, observation=obs))
-        obs = phone.observe()
-    else:
-        out = judge.outcome(task.intent, obs, history)
-        verdict = out.status
-    return {"task": task.task_id, "length": task.length, "steps": len(history), "judge": verdict,
-            "success": bool(phone.check(task))}
+from miner.phone import TASKS, VirtualPhone, instantiate  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,9 +32,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="write per-episode results here")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
-
-    from miner.phone.phone import VirtualPhone
-    from miner.phone.tasks import TASKS, instantiate
 
     infer, _orchestra, judge = offline_agents()  # steps carry their screens: no memory needed
     ids = args.template or list(TASKS)
@@ -78,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.verbose:
                 print(f"{task.task_id} (length {task.length}): {task.intent}")
             try:
-                row = run_episode(phone, task, infer, judge, limit, args.verbose)
+                row = run_episode(phone, task, infer, judge, limit, print if args.verbose else None)
             except Exception as err:  # a phone bug must not end the measurement
                 row = {"task": task.task_id, "length": task.length, "steps": -1,
                        "judge": f"crash: {type(err).__name__}", "success": False}

@@ -12,6 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from m2store import Store
+from miner.agents.embedding import get_embedder
 
 
 @dataclass(frozen=True)
@@ -35,8 +36,6 @@ def intent_sets(store: Store, tree_ids: Sequence[str] | None = None) -> IntentSe
 
 
 def embed(texts: Sequence[str]) -> np.ndarray:
-    from miner.agents.embedding import get_embedder
-
     if not texts:
         return np.zeros((0, 384), dtype=np.float32)
     return get_embedder().encode(list(texts))

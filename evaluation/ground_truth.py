@@ -9,12 +9,11 @@ from __future__ import annotations
 from m2store.reducer import TreeState
 from miner.actions import action_from_json
 from miner.environment import Task
+from miner.phone import VirtualPhone
 
 
 def replay_path(state: TreeState, node_id: int, task: Task, width: int = 1080, height: int = 2400):
     """A fresh virtual phone after the path's actions (None if the task has no template)."""
-    from miner.phone import VirtualPhone
-
     if not task.template:
         return None
     phone = VirtualPhone(width=width, height=height, seed=state.seed)

@@ -5,7 +5,7 @@ Per app and reference task length (and overall):
 * **mining success ratio** — trees with at least one node the JudgeAgent judged success,
   over all trees;
 * **data quality** — success trajectories whose actions, replayed from the task's start on
-  a fresh virtual phone (:func:`miner.quality.replay_path`), satisfy the task's ground-truth
+  a fresh virtual phone (:func:`evaluation.ground_truth.replay_path`), satisfy the task's ground-truth
   check, over the success trajectories that have a ground truth (a template task);
 * **reproducibility** — success trajectories whose replay reaches the same final screen as
   the log recorded (the ``ui_hash`` of the UI tree and foreground app equals the last
@@ -20,7 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from evaluation import ground_truth
 from m2store import Store
+from miner.environment import Task, ui_hash
 
 
 @dataclass
@@ -64,12 +66,9 @@ class QualityReport:
 def check_trajectory(state: Any, node_id: int) -> tuple[bool, bool] | None:
     """(confirmed by the ground truth, same final screen) for the path to ``node_id``; None
     when the tree's task has no ground truth."""
-    from miner import quality
-    from miner.environment import Task, ui_hash
-
     task = Task.from_dict(state.task)
     root = state.nodes[0].observation or {}
-    phone = quality.replay_path(state, node_id, task, root.get("width", 1080), root.get("height", 2400))
+    phone = ground_truth.replay_path(state, node_id, task, root.get("width", 1080), root.get("height", 2400))
     if phone is None:
         return None
     recorded = (state.nodes[node_id].observation or {}).get("ui_hash")

@@ -2,7 +2,7 @@
 used when recycling; the benchmark and the tests use it).
 
 The rule
-    Replay the path from the task's start on a fresh phone (:func:`miner.quality.replay_path`)
+    Replay the path from the task's start on a fresh phone (:func:`evaluation.ground_truth.replay_path`)
     and collect the effects it records (``phone.ground_truth.effects``).
 
     * **With effects**: the intent must name the **last** effect — one of its kind's words
@@ -25,7 +25,10 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
+from evaluation.ground_truth import replay_path
 from m2store.reducer import TreeState
+from miner.environment import Task
+from miner.phone.apps import APPS
 
 KIND_WORDS: dict[str, tuple[str, ...]] = {
     "setting_changed": ("turn", "set", "switch", "enable", "disable", "change", "make", "rename", "increase",
@@ -216,10 +219,6 @@ def judge_intent(intent: str, effects: list[dict] | tuple[dict, ...], screen: di
 def check(state: TreeState, node_id: int, intent: str) -> Verdict | None:
     """Replay the path to ``node_id`` of a virtual-phone tree and judge ``intent`` (None: the
     tree's task has no template, hence no ground truth)."""
-    from miner.environment import Task
-    from miner.phone.apps import APPS
-    from miner.quality import replay_path
-
     task = Task.from_dict(state.task)
     root = state.nodes[0].observation or {}
     phone = replay_path(state, node_id, task, root.get("width", 1080), root.get("height", 2400))

@@ -46,8 +46,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from dataset.formats.androidcontrol import BUTTON_OF, SCROLL_TO_FINGER
 from m2.errors import UsageError
 from miner.actions import Action, ActionError, action_from_json, parse_action, swipe_direction
+from miner.agents.base import Step as AgentStep
+from miner.environment import Observation, element_at
+from miner.uitree import UITreeError, parse_uiautomator_xml
 
 TYPES = ("click", "long_press", "swipe", "type", "system_button", "wait", "terminate", "open", "key")
 
@@ -178,10 +182,6 @@ def _gold_native(rec: dict[str, Any]) -> list[GoldStep]:
 
 
 def _gold_androidcontrol(rec: dict[str, Any], base: Path) -> list[GoldStep]:
-    from miner.environment import element_at
-    from miner.uitree import UITreeError, parse_uiautomator_xml
-    from trainer.formats.androidcontrol import BUTTON_OF, SCROLL_TO_FINGER
-
     out = []
     trees = rec.get("accessibility_trees") or []
     for i, a in enumerate(rec["actions"]):
@@ -388,10 +388,6 @@ def evaluate(predictions: str | Path, gold: str | Path, rules: str = "androidcon
 def predict(agent: Any, data_file: str | Path, out: str | Path) -> int:
     """Ask ``agent`` (an InferAgent) for each step of a native export file, the gold history
     before it as context; write the predictions (its top proposal per step).  Returns the count."""
-    from miner.agents.base import Step as AgentStep
-    from miner.environment import Observation
-    from miner.uitree import parse_uiautomator_xml
-
     data = Path(data_file)
     base = data.parent
 

@@ -375,7 +375,7 @@ class Loop:
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, stage: str, models: dict[str, str], heldout: Sequence[Task]) -> dict[str, Any]:
         from miner.agents.scorer_file import load as load_scorer_file
-        from miner.quality import confirmed
+        from evaluation.ground_truth import confirmed
         from trainer import scorers as S
 
         summary = self._mine(f"{self.loop_id}-{stage}-eval", heldout, models)

@@ -38,6 +38,7 @@ from m2store import events as E
 from m2store.reducer import TreeState, fold
 from m2store.store import AppendResult, new_tree_id
 from miner import devices as D
+from miner import config as mconfig
 from miner.environment import Environment, Task
 from miner.search import Agents, SearchConfig
 from miner.session import MiningSession, RunSummary, TreeResult, trees_of_run
@@ -354,8 +355,6 @@ class DevicePool:
 def build_pool(store: Store, cfg: Any, specs: Sequence[D.DeviceSpec], **kw: Any) -> DevicePool:
     """A pool of ``specs`` for a :class:`miner.config.MiningConfig`: an environment and a
     set of agents per device."""
-    from miner import config as mconfig
-
     devices = []
     try:
         for spec in specs:

@@ -29,10 +29,11 @@ from m2store import Store
 from m2store import events as E
 from m2store.blobs import BlobStore, sha256
 from m2store.reducer import TreeState, fold
-from m2store.store import AppendResult
+from m2store.store import AppendResult, new_tree_id
 from miner import devices as D
+from miner import config as mconfig
 from miner.environment import Task
-from miner.pool import Device, DeviceLost, DevicePool, RunStopped, _suspicious, _Work
+from miner.pool import Device, DeviceLost, DevicePool, RunStopped, _Work, _suspicious
 from miner.session import MiningSession, TreeResult
 
 ACTOR_CPUS = 0.25  # an actor waits on models and devices: four share a CPU of the cluster
@@ -121,8 +122,6 @@ class DeviceActor:
 
     def __init__(self, config: dict[str, Any], environment: dict[str, Any], blob_root: str,
                  environment_info: dict[str, Any]) -> None:
-        from miner import config as mconfig
-
         cfg = mconfig.MiningConfig.from_dict(config, where="the run's config")
         self.env = mconfig.ENVIRONMENTS[environment.get("kind", "virtual-phone")](environment, cfg.seed)
         self.outbox = _Outbox(_ActorBlobs(blob_root))
@@ -196,7 +195,6 @@ class RayDevicePool(DevicePool):
     def _mine(self, handle: _ActorHandle, work: _Work, run_id: str) -> TreeResult:  # type: ignore[override]
         import ray
 
-        from m2store.store import new_tree_id
 
         dev = handle.device
         if work.tree_id is None:

@@ -30,7 +30,7 @@ from m2.errors import ConfigError
 from miner import prompts
 from miner.agents import backends, qwen
 from miner.agents.base import Step, Usage
-from recycler.reading import PathReading, Trajectory, norm, read_path
+from recycler.reading import PathReading, CandidatePath, norm, read_path
 
 DEFAULT_MIN_SCORE = 0.5
 
@@ -55,19 +55,19 @@ class Description:
 class Filter(Protocol):
     name: str
 
-    def score(self, traj: Trajectory) -> FilterVerdict: ...
+    def score(self, traj: CandidatePath) -> FilterVerdict: ...
 
 
 class Describer(Protocol):
     name: str
 
-    def describe(self, traj: Trajectory) -> Description: ...
+    def describe(self, traj: CandidatePath) -> Description: ...
 
 
-_READINGS: dict[int, tuple[Trajectory, PathReading]] = {}
+_READINGS: dict[int, tuple[CandidatePath, PathReading]] = {}
 
 
-def reading_of(traj: Trajectory) -> PathReading:
+def reading_of(traj: CandidatePath) -> PathReading:
     """The reading of a trajectory (the filter and the describer share the last one)."""
     hit = _READINGS.get(id(traj))
     if hit is not None and hit[0] is traj:
@@ -82,7 +82,7 @@ def reading_of(traj: Trajectory) -> PathReading:
 class OfflineFilter:
     name = "offline-recycle-filter"
 
-    def score(self, traj: Trajectory) -> FilterVerdict:
+    def score(self, traj: CandidatePath) -> FilterVerdict:
         t0 = time.perf_counter()
         score, why = filter_score(reading_of(traj))
         raw = f"Rationale: {why}\nScore: {score * 10:.1f}"
@@ -125,7 +125,7 @@ def filter_score(r: PathReading) -> tuple[float, str]:
 class OfflineDescriber:
     name = "offline-recycle-describer"
 
-    def describe(self, traj: Trajectory) -> Description:
+    def describe(self, traj: CandidatePath) -> Description:
         t0 = time.perf_counter()
         intent = describe_reading(reading_of(traj))
         return Description(intent=intent, raw=f"Intent: {intent}",
@@ -153,7 +153,7 @@ def describe_reading(r: PathReading) -> str:
 
 
 # -- model backends ---------------------------------------------------------------------
-def _history(traj: Trajectory) -> list[Step]:
+def _history(traj: CandidatePath) -> list[Step]:
     return [Step(action=s.action, description=s.description, observation=traj.observations[i])
             for i, s in enumerate(traj.steps)]
 
@@ -165,7 +165,7 @@ class ModelFilter:
         self.agent = agent
         self.name = f"{getattr(agent, 'name', type(agent).__name__)}:recycle_filter"
 
-    def score(self, traj: Trajectory) -> FilterVerdict:
+    def score(self, traj: CandidatePath) -> FilterVerdict:
         p = prompts.load("recycle_filter")
         final = traj.observations[-1]
         text = p.render(steps=qwen.history_text(_history(traj), final))
@@ -185,7 +185,7 @@ class ModelDescriber:
         self.agent = agent
         self.name = f"{getattr(agent, 'name', type(agent).__name__)}:recycle_intent"
 
-    def describe(self, traj: Trajectory) -> Description:
+    def describe(self, traj: CandidatePath) -> Description:
         p = prompts.load("recycle_intent")
         final = traj.observations[-1]
         raw, usage = self.agent.ask(p.render(steps=qwen.history_text(_history(traj), final)), final)

@@ -1,7 +1,7 @@
 """Reading a candidate path the way the offline backends do: from its action descriptions
 and the text of its screens (the UI elements of each observation) — never ground truth.
 
-:func:`read_path` turns a :class:`Trajectory` (steps + the screen after each) into a
+:func:`read_path` turns a :class:`CandidatePath` (steps + the screen after each) into a
 :class:`PathReading`: the *signs* each step left on the screen (a switch flipped, a
 confirmation toast, a control that changed its label, typed text shown as content after a
 submit, a dialog confirmed, a value that changed, a result page), the screen it ends on,
@@ -28,7 +28,7 @@ _GENERIC_OBJECT = re.compile(r"^(list|map|artwork|text|title|summary|more option
 
 # -- one screen -------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Screen:
+class ScreenReading:
     """An observation digested: what a person reads on it."""
 
     hash: str
@@ -76,7 +76,7 @@ def _rid(e: UIElement) -> str:
     return e.resource_id.rsplit("/", 1)[-1]
 
 
-def read_screen(obs: Observation) -> Screen:
+def read_screen(obs: Observation) -> ScreenReading:
     """The recycler's view of the one screen reader's digest: labels as the screen shows them
     (not normalised), keyed by resource id, for writing intents in the app's own words."""
     shared = screen_words.read_screen(obs)
@@ -112,7 +112,7 @@ def read_screen(obs: Observation) -> Screen:
     texts = tuple(e.label for e in els if e.label and _rid(e) not in ("list",))
     static = tuple(e.label for e in els if e.label and not e.clickable and not e.editable
                    and "toast" not in e.class_name.casefold() and _rid(e) not in ("list",))
-    return Screen(hash=shared.hash, app=shared.app, app_name=app_name_of(shared.app), home=shared.home,
+    return ScreenReading(hash=shared.hash, app=shared.app, app_name=app_name_of(shared.app), home=shared.home,
                   title=title, texts=texts, static=static, toasts=toasts, dialog_title=dialog_title,
                   dialog_message=dialog_message, switches=switches, choices=choices, buttons=buttons, fields=fields,
                   slots=slots, loading=shared.loading)
@@ -126,7 +126,7 @@ class PathStep:
 
 
 @dataclass(frozen=True)
-class Trajectory:
+class CandidatePath:
     """A candidate: the steps from the root, and the observation before the first step and
     after each one (``len(observations) == len(steps) + 1``)."""
 
@@ -152,7 +152,7 @@ class Sign:
 
 @dataclass
 class PathReading:
-    screens: list[Screen]
+    screens: list[ScreenReading]
     signs: list[Sign] = field(default_factory=list)
     wasted: list[tuple[int, str]] = field(default_factory=list)  # (step, why)
     typed: list[str] = field(default_factory=list)
@@ -161,7 +161,7 @@ class PathReading:
     loop: bool = False  # the last screen is one the path was already on
 
     @property
-    def final(self) -> Screen:
+    def final(self) -> ScreenReading:
         return self.screens[-1]
 
     @property
@@ -222,8 +222,8 @@ def _lead_name(text: str) -> str:
     return m.group(1) if m else ""
 
 
-class _Reader:
-    def __init__(self, traj: Trajectory) -> None:
+class _PathReader:
+    def __init__(self, traj: CandidatePath) -> None:
         self.traj = traj
         self.steps = traj.steps
         self.screens = [read_screen(o) for o in traj.observations]
@@ -537,7 +537,7 @@ class _Reader:
                     (value.group(1) if value else new,))
 
     @staticmethod
-    def _row_label(screen: Screen, key: str) -> str:
+    def _row_label(screen: ScreenReading, key: str) -> str:
         """The label just before a changed text (its row: "Ring volume" for "3 of 10")."""
         order = list(screen.slots.items())
         for n, (k, _) in enumerate(order):
@@ -584,9 +584,9 @@ def app_like(text: str) -> bool:
     return bool(re.fullmatch(r"[A-Z][\w+ ]{1,20}", text or "")) and not re.search(r"\d", text)
 
 
-def read_path(traj: Trajectory) -> PathReading:
-    return _Reader(traj).run()
+def read_path(traj: CandidatePath) -> PathReading:
+    return _PathReader(traj).run()
 
 
-__all__ = ["PathReading", "PathStep", "Screen", "Sign", "Trajectory", "app_name_of", "norm", "read_path",
+__all__ = ["PathReading", "PathStep", "ScreenReading", "Sign", "CandidatePath", "app_name_of", "norm", "read_path",
            "read_screen", "step_target"]

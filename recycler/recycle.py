@@ -32,11 +32,13 @@ from m2store.events import RecordedEvent
 from m2store.reducer import ROOT, TreeState, apply, fold
 from miner.actions import action_from_json
 from miner.agents import backends
+from miner import search
 from miner.agents.base import Step
+from miner.session import UIXmlCodec
 from miner.environment import Observation
 from recycler import events as RE
-from recycler.backends import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
-from recycler.reading import PathStep, Trajectory, norm, read_screen
+from recycler.agents import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
+from recycler.reading import PathStep, CandidatePath, norm, read_screen
 
 SKIP_REASONS = {
     "original": "the original intent's own success path",
@@ -151,20 +153,20 @@ def candidates(state: TreeState, loading: Callable[[int], bool] | None = None) -
 
 # -- reading a tree's observations ---------------------------------------------------------
 class TreeReader:
-    """Observations of a tree's nodes, decoded from the blobs (cached per tree)."""
+    """Observations of a tree's nodes, decoded from the blobs (cached per tree).  The history
+    a judge is shown is the search's own (:func:`miner.search.history`): the same steps and
+    screens as when the tree was mined."""
 
     def __init__(self, store: Store, state: TreeState) -> None:
-        from miner.session import UIXmlCodec
-
         self.store = store
         self.state = state
         self.codec = UIXmlCodec()
         self._obs: dict[int, Observation] = {}
 
-    def observation(self, node_id: int) -> Observation:
+    def observation(self, tree: TreeState, node_id: int) -> Observation:
         obs = self._obs.get(node_id)
         if obs is None:
-            ref = self.state.nodes[node_id].observation
+            ref = tree.nodes[node_id].observation
             if ref is None:
                 raise ValueError(f"node {node_id} has no observation")
             obs = self.codec.decode(ref, self.store.get_blob(ref["screenshot"]), self.store.get_blob(ref["ui"]))
@@ -172,19 +174,17 @@ class TreeReader:
         return obs
 
     def loading(self, node_id: int) -> bool:
-        return read_screen(self.observation(node_id)).loading
+        return read_screen(self.observation(self.state, node_id)).loading
 
-    def trajectory(self, node_id: int) -> Trajectory:
+    def trajectory(self, node_id: int) -> CandidatePath:
         path = self.state.path_to(node_id)
         steps = tuple(PathStep(action_from_json(self.state.nodes[n].action), self.state.nodes[n].description)
                       for n in path[1:])
-        return Trajectory(steps=steps, observations=tuple(self.observation(n) for n in path))
+        return CandidatePath(steps=steps, observations=tuple(self.observation(self.state, n) for n in path))
 
     def history(self, node_id: int) -> list[Step]:
         """The steps to the node, each with the screen it was taken on (what the judge sees)."""
-        path = self.state.path_to(node_id)
-        return [Step(action=action_from_json(self.state.nodes[n].action), description=self.state.nodes[n].description,
-                     observation=self.observation(p)) for p, n in zip(path, path[1:])]
+        return search.history(self, self.state, node_id)
 
 
 def _usage(u: Any) -> E.Usage:
@@ -305,7 +305,7 @@ class Recycler:
             batch.append(RE.RecycleRejected(node_id=node_id, reason="duplicate",
                                             detail=f"node {same} was already recycled with this intent"))
             return batch
-        out = self.judge.outcome(intent, reader.observation(node_id), reader.history(node_id))
+        out = self.judge.outcome(intent, reader.observation(state, node_id), reader.history(node_id))
         judgment = E.OutcomeJudgment(status=out.status, rationale=out.rationale, raw=out.raw,
                                      backend=getattr(self.judge, "name", type(self.judge).__name__),
                                      usage=_usage(out.usage))

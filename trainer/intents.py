@@ -24,7 +24,10 @@ from dataclasses import dataclass
 from typing import Any, Protocol, Sequence
 
 from m2.errors import UsageError
+from miner.agents.offline.screen import is_chrome, is_key, read_screen
 from miner.environment import Observation, Task
+from miner.phone import VirtualPhone, list_apps
+from miner.prompts import load
 
 
 class IntentError(UsageError):
@@ -52,9 +55,6 @@ def _task_id(stage: str, intent: str, app: str | None) -> str:
 
 def app_views(apps: Sequence[str] | None = None, *, width: int = 1080, height: int = 2400, seed: int = 0) -> list[AppView]:
     """The home screen of each app on a fresh virtual phone (observations only)."""
-    from miner.agents.offline.screen import is_chrome, is_key, read_screen
-    from miner.phone import VirtualPhone, list_apps
-
     phone = VirtualPhone(width=width, height=height, seed=seed)
     out = []
     for app in apps or list_apps():
@@ -81,7 +81,6 @@ _TIME = re.compile(r"^\d{1,2}:\d{2}$")
 def _values(views: Sequence[AppView]) -> dict[str, list[str]]:
     """Values seen on the screens, by kind (for conditional rewriting)."""
     vals: dict[str, list[str]] = {"date": [], "time": [], "amount": [], "name": [], "item": []}
-    from miner.phone import list_apps
 
     apps = set(list_apps())
     for v in views:
@@ -217,16 +216,12 @@ def _json_list(raw: str, what: str) -> list[str]:
 
 
 def ask_basic(describer: Describer, view: AppView, count: int) -> list[str]:
-    from miner.prompts import load
-
     text = load("intent_basic").render(app=view.app, count=count)
     raw, _usage = describer.ask(text, view.home)
     return _json_list(raw, "intent_basic")[:count]
 
 
 def ask_complex(describer: Describer, intents: Sequence[str], count: int) -> list[str]:
-    from miner.prompts import load
-
     text = load("intent_complex").render(intents="\n".join(f"- {i}" for i in intents), count=count)
     raw, _usage = describer.ask(text, None)
     return _json_list(raw, "intent_complex")[:count]

@@ -423,7 +423,7 @@ def reference_tasks(seeds: Sequence[int], *, apps: Sequence[str] | None = None,
                     exclude_apps: Sequence[str] = ()) -> list[Any]:
     """Virtual-phone template tasks for ``seeds``: every template, or those touching ``apps``,
     minus those touching ``exclude_apps`` (a leave-apps-out split)."""
-    from miner.phone.tasks import TASKS, instantiate
+    from miner.phone import TASKS, instantiate
 
     out = []
     for tid, t in TASKS.items():

@@ -3,7 +3,7 @@
 Defaults are the paper's (appendix A.6): LoRA r=32, alpha=64, learning rate 3e-5, 2 epochs,
 on the language model's linear modules (``model.language_model.layers.N`` q/k/v/o and
 gate/up/down projections — not the vision tower).  bf16 on a GPU, fp32 on the CPU.  The
-datasets are the exports of :mod:`trainer.export` (``trl-sft``, ``trl-dpo``, ``judge``),
+datasets are the exports of :mod:`dataset.export` (``trl-sft``, ``trl-dpo``, ``judge``),
 built from the log or passed in as an export directory.  Checkpoints go to
 ``OUT/checkpoints`` (``resume=True`` continues from the latest); the adapter is saved in
 ``OUT`` itself, so ``[agents.infer] backend = "transformers" model_dir = BASE adapter = OUT``
@@ -22,7 +22,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from dataset import ExportOptions
+from dataset.export import export
+from dataset.formats.prompting import IMAGE_TAG
 from m2.errors import UsageError
+from m2store.projections import refresh
+from miner.agents.hf_backend import chat_template, processor_class
+from trainer.events import TrainingRun
 
 
 KINDS = {"sft": "trl-sft", "dpo": "trl-dpo", "judge": "judge"}
@@ -69,9 +75,6 @@ def fingerprint(export_dir: Path) -> dict[str, Any]:
 
 def export_for(kind: str, store, out: Path, *, trees: Sequence[str] = (), hyper: Hyper = Hyper(),
                include_simulated: bool = False) -> Path:
-    from m2store.projections import refresh
-    from trainer.export import ExportOptions, export
-
     refresh(store)  # the trajectories view reads the projection tables
     opts = ExportOptions(trees=tuple(trees), min_pixels=hyper.min_pixels, max_pixels=hyper.max_pixels, force=True,
                          include_simulated=include_simulated)
@@ -91,7 +94,6 @@ def _records(kind: str, export_dir: Path) -> Path:
     if not src.exists():
         raise TrainError(f"{export_dir} has no train.jsonl (is it a judge export?)")
     dst = export_dir.parent / (export_dir.name + ".trl-judge.jsonl")
-    from trainer.formats.prompting import IMAGE_TAG
 
     with src.open() as fi, dst.open("w") as fo:
         for line in fi:
@@ -119,7 +121,6 @@ def load_dataset_of(kind: str, export_dir: Path):
 def processor_for(base: Path, hyper: Hyper):
     from transformers import AutoImageProcessor, AutoTokenizer
 
-    from miner.agents.hf_backend import _chat_template, _processor_class
 
     tok = AutoTokenizer.from_pretrained(base)
     kw = {}
@@ -127,7 +128,7 @@ def processor_for(base: Path, hyper: Hyper):
         kw["size"] = {"shortest_edge": hyper.min_pixels or 4 * 28 * 28, "longest_edge": hyper.max_pixels or 12845056}
     images = AutoImageProcessor.from_pretrained(base, **kw)
 
-    class _Processor(_processor_class()):
+    class _Processor(processor_class()):
         """Saved with checkpoints as its tokenizer and image processor (there is no video processor)."""
 
         def save_pretrained(self, save_directory, *args, **kwargs):
@@ -137,7 +138,7 @@ def processor_for(base: Path, hyper: Hyper):
             return []
 
     return _Processor(image_processor=images, tokenizer=tok, video_processor=None,
-                      chat_template=_chat_template(base, tok))
+                      chat_template=chat_template(base, tok))
 
 
 def lora_config(hyper: Hyper):
@@ -206,8 +207,6 @@ def train(kind: str, base: str | Path, out: str | Path, *, store=None, data: str
     metrics["training_loss"] = result.training_loss
     metrics["records"] = len(ds)
     if trainer.is_world_process_zero() and store is not None:
-        from trainer.events import TrainingRun
-
         stream = f"loop:{loop_id}" if loop_id else "loop"
         store.append(stream, store.stream_version(stream), [TrainingRun(
             kind=kind, base=str(base.resolve()), data=fp, hyper=hyper.to_dict(), metrics=metrics,

@@ -6,7 +6,7 @@
 * ``stages``: the model-in-the-loop's stages: held-out mining success, confirmed success,
   data quality, judge and step accuracy (the loop streams' ``stage_finished`` events);
 * ``tsne``: the original and recycled intents, embedded and laid out by t-SNE
-  (:func:`recycler.diversity.tsne_plot`; loads the embedding model).
+  (:func:`evaluation.diversity.tsne_plot`; loads the embedding model).
 
 Each figure reads the store through the reducer (a tree's numbers are its fold) or the
 plain views, never interprets payloads a second way.  Figures are drawn with matplotlib's
@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from m2store import Store
-from recycler.diversity import intent_sets, tsne_plot
+from evaluation.diversity import intent_sets, tsne_plot
 
 from viewer.tree import tree_progress
 

@@ -12,7 +12,7 @@ format             what
 ``androidcontrol`` AndroidControl-style episodes
 =================  ==========================================================================
 
-Every SFT-style prompt comes from :mod:`trainer.formats.prompting`, which builds it with the
+Every SFT-style prompt comes from :mod:`dataset.formats.prompting`, which builds it with the
 InferAgent's own prompt code, so a model trained on an export is a drop-in InferAgent.
 """
 
@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from trainer.formats import androidcontrol, judge, native, preference, sft
+from dataset.formats import androidcontrol, judge, native, preference, sft
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ Actions use AndroidControl's types: ``click`` / ``long_press`` (x, y in pixels),
 ``keyboard_enter``, ``navigate_menu`` and ``key`` (``text``).  A swipe becomes a scroll whose
 direction is the finger's with **up and down exchanged** (AndroidControl names the
 direction the content moves; the evaluation of Qwen2.5-VL on AndroidControl flips
-up<->down back, and :mod:`trainer.evaluate` does the same).  The accessibility trees are the
+up<->down back, and :mod:`evaluation.steps` does the same).  The accessibility trees are the
 recorded ``uiautomator dump`` XML (AndroidControl ships protos).  Episodes have no
 ``terminate``: they end with the last screenshot.
 """
@@ -22,7 +22,9 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 from miner.actions import action_from_json, swipe_direction
-from trainer.export import DatasetWriter, ExportOptions, Trajectory, by_split
+from dataset.model import Trajectory
+from dataset.options import ExportOptions
+from dataset.writer import DatasetWriter, by_split
 
 FINGER_TO_SCROLL = {"up": "down", "down": "up", "left": "left", "right": "right"}
 SCROLL_TO_FINGER = {v: k for k, v in FINGER_TO_SCROLL.items()}

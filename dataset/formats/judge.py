@@ -5,7 +5,7 @@
   paths share it);
 * **negatives** ("invalid"): the wrong branches beside those steps that were executed — a
   sibling judged ``failure`` or that the device could not carry out (the screen is then
-  unchanged), or one whose process reward was below :data:`trainer.export.REJECT_BELOW`;
+  unchanged), or one whose process reward was below :data:`dataset.reading.REJECT_BELOW`;
 * the **action-type distribution of the negatives is matched to the positives'**: each
   action type keeps at most as many negatives as it has positives (a deterministic choice
   by a hash of the seed and the sample id), and negatives of a type no positive has are
@@ -24,14 +24,16 @@ import hashlib
 from dataclasses import replace
 from typing import Any, Sequence
 
-from trainer.export import DatasetWriter, ExportOptions, Step, Trajectory, by_split
-from trainer.formats import prompting
-from trainer.formats.prompting import IMAGE_TAG
+from dataset.model import Trajectory, TrajectoryStep
+from dataset.options import ExportOptions
+from dataset.writer import DatasetWriter, by_split
+from dataset.formats import prompting
+from dataset.formats.prompting import IMAGE_TAG
 
 LABELS = ("valid", "invalid")
 
 
-def _sample(t: Trajectory, sid: str, node_id: int | None, steps: Sequence[Step], screen: Any, label: str,
+def _sample(t: Trajectory, sid: str, node_id: int | None, steps: Sequence[TrajectoryStep], screen: Any, label: str,
             kind: str, reward: float | None, writer: DatasetWriter, opts: ExportOptions) -> dict[str, Any]:
     system, user = prompting.process_prompt(t.intent, steps, opts)
     return {"id": sid, "tree_id": t.tree_id, "node_id": node_id, "label": label,

@@ -23,10 +23,12 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
-from trainer.export import DatasetWriter, ExportOptions, Screen, Trajectory, by_split
+from dataset.model import ScreenRecord, Trajectory
+from dataset.options import ExportOptions
+from dataset.writer import DatasetWriter, by_split
 
 
-def screen(s: Screen, writer: DatasetWriter) -> dict[str, Any]:
+def screen(s: ScreenRecord, writer: DatasetWriter) -> dict[str, Any]:
     return {"screenshot": writer.screenshot(s), "ui": writer.ui(s), "ui_hash": s.ui_hash,
             "foreground_app": s.foreground_app, "width": s.width, "height": s.height}
 

@@ -1,7 +1,7 @@
 """Preference pairs (TRL vision DPO): the action on a success path as *chosen*, and a wrong
 branch beside it as *rejected* — a sibling the JudgeAgent judged ``failure`` (or that the
 device could not carry out), a sibling whose process reward was below
-:data:`trainer.export.REJECT_BELOW`, or a candidate the InferAgent gave that did not parse
+:data:`dataset.reading.REJECT_BELOW`, or a candidate the InferAgent gave that did not parse
 (its raw text).  One record per (step, wrong branch); steps without a wrong branch give none.
 
 Record: ``prompt`` (system + user turn with the image), ``chosen`` and ``rejected``
@@ -13,9 +13,11 @@ from __future__ import annotations
 
 from typing import Any, Iterator, Sequence
 
-from trainer.export import DatasetWriter, ExportOptions, Trajectory, by_split
-from trainer.formats import prompting
-from trainer.formats.sft import step_id, step_key, trl_answer, trl_prompt
+from dataset.model import Trajectory
+from dataset.options import ExportOptions
+from dataset.writer import DatasetWriter, by_split
+from dataset.formats import prompting
+from dataset.formats.sft import step_id, step_key, trl_answer, trl_prompt
 
 
 def pairs(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> Iterator[dict[str, Any]]:

@@ -7,7 +7,7 @@
   in ``<split>.jsonl``.
 * ``trl-sft`` — TRL's conversational vision format: ``messages`` whose contents are lists
   of ``{"type": "image"}`` / ``{"type": "text", "text": ...}`` parts, + ``images`` (paths
-  relative to the export; :func:`trainer.formats.load_images` or ``cast_column`` with
+  relative to the export; :func:`dataset.formats.load_images` or ``cast_column`` with
   ``datasets.Image`` after joining the directory).
 
 One ``<image>`` tag per image in every record (the current screenshot; history is text).
@@ -17,9 +17,11 @@ from __future__ import annotations
 
 from typing import Any, Iterator, Sequence
 
-from trainer.export import DatasetWriter, ExportOptions, Trajectory, by_split
-from trainer.formats import prompting
-from trainer.formats.prompting import IMAGE_TAG
+from dataset.model import Trajectory
+from dataset.options import ExportOptions
+from dataset.writer import DatasetWriter, by_split
+from dataset.formats import prompting
+from dataset.formats.prompting import IMAGE_TAG
 
 
 def samples(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> Iterator[dict[str, Any]]:

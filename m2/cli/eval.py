@@ -24,7 +24,7 @@ def steps(predictions: str, gold: str, rules: str, as_json: bool) -> None:
     """Action-type accuracy (TP), step success rate (SR) and episode success of PREDICTIONS
     (JSONL: id, step, action or output) against GOLD (an 'm2 export jsonl' or
     'm2 export androidcontrol' file)."""
-    from trainer.evaluate import evaluate, format_report
+    from evaluation.steps import evaluate, format_report
 
     report = evaluate(predictions, gold, rules)
     if as_json:
@@ -44,7 +44,7 @@ def steps(predictions: str, gold: str, rules: str, as_json: bool) -> None:
 def run(backend: str, config_file: str | None, data_dir: str, split: str | None, out: str) -> None:
     """Predict every step of an exported split with an agent backend (its top proposal)."""
     from miner import config as mconfig
-    from trainer.evaluate import predict
+    from evaluation.steps import predict
 
     data = Path(data_dir)
     if not data.is_dir():
@@ -76,7 +76,7 @@ def run(backend: str, config_file: str | None, data_dir: str, split: str | None,
 def quality(store_dir: str, as_json: bool) -> None:
     """Mining success ratio, data quality (ground-truth check of replayed success
     trajectories) and reproducibility (same final screen), per app and task length."""
-    from trainer.data_quality import format_report, measure
+    from evaluation.mining import format_report, measure
 
     with open_for_reading(store_dir) as store:
         report = measure(store)

@@ -33,8 +33,8 @@ def export(fmt, out, store_dir, trees, apps, since, include_recycled, include_si
            no_terminate, min_pixels, max_pixels, force, as_json) -> None:
     """Write the success trajectories as a dataset: FORMAT is one of jsonl, llamafactory,
     swift, trl-sft, trl-dpo, judge, androidcontrol (docs/DATASETS.md describes each)."""
-    from trainer.export import ExportOptions, Split
-    from trainer.export import export as run_export
+    from dataset import ExportOptions, Split
+    from dataset.export import export as run_export
 
     def many(values: tuple[str, ...]) -> tuple[str, ...]:
         return tuple(v.strip() for vs in values for v in vs.split(",") if v.strip())

@@ -35,7 +35,7 @@ def loop(stages, store_dir, out_dir, loop_id, tasks_per_stage, iterations, k, ma
     """Run the stages: generate intents, mine, retrain on all mined data, evaluate on held-out
     virtual-phone tasks.  Rerunning the same command after an interruption resumes it."""
     from m2store import Store
-    from trainer.loop import Loop, LoopConfig, LoopError, plot, results_json, table
+    from m2.loop import Loop, LoopConfig, LoopError, plot, results_json, table
     from trainer.scorers import ScorerError
 
     if base is not None and not (Path(base) / "config.json").is_file():

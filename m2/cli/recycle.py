@@ -49,7 +49,7 @@ def recycle(tree_ids, all_trees, store_dir, min_score, config_file, plot, includ
         diversity = None
         if plot:
             from m2store.projections import refresh
-            from recycler.diversity import intent_sets, tsne_plot
+            from evaluation.diversity import intent_sets, tsne_plot
 
             refresh(store)
             try:

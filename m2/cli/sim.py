@@ -189,8 +189,8 @@ def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int,
     import signal
     import threading
 
-    from miner.adb import VirtualAdbDevice
-    from miner.adb.faults import parse_spec
+    from miner.phone.adbd import VirtualAdbDevice
+    from miner.phone.adbd.faults import parse_spec
     from miner.phone import VirtualPhone, instantiate
 
     fault_specs = [parse_spec(f) for f in faults]

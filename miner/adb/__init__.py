@@ -1,21 +1,13 @@
-"""The ADB half of the environments: a real phone or emulator through adbutils
-(:class:`AdbEnvironment`), and the virtual phone served over the ADB device protocol
-(:class:`VirtualAdbDevice`) so that the first is tested without an emulator.
+"""The ADB environment: a real phone or emulator through adbutils (:class:`AdbEnvironment`),
+and the key and broadcast conventions it shares with the virtual ADB device
+(:mod:`miner.adb.keys`; the device itself is :mod:`miner.phone.adbd`).
 
-    from miner.adb import AdbEnvironment, VirtualAdbDevice, virtual_packages
+    from miner.adb import AdbEnvironment
 """
 
 from __future__ import annotations
 
-from miner.adb.device import PROVISION_ACTION, VirtualAdbDevice
 from miner.adb.environment import AdbEnvironment
+from miner.adb.keys import PROVISION_ACTION
 
-
-def virtual_packages() -> dict[str, str]:
-    """The virtual phone's app names -> packages (the ``packages`` mapping for its device)."""
-    from miner.phone.apps import APPS
-
-    return {a.name: a.package for a in APPS.values() if a.id != "launcher"}
-
-
-__all__ = ["AdbEnvironment", "PROVISION_ACTION", "VirtualAdbDevice", "virtual_packages"]
+__all__ = ["AdbEnvironment", "PROVISION_ACTION"]

@@ -21,7 +21,7 @@ What goes over the wire (all through ``adb shell``, plain ``shell:`` streams):
   ``wait_scale``), so the device's own clock is what waits.
 - reset: ``am force-stop`` and (``clear_data``) ``pm clear`` of the task's app, HOME, then
   either the provisioning broadcast of a virtual-phone task template (see
-  :mod:`miner.adb.device`) or starting the task's app.
+  :mod:`miner.phone.adbd.device`) or starting the task's app.
 
 Nothing a model writes runs as a shell command: typed text is quoted with
 :func:`shlex.quote` after Android's ``%s`` encoding, app names go through the
@@ -53,7 +53,7 @@ from typing import Any, Callable, Mapping, TypeVar
 
 from miner.actions import Action, ActionError
 from miner.adb import keys as K
-from miner.adb.device import PROVISION_ACTION
+from miner.adb.keys import PROVISION_ACTION
 from miner.environment import DeviceError, Observation, StepResult, Task, UIElement
 from miner.uitree import UITreeError, parse_uiautomator_xml
 

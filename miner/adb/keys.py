@@ -14,6 +14,9 @@ import base64
 import shlex
 import string
 
+# the broadcast that puts a virtual ADB device at a task's start (``--es task <base64 JSON>``)
+PROVISION_ACTION = "com.m2.intent.action.PROVISION"
+
 # https://developer.android.com/reference/android/view/KeyEvent (KEYCODE_*)
 KEYCODES: dict[str, int] = {
     "home": 3, "back": 4, "call": 5, "endcall": 6, "star": 17, "pound": 18,
@@ -110,5 +113,5 @@ def adb_keyboard_command(text: str) -> str:
     return f"am broadcast -a {INPUT_B64} --es msg {shlex.quote(b64)}"
 
 
-__all__ = ["ADB_KEYBOARD_IME", "KEYCODES", "SYSTEM_BUTTONS", "TYPABLE", "adb_keyboard_command",
+__all__ = ["ADB_KEYBOARD_IME", "KEYCODES", "PROVISION_ACTION", "SYSTEM_BUTTONS", "TYPABLE", "adb_keyboard_command",
            "decode_input_text", "input_text_commands", "input_text_payloads", "key_name", "keycode"]

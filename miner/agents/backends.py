@@ -22,7 +22,6 @@ from miner.agents import hf_backend, offline, openai_backend, scorer_file, simul
 from miner.agents.base import Step
 from miner.agents.embedding import get_embedder
 from miner.environment import Observation
-from miner.phone.oracle import Oracle, OracleError
 
 ROLES = ("infer", "orchestra", "judge")
 # model backends: they answer free-form prompts (``ask``) and can judge the process separately
@@ -54,10 +53,10 @@ def check_spec(spec: Any, role: str, where: str) -> None:
 
 def make_agent(role: str, spec: Mapping[str, Any], seed: int, env=None):
     """The agent for ``role`` (infer, orchestra, judge) from its config table; the simulated
-    backend also needs the environment (a virtual phone: it reads the phone's oracle)."""
+    backend also needs the environment (a virtual phone: its agents read what really happened on it)."""
     backend = spec["backend"]
     if backend == "simulated":
-        return _simulated_agent(role, dict(spec), seed, env)
+        return simulated.agent_on(role, dict(spec), seed, env)
     if backend in ("offline", "random"):
         return _offline_agent(role, dict(spec), seed)
     if backend not in MODEL_BACKENDS:
@@ -96,25 +95,6 @@ def _offline_agent(role: str, spec: dict[str, Any], seed: int):
         cls = offline.OfflineOrchestraAgent if role == "orchestra" else offline.OfflineJudgeAgent
         return cls(embedder=embedder, **opts)
     except TypeError as err:
-        raise ConfigError(f"agents.{role}: {err}") from None
-
-
-# -- simulated ------------------------------------------------------------------------------
-_ORACLES: dict[int, Any] = {}  # one oracle per environment, shared by its simulated agents
-
-
-def _simulated_agent(role: str, spec: dict[str, Any], seed: int, env):
-    if env is None:
-        raise ConfigError(f"agents.{role}: the simulated backend needs the environment it reads (build_agents(cfg, env))")
-    try:
-        oracle = _ORACLES.get(id(env))
-        if oracle is None or oracle.phone is not env:
-            oracle = _ORACLES[id(env)] = Oracle(env)
-        return simulated.make_agent(role, spec, seed, oracle)
-    except OracleError:
-        raise ConfigError(f"agents.{role}: the simulated backend reads the virtual phone's ground truth; "
-                          f"it cannot drive {getattr(env, 'name', type(env).__name__)!r}") from None
-    except (TypeError, ValueError) as err:
         raise ConfigError(f"agents.{role}: {err}") from None
 
 

@@ -81,7 +81,8 @@ class ModelConfig:
 KEYS = tuple(f.name for f in fields(ModelConfig))
 
 
-def _processor_class():
+def processor_class():
+    """The Qwen2.5-VL processor class that loads without torchvision (training builds the same)."""
     from transformers import Qwen2_5_VLProcessor
 
     class TolerantQwen2_5_VLProcessor(Qwen2_5_VLProcessor):
@@ -95,7 +96,8 @@ def _processor_class():
     return TolerantQwen2_5_VLProcessor
 
 
-def _chat_template(model_dir: Path, tokenizer: Any) -> str:
+def chat_template(model_dir: Path, tokenizer: Any) -> str:
+    """The model directory's chat template (the tokenizer's, else the directory's file)."""
     if getattr(tokenizer, "chat_template", None):
         return tokenizer.chat_template
     if (model_dir / "chat_template.jinja").is_file():
@@ -127,8 +129,8 @@ class QwenModel:
         if self.tokenizer.pad_token is None:
             self.tokenizer.pad_token = "<|endoftext|>"
         image_processor = AutoImageProcessor.from_pretrained(path)
-        self.processor = _processor_class()(image_processor=image_processor, tokenizer=self.tokenizer,
-                                            video_processor=None, chat_template=_chat_template(path, self.tokenizer))
+        self.processor = processor_class()(image_processor=image_processor, tokenizer=self.tokenizer,
+                                            video_processor=None, chat_template=chat_template(path, self.tokenizer))
         kwargs: dict[str, Any] = {"dtype": getattr(torch, dtype)}
         if attn_implementation:
             kwargs["attn_implementation"] = attn_implementation
@@ -342,5 +344,7 @@ __all__ = [
     "KEYS",
     "ModelConfig",
     "QwenModel",
+    "chat_template",
     "make_agent",
+    "processor_class",
 ]

@@ -40,10 +40,11 @@ import random
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Sequence
 
+from m2.errors import ConfigError
 from miner.actions import Action, equivalent, format_action, group_equivalent
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.environment import Observation, element_at
-from miner.phone.oracle import Oracle, Situation
+from miner.phone.oracle import Oracle, OracleError, Situation
 
 NAME = "simulated"
 
@@ -232,10 +233,29 @@ def make_agent(role: str, spec: dict[str, Any], seed: int, oracle: Oracle):
     return ROLES[role](oracle, Quality(**opts), seed)
 
 
+_ORACLES: dict[int, Oracle] = {}  # one oracle per environment, shared by its simulated agents
+
+
+def agent_on(role: str, spec: dict[str, Any], seed: int, env) -> Any:
+    """The simulated agent for ``role`` reading ``env``'s ground truth (a virtual phone's)."""
+    if env is None:
+        raise ConfigError(f"agents.{role}: the simulated backend needs the environment it reads (build_agents(cfg, env))")
+    try:
+        oracle = _ORACLES.get(id(env))
+        if oracle is None or oracle.phone is not env:
+            oracle = _ORACLES[id(env)] = Oracle(env)
+        return make_agent(role, spec, seed, oracle)
+    except OracleError:
+        raise ConfigError(f"agents.{role}: the simulated backend reads the virtual phone's ground truth; "
+                          f"it cannot drive {getattr(env, 'name', type(env).__name__)!r}") from None
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"agents.{role}: {err}") from None
+
+
 def is_simulated(agents: dict[str, Any] | None) -> bool:
     """Did the tree whose ``tree_started.agents`` this is use a simulated agent?"""
     return bool((agents or {}).get("simulated"))
 
 
 __all__ = ["KEYS", "NAME", "Quality", "SimulatedInferAgent", "SimulatedJudgeAgent", "SimulatedOrchestraAgent",
-           "is_simulated", "make_agent"]
+           "agent_on", "is_simulated", "make_agent"]

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 from miner.phone.apps import APPS
 from miner.phone.phone import GroundTruth, VirtualPhone
-from miner.phone.tasks import (TASKS, SolutionError, TaskTemplate, UnknownTemplate, get_task, instantiate,
-                               list_templates, reference_solution)
+from miner.phone.solutions import instantiate, reference_solution
+from miner.phone.tasks import TASKS, SolutionError, TaskTemplate, UnknownTemplate, get_task, list_templates
 
 
 def list_apps() -> list[str]:

@@ -38,8 +38,10 @@ from PIL import Image
 
 from miner.actions import Action, ActionError, action_from_json
 from miner.environment import StepResult, Task, ui_hash
+from miner.phone import instantiate
 from miner.phone.app import App
 from miner.phone.phone import KEY_NAMES, SNAPSHOT_MAGIC, VirtualPhone
+from miner.phone.tasks import TASKS
 from miner.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
 # how often each kind of step is drawn: mostly taps on what can be tapped, since that is
@@ -139,7 +141,6 @@ def fuzz_many(apps: Sequence[App] | None = None, *, seeds: Sequence[int], steps:
 def _templates(apps: Sequence[App] | None) -> list[str]:
     if apps is not None:
         return []  # task templates need the default app set
-    from miner.phone.tasks import TASKS
 
     return sorted(TASKS)
 
@@ -156,8 +157,6 @@ class _Walk:
 
     # -- starting points ---------------------------------------------------------------
     def restart(self) -> None:
-        from miner.phone.tasks import instantiate
-
         rng, phone = self.rng, self.phone
         self.trail.clear()
         self.report.restarts += 1

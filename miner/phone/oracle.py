@@ -48,7 +48,7 @@ from typing import Sequence
 from miner.actions import Action
 from miner.environment import Task, element_at
 from miner.phone.phone import VirtualPhone
-from miner.phone.tasks import reference_solution
+from miner.phone.solutions import reference_solution
 
 TERMINATE_SUCCESS = Action(action="terminate", status="success")
 BACK = Action(action="system_button", button="Back")

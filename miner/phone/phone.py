@@ -16,6 +16,7 @@ from miner.actions import Action, ActionError
 from miner.environment import DeviceError, Observation, StepResult, Task
 from miner.phone import layout as L
 from miner.phone import state as S
+from miner.phone import tasks
 from miner.phone import ui
 from miner.phone.app import Ctx
 from miner.phone.app import App
@@ -88,10 +89,8 @@ class VirtualPhone:
 
     def reset_state(self, task: Task | None = None) -> None:
         """Like :meth:`reset` without rendering an observation."""
-        from miner.phone.tasks import initial_state  # tasks import the phone's apps
-
         self.task = task
-        self._state = initial_state(task, self.seed, self.apps)
+        self._state = tasks.initial_state(task, self.seed, self.apps)
         self._layout = None
         self._settle()
 
@@ -151,12 +150,10 @@ class VirtualPhone:
     # -- measuring (never given to agents) ---------------------------------------------
     def check(self, task: Task | None = None) -> bool:
         """The task's ground-truth success check over the current app state."""
-        from miner.phone.tasks import check
-
         task = task or self.task
         if task is None:
             raise ValueError("no task: pass one or reset(task) first")
-        return check(task, self._state)
+        return tasks.check(task, self._state)
 
     def invariants(self) -> list[str]:
         """What is wrong with the current state (empty when consistent); for tests and fuzzing."""
@@ -237,6 +234,19 @@ class VirtualPhone:
         if isinstance(built, ui.Home):
             return L.layout_screen(view=None, home=built, **common)
         return L.layout_screen(view=built, **common)
+
+    # -- what a device does to its apps (the virtual ADB device's am / pm) -----------------
+    def force_stop(self, app_id: str) -> None:
+        """Force-stop an app, as ``am force-stop`` does (the launcher cannot be stopped)."""
+        S.stop_app(self._state, app_id)
+        self._layout = None
+        self._settle()
+
+    def restore_app_data(self, app_id: str, data: dict) -> None:
+        """Put an app's data back to ``data`` (a copy is kept), as ``pm clear`` resets an app."""
+        self._state["data"][app_id] = copy.deepcopy(data)
+        self._layout = None
+        self._settle()
 
     def _settle(self) -> None:
         """Restore the invariants after a change: expired toast, focus, scroll range."""

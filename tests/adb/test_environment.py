@@ -11,7 +11,8 @@ import pytest
 from PIL import Image
 
 from miner.actions import Action
-from miner.adb import AdbEnvironment, VirtualAdbDevice, virtual_packages
+from miner.adb import AdbEnvironment
+from miner.phone.adbd import VirtualAdbDevice, virtual_packages
 from miner.environment import DeviceError, Environment
 from miner.phone import VirtualPhone, instantiate, reference_solution
 

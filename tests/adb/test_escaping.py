@@ -14,7 +14,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from miner.actions import Action
-from miner.adb import AdbEnvironment, VirtualAdbDevice, keys as K, virtual_packages
+from miner.adb import AdbEnvironment, keys as K
+from miner.phone.adbd import VirtualAdbDevice, virtual_packages
 from miner.environment import DeviceError
 from miner.phone import VirtualPhone, instantiate, reference_solution
 from miner.phone import state as S

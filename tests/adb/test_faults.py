@@ -11,7 +11,7 @@ import pytest
 
 from m2store import Store
 from m2store.projections import verify
-from miner.adb.faults import FaultError, Faults, parse_spec
+from miner.phone.adbd.faults import FaultError, Faults, parse_spec
 from miner.environment import DeviceError
 from miner.actions import Action
 from miner.phone import instantiate

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from miner.adb.sh import Result, Shell
+from miner.phone.adbd.sh import Result, Shell
 
 
 def make_shell():

@@ -331,7 +331,7 @@ def test_process_reward_is_higher_closer_to_the_intent(embedder):
 # -- on the virtual phone ----------------------------------------------------------------------
 @pytest.mark.parametrize("template", ["settings.wifi", "settings.dnd", "launcher.open_app"])
 def test_greedy_offline_agents_solve_short_phone_tasks(embedder, template):
-    tasks = pytest.importorskip("miner.phone.tasks")
+    tasks = pytest.importorskip("miner.phone.solutions")
     from miner.phone.phone import VirtualPhone
 
     infer, orchestra, judge = offline.offline_agents()

@@ -156,7 +156,7 @@ def test_quality_agrees_with_a_direct_computation(mined):
 def test_androidcontrol_gold_round_trip(mined, gold, tmp_path):
     """The mined actions score 1.0 against the AndroidControl export of the same trajectories
     (scrolls flipped back, click boxes looked up in the accessibility trees)."""
-    from trainer.evaluate import load_gold
+    from evaluation.steps import load_gold
 
     out = tmp_path / "ac"
     assert run("export", "androidcontrol", out, "--store", mined).exit_code == 0

@@ -189,7 +189,7 @@ def test_exports_are_deterministic(mined, tmp_path):
 
 
 def test_filters(mined, tmp_path, reading):
-    from trainer.export import ExportOptions, read_trajectories
+    from dataset import ExportOptions, read_trajectories
 
     every = read_trajectories(reading)
     tree = every[0].tree_id
@@ -258,8 +258,8 @@ def test_links_instead_of_copies(mined, tmp_path):
 def test_split_proportions_by_tree_and_by_trajectory(mined, tmp_path):
     from m2store import Store
     from m2store.projections import refresh
-    from trainer.export import ExportOptions, Split, read_trajectories
-    from trainer.synthetic import replicate_trees
+    from dataset import ExportOptions, Split, read_trajectories
+    from dataset.replicate import replicate_trees
 
     big = tmp_path / "big"
     shutil.copytree(mined, big)
@@ -280,7 +280,7 @@ def test_split_proportions_by_tree_and_by_trajectory(mined, tmp_path):
         other = read_trajectories(store, ExportOptions(split=split, seed=8))
         assert [t.split for t in other] != [t.split for t in trajs]  # the seed matters
         # the judge data is split 9:1 by tree unless told otherwise
-        from trainer.export import export
+        from dataset.export import export
 
         export(store, "judge", tmp_path / "judge")
     rows = {name: records(tmp_path / "judge" / name) for name in ("train.jsonl", "test.jsonl")}
@@ -297,7 +297,7 @@ def test_include_recycled(mined, tmp_path):
     from m2store import Store
     from m2store import events as E
     from m2store.projections import refresh
-    from trainer.export import ExportOptions, read_trajectories
+    from dataset import ExportOptions, read_trajectories
 
     store_dir = tmp_path / "store"
     shutil.copytree(mined, store_dir)

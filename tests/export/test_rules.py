@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from miner.actions import Action
-from trainer.evaluate import RULES, GoldStep, levenshtein_ratio, step_matches
+from evaluation.steps import RULES, GoldStep, levenshtein_ratio, step_matches
 
 W, H = 1000, 2000
 BOX = (100, 100, 200, 200)  # centre (150, 150), 100 x 100
@@ -73,7 +73,7 @@ def swipe(x1, y1, x2, y2):
 def test_swipe_direction_by_dominant_axis_and_androidcontrol_flip(tmp_path):
     import json
 
-    from trainer.evaluate import load_gold
+    from evaluation.steps import load_gold
 
     gold = GoldStep(episode="e", step=0, action="swipe", direction="up", width=W, height=H)
     for rules in RULES:

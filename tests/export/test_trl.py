@@ -26,12 +26,12 @@ def tiny(tmp_path_factory):
 def processor(model_dir: Path):
     from transformers import AutoImageProcessor, AutoTokenizer
 
-    from miner.agents.hf_backend import _chat_template, _processor_class
+    from miner.agents.hf_backend import chat_template, processor_class
 
     tok = AutoTokenizer.from_pretrained(model_dir)
     images = AutoImageProcessor.from_pretrained(model_dir, size={"shortest_edge": 4 * 28 * 28, "longest_edge": MAX_PIXELS})
-    return _processor_class()(image_processor=images, tokenizer=tok, video_processor=None,
-                              chat_template=_chat_template(model_dir, tok))
+    return processor_class()(image_processor=images, tokenizer=tok, video_processor=None,
+                              chat_template=chat_template(model_dir, tok))
 
 
 def load(export_dir: Path, n: int):

@@ -18,7 +18,7 @@ from miner.phone import VirtualPhone, instantiate, reference_solution
 from miner.phone.oracle import Oracle, OracleError
 from miner.search import SearchConfig
 from miner.session import MiningSession
-from trainer.export import ExportOptions, read_trajectories
+from dataset import ExportOptions, read_trajectories
 
 TASKS = ("maps.route", "calendar.create_event", "settings.dark", "messages.send_message", "contacts.add_contact")
 
@@ -244,9 +244,9 @@ def test_only_the_simulated_backend_reads_the_oracle():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    users = {str(p.relative_to(root)) for pkg in ("miner", "m2", "m2store", "recycler", "trainer")
+    users = {str(p.relative_to(root)) for pkg in ("miner", "m2", "m2store", "recycler", "dataset", "evaluation", "trainer")
              for p in (root / pkg).rglob("*.py") if "phone.oracle" in p.read_text(encoding="utf-8")}
-    assert users == {"miner/agents/simulated.py", "miner/config.py"}
+    assert users == {"miner/agents/simulated.py"}
     for agent in (root / "miner" / "agents").glob("*.py"):
         if agent.name != "simulated.py":
             text = agent.read_text(encoding="utf-8")

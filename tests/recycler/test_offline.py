@@ -10,10 +10,10 @@ from miner.agents.offline import element_label
 from miner.environment import element_at
 from miner.phone import VirtualPhone, instantiate, list_templates, reference_solution
 from miner.phone.apps import APPS
-from recycler.backends import OfflineDescriber, OfflineFilter, make_filter
-from recycler.correctness import judge_intent
-from recycler.diversity import IntentSets, dispersion, tsne_plot
-from recycler.reading import PathStep, Trajectory
+from recycler.agents import OfflineDescriber, OfflineFilter, make_filter
+from evaluation.recycling import judge_intent
+from evaluation.diversity import IntentSets, dispersion, tsne_plot
+from recycler.reading import PathStep, CandidatePath
 
 
 def _describe(action, obs) -> str:
@@ -37,7 +37,7 @@ def reference_path(template: str, seed: int = 0):
         steps.append(PathStep(a, _describe(a, obs[-1])))
         phone.execute(a)
         obs.append(phone.observe())
-    return Trajectory(tuple(steps), tuple(obs)), phone
+    return CandidatePath(tuple(steps), tuple(obs)), phone
 
 
 def _screen(phone) -> dict:
@@ -89,13 +89,13 @@ def test_described_reference_paths_are_correct_by_the_ground_truth_rule():
 def test_the_filter_scores_down_what_is_not_worth_keeping():
     traj, _ = reference_path("messages.send_message")
     # stop before the Send: a form still being filled in
-    part = Trajectory(traj.steps[:-1], traj.observations[:-1])
+    part = CandidatePath(traj.steps[:-1], traj.observations[:-1])
     v = OfflineFilter().score(part)
     assert v.score < 0.5 and "form" in v.rationale
     # a path whose last screen is one it was already on: a loop
     t2, _ = reference_path("settings.wifi")
     assert OfflineFilter().score(t2).score == 0.9
-    home = Trajectory(t2.steps[:1] + (PathStep(t2.steps[0].action, "click 'Settings'"),),
+    home = CandidatePath(t2.steps[:1] + (PathStep(t2.steps[0].action, "click 'Settings'"),),
                       (t2.observations[0], t2.observations[1], t2.observations[1]))
     v = OfflineFilter().score(home)
     assert v.score <= 0.15 and "loop" in v.rationale

@@ -35,7 +35,7 @@ def _with_task(batches, task, intent=None):
 
 def synthetic_store(path: Path, trees: int = 2, iterations: int = 25, seed: int = 0) -> tuple[Path, list[str]]:
     """Synthetic trees with real screenshot blobs (fast: no agents, no phone)."""
-    from viewer.synthetic import screens, with_screens
+    from viewer.sample_trees import screens, with_screens
 
     ids = []
     with Store.open(path, durable=False) as store:
@@ -56,7 +56,7 @@ def synthetic_store(path: Path, trees: int = 2, iterations: int = 25, seed: int 
 def injected_store(path: Path) -> tuple[Path, str]:
     """One tree whose intent, descriptions, raw outputs, thoughts, errors and judge rationale
     (what a model wrote, or text read off a screen) carry HTML and script."""
-    from viewer.synthetic import screens, with_screens
+    from viewer.sample_trees import screens, with_screens
 
     rng = random.Random(3)
     with Store.open(path, durable=False) as store:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from miner.phone import catalog as C
 from miner.phone import ui
 from miner.phone.app import App, Ctx
+from miner.phone.apps.contacts import find
 
 DAYS = ("Mon", "Tue", "Wed", "Thu", "Fri", "Sat", "Sun")
 SHOWN = 8  # messages shown in a chat (the latest)
@@ -189,8 +190,6 @@ def dial(ctx: Ctx, name: str) -> None:
 
 
 def view_contact(ctx: Ctx, name: str) -> None:
-    from miner.phone.apps.contacts import find
-
     ctx.dismiss()
     p = find(ctx.app_data("contacts"), name)
     if p is None:

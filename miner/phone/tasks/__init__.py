@@ -2,18 +2,15 @@
 
 ``instantiate("messages.send_message", 3)`` gives a :class:`~miner.environment.Task` with id
 ``"messages.send_message#s3"``; ``VirtualPhone.reset(task)`` sets up its start;
-``reference_solution(task)`` returns its GUI steps; ``check(task, state)`` is its verdict.
+``check(task, state)`` is its verdict (the GUI steps that solve it:
+:mod:`miner.phone.solutions`).
 """
 
 from __future__ import annotations
 
-import json
-import random
-from functools import lru_cache
 from typing import Mapping
 
 from m2.errors import NotFound
-from miner.actions import Action
 from miner.environment import Task
 from miner.phone import state as S
 from miner.phone.app import App
@@ -44,20 +41,6 @@ def get_task(template_id: str) -> TaskTemplate:
 
 def list_templates(app: str | None = None) -> list[TaskTemplate]:
     return [t for t in TASKS.values() if app is None or t.app == app or app in t.apps]
-
-
-def _params(template: TaskTemplate, seed: int) -> tuple[dict, str]:
-    rng = random.Random(f"{template.id}#{seed}")
-    params = template.sample(rng, build_world(seed))
-    return params, template.intent(params, rng)
-
-
-def instantiate(template_id: str, seed: int = 0) -> Task:
-    t = get_task(template_id)
-    params, intent = _params(t, seed)
-    task = Task(task_id=f"{t.id}#s{seed}", intent=intent, app=t.app, template=t.id, params=params, seed=seed)
-    length = len(_solution(t.id, seed, _key(params), 1080, 2400))
-    return Task(**{**task.__dict__, "length": length})
 
 
 def initial_state(task: Task | None, phone_seed: int, apps: Mapping[str, App] = APPS) -> dict:
@@ -94,33 +77,5 @@ def check(task: Task, state: dict) -> bool:
     return bool(get_task(task.template).check(state, dict(task.params)))
 
 
-def _key(params) -> str:
-    return json.dumps(dict(params), sort_keys=True, default=str)
-
-
-@lru_cache(maxsize=2048)
-def _solution(template_id: str, seed: int, params_key: str, width: int, height: int) -> tuple[Action, ...]:
-    from miner.phone.phone import VirtualPhone
-
-    t = get_task(template_id)
-    params = json.loads(params_key)
-    task = Task(task_id=f"{t.id}#s{seed}", intent="", app=t.app, template=t.id, params=params, seed=seed)
-    phone = VirtualPhone(width, height, seed)
-    phone.reset_state(task)
-    driver = Driver(phone)
-    t.solve(driver, params)
-    if not t.check(phone._state, params):
-        raise SolutionError(f"{task.task_id}: the reference solution does not pass the check")
-    return tuple(driver.actions)
-
-
-def reference_solution(task: Task, phone=None) -> list[Action]:
-    """The task's reference GUI steps from its start, in the pixels of ``phone`` (default 1080x2400)."""
-    if task.template is None:
-        raise ValueError(f"task {task.task_id!r} has no template, so no reference solution")
-    w, h = (phone.width, phone.height) if phone is not None else (1080, 2400)
-    return list(_solution(task.template, task.seed, _key(task.params), w, h))
-
-
 __all__ = ["TASKS", "Driver", "SolutionError", "TaskTemplate", "UnknownTemplate", "check", "get_task",
-           "initial_state", "instantiate", "list_templates", "reference_solution"]
+           "initial_state", "list_templates"]

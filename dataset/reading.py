@@ -1,0 +1,253 @@
+"""Reading the log into the dataset model.
+
+Reading (:func:`read_trajectories`) takes the **success** trajectories of the ``trajectories``
+view (every root-to-node path whose last node the JudgeAgent judged ``success``; with
+``include_recycled`` also the ``source = 'recycled'`` rows the intent recycler adds), joins
+each step with what the log knows about it — the candidate's thought (``candidates`` joined
+on the child's candidate index), the UI element the action hit (the step's UI blob parsed
+with :func:`miner.uitree.parse_uiautomator_xml`, then :func:`miner.environment.element_at`)
+— and, for the preference and judge formats, the **wrong branches** beside each step:
+siblings that were executed and judged ``failure``, could not be executed, or got a process
+reward below :data:`REJECT_BELOW`, and candidates that did not parse.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from typing import Any, Iterable, Sequence
+
+import orjson
+
+from m2store import Store
+from m2store.errors import UnknownTree
+from miner.environment import element_at
+from miner.uitree import UITreeError, parse_uiautomator_xml
+from dataset.model import Branch, ScreenRecord, Trajectory, TrajectoryStep
+from dataset.options import DEFAULT_SPLIT_NAME, ExportError, ExportOptions, parse_since
+
+
+REJECT_BELOW = 0.5
+
+
+def _json(v: Any) -> Any:
+    if isinstance(v, str):
+        return orjson.loads(v)
+    return v
+
+
+class _UICache:
+    """Parsed UI dumps by blob name (many steps share a screen)."""
+
+    def __init__(self, store: Store, limit: int = 4096):
+        self.store, self.limit, self.cache = store, limit, {}
+
+    def elements(self, digest: str | None):
+        if not digest:
+            return None
+        hit = self.cache.get(digest)
+        if hit is None:
+            try:
+                hit = parse_uiautomator_xml(self.store.get_blob(digest))
+            except UITreeError:
+                hit = ()
+            if len(self.cache) >= self.limit:
+                self.cache.clear()
+            self.cache[digest] = hit
+        return hit
+
+
+def element_hit(action: dict[str, Any], elements: Sequence[Any] | None) -> dict[str, Any] | None:
+    """The element an action acts on: the smallest clickable (long-clickable, scrollable)
+    element under its point, or the focused field for ``type``; None where unknown."""
+    if not elements:
+        return None
+    kind = action.get("action")
+    el = None
+    if kind in ("click", "long_press", "swipe") and action.get("coordinate"):
+        x, y = (int(v) for v in action["coordinate"])
+        wants = {"click": ("clickable",), "long_press": ("long_clickable", "clickable"),
+                 "swipe": ("scrollable",)}[kind]
+        for want in wants:
+            el = element_at(elements, x, y, want)
+            if el is not None:
+                break
+    elif kind == "type":
+        el = next((e for e in elements if e.focused and e.editable), None) or \
+            next((e for e in elements if e.focused), None)
+    if el is None:
+        return None
+    return {"bounds": list(el.bounds), "text": el.text, "content_desc": el.content_desc,
+            "resource_id": el.resource_id, "class_name": el.class_name}
+
+
+def _resolve_trees(store: Store, prefixes: Iterable[str]) -> list[str]:
+    out = []
+    for p in prefixes:
+        try:
+            out.append(store.resolve_tree(p))
+        except UnknownTree as err:
+            raise ExportError(str(err)) from None
+    return out
+
+
+def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, branches: bool = False) -> list[Trajectory]:
+    """The selected success trajectories, ordered by (tree id, node id, source, intent).
+
+    ``branches``: also read each step's wrong branches (preference and judge formats).
+    The store's projections must be current (``m2store.projections.refresh``)."""
+    where = ["(t.status = 'success'" + (" OR t.source = 'recycled')" if opts.include_recycled else ")")]
+    params: list[Any] = []
+    if not opts.include_recycled:
+        where.append("t.source = 'mined'")
+    if not opts.include_simulated:  # see miner.agents.simulated: such trees measure the search, not data
+        where.append("NOT coalesce(TRY_CAST(p.agents ->> '$.simulated' AS BOOLEAN), false)")
+    if opts.trees:
+        ids = _resolve_trees(store, opts.trees)
+        where.append("t.tree_id IN (SELECT unnest(?))")
+        params.append(ids)
+    if opts.apps:
+        known = {r[0] for r in store.con.execute("SELECT DISTINCT task ->> '$.app' FROM proj_trees").fetchall()}
+        bad = [a for a in opts.apps if a not in known]
+        if bad:
+            have = ", ".join(sorted(a for a in known if a)) or "none"
+            raise ExportError(f"no trees of app {bad[0]!r} in the store; apps present: {have}")
+        where.append("(p.task ->> '$.app') IN (SELECT unnest(?))")
+        params.append(list(opts.apps))
+    since = parse_since(opts.since)
+    join_since = ""
+    if since is not None:
+        # a mined trajectory is complete when its last node was executed; a recycled one when
+        # the recycler verified it (an event that comes later, in the same stream)
+        done_types = "'node_expanded'" + (", 'trajectory_recycled'" if opts.include_recycled else "")
+        join_since = (
+            "JOIN (SELECT stream_id AS tree_id, CAST(payload ->> '$.node_id' AS INTEGER) AS node_id, "
+            "CASE type WHEN 'node_expanded' THEN 'mined' ELSE 'recycled' END AS source, "
+            f"max(seq) AS done_seq, max(recorded_at) AS done_at FROM events WHERE type IN ({done_types}) "
+            "GROUP BY ALL) x USING (tree_id, node_id, source)")
+        if since[0] == "seq":
+            where.append("x.done_seq > ?")
+        else:
+            where.append("x.done_at > ?")
+        params.append(since[1])
+    query = f"""
+        SELECT t.tree_id, t.node_id, t.source, t.intent, t.path, t.actions, t.descriptions, t.observations,
+               p.task ->> '$.app', p.task ->> '$.task_id', p.task ->> '$.template',
+               TRY_CAST(p.task ->> '$.length' AS INTEGER)
+        FROM trajectories t LEFT JOIN proj_trees p USING (tree_id) {join_since}
+        WHERE {' AND '.join(where)}
+        ORDER BY t.tree_id, t.node_id, t.source, t.intent"""
+    rows = store.con.execute(query, params).fetchall()
+    tree_ids = sorted({r[0] for r in rows})
+    nodes = _node_facts(store, tree_ids, branches)
+    invalid = _invalid_candidates(store, tree_ids) if branches else {}
+    ui = _UICache(store)
+    recycled_seen: dict[tuple[str, int], int] = {}
+    out = []
+    for (tree_id, node_id, source, intent, path, actions, descriptions, observations,
+         app, task_id, template, task_length) in rows:
+        path = [int(p) for p in path]
+        acts = [_json(a) for a in actions]
+        obs = [ScreenRecord.from_ref(_json(o)) for o in observations]
+        if source == "mined":
+            tid = f"{tree_id}:{node_id}"
+        else:
+            k = recycled_seen.get((tree_id, node_id), 0)
+            recycled_seen[(tree_id, node_id)] = k + 1
+            tid = f"{tree_id}:{node_id}:{source}:{hashlib.sha256((intent or '').encode()).hexdigest()[:8]}"
+            if k:
+                tid += f":{k}"
+        steps = []
+        for i, a in enumerate(acts):
+            child = path[i + 1] if i + 1 < len(path) else None
+            facts = nodes.get((tree_id, child), {}) if child is not None else {}
+            wrong: tuple[Branch, ...] = ()
+            # the candidates' thoughts and the judge's verdicts on siblings were about the
+            # mined intent: a recycled trajectory (another intent) keeps neither
+            mined = source == "mined"
+            if branches and mined:
+                wrong = _wrong_branches(nodes, invalid, tree_id, path[i], child, obs[i])
+            steps.append(TrajectoryStep(index=i, node_id=child, screen=obs[i], action=a,
+                              description=(descriptions[i] if i < len(descriptions) else "") or "",
+                              thought=(facts.get("thought") or "") if mined else "",
+                              element=element_hit(a, ui.elements(obs[i].ui)), wrong=wrong))
+        final = obs[len(acts)] if len(obs) > len(acts) else obs[-1]
+        if opts.terminate:
+            steps.append(TrajectoryStep(index=len(acts), node_id=None, screen=final,
+                              action={"action": "terminate", "status": "success"},
+                              description="the task is complete", thought="", element=None, closing=True))
+        split_key = tree_id if opts.split_by == "tree" else tid
+        split = opts.split.assign(split_key, opts.seed) if opts.split else DEFAULT_SPLIT_NAME
+        out.append(Trajectory(id=tid, tree_id=tree_id, node_id=int(node_id), source=source, intent=intent or "",
+                              app=app, task_id=task_id, template=template, task_length=task_length,
+                              path=tuple(path), steps=tuple(steps), final=final, split=split))
+    return out
+
+
+def _node_facts(store: Store, tree_ids: list[str], branches: bool) -> dict[tuple[str, int], dict[str, Any]]:
+    """Per node: the thought of its candidate and (for branches) its judgment and children."""
+    if not tree_ids:
+        return {}
+    rows = store.con.execute("""
+        WITH c AS (
+            SELECT tree_id, node_id AS parent_id, candidate, arg_max(thought, seq) AS thought, arg_max(raw, seq) AS raw
+            FROM candidates WHERE tree_id IN (SELECT unnest(?)) GROUP BY ALL)
+        SELECT n.tree_id, n.node_id, n.parent_id, n.action, n.description, n.expanded, n.ok, n.status,
+               n.reward, n.observation, c.thought, c.raw
+        FROM proj_nodes n LEFT JOIN c ON c.tree_id = n.tree_id AND c.parent_id = n.parent_id AND c.candidate = n.candidate
+        WHERE n.tree_id IN (SELECT unnest(?))
+        ORDER BY n.tree_id, n.node_id""", [tree_ids, tree_ids]).fetchall()
+    out: dict[tuple[str, int], dict[str, Any]] = {}
+    for tree_id, node_id, parent_id, action, desc, expanded, ok, status, reward, obs, thought, raw in rows:
+        f: dict[str, Any] = {"thought": thought, "parent": parent_id}
+        if branches:
+            # action and observation stay JSON text: only wrong branches need them parsed
+            f.update(action=action, description=desc or "", expanded=expanded, ok=ok, status=status,
+                     reward=reward, observation=obs, raw=raw or "", children=[])
+        out[(tree_id, node_id)] = f
+    if branches:
+        for (tree_id, node_id), f in out.items():
+            if f["parent"] is not None and (tree_id, f["parent"]) in out:
+                out[(tree_id, f["parent"])]["children"].append(node_id)
+    return out
+
+
+def _invalid_candidates(store: Store, tree_ids: list[str]) -> dict[tuple[str, int], list[dict[str, Any]]]:
+    if not tree_ids:
+        return {}
+    rows = store.con.execute("""
+        SELECT tree_id, node_id, candidate, raw, error, thought FROM candidates
+        WHERE NOT valid AND tree_id IN (SELECT unnest(?)) ORDER BY tree_id, node_id, seq, candidate""",
+                             [tree_ids]).fetchall()
+    out: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for tree_id, node_id, cand, raw, error, thought in rows:
+        out.setdefault((tree_id, node_id), []).append({"raw": raw or "", "error": error or "", "thought": thought or ""})
+    return out
+
+
+def _wrong_branches(nodes, invalid, tree_id: str, parent: int, chosen: int | None, screen: ScreenRecord) -> tuple[Branch, ...]:
+    p = nodes.get((tree_id, parent))
+    out: list[Branch] = []
+    if p is not None:
+        for sib in sorted(p["children"]):
+            if sib == chosen:
+                continue
+            s = nodes[(tree_id, sib)]
+            if not s["expanded"] or s["action"] is None:
+                continue
+            if s["ok"] is False or s["status"] == "failure":
+                kind = "failed"
+            elif s["status"] == "intermediate" and s["reward"] is not None and s["reward"] < REJECT_BELOW:
+                kind = "low_reward"
+            else:
+                continue
+            result = ScreenRecord.from_ref(_json(s["observation"])) if s["observation"] else None
+            out.append(Branch(kind=kind, node_id=sib, action=_json(s["action"]), description=s["description"],
+                              thought=s["thought"] or "", raw=s["raw"], status=s["status"] if s["ok"] is not False else "failure",
+                              reward=s["reward"], result=result))
+    for c in invalid.get((tree_id, parent), []):
+        out.append(Branch(kind="invalid_candidate", node_id=None, action=None, description="", thought=c["thought"],
+                          raw=c["raw"], status=None, reward=None, result=None))
+    return tuple(out)
+
+
+__all__ = ["REJECT_BELOW", "element_hit", "read_trajectories"]
