@@ -22,7 +22,7 @@ A tree's stream, in the order the miner appends it (one transaction per iteratio
 from __future__ import annotations
 
 import uuid
-from typing import Any, Callable, ClassVar, Literal
+from typing import Any, Callable, ClassVar, Literal, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -42,6 +42,12 @@ class Usage(_Model):
     prompt_tokens: int = 0
     completion_tokens: int = 0
     latency_s: float = 0.0
+
+    @classmethod
+    def of(cls, usage: Any) -> "Usage":
+        """The recorded usage of an agent's answer (any object with these four attributes)."""
+        return cls(calls=usage.calls, prompt_tokens=usage.prompt_tokens, completion_tokens=usage.completion_tokens,
+                   latency_s=usage.latency_s)
 
 
 class ObservationRef(_Model):
@@ -406,6 +412,14 @@ class RecordedEvent(tuple):
     payload = property(lambda self: self[5])
     recorded_at = property(lambda self: self[6])
     run_id = property(lambda self: self[7])
+
+    @classmethod
+    def batch(cls, stream_id: str, first_seq: int, first_version: int, events: Sequence[Event],
+              run_id: str | None = None) -> list["RecordedEvent"]:
+        """A batch just appended (``Store.append`` gave ``first_seq``), as the store returns it:
+        for folding it into the live state without reading it back."""
+        return [cls(first_seq + i, ev.event_id, stream_id, first_version + i, ev.TYPE, ev.payload(), None, run_id)
+                for i, ev in enumerate(events)]
 
     def typed(self) -> Event:
         """The payload as its typed event, carrying the recorded event id."""

@@ -320,10 +320,6 @@ def node_seed(seed: int, tree_key: str, node_id: int, purpose: str) -> int:
     return int.from_bytes(h[:8], "big")
 
 
-def _usage(u: Usage) -> E.Usage:
-    return E.Usage(**u.to_dict())
-
-
 def propose(ctx: SearchContext, tree: TreeState, node_id: int, earlier: Sequence[Candidate] = (),
             ) -> tuple[list[Candidate], E.CandidatesProposed]:
     """K proposals at ``node_id``; the InferAgent is shown ``earlier`` (the candidates of
@@ -347,7 +343,7 @@ def propose(ctx: SearchContext, tree: TreeState, node_id: int, earlier: Sequence
     event = E.CandidatesProposed(node_id=node_id, candidates=[
         E.ProposedCandidate(index=offset + i, backend=c.backend, raw=c.raw,
                             action=c.action.to_args() if c.action else None, error=c.error,
-                            description=c.description, thought=c.thought, usage=_usage(c.usage))
+                            description=c.description, thought=c.thought, usage=E.Usage.of(c.usage))
         for i, c in enumerate(got)])
     return got, event
 
@@ -386,14 +382,14 @@ def order_candidates(ctx: SearchContext, tree: TreeState, node_id: int, cands: l
     # a group holding an earlier child is that child again; of the others, the first is kept
     kept = [valid[g[0] - len(earlier)] for g in merged.groups if all(j >= len(earlier) for j in g)]
     events: list[E.Event] = [E.CandidatesMerged(node_id=node_id, groups=groups, raw=merged.raw,
-                                                usage=_usage(merged.usage))]
+                                                usage=E.Usage.of(merged.usage))]
     hist = history(ctx, tree, node_id)
     remaining, order, queries = kept[:], [], []
     while len(remaining) > 1:  # K-1 multiple-choice questions
         choice = orchestra.choose(ctx.task.intent, obs, hist, [cands[i] for i in remaining])
         pick = remaining[choice.index if 0 <= choice.index < len(remaining) else 0]
         queries.append(E.RankQuery(options=[offset + i for i in remaining], choice=offset + pick, raw=choice.raw,
-                                   usage=_usage(choice.usage)))
+                                   usage=E.Usage.of(choice.usage)))
         order.append(pick)
         remaining.remove(pick)
     order.extend(remaining)
@@ -462,7 +458,7 @@ def judge(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation, *
     if forced_terminal and status == "intermediate":
         status = "failure"  # a terminate action ends the episode; not a success means failure
     outcome = E.OutcomeJudgment(status=out.status, rationale=out.rationale, raw=out.raw, backend=j.name,
-                                usage=_usage(out.usage))
+                                usage=E.Usage.of(out.usage))
     if status != "intermediate":
         return E.NodeJudged(node_id=node_id, status=status, reward=1.0 if status == "success" else 0.0,
                             outcome=outcome)
@@ -473,7 +469,7 @@ def judge(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation, *
     return E.NodeJudged(node_id=node_id, status=status, reward=reward, outcome=outcome,
                         process=E.ProcessJudgmentRecord(logit_valid=pj.logit_valid, logit_invalid=pj.logit_invalid,
                                                         reward=reward, rationale=pj.rationale, raw=pj.raw,
-                                                        backend=j.name, usage=_usage(pj.usage)))
+                                                        backend=j.name, usage=E.Usage.of(pj.usage)))
 
 
 def rollout(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation) -> E.RolloutFinished:
@@ -520,7 +516,7 @@ def rollout(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation)
         calls = _add(calls, out.usage)
         status = "success" if out.status == "success" else "failure"
     reward = 1.0 if status == "success" else 0.0
-    return E.RolloutFinished(node_id=node_id, steps=steps, status=status, reward=reward, usage=_usage(calls),
+    return E.RolloutFinished(node_id=node_id, steps=steps, status=status, reward=reward, usage=E.Usage.of(calls),
                              cost=_cost(cost))
 
 

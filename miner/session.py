@@ -100,12 +100,6 @@ class RunSummary:
         }
 
 
-def _recorded(stream: str, first_seq: int, first_version: int, batch: Sequence[E.Event],
-              run_id: str | None) -> list[RecordedEvent]:
-    return [RecordedEvent(first_seq + i, ev.event_id, stream, first_version + i, ev.TYPE, ev.payload(), None, run_id)
-            for i, ev in enumerate(batch)]
-
-
 class MiningSession:
     """Mines tasks into a store with one environment and one set of agents."""
 
@@ -125,7 +119,7 @@ class MiningSession:
     def commit(self, tree: TreeState, batch: Sequence[E.Event], run_id: str | None) -> None:
         """Append one batch (one transaction) and fold it into the live tree."""
         result = self.store.append(tree.tree_id, tree.version, batch, run_id=run_id)
-        for ev in _recorded(tree.tree_id, result.first_seq, tree.version + 1, batch, run_id):
+        for ev in RecordedEvent.batch(tree.tree_id, result.first_seq, tree.version + 1, batch, run_id):
             apply(tree, ev)
 
     # -- one tree ------------------------------------------------------------------

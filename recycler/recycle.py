@@ -187,16 +187,6 @@ class TreeReader:
         return search.history(self, self.state, node_id)
 
 
-def _usage(u: Any) -> E.Usage:
-    return E.Usage(calls=u.calls, prompt_tokens=u.prompt_tokens, completion_tokens=u.completion_tokens,
-                   latency_s=round(u.latency_s, 6))
-
-
-def _recorded(stream: str, first_seq: int, first_version: int, batch: list[E.Event]) -> list[RecordedEvent]:
-    return [RecordedEvent(first_seq + i, ev.event_id, stream, first_version + i, ev.TYPE, ev.payload())
-            for i, ev in enumerate(batch)]
-
-
 # -- the recycler ------------------------------------------------------------------------------
 class Recycler:
     def __init__(self, store: Store, config: RecycleConfig = RecycleConfig(), *, filter: Filter | None = None,
@@ -259,7 +249,7 @@ class Recycler:
                 reader.state = state
                 summary.already += node_id in state.recycle_stage
                 continue
-            for ev in _recorded(tree_id, res.first_seq, state.version + 1, batch):
+            for ev in RecordedEvent.batch(tree_id, res.first_seq, state.version + 1, batch):
                 apply(state, ev)
             self._count(summary, batch)
         return summary
@@ -286,13 +276,13 @@ class Recycler:
         passed = score >= threshold
         batch: list[E.Event] = [RE.RecycleFiltered(
             node_id=node_id, path=state.path_to(node_id), score=score, threshold=threshold, passed=passed,
-            rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt, usage=_usage(v.usage))]
+            rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt, usage=E.Usage.of(v.usage))]
         if not passed:
             return batch
         d = self.describer.describe(traj)
         intent = " ".join(d.intent.split())
         batch.append(RE.RecycledIntentGenerated(node_id=node_id, intent=intent, raw=d.raw, backend=self.describer.name,
-                                                prompt=d.prompt, usage=_usage(d.usage)))
+                                                prompt=d.prompt, usage=E.Usage.of(d.usage)))
         if not intent:
             batch.append(RE.RecycleRejected(node_id=node_id, reason="no_intent", detail="the describer wrote no intent"))
             return batch
@@ -308,7 +298,7 @@ class Recycler:
         out = self.judge.outcome(intent, reader.observation(state, node_id), reader.history(node_id))
         judgment = E.OutcomeJudgment(status=out.status, rationale=out.rationale, raw=out.raw,
                                      backend=getattr(self.judge, "name", type(self.judge).__name__),
-                                     usage=_usage(out.usage))
+                                     usage=E.Usage.of(out.usage))
         if out.status == "success":
             batch.append(RE.TrajectoryRecycled(node_id=node_id, intent=intent, judgment=judgment))
         else:
