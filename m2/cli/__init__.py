@@ -10,26 +10,27 @@ import click
 from m2.cli._common import UserError, run_cli
 from m2.errors import M2Error
 
-_SUBCOMMANDS = [
-    # (module, attribute)
-    ("m2.cli.db", "db"),
-    ("m2.cli.trees", "trees"),
-    ("m2.cli.trees", "sql"),
-    ("m2.cli.trees", "replay"),
-    ("m2.cli.sim", "sim"),
-    ("m2.cli.mine", "mine"),
-    ("m2.cli.mine", "show"),
-    ("m2.cli.export", "export"),
-    ("m2.cli.eval", "eval_"),
-    ("m2.cli.train", "train"),
-    ("m2.cli.loop", "loop"),
-    ("m2.cli.recycle", "recycle"),
-    ("m2.cli.view", "serve"),
-    ("m2.cli.view", "view"),
-    ("m2.cli.view", "cost"),
-    ("m2.cli.view", "plot"),
-    ("m2.cli.status", "status"),
-]
+# name -> (module, attribute): a command's module is imported only when the command runs
+# (or when --help lists them all), so `m2 sim ...` never loads the store or the models
+COMMANDS: dict[str, tuple[str, str]] = {
+    "db": ("m2.cli.db", "db"),
+    "trees": ("m2.cli.trees", "trees"),
+    "sql": ("m2.cli.trees", "sql"),
+    "replay": ("m2.cli.trees", "replay"),
+    "sim": ("m2.cli.sim", "sim"),
+    "mine": ("m2.cli.mine", "mine"),
+    "show": ("m2.cli.mine", "show"),
+    "export": ("m2.cli.export", "export"),
+    "eval": ("m2.cli.eval", "eval_"),
+    "train": ("m2.cli.train", "train"),
+    "loop": ("m2.cli.loop", "loop"),
+    "recycle": ("m2.cli.recycle", "recycle"),
+    "serve": ("m2.cli.view", "serve"),
+    "view": ("m2.cli.view", "view"),
+    "cost": ("m2.cli.view", "cost"),
+    "plot": ("m2.cli.view", "plot"),
+    "status": ("m2.cli.status", "status"),
+}
 
 
 class M2Group(click.Group):
@@ -37,13 +38,27 @@ class M2Group(click.Group):
     one clear line, exit status 1 (also under CliRunner); anything else is a bug and keeps
     its stack trace."""
 
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        module, attr = COMMANDS[name]
+        try:
+            return getattr(importlib.import_module(module), attr)
+        except ModuleNotFoundError as err:  # a part not built yet, or an extra not installed
+            if err.name and err.name.startswith("m2.cli"):
+                return None
+            raise
+
     def invoke(self, ctx: click.Context):  # type: ignore[override]
         try:
             return super().invoke(ctx)
         except M2Error as err:
             raise UserError(err.user_message()) from None
         except Exception as err:
-            duckdb = sys.modules.get("duckdb")  # not imported: no duckdb error (and `m2 --help` stays fast)
+            duckdb = sys.modules.get("duckdb")  # not imported yet: no duckdb error can have happened
             if duckdb is None or not isinstance(err, duckdb.Error):
                 raise
             # a damaged file surfaces here, past the open checks
@@ -58,16 +73,6 @@ def cli() -> None:
 
     Every search step is an event in a DuckDB log (the store, default ./m2data).
     """
-
-
-for _module, _attr in _SUBCOMMANDS:
-    try:
-        _mod = importlib.import_module(_module)
-    except ModuleNotFoundError as _err:  # a part not built yet, or an extra not installed
-        if _err.name and _err.name.startswith("m2.cli"):
-            continue
-        raise
-    cli.add_command(getattr(_mod, _attr))
 
 
 def main() -> None:

@@ -10,6 +10,7 @@ from typing import Any, Callable
 import click
 
 
+
 class UserError(click.ClickException):
     """A mistake the user can fix: printed as one line, exit status 1."""
 
@@ -50,26 +51,6 @@ def run_cli(group: click.Group) -> None:
 
 def echo_json(obj: Any) -> None:
     click.echo(json.dumps(obj, indent=2, default=str, ensure_ascii=False))
-
-
-def open_for_reading(store_dir: str):
-    """Open a store for a read-only command: the live file when it is free, else a
-    consistent snapshot of it (a note on stderr says so).  Projections are refreshed first,
-    then the connection is made read-only: nothing a query does can change the log."""
-    from m2store import Store
-    from m2store.projections import refresh
-
-    store = Store.open(store_dir, create=False, snapshot_if_locked=True)
-    if store.snapshot_dir is not None:
-        holder = f"PID {store.snapshot_holder}" if store.snapshot_holder else "another process"
-        click.echo(f"m2: {store_dir} is being written by {holder}; reading a snapshot up to seq {store.last_seq}", err=True)
-    try:
-        refresh(store)
-        store.make_read_only()
-    except BaseException:
-        store.close()
-        raise
-    return store
 
 
 def format_table(columns: list[str], rows: list[tuple], max_width: int = 60) -> str:

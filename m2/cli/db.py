@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import click
 
-from m2.cli._common import UserError, echo_json, open_for_reading, store_option
+from m2.cli._common import UserError, echo_json, store_option
+from m2.cli._reading import open_for_reading
+from m2store import BlobCorrupt, BlobMissing, Store
+from m2store.projections import checkpoint
+from m2store.projections import verify as verify_store
+from m2store.store import known_migrations
 
 
 @click.group()
@@ -16,9 +21,6 @@ def db() -> None:
 @store_option
 def migrate(store_dir: str) -> None:
     """Create the store if needed and apply pending schema migrations."""
-    from m2store import Store
-    from m2store.store import known_migrations
-
     with Store.open(store_dir, create=True) as store:
         click.echo(f"{store.root}: schema version {store.schema_version} of {len(known_migrations())}")
 
@@ -28,8 +30,6 @@ def migrate(store_dir: str) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
 def info(store_dir: str, as_json: bool) -> None:
     """Schema, events, trees and blobs of a store."""
-    from m2store.projections import checkpoint
-
     with open_for_reading(store_dir) as store:
         events, streams, last = store.con.execute(
             "SELECT count(*), count(DISTINCT stream_id), coalesce(max(seq), 0) FROM events").fetchall()[0]
@@ -64,9 +64,6 @@ def info(store_dir: str, as_json: bool) -> None:
 @click.option("--blobs/--no-blobs", default=True, help="Also read and hash every blob the log refers to.")
 def verify(store_dir: str, blobs: bool) -> None:
     """Fold every tree and check it against the SQL projections, the invariants and the blobs."""
-    from m2store import BlobCorrupt, BlobMissing
-    from m2store.projections import verify as verify_store
-
     with open_for_reading(store_dir) as store:
         report = verify_store(store)
         blob_count = 0

@@ -6,7 +6,11 @@ from pathlib import Path
 
 import click
 
-from m2.cli._common import UserError, echo_json, open_for_reading, store_option
+from evaluation import mining as mining_quality
+from evaluation import steps as step_metrics
+from m2.cli._common import UserError, echo_json, store_option
+from m2.cli._reading import open_for_reading
+from miner import config as mconfig
 
 
 @click.group("eval")
@@ -24,13 +28,11 @@ def steps(predictions: str, gold: str, rules: str, as_json: bool) -> None:
     """Action-type accuracy (TP), step success rate (SR) and episode success of PREDICTIONS
     (JSONL: id, step, action or output) against GOLD (an 'm2 export jsonl' or
     'm2 export androidcontrol' file)."""
-    from evaluation.steps import evaluate, format_report
-
-    report = evaluate(predictions, gold, rules)
+    report = step_metrics.evaluate(predictions, gold, rules)
     if as_json:
         echo_json(report.to_dict())
     else:
-        click.echo(format_report(report))
+        click.echo(step_metrics.format_report(report))
 
 
 @eval_.command("run")
@@ -43,9 +45,6 @@ def steps(predictions: str, gold: str, rules: str, as_json: bool) -> None:
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="Where to write the predictions (JSONL).")
 def run(backend: str, config_file: str | None, data_dir: str, split: str | None, out: str) -> None:
     """Predict every step of an exported split with an agent backend (its top proposal)."""
-    from miner import config as mconfig
-    from evaluation.steps import predict
-
     data = Path(data_dir)
     if not data.is_dir():
         raise UserError(f"{data} is not a directory; export one with 'm2 export jsonl {data}'")
@@ -64,7 +63,7 @@ def run(backend: str, config_file: str | None, data_dir: str, split: str | None,
         raise UserError(str(err)) from None
     agent = agents.infer[0][0]
     try:
-        n = predict(agent, f, out)
+        n = step_metrics.predict(agent, f, out)
     except FileNotFoundError as err:
         raise UserError(f"{err.filename} is missing; the export directory is incomplete (export it again)") from None
     click.echo(f"{n} predictions by {getattr(agent, 'name', backend)} for {f} written to {out}")
@@ -76,13 +75,11 @@ def run(backend: str, config_file: str | None, data_dir: str, split: str | None,
 def quality(store_dir: str, as_json: bool) -> None:
     """Mining success ratio, data quality (ground-truth check of replayed success
     trajectories) and reproducibility (same final screen), per app and task length."""
-    from evaluation.mining import format_report, measure
-
     with open_for_reading(store_dir) as store:
-        report = measure(store)
+        report = mining_quality.measure(store)
     if as_json:
         echo_json(report.to_dict())
     elif not report.groups:
         click.echo("no trees yet; 'm2 mine' mines some")
     else:
-        click.echo(format_report(report))
+        click.echo(mining_quality.format_report(report))

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import click
 
-from m2.cli._common import echo_json, open_for_reading, store_option
+from dataset import ExportOptions, Split
+from dataset.export import export as run_export
+from m2.cli._common import echo_json, store_option
+from m2.cli._reading import open_for_reading
 
 _FORMATS = ("jsonl", "llamafactory", "swift", "trl-sft", "trl-dpo", "judge", "androidcontrol")
 
@@ -33,9 +36,6 @@ def export(fmt, out, store_dir, trees, apps, since, include_recycled, include_si
            no_terminate, min_pixels, max_pixels, force, as_json) -> None:
     """Write the success trajectories as a dataset: FORMAT is one of jsonl, llamafactory,
     swift, trl-sft, trl-dpo, judge, androidcontrol (docs/DATASETS.md describes each)."""
-    from dataset import ExportOptions, Split
-    from dataset.export import export as run_export
-
     def many(values: tuple[str, ...]) -> tuple[str, ...]:
         return tuple(v.strip() for vs in values for v in vs.split(",") if v.strip())
 

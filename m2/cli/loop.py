@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import click
 
 from m2.cli._common import UserError, echo_json, store_option
+from m2.loop import Loop, LoopConfig, LoopError, plot, results_json, table
+from m2store import Store
+from trainer.scorers import ScorerError
 
 
 @click.command("loop")
@@ -34,10 +38,6 @@ def loop(stages, store_dir, out_dir, loop_id, tasks_per_stage, iterations, k, ma
          warmup_templates, seed, base, lora_max_steps, as_json) -> None:
     """Run the stages: generate intents, mine, retrain on all mined data, evaluate on held-out
     virtual-phone tasks.  Rerunning the same command after an interruption resumes it."""
-    from m2store import Store
-    from m2.loop import Loop, LoopConfig, LoopError, plot, results_json, table
-    from trainer.scorers import ScorerError
-
     if base is not None and not (Path(base) / "config.json").is_file():
         raise UserError(f"--train-models {base}: not a model directory (no config.json)")
     try:
@@ -53,8 +53,6 @@ def loop(stages, store_dir, out_dir, loop_id, tasks_per_stage, iterations, k, ma
         raise UserError(str(err)) from None
     png = plot(results, Path(out_dir) / "loop.png")
     if as_json:
-        import json
-
         echo_json(json.loads(results_json(results)))
         return
     click.echo(table(results))

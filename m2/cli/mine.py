@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import os
 import random
 import signal
 import sys
@@ -10,15 +12,20 @@ import threading
 
 import click
 
-from m2.cli._common import UserError, echo_json, format_table, open_for_reading, store_option
+from m2.cli._common import UserError, echo_json, format_table, store_option
+from m2.cli._reading import open_for_reading
 from m2.errors import ConfigError, DeviceError
+from m2store import Store
+from miner import config as mconfig
+from miner.devices import DeviceSpecError, device_specs, virtual_phones
+from miner.environment import Task
+from miner.phone import instantiate, list_templates
+from miner.pool import build_pool
+from miner.ray_engine import build_ray_pool
+from miner.session import MiningSession, run_to_resume
 
 
 def _choose_tasks(app: str | None, templates: tuple[str, ...], intent: str | None, n: int, seed: int):
-    from miner.environment import Task
-    from miner.phone import list_templates
-    from miner.phone import instantiate
-
     all_templates = list_templates()
     ids = [t.id for t in all_templates]
     apps = sorted({t.app for t in all_templates})
@@ -70,12 +77,6 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
     A tree whose search raises an unexpected error is recorded as errored (m2 show TREE says
     why) and the run goes on; the exit status is then 3.  SIGTERM or Ctrl-C stop the run
     after the last committed iteration; --resume continues it."""
-    import dataclasses
-
-    from m2store import Store
-    from miner import config as mconfig
-    from miner.session import MiningSession, run_to_resume
-
     try:
         cfg = mconfig.load(config_file) if config_file else mconfig.MiningConfig()
         overrides = {k2: v for k2, v in {"variant": variant, "k": k, "iterations": iterations,
@@ -88,8 +89,6 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
         raise UserError(str(err)) from None
 
     if n_devices is not None and not resume:
-        from miner.devices import virtual_phones
-
         cfg.devices = virtual_phones(n_devices, cfg.environment)
     if ray_address is not None and not resume:
         cfg.engine, cfg.ray = "ray", ray_address
@@ -114,13 +113,11 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
                 raise UserError(f"nothing to resume: every run in {store.root} has {what}")
             run_id, started = found
             cfg = mconfig.MiningConfig.from_dict(started["config"], where="the run's recorded config")
-            from miner.environment import Task
 
             tasks = [Task.from_dict(t) for t in started["tasks"]]
             if ray_address is not None:  # resume on another cluster than the one recorded
                 cfg.engine, cfg.ray = "ray", ray_address
             if n_devices is not None:  # resume on another pool than the one recorded
-                from miner.devices import virtual_phones
 
                 cfg.devices = virtual_phones(n_devices, cfg.environment)
             click.echo(f"resuming run {run_id}: {len(tasks)} tasks", err=True)
@@ -170,14 +167,9 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
 
 
 def _pool(store, cfg):
-    from miner.devices import DeviceSpecError, device_specs
-    from miner.pool import build_pool
-
     try:
         specs = device_specs(cfg.devices or [{}], cfg.environment)  # no list: the [environment] device
         if cfg.engine == "ray":
-            from miner.ray_engine import build_ray_pool
-
             return build_ray_pool(store, cfg, specs, cfg.ray)
         return build_pool(store, cfg, specs)
     except (DeviceSpecError, DeviceError) as err:
@@ -199,8 +191,6 @@ def _exit_at_once_after_sigterm():
     of the libraries a pool's device threads used (a model's, the database's) can abort the
     process there ('terminate called without an active exception'), turning a clean stop
     into a crash exit status.  Nothing is left to write at that point."""
-    import os
-
     try:
         yield
     except _Terminated:

@@ -6,7 +6,11 @@ import sys
 
 import click
 
+from evaluation.diversity import intent_sets, tsne_plot
 from m2.cli._common import UserError, echo_json, format_table, store_option
+from m2store import Store
+from m2store.projections import refresh
+from recycler.recycle import RecycleConfig, Recycler
 
 
 @click.command()
@@ -25,9 +29,6 @@ from m2.cli._common import UserError, echo_json, format_table, store_option
 def recycle(tree_ids, all_trees, store_dir, min_score, config_file, plot, include_simulated, as_json):
     """Recycle intents from finished trees: filter each candidate path, describe it as a new
     intent, keep it if the JudgeAgent verifies it.  Idempotent: a rerun recycles nothing twice."""
-    from m2store import Store
-    from recycler.recycle import RecycleConfig, Recycler
-
     if bool(tree_ids) == all_trees:
         raise UserError("give tree ids (or unique prefixes) or --all, not both and not neither")
     if min_score is not None and not 0.0 <= min_score <= 1.0:
@@ -48,9 +49,6 @@ def recycle(tree_ids, all_trees, store_dir, min_score, config_file, plot, includ
             summary = recycler.run(ids, progress=progress)
         diversity = None
         if plot:
-            from m2store.projections import refresh
-            from evaluation.diversity import intent_sets, tsne_plot
-
             refresh(store)
             try:
                 diversity = tsne_plot(intent_sets(store, ids), plot, seed=cfg.seed)

@@ -4,13 +4,21 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import tempfile
+import threading
 from typing import Iterator
 
 import click
 
 from m2.cli._common import UserError, echo_json
+from miner.actions import ActionError, parse_action
+from miner.phone import VirtualPhone, get_task, instantiate, list_templates, reference_solution
+from miner.phone.adbd import VirtualAdbDevice
+from miner.phone.adbd.faults import parse_spec
+from miner.phone.apps import APPS, app_by_name
+from miner.phone.fuzz import FuzzReport, fuzz
 
 
 @click.group()
@@ -19,16 +27,12 @@ def sim() -> None:
 
 
 def _template(template_id: str):
-    from miner.phone import get_task
-
     return get_task(template_id)
 
 
 @sim.command("apps")
 def apps_cmd() -> None:
     """List the installed apps."""
-    from miner.phone.apps import APPS
-
     for a in APPS.values():
         if a.id != "launcher":
             click.echo(f"{a.name:<10} {a.package:<18} {len(a.screens)} screens")
@@ -40,9 +44,6 @@ def apps_cmd() -> None:
 @click.option("--seed", default=0, show_default=True, help="Seed for the example intent and length.")
 def tasks_cmd(app: str | None, as_json: bool, seed: int) -> None:
     """List task templates with an example intent and the reference-solution length."""
-    from miner.phone import instantiate, list_templates
-    from miner.phone.apps import APPS, app_by_name
-
     app_id = None
     if app is not None:
         found = app_by_name(app) if app != "launcher" else APPS["launcher"]
@@ -70,8 +71,6 @@ def tasks_cmd(app: str | None, as_json: bool, seed: int) -> None:
 @click.option("--height", default=2400, show_default=True)
 def shot_cmd(task: str, seed: int, out: str, width: int, height: int) -> None:
     """Render TASK's start screen (TASK is a template id) to a PNG file."""
-    from miner.phone import instantiate
-
     _template(task)
     phone = _phone(width, height, seed)
     phone.reset_state(instantiate(task, seed))
@@ -91,8 +90,6 @@ def shot_cmd(task: str, seed: int, out: str, width: int, height: int) -> None:
 
 
 def _phone(width: int, height: int, seed: int):
-    from miner.phone import VirtualPhone
-
     try:
         return VirtualPhone(width, height, seed)
     except ValueError as err:
@@ -127,9 +124,6 @@ def play_cmd(task: str, actions_file, seed: int, reference: bool, labels: int) -
     ACTIONS_FILE (or - for stdin) holds a JSON list of mobile_use argument objects, or one
     tool call / JSON object per line.  With --reference the reference solution is played.
     """
-    from miner.actions import ActionError, parse_action
-    from miner.phone import instantiate, reference_solution
-
     _template(task)
     if reference == (actions_file is not None):
         raise UserError("give an ACTIONS_FILE (or - for stdin) or --reference, not both or neither")
@@ -186,13 +180,6 @@ def _summary(step: int, what: str, obs, labels: int) -> None:
 def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int, idle_timeout: float,
              adb_keyboard: bool, console_port: int | None, verbose: bool, faults: tuple[str, ...]) -> None:
     """Serve the virtual phone as an ADB device on 127.0.0.1:PORT (then: adb connect 127.0.0.1:PORT)."""
-    import signal
-    import threading
-
-    from miner.phone.adbd import VirtualAdbDevice
-    from miner.phone.adbd.faults import parse_spec
-    from miner.phone import VirtualPhone, instantiate
-
     fault_specs = [parse_spec(f) for f in faults]
 
     task = None
@@ -232,8 +219,6 @@ def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int,
 @click.option("--json", "as_json", is_flag=True, help="The report as JSON.")
 def fuzz_cmd(steps: int, seeds: tuple[int, ...], width: int, height: int, as_json: bool) -> None:
     """Walk every app at random and check the phone's invariants after every step."""
-    from miner.phone.fuzz import FuzzReport, fuzz
-
     total = FuzzReport()
     for seed in seeds or (0,):
         try:

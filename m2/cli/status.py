@@ -5,6 +5,8 @@ from __future__ import annotations
 import click
 
 from m2.cli._common import echo_json, format_table, store_option
+from m2store import Store
+from miner.status import run_status
 
 
 @click.command()
@@ -14,9 +16,6 @@ from m2.cli._common import echo_json, format_table, store_option
 def status(store_dir: str, run_id: str | None, as_json: bool) -> None:
     """Per device its tree, iterations done, iterations/s, last error and whether it is
     quarantined; the run's totals.  Works while m2 mine writes the store (it reads a snapshot)."""
-    from m2store import Store
-    from miner.status import run_status
-
     with Store.open(store_dir, create=False, snapshot_if_locked=True) as store:
         st = run_status(store, run_id, writing=store.snapshot_dir is not None)
     if as_json:

@@ -6,6 +6,9 @@ import click
 
 from m2.cli._common import UserError, echo_json, store_option
 from m2.errors import M2Error
+from m2store import Store
+from trainer.train import Hyper, LANGUAGE_LINEAR
+from trainer.train import train as run
 
 
 @click.command("train")
@@ -34,10 +37,6 @@ from m2.errors import M2Error
 def train(kind, base, out, store_dir, data, resume, rank, alpha, lr, epochs, max_steps, batch_size, grad_accum,
           target_modules, max_pixels, save_steps, seed, include_simulated, as_json) -> None:
     """Train a LoRA adapter: sft / dpo (the InferAgent) or judge (the process model)."""
-    from m2store import Store
-    from trainer.train import LANGUAGE_LINEAR, Hyper
-    from trainer.train import train as run
-
     if lr <= 0 or epochs <= 0:
         raise UserError("--lr and --epochs must be positive")
     targets = LANGUAGE_LINEAR

@@ -9,7 +9,10 @@ import sys
 
 import click
 
-from m2.cli._common import UserError, echo_json, format_table, open_for_reading, rows_as_dicts, store_option
+from m2.cli._common import UserError, echo_json, format_table, rows_as_dicts, store_option
+from m2.cli._reading import open_for_reading
+from m2store.projections import verify
+from m2store.replay import frames
 
 
 @click.command()
@@ -64,9 +67,6 @@ def sql(query: str, store_dir: str, fmt: str | None) -> None:
 @click.option("--verify", "check", is_flag=True, help="Fold the stream and check invariants and projections.")
 def replay(tree_id: str, store_dir: str, until_seq: int | None, as_json: bool, check: bool) -> None:
     """Rebuild a tree from the log, event by event, showing the state after each."""
-    from m2store.projections import verify
-    from m2store.replay import frames
-
     with open_for_reading(store_dir) as store:
         tid = store.resolve_tree(tree_id)
         out = sys.stdout

@@ -9,15 +9,17 @@ from pathlib import Path
 
 import click
 
-from m2.cli._common import UserError, echo_json, format_table, open_for_reading, store_option
+from m2.cli._common import UserError, echo_json, format_table, store_option
+from m2.cli._reading import open_for_reading
+from m2store import Store
+from viewer import plots
+from viewer.cost import PriceTable, store_cost
 
 _LOOPBACK = ("127.0.0.1", "localhost", "::1")
 _PLOTS = ("success", "calls", "stages", "tsne")
 
 
 def _prices(config_file: str | None):
-    from viewer.cost import PriceTable
-
     return PriceTable.load(config_file)
 
 
@@ -74,8 +76,6 @@ def serve(store_dir: str, host: str, port: int, config_file: str | None, refresh
 def view(tree_id: str, out: str, store_dir: str, config_file: str | None) -> None:
     """Write a tree's page as one self-contained HTML file to share: screenshots embedded,
     replay included, no network access when opened."""
-    from m2store import Store
-
     try:
         from viewer.standalone import render
     except ModuleNotFoundError as err:
@@ -128,8 +128,6 @@ def cost(tree_ids: tuple[str, ...], store_dir: str, config_file: str | None, lis
       per_call = 0.0
 
     Keys: prompt_per_mtok, completion_per_mtok, per_call, per_hour (of model latency)."""
-    from viewer.cost import store_cost
-
     prices = _prices(config_file)
     with open_for_reading(store_dir) as store:
         report = store_cost(store, prices, list(tree_ids) or None)
@@ -183,8 +181,6 @@ def plot(names: tuple[str, ...], out_dir: str, store_dir: str) -> None:
     intents; loads the embedding model), or all."""
     try:
         import matplotlib  # noqa: F401 - only to say what is missing, before any work
-
-        from viewer import plots
     except ModuleNotFoundError as err:
         raise _need("viewer", err) from None
     wanted = list(_PLOTS) if "all" in names else list(dict.fromkeys(names))

@@ -55,7 +55,7 @@ def mined(tmp_path_factory):
 @pytest.fixture
 def reading(mined):
     """The mined store opened the way read commands open it (projections refreshed, read-only)."""
-    from m2.cli._common import open_for_reading
+    from m2.cli._reading import open_for_reading
 
     store = open_for_reading(str(mined))
     yield store
