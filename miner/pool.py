@@ -34,10 +34,10 @@ from typing import Any, Callable, Sequence
 
 from m2.errors import PoolError
 from m2store import Store
-from m2store import events as E
+from m2store import events as store_events
 from m2store.reducer import TreeState, fold
 from m2store.store import AppendResult, new_tree_id
-from miner import devices as D
+from miner.devices import DeviceSpec, healthy
 from miner import config as mconfig
 from miner.environment import Environment, Task
 from miner.search import Agents, SearchConfig
@@ -73,7 +73,7 @@ class Writer:
     def call(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
         return self._thread.submit(fn, *args, **kw).result()
 
-    def append(self, stream: str, expected: int, batch: Sequence[E.Event], run_id: str | None) -> tuple[AppendResult, float]:
+    def append(self, stream: str, expected: int, batch: Sequence[store_events.Event], run_id: str | None) -> tuple[AppendResult, float]:
         """Append one batch in its own transaction; (result, seconds it took in the store)."""
         def do() -> tuple[AppendResult, float]:
             t0 = time.perf_counter()
@@ -84,7 +84,7 @@ class Writer:
             return result, dt
         return self.call(do)
 
-    def append_run(self, stream: str, batch: Sequence[E.Event], run_id: str) -> AppendResult:
+    def append_run(self, stream: str, batch: Sequence[store_events.Event], run_id: str) -> AppendResult:
         """Append to a run stream at its current version (only this writer appends to it)."""
         return self.call(lambda: self.store.append(stream, self.store.stream_version(stream), batch, run_id=run_id))
 
@@ -104,16 +104,16 @@ class WriterView:
         self.blobs = writer.store.blobs
         self.store_seconds = 0.0
 
-    def append(self, stream_id: str, expected_version: int, events: Sequence[E.Event], *,
+    def append(self, stream_id: str, expected_version: int, events: Sequence[store_events.Event], *,
                run_id: str | None = None) -> AppendResult:
         result, dt = self.writer.append(stream_id, expected_version, events, run_id)
         self.store_seconds += dt
         return result
 
 
-def _suspicious(batch: Sequence[E.Event]) -> bool:
+def _suspicious(batch: Sequence[store_events.Event]) -> bool:
     """A batch that may show a failing device rather than a failing action."""
-    return any(isinstance(ev, (E.EnvironmentFailed, E.TreeErrored)) or (isinstance(ev, E.TreeStarted) and ev.root is None)
+    return any(isinstance(ev, (store_events.EnvironmentFailed, store_events.TreeErrored)) or (isinstance(ev, store_events.TreeStarted) and ev.root is None)
                for ev in batch)
 
 
@@ -121,7 +121,7 @@ def _suspicious(batch: Sequence[E.Event]) -> bool:
 class Device:
     """One device of the pool, with what mines on it."""
 
-    spec: D.DeviceSpec
+    spec: DeviceSpec
     env: Environment
     agents: Agents
     quarantined: str | None = None
@@ -141,11 +141,11 @@ class PooledSession(MiningSession):
         self.pool = pool
         self.device = device
 
-    def commit(self, tree: TreeState, batch: Sequence[E.Event], run_id: str | None) -> None:
+    def commit(self, tree: TreeState, batch: Sequence[store_events.Event], run_id: str | None) -> None:
         if self.pool.stopping.is_set():
             raise RunStopped()
         if _suspicious(batch):
-            fit, reason, checks = D.healthy(self.device.env, self.pool.health_attempts, self.pool.health_delay_s)
+            fit, reason, checks = healthy(self.device.env, self.pool.health_attempts, self.pool.health_delay_s)
             if not fit:
                 raise DeviceLost(reason, checks)
         super().commit(tree, batch, run_id)
@@ -196,7 +196,7 @@ class DevicePool:
         run_id = run_id or "r-" + uuid.uuid4().hex[:12]
         stream = f"run:{run_id}"
         if self.writer.call(self.store.stream_version, stream) == 0:
-            self.writer.append_run(stream, [E.RunStarted(run_id=run_id, config=config_record,
+            self.writer.append_run(stream, [store_events.RunStarted(run_id=run_id, config=config_record,
                                                          tasks=[t.to_dict() for t in tasks], seed=self.seed)], run_id)
         return self._run_tasks(run_id, tasks, progress)
 
@@ -207,8 +207,8 @@ class DevicePool:
         started = time.perf_counter()
         stream = f"run:{run_id}"
         self._progress = progress
-        self.writer.append_run(stream, [E.PoolStarted(engine=self.engine, devices=[
-            E.DeviceInfo(name=d.name, kind=d.spec.kind) for d in self.devices])], run_id)
+        self.writer.append_run(stream, [store_events.PoolStarted(engine=self.engine, devices=[
+            store_events.DeviceInfo(name=d.name, kind=d.spec.kind) for d in self.devices])], run_id)
         existing = self.writer.call(trees_of_run, self.store, run_id)
         for i, task in enumerate(tasks):
             tid = existing.get(i)
@@ -225,7 +225,7 @@ class DevicePool:
             trees = [t.tree_id for t in summary.trees]
             last = self.writer.call(self.store.events, stream)[-1]
             if last.type != "run_finished" or last.payload.get("trees") != trees:
-                self.writer.append_run(stream, [E.RunFinished(run_id=run_id, trees=trees, totals=summary.totals())],
+                self.writer.append_run(stream, [store_events.RunFinished(run_id=run_id, trees=trees, totals=summary.totals())],
                                        run_id)
             return summary
         finally:
@@ -320,14 +320,14 @@ class DevicePool:
             self._done(work, result)
 
     def _health(self, session: PooledSession) -> tuple[bool, str, int]:
-        return D.healthy(session.device.env, self.health_attempts, self.health_delay_s)
+        return healthy(session.device.env, self.health_attempts, self.health_delay_s)
 
     def _mine(self, session: PooledSession, work: _Work, run_id: str) -> TreeResult:
         dev = session.device
         if work.tree_id is None:
             work.tree_id = new_tree_id()
         dev.tree_id = work.tree_id
-        self.writer.append_run(f"run:{run_id}", [E.TreeAssigned(tree_id=work.tree_id, run_index=work.index,
+        self.writer.append_run(f"run:{run_id}", [store_events.TreeAssigned(tree_id=work.tree_id, run_index=work.index,
                                                                  device=dev.name)], run_id)
         tree = self.writer.fold(work.tree_id)
         if not tree.started:
@@ -341,7 +341,7 @@ class DevicePool:
 
     def _quarantine(self, dev: Device, reason: str, checks: int, run_id: str, tree_id: str | None) -> None:
         dev.quarantined = reason or "failed its health check"
-        self.writer.append_run(f"run:{run_id}", [E.DeviceQuarantined(device=dev.name, reason=dev.quarantined,
+        self.writer.append_run(f"run:{run_id}", [store_events.DeviceQuarantined(device=dev.name, reason=dev.quarantined,
                                                                      checks=checks, tree_id=tree_id)], run_id)
 
     def close(self) -> None:
@@ -352,7 +352,7 @@ class DevicePool:
                 pass
 
 
-def build_pool(store: Store, cfg: Any, specs: Sequence[D.DeviceSpec], **kw: Any) -> DevicePool:
+def build_pool(store: Store, cfg: Any, specs: Sequence[DeviceSpec], **kw: Any) -> DevicePool:
     """A pool of ``specs`` for a :class:`miner.config.MiningConfig`: an environment and a
     set of agents per device."""
     devices = []

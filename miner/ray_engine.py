@@ -26,11 +26,11 @@ from typing import Any, Sequence
 
 from m2.errors import PoolError
 from m2store import Store
-from m2store import events as E
+from m2store import events as store_events
 from m2store.blobs import BlobStore, sha256
 from m2store.reducer import TreeState, fold
 from m2store.store import AppendResult, new_tree_id
-from miner import devices as D
+from miner.devices import DeviceSpec, healthy
 from miner import config as mconfig
 from miner.environment import Task
 from miner.pool import Device, DeviceLost, DevicePool, RunStopped, _Work, _suspicious
@@ -101,7 +101,7 @@ class _Outbox:
         self.store_seconds = 0.0
         self.out: queue.Queue = queue.Queue(maxsize=1)  # at most one batch ahead of the driver
 
-    def append(self, stream_id: str, expected_version: int, events: Sequence[E.Event], *,
+    def append(self, stream_id: str, expected_version: int, events: Sequence[store_events.Event], *,
                run_id: str | None = None) -> AppendResult:
         self.out.put(("batch", stream_id, expected_version, list(events), self.blobs.take()))
         n = len(events)
@@ -109,9 +109,9 @@ class _Outbox:
 
 
 class _ActorSession(MiningSession):
-    def commit(self, tree: TreeState, batch: Sequence[E.Event], run_id: str | None) -> None:
+    def commit(self, tree: TreeState, batch: Sequence[store_events.Event], run_id: str | None) -> None:
         if _suspicious(batch):
-            fit, reason, checks = D.healthy(self.env, 3, 0.2)
+            fit, reason, checks = healthy(self.env, 3, 0.2)
             if not fit:
                 raise DeviceLost(reason, checks)
         super().commit(tree, batch, run_id)
@@ -129,7 +129,7 @@ class DeviceActor:
                                      seed=cfg.seed, environment_info=environment_info)
 
     def health(self) -> tuple[bool, str, int]:
-        return D.healthy(self.env, 3, 0.2)
+        return healthy(self.env, 3, 0.2)
 
     def mine(self, task: dict[str, Any], run_id: str, run_index: int, tree_id: str, events: list):
         """A streaming call: yields ("batch", stream, expected, events, blobs) per append, then
@@ -140,7 +140,7 @@ class DeviceActor:
             t = Task.from_dict(task)
             try:
                 if events:
-                    tree = fold([E.RecordedEvent(*e) for e in events], tree_id)
+                    tree = fold([store_events.RecordedEvent(*e) for e in events], tree_id)
                     result = self.session.search(tree, self.session._context(t))
                 else:
                     tree, ctx = self.session.start(t, run_id=run_id, run_index=run_index, tree_id=tree_id)
@@ -199,7 +199,7 @@ class RayDevicePool(DevicePool):
         dev = handle.device
         if work.tree_id is None:
             work.tree_id = new_tree_id()
-        self.writer.append_run(f"run:{run_id}", [E.TreeAssigned(tree_id=work.tree_id, run_index=work.index,
+        self.writer.append_run(f"run:{run_id}", [store_events.TreeAssigned(tree_id=work.tree_id, run_index=work.index,
                                                                  device=dev.name)], run_id)
         events = self.writer.call(self.store.events, work.tree_id)
         stream = handle.actor.mine.options(num_returns="streaming").remote(
@@ -234,7 +234,7 @@ class RayDevicePool(DevicePool):
                 pass
 
 
-def _placement(spec: D.DeviceSpec) -> Any:
+def _placement(spec: DeviceSpec) -> Any:
     """Where a device's actor runs: on the node the device is attached to (``node = IP``),
     else spread over the cluster (virtual phones live anywhere)."""
     import ray
@@ -252,7 +252,7 @@ def _first_line(err: BaseException) -> str:
     return (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
 
 
-def build_ray_pool(store: Store, cfg: Any, specs: Sequence[D.DeviceSpec], address: str, **kw: Any) -> RayDevicePool:
+def build_ray_pool(store: Store, cfg: Any, specs: Sequence[DeviceSpec], address: str, **kw: Any) -> RayDevicePool:
     connect(address)
     devices = [Device(spec, None, None) for spec in specs]  # type: ignore[arg-type]  (they live in actors)
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 
-from m2store import events as E
+from m2store import events as store_events
 from m2store.events import RecordedEvent
 from m2store.reducer import TreeState, apply
 from miner.environment import Environment, Task
@@ -46,17 +46,17 @@ class ScratchTree:
     agent_s: list[float] = field(default_factory=list)  # seconds the agents took, per iteration
 
 
-def agent_seconds(ev: E.Event) -> float:
+def agent_seconds(ev: store_events.Event) -> float:
     """The latency the agents reported in one event (their answers carry their own cost)."""
-    if isinstance(ev, E.CandidatesProposed):
+    if isinstance(ev, store_events.CandidatesProposed):
         return sum(c.usage.latency_s for c in ev.candidates)
-    if isinstance(ev, E.CandidatesMerged):
+    if isinstance(ev, store_events.CandidatesMerged):
         return ev.usage.latency_s
-    if isinstance(ev, E.CandidatesRanked):
+    if isinstance(ev, store_events.CandidatesRanked):
         return sum(q.usage.latency_s for q in ev.queries)
-    if isinstance(ev, E.NodeJudged):
+    if isinstance(ev, store_events.NodeJudged):
         return (ev.outcome.usage.latency_s if ev.outcome else 0.0) + (ev.process.usage.latency_s if ev.process else 0.0)
-    if isinstance(ev, E.RolloutFinished):
+    if isinstance(ev, store_events.RolloutFinished):
         return ev.usage.latency_s
     return 0.0
 
@@ -71,12 +71,12 @@ def mine(task: Task, env: Environment, agents: Agents, config: SearchConfig, see
 
     def commit(batch) -> None:
         for ev in batch:
-            if isinstance(ev, E.NodeJudged):
+            if isinstance(ev, store_events.NodeJudged):
                 out.rationale[ev.node_id] = ev.outcome.rationale if ev.outcome else ""
             apply(tree, RecordedEvent(tree.last_seq + 1, ev.event_id, tree.tree_id, tree.version + 1, ev.TYPE,
                                       ev.payload(), None, None))
 
-    commit([E.TreeStarted(intent=task.intent, task=task.to_dict(), environment={"kind": "scratch"},
+    commit([store_events.TreeStarted(intent=task.intent, task=task.to_dict(), environment={"kind": "scratch"},
                           config=config.to_dict(), agents=agents.describe(), seed=seed, root=ctx.record(obs),
                           snapshot=ctx.save_snapshot(), run_id=None, run_index=None)])
     ctx.observations[0] = obs

@@ -26,7 +26,7 @@ from typing import Any, Callable, Iterable, Mapping
 from m2 import configfile
 from m2.errors import UsageError
 from m2store import Store
-from m2store import events as E
+from m2store import events as store_events
 from m2store.errors import ConcurrencyConflict
 from m2store.events import RecordedEvent
 from m2store.reducer import ROOT, TreeState, apply, fold
@@ -36,7 +36,7 @@ from miner import search
 from miner.agents.base import Step
 from miner.session import UIXmlCodec
 from miner.environment import Observation
-from recycler import events as RE
+from recycler import events as recycling_events
 from recycler.agents import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
 from recycler.reading import PathStep, CandidatePath, norm, read_screen
 
@@ -255,54 +255,54 @@ class Recycler:
         return summary
 
     @staticmethod
-    def _count(summary: Summary, batch: list[E.Event]) -> None:
+    def _count(summary: Summary, batch: list[store_events.Event]) -> None:
         summary.candidates += 1
         for ev in batch:
-            if isinstance(ev, RE.RecycleFiltered) and not ev.passed:
+            if isinstance(ev, recycling_events.RecycleFiltered) and not ev.passed:
                 summary.filtered_out += 1
-            elif isinstance(ev, RE.RecycledIntentGenerated):
+            elif isinstance(ev, recycling_events.RecycledIntentGenerated):
                 summary.generated += 1
-            elif isinstance(ev, RE.TrajectoryRecycled):
+            elif isinstance(ev, recycling_events.TrajectoryRecycled):
                 summary.recycled += 1
-            elif isinstance(ev, RE.RecycleRejected):
+            elif isinstance(ev, recycling_events.RecycleRejected):
                 summary.rejected[ev.reason] += 1
 
-    def consider(self, state: TreeState, reader: TreeReader, node_id: int) -> list[E.Event]:
+    def consider(self, state: TreeState, reader: TreeReader, node_id: int) -> list[store_events.Event]:
         """The events of one candidate: filter, then (if it passes) intent and verification."""
         traj = reader.trajectory(node_id)
         threshold = self.config.min_score
         v = self.filter.score(traj)
         score = min(1.0, max(0.0, float(v.score)))
         passed = score >= threshold
-        batch: list[E.Event] = [RE.RecycleFiltered(
+        batch: list[store_events.Event] = [recycling_events.RecycleFiltered(
             node_id=node_id, path=state.path_to(node_id), score=score, threshold=threshold, passed=passed,
-            rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt, usage=E.Usage.of(v.usage))]
+            rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt, usage=store_events.Usage.of(v.usage))]
         if not passed:
             return batch
         d = self.describer.describe(traj)
         intent = " ".join(d.intent.split())
-        batch.append(RE.RecycledIntentGenerated(node_id=node_id, intent=intent, raw=d.raw, backend=self.describer.name,
-                                                prompt=d.prompt, usage=E.Usage.of(d.usage)))
+        batch.append(recycling_events.RecycledIntentGenerated(node_id=node_id, intent=intent, raw=d.raw, backend=self.describer.name,
+                                                prompt=d.prompt, usage=store_events.Usage.of(d.usage)))
         if not intent:
-            batch.append(RE.RecycleRejected(node_id=node_id, reason="no_intent", detail="the describer wrote no intent"))
+            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="no_intent", detail="the describer wrote no intent"))
             return batch
         if norm(intent) == norm(state.intent):
-            batch.append(RE.RecycleRejected(node_id=node_id, reason="original_intent",
+            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="original_intent",
                                             detail="the intent is the tree's own intent"))
             return batch
         same = next((n for n, i in state.recycled.items() if norm(i) == norm(intent)), None)
         if same is not None:
-            batch.append(RE.RecycleRejected(node_id=node_id, reason="duplicate",
+            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="duplicate",
                                             detail=f"node {same} was already recycled with this intent"))
             return batch
         out = self.judge.outcome(intent, reader.observation(state, node_id), reader.history(node_id))
-        judgment = E.OutcomeJudgment(status=out.status, rationale=out.rationale, raw=out.raw,
+        judgment = store_events.OutcomeJudgment(status=out.status, rationale=out.rationale, raw=out.raw,
                                      backend=getattr(self.judge, "name", type(self.judge).__name__),
-                                     usage=E.Usage.of(out.usage))
+                                     usage=store_events.Usage.of(out.usage))
         if out.status == "success":
-            batch.append(RE.TrajectoryRecycled(node_id=node_id, intent=intent, judgment=judgment))
+            batch.append(recycling_events.TrajectoryRecycled(node_id=node_id, intent=intent, judgment=judgment))
         else:
-            batch.append(RE.RecycleRejected(node_id=node_id, reason="judge", judgment=judgment,
+            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="judge", judgment=judgment,
                                             detail=f"the judge says {out.status}: {out.rationale}"))
         return batch
 

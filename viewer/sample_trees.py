@@ -14,13 +14,13 @@ import random
 from PIL import Image, ImageDraw
 
 from m2store import Store
-from m2store import events as E
+from m2store import events as store_events
 from m2store.synthetic import tree_batches
 
 _PALETTE = ("#2563eb", "#16a34a", "#d97706", "#7c3aed", "#db2777", "#0891b2")
 
 
-def screens(store: Store, n: int = 8, width: int = 1080, height: int = 2400) -> list[E.ObservationRef]:
+def screens(store: Store, n: int = 8, width: int = 1080, height: int = 2400) -> list[store_events.ObservationRef]:
     """``n`` distinct phone-like screenshots (a title bar and list rows) stored as blobs."""
     out = []
     for i in range(n):
@@ -35,20 +35,20 @@ def screens(store: Store, n: int = 8, width: int = 1080, height: int = 2400) -> 
         im.save(buf, format="PNG")
         shot = store.put_blob(buf.getvalue())
         ui = store.put_blob(f"<hierarchy screen='{i}'/>".encode())
-        out.append(E.ObservationRef(screenshot=shot, ui=ui, ui_hash=f"screen-{i}", width=width, height=height,
+        out.append(store_events.ObservationRef(screenshot=shot, ui=ui, ui_hash=f"screen-{i}", width=width, height=height,
                                     foreground_app="com.example.synthetic"))
     return out
 
 
-def with_screens(batches: list[list[E.Event]], refs: list[E.ObservationRef], rng: random.Random) -> list[list[E.Event]]:
+def with_screens(batches: list[list[store_events.Event]], refs: list[store_events.ObservationRef], rng: random.Random) -> list[list[store_events.Event]]:
     """The same batches with every observation replaced by one of ``refs``."""
     out = []
     for batch in batches:
         new = []
         for ev in batch:
-            if isinstance(ev, E.TreeStarted):
+            if isinstance(ev, store_events.TreeStarted):
                 ev = ev.model_copy(update={"root": rng.choice(refs)})
-            elif isinstance(ev, E.NodeExpanded) and ev.observation is not None:
+            elif isinstance(ev, store_events.NodeExpanded) and ev.observation is not None:
                 ev = ev.model_copy(update={"observation": rng.choice(refs)})
             new.append(ev)
         out.append(new)
@@ -56,7 +56,7 @@ def with_screens(batches: list[list[E.Event]], refs: list[E.ObservationRef], rng
 
 
 def append_tree(store: Store, tree_id: str, iterations: int, *, seed: int = 0, k: int = 3,
-                refs: list[E.ObservationRef] | None = None, finish: bool = True, per_iteration: bool = True) -> int:
+                refs: list[store_events.ObservationRef] | None = None, finish: bool = True, per_iteration: bool = True) -> int:
     """Append a synthetic tree with real screenshots, one transaction per iteration as the
     miner does (or all of it in one, ``per_iteration=False``, for a large tree); returns its version."""
     rng = random.Random(seed)

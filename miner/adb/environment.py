@@ -52,7 +52,7 @@ import uuid
 from typing import Any, Callable, Mapping, TypeVar
 
 from miner.actions import Action, ActionError
-from miner.adb import keys as K
+from miner.adb import keys
 from miner.adb.keys import PROVISION_ACTION
 from miner.environment import DeviceError, Observation, StepResult, Task, UIElement
 from miner.uitree import UITreeError, parse_uiautomator_xml
@@ -67,7 +67,7 @@ _NOT_DELIVERED = ("not found", "offline", "no devices", "unauthorized", "connect
                   "connect to adb server", "device still authorizing", "closed")
 DUMP_PATH = "/data/local/tmp/uidump.xml"  # where adbutils dumps too
 ADB_KEYBOARD_HINT = ("install ADBKeyboard (https://github.com/senzhk/ADBKeyBoard): `adb install ADBKeyboard.apk`, "
-                     f"then `adb shell ime enable {K.ADB_KEYBOARD_IME}`")
+                     f"then `adb shell ime enable {keys.ADB_KEYBOARD_IME}`")
 T = TypeVar("T")
 
 
@@ -207,7 +207,7 @@ class AdbEnvironment:
             self.shell(f"am force-stop {shlex.quote(pkg)}")
             if self.clear_data:
                 self.shell(f"pm clear {shlex.quote(pkg)}")
-        self.shell(f"input keyevent {K.SYSTEM_BUTTONS['Home']}")
+        self.shell(f"input keyevent {keys.SYSTEM_BUTTONS['Home']}")
         if task.template is not None:
             # a virtual-phone task: the virtual ADB device provisions it; a real device has no
             # receiver for the broadcast and simply starts from its home screen
@@ -307,7 +307,7 @@ class AdbEnvironment:
 
     def adb_keyboard_installed(self) -> bool:
         if self._adb_keyboard is None:
-            self._adb_keyboard = K.ADB_KEYBOARD_IME in self.shell("ime list -a -s", "ime list").split()
+            self._adb_keyboard = keys.ADB_KEYBOARD_IME in self.shell("ime list -a -s", "ime list").split()
         return self._adb_keyboard
 
     def _physical_size(self) -> tuple[int, int]:
@@ -371,37 +371,37 @@ class AdbEnvironment:
         last = self._last.elements if self._last is not None else self._call("uiautomator dump", self._ui_tree)
         if not any(e.focused for e in last):
             return "type: no text field is focused (click a field first)"
-        if set(text) <= K.TYPABLE:
-            for command in K.input_text_commands(text):
+        if set(text) <= keys.TYPABLE:
+            for command in keys.input_text_commands(text):
                 self._act(command, "input text")
             return None
         if not self.adb_keyboard_installed():
-            bad = sorted({c for c in text if c not in K.TYPABLE})[:5]
+            bad = sorted({c for c in text if c not in keys.TYPABLE})[:5]
             raise DeviceError(f"cannot type {''.join(bad)!r} on {self.serial}: `input text` types printable ASCII "
                               f"only; {ADB_KEYBOARD_HINT}")
         ime = self.shell("settings get secure default_input_method", "settings get").strip()
-        if ime != K.ADB_KEYBOARD_IME:
-            self.shell(f"ime enable {K.ADB_KEYBOARD_IME}", "ime enable")
-            self.shell(f"ime set {K.ADB_KEYBOARD_IME}", "ime set")
-        out = self._act(K.adb_keyboard_command(text), "ADBKeyboard broadcast")
+        if ime != keys.ADB_KEYBOARD_IME:
+            self.shell(f"ime enable {keys.ADB_KEYBOARD_IME}", "ime enable")
+            self.shell(f"ime set {keys.ADB_KEYBOARD_IME}", "ime set")
+        out = self._act(keys.adb_keyboard_command(text), "ADBKeyboard broadcast")
         if "Broadcast completed" not in out:
             raise DeviceError(f"the ADBKeyboard broadcast on {self.serial} failed: {_one_line(out)}")
         return None
 
     def _do_key(self, a: Action) -> str | None:
         text = a.text or ""
-        if len(text) == 1 and not (text in "abcdefghijklmnopqrstuvwxyz0123456789" or text in K.CHAR_KEYS):
+        if len(text) == 1 and not (text in "abcdefghijklmnopqrstuvwxyz0123456789" or text in keys.CHAR_KEYS):
             self._act(f"input keyboard text {shlex.quote(text)}", "key")
             return None
-        code = K.keycode(text)
+        code = keys.keycode(text)
         if code is None:
-            known = ", ".join(sorted(n for n in K.KEYCODES if len(n) > 1))
+            known = ", ".join(sorted(n for n in keys.KEYCODES if len(n) > 1))
             return f"key: unknown key {text!r}; known keys: {known}"
         self._act(f"input keyboard keyevent {code}", "key")
         return None
 
     def _do_system_button(self, a: Action) -> None:
-        self._act(f"input keyevent {K.SYSTEM_BUTTONS[a.button]}", a.button)
+        self._act(f"input keyevent {keys.SYSTEM_BUTTONS[a.button]}", a.button)
 
     def _do_open(self, a: Action) -> str | None:
         pkg = self._package(a.text or "")

@@ -11,7 +11,7 @@ import random
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
-from miner.phone import state as S
+from miner.phone import state as phone_state
 
 
 @dataclass(frozen=True)
@@ -69,17 +69,17 @@ class Ctx:
 
     # -- doing (handlers only) ----------------------------------------------------
     def push(self, screen: str, /, fields: Mapping[str, str] | None = None, **args: Any) -> None:
-        S.push_frame(self.state, self.app_id, screen, args, self._phone._loading_s(self.app_id, screen), fields)
+        phone_state.push_frame(self.state, self.app_id, screen, args, self._phone._loading_s(self.app_id, screen), fields)
 
     def replace(self, screen: str, /, **args: Any) -> None:
-        S.pop_frame(self.state, self.app_id)
+        phone_state.pop_frame(self.state, self.app_id)
         self.push(screen, **args)
 
     def pop(self) -> None:
         self._phone._back_in_app()
 
     def pop_to(self, screen: str) -> None:
-        S.pop_to(self.state, self.app_id, screen)
+        phone_state.pop_to(self.state, self.app_id, screen)
 
     def launch(self, app_id: str, screen: str | None = None, /, fields: Mapping[str, str] | None = None,
                **args: Any) -> None:
@@ -90,11 +90,11 @@ class Ctx:
 
     def force_stop(self, app_id: str) -> None:
         """Stop ``app_id`` (its back stack is dropped; the launcher comes forward if it was in front)."""
-        S.stop_app(self.state, app_id)
+        phone_state.stop_app(self.state, app_id)
         self._phone._layout = None
 
     def dismiss(self) -> None:
-        top = S.top(self.state)
+        top = phone_state.top(self.state)
         if top is not None:
             top["overlay"] = None
 
@@ -103,7 +103,7 @@ class Ctx:
             self.frame["fields"][field_id] = text
 
     def toast(self, text: str) -> None:
-        self.state["toast"] = {"text": text, "until": self.state["clock"] + S.TOAST_S}
+        self.state["toast"] = {"text": text, "until": self.state["clock"] + phone_state.TOAST_S}
 
     def effect(self, kind: str, summary: str, /, **fields: Any) -> None:
         """Record a ground-truth effect (for measuring only; agents never see it).

@@ -13,7 +13,7 @@ from functools import lru_cache
 from typing import Any
 
 from miner.environment import UIElement
-from miner.phone import theme as T
+from miner.phone import theme
 from miner.phone import ui
 from miner.phone.fonts import line_height, text_width
 
@@ -54,7 +54,7 @@ class Layout:
 
 
 def color(name: str) -> tuple[int, int, int]:
-    return T.COLORS.get(name) or T.COLORS["blue"]
+    return theme.COLORS.get(name) or theme.COLORS["blue"]
 
 
 class _Builder:
@@ -69,7 +69,7 @@ class _Builder:
         return int(v * self.u + 0.5)
 
     def font(self, style: str) -> int:
-        return self.px(T.FONT[style])
+        return self.px(theme.FONT[style])
 
     # -- primitives ------------------------------------------------------------------
     def rect(self, box, fill, radius=0, outline=None, width=0) -> None:
@@ -145,33 +145,33 @@ def wrap(s: str, size: int, max_w: int) -> tuple[str, ...]:
 # -- widget heights (design units -> px) -------------------------------------------
 def widget_height(b: _Builder, w: Any, inner_w: int) -> int:
     if isinstance(w, ui.Row):
-        return b.px(T.ROW_SUB_H if w.sub else T.ROW_H)
+        return b.px(theme.ROW_SUB_H if w.sub else theme.ROW_H)
     if isinstance(w, (ui.Button, ui.Buttons)):
-        return b.px(T.BUTTON_H)
+        return b.px(theme.BUTTON_H)
     if isinstance(w, ui.Field):
-        return b.px(T.FIELD_H + (56 if w.label else 0))
+        return b.px(theme.FIELD_H + (56 if w.label else 0))
     if isinstance(w, ui.Text):
-        size = b.font(w.style if w.style in T.FONT else "body")
+        size = b.font(w.style if w.style in theme.FONT else "body")
         n = len(wrap(w.text, size, inner_w))
         return n * int(line_height(size) * 1.25) + b.px(28)
     if isinstance(w, ui.Section):
-        return b.px(T.SECTION_H)
+        return b.px(theme.SECTION_H)
     if isinstance(w, ui.Banner):
-        return b.px(T.BANNER_H)
+        return b.px(theme.BANNER_H)
     if isinstance(w, ui.Chips):
-        return b.px(T.CHIPS_H)
+        return b.px(theme.CHIPS_H)
     if isinstance(w, ui.Bubble):
         size = b.font("body")
         n = len(wrap(w.text, size, int(inner_w * 0.7)))
         return n * int(line_height(size) * 1.2) + b.px(72)
     if isinstance(w, ui.MapView):
-        return b.px(T.MAP_H)
+        return b.px(theme.MAP_H)
     raise TypeError(f"not a widget: {w!r}")
 
 
 # -- widget drawing -------------------------------------------------------------------
 def draw_widget(b: _Builder, w: Any, l: int, t: int, r: int, bt: int, ctx: dict) -> None:
-    m = b.px(T.MARGIN)
+    m = b.px(theme.MARGIN)
     if isinstance(w, ui.Row):
         _row(b, w, l, t, r, bt)
     elif isinstance(w, ui.Button):
@@ -186,7 +186,7 @@ def draw_widget(b: _Builder, w: Any, l: int, t: int, r: int, bt: int, ctx: dict)
     elif isinstance(w, ui.Field):
         _field(b, w, l + m, t, r - m, bt, ctx)
     elif isinstance(w, ui.Text):
-        style = w.style if w.style in T.FONT else "body"
+        style = w.style if w.style in theme.FONT else "body"
         size = b.font(style)
         lines = wrap(w.text, size, r - l - 2 * m)
         lh = int(line_height(size) * 1.25)
@@ -224,7 +224,7 @@ def draw_widget(b: _Builder, w: Any, l: int, t: int, r: int, bt: int, ctx: dict)
 
 
 def _row(b: _Builder, w: ui.Row, l, t, r, bt) -> None:
-    m = b.px(T.MARGIN)
+    m = b.px(theme.MARGIN)
     x = l + m
     cy = (t + bt) // 2
     if w.icon:
@@ -387,7 +387,7 @@ def layout_screen(
     px = b.px
     ctx = {"fields": fields, "focus": focus}
     b.rect((0, 0, width, height), color("bg"))
-    sb_h, nav_h = px(T.STATUS_H), px(T.NAV_H)
+    sb_h, nav_h = px(theme.STATUS_H), px(theme.NAV_H)
     bottom = height - nav_h
     all_fields: dict[str, ui.Field] = {}
     scroll: Scroll | None = None
@@ -399,7 +399,7 @@ def layout_screen(
     elif view is not None:
         top = sb_h
         bar = color(view.bar_color or app_color)
-        ab_h = px(T.APPBAR_H)
+        ab_h = px(theme.APPBAR_H)
         b.rect((0, top, width, top + ab_h), bar)
         x = px(40)
         if view.back:
@@ -439,16 +439,16 @@ def layout_screen(
             tb = b.text(width // 2, cy + px(20), "Loading…", "body", color("grey"), anchor="mm")
             b.element(tb, text="Loading…", resource_id="loading", class_name="android.widget.TextView")
         else:
-            inner = width - 2 * px(T.MARGIN)
+            inner = width - 2 * px(theme.MARGIN)
             for w in view.header:
                 h = widget_height(b, w, inner)
                 draw_widget(b, w, 0, top, width, top + h, ctx)
                 top += h
             low = bottom
             if keyboard:
-                low -= px(T.KEYBOARD_H)
+                low -= px(theme.KEYBOARD_H)
             elif view.tabs:
-                low -= px(T.TABS_H)
+                low -= px(theme.TABS_H)
             for w in reversed(view.footer):
                 h = widget_height(b, w, inner)
                 draw_widget(b, w, 0, low - h, width, low, ctx)
@@ -484,7 +484,7 @@ def layout_screen(
                 b.element(fb, click=view.fab.on, text=view.fab.text, resource_id="fab",
                           class_name="android.widget.Button")
             if view.tabs and not keyboard:
-                tt = bottom - px(T.TABS_H)
+                tt = bottom - px(theme.TABS_H)
                 b.rect((0, tt, width, bottom), color("white"))
                 b.rect((0, tt, width, tt + max(1, px(2))), color("divider"))
                 n = len(view.tabs)
@@ -510,7 +510,7 @@ def layout_screen(
         for w in getattr(overlay, "body", ()):
             if isinstance(w, ui.Field):
                 all_fields[w.id] = w
-        _overlay(b, overlay, bottom - (px(T.KEYBOARD_H) if keyboard else 0), ctx)
+        _overlay(b, overlay, bottom - (px(theme.KEYBOARD_H) if keyboard else 0), ctx)
         visible_fields = frozenset(e.resource_id.rsplit("/", 1)[-1] for e in b.elements if e.editable)
         scroll = None
 
@@ -519,7 +519,7 @@ def layout_screen(
         b.extend(_static(_keyboard, width, height, bottom))
     if chrome.toast:
         tw = text_width(chrome.toast, b.font("sub")) + px(96)
-        ty = bottom - (px(T.KEYBOARD_H) if keyboard else px(T.TABS_H)) - px(150)
+        ty = bottom - (px(theme.KEYBOARD_H) if keyboard else px(theme.TABS_H)) - px(150)
         box = ((width - tw) // 2, ty, (width + tw) // 2, ty + px(100))
         b.rect(box, (60, 60, 66), radius=px(50))
         b.text(width // 2, ty + px(50), chrome.toast, "sub", color("white"), anchor="mm")
@@ -538,8 +538,8 @@ def _home(b: _Builder, home: ui.Home, top: int, bottom: int, ctx) -> None:
     b.element(tb, text=home.date, resource_id="date", class_name="android.widget.TextView")
     y = top + px(230)
     if home.promo is not None:
-        draw_widget(b, home.promo, 0, y, w, y + px(T.BANNER_H), ctx)
-        y += px(T.BANNER_H) + px(30)
+        draw_widget(b, home.promo, 0, y, w, y + px(theme.BANNER_H), ctx)
+        y += px(theme.BANNER_H) + px(30)
     cols, cell_h = 4, px(300)
     cell_w = w // cols
     for i, icon in enumerate(home.icons):
@@ -578,11 +578,11 @@ def _tint(c):
 def _overlay(b: _Builder, ov, low: int, ctx) -> None:
     px, w = b.px, b.w
     l, r = px(72), w - px(72)
-    inner = r - l - 2 * px(T.MARGIN)
+    inner = r - l - 2 * px(theme.MARGIN)
     if isinstance(ov, ui.Menu):
         ih = px(140)
         h = ih * len(ov.items) + px(32)
-        t = max(px(T.STATUS_H) + px(40), (low - h) // 2)
+        t = max(px(theme.STATUS_H) + px(40), (low - h) // 2)
         l = px(180)
         r = w - px(180)
         b.rect((l, t, r, t + h), color("white"), radius=px(24))
@@ -598,7 +598,7 @@ def _overlay(b: _Builder, ov, low: int, ctx) -> None:
     text_lines = wrap(ov.text, b.font("body"), r - l - px(112)) if ov.text else ()
     tlh = int(line_height(b.font("body")) * 1.25)
     h = px(150) + len(text_lines) * tlh + sum(heights) + (px(170) if ov.buttons else px(40))
-    t = max(px(T.STATUS_H) + px(20), (low - h) // 2)
+    t = max(px(theme.STATUS_H) + px(20), (low - h) // 2)
     b.rect((l, t, r, t + h), color("white"), radius=px(40))
     tb = b.text(l + px(56), t + px(90), ov.title, "title", color("ink"), max_w=r - l - px(112))
     b.element(tb, text=ov.title, resource_id="alertTitle", class_name="android.widget.TextView")
@@ -645,8 +645,8 @@ def _status_bar(b: _Builder, sb_h: int, clock: str, battery: int, wifi: bool) ->
 
 def _keyboard(b: _Builder, bottom: int) -> None:
     px, w = b.px, b.w
-    top = bottom - px(T.KEYBOARD_H)
-    kh, pad = px(T.KEY_H), px(10)
+    top = bottom - px(theme.KEYBOARD_H)
+    kh, pad = px(theme.KEY_H), px(10)
     kw = (w - px(24)) / 10
     keys: list[tuple[tuple[int, int, int, int], str, str]] = []  # box, label, key
     y = top + px(20)

@@ -14,8 +14,8 @@ from typing import Any, Mapping, Sequence
 
 from miner.actions import Action, ActionError
 from miner.environment import DeviceError, Observation, StepResult, Task
-from miner.phone import layout as L
-from miner.phone import state as S
+from miner.phone import layout as screen_layout
+from miner.phone import state as phone_state
 from miner.phone import tasks
 from miner.phone import ui
 from miner.phone.app import Ctx
@@ -78,9 +78,9 @@ class VirtualPhone:
         self.render = render
         self.ground_truth = GroundTruth(self)
         self.task: Task | None = None
-        self._layout: L.Layout | None = None
-        self._state: dict = S.new_state(build_world(seed, self.apps))
-        self._layouts: dict[bytes, L.Layout] = {}  # snapshot -> its layout (see snapshot())
+        self._layout: screen_layout.Layout | None = None
+        self._state: dict = phone_state.new_state(build_world(seed, self.apps))
+        self._layouts: dict[bytes, screen_layout.Layout] = {}  # snapshot -> its layout (see snapshot())
 
     # -- Environment -------------------------------------------------------------------
     def reset(self, task: Task | None = None) -> Observation:
@@ -137,7 +137,7 @@ class VirtualPhone:
             state = pickle.loads(snapshot[len(SNAPSHOT_MAGIC):])
         except Exception as err:
             raise DeviceError(f"corrupt virtual-phone snapshot: {err}") from None
-        if not isinstance(state, dict) or state.get("v") != S.VERSION:
+        if not isinstance(state, dict) or state.get("v") != phone_state.VERSION:
             raise DeviceError("virtual-phone snapshot from another version; take a new one")
         if not set(state["stacks"]) <= set(self.apps):
             raise DeviceError("virtual-phone snapshot of a phone with other apps installed")
@@ -166,7 +166,7 @@ class VirtualPhone:
                     problems.append(f"{app_id}: unknown screen {fr['screen']!r}")
                 if fr["overlay"] is not None and fr["overlay"]["name"] not in self.apps[app_id].overlays:
                     problems.append(f"{app_id}: unknown overlay {fr['overlay']['name']!r}")
-        frame = S.top(st)
+        frame = phone_state.top(st)
         lay = self.layout()
         if frame["focus"] is not None and frame["focus"] not in lay.visible_fields:
             problems.append(f"focused field {frame['focus']!r} is not on screen")
@@ -202,7 +202,7 @@ class VirtualPhone:
     def elements(self):
         return self.layout().elements
 
-    def layout(self) -> L.Layout:
+    def layout(self) -> screen_layout.Layout:
         if self._layout is None:
             self._layout = self._build()
         return self._layout
@@ -211,10 +211,10 @@ class VirtualPhone:
         return self.apps[app_id].loading.get(screen, 0.0)
 
     # -- building the screen ---------------------------------------------------------
-    def _build(self) -> L.Layout:
+    def _build(self) -> screen_layout.Layout:
         st = self._state
         app = self.apps[st["fg"]]
-        frame = S.top(st)
+        frame = phone_state.top(st)
         assert frame is not None
         ctx = Ctx(self, app.id, frame)
         built = app.screens[frame["screen"]](ctx)
@@ -225,20 +225,20 @@ class VirtualPhone:
             overlay = app.overlays[ov["name"]](Ctx(self, app.id, frame, ov["args"]))
         toast = st["toast"]["text"] if st["toast"] else ""
         settings = st["data"]["settings"]
-        chrome = L.Chrome(clock=_clock_text(st["clock"]), battery=settings["battery"],
+        chrome = screen_layout.Chrome(clock=_clock_text(st["clock"]), battery=settings["battery"],
                           wifi=settings["wifi"] and not settings["airplane"],
                           keyboard=frame["focus"] is not None, toast=toast)
         common = dict(width=self.width, height=self.height, package=app.package, app_color=app.color,
                       off=frame["off"], fields=frame["fields"], focus=frame["focus"], overlay=overlay,
                       chrome=chrome, loading=loading)
         if isinstance(built, ui.Home):
-            return L.layout_screen(view=None, home=built, **common)
-        return L.layout_screen(view=built, **common)
+            return screen_layout.layout_screen(view=None, home=built, **common)
+        return screen_layout.layout_screen(view=built, **common)
 
     # -- what a device does to its apps (the virtual ADB device's am / pm) -----------------
     def force_stop(self, app_id: str) -> None:
         """Force-stop an app, as ``am force-stop`` does (the launcher cannot be stopped)."""
-        S.stop_app(self._state, app_id)
+        phone_state.stop_app(self._state, app_id)
         self._layout = None
         self._settle()
 
@@ -253,7 +253,7 @@ class VirtualPhone:
         st = self._state
         if st["toast"] and st["toast"]["until"] <= st["clock"]:
             st["toast"] = None
-        frame = S.top(st)
+        frame = phone_state.top(st)
         lay = self.layout()
         if frame["focus"] is not None and frame["focus"] not in lay.fields:
             frame["focus"] = None
@@ -275,7 +275,7 @@ class VirtualPhone:
                 frame["off"] = want_off
                 self._relayout()
 
-    def _relayout(self) -> L.Layout:
+    def _relayout(self) -> screen_layout.Layout:
         self._layout = None
         return self.layout()
 
@@ -313,12 +313,12 @@ class VirtualPhone:
         if not (l <= x1 < r and t <= y1 < b):
             return None
         n = max(1, round(abs(y2 - y1) / max(sc.mean_h, 1.0)))
-        frame = S.top(self._state)
+        frame = phone_state.top(self._state)
         frame["off"] = min(max(0, sc.off + (n if y2 < y1 else -n)), sc.max_off)
         return None
 
     def _do_type(self, a: Action) -> str | None:
-        frame = S.top(self._state)
+        frame = phone_state.top(self._state)
         fid = frame["focus"]
         if fid is None:
             return "type: no text field is focused (click a field first)"
@@ -334,7 +334,7 @@ class VirtualPhone:
         if name in ("del", "backspace", "delete"):
             return self._dispatch(("key", "del"))
         if name in ("space", "tab"):
-            return self._dispatch(("key", " ")) if S.top(self._state)["focus"] else None
+            return self._dispatch(("key", " ")) if phone_state.top(self._state)["focus"] else None
         if name.startswith("volume_"):
             s = self._state["data"]["settings"]
             s["media_volume"] = {"volume_up": min(10, s["media_volume"] + 1),
@@ -342,7 +342,7 @@ class VirtualPhone:
                                  "volume_mute": 0}[name]
             Ctx(self, "settings", None).toast(f"Media volume {s['media_volume']}")
             return None
-        if len(a.text) == 1 and S.top(self._state)["focus"]:
+        if len(a.text) == 1 and phone_state.top(self._state)["focus"]:
             return self._dispatch(("key", a.text))
         return f"key: unknown key {a.text!r}; known keys: {', '.join(KEY_NAMES)}"
 
@@ -352,13 +352,13 @@ class VirtualPhone:
     def _do_open(self, a: Action) -> str | None:
         app = app_by_name(a.text, self.apps)
         if app is None:
-            names = ", ".join(x.name for x in self.apps.values() if x.id != S.LAUNCHER)
+            names = ", ".join(x.name for x in self.apps.values() if x.id != phone_state.LAUNCHER)
             return f"open: no app named {a.text!r}; installed apps: {names}"
         self._launch(app.id, None, {}, None)
         return None
 
     def _do_wait(self, a: Action) -> str | None:
-        frame = S.top(self._state)
+        frame = phone_state.top(self._state)
         frame["until"] = 0.0  # waiting lets a loading screen finish
         return None
 
@@ -367,7 +367,7 @@ class VirtualPhone:
 
     def _system(self, button: str) -> str | None:
         st = self._state
-        frame = S.top(st)
+        frame = phone_state.top(st)
         if button == "Back":
             if frame["overlay"] is not None:
                 frame["overlay"] = None
@@ -377,7 +377,7 @@ class VirtualPhone:
                 self._back_in_app()
         elif button == "Home":
             frame["focus"] = None
-            S.go_home(st)
+            phone_state.go_home(st)
         elif button == "Menu":
             lay_menu = getattr(self._view(), "menu", None)
             if lay_menu and frame["overlay"] is None and frame["until"] <= st["clock"]:
@@ -393,35 +393,35 @@ class VirtualPhone:
 
     def _view(self):
         st = self._state
-        frame = S.top(st)
+        frame = phone_state.top(st)
         return self.apps[st["fg"]].screens[frame["screen"]](Ctx(self, st["fg"], frame))
 
     def _back_in_app(self) -> None:
         st = self._state
-        if st["fg"] == S.LAUNCHER:
+        if st["fg"] == phone_state.LAUNCHER:
             return
-        if not S.pop_frame(st, st["fg"]):
-            st["fg"] = S.LAUNCHER
+        if not phone_state.pop_frame(st, st["fg"]):
+            st["fg"] = phone_state.LAUNCHER
 
     def _launch(self, app_id: str, screen: str | None, args: Mapping[str, Any],
                 fields: Mapping[str, str] | None) -> None:
         st = self._state
         if app_id not in self.apps:  # a link into an app this phone does not have
-            Ctx(self, S.LAUNCHER, None).toast("No app can open this")
+            Ctx(self, phone_state.LAUNCHER, None).toast("No app can open this")
             return
-        cur = S.top(st)
+        cur = phone_state.top(st)
         if cur is not None:
             cur["focus"] = None
         stack = st["stacks"].get(app_id)
         if not stack:
             st["stacks"][app_id] = []
-            S.push_frame(st, app_id, self.apps[app_id].start, {}, self._loading_s(app_id, self.apps[app_id].start))
+            phone_state.push_frame(st, app_id, self.apps[app_id].start, {}, self._loading_s(app_id, self.apps[app_id].start))
         st["fg"] = app_id
         if screen is not None:
-            S.push_frame(st, app_id, screen, args, self._loading_s(app_id, screen), fields)
+            phone_state.push_frame(st, app_id, screen, args, self._loading_s(app_id, screen), fields)
 
     def _open_overlay(self, app_id: str, name: str, args: Mapping[str, Any]) -> None:
-        frame = S.top(self._state)
+        frame = phone_state.top(self._state)
         if name not in self.apps[app_id].overlays:
             raise KeyError(f"{app_id}: no overlay {name!r}")
         frame["overlay"] = {"name": name, "args": dict(args)}
@@ -436,13 +436,13 @@ class VirtualPhone:
             return None
         st = self._state
         app_id = st["fg"]
-        frame = S.top(st)
+        frame = phone_state.top(st)
         kind = act[0]
         if kind == "push":
-            S.push_frame(st, app_id, act[1], act[2], self._loading_s(app_id, act[1]))
+            phone_state.push_frame(st, app_id, act[1], act[2], self._loading_s(app_id, act[1]))
         elif kind == "replace":
-            S.pop_frame(st, app_id)
-            S.push_frame(st, app_id, act[1], act[2], self._loading_s(app_id, act[1]))
+            phone_state.pop_frame(st, app_id)
+            phone_state.push_frame(st, app_id, act[1], act[2], self._loading_s(app_id, act[1]))
         elif kind == "pop":
             self._back_in_app()
         elif kind == "call":

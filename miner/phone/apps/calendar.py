@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone import ui
 from miner.phone.app import App, Ctx
 
 
 def world(rng, data) -> dict:
     wd, month, day = rng.randrange(7), rng.randrange(12), rng.randint(1, 20)
-    days = [f"{C.WEEKDAYS[(wd + i) % 7]}, {day + i} {C.MONTHS[month]}" for i in range(7)]
-    titles = rng.sample(C.EVENT_TITLES, 5)
-    events = [{"id": i, "title": t, "day": rng.randrange(7), "time": rng.choice(C.TIMES), "guests": [],
+    days = [f"{catalog.WEEKDAYS[(wd + i) % 7]}, {day + i} {catalog.MONTHS[month]}" for i in range(7)]
+    titles = rng.sample(catalog.EVENT_TITLES, 5)
+    events = [{"id": i, "title": t, "day": rng.randrange(7), "time": rng.choice(catalog.TIMES), "guests": [],
                "location": ""} for i, t in enumerate(titles)]
     return {"today": days[0], "days": days, "events": events, "next_id": 10}
 
@@ -68,7 +68,7 @@ def pick_day(ctx: Ctx) -> ui.Dialog:
 
 def pick_time(ctx: Ctx) -> ui.Dialog:
     return ui.Dialog("Select time", body=tuple(ui.Row(t, on=ui.call("set_time", time=t), id="time_option")
-                                               for t in C.TIMES),
+                                               for t in catalog.TIMES),
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),))
 
 

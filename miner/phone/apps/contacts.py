@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone import ui
 from miner.phone.app import App, Ctx
 
@@ -13,13 +13,13 @@ COMPANIES = ("Acme Corp", "Globex", "Initech", "Umbrella Ltd", "Stark Industries
 
 
 def world(rng, data) -> dict:
-    picks = rng.sample(range(len(C.PEOPLE)), 18)
+    picks = rng.sample(range(len(catalog.PEOPLE)), 18)
     people = []
     for i in picks:
-        first, last = C.PEOPLE[i]
-        people.append({"id": i, "first": first, "last": last, "phone": C.person_phone(i),
-                       "email": C.person_email(first, last),
-                       "address": f"{rng.randint(2, 98)} {rng.choice(C.STREETS)}",
+        first, last = catalog.PEOPLE[i]
+        people.append({"id": i, "first": first, "last": last, "phone": catalog.person_phone(i),
+                       "email": catalog.person_email(first, last),
+                       "address": f"{rng.randint(2, 98)} {rng.choice(catalog.STREETS)}",
                        "company": rng.choice(COMPANIES), "fav": False})
     for p in rng.sample(people, 2):
         p["fav"] = True

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone import ui
 from miner.phone.app import App, Ctx
 
@@ -11,7 +11,7 @@ DATES = ("9:12", "8:40", "Yesterday", "Mon", "Sun", "Sat", "Fri", "Thu")
 
 def world(rng, data) -> dict:
     people = data["contacts"]["people"]
-    subjects = rng.sample(C.MAIL_SUBJECTS, 7)
+    subjects = rng.sample(catalog.MAIL_SUBJECTS, 7)
     inbox = []
     for i, (subject, body) in enumerate(subjects):
         p = rng.choice(people)

@@ -3,7 +3,7 @@ route modes and navigation, ride booking with a confirmation dialog, saved place
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone import ui
 from miner.phone.app import App, Ctx
 
@@ -12,14 +12,14 @@ CATEGORY_CHIPS = (("Cafes", "Cafe"), ("Restaurants", "Restaurant"), ("Parks", "P
 
 
 def world(rng, data) -> dict:
-    return {"saved": sorted(rng.sample([p[0] for p in C.PLACES], 2)), "recent": [],
-            "home": f"{rng.randint(2, 98)} {rng.choice(C.STREETS)}", "work": "101 Oak Avenue",
+    return {"saved": sorted(rng.sample([p[0] for p in catalog.PLACES], 2)), "recent": [],
+            "home": f"{rng.randint(2, 98)} {rng.choice(catalog.STREETS)}", "work": "101 Oak Avenue",
             "mode": "Drive", "route": None, "ride": None, "ride_choice": None}
 
 
 def place_info(name: str) -> dict:
     """A place by name, or an address treated as a place."""
-    for pname, kind, addr in C.PLACES:
+    for pname, kind, addr in catalog.PLACES:
         if pname == name:
             return {"name": pname, "kind": kind, "address": addr}
     return {"name": name, "kind": "Address", "address": name}
@@ -29,7 +29,7 @@ def search_places(q: str) -> list[dict]:
     key = q.strip().casefold()
     if not key:
         return []
-    found = [place_info(n) for n, kind, addr in C.PLACES
+    found = [place_info(n) for n, kind, addr in catalog.PLACES
              if key in n.casefold() or key in kind.casefold() or key in addr.casefold()
              or (kind.casefold() + "s") == key]
     if key[:1].isdigit() and not any(p["address"].casefold() == key for p in found):
@@ -117,8 +117,8 @@ def ride(ctx: Ctx) -> ui.View:
     name = ctx.args["name"]
     choice = ctx.data["ride_choice"]
     rows = tuple(ui.Row(opt, sub=desc, icon=opt[:1], color="green",
-                        trailing=("Selected - " if opt == choice else "") + C.price_text(_price(name, mult)),
-                        on=ui.call("choose", option=opt), id="ride_option", selected=opt == choice) for opt, desc, mult in C.RIDES)
+                        trailing=("Selected - " if opt == choice else "") + catalog.price_text(_price(name, mult)),
+                        on=ui.call("choose", option=opt), id="ride_option", selected=opt == choice) for opt, desc, mult in catalog.RIDES)
     label = f"Confirm {choice}" if choice else "Choose a ride"
     return ui.View("Book a ride", body=(ui.Text(f"Pickup: your location - Drop-off: {name}", "caption"), *rows),
                    footer=(ui.Button(label, ui.overlay("confirm_ride", name=name), id="confirm",
@@ -132,7 +132,7 @@ def ride_status(ctx: Ctx) -> ui.View:
     return ui.View("Your ride", body=(
         ui.MapView(r["name"], route=True, seed=7),
         ui.Text("Driver on the way - arrives in 4 min", "title"),
-        ui.Text(f"{r['option']} to {r['name']} - {C.price_text(r['price'])}", "caption"),
+        ui.Text(f"{r['option']} to {r['name']} - {catalog.price_text(r['price'])}", "caption"),
     ), footer=(ui.Button("Cancel ride", ui.overlay("confirm_cancel"), "danger", "cancel_ride"),))
 
 
@@ -155,8 +155,8 @@ def ride_promo(ctx: Ctx) -> ui.View:
 
 def confirm_ride(ctx: Ctx) -> ui.Dialog:
     name, choice = ctx.args["name"], ctx.data["ride_choice"]
-    mult = next((m for o, _, m in C.RIDES if o == choice), 10)
-    return ui.Dialog("Confirm pickup", text=f"{choice} to {name} for {C.price_text(_price(name, mult))}. "
+    mult = next((m for o, _, m in catalog.RIDES if o == choice), 10)
+    return ui.Dialog("Confirm pickup", text=f"{choice} to {name} for {catalog.price_text(_price(name, mult))}. "
                      "Your driver arrives in about 4 minutes.",
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
                               ui.Button("Confirm", ui.call("book", name=name), id="ok")))
@@ -235,7 +235,7 @@ def choose(ctx: Ctx, option: str) -> None:
 def book(ctx: Ctx, name: str) -> None:
     ctx.dismiss()
     choice = ctx.data["ride_choice"]
-    mult = next((m for o, _, m in C.RIDES if o == choice), 10)
+    mult = next((m for o, _, m in catalog.RIDES if o == choice), 10)
     p = place_info(name)
     ctx.data["ride"] = {"name": p["name"], "address": p["address"], "option": choice, "price": _price(name, mult)}
     ctx.data["ride_choice"] = None

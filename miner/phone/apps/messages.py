@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone import ui
 from miner.phone.app import App, Ctx
 from miner.phone.apps.contacts import find
@@ -17,7 +17,7 @@ def world(rng, data) -> dict:
     threads = {}
     for name in names:
         n = rng.randint(1, 4)
-        threads[name] = [{"out": rng.random() < 0.4, "text": rng.choice(C.MESSAGE_LINES)} for _ in range(n)]
+        threads[name] = [{"out": rng.random() < 0.4, "text": rng.choice(catalog.MESSAGE_LINES)} for _ in range(n)]
     return {"threads": threads, "order": names, "muted": [], "when": {n: DAYS[i % 7] for i, n in enumerate(names)}}
 
 

@@ -3,11 +3,11 @@ sharing a song to Messages or Mail, and a premium upsell."""
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone import ui
 from miner.phone.app import App, Ctx
 
-SONGS = {s[0]: {"title": s[0], "artist": s[1], "length": s[2]} for s in C.SONGS}
+SONGS = {s[0]: {"title": s[0], "artist": s[1], "length": s[2]} for s in catalog.SONGS}
 
 
 def world(rng, data) -> dict:

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone import ui
 from miner.phone.app import App, Ctx
 
 
 def world(rng, data) -> dict:
-    seeds = rng.sample(C.NOTE_SEEDS, 5)
+    seeds = rng.sample(catalog.NOTE_SEEDS, 5)
     return {"notes": [{"id": i, "title": t, "body": b, "pinned": False} for i, (t, b) in enumerate(seeds)],
             "next_id": 10}
 

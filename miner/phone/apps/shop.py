@@ -3,18 +3,18 @@ codes and a payment confirmation, orders that can be cancelled, sponsored distra
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone import ui
 from miner.phone.app import App, Ctx
 
-PRODUCTS = {p[0]: {"name": p[0], "category": p[1], "price": p[2], "desc": p[3]} for p in C.PRODUCTS}
+PRODUCTS = {p[0]: {"name": p[0], "category": p[1], "price": p[2], "desc": p[3]} for p in catalog.PRODUCTS}
 REASONS = ("Ordered by mistake", "Found a better price", "Delivery is too slow", "Other reason")
 
 
 def world(rng, data) -> dict:
     picks = rng.sample(sorted(PRODUCTS), 7)
     return {"cart": [], "wishlist": [], "orders": [], "coupon": None, "recommended": picks[:6],
-            "address": f"{rng.randint(2, 98)} {rng.choice(C.STREETS)}",
+            "address": f"{rng.randint(2, 98)} {rng.choice(catalog.STREETS)}",
             "card": f"Visa ending {rng.randint(1000, 9999)}", "next_order": 1000 + rng.randint(0, 8000)}
 
 
@@ -32,12 +32,12 @@ def cart_total(data: dict) -> int:
 
 
 def discount(data: dict) -> int:
-    pct = C.COUPONS.get(data["coupon"] or "", 0)
+    pct = catalog.COUPONS.get(data["coupon"] or "", 0)
     return cart_total(data) * pct // 100
 
 
 def _product_row(p: dict) -> ui.Row:
-    return ui.Row(p["name"], sub=p["category"], trailing=C.price_text(p["price"]), icon=p["name"][:1],
+    return ui.Row(p["name"], sub=p["category"], trailing=catalog.price_text(p["price"]), icon=p["name"][:1],
                   color="orange", on=ui.push("product", name=p["name"]), id="product")
 
 
@@ -47,7 +47,7 @@ def _cart_icon(ctx: Ctx) -> ui.IconButton:
 
 
 def home(ctx: Ctx) -> ui.View:
-    chips = ui.Chips(tuple(ui.Chip(c, ui.push("category", name=c)) for c in C.CATEGORIES[:4]))
+    chips = ui.Chips(tuple(ui.Chip(c, ui.push("category", name=c)) for c in catalog.CATEGORIES[:4]))
     body = (
         ui.Banner("Flash sale: earbuds 50% off", "Today only - tap to shop", on=ui.push("product", name="Wireless earbuds"),
                   color="red", id="sale_banner"),
@@ -83,7 +83,7 @@ def product(ctx: Ctx) -> ui.View:
     other = next(n for n in ("Phone case", "USB-C cable", "Coffee mug") if n != p["name"])
     body = (
         ui.Text(p["name"], "title"),
-        ui.Text(C.price_text(p["price"]), "price"),
+        ui.Text(catalog.price_text(p["price"]), "price"),
         ui.Text(p["desc"], "body"),
         ui.Text("In stock - free delivery in 2 days", "caption"),
         ui.Row("Quantity", trailing=str(qty), id="quantity"),
@@ -101,10 +101,10 @@ def product(ctx: Ctx) -> ui.View:
 
 def cart(ctx: Ctx) -> ui.View:
     d = ctx.data
-    rows = tuple(ui.Row(i["item"], sub=f"Qty {i['qty']}", trailing=C.price_text(PRODUCTS[i["item"]]["price"] * i["qty"]),
+    rows = tuple(ui.Row(i["item"], sub=f"Qty {i['qty']}", trailing=catalog.price_text(PRODUCTS[i["item"]]["price"] * i["qty"]),
                         icon=i["item"][:1], color="orange", on=ui.push("product", name=i["item"]),
                         long=ui.overlay("cart_menu", name=i["item"]), id="cart_item") for i in d["cart"])
-    body = rows + (ui.Text(f"Subtotal {C.price_text(cart_total(d))}", "title"),) if rows else \
+    body = rows + (ui.Text(f"Subtotal {catalog.price_text(cart_total(d))}", "title"),) if rows else \
         (ui.Text("Your cart is empty", "caption"),)
     return ui.View("Cart", body=body, footer=(ui.Button("Checkout", ui.push("checkout"), id="checkout",
                                                         enabled=bool(d["cart"])),))
@@ -118,8 +118,8 @@ def checkout(ctx: Ctx) -> ui.View:
         ui.Row("Payment", sub=d["card"], id="payment"),
         ui.Field("promo", "Promo code", submit=ui.call("apply")),
         ui.Button("Apply", ui.call("apply"), "outlined", "apply"),
-        ui.Text(f"Promo {d['coupon']}: -{C.price_text(off)}" if d["coupon"] else "No promo code applied", "caption"),
-        ui.Text(f"Total {C.price_text(cart_total(d) - off)}", "title"),
+        ui.Text(f"Promo {d['coupon']}: -{catalog.price_text(off)}" if d["coupon"] else "No promo code applied", "caption"),
+        ui.Text(f"Total {catalog.price_text(cart_total(d) - off)}", "title"),
     )
     return ui.View("Checkout", body=body, footer=(ui.Button("Place order", ui.overlay("confirm_pay"), id="place_order",
                                                             enabled=bool(d["cart"])),))
@@ -127,7 +127,7 @@ def checkout(ctx: Ctx) -> ui.View:
 
 def order_done(ctx: Ctx) -> ui.View:
     o = ctx.data["orders"][-1] if ctx.data["orders"] else None
-    text = f"Order #{o['id']} placed - {C.price_text(o['total'])}" if o else "No order"
+    text = f"Order #{o['id']} placed - {catalog.price_text(o['total'])}" if o else "No order"
     return ui.View("Thank you!", back=False, body=(
         ui.Text(text, "title"), ui.Text(f"Arrives in 2 days at {ctx.data['address']}", "caption"),
         ui.Button("Continue shopping", ui.call("done"), id="continue")))
@@ -135,7 +135,7 @@ def order_done(ctx: Ctx) -> ui.View:
 
 def orders(ctx: Ctx) -> ui.View:
     rows = tuple(ui.Row(f"Order #{o['id']}", sub=f"{', '.join(i['item'] for i in o['items'])} - {o['status']}",
-                        trailing=C.price_text(o["total"]), on=ui.push("order", id=o["id"]), id="order")
+                        trailing=catalog.price_text(o["total"]), on=ui.push("order", id=o["id"]), id="order")
                  for o in reversed(ctx.data["orders"]))
     return ui.View("Your orders", body=rows or (ui.Text("No orders yet", "caption"),))
 
@@ -146,7 +146,7 @@ def order(ctx: Ctx) -> ui.View:
         return ui.View("Order", body=(ui.Text("Order not found", "caption"),))
     body = (ui.Text(f"Order #{o['id']} - {o['status']}", "title"),
             *(ui.Row(i["item"], trailing=f"x{i['qty']}") for i in o["items"]),
-            ui.Text(f"Total {C.price_text(o['total'])}", "body"))
+            ui.Text(f"Total {catalog.price_text(o['total'])}", "body"))
     if o["status"] == "Placed":
         body += (ui.Button("Cancel order", ui.overlay("cancel_reason", id=o["id"]), "danger", "cancel_order"),)
     return ui.View(f"Order #{o['id']}", body=body)
@@ -160,7 +160,7 @@ def wishlist(ctx: Ctx) -> ui.View:
 def confirm_pay(ctx: Ctx) -> ui.Dialog:
     d = ctx.data
     total = cart_total(d) - discount(d)
-    return ui.Dialog(f"Pay {C.price_text(total)}?", text=f"Charged to {d['card']}. Delivery to {d['address']}.",
+    return ui.Dialog(f"Pay {catalog.price_text(total)}?", text=f"Charged to {d['card']}. Delivery to {d['address']}.",
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
                               ui.Button("Pay", ui.call("place_order"), id="pay")))
 
@@ -239,7 +239,7 @@ def move(ctx: Ctx, name: str) -> None:
 
 def apply(ctx: Ctx) -> None:
     code = ctx.field("promo").strip().upper()
-    if code in C.COUPONS:
+    if code in catalog.COUPONS:
         ctx.data["coupon"] = code
         ctx.effect("coupon_applied", f"promo code {code} applied", code=code)
         ctx.toast(f"{code} applied")

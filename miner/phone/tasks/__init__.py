@@ -12,7 +12,7 @@ from typing import Mapping
 
 from m2.errors import NotFound
 from miner.environment import Task
-from miner.phone import state as S
+from miner.phone import state as phone_state
 from miner.phone.app import App
 from miner.phone.apps import APPS, app_by_name, build_world
 from miner.phone.tasks import (calendar, contacts, cross_app, launcher, mail, maps, messages, music, notes,
@@ -46,7 +46,7 @@ def list_templates(app: str | None = None) -> list[TaskTemplate]:
 def initial_state(task: Task | None, phone_seed: int, apps: Mapping[str, App] = APPS) -> dict:
     """The phone state at a task's start (the home screen of the seeded world without one)."""
     if task is None or task.template is None:
-        state = S.new_state(build_world(phone_seed if task is None else task.seed, apps))
+        state = phone_state.new_state(build_world(phone_seed if task is None else task.seed, apps))
         if task is not None and task.app:
             app = app_by_name(task.app, apps)
             if app is not None:
@@ -59,15 +59,15 @@ def initial_state(task: Task | None, phone_seed: int, apps: Mapping[str, App] = 
     data = build_world(task.seed)
     if t.setup is not None:
         t.setup(data, dict(task.params))
-    state = S.new_state(data)
-    if t.start != S.LAUNCHER:
+    state = phone_state.new_state(data)
+    if t.start != phone_state.LAUNCHER:
         _start_in(state, APPS[t.start])
     return state
 
 
 def _start_in(state: dict, app: App) -> None:
     state["stacks"][app.id] = []
-    S.push_frame(state, app.id, app.start, {}, 0.0)
+    phone_state.push_frame(state, app.id, app.start, {}, 0.0)
     state["fg"] = app.id
 
 

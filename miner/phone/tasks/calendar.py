@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone.tasks.base import TaskTemplate, norm
 
 TITLES = ("Dentist", "Team sync", "Gym session", "Call with Mum", "Haircut", "Pick up parcel", "Budget review",
@@ -18,8 +18,8 @@ def _new_sample(rng, world):
     day = rng.randrange(1, 7)
     people = world["contacts"]["people"]
     guest = rng.choice(people)["first"]
-    return {"title": rng.choice(TITLES), "day": day, "date": days[day], "time": rng.choice(C.TIMES[1:]),
-            "guest": guest, "place": rng.choice(C.PLACES)[0]}
+    return {"title": rng.choice(TITLES), "day": day, "date": days[day], "time": rng.choice(catalog.TIMES[1:]),
+            "guest": guest, "place": rng.choice(catalog.PLACES)[0]}
 
 
 def _match(e, p) -> bool:
@@ -47,7 +47,7 @@ def _extra_check(state, p) -> bool:
 
 def _existing_sample(rng, world):
     e = rng.choice(world["calendar"]["events"])
-    new_time = rng.choice([t for t in C.TIMES if t != e["time"]])
+    new_time = rng.choice([t for t in catalog.TIMES if t != e["time"]])
     return {"title": e["title"], "id": e["id"], "time": new_time, "date": world["calendar"]["days"][e["day"]]}
 
 

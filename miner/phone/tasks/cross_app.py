@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone.tasks import maps as maps_tasks
 from miner.phone.tasks import shop as shop_tasks
 from miner.phone.tasks.base import SolutionError, TaskTemplate, norm
@@ -45,7 +45,7 @@ def _route_check(state, p):
 
 
 def _ride_sample(rng, world):
-    return _person(rng, world, option=rng.choice([r[0] for r in C.RIDES]))
+    return _person(rng, world, option=rng.choice([r[0] for r in catalog.RIDES]))
 
 
 def _ride_solve(d, p):
@@ -121,7 +121,7 @@ def _email_contact_solve(d, p):
 
 
 def _share_place_sample(rng, world):
-    name, _, addr = rng.choice(C.PLACES)
+    name, _, addr = rng.choice(catalog.PLACES)
     threads = sorted(world["messages"]["threads"])
     to = rng.choice([x["first"] for x in world["contacts"]["people"]])
     last = next(x["last"] for x in world["contacts"]["people"] if x["first"] == to)
@@ -138,7 +138,7 @@ def _share_place_solve(d, p):
 
 
 def _share_song_sample(rng, world):
-    title, artist, _ = rng.choice(C.SONGS)
+    title, artist, _ = rng.choice(catalog.SONGS)
     to = rng.choice([x["first"] for x in world["contacts"]["people"]])
     last = next(x["last"] for x in world["contacts"]["people"] if x["first"] == to)
     return {"song": title, "artist": artist, "to": to, "full": f"{to} {last}", "query": title}

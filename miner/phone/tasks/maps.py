@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone.tasks.base import TaskTemplate, norm
 
 MODES = ("Transit", "Walk", "Bike")
@@ -21,9 +21,9 @@ def find_place(d, query: str, result: str) -> None:
 
 
 def _place_sample(rng, world):
-    name, kind, addr = rng.choice(C.PLACES)
+    name, kind, addr = rng.choice(catalog.PLACES)
     return {"place": name, "query": rng.choice((name, name.split()[0] if len(name.split()[0]) > 3 else name)),
-            "mode": rng.choice(MODES), "mode_lower": "", "option": rng.choice([r[0] for r in C.RIDES])}
+            "mode": rng.choice(MODES), "mode_lower": "", "option": rng.choice([r[0] for r in catalog.RIDES])}
 
 
 def _with_mode(rng, world):

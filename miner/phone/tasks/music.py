@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone.tasks.base import TaskTemplate
 
 PLAYLIST_NAMES = ("Road trip", "Focus", "Party mix", "Sunday", "Running", "Dinner")
@@ -13,7 +13,7 @@ def music(state) -> dict:
 
 
 def _song_sample(rng, world):
-    title, artist, _ = rng.choice(C.SONGS)
+    title, artist, _ = rng.choice(catalog.SONGS)
     playlists = sorted(world["music"]["playlists"])
     return {"song": title, "artist": artist, "playlist": rng.choice(playlists), "new": rng.choice(PLAYLIST_NAMES),
             "query": rng.choice((title, title.split()[0]))}

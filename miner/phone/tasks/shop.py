@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone.tasks.base import TaskTemplate
 
-NAMES = [p[0] for p in C.PRODUCTS]
+NAMES = [p[0] for p in catalog.PRODUCTS]
 
 
 def shop(state) -> dict:
@@ -31,7 +31,7 @@ def _query(rng, item: str) -> str:
 def _item_sample(rng, world):
     item = rng.choice(NAMES)
     return {"item": item, "query": _query(rng, item), "qty": rng.choice((1, 1, 2, 3)),
-            "code": rng.choice(sorted(C.COUPONS))}
+            "code": rng.choice(sorted(catalog.COUPONS))}
 
 
 def _add_solve(d, p):
@@ -86,8 +86,8 @@ def _remove_solve(d, p):
 
 
 def _category_sample(rng, world):
-    cat = rng.choice(C.CATEGORIES[:4])
-    item = rng.choice([p[0] for p in C.PRODUCTS if p[1] == cat])
+    cat = rng.choice(catalog.CATEGORIES[:4])
+    item = rng.choice([p[0] for p in catalog.PRODUCTS if p[1] == cat])
     return {"item": item, "category": cat}
 
 
