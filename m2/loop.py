@@ -42,8 +42,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from evaluation.ground_truth import confirmed
 from m2store import Store
+from miner import config as mconfig
+from miner.agents.scorer_file import load as load_scorer_file
 from miner.environment import Task
+from miner.phone import instantiate, list_templates
+from miner.search import SearchConfig
+from miner.session import MiningSession, trees_of_run
+from recycler.recycle import recycled_intents
+from trainer import intents as gen
+from trainer import scorers as S
+from trainer import train as T
+from trainer.events import LoopStarted, StageFinished, StageStarted, TrainingRun
+from trainer.scorers import FeatureReader, from_reference, from_store
 
 STAGES = ("warmup", "basic", "complex", "recycled")
 
@@ -88,8 +100,6 @@ class LoopConfig:
 # -- tasks ---------------------------------------------------------------------------------
 def heldout_tasks(cfg: LoopConfig) -> list[Task]:
     """Held-out template tasks: the longest-first templates with >= heldout_min_length steps."""
-    from miner.phone import instantiate, list_templates
-
     found = []
     for t in sorted(list_templates(), key=lambda t: t.id):
         task = instantiate(t.id, seed=1000 + cfg.seed)
@@ -104,8 +114,6 @@ def heldout_tasks(cfg: LoopConfig) -> list[Task]:
 
 def warmup_tasks(cfg: LoopConfig, heldout: Sequence[Task]) -> list[Task]:
     """Template tasks for warm-up training: none of the held-out templates, shortest first."""
-    from miner.phone import instantiate, list_templates
-
     held = {t.template for t in heldout}
     pool = [instantiate(t.id, seed=cfg.seed) for t in sorted(list_templates(), key=lambda t: t.id) if t.id not in held]
     pool.sort(key=lambda t: (hashlib.sha256(f"w{cfg.seed}:{t.template}".encode()).hexdigest()))
@@ -127,8 +135,6 @@ class StageResult:
 class Loop:
     def __init__(self, store: Store, out: str | Path, cfg: LoopConfig, *, loop_id: str = "default",
                  log: Callable[[str], None] = print) -> None:
-        from trainer import events as _events  # noqa: F401 - registers the loop's events
-
         self.store = store
         self.out = Path(out)
         self.cfg = cfg
@@ -149,8 +155,6 @@ class Loop:
     @property
     def reader(self):
         if self._reader is None:
-            from trainer.scorers import FeatureReader
-
             self._reader = FeatureReader()
         return self._reader
 
@@ -167,20 +171,14 @@ class Loop:
         return value
 
     def _warmup_data(self, heldout):
-        from trainer.scorers import from_reference
-
         tasks = warmup_tasks(self.cfg, heldout)
         return self._cached("warmup:" + ",".join(t.task_id for t in tasks),
                             lambda: from_reference(tasks, reader=self.reader))
 
     def _tree_data(self, tree_id: str):
-        from trainer.scorers import from_store
-
         return self._cached("tree:" + tree_id, lambda: from_store(self.store, [tree_id], reader=self.reader))
 
     def _mined_trees(self) -> list[str]:
-        from miner.session import trees_of_run
-
         trees: list[str] = []
         for stage in self.cfg.stages:
             if stage == "warmup":
@@ -191,9 +189,6 @@ class Loop:
 
     # -- agents ------------------------------------------------------------------------------
     def mining_config(self, models: dict[str, str]):
-        from miner import config as mconfig
-        from miner.search import SearchConfig
-
         infer = {"backend": "offline"}
         judge = {"backend": "offline"}
         if models.get("infer"):
@@ -205,9 +200,6 @@ class Loop:
             agents={"infer": [dict(infer)], "orchestra": dict(infer), "judge": judge}, seed=self.cfg.seed)
 
     def _mine(self, run_id: str, tasks: Sequence[Task], models: dict[str, str]):
-        from miner import config as mconfig
-        from miner.session import MiningSession
-
         cfg = self.mining_config(models)
         env = mconfig.build_environment(cfg)
         agents = mconfig.build_agents(cfg)
@@ -222,8 +214,6 @@ class Loop:
 
     # -- stages ------------------------------------------------------------------------------
     def run(self) -> list[StageResult]:
-        from trainer.events import LoopStarted
-
         heldout = heldout_tasks(self.cfg)
         evs = self._events()
         if not evs:
@@ -255,8 +245,6 @@ class Loop:
         return results
 
     def _stage(self, index: int, stage: str, heldout, models, failed, evs) -> StageResult:
-        from trainer.events import StageFinished, StageStarted
-
         started = next((p for t, p in evs if t == "stage_started" and p["stage"] == stage), None)
         notes: list[str] = []
         if started is None:
@@ -284,8 +272,6 @@ class Loop:
         return StageResult(stage, index, mined, evaluation, new_models, notes=notes)
 
     def _generate(self, stage: str, index: int, failed: list[dict[str, Any]]) -> tuple[list[Task], list[str]]:
-        from trainer import intents as gen
-
         n = self.cfg.tasks_per_stage
         seed = self.cfg.seed * 1000 + index
         notes: list[str] = []
@@ -308,8 +294,6 @@ class Loop:
     def _recycled(self, n: int) -> list[Task]:
         """The recycler's verified intents on the trees mined so far (recycled now, idempotently);
         longer recycled paths first (a one-step app opening teaches least)."""
-        from recycler.recycle import recycled_intents
-
         found = recycled_intents(self.store, self._mined_trees())
         found.sort(key=lambda r: (-r["steps"], r["tree_id"], r["node_id"]))
         seen: set[str] = set()
@@ -323,9 +307,6 @@ class Loop:
 
     # -- training -------------------------------------------------------------------------------
     def _train(self, stage: str, index: int, models: dict[str, str]) -> dict[str, str]:
-        from trainer import scorers as S
-        from trainer.events import TrainingRun
-
         heldout = [Task.from_dict(t) for t in self._events()[0][1]["heldout"]]
         data = S.Dataset().extend(self._warmup_data(heldout))
         trees = self._mined_trees()
@@ -354,8 +335,6 @@ class Loop:
         return out
 
     def _train_lora(self, stage: str, index: int, trees: list[str]) -> dict[str, str]:
-        from trainer import train as T
-
         out = {}
         for kind in ("sft", "judge"):
             dest = self.out / f"{index:02d}-{stage}" / f"lora-{kind}"
@@ -374,10 +353,6 @@ class Loop:
 
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, stage: str, models: dict[str, str], heldout: Sequence[Task]) -> dict[str, Any]:
-        from miner.agents.scorer_file import load as load_scorer_file
-        from evaluation.ground_truth import confirmed
-        from trainer import scorers as S
-
         summary = self._mine(f"{self.loop_id}-{stage}-eval", heldout, models)
         good = mined = confirmed_trees = 0
         per_task = []

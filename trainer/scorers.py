@@ -28,7 +28,9 @@ scorer = "infer.pt"`` (and ``[agents.judge] ... scorer = "judge.pt"``) loads it
 
 from __future__ import annotations
 
+import argparse
 import hashlib
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,8 +38,17 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from miner import scratch
 from miner.actions import Action, action_from_json, equivalent
+from miner.agents import offline
 from miner.agents.base import Step
+from miner.agents.offline import JUDGE_WEIGHTS, WEIGHTS, OfflineOrchestraAgent
+from miner.agents.offline.features import (FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES, LEARNED,
+                                          LinearScorer)
+from miner.agents.scorer_file import load as load_scorer_file
+from miner.phone import TASKS, VirtualPhone, instantiate, reference_solution
+from miner.search import Agents, SearchConfig, history
+from miner.session import UIXmlCodec
 
 
 class ScorerError(ValueError):
@@ -100,8 +111,6 @@ class FeatureReader:
     """Feature vectors through the offline agents' public API (one embedder)."""
 
     def __init__(self, infer=None, judge_weights: dict[str, float] | None = None):
-        from miner.agents import offline
-
         self.offline = offline
         self.infer = infer or offline.OfflineInferAgent(0)
         self.judge = offline.OfflineJudgeAgent(embedder=self.infer.embedder)
@@ -140,8 +149,6 @@ def _success_set(state) -> set[int]:
 def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = True,
                reader: FeatureReader | None = None, max_negatives: int = 8) -> Dataset:
     """Decisions and judge samples from the finished trees of ``store`` (all, or ``tree_ids``)."""
-    from miner.session import UIXmlCodec
-
     if tree_ids is None:
         _, rows = store.sql("SELECT stream_id FROM events WHERE type = 'tree_finished' ORDER BY seq")
         tree_ids = [r[0] for r in rows]
@@ -204,8 +211,6 @@ def from_reference(tasks: Sequence[Any], *, reader: FeatureReader | None = None,
     positive = the reference action, negatives = the options the agent scores above it (else
     its best others); judge: valid = the screen after each reference step, invalid = the
     screen after the agent's best wrong option there."""
-    from miner.phone import VirtualPhone, reference_solution
-
     reader = reader or FeatureReader()
     out = Dataset()
     phone = VirtualPhone(width=width, height=height)
@@ -247,11 +252,6 @@ def from_search(tasks: Sequence[Any], *, reader: FeatureReader | None = None, co
     """Judge samples from search trees on virtual-phone template tasks: every executed node, valid
     when its path is a prefix of the task's reference solution, invalid otherwise — the branches
     the search really explores, which the reference alone does not show."""
-    from miner import scratch
-    from miner.agents.offline import OfflineOrchestraAgent
-    from miner.phone import VirtualPhone, reference_solution
-    from miner.search import Agents, SearchConfig, history
-
     reader = reader or FeatureReader()
     config = config or SearchConfig(c=0.3)
     agents = Agents(infer=[(reader.infer, config.k)], judge=reader.judge,
@@ -360,7 +360,6 @@ def train_infer(decisions: Sequence[Decision], init: dict[str, float] | None = N
     """Train the action scorer; returns the ``nn.Linear`` and its metrics (held-out accuracy before/after)."""
     import torch
 
-    from miner.agents.offline import FEATURES, WEIGHTS
 
     if not decisions:
         raise ScorerError("no training decisions: the data has no success path with a failed sibling")
@@ -390,7 +389,6 @@ def train_judge(samples: Sequence[JudgeSample], init: dict[str, float] | None = 
     """Train the process scorer (logistic regression, classes re-weighted to balance)."""
     import torch
 
-    from miner.agents.offline import JUDGE_FEATURES, JUDGE_WEIGHTS
 
     labels = {s.label for s in samples}
     if labels != {0, 1}:
@@ -423,8 +421,6 @@ def reference_tasks(seeds: Sequence[int], *, apps: Sequence[str] | None = None,
                     exclude_apps: Sequence[str] = ()) -> list[Any]:
     """Virtual-phone template tasks for ``seeds``: every template, or those touching ``apps``,
     minus those touching ``exclude_apps`` (a leave-apps-out split)."""
-    from miner.phone import TASKS, instantiate
-
     out = []
     for tid, t in TASKS.items():
         touched = {t.app, *t.apps}
@@ -441,9 +437,6 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
     """Learn both scorers from the reference solutions of ``tasks`` (the paper warm-starts its
     agents on open data; the offline agents warm-start on the virtual phone's templates), from
     the hand-set weights.  Returns ``{"infer": ..., "judge": ...}`` as :func:`save_weights` writes it."""
-    from miner.agents.offline.features import (FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES,
-                                               LinearScorer)
-
     hyper = hyper or ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, test_fraction=0.2)
     reader = reader or FeatureReader()
     data = from_reference(tasks, reader=reader, judge=judge, max_negatives=40)
@@ -475,8 +468,6 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
 def save_weights(learned: dict[str, Any], path: str | Path) -> Path:
     """Write learned weights as JSON (atomically): the offline agents' defaults when it is
     ``miner/agents/offline/weights.json``."""
-    import json
-
     p = Path(path)
     tmp = p.with_suffix(p.suffix + ".tmp")
     tmp.write_text(json.dumps(learned, indent=1, sort_keys=True) + "\n", encoding="utf-8")
@@ -488,7 +479,6 @@ def save_weights(learned: dict[str, Any], path: str | Path) -> Path:
 def save(module, kind: str, path: str | Path, metrics: dict[str, Any] | None = None) -> Path:
     import torch
 
-    from miner.agents.offline import FEATURES, JUDGE_FEATURES
 
     if kind not in ("infer", "judge"):
         raise ScorerError(f"scorer kind must be infer or judge, not {kind!r}")
@@ -503,8 +493,6 @@ def save(module, kind: str, path: str | Path, metrics: dict[str, Any] | None = N
 
 
 def weights_of(module, kind: str) -> dict[str, float]:
-    from miner.agents.offline import FEATURES, JUDGE_FEATURES
-
     names = FEATURES if kind == "infer" else JUDGE_FEATURES
     w = module.weight.detach().reshape(-1).tolist()
     return {n: float(v) for n, v in zip(names, w)}
@@ -514,17 +502,12 @@ def load_weights(path: str | Path | None, kind: str) -> dict[str, float] | None:
     """The weights of a saved scorer (None: the hand-tuned ones)."""
     if path is None:
         return None
-    from miner.agents.scorer_file import load as load_scorer_file
 
     return load_scorer_file(path, kind)["weights"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m trainer.scorers warm-start``: learn the offline agents' default weights."""
-    import argparse
-
-    from miner.agents.offline.features import LEARNED
-
     ap = argparse.ArgumentParser(prog="python -m trainer.scorers", description=main.__doc__)
     ap.add_argument("command", choices=["warm-start"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[3, 4, 5],
