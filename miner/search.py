@@ -163,7 +163,7 @@ class SearchContext:
     seed: int = 0
     observations: dict[int, Observation] = field(default_factory=dict)
     snapshots: dict[str, bytes] = field(default_factory=dict)
-    _at: int | None = None  # the node the environment is known to be at
+    at_node: int | None = None  # the node the environment is known to be at
 
     # -- observations as blobs ---------------------------------------------
     def record(self, obs: Observation) -> E.ObservationRef:
@@ -205,13 +205,13 @@ class SearchContext:
                 self.snapshots[node.snapshot] = data
             self.env.restore(data)
             cost["restores"] += 1
-        elif self._at != node_id:
+        elif self.at_node != node_id:
             self._replay(tree, node_id, cost)
-        self._at = node_id
+        self.at_node = node_id
 
     def _replay(self, tree: TreeState, node_id: int, cost: dict[str, float]) -> None:
         """Reset and replay the node's path, checking each screen against the log."""
-        self._at = None
+        self.at_node = None
         obs = self.env.reset(self.task)
         cost["restores"] += 1
         root_ref = tree.nodes[ROOT].observation or {}
@@ -231,7 +231,7 @@ class SearchContext:
                                       "differs from the one the log recorded")
 
     def forget_position(self) -> None:
-        self._at = None
+        self.at_node = None
 
 
 # -- derived facts about the tree (never stored) --------------------------------
@@ -427,7 +427,7 @@ def execute(ctx: SearchContext, tree: TreeState, node_id: int) -> tuple[list[E.E
             obs = ctx.env.observe()
             ref = ctx.record(obs)
             snap = ctx.save_snapshot()
-            ctx._at = node_id
+            ctx.at_node = node_id
             ctx.observations[node_id] = obs
             events.append(E.NodeExpanded(node_id=node_id, action=node.action, observation=ref, snapshot=snap,
                                          cost=_cost(cost)))

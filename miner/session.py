@@ -141,7 +141,7 @@ class MiningSession:
             return tree, ctx
         self.commit(tree, [E.TreeStarted(root=root, snapshot=snap, **started)], run_id)
         ctx.observations[0] = obs
-        ctx._at = 0
+        ctx.at_node = 0
         return tree, ctx
 
     def _reset(self, ctx: SearchContext, task: Task) -> tuple[Observation, E.ObservationRef, str | None]:
