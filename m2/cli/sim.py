@@ -72,7 +72,7 @@ def tasks_cmd(app: str | None, as_json: bool, seed: int) -> None:
 def shot_cmd(task: str, seed: int, out: str, width: int, height: int) -> None:
     """Render TASK's start screen (TASK is a template id) to a PNG file."""
     _template(task)
-    phone = _phone(width, height, seed)
+    phone = VirtualPhone(width, height, seed)
     phone.reset_state(instantiate(task, seed))
     image = phone.renderer.paint(phone.layout().ops)
     directory = os.path.dirname(os.path.abspath(out))
@@ -87,13 +87,6 @@ def shot_cmd(task: str, seed: int, out: str, width: int, height: int) -> None:
         os.unlink(tmp)
         raise
     click.echo(f"wrote {out} ({width}x{height}, the start screen of {task}#s{seed})")
-
-
-def _phone(width: int, height: int, seed: int):
-    try:
-        return VirtualPhone(width, height, seed)
-    except ValueError as err:
-        raise UserError(str(err)) from None
 
 
 def _read_actions(text: str) -> Iterator[tuple[int, object]]:
@@ -127,7 +120,7 @@ def play_cmd(task: str, actions_file, seed: int, reference: bool, labels: int) -
     _template(task)
     if reference == (actions_file is not None):
         raise UserError("give an ACTIONS_FILE (or - for stdin) or --reference, not both or neither")
-    phone = _phone(1080, 2400, seed)
+    phone = VirtualPhone(1080, 2400, seed)
     t = instantiate(task, seed)
     if reference:
         actions = reference_solution(t, phone)
@@ -186,10 +179,7 @@ def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int,
     if task_id is not None:
         _template(task_id)
         task = instantiate(task_id, seed)
-    try:
-        phone = VirtualPhone(width, height, seed, image_format="png")
-    except ValueError as err:
-        raise UserError(str(err)) from None
+    phone = VirtualPhone(width, height, seed, image_format="png")
     echo = (lambda line: click.echo(f"adbd: {line}", err=True)) if verbose else None
     dev = VirtualAdbDevice(phone, task=task, port=port, idle_timeout=idle_timeout, adb_keyboard=adb_keyboard,
                            console_port=console_port, on_command=echo)
@@ -221,10 +211,7 @@ def fuzz_cmd(steps: int, seeds: tuple[int, ...], width: int, height: int, as_jso
     """Walk every app at random and check the phone's invariants after every step."""
     total = FuzzReport()
     for seed in seeds or (0,):
-        try:
-            report = fuzz(seed=seed, steps=steps, width=width, height=height)
-        except ValueError as err:
-            raise UserError(str(err)) from None
+        report = fuzz(seed=seed, steps=steps, width=width, height=height)
         total.merge(report)
         if not as_json:
             click.echo(f"seed {seed}: {report.summary()}", err=True)

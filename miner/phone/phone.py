@@ -12,6 +12,7 @@ import copy
 import pickle
 from typing import Any, Mapping, Sequence
 
+from m2.errors import UsageError
 from miner.actions import Action, ActionError
 from miner.environment import DeviceError, Observation, StepResult, Task
 from miner.phone import layout as screen_layout
@@ -69,7 +70,7 @@ class VirtualPhone:
                  image_format: str = "jpeg", render_cache: int = 96, apps: "Sequence[App] | None" = None,
                  render: bool = True):
         if not (320 <= width <= 4096 and 480 <= height <= 8192):
-            raise ValueError("screen must be between 320x480 and 4096x8192 pixels")
+            raise UsageError("screen must be between 320x480 and 4096x8192 pixels")
         self.width, self.height, self.seed = width, height, seed
         self.apps: Mapping[str, App] = APPS if apps is None else installed(apps)
         self.renderer = Renderer(width, height, cache_size=render_cache, image_format=image_format)
