@@ -80,7 +80,7 @@ def mine(task: Task, env: Environment, agents: Agents, config: SearchConfig, see
                           config=config.to_dict(), agents=agents.describe(), seed=seed, root=ctx.record(obs),
                           snapshot=ctx.save_snapshot(), run_id=None, run_index=None)])
     ctx.observations[0] = obs
-    ctx._at = 0
+    ctx.at_node = 0
     while tree.iterations < config.iterations and not (tree.successes and config.stop_on_success):
         batch = iteration(ctx, tree)
         if not batch:
