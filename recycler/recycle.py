@@ -18,23 +18,27 @@ from __future__ import annotations
 
 import re
 import time
-import tomllib
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
+from m2 import configfile
+from m2.errors import UsageError
 from m2store import Store
-from m2store import events as E
+from m2store import events as store_events
 from m2store.errors import ConcurrencyConflict
 from m2store.events import RecordedEvent
 from m2store.reducer import ROOT, TreeState, apply, fold
 from miner.actions import action_from_json
+from miner.agents import backends
+from miner import search
 from miner.agents.base import Step
+from miner.session import UIXmlCodec
 from miner.environment import Observation
-from recycler import events as RE
-from recycler.backends import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
-from recycler.reading import PathStep, Trajectory, norm, read_screen
+from recycler import events as recycling_events
+from recycler.agents import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
+from recycler.reading import PathStep, CandidatePath, norm, read_screen
 
 SKIP_REASONS = {
     "original": "the original intent's own success path",
@@ -45,7 +49,7 @@ SKIP_REASONS = {
 }
 
 
-class RecycleError(ValueError):
+class RecycleError(UsageError):
     """A recycling configuration or request the user must fix."""
 
 
@@ -66,12 +70,7 @@ class RecycleConfig:
         """A TOML file: ``[recycle]`` min_score, seed; ``[recycle.filter]``,
         ``[recycle.describer]``, ``[recycle.judge]`` backend tables (as for ``m2 mine``)."""
         p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise RecycleError(f"config file {p} does not exist") from None
-        except tomllib.TOMLDecodeError as err:
-            raise RecycleError(f"{p} is not valid TOML: {err}") from None
+        data = configfile.read_toml(p, RecycleError)
         sec = data.get("recycle")
         if not isinstance(sec, dict) or set(data) - {"recycle"}:
             raise RecycleError(f"{p}: expected one [recycle] section (min_score, seed, filter, describer, judge)")
@@ -154,20 +153,20 @@ def candidates(state: TreeState, loading: Callable[[int], bool] | None = None) -
 
 # -- reading a tree's observations ---------------------------------------------------------
 class TreeReader:
-    """Observations of a tree's nodes, decoded from the blobs (cached per tree)."""
+    """Observations of a tree's nodes, decoded from the blobs (cached per tree).  The history
+    a judge is shown is the search's own (:func:`miner.search.history`): the same steps and
+    screens as when the tree was mined."""
 
     def __init__(self, store: Store, state: TreeState) -> None:
-        from miner.session import UIXmlCodec
-
         self.store = store
         self.state = state
         self.codec = UIXmlCodec()
         self._obs: dict[int, Observation] = {}
 
-    def observation(self, node_id: int) -> Observation:
+    def observation(self, tree: TreeState, node_id: int) -> Observation:
         obs = self._obs.get(node_id)
         if obs is None:
-            ref = self.state.nodes[node_id].observation
+            ref = tree.nodes[node_id].observation
             if ref is None:
                 raise ValueError(f"node {node_id} has no observation")
             obs = self.codec.decode(ref, self.store.get_blob(ref["screenshot"]), self.store.get_blob(ref["ui"]))
@@ -175,29 +174,17 @@ class TreeReader:
         return obs
 
     def loading(self, node_id: int) -> bool:
-        return read_screen(self.observation(node_id)).loading
+        return read_screen(self.observation(self.state, node_id)).loading
 
-    def trajectory(self, node_id: int) -> Trajectory:
+    def trajectory(self, node_id: int) -> CandidatePath:
         path = self.state.path_to(node_id)
         steps = tuple(PathStep(action_from_json(self.state.nodes[n].action), self.state.nodes[n].description)
                       for n in path[1:])
-        return Trajectory(steps=steps, observations=tuple(self.observation(n) for n in path))
+        return CandidatePath(steps=steps, observations=tuple(self.observation(self.state, n) for n in path))
 
     def history(self, node_id: int) -> list[Step]:
         """The steps to the node, each with the screen it was taken on (what the judge sees)."""
-        path = self.state.path_to(node_id)
-        return [Step(action=action_from_json(self.state.nodes[n].action), description=self.state.nodes[n].description,
-                     observation=self.observation(p)) for p, n in zip(path, path[1:])]
-
-
-def _usage(u: Any) -> E.Usage:
-    return E.Usage(calls=u.calls, prompt_tokens=u.prompt_tokens, completion_tokens=u.completion_tokens,
-                   latency_s=round(u.latency_s, 6))
-
-
-def _recorded(stream: str, first_seq: int, first_version: int, batch: list[E.Event]) -> list[RecordedEvent]:
-    return [RecordedEvent(first_seq + i, ev.event_id, stream, first_version + i, ev.TYPE, ev.payload())
-            for i, ev in enumerate(batch)]
+        return search.history(self, self.state, node_id)
 
 
 # -- the recycler ------------------------------------------------------------------------------
@@ -210,13 +197,11 @@ class Recycler:
         self.filter = filter or make_filter(config.filter, config.seed)
         self.describer = describer or make_describer(config.describer, config.seed)
         if judge is None:
-            from miner import config as mconfig
-
             spec = dict(config.judge)
-            if spec.get("backend") not in mconfig.BACKENDS or spec.get("backend") == "random":
+            if spec.get("backend") not in backends.BACKENDS or spec.get("backend") == "random":
                 raise RecycleError(f"recycle.judge: unknown backend {spec.get('backend')!r}; "
                                    "expected offline, openai or transformers")
-            judge = mconfig.make_agent("judge", spec, config.seed)
+            judge = backends.make_agent("judge", spec, config.seed)
         self.judge = judge
 
     def trees(self, ids: Iterable[str] | None = None) -> list[str]:
@@ -264,60 +249,60 @@ class Recycler:
                 reader.state = state
                 summary.already += node_id in state.recycle_stage
                 continue
-            for ev in _recorded(tree_id, res.first_seq, state.version + 1, batch):
+            for ev in RecordedEvent.batch(tree_id, res.first_seq, state.version + 1, batch):
                 apply(state, ev)
             self._count(summary, batch)
         return summary
 
     @staticmethod
-    def _count(summary: Summary, batch: list[E.Event]) -> None:
+    def _count(summary: Summary, batch: list[store_events.Event]) -> None:
         summary.candidates += 1
         for ev in batch:
-            if isinstance(ev, RE.RecycleFiltered) and not ev.passed:
+            if isinstance(ev, recycling_events.RecycleFiltered) and not ev.passed:
                 summary.filtered_out += 1
-            elif isinstance(ev, RE.RecycledIntentGenerated):
+            elif isinstance(ev, recycling_events.RecycledIntentGenerated):
                 summary.generated += 1
-            elif isinstance(ev, RE.TrajectoryRecycled):
+            elif isinstance(ev, recycling_events.TrajectoryRecycled):
                 summary.recycled += 1
-            elif isinstance(ev, RE.RecycleRejected):
+            elif isinstance(ev, recycling_events.RecycleRejected):
                 summary.rejected[ev.reason] += 1
 
-    def consider(self, state: TreeState, reader: TreeReader, node_id: int) -> list[E.Event]:
+    def consider(self, state: TreeState, reader: TreeReader, node_id: int) -> list[store_events.Event]:
         """The events of one candidate: filter, then (if it passes) intent and verification."""
         traj = reader.trajectory(node_id)
         threshold = self.config.min_score
         v = self.filter.score(traj)
         score = min(1.0, max(0.0, float(v.score)))
         passed = score >= threshold
-        batch: list[E.Event] = [RE.RecycleFiltered(
+        batch: list[store_events.Event] = [recycling_events.RecycleFiltered(
             node_id=node_id, path=state.path_to(node_id), score=score, threshold=threshold, passed=passed,
-            rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt, usage=_usage(v.usage))]
+            rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt, usage=store_events.Usage.of(v.usage))]
         if not passed:
             return batch
         d = self.describer.describe(traj)
         intent = " ".join(d.intent.split())
-        batch.append(RE.RecycledIntentGenerated(node_id=node_id, intent=intent, raw=d.raw, backend=self.describer.name,
-                                                prompt=d.prompt, usage=_usage(d.usage)))
+        batch.append(recycling_events.RecycledIntentGenerated(node_id=node_id, intent=intent, raw=d.raw, backend=self.describer.name,
+                                                prompt=d.prompt, usage=store_events.Usage.of(d.usage)))
         if not intent:
-            batch.append(RE.RecycleRejected(node_id=node_id, reason="no_intent", detail="the describer wrote no intent"))
+            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="no_intent", detail="the describer wrote no intent"))
             return batch
         if norm(intent) == norm(state.intent):
-            batch.append(RE.RecycleRejected(node_id=node_id, reason="original_intent",
+            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="original_intent",
                                             detail="the intent is the tree's own intent"))
             return batch
         same = next((n for n, i in state.recycled.items() if norm(i) == norm(intent)), None)
         if same is not None:
-            batch.append(RE.RecycleRejected(node_id=node_id, reason="duplicate",
+            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="duplicate",
                                             detail=f"node {same} was already recycled with this intent"))
             return batch
-        out = self.judge.outcome(intent, reader.observation(node_id), reader.history(node_id))
-        judgment = E.OutcomeJudgment(status=out.status, rationale=out.rationale, raw=out.raw,
+        out = self.judge.outcome(intent, reader.observation(state, node_id), reader.history(node_id))
+        judgment = store_events.OutcomeJudgment(status=out.status, rationale=out.rationale, raw=out.raw,
                                      backend=getattr(self.judge, "name", type(self.judge).__name__),
-                                     usage=_usage(out.usage))
+                                     usage=store_events.Usage.of(out.usage))
         if out.status == "success":
-            batch.append(RE.TrajectoryRecycled(node_id=node_id, intent=intent, judgment=judgment))
+            batch.append(recycling_events.TrajectoryRecycled(node_id=node_id, intent=intent, judgment=judgment))
         else:
-            batch.append(RE.RecycleRejected(node_id=node_id, reason="judge", judgment=judgment,
+            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="judge", judgment=judgment,
                                             detail=f"the judge says {out.status}: {out.rationale}"))
         return batch
 

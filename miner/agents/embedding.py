@@ -22,12 +22,15 @@ from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
+from m2.errors import BackendError
+
+
 DIM = 384
 ENCODE_THREADS = 1  # see the module's docstring: fixed, not a cap
 DEFAULT_CACHE_SIZE = 50_000
 
 
-class EmbedderUnavailable(RuntimeError):
+class EmbedderUnavailable(BackendError):
     """The embedding model cannot be loaded; the message says which package to install."""
 
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from m2.errors import ConfigError
 from miner.agents import qwen
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.environment import Observation
@@ -54,8 +55,6 @@ class ModelConfig:
     name: str = ""  # the agent's name in events; default "transformers:<dir name>"
 
     def __post_init__(self) -> None:
-        from miner.config import ConfigError
-
         if not self.model_dir or not isinstance(self.model_dir, str):
             raise ConfigError("backend transformers: model_dir is required (a local Qwen2.5-VL directory)")
         if not (Path(self.model_dir) / "config.json").is_file():
@@ -82,7 +81,8 @@ class ModelConfig:
 KEYS = tuple(f.name for f in fields(ModelConfig))
 
 
-def _processor_class():
+def processor_class():
+    """The Qwen2.5-VL processor class that loads without torchvision (training builds the same)."""
     from transformers import Qwen2_5_VLProcessor
 
     class TolerantQwen2_5_VLProcessor(Qwen2_5_VLProcessor):
@@ -96,7 +96,8 @@ def _processor_class():
     return TolerantQwen2_5_VLProcessor
 
 
-def _chat_template(model_dir: Path, tokenizer: Any) -> str:
+def chat_template(model_dir: Path, tokenizer: Any) -> str:
+    """The model directory's chat template (the tokenizer's, else the directory's file)."""
     if getattr(tokenizer, "chat_template", None):
         return tokenizer.chat_template
     if (model_dir / "chat_template.jinja").is_file():
@@ -128,8 +129,8 @@ class QwenModel:
         if self.tokenizer.pad_token is None:
             self.tokenizer.pad_token = "<|endoftext|>"
         image_processor = AutoImageProcessor.from_pretrained(path)
-        self.processor = _processor_class()(image_processor=image_processor, tokenizer=self.tokenizer,
-                                            video_processor=None, chat_template=_chat_template(path, self.tokenizer))
+        self.processor = processor_class()(image_processor=image_processor, tokenizer=self.tokenizer,
+                                            video_processor=None, chat_template=chat_template(path, self.tokenizer))
         kwargs: dict[str, Any] = {"dtype": getattr(torch, dtype)}
         if attn_implementation:
             kwargs["attn_implementation"] = attn_implementation
@@ -312,8 +313,6 @@ _CLASSES = {"infer": HFInferAgent, "orchestra": HFOrchestraAgent, "judge": HFJud
 
 
 def config_from_spec(spec: Mapping[str, Any], where: str = "backend transformers") -> ModelConfig:
-    from miner.config import ConfigError
-
     opts = {k: v for k, v in spec.items() if k not in ("backend", "count")}
     bad = sorted(set(opts) - set(KEYS))
     if bad:
@@ -324,16 +323,12 @@ def config_from_spec(spec: Mapping[str, Any], where: str = "backend transformers
 
 
 def make_agent(role: str, spec: Mapping[str, Any], seed: int = 0):
-    """The agent for ``role`` ("infer", "orchestra" or "judge") from an ``[agents.*]`` table;
-    a judge table may hold a ``process`` sub-table with its own backend."""
-    from miner.config import ConfigError
-
+    """The agent for ``role`` ("infer", "orchestra" or "judge") from an ``[agents.*]`` table
+    (a judge's ``process`` sub-table: :mod:`miner.agents.backends`)."""
     if role not in _CLASSES:
         raise ConfigError(f"unknown agent role {role!r}; expected one of {', '.join(ROLES)}")
     if spec.get("backend", "transformers") != "transformers":
         raise ConfigError(f"agents.{role}: backend {spec.get('backend')!r} is not the transformers backend")
-    if role == "judge" and "process" in spec:
-        return qwen.make_split_judge(spec, seed, lambda outer: make_agent("judge", outer, seed))
     cfg = config_from_spec(spec, f"agents.{role} (backend transformers)")
     try:
         model = QwenModel.get(cfg)
@@ -349,5 +344,7 @@ __all__ = [
     "KEYS",
     "ModelConfig",
     "QwenModel",
+    "chat_template",
     "make_agent",
+    "processor_class",
 ]

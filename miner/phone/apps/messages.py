@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from miner.phone import catalog as C
+from miner.phone import catalog
 from miner.phone import ui
 from miner.phone.app import App, Ctx
+from miner.phone.apps.contacts import find
 
 DAYS = ("Mon", "Tue", "Wed", "Thu", "Fri", "Sat", "Sun")
 SHOWN = 8  # messages shown in a chat (the latest)
@@ -16,7 +17,7 @@ def world(rng, data) -> dict:
     threads = {}
     for name in names:
         n = rng.randint(1, 4)
-        threads[name] = [{"out": rng.random() < 0.4, "text": rng.choice(C.MESSAGE_LINES)} for _ in range(n)]
+        threads[name] = [{"out": rng.random() < 0.4, "text": rng.choice(catalog.MESSAGE_LINES)} for _ in range(n)]
     return {"threads": threads, "order": names, "muted": [], "when": {n: DAYS[i % 7] for i, n in enumerate(names)}}
 
 
@@ -189,8 +190,6 @@ def dial(ctx: Ctx, name: str) -> None:
 
 
 def view_contact(ctx: Ctx, name: str) -> None:
-    from miner.phone.apps.contacts import find
-
     ctx.dismiss()
     p = find(ctx.app_data("contacts"), name)
     if p is None:

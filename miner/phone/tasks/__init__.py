@@ -2,19 +2,17 @@
 
 ``instantiate("messages.send_message", 3)`` gives a :class:`~miner.environment.Task` with id
 ``"messages.send_message#s3"``; ``VirtualPhone.reset(task)`` sets up its start;
-``reference_solution(task)`` returns its GUI steps; ``check(task, state)`` is its verdict.
+``check(task, state)`` is its verdict (the GUI steps that solve it:
+:mod:`miner.phone.solutions`).
 """
 
 from __future__ import annotations
 
-import json
-import random
-from functools import lru_cache
 from typing import Mapping
 
-from miner.actions import Action
+from m2.errors import NotFound
 from miner.environment import Task
-from miner.phone import state as S
+from miner.phone import state as phone_state
 from miner.phone.app import App
 from miner.phone.apps import APPS, app_by_name, build_world
 from miner.phone.tasks import (calendar, contacts, cross_app, launcher, mail, maps, messages, music, notes,
@@ -30,9 +28,8 @@ for _m in _MODULES:
         TASKS[_t.id] = _t
 
 
-class UnknownTemplate(KeyError):
-    def __str__(self) -> str:
-        return str(self.args[0])
+class UnknownTemplate(NotFound, KeyError):
+    """No task template with that id."""
 
 
 def get_task(template_id: str) -> TaskTemplate:
@@ -46,24 +43,10 @@ def list_templates(app: str | None = None) -> list[TaskTemplate]:
     return [t for t in TASKS.values() if app is None or t.app == app or app in t.apps]
 
 
-def _params(template: TaskTemplate, seed: int) -> tuple[dict, str]:
-    rng = random.Random(f"{template.id}#{seed}")
-    params = template.sample(rng, build_world(seed))
-    return params, template.intent(params, rng)
-
-
-def instantiate(template_id: str, seed: int = 0) -> Task:
-    t = get_task(template_id)
-    params, intent = _params(t, seed)
-    task = Task(task_id=f"{t.id}#s{seed}", intent=intent, app=t.app, template=t.id, params=params, seed=seed)
-    length = len(_solution(t.id, seed, _key(params), 1080, 2400))
-    return Task(**{**task.__dict__, "length": length})
-
-
 def initial_state(task: Task | None, phone_seed: int, apps: Mapping[str, App] = APPS) -> dict:
     """The phone state at a task's start (the home screen of the seeded world without one)."""
     if task is None or task.template is None:
-        state = S.new_state(build_world(phone_seed if task is None else task.seed, apps))
+        state = phone_state.new_state(build_world(phone_seed if task is None else task.seed, apps))
         if task is not None and task.app:
             app = app_by_name(task.app, apps)
             if app is not None:
@@ -76,15 +59,15 @@ def initial_state(task: Task | None, phone_seed: int, apps: Mapping[str, App] = 
     data = build_world(task.seed)
     if t.setup is not None:
         t.setup(data, dict(task.params))
-    state = S.new_state(data)
-    if t.start != S.LAUNCHER:
+    state = phone_state.new_state(data)
+    if t.start != phone_state.LAUNCHER:
         _start_in(state, APPS[t.start])
     return state
 
 
 def _start_in(state: dict, app: App) -> None:
     state["stacks"][app.id] = []
-    S.push_frame(state, app.id, app.start, {}, 0.0)
+    phone_state.push_frame(state, app.id, app.start, {}, 0.0)
     state["fg"] = app.id
 
 
@@ -94,33 +77,5 @@ def check(task: Task, state: dict) -> bool:
     return bool(get_task(task.template).check(state, dict(task.params)))
 
 
-def _key(params) -> str:
-    return json.dumps(dict(params), sort_keys=True, default=str)
-
-
-@lru_cache(maxsize=2048)
-def _solution(template_id: str, seed: int, params_key: str, width: int, height: int) -> tuple[Action, ...]:
-    from miner.phone.phone import VirtualPhone
-
-    t = get_task(template_id)
-    params = json.loads(params_key)
-    task = Task(task_id=f"{t.id}#s{seed}", intent="", app=t.app, template=t.id, params=params, seed=seed)
-    phone = VirtualPhone(width, height, seed)
-    phone.reset_state(task)
-    driver = Driver(phone)
-    t.solve(driver, params)
-    if not t.check(phone._state, params):
-        raise SolutionError(f"{task.task_id}: the reference solution does not pass the check")
-    return tuple(driver.actions)
-
-
-def reference_solution(task: Task, phone=None) -> list[Action]:
-    """The task's reference GUI steps from its start, in the pixels of ``phone`` (default 1080x2400)."""
-    if task.template is None:
-        raise ValueError(f"task {task.task_id!r} has no template, so no reference solution")
-    w, h = (phone.width, phone.height) if phone is not None else (1080, 2400)
-    return list(_solution(task.template, task.seed, _key(task.params), w, h))
-
-
 __all__ = ["TASKS", "Driver", "SolutionError", "TaskTemplate", "UnknownTemplate", "check", "get_task",
-           "initial_state", "instantiate", "list_templates", "reference_solution"]
+           "initial_state", "list_templates"]

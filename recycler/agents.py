@@ -26,8 +26,11 @@ import time
 from dataclasses import dataclass
 from typing import Any, Mapping, Protocol
 
+from m2.errors import ConfigError
+from miner import prompts
+from miner.agents import backends, qwen
 from miner.agents.base import Step, Usage
-from recycler.reading import PathReading, Trajectory, norm, read_path
+from recycler.reading import PathReading, CandidatePath, norm, read_path
 
 DEFAULT_MIN_SCORE = 0.5
 
@@ -52,19 +55,19 @@ class Description:
 class Filter(Protocol):
     name: str
 
-    def score(self, traj: Trajectory) -> FilterVerdict: ...
+    def score(self, traj: CandidatePath) -> FilterVerdict: ...
 
 
 class Describer(Protocol):
     name: str
 
-    def describe(self, traj: Trajectory) -> Description: ...
+    def describe(self, traj: CandidatePath) -> Description: ...
 
 
-_READINGS: dict[int, tuple[Trajectory, PathReading]] = {}
+_READINGS: dict[int, tuple[CandidatePath, PathReading]] = {}
 
 
-def reading_of(traj: Trajectory) -> PathReading:
+def reading_of(traj: CandidatePath) -> PathReading:
     """The reading of a trajectory (the filter and the describer share the last one)."""
     hit = _READINGS.get(id(traj))
     if hit is not None and hit[0] is traj:
@@ -79,7 +82,7 @@ def reading_of(traj: Trajectory) -> PathReading:
 class OfflineFilter:
     name = "offline-recycle-filter"
 
-    def score(self, traj: Trajectory) -> FilterVerdict:
+    def score(self, traj: CandidatePath) -> FilterVerdict:
         t0 = time.perf_counter()
         score, why = filter_score(reading_of(traj))
         raw = f"Rationale: {why}\nScore: {score * 10:.1f}"
@@ -122,7 +125,7 @@ def filter_score(r: PathReading) -> tuple[float, str]:
 class OfflineDescriber:
     name = "offline-recycle-describer"
 
-    def describe(self, traj: Trajectory) -> Description:
+    def describe(self, traj: CandidatePath) -> Description:
         t0 = time.perf_counter()
         intent = describe_reading(reading_of(traj))
         return Description(intent=intent, raw=f"Intent: {intent}",
@@ -150,7 +153,7 @@ def describe_reading(r: PathReading) -> str:
 
 
 # -- model backends ---------------------------------------------------------------------
-def _history(traj: Trajectory) -> list[Step]:
+def _history(traj: CandidatePath) -> list[Step]:
     return [Step(action=s.action, description=s.description, observation=traj.observations[i])
             for i, s in enumerate(traj.steps)]
 
@@ -162,10 +165,7 @@ class ModelFilter:
         self.agent = agent
         self.name = f"{getattr(agent, 'name', type(agent).__name__)}:recycle_filter"
 
-    def score(self, traj: Trajectory) -> FilterVerdict:
-        from miner import prompts
-        from miner.agents import qwen
-
+    def score(self, traj: CandidatePath) -> FilterVerdict:
         p = prompts.load("recycle_filter")
         final = traj.observations[-1]
         text = p.render(steps=qwen.history_text(_history(traj), final))
@@ -185,10 +185,7 @@ class ModelDescriber:
         self.agent = agent
         self.name = f"{getattr(agent, 'name', type(agent).__name__)}:recycle_intent"
 
-    def describe(self, traj: Trajectory) -> Description:
-        from miner import prompts
-        from miner.agents import qwen
-
+    def describe(self, traj: CandidatePath) -> Description:
         p = prompts.load("recycle_intent")
         final = traj.observations[-1]
         raw, usage = self.agent.ask(p.render(steps=qwen.history_text(_history(traj), final)), final)
@@ -197,15 +194,7 @@ class ModelDescriber:
 
 # -- factories --------------------------------------------------------------------------
 def _model_agent(spec: Mapping[str, Any], seed: int, role: str):
-    from miner import config as mconfig
-
-    if spec.get("backend") not in ("openai", "transformers"):
-        raise mconfig.ConfigError(
-            f"recycle.{role}: unknown backend {spec.get('backend')!r}; expected offline, openai or transformers")
-    agent = mconfig.make_agent("judge", dict(spec), seed)
-    if not hasattr(agent, "ask"):
-        raise mconfig.ConfigError(f"recycle.{role}: the {spec['backend']} agent cannot answer free-form prompts")
-    return agent
+    return backends.model_agent(spec, seed, f"recycle.{role}")
 
 
 def make_filter(spec: Mapping[str, Any] | None = None, seed: int = 0) -> Filter:
@@ -227,8 +216,6 @@ def make_describer(spec: Mapping[str, Any] | None = None, seed: int = 0) -> Desc
 def _no_options(spec: Mapping[str, Any], role: str) -> None:
     extra = sorted(set(spec) - {"backend"})
     if extra:
-        from miner.config import ConfigError
-
         raise ConfigError(f"recycle.{role}: the offline backend takes no option {extra[0]!r}")
 
 
