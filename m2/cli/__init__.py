@@ -11,7 +11,7 @@ from m2.cli._common import UserError, run_cli
 from m2.errors import M2Error
 
 # name -> (module, attribute): a command's module is imported only when the command runs
-# (or when --help lists them all), so `m2 sim ...` never loads the store or the models
+# (--help lists them from SUMMARIES), so `m2 sim ...` never loads the store or the models
 COMMANDS: dict[str, tuple[str, str]] = {
     "db": ("m2.cli.db", "db"),
     "trees": ("m2.cli.trees", "trees"),
@@ -33,6 +33,29 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# what `m2 --help` lists beside each name, so that listing them imports no command module
+# (tests/test_cli_help.py checks each against its command's own help)
+SUMMARIES: dict[str, str] = {
+    'cost': 'What mining cost: model calls, prompt and...',
+    'db': 'Create, inspect and check a store.',
+    'eval': 'Evaluate agents step by step, and measure...',
+    'export': 'Write the success trajectories as a...',
+    'loop': 'Run the stages: generate intents, mine,...',
+    'mine': 'Mine intent → trajectory trees with MCTS...',
+    'plot': 'Draw plots as PNG files: success (mining...',
+    'recycle': 'Recycle intents from finished trees:...',
+    'replay': 'Rebuild a tree from the log, event by...',
+    'serve': 'A local web viewer over the store: runs...',
+    'show': 'A tree in the terminal: actions, statuses,...',
+    'sim': 'The virtual phone: its apps and task...',
+    'sql': 'Run any DuckDB SQL over the store (views:...',
+    'status': 'Per device its tree, iterations done,...',
+    'train': 'Train a LoRA adapter: sft / dpo (the...',
+    'trees': 'List the trees in the store.',
+    'view': "Write a tree's page as one self-contained...",
+}
+
+
 class M2Group(click.Group):
     """Turns every user-facing error of the libraries (an :class:`~m2.errors.M2Error`) into
     one clear line, exit status 1 (also under CliRunner); anything else is a bug and keeps
@@ -40,6 +63,11 @@ class M2Group(click.Group):
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted(COMMANDS)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, SUMMARIES.get(name, "")) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
 
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
         if name not in COMMANDS:
