@@ -1,9 +1,10 @@
-"""m2store: the event log (DuckDB), blobs, the one reducer and the projections.
+"""m2store: the event log (DuckDB), blobs, the streams' catalogs, and the projections.
 
-It imports nothing from miner, recycler or trainer at import time; event types defined
-outside (intent recycling's) get their meaning through ``reducer.on`` and are loaded by
-name when first folded (``reducer.PLUGINS``), so every process folds a stream alike.
-Public surface::
+It knows streams and events only, and imports nothing from miner, recycler or trainer.
+Each stream kind has one catalog (:mod:`m2store.catalog`): its event classes and its one
+reducer.  The tree's (:mod:`m2store.reducer`) and the run's (:mod:`m2store.runs`) are
+registered here; the recycling and loop catalogs by the packages that own them
+(``recycler``, ``trainer``) when they are imported.  Public surface::
 
     from m2store import Store, fold, apply, TreeState
     from m2store.events import TreeStarted, NodeSelected, ...
@@ -24,6 +25,8 @@ from m2store.errors import (
 )
 from m2store.events import CATALOG, Event, RecordedEvent
 from m2store.reducer import InvalidStream, Node, TreeState, apply, fold
+from m2store.runs import RunState
+from m2store import projections  # noqa: E402,F401  (installs Store.catch_up: the views stay current)
 from m2store.store import AppendResult, Store, new_tree_id
 
 __all__ = [
@@ -37,6 +40,7 @@ __all__ = [
     "InvalidStream",
     "Node",
     "RecordedEvent",
+    "RunState",
     "SchemaOutdated",
     "SchemaTooNew",
     "Store",

@@ -387,15 +387,23 @@ def parse(kind: str, payload: dict[str, Any]) -> Event:
 class RecordedEvent(tuple):
     """An event as read back from the log: the envelope plus the (upcast) payload dict.
 
-    A plain tuple subclass so that folding a stream costs no validation; payloads were
-    validated when they were appended.
+    A plain tuple subclass so that reading a stream costs no validation (payloads were
+    validated when they were appended); a reducer parses it into its class once
+    (:func:`m2store.catalog.typed`).  An event folded as it is committed carries its typed
+    object (``event``) and no payload dict: the payload is dumped only if someone asks.
     """
 
     __slots__ = ()
-    _fields = ("seq", "event_id", "stream_id", "version", "type", "payload", "recorded_at", "run_id")
+    _fields = ("seq", "event_id", "stream_id", "version", "type", "payload", "recorded_at", "run_id", "event")
 
-    def __new__(cls, seq, event_id, stream_id, version, type, payload, recorded_at=None, run_id=None):
-        return tuple.__new__(cls, (seq, event_id, stream_id, version, type, payload, recorded_at, run_id))
+    def __new__(cls, seq, event_id, stream_id, version, type, payload, recorded_at=None, run_id=None, event=None):
+        return tuple.__new__(cls, (seq, event_id, stream_id, version, type, payload, recorded_at, run_id, event))
+
+    @classmethod
+    def committed(cls, seq: int, stream_id: str, version: int, event: Event, run_id: str | None = None
+                  ) -> "RecordedEvent":
+        """An event just appended at ``seq`` / ``version``, folded without a round trip."""
+        return tuple.__new__(cls, (seq, event.event_id, stream_id, version, event.TYPE, None, None, run_id, event))
 
     seq = property(lambda self: self[0])
     # stored as text, turned into a UUID only when asked (folding never asks)
@@ -403,10 +411,13 @@ class RecordedEvent(tuple):
     stream_id = property(lambda self: self[2])
     version = property(lambda self: self[3])
     type = property(lambda self: self[4])
-    payload = property(lambda self: self[5])
+    payload = property(lambda self: self[5] if self[5] is not None else self[8].payload())
     recorded_at = property(lambda self: self[6])
     run_id = property(lambda self: self[7])
+    event = property(lambda self: self[8])
 
     def typed(self) -> Event:
         """The payload as its typed event, carrying the recorded event id."""
+        if self[8] is not None:
+            return self[8]
         return parse(self.type, {**self.payload, "event_id": self.event_id})

@@ -1,13 +1,18 @@
 """Projection tables refreshed incrementally, and the check that SQL agrees with the fold.
 
-``proj_trees`` / ``proj_nodes`` hold the reducer's tree state.  :func:`refresh` reads the
-events after the stored checkpoint, folds them onto the stored state of each touched tree
-(the same :func:`m2store.reducer.apply` the miner uses), rewrites only the rows of nodes
-those events touched, and moves the checkpoint — all in one transaction.
+``proj_trees`` / ``proj_nodes`` hold the tree reducer's state, and the SQL views users
+query (``trees``, ``nodes``, ``edges``, ``trajectories``, migration 005) read them: no view
+interprets a payload.  :func:`refresh` reads the events after the stored checkpoint, folds
+them onto the stored state of each touched tree (the same :func:`m2store.reducer.apply`
+the miner uses), rewrites only the rows of nodes those events touched, and moves the
+checkpoint — all in one transaction; then each registered catalog with a projection of its
+own (intent recycling's) catches up the same way.  Readers refresh before they query
+(``m2`` read commands, the viewer's snapshots, exports).
 
-:func:`verify` folds each tree from the log and compares the result with the plain SQL
-views (``nodes``, ``trees``), which compute the same facts in SQL from the events, and with
-the projection tables; it also checks the stream's invariants.
+:func:`verify` folds each tree from the log and compares the result with the projection
+tables, the views over them, and an oracle: the same facts computed in SQL straight from
+the events' payloads (:data:`ORACLE_NODES`, :data:`ORACLE_TREES`, the views of migration
+002 kept as a test); it also checks the stream's invariants.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Any, Iterable
 
 import pyarrow as pa
 
+from m2store.catalog import catalogs
 from m2store.reducer import InvalidStream, Node, TreeState, apply
 from m2store.store import Store
 
@@ -28,15 +34,14 @@ CHECKPOINT = "trees"
 _TREE_COLS = (
     "tree_id", "version", "last_seq", "intent", "task", "config", "agents", "environment", "seed",
     "run_id", "finished", "outcome", "final_best_path", "iterations", "model_calls", "tokens",
-    "env_steps", "env_failures", "rollouts", "recycle_stage", "recycled", "error",
+    "env_steps", "env_failures", "rollouts", "error", "started_at", "finished_at",
 )
-_MAP_TREE = {"recycle_stage", "recycled"}  # node id -> text (intent recycling, migration 003)
 _JSON_TREE = {"task", "config", "agents", "environment"}
 _NULLABLE_JSON_TREE = {"error"}  # tree_errored (migration 004): NULL while the tree has no error
 _NODE_COLS = (
     "node_id", "parent_id", "depth", "action", "description", "rank", "prior", "candidate",
     "children", "expanded", "ok", "observation", "snapshot", "status", "reward", "q", "n", "proposed",
-    "valid_proposed",
+    "valid_proposed", "error", "created_seq",
 )
 _JSON_NODE = {"action", "observation"}
 
@@ -46,15 +51,16 @@ _TREE_SCHEMA = pa.schema([
     ("seed", pa.int64()), ("run_id", pa.string()), ("finished", pa.bool_()), ("outcome", pa.string()),
     ("final_best_path", pa.list_(pa.int32())), ("iterations", pa.int32()), ("model_calls", pa.int64()),
     ("tokens", pa.int64()), ("env_steps", pa.int64()), ("env_failures", pa.int32()), ("rollouts", pa.int32()),
-    ("recycle_stage", pa.map_(pa.int32(), pa.string())), ("recycled", pa.map_(pa.int32(), pa.string())),
-    ("error", pa.string()),
+    ("error", pa.string()), ("started_at", pa.timestamp("us", tz="UTC")),
+    ("finished_at", pa.timestamp("us", tz="UTC")),
 ])
 _NODE_SCHEMA = pa.schema([
     ("tree_id", pa.string()), ("node_id", pa.int32()), ("parent_id", pa.int32()), ("depth", pa.int32()),
     ("action", pa.string()), ("description", pa.string()), ("rank", pa.int32()), ("prior", pa.float64()),
     ("candidate", pa.int32()), ("children", pa.list_(pa.int32())), ("expanded", pa.bool_()), ("ok", pa.bool_()),
     ("observation", pa.string()), ("snapshot", pa.string()), ("status", pa.string()), ("reward", pa.float64()), ("q", pa.float64()),
-    ("n", pa.int32()), ("proposed", pa.int32()), ("valid_proposed", pa.int32()),
+    ("n", pa.int32()), ("proposed", pa.int32()), ("valid_proposed", pa.int32()), ("error", pa.string()),
+    ("created_seq", pa.int64()),
 ])
 
 
@@ -77,8 +83,6 @@ def load_state(store: Store, tree_id: str) -> TreeState | None:
         values[k] = json.loads(values[k]) if values[k] is not None else {}
     for k in _NULLABLE_JSON_TREE:
         values[k] = json.loads(values[k]) if values[k] is not None else None
-    for k in _MAP_TREE:
-        values[k] = {int(i): v for i, v in (values[k] or {}).items()}
     state = TreeState(**values)
     state.final_best_path = list(values["final_best_path"]) if values["final_best_path"] is not None else None
     for r in store.con.execute(
@@ -108,6 +112,10 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
     while True:
         new = store.events_since(result.last_seq, limit=batch)
         if not new:
+            for cat in catalogs().values():
+                if cat.projection is not None:
+                    cat.projection(store)
+            store.projected_seq = result.last_seq
             return result
         states: dict[str, TreeState] = {}
         touched: dict[str, set[int]] = {}
@@ -185,8 +193,6 @@ def _tree_row(s: TreeState) -> dict[str, Any]:
         row[k] = json.dumps(row[k])
     for k in _NULLABLE_JSON_TREE:
         row[k] = None if row[k] is None else json.dumps(row[k])
-    for k in _MAP_TREE:
-        row[k] = sorted(row[k].items())
     return row
 
 
@@ -196,6 +202,74 @@ def _node_row(tree_id: str, n: Node) -> dict[str, Any]:
     for k in _JSON_NODE:
         row[k] = None if row[k] is None else json.dumps(row[k])
     return row
+
+
+# -- the oracle: the same facts computed in SQL from the payloads (migration 002's views) --
+# Only :func:`verify` runs these; users query the views over the projection tables.
+_ORACLE_EDGES = """
+SELECT e.stream_id AS tree_id,
+       CAST(e.payload ->> '$.parent_id' AS INTEGER) AS parent_id,
+       CAST(c ->> '$.node_id' AS INTEGER)          AS child_id,
+       CAST(c ->> '$.rank' AS INTEGER)             AS rank,
+       CAST(c ->> '$.prior' AS DOUBLE)             AS prior,
+       c -> '$.action'                             AS action,
+       c ->> '$.description'                       AS description,
+       e.seq                                       AS created_seq
+FROM events e, unnest(json_extract(e.payload, '$.children[*]')) AS u(c)
+WHERE e.type = 'children_created'"""
+
+ORACLE_NODES = f"""
+WITH RECURSIVE edges AS ({_ORACLE_EDGES}), created AS (
+    SELECT stream_id AS tree_id, 0 AS node_id, CAST(NULL AS INTEGER) AS parent_id,
+           CAST(NULL AS JSON) AS action, '' AS description, CAST(NULL AS INTEGER) AS rank,
+           CAST(0.0 AS DOUBLE) AS prior, payload -> '$.root' AS root_observation, seq AS created_seq
+    FROM events WHERE type = 'tree_started'
+    UNION ALL
+    SELECT tree_id, child_id, parent_id, action, description, rank, prior, NULL, created_seq FROM edges
+), depth AS (
+    SELECT tree_id, node_id, 0 AS depth FROM created WHERE node_id = 0
+    UNION ALL
+    SELECT c.tree_id, c.node_id, d.depth + 1
+    FROM created c JOIN depth d ON c.tree_id = d.tree_id AND c.parent_id = d.node_id
+), expanded AS (
+    SELECT stream_id AS tree_id, CAST(payload ->> '$.node_id' AS INTEGER) AS node_id,
+           CAST(payload ->> '$.ok' AS BOOLEAN) AS ok, payload -> '$.observation' AS observation
+    FROM events WHERE type = 'node_expanded'
+), judged AS (
+    SELECT stream_id AS tree_id, CAST(payload ->> '$.node_id' AS INTEGER) AS node_id,
+           arg_max(payload ->> '$.status', seq) AS status,
+           arg_max(CAST(payload ->> '$.reward' AS DOUBLE), seq) AS reward
+    FROM events WHERE type = 'node_judged' GROUP BY ALL
+), visits AS (
+    SELECT e.stream_id AS tree_id, CAST(p AS INTEGER) AS node_id, count(*) AS n,
+           sum(CAST(e.payload ->> '$.reward' AS DOUBLE)) AS total_reward
+    FROM events e, unnest(CAST(json_extract(e.payload, '$.path') AS INTEGER[])) AS u(p)
+    WHERE e.type = 'backpropagated' GROUP BY ALL
+)
+SELECT c.tree_id, c.node_id, c.parent_id, d.depth, c.action, c.rank, c.prior,
+       (c.node_id = 0 OR x.node_id IS NOT NULL) AS expanded,
+       coalesce(c.root_observation, x.observation) AS observation,
+       CASE WHEN x.ok = false THEN 'failure'
+            WHEN j.status IS NOT NULL THEN j.status
+            WHEN c.node_id = 0 THEN 'intermediate' END AS status,
+       j.reward,
+       CASE WHEN coalesce(v.n, 0) = 0 THEN c.prior ELSE v.total_reward / v.n END AS q,
+       coalesce(v.n, 0) AS n
+FROM created c
+JOIN depth d USING (tree_id, node_id)
+LEFT JOIN expanded x USING (tree_id, node_id)
+LEFT JOIN judged j USING (tree_id, node_id)
+LEFT JOIN visits v USING (tree_id, node_id)"""
+
+ORACLE_TREES = """
+SELECT stream_id AS tree_id,
+       max(version) AS version,
+       count(*) FILTER (WHERE type = 'node_selected') AS iterations,
+       1 + coalesce(sum(json_array_length(payload, '$.children')) FILTER (WHERE type = 'children_created'), 0)
+           AS nodes,
+       CASE WHEN bool_or(type = 'tree_errored') THEN 'errored'
+            ELSE max(payload ->> '$.outcome') FILTER (WHERE type = 'tree_finished') END AS outcome
+FROM events GROUP BY stream_id"""
 
 
 # -- verification -------------------------------------------------------------
@@ -295,17 +369,19 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
         if state is None:
             continue
         facts = {i: _node_facts(n) for i, n in state.nodes.items()}
-        _compare(tid, "the nodes view", facts, _sql_nodes(store, "nodes", tid), report.problems)
+        _compare(tid, "the payload oracle", facts, _sql_nodes(store, f"({ORACLE_NODES})", tid), report.problems)
         _compare(tid, "proj_nodes", facts, _sql_nodes(store, "proj_nodes", tid), report.problems)
-        row = store.con.execute(
-            "SELECT version, iterations, nodes, outcome FROM trees WHERE tree_id = ?", [tid]
-        ).fetchall()
-        row = row[0] if row else None
-        if row != (state.version, state.iterations, len(state.nodes), state.outcome):
-            report.problems.append(
-                f"{tid}: the trees view says (version, iterations, nodes, outcome) = {row}, the fold "
-                f"{(state.version, state.iterations, len(state.nodes), state.outcome)}"
-            )
+        _compare(tid, "the nodes view", facts, _sql_nodes(store, "nodes", tid), report.problems)
+        want = (state.version, state.iterations, len(state.nodes), state.outcome)
+        for where in ("trees", f"({ORACLE_TREES})"):
+            row = store.con.execute(
+                f"SELECT version, iterations, nodes, outcome FROM {where} WHERE tree_id = ?", [tid]
+            ).fetchall()
+            row = row[0] if row else None
+            if row != want:
+                name = "the trees view" if where == "trees" else "the payload oracle"
+                report.problems.append(
+                    f"{tid}: {name} says (version, iterations, nodes, outcome) = {row}, the fold {want}")
         paths = store.con.execute(
             "SELECT node_id, path FROM trajectories WHERE tree_id = ? AND source = 'mined'", [tid]
         ).fetchall()
@@ -316,37 +392,10 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
         expected = sum(1 for n in state.nodes.values() if n.node_id != 0 and _reachable(state, n))
         if len(paths) != expected:
             report.problems.append(f"{tid}: {len(paths)} trajectories, the fold has {expected} expanded paths")
-        _compare_recycled(store, tid, state, report.problems)
+        for cat in catalogs().values():
+            if cat.verify is not None:
+                cat.verify(store, tid, events, report.problems)
     return report
-
-
-def _compare_recycled(store: Store, tid: str, state: TreeState, problems: list[str]) -> None:
-    """Intent recycling: the fold's recycled intents and stages against the ``recycling``
-    view (computed from the events), ``proj_trees`` and the ``trajectories`` view."""
-    rows = store.con.execute(
-        "SELECT node_id, stage, intent FROM recycling WHERE tree_id = ?", [tid]).fetchall()
-    sql_stage = {nid: stage for nid, stage, _ in rows}
-    sql_recycled = {nid: intent for nid, stage, intent in rows if stage == "recycled"}
-    if sql_stage != state.recycle_stage:
-        problems.append(f"{tid}: the recycling view has stages {sql_stage}, the fold {state.recycle_stage}")
-    if sql_recycled != state.recycled:
-        problems.append(f"{tid}: the recycling view has recycled intents {sql_recycled}, the fold {state.recycled}")
-    proj = store.con.execute(
-        "SELECT recycle_stage, recycled FROM proj_trees WHERE tree_id = ?", [tid]).fetchall()
-    if proj:
-        p_stage = {int(k): v for k, v in (proj[0][0] or {}).items()}
-        p_recycled = {int(k): v for k, v in (proj[0][1] or {}).items()}
-        if (p_stage, p_recycled) != (state.recycle_stage, state.recycled):
-            problems.append(f"{tid}: proj_trees has recycled intents {p_recycled}, the fold {state.recycled}")
-    traj = store.con.execute(
-        "SELECT node_id, intent, path FROM trajectories WHERE tree_id = ? AND source = 'recycled'", [tid]).fetchall()
-    got = {nid: intent for nid, intent, _ in traj}
-    if len(traj) != len(got) or got != state.recycled:
-        problems.append(f"{tid}: the trajectories view has recycled rows {got}, the fold {state.recycled}")
-    for nid, _, path in traj:
-        if list(path) != state.path_to(nid):
-            problems.append(f"{tid}: recycled trajectory to node {nid} is {path}, the fold says {state.path_to(nid)}")
-            break
 
 
 def _reachable(state: TreeState, node: Node) -> bool:
@@ -359,4 +408,6 @@ def _reachable(state: TreeState, node: Node) -> bool:
     return True
 
 
-__all__ = ["RefreshResult", "VerifyReport", "checkpoint", "fold_checked", "load_state", "refresh", "verify"]
+Store.catch_up = refresh
+
+__all__ = ["ORACLE_NODES", "ORACLE_TREES", "RefreshResult", "VerifyReport", "checkpoint", "fold_checked", "load_state", "refresh", "verify"]

@@ -1,7 +1,12 @@
-"""The one reducer: ``apply(state, event)`` is the single definition of what an event means.
+"""The tree stream's reducer: ``apply(state, event)`` is the single definition of what a
+tree's events mean.
 
-The live miner folds each batch as it commits it, ``m2 replay`` folds event by event, and
-the SQL projections are checked against :func:`fold`.  For speed the state is mutated in
+It is a ``functools.singledispatch`` over the event classes of the tree catalog
+(:data:`TREE`, registered in :mod:`m2store.catalog`): a recorded event is parsed into its
+class once and dispatched on it; no payload dict is read.  The live miner folds each batch
+as it commits it (the typed events it just wrote, no round trip), ``m2 replay`` folds event
+by event, the projection tables are written from the fold's state and the SQL views read
+them.  For speed the state is mutated in
 place and returned (a fold owns its state); :meth:`TreeState.copy` gives an independent
 snapshot where one is needed.
 
@@ -14,7 +19,12 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable
+from datetime import datetime
+from functools import singledispatch
+from typing import Any, Iterable
+
+from m2store import events as E
+from m2store.catalog import Catalog, register, typed
 
 ROOT = 0
 
@@ -45,6 +55,8 @@ class Node:
     proposed: int = 0  # candidates proposed at this node
     valid_proposed: int = 0
     rounds: int = 0  # rounds of proposals here (more than one: progressive widening)
+    error: str | None = None  # why the device could not carry the action out
+    created_seq: int = 0  # the seq of the event that created the node
 
     @property
     def terminal(self) -> bool:
@@ -76,10 +88,8 @@ class TreeState:
     successes: list[int] = field(default_factory=list)  # nodes judged success, in order
     # why the search ended early (tree_errored): kind, message, where, phase, node_id, traceback
     error: dict[str, Any] | None = None
-    # intent recycling (recycler.events gives those events their meaning): node -> the stage
-    # its candidate path reached, and node -> the recycled intent the judge verified
-    recycle_stage: dict[int, str] = field(default_factory=dict)
-    recycled: dict[int, str] = field(default_factory=dict)
+    started_at: datetime | None = None  # when tree_started was recorded (None: folded as committed)
+    finished_at: datetime | None = None  # when tree_finished / tree_errored was recorded
     last_touched: tuple[int, ...] = ()  # node ids the last event changed (for replay)
 
     @property
@@ -124,10 +134,10 @@ class TreeState:
             path.append(cur.node_id)
 
 
-def _usage(state: TreeState, usage: dict[str, Any] | None) -> None:
-    if usage:
-        state.model_calls += usage.get("calls", 0)
-        state.tokens += usage.get("prompt_tokens", 0) + usage.get("completion_tokens", 0)
+def _usage(state: TreeState, usage: E.Usage | None) -> None:
+    if usage is not None:
+        state.model_calls += usage.calls
+        state.tokens += usage.prompt_tokens + usage.completion_tokens
 
 
 def _node(state: TreeState, node_id: int, kind: str) -> Node:
@@ -137,30 +147,6 @@ def _node(state: TreeState, node_id: int, kind: str) -> Node:
         raise InvalidStream(f"{kind}: node {node_id} does not exist") from None
 
 
-def _tree_started(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    if s.started:
-        raise InvalidStream("tree_started: the tree has already started")
-    s.intent = p["intent"]
-    s.task = p.get("task") or {}
-    s.config = p.get("config") or {}
-    s.agents = p.get("agents") or {}
-    s.environment = p.get("environment") or {}
-    s.seed = p.get("seed", 0)
-    s.run_id = p.get("run_id")
-    s.nodes[ROOT] = Node(ROOT, None, 0, expanded=True, ok=True, observation=p.get("root"),
-                         snapshot=p.get("snapshot"), status="intermediate")
-    return (ROOT,)
-
-
-def _node_selected(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    path = p["path"]
-    if not path or path[0] != ROOT or path[-1] != p["node_id"]:
-        raise InvalidStream("node_selected: the path must run from the root to the node")
-    _check_chain(s, path, "node_selected")
-    s.iterations += 1
-    return (p["node_id"],)
-
-
 def _check_chain(s: TreeState, path: list[int], kind: str) -> None:
     for parent, child in zip(path, path[1:]):
         if _node(s, child, kind).parent_id != parent:
@@ -168,88 +154,138 @@ def _check_chain(s: TreeState, path: list[int], kind: str) -> None:
     _node(s, path[0], kind)
 
 
-def _candidates_proposed(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    node = _node(s, p["node_id"], "candidates_proposed")
+def _ref(obs: E.ObservationRef | None) -> dict[str, Any] | None:
+    return None if obs is None else obs.model_dump(mode="json")
+
+
+def child_node(parent: Node, child: E.NewChild, seq: int = 0) -> Node:
+    """The node a ``children_created`` entry makes under ``parent``: unvisited, its initial
+    value by rank as Q."""
+    return Node(child.node_id, parent.node_id, parent.depth + 1, action=child.action,
+                description=child.description, rank=child.rank, prior=child.prior,
+                candidate=child.candidate, q=child.prior, created_seq=seq)
+
+
+@singledispatch
+def _meaning(event: E.Event, s: TreeState, rec: Any) -> tuple[int, ...]:
+    raise InvalidStream(f"{event.TYPE}: not an event of a tree's stream")
+
+
+@_meaning.register
+def _(event: E.TreeStarted, s: TreeState, rec: Any) -> tuple[int, ...]:
+    if s.started:
+        raise InvalidStream("tree_started: the tree has already started")
+    s.intent = event.intent
+    s.task = event.task
+    s.config = event.config
+    s.agents = event.agents
+    s.environment = event.environment
+    s.seed = event.seed
+    s.run_id = event.run_id
+    s.started_at = rec.recorded_at
+    s.nodes[ROOT] = Node(ROOT, None, 0, expanded=True, ok=True, observation=_ref(event.root),
+                         snapshot=event.snapshot, status="intermediate", created_seq=rec.seq)
+    return (ROOT,)
+
+
+@_meaning.register
+def _(event: E.NodeSelected, s: TreeState, rec: Any) -> tuple[int, ...]:
+    path = event.path
+    if not path or path[0] != ROOT or path[-1] != event.node_id:
+        raise InvalidStream("node_selected: the path must run from the root to the node")
+    _check_chain(s, path, "node_selected")
+    s.iterations += 1
+    return (event.node_id,)
+
+
+@_meaning.register
+def _(event: E.CandidatesProposed, s: TreeState, rec: Any) -> tuple[int, ...]:
+    node = _node(s, event.node_id, "candidates_proposed")
     node.rounds += 1
-    for c in p["candidates"]:
-        _usage(s, c.get("usage"))
+    for c in event.candidates:
+        _usage(s, c.usage)
         node.proposed += 1
-        node.valid_proposed += c.get("action") is not None
+        node.valid_proposed += c.action is not None
     return (node.node_id,)
 
 
-def _candidates_merged(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    _usage(s, p.get("usage"))
-    return (_node(s, p["node_id"], "candidates_merged").node_id,)
+@_meaning.register
+def _(event: E.CandidatesMerged, s: TreeState, rec: Any) -> tuple[int, ...]:
+    _usage(s, event.usage)
+    return (_node(s, event.node_id, "candidates_merged").node_id,)
 
 
-def _candidates_ranked(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    for q in p.get("queries", ()):
-        _usage(s, q.get("usage"))
-    return (_node(s, p["node_id"], "candidates_ranked").node_id,)
+@_meaning.register
+def _(event: E.CandidatesRanked, s: TreeState, rec: Any) -> tuple[int, ...]:
+    for q in event.queries:
+        _usage(s, q.usage)
+    return (_node(s, event.node_id, "candidates_ranked").node_id,)
 
 
-def _children_created(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    parent = _node(s, p["parent_id"], "children_created")
+@_meaning.register
+def _(event: E.ChildrenCreated, s: TreeState, rec: Any) -> tuple[int, ...]:
+    parent = _node(s, event.parent_id, "children_created")
     made = []
-    for c in p["children"]:
-        cid = c["node_id"]
-        if cid in s.nodes:
-            raise InvalidStream(f"children_created: node {cid} already exists")
-        s.nodes[cid] = Node(
-            cid, parent.node_id, parent.depth + 1, action=c["action"],
-            description=c.get("description", ""), rank=c["rank"], prior=c["prior"],
-            candidate=c.get("candidate"), q=c["prior"],
-        )
-        parent.children.append(cid)
-        made.append(cid)
+    for c in event.children:
+        if c.node_id in s.nodes:
+            raise InvalidStream(f"children_created: node {c.node_id} already exists")
+        s.nodes[c.node_id] = child_node(parent, c, rec.seq)
+        parent.children.append(c.node_id)
+        made.append(c.node_id)
     return (parent.node_id, *made)
 
 
-def _environment_failed(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
+@_meaning.register
+def _(event: E.EnvironmentFailed, s: TreeState, rec: Any) -> tuple[int, ...]:
     s.env_failures += 1
-    return (_node(s, p["node_id"], "environment_failed").node_id,)
+    return (_node(s, event.node_id, "environment_failed").node_id,)
 
 
-def _node_expanded(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    node = _node(s, p["node_id"], "node_expanded")
+@_meaning.register
+def _(event: E.NodeExpanded, s: TreeState, rec: Any) -> tuple[int, ...]:
+    node = _node(s, event.node_id, "node_expanded")
     if node.expanded:
         raise InvalidStream(f"node_expanded: node {node.node_id} was already expanded")
     node.expanded = True
-    node.ok = p.get("ok", True)
-    node.observation = p.get("observation")
-    node.snapshot = p.get("snapshot")
+    node.ok = event.ok
+    node.error = event.error
+    node.observation = _ref(event.observation)
+    node.snapshot = event.snapshot
     if not node.ok:
         node.status = "failure"
-    s.env_steps += (p.get("cost") or {}).get("steps", 0)
+    s.env_steps += event.cost.steps
     return (node.node_id,)
 
 
-def _node_judged(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    node = _node(s, p["node_id"], "node_judged")
-    if node.status == "success" and p["status"] != "success":
+@_meaning.register
+def _(event: E.NodeJudged, s: TreeState, rec: Any) -> tuple[int, ...]:
+    node = _node(s, event.node_id, "node_judged")
+    if node.status == "success" and event.status != "success":
         s.successes.remove(node.node_id)
-    elif p["status"] == "success" and node.status != "success":
+    elif event.status == "success" and node.status != "success":
         s.successes.append(node.node_id)
-    node.status = p["status"]
-    node.reward = p["reward"]
-    for part in ("outcome", "process"):
-        if p.get(part):
-            _usage(s, p[part].get("usage"))
+    node.status = event.status
+    node.reward = event.reward
+    for part in (event.outcome, event.process):
+        if part is not None:
+            _usage(s, part.usage)
     return (node.node_id,)
 
 
-def _rollout_finished(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    _node(s, p["node_id"], "rollout_finished")
+@_meaning.register
+def _(event: E.RolloutFinished, s: TreeState, rec: Any) -> tuple[int, ...]:
+    _node(s, event.node_id, "rollout_finished")
     s.rollouts += 1
-    _usage(s, p.get("usage"))
-    s.env_steps += (p.get("cost") or {}).get("steps", 0)
-    return (p["node_id"],)
+    _usage(s, event.usage)
+    s.env_steps += event.cost.steps
+    return (event.node_id,)
 
 
-def _backpropagated(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
-    path, r = p["path"], p["reward"]
-    if not path or path[0] != ROOT or path[-1] != p["node_id"]:
+@_meaning.register
+def _(event: E.Backpropagated, s: TreeState, rec: Any) -> tuple[int, ...]:
+    """Eq. 2 of the paper along the path: ``Q = (Q N + R) / (N + 1)``, ``N += 1``."""
+    path, r = event.path, event.reward
+    if not path or path[0] != ROOT or path[-1] != event.node_id:
         raise InvalidStream("backpropagated: the path must run from the root to the node")
     if not 0.0 <= r <= 1.0:
         raise InvalidStream(f"backpropagated: reward {r} is outside [0, 1]")
@@ -261,18 +297,21 @@ def _backpropagated(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
     return tuple(path)
 
 
-def _tree_finished(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
+@_meaning.register
+def _(event: E.TreeFinished, s: TreeState, rec: Any) -> tuple[int, ...]:
     if s.finished:
         raise InvalidStream("tree_finished: the tree has already finished")
-    for nid in p.get("best_path", ()):
+    for nid in event.best_path:
         _node(s, nid, "tree_finished")
     s.finished = True
-    s.outcome = p["outcome"]
-    s.final_best_path = list(p.get("best_path") or [])
+    s.outcome = event.outcome
+    s.final_best_path = list(event.best_path)
+    s.finished_at = rec.recorded_at
     return ()
 
 
-def _tree_errored(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
+@_meaning.register
+def _(event: E.TreeErrored, s: TreeState, rec: Any) -> tuple[int, ...]:
     """The tree ends as ``errored``: finished (nothing more is searched), its best path what
     the search had found, and the error kept for ``m2 show`` and the ``trees`` view."""
     if s.finished:
@@ -280,44 +319,23 @@ def _tree_errored(s: TreeState, p: dict[str, Any]) -> tuple[int, ...]:
     s.finished = True
     s.outcome = "errored"
     s.final_best_path = s.best_path()
-    s.error = {k: p.get(k) for k in ("kind", "message", "where", "phase", "node_id", "traceback")}
-    node = p.get("node_id")  # may be a node of the iteration in flight, which was never recorded
+    s.finished_at = rec.recorded_at
+    s.error = {k: getattr(event, k) for k in ("kind", "message", "where", "phase", "node_id", "traceback")}
+    node = event.node_id  # may be a node of the iteration in flight, which was never recorded
     return (node,) if node in s.nodes else ()
 
 
-_HANDLERS: dict[str, Callable[[TreeState, dict[str, Any]], tuple[int, ...]]] = {
-    "tree_started": _tree_started,
-    "node_selected": _node_selected,
-    "candidates_proposed": _candidates_proposed,
-    "candidates_merged": _candidates_merged,
-    "candidates_ranked": _candidates_ranked,
-    "children_created": _children_created,
-    "environment_failed": _environment_failed,
-    "node_expanded": _node_expanded,
-    "node_judged": _node_judged,
-    "rollout_finished": _rollout_finished,
-    "backpropagated": _backpropagated,
-    "tree_finished": _tree_finished,
-    "tree_errored": _tree_errored,
-}
-
-
-def on(event_type: str):
-    """Give an event type defined outside m2store (recycler, trainer) its meaning for trees.
-
-    The handler receives ``(state, payload)`` and returns the node ids it touched."""
-
-    def deco(fn: Callable[[TreeState, dict[str, Any]], tuple[int, ...]]):
-        if event_type in _HANDLERS and _HANDLERS[event_type] is not fn:
-            raise ValueError(f"event type {event_type!r} already has a handler")
-        _HANDLERS[event_type] = fn
-        return fn
-
-    return deco
+TREE = register(Catalog("tree", E.TREE_EVENTS, _meaning, doc="a tree's search, one iteration per transaction"))
+_TREE_SEARCH_TYPES = TREE.types - {E.TreeStarted.TYPE}
 
 
 def apply(state: TreeState, event: Any) -> TreeState:
-    """Fold one recorded event (anything with ``type``, ``payload``, ``version``, ``seq``)."""
+    """Fold one recorded event (anything with ``type``, ``version``, ``seq`` and a payload or
+    a typed ``event``) into a tree's state.
+
+    Events of other catalogs in the tree's stream (intent recycling's, after the tree's end)
+    advance its version and mean nothing for the tree: its state is the same whether or
+    not the process that folds it knows them."""
     if event.version != state.version + 1:
         raise InvalidStream(
             f"event version {event.version} does not follow {state.version} in tree {state.tree_id}"
@@ -325,42 +343,17 @@ def apply(state: TreeState, event: Any) -> TreeState:
     kind = event.type
     if kind != "tree_started" and not state.started:
         raise InvalidStream(f"{kind}: the tree has not started")
-    if state.finished and kind in _TREE_SEARCH_TYPES:
-        raise InvalidStream(f"{kind}: the tree has already finished")
-    handler = _HANDLERS.get(kind)
-    if handler is None and kind not in _TREE_SEARCH_TYPES and _load_plugins():
-        handler = _HANDLERS.get(kind)
-    state.last_touched = handler(state, event.payload) if handler else ()
+    if kind in _TREE_SEARCH_TYPES:
+        if state.finished:
+            raise InvalidStream(f"{kind}: the tree has already finished")
+        state.last_touched = _meaning(typed(event), state, event)
+    elif kind == "tree_started":
+        state.last_touched = _meaning(typed(event), state, event)
+    else:
+        state.last_touched = ()
     state.version = event.version
     state.last_seq = event.seq
     return state
-
-
-_TREE_SEARCH_TYPES = frozenset(_HANDLERS) - {"tree_started"}
-
-# Packages whose event types carry meaning for trees (handlers registered with :func:`on`).
-# They are imported by name the first time an event type without a handler is folded, so
-# that every process folds a stream the same way whether or not it imported them itself
-# (m2store does not depend on them: a package that is not installed is skipped).
-PLUGINS: tuple[str, ...] = ("recycler.events",)
-_plugins_loaded = False
-
-
-def _load_plugins() -> bool:
-    """Import :data:`PLUGINS` once; True the first time (the caller looks its handler up again)."""
-    global _plugins_loaded
-    if _plugins_loaded:
-        return False
-    _plugins_loaded = True
-    import importlib
-
-    for name in PLUGINS:
-        try:
-            importlib.import_module(name)
-        except ModuleNotFoundError as err:
-            if not (err.name and name.startswith(err.name)):
-                raise
-    return True
 
 
 def fold(events: Iterable[Any], tree_id: str | None = None, state: TreeState | None = None) -> TreeState:
@@ -376,79 +369,11 @@ def fold(events: Iterable[Any], tree_id: str | None = None, state: TreeState | N
     return state
 
 
-# -- a run's stream: the pool's devices and who works on which tree ----------------------
-@dataclass
-class DeviceState:
-    """One device of a run's pool, as its run stream records it."""
-
-    name: str
-    kind: str
-    tree_id: str | None = None  # the tree it was last assigned (None: idle)
-    assigned_seq: int = 0  # the seq of that assignment: the tree's events after it are its work
-    first_seq: int | None = None  # its first assignment in the run
-    quarantined: str | None = None  # why it left the pool
-    trees: list[str] = field(default_factory=list)
-
-
-@dataclass
-class PoolState:
-    """The fold of a run stream's pool events (``pool_started``, ``tree_assigned``,
-    ``device_quarantined``).  A tree belongs to the device of its latest assignment; a
-    ``pool_started`` (a resumed run) begins a new pool: devices it lists are back, others
-    are gone."""
-
-    run_id: str = ""
-    engine: str = ""
-    devices: dict[str, DeviceState] = field(default_factory=dict)
-    owner: dict[str, str] = field(default_factory=dict)  # tree id -> device of its latest assignment
-    # (seq, tree id, device) of every assignment, in order: what the status attributes work by
-    assignments: list[tuple[int, str, str]] = field(default_factory=list)
-    finished: bool = False
-
-    @property
-    def live(self) -> list[DeviceState]:
-        return [d for d in self.devices.values() if d.quarantined is None]
-
-
-def apply_run(state: PoolState, event: Any) -> PoolState:
-    """Fold one event of a run stream (``run:<id>``) into its pool state."""
-    p = event.payload
-    if event.type == "run_started":
-        state.run_id = p["run_id"]
-    elif event.type == "pool_started":
-        state.engine = p.get("engine", "threads")
-        state.devices = {d["name"]: DeviceState(d["name"], d["kind"]) for d in p.get("devices", [])}
-    elif event.type == "tree_assigned":
-        dev = state.devices.get(p["device"])
-        if dev is None:
-            raise InvalidStream(f"tree_assigned: device {p['device']!r} is not in the pool")
-        for other in state.devices.values():
-            if other.tree_id == p["tree_id"]:
-                other.tree_id = None
-        dev.tree_id, dev.assigned_seq = p["tree_id"], event.seq
-        dev.first_seq = event.seq if dev.first_seq is None else dev.first_seq
-        if p["tree_id"] not in dev.trees:
-            dev.trees.append(p["tree_id"])
-        state.owner[p["tree_id"]] = dev.name
-        state.assignments.append((event.seq, p["tree_id"], dev.name))
-    elif event.type == "device_quarantined":
-        dev = state.devices.get(p["device"])
-        if dev is not None:
-            dev.quarantined = p["reason"]
-            dev.tree_id = None
-    elif event.type == "run_finished":
-        state.finished = True
-        for dev in state.devices.values():
-            dev.tree_id = None
+def commit(state: TreeState, first_seq: int, batch: Iterable[E.Event], run_id: str | None = None) -> TreeState:
+    """Fold a batch just appended at ``first_seq`` (its typed events, no round trip)."""
+    for i, ev in enumerate(batch):
+        apply(state, E.RecordedEvent.committed(first_seq + i, state.tree_id, state.version + 1, ev, run_id))
     return state
 
 
-def fold_run(events: Iterable[Any]) -> PoolState:
-    state = PoolState()
-    for ev in events:
-        apply_run(state, ev)
-    return state
-
-
-__all__ = ["DeviceState", "InvalidStream", "Node", "PoolState", "ROOT", "TreeState", "apply", "apply_run", "fold",
-           "fold_run", "on"]
+__all__ = ["InvalidStream", "Node", "ROOT", "TREE", "TreeState", "apply", "child_node", "commit", "fold"]

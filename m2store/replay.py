@@ -1,10 +1,16 @@
-"""Replay: a tree's timeline, event by event, with the state after each — from the log alone."""
+"""Replay: a tree's timeline, event by event, with the state after each — from the log alone.
+
+The state is the tree reducer's (:func:`m2store.reducer.apply`, event by event); the one
+line per event is a ``singledispatch`` over the typed events, saying what each records."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import singledispatch
 from typing import Any, Iterator
 
+from m2store import events as E
+from m2store.catalog import catalog_of, typed
 from m2store.reducer import TreeState, apply
 from m2store.store import Store
 
@@ -27,40 +33,79 @@ class Frame:
 
 
 def summarize(ev: Any) -> str:
-    """One line saying what an event records."""
-    p, t = ev.payload, ev.type
-    if t == "tree_started":
-        return f"intent: {p['intent']}"
-    if t == "node_selected":
-        return f"select node {p['node_id']} via {'→'.join(map(str, p['path']))}"
-    if t == "candidates_proposed":
-        parts = [
-            (c.get("description") or (c["action"] or {}).get("action", "?")) if c.get("action")
-            else f"invalid ({c.get('error')})"
-            for c in p["candidates"]
-        ]
-        return f"node {p['node_id']}: {len(parts)} proposals: " + "; ".join(parts)
-    if t == "candidates_merged":
-        return f"node {p['node_id']}: merged into {len(p['groups'])} groups {p['groups']}"
-    if t == "candidates_ranked":
-        return f"node {p['node_id']}: ranked {p['order']} with {len(p.get('queries', []))} queries"
-    if t == "children_created":
-        kids = ", ".join(f"{c['node_id']} (prior {c['prior']:.2f})" for c in p["children"])
-        return f"node {p['parent_id']}: children {kids}"
-    if t == "environment_failed":
-        return f"node {p['node_id']}: environment error (attempt {p['attempt']}): {p['error']}"
-    if t == "node_expanded":
-        what = (p.get("action") or {}).get("action", "?")
-        return f"node {p['node_id']}: executed {what}" + ("" if p.get("ok", True) else f" — failed: {p.get('error')}")
-    if t == "node_judged":
-        return f"node {p['node_id']}: {p['status']}, reward {p['reward']:.3f}"
-    if t == "rollout_finished":
-        return f"node {p['node_id']}: rollout of {len(p['steps'])} steps → {p['status']} ({p['reward']:.3f})"
-    if t == "backpropagated":
-        return f"backpropagate {p['reward']:.3f} along {'→'.join(map(str, p['path']))}"
-    if t == "tree_finished":
-        return f"finished: {p['outcome']}, successes {p.get('success_nodes', [])}"
-    return t
+    """One line saying what an event records (its type, for an event no summary knows)."""
+    if catalog_of(ev.type) is None:
+        return ev.type
+    return _summary(typed(ev))
+
+
+@singledispatch
+def _summary(ev: E.Event) -> str:
+    return ev.TYPE
+
+
+@_summary.register
+def _(ev: E.TreeStarted) -> str:
+    return f"intent: {ev.intent}"
+
+
+@_summary.register
+def _(ev: E.NodeSelected) -> str:
+    return f"select node {ev.node_id} via {'→'.join(map(str, ev.path))}"
+
+
+@_summary.register
+def _(ev: E.CandidatesProposed) -> str:
+    parts = [(c.description or c.action.get("action", "?")) if c.action else f"invalid ({c.error})"
+             for c in ev.candidates]
+    return f"node {ev.node_id}: {len(parts)} proposals: " + "; ".join(parts)
+
+
+@_summary.register
+def _(ev: E.CandidatesMerged) -> str:
+    return f"node {ev.node_id}: merged into {len(ev.groups)} groups {ev.groups}"
+
+
+@_summary.register
+def _(ev: E.CandidatesRanked) -> str:
+    return f"node {ev.node_id}: ranked {ev.order} with {len(ev.queries)} queries"
+
+
+@_summary.register
+def _(ev: E.ChildrenCreated) -> str:
+    kids = ", ".join(f"{c.node_id} (prior {c.prior:.2f})" for c in ev.children)
+    return f"node {ev.parent_id}: children {kids}"
+
+
+@_summary.register
+def _(ev: E.EnvironmentFailed) -> str:
+    return f"node {ev.node_id}: environment error (attempt {ev.attempt}): {ev.error}"
+
+
+@_summary.register
+def _(ev: E.NodeExpanded) -> str:
+    what = ev.action.get("action", "?")
+    return f"node {ev.node_id}: executed {what}" + ("" if ev.ok else f" — failed: {ev.error}")
+
+
+@_summary.register
+def _(ev: E.NodeJudged) -> str:
+    return f"node {ev.node_id}: {ev.status}, reward {ev.reward:.3f}"
+
+
+@_summary.register
+def _(ev: E.RolloutFinished) -> str:
+    return f"node {ev.node_id}: rollout of {len(ev.steps)} steps → {ev.status} ({ev.reward:.3f})"
+
+
+@_summary.register
+def _(ev: E.Backpropagated) -> str:
+    return f"backpropagate {ev.reward:.3f} along {'→'.join(map(str, ev.path))}"
+
+
+@_summary.register
+def _(ev: E.TreeFinished) -> str:
+    return f"finished: {ev.outcome}, successes {ev.success_nodes}"
 
 
 def _node_view(state: TreeState, nid: int) -> dict[str, Any]:
@@ -77,6 +122,8 @@ def frames(store: Store, tree_id: str, until_seq: int | None = None) -> Iterator
     state = TreeState(tree_id)
     best: tuple[int, ...] = ()
     for ev in store.events(tree_id, until_seq):
+        if catalog_of(ev.type) is not None:  # parsed once: for the reducer and the summary
+            ev = E.RecordedEvent(*ev[:8], event=typed(ev))
         apply(state, ev)
         if ev.type in _MOVES_BEST_PATH:
             best = tuple(state.best_path())

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, ClassVar, Sequence
 
 import duckdb
 import orjson
@@ -116,6 +116,7 @@ class Store:
         self._versions: dict[str, int] = {}
         self._next_seq = self._query_next_seq()
         self.store_seconds = 0.0  # time spent in append, for the miner's accounting
+        self.projected_seq = -1  # the seq the projection tables were last brought up to here
 
     # -- opening -------------------------------------------------------------
     @classmethod
@@ -368,8 +369,16 @@ class Store:
         tree_id = self.resolve_tree(tree_id)
         return fold(self.events(tree_id, until_seq), tree_id)
 
+    # Brings the projection tables (what the views read) up to the end of the log:
+    # m2store.projections.refresh, installed when m2store is imported.
+    catch_up: ClassVar[Callable[["Store"], Any] | None] = None
+
     def sql(self, query: str, params: Sequence[Any] | None = None) -> tuple[list[str], list[tuple]]:
-        """Run any DuckDB SQL; returns (column names, rows)."""
+        """Run any DuckDB SQL; returns (column names, rows).  The views read the projection
+        tables: on a writable store they are caught up with the log first (a no-op when no
+        event was appended since; a read-only store was refreshed when it was opened)."""
+        if not self.read_only and Store.catch_up is not None and self.projected_seq != self.last_seq:
+            Store.catch_up(self)
         try:
             cur = self.con.execute(query, params or [])
         except duckdb.Error as err:

@@ -11,7 +11,6 @@ snapshots recorded in the log, so a resumed run ends with the same trees.
 
 from __future__ import annotations
 
-import json
 import time
 import traceback
 import uuid
@@ -21,8 +20,8 @@ from typing import Any, Callable, Sequence
 
 from m2store import Store
 from m2store import events as E
-from m2store.events import RecordedEvent
-from m2store.reducer import TreeState, apply, fold
+from m2store import runs
+from m2store.reducer import TreeState, commit, fold
 from m2store.store import new_tree_id
 from miner.environment import DeviceError, Environment, Observation, Task
 from miner.search import Agents, SearchConfig, SearchContext, iteration, stop_reason
@@ -100,12 +99,6 @@ class RunSummary:
         }
 
 
-def _recorded(stream: str, first_seq: int, first_version: int, batch: Sequence[E.Event],
-              run_id: str | None) -> list[RecordedEvent]:
-    return [RecordedEvent(first_seq + i, ev.event_id, stream, first_version + i, ev.TYPE, ev.payload(), None, run_id)
-            for i, ev in enumerate(batch)]
-
-
 class MiningSession:
     """Mines tasks into a store with one environment and one set of agents."""
 
@@ -125,8 +118,7 @@ class MiningSession:
     def commit(self, tree: TreeState, batch: Sequence[E.Event], run_id: str | None) -> None:
         """Append one batch (one transaction) and fold it into the live tree."""
         result = self.store.append(tree.tree_id, tree.version, batch, run_id=run_id)
-        for ev in _recorded(tree.tree_id, result.first_seq, tree.version + 1, batch, run_id):
-            apply(tree, ev)
+        commit(tree, result.first_seq, batch, run_id)
 
     # -- one tree ------------------------------------------------------------------
     def start(self, task: Task, *, run_id: str | None = None, run_index: int | None = None,
@@ -240,7 +232,7 @@ class MiningSession:
     def run(self, tasks: Sequence[Task], *, config_record: dict[str, Any], run_id: str | None = None,
             progress: Callable[[int, TreeResult], None] | None = None) -> RunSummary:
         run_id = run_id or "r-" + uuid.uuid4().hex[:12]
-        stream = f"run:{run_id}"
+        stream = runs.stream_of(run_id)
         if self.store.stream_version(stream) == 0:
             self.store.append(stream, 0, [E.RunStarted(run_id=run_id, config=config_record,
                                                        tasks=[t.to_dict() for t in tasks], seed=self.seed)],
@@ -267,11 +259,11 @@ class MiningSession:
             if progress:
                 progress(i, result)
         summary.wall_s = time.perf_counter() - started
-        stream = f"run:{run_id}"
+        stream = runs.stream_of(run_id)
         trees = [t.tree_id for t in summary.trees]
-        last = self.store.events(stream)[-1]
-        if last.type != "run_finished" or last.payload.get("trees") != trees:
-            self.store.append(stream, self.store.stream_version(stream), [E.RunFinished(
+        run = runs.fold(self.store.events(stream))
+        if not run.ended or run.trees != trees:
+            self.store.append(stream, run.version, [E.RunFinished(
                 run_id=run_id, trees=trees, totals=summary.totals())], run_id=run_id)
         return summary
 
@@ -313,32 +305,24 @@ def trees_of_run(store: Store, run_id: str) -> dict[int, str]:
     return {i: tid for i, tid in rows if i is not None}
 
 
+def _runs_newest_first(store: Store):
+    """The run streams' states, the latest started first."""
+    rows = store.sql("SELECT stream_id FROM events WHERE type = 'run_started' ORDER BY seq DESC")[1]
+    for (stream,) in rows:
+        yield runs.fold(store.events(stream))
+
+
 def unfinished_run(store: Store) -> tuple[str, dict[str, Any]] | None:
-    """The latest run that started but did not finish: (run id, its RunStarted payload)."""
-    cols, rows = store.sql(
-        "SELECT s.payload FROM events s WHERE s.type = 'run_started' AND NOT EXISTS "
-        "(SELECT 1 FROM events f WHERE f.type = 'run_finished' AND f.stream_id = s.stream_id) "
-        "ORDER BY s.seq DESC LIMIT 1")
-    if not rows:
-        return None
-    payload = json.loads(rows[0][0])
-    return payload["run_id"], payload
+    """The latest run that started but did not finish: (run id, its RunStarted record)."""
+    run = next((r for r in _runs_newest_first(store) if not r.finished), None)
+    return None if run is None else (run.run_id, run.record())
 
 
 def run_to_resume(store: Store, retry_errored: bool = False) -> tuple[str, dict[str, Any]] | None:
     """What ``m2 mine --resume`` continues: the latest unfinished run; with ``retry_errored``,
-    the latest run that is unfinished or whose latest tree for some task errored."""
+    the latest run that is unfinished or whose latest tree for some task errored (its
+    latest ``run_finished`` counts them)."""
     if not retry_errored:
         return unfinished_run(store)
-    cols, rows = store.sql(
-        "WITH started AS (SELECT payload ->> '$.run_id' AS run_id, payload ->> '$.run_index' AS run_index, "
-        "stream_id, seq FROM events WHERE type = 'tree_started'), "
-        "latest AS (SELECT run_id, arg_max(stream_id, seq) AS tree_id FROM started GROUP BY run_id, run_index) "
-        "SELECT s.payload FROM events s WHERE s.type = 'run_started' AND ("
-        "NOT EXISTS (SELECT 1 FROM events f WHERE f.type = 'run_finished' AND f.stream_id = s.stream_id) "
-        "OR EXISTS (SELECT 1 FROM latest l JOIN events e ON e.stream_id = l.tree_id AND e.type = 'tree_errored' "
-        "WHERE l.run_id = s.payload ->> '$.run_id')) ORDER BY s.seq DESC LIMIT 1")
-    if not rows:
-        return None
-    payload = json.loads(rows[0][0])
-    return payload["run_id"], payload
+    run = next((r for r in _runs_newest_first(store) if not r.finished or r.errored), None)
+    return None if run is None else (run.run_id, run.record())

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from m2store import Store
-from m2store.reducer import fold_run
+from m2store.runs import fold as fold_run
 
 
 class NoRun(LookupError):

@@ -10,7 +10,7 @@ worth a look (see its rules); for each one not yet considered, :class:`Recycler`
 
 and appends what happened as one batch to the tree's stream (one transaction per
 candidate: a crash loses at most the candidate in flight, and a rerun redoes only that
-one).  The fold knows which nodes were considered (``TreeState.recycle_stage``), so
+one).  The fold knows which nodes were considered (``RecyclingState.stage``), so
 running the recycler again appends nothing.
 """
 
@@ -27,8 +27,7 @@ from typing import Any, Callable, Iterable, Mapping
 from m2store import Store
 from m2store import events as E
 from m2store.errors import ConcurrencyConflict
-from m2store.events import RecordedEvent
-from m2store.reducer import ROOT, TreeState, apply, fold
+from m2store.reducer import ROOT, TreeState
 from miner.actions import action_from_json
 from miner.agents.base import Step
 from miner.environment import Observation
@@ -195,11 +194,6 @@ def _usage(u: Any) -> E.Usage:
                    latency_s=round(u.latency_s, 6))
 
 
-def _recorded(stream: str, first_seq: int, first_version: int, batch: list[E.Event]) -> list[RecordedEvent]:
-    return [RecordedEvent(first_seq + i, ev.event_id, stream, first_version + i, ev.TYPE, ev.payload())
-            for i, ev in enumerate(batch)]
-
-
 # -- the recycler ------------------------------------------------------------------------------
 class Recycler:
     def __init__(self, store: Store, config: RecycleConfig = RecycleConfig(), *, filter: Filter | None = None,
@@ -244,28 +238,27 @@ class Recycler:
     def recycle_tree(self, tree_id: str, summary: Summary | None = None) -> Summary:
         summary = summary if summary is not None else Summary()
         summary.trees += 1
-        state = fold(self.store.events(tree_id), tree_id)
-        if not state.finished:
+        state = RE.fold(self.store.events(tree_id), tree_id)
+        if not state.tree.finished:
             summary.unfinished += 1
             return summary
-        reader = TreeReader(self.store, state)
-        for node_id, reason in candidates(state, reader.loading):
+        reader = TreeReader(self.store, state.tree)
+        for node_id, reason in candidates(state.tree, reader.loading):
             if reason is not None:
                 summary.skipped[reason] += 1
                 continue
-            if node_id in state.recycle_stage:
+            if node_id in state.stage:
                 summary.already += 1
                 continue
             batch = self.consider(state, reader, node_id)
             try:
-                res = self.store.append(tree_id, state.version, batch, run_id=state.run_id)
+                res = self.store.append(tree_id, state.version, batch, run_id=state.tree.run_id)
             except ConcurrencyConflict:  # another recycler got there first: take its word
-                state = fold(self.store.events(tree_id), tree_id)
-                reader.state = state
-                summary.already += node_id in state.recycle_stage
+                state = RE.fold(self.store.events(tree_id), tree_id)
+                reader.state = state.tree
+                summary.already += node_id in state.stage
                 continue
-            for ev in _recorded(tree_id, res.first_seq, state.version + 1, batch):
-                apply(state, ev)
+            RE.commit(state, res.first_seq, batch)
             self._count(summary, batch)
         return summary
 
@@ -282,7 +275,7 @@ class Recycler:
             elif isinstance(ev, RE.RecycleRejected):
                 summary.rejected[ev.reason] += 1
 
-    def consider(self, state: TreeState, reader: TreeReader, node_id: int) -> list[E.Event]:
+    def consider(self, state: RE.RecyclingState, reader: TreeReader, node_id: int) -> list[E.Event]:
         """The events of one candidate: filter, then (if it passes) intent and verification."""
         traj = reader.trajectory(node_id)
         threshold = self.config.min_score
@@ -290,7 +283,7 @@ class Recycler:
         score = min(1.0, max(0.0, float(v.score)))
         passed = score >= threshold
         batch: list[E.Event] = [RE.RecycleFiltered(
-            node_id=node_id, path=state.path_to(node_id), score=score, threshold=threshold, passed=passed,
+            node_id=node_id, path=state.tree.path_to(node_id), score=score, threshold=threshold, passed=passed,
             rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt, usage=_usage(v.usage))]
         if not passed:
             return batch
@@ -301,7 +294,7 @@ class Recycler:
         if not intent:
             batch.append(RE.RecycleRejected(node_id=node_id, reason="no_intent", detail="the describer wrote no intent"))
             return batch
-        if norm(intent) == norm(state.intent):
+        if norm(intent) == norm(state.tree.intent):
             batch.append(RE.RecycleRejected(node_id=node_id, reason="original_intent",
                                             detail="the intent is the tree's own intent"))
             return batch
@@ -322,9 +315,9 @@ class Recycler:
         return batch
 
 
-def recycled_paths(state: TreeState) -> dict[int, list[int]]:
+def recycled_paths(state: RE.RecyclingState) -> dict[int, list[int]]:
     """node -> the path of each recycled trajectory of a folded tree."""
-    return {nid: state.path_to(nid) for nid in state.recycled}
+    return {nid: state.tree.path_to(nid) for nid in state.recycled}
 
 
 __all__ = ["RecycleConfig", "RecycleError", "Recycler", "SKIP_REASONS", "Summary", "TreeReader", "candidates",
@@ -341,8 +334,8 @@ def recycled_intents(store: Store, tree_ids: Iterable[str], *, config: RecycleCo
         Recycler(store, config or RecycleConfig()).run(ids)
     out: list[dict[str, Any]] = []
     for tid in ids:
-        state = store.fold(tid)
+        state = RE.fold(store.events(store.resolve_tree(tid)))
         for node_id, intent in sorted(state.recycled.items()):
             out.append({"intent": intent, "tree_id": tid, "node_id": node_id,
-                        "steps": state.nodes[node_id].depth})
+                        "steps": state.tree.nodes[node_id].depth})
     return out

@@ -1,8 +1,9 @@
-"""The trainer's events: the model-in-the-loop's stages and every training run.
+"""The loop stream's catalog: the model-in-the-loop's stages, every training run, and the
+reducer that says what they mean (:class:`LoopState`).
 
 They live in the stream ``loop:<loop id>`` (one loop, its stages in order) or ``loop`` (a
-training run started by ``m2 train`` on its own), registered in the catalog of
-:mod:`m2store.events` so that the store validates them like any other event.
+training run started by ``m2 train`` on its own); importing this module registers the
+catalog (:mod:`m2store.catalog`), so that the store validates them like any other event.
 
 A loop's stream, in order::
 
@@ -16,14 +17,17 @@ one.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from dataclasses import dataclass, field
+from functools import singledispatch
+from typing import Any, ClassVar, Iterable
 
 from pydantic import Field
 
-from m2store.events import Event, register
+from m2store.catalog import Catalog, register, typed
+from m2store.events import Event
+from m2store.reducer import InvalidStream
 
 
-@register
 class LoopStarted(Event):
     TYPE: ClassVar[str] = "loop_started"
     loop_id: str
@@ -32,7 +36,6 @@ class LoopStarted(Event):
     heldout: list[dict[str, Any]] = Field(default_factory=list, description="the held-out template tasks")
 
 
-@register
 class StageStarted(Event):
     TYPE: ClassVar[str] = "stage_started"
     loop_id: str
@@ -43,7 +46,6 @@ class StageStarted(Event):
     notes: list[str] = Field(default_factory=list)
 
 
-@register
 class TrainingRun(Event):
     TYPE: ClassVar[str] = "training_run"
     kind: str = Field(description="sft | dpo | judge (LoRA), or infer-scorer | judge-scorer (CPU)")
@@ -56,7 +58,6 @@ class TrainingRun(Event):
     stage: str | None = None
 
 
-@register
 class StageFinished(Event):
     TYPE: ClassVar[str] = "stage_finished"
     loop_id: str
@@ -71,4 +72,67 @@ class StageFinished(Event):
 
 LOOP_EVENTS = (LoopStarted, StageStarted, TrainingRun, StageFinished)
 
-__all__ = ["LOOP_EVENTS", "LoopStarted", "StageFinished", "StageStarted", "TrainingRun"]
+
+def stream_of(loop_id: str | None) -> str:
+    return f"loop:{loop_id}" if loop_id else "loop"
+
+
+@dataclass
+class LoopState:
+    """The fold of a loop's stream: what was started, finished and trained, per stage."""
+
+    loop_id: str = ""
+    version: int = 0
+    start: LoopStarted | None = None  # the loop's settings and held-out tasks (None: never started)
+    started: dict[str, StageStarted] = field(default_factory=dict)  # stage -> its StageStarted
+    finished: dict[str, StageFinished] = field(default_factory=dict)  # stage -> its StageFinished
+    # (kind, stage) -> the latest training run of that kind in that stage
+    training: dict[tuple[str, str | None], TrainingRun] = field(default_factory=dict)
+
+
+@singledispatch
+def _meaning(event: Event, s: LoopState) -> None:
+    raise InvalidStream(f"{event.TYPE}: not an event of a loop's stream")
+
+
+@_meaning.register
+def _(event: LoopStarted, s: LoopState) -> None:
+    if s.start is not None:
+        raise InvalidStream(f"loop_started: loop {s.loop_id!r} has already started")
+    s.loop_id, s.start = event.loop_id, event
+
+
+@_meaning.register
+def _(event: StageStarted, s: LoopState) -> None:
+    # a rerun never starts a stage twice; the first record is the stage's
+    s.started.setdefault(event.stage, event)
+
+
+@_meaning.register
+def _(event: StageFinished, s: LoopState) -> None:
+    s.finished.setdefault(event.stage, event)
+
+
+@_meaning.register
+def _(event: TrainingRun, s: LoopState) -> None:
+    s.training[(event.kind, event.stage)] = event
+
+
+LOOP = register(Catalog("loop", LOOP_EVENTS, _meaning, doc="the model-in-the-loop's stages and training runs"))
+
+
+def apply(state: LoopState, event: Any) -> LoopState:
+    _meaning(typed(event), state)
+    state.version = event.version
+    return state
+
+
+def fold(events: Iterable[Any]) -> LoopState:
+    state = LoopState()
+    for ev in events:
+        apply(state, ev)
+    return state
+
+
+__all__ = ["LOOP", "LOOP_EVENTS", "LoopStarted", "LoopState", "StageFinished", "StageStarted", "TrainingRun",
+           "apply", "fold", "stream_of"]

@@ -44,6 +44,7 @@ from typing import Any, Callable, Sequence
 
 from m2store import Store
 from miner.environment import Task
+from trainer import events as loop_events
 
 STAGES = ("warmup", "basic", "complex", "recycled")
 
@@ -127,21 +128,19 @@ class StageResult:
 class Loop:
     def __init__(self, store: Store, out: str | Path, cfg: LoopConfig, *, loop_id: str = "default",
                  log: Callable[[str], None] = print) -> None:
-        from trainer import events as _events  # noqa: F401 - registers the loop's events
-
         self.store = store
         self.out = Path(out)
         self.cfg = cfg
         self.loop_id = loop_id
-        self.stream = f"loop:{loop_id}"
+        self.stream = loop_events.stream_of(loop_id)
         self.log = log
         self._reader = None
         self._judge_test = None
         self._ref_test = None
 
     # -- log helpers ------------------------------------------------------------------------
-    def _events(self) -> list[tuple[str, dict[str, Any]]]:
-        return [(ev.type, ev.payload) for ev in self.store.events(self.stream)]
+    def _state(self) -> loop_events.LoopState:
+        return loop_events.fold(self.store.events(self.stream))
 
     def _append(self, event) -> None:
         self.store.append(self.stream, self.store.stream_version(self.stream), [event])
@@ -222,52 +221,48 @@ class Loop:
 
     # -- stages ------------------------------------------------------------------------------
     def run(self) -> list[StageResult]:
-        from trainer.events import LoopStarted
-
         heldout = heldout_tasks(self.cfg)
-        evs = self._events()
-        if not evs:
-            self._append(LoopStarted(loop_id=self.loop_id, stages=list(self.cfg.stages), config=self.cfg.to_dict(),
+        start = self._state().start
+        if start is None:
+            self._append(loop_events.LoopStarted(loop_id=self.loop_id, stages=list(self.cfg.stages), config=self.cfg.to_dict(),
                                      heldout=[t.to_dict() for t in heldout]))
         else:
-            recorded = evs[0][1]
-            if recorded["config"] != self.cfg.to_dict():
-                diff = sorted(k for k in recorded["config"] if recorded["config"].get(k) != self.cfg.to_dict().get(k))
+            recorded = start.config
+            if recorded != self.cfg.to_dict():
+                diff = sorted(k for k in recorded if recorded.get(k) != self.cfg.to_dict().get(k))
                 raise LoopError(f"loop {self.loop_id!r} was started with other settings ({', '.join(diff)}); "
                                 f"rerun it with the same ones or pass another --loop-id")
-            heldout = [Task.from_dict(t) for t in recorded["heldout"]]
+            heldout = [Task.from_dict(t) for t in start.heldout]
         results: list[StageResult] = []
         models: dict[str, str] = {}
         failed: list[dict[str, Any]] = []
         for index, stage in enumerate(self.cfg.stages):
-            evs = self._events()
-            done = next((p for t, p in evs if t == "stage_finished" and p["stage"] == stage), None)
+            state = self._state()
+            done = state.finished.get(stage)
             if done is not None:
                 self.log(f"stage {stage}: finished earlier, skipped")
-                models = done["models"]
-                failed += done["failed_intents"]
-                results.append(StageResult(stage, index, done["mined"], done["evaluation"], models, skipped=True,
-                                           notes=done["notes"]))
+                models = dict(done.models)
+                failed += done.failed_intents
+                results.append(StageResult(stage, index, done.mined, done.evaluation, models, skipped=True,
+                                           notes=list(done.notes)))
                 continue
-            res = self._stage(index, stage, heldout, models, failed, evs)
+            res = self._stage(index, stage, heldout, models, failed, state)
             models = res.models
             results.append(res)
         return results
 
-    def _stage(self, index: int, stage: str, heldout, models, failed, evs) -> StageResult:
-        from trainer.events import StageFinished, StageStarted
-
-        started = next((p for t, p in evs if t == "stage_started" and p["stage"] == stage), None)
+    def _stage(self, index: int, stage: str, heldout, models, failed, state: loop_events.LoopState) -> StageResult:
+        started = state.started.get(stage)
         notes: list[str] = []
         if started is None:
             tasks, notes = self._generate(stage, index, failed)
             run_id = f"{self.loop_id}-{stage}" if tasks else None
-            self._append(StageStarted(loop_id=self.loop_id, stage=stage, index=index,
+            self._append(loop_events.StageStarted(loop_id=self.loop_id, stage=stage, index=index,
                                       intents=[t.to_dict() for t in tasks], run_id=run_id, notes=notes))
             self.log(f"stage {stage} started: {len(tasks)} intents")
         else:
-            tasks = [Task.from_dict(t) for t in started["intents"]]
-            run_id, notes = started["run_id"], list(started["notes"])
+            tasks = [Task.from_dict(t) for t in started.intents]
+            run_id, notes = started.run_id, list(started.notes)
             self.log(f"stage {stage}: continuing ({len(tasks)} intents)")
         mined: dict[str, Any] = {"intents": len(tasks)}
         stage_failed: list[dict[str, Any]] = []
@@ -277,7 +272,7 @@ class Loop:
             stage_failed = [t.task.to_dict() for t in summary.trees if not t.success]
         new_models = self._train(stage, index, models)
         evaluation = self.evaluate(stage, new_models, heldout)
-        self._append(StageFinished(loop_id=self.loop_id, stage=stage, index=index, mined=mined, models=new_models,
+        self._append(loop_events.StageFinished(loop_id=self.loop_id, stage=stage, index=index, mined=mined, models=new_models,
                                    evaluation=evaluation, failed_intents=stage_failed, notes=notes))
         failed += stage_failed
         self.log(f"stage {stage} finished: held-out MSR {evaluation['msr']:.2f}")
@@ -324,28 +319,27 @@ class Loop:
     # -- training -------------------------------------------------------------------------------
     def _train(self, stage: str, index: int, models: dict[str, str]) -> dict[str, str]:
         from trainer import scorers as S
-        from trainer.events import TrainingRun
 
-        heldout = [Task.from_dict(t) for t in self._events()[0][1]["heldout"]]
+        state = self._state()
+        heldout = [Task.from_dict(t) for t in state.start.heldout]
         data = S.Dataset().extend(self._warmup_data(heldout))
         trees = self._mined_trees()
         for tid in trees:
             data.extend(self._tree_data(tid))
         fp = data.fingerprint()
-        recorded = {(p["kind"], p["stage"]): p for t, p in self._events() if t == "training_run"}
         out: dict[str, str] = {}
         hyper = S.ScorerHyper(seed=self.cfg.seed)
         for kind, samples, train in (("infer", data.decisions, S.train_infer), ("judge", data.judge, S.train_judge)):
             path = self.out / f"{index:02d}-{stage}" / f"{kind}.pt"
-            prev = recorded.get((f"{kind}-scorer", stage))
-            if prev and prev["data"]["sha256"] == fp and Path(prev["output"]).exists():
-                out[kind] = prev["output"]
+            prev = state.training.get((f"{kind}-scorer", stage))
+            if prev and prev.data["sha256"] == fp and Path(prev.output).exists():
+                out[kind] = prev.output
                 continue
             module, metrics = train(samples, None, hyper)
             S.save(module, kind, path, metrics)
             out[kind] = str(path)
             if not prev:
-                self._append(TrainingRun(kind=f"{kind}-scorer", base="hand-tuned offline weights",
+                self._append(loop_events.TrainingRun(kind=f"{kind}-scorer", base="hand-tuned offline weights",
                                          data={"sha256": fp, "trees": len(trees), **data.sizes()},
                                          hyper=hyper.to_dict(), metrics=metrics, output=str(path),
                                          loop_id=self.loop_id, stage=stage))

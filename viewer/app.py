@@ -180,7 +180,7 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
     @app.get("/api/trees/<tree_id>/nodes/<int:node_id>")
     def node(tree_id: str, node_id: int):
         tc = tree_or_404(tree_id)
-        if node_id not in tc.state.nodes:
+        if node_id not in tc.state.tree.nodes:
             abort(404, description=f"tree {tc.tree_id} has no node {node_id}")
         # the whole tree's index when it is there, else this node's own facts (a first click
         # on a large tree need not wait for all of them)

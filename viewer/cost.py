@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 from m2store import Store
-from m2store.reducer import TreeState, fold
+from recycler.events import RecyclingState, fold
 
 _PRICE_KEYS = ("prompt_per_mtok", "completion_per_mtok", "per_call", "per_hour")
 
@@ -273,16 +273,17 @@ class TreeCost:
                 "by_role": {k: v.to_dict() for k, v in sorted(self.by_role.items())}}
 
 
-def tree_cost(tree_id: str, events: Sequence[Any], prices: PriceTable, state: TreeState | None = None) -> TreeCost:
+def tree_cost(tree_id: str, events: Sequence[Any], prices: PriceTable, state: RecyclingState | None = None) -> TreeCost:
     """The tree's costs (``state``: its fold, if the caller has it)."""
     state = state if state is not None else fold(events, tree_id)
+    recycled, state = state.recycled, state.tree
     total, by_backend, by_role, by_node = Tally(), {}, {}, {}
     for ch in charges(events, prices):
         total.add(ch.tally)
         by_backend.setdefault(ch.backend, Tally()).add(ch.tally)
         by_role.setdefault(ch.role, Tally()).add(ch.tally)
         by_node.setdefault(ch.node_id, Tally()).add(ch.tally)
-    ends = [(n, "mined") for n in state.successes] + [(n, "recycled") for n in sorted(state.recycled)]
+    ends = [(n, "mined") for n in state.successes] + [(n, "recycled") for n in sorted(recycled)]
     share = total.money / len(ends) if ends else 0.0
     trajectories = []
     for nid, source in ends:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from m2store import Store
+from recycler import events as recycling
 from recycler.diversity import intent_sets, tsne_plot
 
 from viewer.tree import tree_progress
@@ -41,7 +42,7 @@ def tree_rows(store: Store) -> list[dict[str, Any]]:
     _, rows = store.sql("SELECT tree_id, variant, task_length FROM trees ORDER BY started_at, tree_id")
     out = []
     for tree_id, variant, length in rows:
-        p = tree_progress(store.fold(tree_id))
+        p = tree_progress(recycling.fold(store.events(tree_id), tree_id))
         out.append({"tree_id": tree_id, "variant": variant or "?", "length": length, "finished": p["finished"],
                     "success": bool(p["successes"]), "model_calls": p["model_calls"]})
     return out

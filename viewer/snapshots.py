@@ -26,8 +26,9 @@ from typing import Any, Callable, Iterator
 import orjson
 
 from m2store import Store
-from m2store.projections import load_state
-from m2store.reducer import TreeState, fold
+from m2store.projections import load_state, refresh
+from recycler import events as recycling
+from recycler.events import RecyclingState
 from m2store.store import DB_FILE, resolve_store_dir
 
 from viewer.tree import node_details, tree_payload
@@ -92,8 +93,8 @@ class TreeCache:
         return self.memo("events", read)
 
     @property
-    def state(self) -> TreeState:
-        def make() -> TreeState:
+    def state(self) -> RecyclingState:
+        def make() -> RecyclingState:
             earlier = self._earlier
             if earlier is not None and earlier.has("state"):
                 base = earlier.state.copy()
@@ -102,10 +103,10 @@ class TreeCache:
                 else:
                     with self.live.read() as store:
                         new = store.events(self.tree_id, after_version=base.version)[: self.version - base.version]
-                return fold(new, self.tree_id, state=base)
+                return recycling.fold(new, self.tree_id, state=base)
             with self.live.read() as store:
                 projected = _projected(store, self.tree_id, self.version)
-            return projected if projected is not None else fold(self.events, self.tree_id)
+            return projected if projected is not None else recycling.fold(self.events, self.tree_id)
 
         return self.memo("state", make)
 
@@ -120,12 +121,12 @@ class TreeCache:
         return self.memo("details", lambda: node_details(self.events))
 
 
-def _projected(store: Store, tree_id: str, version: int) -> TreeState | None:
+def _projected(store: Store, tree_id: str, version: int) -> RecyclingState | None:
     """The projection tables' state of the tree if they hold exactly this version of it."""
     row = store.con.execute("SELECT version FROM proj_trees WHERE tree_id = ?", [tree_id]).fetchall()
     if not row or row[0][0] != version:
         return None
-    return load_state(store, tree_id)
+    return recycling.load(store, load_state(store, tree_id))
 
 
 class LiveStore:
@@ -144,7 +145,12 @@ class LiveStore:
 
     def _open(self) -> Store:
         store = Store.open(self.root, create=False, snapshot=True)
-        store.make_read_only()
+        try:
+            refresh(store)  # the views (trees, trajectories, ...) read the projection tables
+            store.make_read_only()
+        except BaseException:
+            store.close()
+            raise
         return store
 
     def _maybe_refresh(self) -> None:

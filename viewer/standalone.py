@@ -20,6 +20,7 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 
 from m2store import Store
 from m2store.errors import BlobCorrupt, BlobMissing
+from recycler import events as recycling
 
 from viewer import cost as costs
 from viewer.images import image_type, thumbnail
@@ -51,7 +52,7 @@ def tree_data(store: Store, tree_id: str, prices: costs.PriceTable) -> dict[str,
     """What the page needs, all of it (the file has no server to ask)."""
     tree_id = store.resolve_tree(tree_id)
     events = store.events(tree_id)
-    final = tree_payload(store.fold(tree_id), events[-1] if events else None)
+    final = tree_payload(recycling.fold(events, tree_id), events[-1] if events else None)
     spent = costs.tree_cost(tree_id, events, prices)
     final["cost"] = spent.summary()
     details = node_details(events)

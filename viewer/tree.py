@@ -1,13 +1,15 @@
-"""What the tree page shows, computed by the one reducer (:mod:`m2store.reducer`).
+"""What the tree page shows, computed by the reducers (:mod:`m2store.reducer` for the
+tree, :mod:`recycler.events` for its recycling).
 
 The page never interprets events itself.  It receives
 
-* **records**: one dict per node of a folded :class:`~m2store.reducer.TreeState` (the
-  reducer's fields, plus the screenshot hash of the node's observation);
+* **records**: one dict per node of a folded tree stream (a
+  :class:`~recycler.events.RecyclingState`: the tree reducer's fields, the node's recycling
+  stage, plus the screenshot hash of the node's observation);
 * **marks**: the nodes on success paths, on recycled paths and on the best path;
 * **frames** (``m2 view``'s file, which has no server to fold for it): per event, the
   records of the nodes that event changed, *after* the reducer applied it
-  (``TreeState.last_touched``), and the tree-level fields.  Replacing records frame by frame
+  (``last_touched``), and the tree-level fields.  Replacing records frame by frame
   gives exactly ``fold(events[:v])`` (a property test proves it);
 * **details**: per node, what the agents said there (candidates and raw outputs, merge
   groups, ranking queries, judgments with rationales, environment errors, recycling).
@@ -17,8 +19,9 @@ from __future__ import annotations
 
 from typing import Any, Iterable, Sequence
 
-from m2store.reducer import ROOT, TreeState, apply
 from m2store.replay import summarize
+from m2store.reducer import ROOT
+from recycler.events import RecyclingState, apply, fold
 
 # the tree-level fields the page shows (counters of the reducer's state)
 _COUNTERS = ("iterations", "model_calls", "tokens", "env_steps", "env_failures", "rollouts")
@@ -37,8 +40,8 @@ def describe(ev: Any) -> str:
     return where + ev.type.replace("_", " ") + (" — " + ", ".join(facts) if facts else "")
 
 
-def node_record(state: TreeState, node_id: int) -> dict[str, Any]:
-    n = state.nodes[node_id]
+def node_record(state: RecyclingState, node_id: int) -> dict[str, Any]:
+    n = state.tree.nodes[node_id]
     obs = n.observation or {}
     return {
         "id": n.node_id, "parent": n.parent_id, "depth": n.depth, "children": list(n.children),
@@ -47,35 +50,38 @@ def node_record(state: TreeState, node_id: int) -> dict[str, Any]:
         "reward": n.reward, "q": n.q, "n": n.n, "proposed": n.proposed, "valid_proposed": n.valid_proposed,
         "shot": obs.get("screenshot"), "width": obs.get("width"), "height": obs.get("height"),
         "app": obs.get("foreground_app"),
-        "recycle_stage": state.recycle_stage.get(node_id), "recycled_intent": state.recycled.get(node_id),
+        "recycle_stage": state.stage.get(node_id), "recycled_intent": state.recycled.get(node_id),
     }
 
 
-def marks(state: TreeState) -> dict[str, list[int]]:
+def marks(state: RecyclingState) -> dict[str, list[int]]:
     """Nodes on a success path, on a recycled path, and the best path."""
-    if not state.started:
+    tree = state.tree
+    if not tree.started:
         return {"success_path": [], "recycled_path": [], "best_path": []}
-    on_success = {i for s in state.successes for i in state.path_to(s)}
-    on_recycled = {i for r in state.recycled for i in state.path_to(r)}
+    on_success = {i for s in tree.successes for i in tree.path_to(s)}
+    on_recycled = {i for r in state.recycled for i in tree.path_to(r)}
     return {"success_path": sorted(on_success), "recycled_path": sorted(on_recycled),
-            "best_path": state.best_path()}
+            "best_path": tree.best_path()}
 
 
-def tree_progress(state: TreeState) -> dict[str, Any]:
+def tree_progress(state: RecyclingState) -> dict[str, Any]:
     """The tree-level fields that change as events are folded."""
+    recycled, state = len(state.recycled), state.tree
     return {
         "version": state.version, "last_seq": state.last_seq, "finished": state.finished,
         "outcome": state.outcome, "successes": list(state.successes), "nodes": len(state.nodes),
-        "recycled": len(state.recycled), **{k: getattr(state, k) for k in _COUNTERS},
+        "recycled": recycled, **{k: getattr(state, k) for k in _COUNTERS},
         # why an errored tree ended (tree_errored); the traceback stays in its blob
         "error": {k: v for k, v in state.error.items() if k != "traceback"} if state.error else None,
     }
 
 
-def tree_fields(state: TreeState) -> dict[str, Any]:
+def tree_fields(state: RecyclingState) -> dict[str, Any]:
+    t = state.tree
     return {
-        "tree_id": state.tree_id, "intent": state.intent, "task": state.task, "config": state.config,
-        "agents": state.agents, "environment": state.environment, "seed": state.seed, "run_id": state.run_id,
+        "tree_id": t.tree_id, "intent": t.intent, "task": t.task, "config": t.config,
+        "agents": t.agents, "environment": t.environment, "seed": t.seed, "run_id": t.run_id,
         **tree_progress(state),
     }
 
@@ -85,14 +91,14 @@ _COLUMNS = ("id", "parent", "depth", "children", "action", "description", "rank"
             "recycle_stage", "recycled_intent")
 
 
-def node_columns(state: TreeState) -> dict[str, list[Any]]:
+def node_columns(state: RecyclingState) -> dict[str, list[Any]]:
     """Every node's record as one list per field (the wire format of a whole tree: a large
     tree costs a tenth of the dicts and half the bytes; the page turns it back into records)."""
     cols: dict[str, list[Any]] = {k: [] for k in _COLUMNS}
-    stage, recycled = state.recycle_stage, state.recycled
+    stage, recycled, nodes = state.stage, state.recycled, state.tree.nodes
     add = [cols[k].append for k in _COLUMNS]
-    for i in sorted(state.nodes):
-        n = state.nodes[i]
+    for i in sorted(nodes):
+        n = nodes[i]
         obs = n.observation or {}
         for f, v in zip(add, (n.node_id, n.parent_id, n.depth, n.children, n.action, n.description, n.rank, n.prior,
                               n.candidate, n.expanded, n.ok, n.status, n.reward, n.q, n.n, n.proposed,
@@ -108,11 +114,11 @@ def records(columns: dict[str, list[Any]]) -> list[dict[str, Any]]:
     return [dict(zip(keys, row)) for row in zip(*(columns[k] for k in keys))]
 
 
-def tree_payload(state: TreeState, event: Any | None = None, *, columnar: bool = False) -> dict[str, Any]:
+def tree_payload(state: RecyclingState, event: Any | None = None, *, columnar: bool = False) -> dict[str, Any]:
     """The whole folded tree as the page draws it (``event``: the last one folded, if known;
     ``columnar``: nodes as :func:`node_columns`)."""
     out = {"tree": tree_fields(state), "marks": marks(state),
-           "nodes": node_columns(state) if columnar else [node_record(state, i) for i in sorted(state.nodes)]}
+           "nodes": node_columns(state) if columnar else [node_record(state, i) for i in sorted(state.tree.nodes)]}
     if event is not None:
         out["event"] = {"seq": event.seq, "version": event.version, "type": event.type,
                         "summary": describe(event), "touched": list(state.last_touched)}
@@ -126,7 +132,7 @@ _MOVES_MARKS = frozenset({"tree_started", "node_expanded", "node_judged", "backp
 
 def frames(tree_id: str, events: Sequence[Any]) -> list[dict[str, Any]]:
     """One frame per event: what the reducer changed, for replaying without a server."""
-    state = TreeState(tree_id)
+    state = fold((), tree_id)
     out: list[dict[str, Any]] = []
     current_marks: dict[str, list[int]] = {}
     for ev in events:
@@ -162,9 +168,7 @@ def replay_frames(frame_list: Sequence[dict[str, Any]], version: int) -> dict[st
 def state_at(tree_id: str, events: Sequence[Any], version: int, *, columnar: bool = False) -> dict[str, Any]:
     """The folded tree after its first ``version`` events (0 < version <= len(events))."""
     version = max(1, min(version, len(events)))
-    state = TreeState(tree_id)
-    for ev in events[:version]:
-        apply(state, ev)
+    state = fold(events[:version], tree_id)
     return tree_payload(state, events[version - 1], columnar=columnar)
 
 

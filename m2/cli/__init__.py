@@ -6,6 +6,10 @@ import importlib
 
 import click
 
+# the application's stream catalogs (intent recycling's, the loop's), registered in every m2
+# process beside the store's own (trees, runs): every command folds and projects alike
+import recycler.events  # noqa: F401
+import trainer.events  # noqa: F401
 from m2.cli._common import UserError, run_cli
 
 _SUBCOMMANDS = [

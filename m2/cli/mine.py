@@ -11,6 +11,7 @@ import threading
 import click
 
 from m2.cli._common import UserError, echo_json, format_table, open_for_reading, store_option
+from recycler import events as recycling
 
 
 def _choose_tasks(app: str | None, templates: tuple[str, ...], intent: str | None, n: int, seed: int):
@@ -270,7 +271,8 @@ def show(tree_id: str, store_dir: str, as_json: bool, with_traceback: bool) -> N
     """A tree in the terminal: actions, statuses, Q/N, rewards; the success path marked;
     for an errored tree, what went wrong and where."""
     with open_for_reading(store_dir) as store:
-        state = store.fold(tree_id)
+        folded = recycling.fold(store.events(store.resolve_tree(tree_id)))
+        state, recycled = folded.tree, folded.recycled
         err = state.error
         tb = store.get_blob(err["traceback"]).decode("utf-8", "replace") if err and err.get("traceback") else None
     if with_traceback:
@@ -279,7 +281,7 @@ def show(tree_id: str, store_dir: str, as_json: bool, with_traceback: bool) -> N
         click.echo(tb or "(no traceback was recorded)", nl=False)
         return
     best = set(state.best_path()) if state.successes else set()
-    recycled_on = {n for nid in state.recycled for n in state.path_to(nid) if n != 0}
+    recycled_on = {n for nid in recycled for n in state.path_to(nid) if n != 0}
     if as_json:
         echo_json({
             "tree_id": state.tree_id, "intent": state.intent, "task": state.task, "outcome": state.outcome,
@@ -288,9 +290,9 @@ def show(tree_id: str, store_dir: str, as_json: bool, with_traceback: bool) -> N
                        "description": n.description, "rank": n.rank, "prior": n.prior, "executed": n.expanded,
                        "status": n.status, "reward": n.reward, "q": n.q, "n": n.n, "children": n.children,
                        "on_success_path": n.node_id in best, "on_recycled_path": n.node_id in recycled_on,
-                       "recycled_intent": state.recycled.get(n.node_id)} for n in state.nodes.values()],
+                       "recycled_intent": recycled.get(n.node_id)} for n in state.nodes.values()],
             "recycled": [{"node_id": nid, "intent": intent, "path": state.path_to(nid)}
-                         for nid, intent in sorted(state.recycled.items())],
+                         for nid, intent in sorted(recycled.items())],
         })
         return
     click.echo(f"tree {state.tree_id}: {state.intent}")
@@ -310,14 +312,14 @@ def show(tree_id: str, store_dir: str, as_json: bool, with_traceback: bool) -> N
         reward = "" if n.reward is None else f" r={n.reward:.2f}"
         branch = "" if nid == 0 else ("└─ " if last else "├─ ")
         text = f"{prefix}{branch}{mark}[{nid}] {what}  ({status}, Q={n.q:.3f}, N={n.n}{reward})"
-        if nid in state.recycled:
-            text += f"  ♻ recycled: {state.recycled[nid]}"
+        if nid in recycled:
+            text += f"  ♻ recycled: {recycled[nid]}"
         if err is not None and err.get("node_id") == nid:
             text += f"  ✗ errored here: {err['kind']}"
         if nid in best:
             text = click.style(text, fg="green", bold=True)
         elif nid in recycled_on:
-            text = click.style(text, fg="red", bold=nid in state.recycled)
+            text = click.style(text, fg="red", bold=nid in recycled)
         click.echo(text)
         kids = n.children
         for i, c in enumerate(kids):
@@ -326,5 +328,5 @@ def show(tree_id: str, store_dir: str, as_json: bool, with_traceback: bool) -> N
     line(0, "", True)
     if best:
         click.echo("* the success path")
-    if state.recycled:
-        click.echo(f"+ a recycled path (red; ♻ marks its last node and intent): {len(state.recycled)} recycled")
+    if recycled:
+        click.echo(f"+ a recycled path (red; ♻ marks its last node and intent): {len(recycled)} recycled")

@@ -8,7 +8,7 @@ import pytest
 
 from m2store import Store
 from m2store.projections import verify
-from m2store.reducer import fold_run
+from m2store.runs import fold as fold_run
 from miner.devices import DeviceSpec
 from miner.phone import instantiate
 from miner.pool import Device, DevicePool

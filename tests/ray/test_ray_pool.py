@@ -14,7 +14,7 @@ from click.testing import CliRunner
 from m2.cli import cli
 from m2store import Store
 from m2store.projections import verify
-from m2store.reducer import fold_run
+from m2store.runs import fold as fold_run
 from miner import config as mconfig
 from miner.devices import device_specs
 

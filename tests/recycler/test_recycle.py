@@ -18,7 +18,8 @@ from click.testing import CliRunner
 from m2.cli import cli
 from m2store import Store
 from m2store.projections import refresh, verify
-from m2store.reducer import InvalidStream, fold
+from m2store.reducer import InvalidStream
+from recycler import events as recycling
 from recycler.recycle import Recycler, recycled_intents
 
 from .tree import build
@@ -93,11 +94,11 @@ def test_recycling_a_constructed_tree_yields_exactly_the_expected_events(recycle
 def test_the_fold_knows_each_nodes_recycled_intent(recycled):
     d, _, _ = recycled
     with Store.open(d) as store:
-        state = store.fold("t-constructed")
+        state = recycling.fold(store.events("t-constructed"))
     assert state.recycled == {1: "Open Settings", 2: "Open Music", 3: "Turn on Bluetooth", 7: "Play Golden Hour",
                               8: "Like Golden Hour", 9: "Open Mail"}
-    assert state.recycle_stage[10] == "filtered_out" and state.recycle_stage[11] == "rejected"
-    assert 4 not in state.recycle_stage
+    assert state.stage[10] == "filtered_out" and state.stage[11] == "rejected"
+    assert 4 not in state.stage
 
 
 def test_recycled_intents_are_the_verified_ones_and_recycling_them_is_idempotent(pristine, tmp_path):
@@ -108,10 +109,10 @@ def test_recycled_intents_are_the_verified_ones_and_recycling_them_is_idempotent
         before = store.stream_version("t-constructed")
         again = recycled_intents(store, ["t-constructed"])
         assert store.stream_version("t-constructed") == before
-        state = store.fold("t-constructed")
+        state = recycling.fold(store.events("t-constructed"))
     assert got == again
     assert {r["node_id"]: r["intent"] for r in got} == state.recycled
-    assert all(r["steps"] == state.nodes[r["node_id"]].depth and r["tree_id"] == "t-constructed" for r in got)
+    assert all(r["steps"] == state.tree.nodes[r["node_id"]].depth and r["tree_id"] == "t-constructed" for r in got)
 
 
 def test_a_second_run_appends_nothing(recycled, tmp_path):
@@ -152,7 +153,7 @@ def test_verify_catches_a_projection_that_lost_a_recycled_intent(recycled, tmp_p
     shutil.copytree(recycled[0], copy)
     with Store.open(copy) as store:
         refresh(store)
-        store.con.execute("UPDATE proj_trees SET recycled = MAP {1: 'Open Settings'} WHERE tree_id = 't-constructed'")
+        store.con.execute("DELETE FROM proj_recycling WHERE tree_id = 't-constructed' AND node_id <> 1")
         report = verify(store)
     assert not report.ok and any("recycled" in p for p in report.problems)
 
@@ -194,7 +195,7 @@ def test_no_path_is_recycled_whose_last_node_the_judge_did_not_verify(pristine, 
     shutil.copytree(pristine, copy)
     with Store.open(copy) as store:
         summary = Recycler(store, judge=RefusingJudge()).run()
-        state = store.fold("t-constructed")
+        state = recycling.fold(store.events("t-constructed"))
         events = canonical(store, "t-constructed")
     verdicts = {p["node_id"]: (t, p) for t, p in events if t in ("trajectory_recycled", "recycle_rejected")}
     assert verdicts[2][0] == "recycle_rejected" and verdicts[2][1]["reason"] == "judge"
@@ -224,11 +225,11 @@ def test_the_reducer_refuses_a_node_considered_twice(recycled):
     again = RecordedEvent(evs[-1].seq + 1, evs[first].event_id, "t-constructed", evs[-1].version + 1,
                           evs[first].type, evs[first].payload)
     with pytest.raises(InvalidStream, match="recycling stage"):
-        fold(evs + [again], "t-constructed")
+        recycling.fold(evs + [again], "t-constructed")
     early = [e for e in evs if e.type != "tree_finished"]
     early = [RecordedEvent(e.seq, e.event_id, e.stream_id, i + 1, e.type, e.payload) for i, e in enumerate(early)]
     with pytest.raises(InvalidStream, match="has not finished"):
-        fold(early, "t-constructed")
+        recycling.fold(early, "t-constructed")
 
 
 def test_cli_recycle(pristine, tmp_path):

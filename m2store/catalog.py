@@ -1,0 +1,101 @@
+"""Streams and their catalogs: which event classes a stream holds, and its one reducer.
+
+The store knows streams and events only.  What an event *means* is its stream's reducer, a
+``functools.singledispatch`` over the stream's event classes (as pyeventsourcing's
+functional aggregates do).  A :class:`Catalog` names a stream kind, its event classes and
+its reducer; the package that owns the stream registers it once, at import, with
+:func:`register`:
+
+============  ===========================================  ==============================
+catalog       its events live in                           registered by
+============  ===========================================  ==============================
+``tree``      a tree's stream (``t-…``)                    :mod:`m2store.reducer`
+``run``       a mining run's stream (``run:<id>``)         :mod:`m2store.runs`
+``recycling`` a finished tree's stream, after its end      :mod:`recycler.events`
+``loop``      ``loop:<id>`` / ``loop``                     :mod:`trainer.events`
+============  ===========================================  ==============================
+
+A reducer never reads a payload dict: a recorded event is parsed into its class once
+(:func:`typed`, after upcasting) and dispatched on that class.  A stream's reducer ignores
+events of other catalogs that share its stream id (the tree's state never depends on
+recycling), so every process folds a stream to the same state whatever it imported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from m2store import events as E
+from m2store.errors import InvalidEvent
+
+
+@dataclass(frozen=True)
+class Catalog:
+    """A stream kind: its event classes and the reducer that gives them their meaning."""
+
+    name: str
+    events: tuple[type[E.Event], ...]
+    reducer: Callable[..., Any]  # the singledispatch function over ``events``
+    doc: str = ""
+    # a projection of its own, beside the trees' (m2store.projections.refresh calls it):
+    # ``projection(store)`` catches its tables up with the log, in its own checkpoint
+    projection: Callable[[Any], Any] | None = None
+    # its part of ``m2 db verify``: ``verify(store, stream_id, events, problems)``
+    verify: Callable[[Any, str, list, list[str]], None] | None = None
+
+    @property
+    def types(self) -> frozenset[str]:
+        return frozenset(cls.TYPE for cls in self.events)
+
+
+_CATALOGS: dict[str, Catalog] = {}
+_BY_TYPE: dict[str, Catalog] = {}
+
+
+def register(catalog: Catalog) -> Catalog:
+    """Register a stream's catalog (its classes go into :data:`m2store.events.CATALOG`).
+
+    Registering the same catalog again is a no-op; another catalog claiming a registered
+    name or event type is an error."""
+    known = _CATALOGS.get(catalog.name)
+    if known is not None:
+        if known.events != catalog.events:
+            raise ValueError(f"catalog {catalog.name!r} is already registered with other events")
+        return known
+    for cls in catalog.events:
+        other = _BY_TYPE.get(cls.TYPE)
+        if other is not None:
+            raise ValueError(f"event type {cls.TYPE!r} already belongs to catalog {other.name!r}")
+    for cls in catalog.events:
+        E.register(cls)
+        _BY_TYPE[cls.TYPE] = catalog
+    _CATALOGS[catalog.name] = catalog
+    return catalog
+
+
+def catalogs() -> dict[str, Catalog]:
+    return dict(_CATALOGS)
+
+
+def catalog_of(event_type: str) -> Catalog | None:
+    """The catalog an event type belongs to (None: no registered catalog has it)."""
+    return _BY_TYPE.get(event_type)
+
+
+def typed(event: Any) -> E.Event:
+    """A recorded event (or a typed one) as its event class: parsed once, after upcasting.
+
+    Payloads were validated when appended, so this only builds the objects."""
+    if isinstance(event, E.Event):
+        return event
+    done = event.event
+    if done is not None:
+        return done
+    cls = E.CATALOG.get(event.type)
+    if cls is None:
+        raise InvalidEvent(f"unknown event type {event.type!r}: no registered catalog holds it")
+    return cls.model_validate(event.payload)
+
+
+__all__ = ["Catalog", "catalog_of", "catalogs", "register", "typed"]
