@@ -23,8 +23,12 @@ recycling), so every process folds a stream to the same state whatever it import
 
 from __future__ import annotations
 
+import types
+import typing
 from dataclasses import dataclass
 from typing import Any, Callable
+
+from pydantic import BaseModel
 
 from m2store import events as E
 from m2store.errors import InvalidEvent
@@ -86,7 +90,11 @@ def catalog_of(event_type: str) -> Catalog | None:
 def typed(event: Any) -> E.Event:
     """A recorded event (or a typed one) as its event class: parsed once, after upcasting.
 
-    Payloads were validated when appended, so this only builds the objects."""
+    Payloads were validated when they were appended, so a complete payload is only built
+    into its objects, not validated again (a fold would spend most of its time there); one
+    that lacks fields (written before a field with a default was added) is validated.  The
+    objects built share the payload's plain values, and carry no ``event_id`` (the recorded
+    envelope has it; :meth:`RecordedEvent.typed` gives a validated event with it)."""
     if isinstance(event, E.Event):
         return event
     done = event.event
@@ -95,7 +103,54 @@ def typed(event: Any) -> E.Event:
     cls = E.CATALOG.get(event.type)
     if cls is None:
         raise InvalidEvent(f"unknown event type {event.type!r}: no registered catalog holds it")
-    return cls.model_validate(event.payload)
+    build = _BUILDERS.get(cls)
+    if build is None:
+        build = _builder(cls)
+    return build(event.payload)
+
+
+_BUILDERS: dict[type, Callable[[dict[str, Any]], Any]] = {}
+_new = object.__new__
+_set = object.__setattr__
+
+
+def _builder(cls: type[BaseModel]) -> Callable[[dict[str, Any]], Any]:
+    """``payload dict -> cls instance`` without validation: nested models built the same way."""
+    convert = tuple((name, c) for name, f in cls.model_fields.items() if (c := _nested(f.annotation)) is not None)
+    names = frozenset(name for name, f in cls.model_fields.items() if not f.exclude)
+    size, validate = len(names), cls.model_validate
+
+    def build(d: dict[str, Any]) -> Any:
+        if len(d) != size:  # an older payload, without a field added since: defaults by validation
+            return validate(d)
+        if convert:
+            d = d.copy()
+            for name, c in convert:
+                d[name] = c(d[name])
+        obj = _new(cls)
+        _set(obj, "__dict__", d)
+        _set(obj, "__pydantic_fields_set__", names)
+        _set(obj, "__pydantic_extra__", None)
+        _set(obj, "__pydantic_private__", None)
+        return obj
+
+    _BUILDERS[cls] = build
+    return build
+
+
+def _nested(annotation: Any) -> Callable[[Any], Any] | None:
+    """How to build a field's value if it holds models (``M``, ``M | None``, ``list[M]``)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return _BUILDERS.get(annotation) or _builder(annotation)
+    origin = typing.get_origin(annotation)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(annotation) if a is not type(None)]
+        inner = _nested(args[0]) if len(args) == 1 else None
+        return None if inner is None else (lambda v: None if v is None else inner(v))
+    if origin is list:
+        inner = _nested(typing.get_args(annotation)[0])
+        return None if inner is None else (lambda v: [inner(x) for x in v])
+    return None
 
 
 __all__ = ["Catalog", "catalog_of", "catalogs", "register", "typed"]

@@ -17,19 +17,23 @@ the events' payloads (:data:`ORACLE_NODES`, :data:`ORACLE_TREES`, the views of m
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from typing import Any, Iterable
 
 import pyarrow as pa
 
-from m2store.catalog import catalogs
-from m2store.reducer import InvalidStream, Node, TreeState, apply
+from m2store.catalog import catalog_of, catalogs
+from m2store.reducer import InvalidStream, Node, TreeState, apply, without_gc
+from m2store.replay import frames
 from m2store.store import Store
 
 CHECKPOINT = "trees"
+_warned: set[str] = set()  # event types without a catalog, warned about once per process
 
 _TREE_COLS = (
     "tree_id", "version", "last_seq", "intent", "task", "config", "agents", "environment", "seed",
@@ -41,7 +45,7 @@ _NULLABLE_JSON_TREE = {"error"}  # tree_errored (migration 004): NULL while the 
 _NODE_COLS = (
     "node_id", "parent_id", "depth", "action", "description", "rank", "prior", "candidate",
     "children", "expanded", "ok", "observation", "snapshot", "status", "reward", "q", "n", "proposed",
-    "valid_proposed", "error", "created_seq",
+    "valid_proposed", "error", "created_seq", "rounds",
 )
 _JSON_NODE = {"action", "observation"}
 
@@ -60,7 +64,7 @@ _NODE_SCHEMA = pa.schema([
     ("candidate", pa.int32()), ("children", pa.list_(pa.int32())), ("expanded", pa.bool_()), ("ok", pa.bool_()),
     ("observation", pa.string()), ("snapshot", pa.string()), ("status", pa.string()), ("reward", pa.float64()), ("q", pa.float64()),
     ("n", pa.int32()), ("proposed", pa.int32()), ("valid_proposed", pa.int32()), ("error", pa.string()),
-    ("created_seq", pa.int64()),
+    ("created_seq", pa.int64()), ("rounds", pa.int32()),
 ])
 
 
@@ -120,25 +124,8 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
         states: dict[str, TreeState] = {}
         touched: dict[str, set[int]] = {}
         skip: set[str] = set()
-        for ev in new:
-            sid = ev.stream_id
-            if sid in skip:
-                continue
-            state = states.get(sid)
-            if state is None:
-                cached = cache.get(sid)
-                state = cached if cached is not None and cached.last_seq == _tree_seq(store, sid, cached) else None
-                if state is None:
-                    state = load_state(store, sid)
-                if state is None:
-                    if ev.type != "tree_started":
-                        skip.add(sid)
-                        continue  # not a tree stream (e.g. the training loop's)
-                    state = TreeState(sid)
-                states[sid] = state
-                touched[sid] = set()
-            apply(state, ev)
-            touched[sid].update(state.last_touched)
+        with without_gc():
+            _fold_new(store, new, cache, states, touched, skip)
         tree_rows, node_rows = [], []
         for sid, state in states.items():
             tree_rows.append(_tree_row(state))
@@ -177,10 +164,39 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
         result.last_seq = new[-1].seq
 
 
+def _fold_new(store: Store, new: list[Any], cache: dict[str, TreeState], states: dict[str, TreeState],
+              touched: dict[str, set[int]], skip: set[str]) -> None:
+    """Fold a batch of the log onto the stored (or cached) state of each tree it touches."""
+    for ev in new:
+        sid = ev.stream_id
+        if catalog_of(ev.type) is None and ev.type not in _warned:
+            _warned.add(ev.type)
+            warnings.warn(f"events of type {ev.type!r} belong to no catalog registered in this process, so "
+                          "the views over their projection may lag the log; import the package that owns "
+                          "them (recycler, trainer) before reading the store", stacklevel=2)
+        if sid in skip:
+            continue
+        state = states.get(sid)
+        if state is None:
+            cached = cache.get(sid)
+            state = cached if cached is not None and cached.last_seq == _tree_seq(store, sid, cached) else None
+            if state is None:
+                state = load_state(store, sid)
+            if state is None:
+                if ev.type != "tree_started":
+                    skip.add(sid)
+                    continue  # not a tree stream (e.g. the training loop's)
+                state = TreeState(sid)
+            states[sid] = state
+            touched[sid] = set()
+        apply(state, ev)
+        touched[sid].update(state.last_touched)
+
+
 def _tree_seq(store: Store, sid: str, cached: TreeState) -> int:
     # the cache is only valid if no one else refreshed this tree meanwhile
     row = store.con.execute("SELECT last_seq FROM proj_trees WHERE tree_id = ?", [sid]).fetchall()
-    return row[0] if row else -1
+    return row[0][0] if row else -1
 
 
 def _casts(cols: Iterable[str], json_cols: set[str]) -> str:
@@ -372,6 +388,8 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
         _compare(tid, "the payload oracle", facts, _sql_nodes(store, f"({ORACLE_NODES})", tid), report.problems)
         _compare(tid, "proj_nodes", facts, _sql_nodes(store, "proj_nodes", tid), report.problems)
         _compare(tid, "the nodes view", facts, _sql_nodes(store, "nodes", tid), report.problems)
+        _compare_state(tid, state, load_state(store, tid), report.problems)
+        _compare_replay(tid, state, frames(store, tid), report.problems)
         want = (state.version, state.iterations, len(state.nodes), state.outcome)
         for where in ("trees", f"({ORACLE_TREES})"):
             row = store.con.execute(
@@ -396,6 +414,56 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
             if cat.verify is not None:
                 cat.verify(store, tid, events, report.problems)
     return report
+
+
+_NOT_COMPARED = {"nodes", "successes", "last_touched"}
+
+
+def _compare_state(tid: str, fold: TreeState, projected: TreeState | None, problems: list[str]) -> None:
+    """The whole state the projection tables hold (what the viewer loads) against the fold."""
+    if projected is None:
+        problems.append(f"{tid}: the projection tables do not hold the tree")
+        return
+    for f in dataclasses.fields(TreeState):
+        if f.name not in _NOT_COMPARED and not _close(getattr(fold, f.name), getattr(projected, f.name)):
+            problems.append(f"{tid}: {f.name} is {getattr(projected, f.name)!r} in proj_trees but "
+                            f"{getattr(fold, f.name)!r} in the fold")
+    if set(fold.successes) != set(projected.successes):
+        problems.append(f"{tid}: proj_nodes has successes {projected.successes}, the fold {fold.successes}")
+    if set(fold.nodes) != set(projected.nodes):
+        problems.append(f"{tid}: proj_nodes and the fold disagree on which nodes exist")
+        return
+    for nid, node in fold.nodes.items():
+        other = projected.nodes[nid]
+        for f in dataclasses.fields(Node):
+            if not _close(getattr(node, f.name), getattr(other, f.name)):
+                problems.append(f"{tid} node {nid}: {f.name} is {getattr(other, f.name)!r} in proj_nodes but "
+                                f"{getattr(node, f.name)!r} in the fold")
+                return
+
+
+def _compare_replay(tid: str, fold: TreeState, timeline: Iterable[Any], problems: list[str]) -> None:
+    """Replay's timeline (``m2 replay``) ends where the fold does: each node's last frame
+    holds its final status, Q and N; the last frame the node count and the best path."""
+    last: dict[int, dict[str, Any]] = {}
+    final = None
+    for final in timeline:
+        for view in final.touched:
+            last[view["node"]] = view
+    if final is None:
+        problems.append(f"{tid}: replay has no frames")
+        return
+    if (final.version, final.nodes, list(final.best_path)) != (fold.version, len(fold.nodes), fold.best_path()):
+        problems.append(f"{tid}: replay ends at (version, nodes, best path) "
+                        f"{(final.version, final.nodes, list(final.best_path))}, the fold at "
+                        f"{(fold.version, len(fold.nodes), fold.best_path())}")
+    for nid, view in last.items():
+        node = fold.nodes.get(nid)
+        if node is None or (view["status"], view["n"]) != (node.status, node.n) or \
+                not math.isclose(view["q"], round(node.q, 6), abs_tol=1e-9):
+            problems.append(f"{tid} node {nid}: replay's last frame says {view}, the fold "
+                            f"{None if node is None else (node.status, round(node.q, 6), node.n)}")
+            return
 
 
 def _reachable(state: TreeState, node: Node) -> bool:

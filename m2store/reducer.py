@@ -18,10 +18,12 @@ was never visited holds its initial value by rank (``prior``) as Q with N = 0.
 from __future__ import annotations
 
 import copy
+import gc
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from functools import singledispatch
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator
 
 from m2store import events as E
 from m2store.catalog import Catalog, register, typed
@@ -359,14 +361,28 @@ def apply(state: TreeState, event: Any) -> TreeState:
 def fold(events: Iterable[Any], tree_id: str | None = None, state: TreeState | None = None) -> TreeState:
     """Fold a stream (in version order) into a tree state, continuing ``state`` if given."""
     it = iter(events)
-    if state is None:
-        first = next(it, None)
-        if first is None:
-            return TreeState(tree_id or "")
-        state = apply(TreeState(tree_id or first.stream_id), first)
-    for ev in it:
-        apply(state, ev)
+    with without_gc():
+        if state is None:
+            first = next(it, None)
+            if first is None:
+                return TreeState(tree_id or "")
+            state = apply(TreeState(tree_id or first.stream_id), first)
+        for ev in it:
+            apply(state, ev)
     return state
+
+
+@contextmanager
+def without_gc() -> Iterator[None]:
+    """A fold builds many small objects and no reference cycles: the cyclic garbage
+    collector would only rescan the growing state again and again (it halved a fold's speed)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def commit(state: TreeState, first_seq: int, batch: Iterable[E.Event], run_id: str | None = None) -> TreeState:

@@ -11,7 +11,7 @@ from typing import Any, Iterator
 
 from m2store import events as E
 from m2store.catalog import catalog_of, typed
-from m2store.reducer import TreeState, apply
+from m2store.reducer import TreeState, apply, without_gc
 from m2store.store import Store
 
 
@@ -117,18 +117,26 @@ def _node_view(state: TreeState, nid: int) -> dict[str, Any]:
 _MOVES_BEST_PATH = frozenset({"tree_started", "node_expanded", "node_judged", "backpropagated", "tree_finished"})
 
 
+_BLOCK = 50_000  # frames made at a time, the garbage collector paused
+
+
 def frames(store: Store, tree_id: str, until_seq: int | None = None) -> Iterator[Frame]:
     tree_id = store.resolve_tree(tree_id)
     state = TreeState(tree_id)
     best: tuple[int, ...] = ()
-    for ev in store.events(tree_id, until_seq):
-        if catalog_of(ev.type) is not None:  # parsed once: for the reducer and the summary
-            ev = E.RecordedEvent(*ev[:8], event=typed(ev))
-        apply(state, ev)
-        if ev.type in _MOVES_BEST_PATH:
-            best = tuple(state.best_path())
-        yield Frame(
-            ev.seq, ev.version, ev.type, summarize(ev),
-            tuple(_node_view(state, i) for i in state.last_touched),
-            len(state.nodes), best,
-        )
+    events = store.events(tree_id, until_seq)
+    for start in range(0, len(events), _BLOCK):
+        block = []
+        with without_gc():  # frames hold no reference cycles (see reducer.without_gc)
+            for ev in events[start:start + _BLOCK]:
+                if catalog_of(ev.type) is not None:  # parsed once: for the reducer and the summary
+                    ev = E.RecordedEvent(*ev[:8], event=typed(ev))
+                apply(state, ev)
+                if ev.type in _MOVES_BEST_PATH:
+                    best = tuple(state.best_path())
+                block.append(Frame(
+                    ev.seq, ev.version, ev.type, summarize(ev),
+                    tuple(_node_view(state, i) for i in state.last_touched),
+                    len(state.nodes), best,
+                ))
+        yield from block

@@ -1,12 +1,14 @@
 -- Every view reads the reducers' state (projection tables), none re-interprets payloads.
 -- The tree reducer's state gains what the views show: each node's environment error and
--- the seq of the event that created it, each tree's start and end times.  The recycling
+-- the seq of the event that created it, each tree's start and end times (and each node's
+-- rounds of proposals, so that the tables hold the whole state).  The recycling
 -- state moves out of proj_trees into its own table (the recycling catalog's reducer,
 -- recycler.events); the projections are rebuilt from the log on the next refresh.
 -- `trajectories` is defined here once (002 and 003 each had a copy).
 
 ALTER TABLE proj_nodes ADD COLUMN error VARCHAR;
 ALTER TABLE proj_nodes ADD COLUMN created_seq BIGINT;
+ALTER TABLE proj_nodes ADD COLUMN rounds INTEGER;
 ALTER TABLE proj_trees ADD COLUMN started_at TIMESTAMPTZ;
 ALTER TABLE proj_trees ADD COLUMN finished_at TIMESTAMPTZ;
 

@@ -37,6 +37,7 @@ from typing import Any, Iterable, Sequence
 
 import orjson
 
+import recycler.events  # noqa: F401  (the recycling catalog: recycled trajectories come from its projection)
 from m2store import Store
 
 # A sibling whose process reward is below this was judged off track ("invalid").

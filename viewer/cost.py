@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 from m2store import Store
+from m2store.reducer import TreeState
 from recycler.events import RecyclingState, fold
 
 _PRICE_KEYS = ("prompt_per_mtok", "completion_per_mtok", "per_call", "per_hour")
@@ -273,10 +274,12 @@ class TreeCost:
                 "by_role": {k: v.to_dict() for k, v in sorted(self.by_role.items())}}
 
 
-def tree_cost(tree_id: str, events: Sequence[Any], prices: PriceTable, state: RecyclingState | None = None) -> TreeCost:
-    """The tree's costs (``state``: its fold, if the caller has it)."""
+def tree_cost(tree_id: str, events: Sequence[Any], prices: PriceTable,
+              state: RecyclingState | TreeState | None = None) -> TreeCost:
+    """The tree's costs (``state``: its fold, if the caller has it; a bare ``TreeState``
+    counts no recycled trajectories)."""
     state = state if state is not None else fold(events, tree_id)
-    recycled, state = state.recycled, state.tree
+    recycled, state = (state.recycled, state.tree) if isinstance(state, RecyclingState) else ({}, state)
     total, by_backend, by_role, by_node = Tally(), {}, {}, {}
     for ch in charges(events, prices):
         total.add(ch.tally)

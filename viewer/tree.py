@@ -20,7 +20,7 @@ from __future__ import annotations
 from typing import Any, Iterable, Sequence
 
 from m2store.replay import summarize
-from m2store.reducer import ROOT
+from m2store.reducer import ROOT, TreeState
 from recycler.events import RecyclingState, apply, fold
 
 # the tree-level fields the page shows (counters of the reducer's state)
@@ -40,7 +40,13 @@ def describe(ev: Any) -> str:
     return where + ev.type.replace("_", " ") + (" — " + ", ".join(facts) if facts else "")
 
 
-def node_record(state: RecyclingState, node_id: int) -> dict[str, Any]:
+def viewed(state: RecyclingState | TreeState) -> RecyclingState:
+    """A tree's fold as the page shows it: with its recycling (a bare ``TreeState`` has none)."""
+    return state if isinstance(state, RecyclingState) else RecyclingState(state)
+
+
+def node_record(state: RecyclingState | TreeState, node_id: int) -> dict[str, Any]:
+    state = viewed(state)
     n = state.tree.nodes[node_id]
     obs = n.observation or {}
     return {
@@ -54,8 +60,9 @@ def node_record(state: RecyclingState, node_id: int) -> dict[str, Any]:
     }
 
 
-def marks(state: RecyclingState) -> dict[str, list[int]]:
+def marks(state: RecyclingState | TreeState) -> dict[str, list[int]]:
     """Nodes on a success path, on a recycled path, and the best path."""
+    state = viewed(state)
     tree = state.tree
     if not tree.started:
         return {"success_path": [], "recycled_path": [], "best_path": []}
@@ -65,8 +72,9 @@ def marks(state: RecyclingState) -> dict[str, list[int]]:
             "best_path": tree.best_path()}
 
 
-def tree_progress(state: RecyclingState) -> dict[str, Any]:
+def tree_progress(state: RecyclingState | TreeState) -> dict[str, Any]:
     """The tree-level fields that change as events are folded."""
+    state = viewed(state)
     recycled, state = len(state.recycled), state.tree
     return {
         "version": state.version, "last_seq": state.last_seq, "finished": state.finished,
@@ -77,7 +85,8 @@ def tree_progress(state: RecyclingState) -> dict[str, Any]:
     }
 
 
-def tree_fields(state: RecyclingState) -> dict[str, Any]:
+def tree_fields(state: RecyclingState | TreeState) -> dict[str, Any]:
+    state = viewed(state)
     t = state.tree
     return {
         "tree_id": t.tree_id, "intent": t.intent, "task": t.task, "config": t.config,
@@ -91,10 +100,11 @@ _COLUMNS = ("id", "parent", "depth", "children", "action", "description", "rank"
             "recycle_stage", "recycled_intent")
 
 
-def node_columns(state: RecyclingState) -> dict[str, list[Any]]:
+def node_columns(state: RecyclingState | TreeState) -> dict[str, list[Any]]:
     """Every node's record as one list per field (the wire format of a whole tree: a large
     tree costs a tenth of the dicts and half the bytes; the page turns it back into records)."""
     cols: dict[str, list[Any]] = {k: [] for k in _COLUMNS}
+    state = viewed(state)
     stage, recycled, nodes = state.stage, state.recycled, state.tree.nodes
     add = [cols[k].append for k in _COLUMNS]
     for i in sorted(nodes):
@@ -114,9 +124,10 @@ def records(columns: dict[str, list[Any]]) -> list[dict[str, Any]]:
     return [dict(zip(keys, row)) for row in zip(*(columns[k] for k in keys))]
 
 
-def tree_payload(state: RecyclingState, event: Any | None = None, *, columnar: bool = False) -> dict[str, Any]:
+def tree_payload(state: RecyclingState | TreeState, event: Any | None = None, *, columnar: bool = False) -> dict[str, Any]:
     """The whole folded tree as the page draws it (``event``: the last one folded, if known;
     ``columnar``: nodes as :func:`node_columns`)."""
+    state = viewed(state)
     out = {"tree": tree_fields(state), "marks": marks(state),
            "nodes": node_columns(state) if columnar else [node_record(state, i) for i in sorted(state.tree.nodes)]}
     if event is not None:
@@ -235,5 +246,5 @@ def node_details(events: Iterable[Any], only: int | None = None) -> dict[int, di
     return out
 
 
-__all__ = ["describe", "frames", "marks", "node_columns", "node_details", "node_record", "records", "replay_frames", "state_at", "tree_fields",
+__all__ = ["viewed", "describe", "frames", "marks", "node_columns", "node_details", "node_record", "records", "replay_frames", "state_at", "tree_fields",
            "tree_payload", "tree_progress"]
