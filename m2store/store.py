@@ -117,6 +117,8 @@ class Store:
         self._next_seq = self._query_next_seq()
         self.store_seconds = 0.0  # time spent in append, for the miner's accounting
         self.projected_seq = -1  # the seq the projection tables were last brought up to here
+        # the connection may write the projection tables: a writable store, or a private snapshot
+        self.projects = not read_only or snapshot_dir is not None
 
     # -- opening -------------------------------------------------------------
     @classmethod
@@ -216,6 +218,7 @@ class Store:
             self.con.close()
             self.con = duckdb.connect(str(db), read_only=True)
             self.read_only = True
+            self.projects = False
 
     def close(self) -> None:
         with self._lock:
@@ -375,9 +378,10 @@ class Store:
 
     def sql(self, query: str, params: Sequence[Any] | None = None) -> tuple[list[str], list[tuple]]:
         """Run any DuckDB SQL; returns (column names, rows).  The views read the projection
-        tables: on a writable store they are caught up with the log first (a no-op when no
-        event was appended since; a read-only store was refreshed when it was opened)."""
-        if not self.read_only and Store.catch_up is not None and self.projected_seq != self.last_seq:
+        tables: on a writable store or a snapshot they are caught up with the log first (a
+        no-op when no event was appended since; a read-only command refreshed them when it
+        opened the store)."""
+        if self.projects and Store.catch_up is not None and self.projected_seq != self.last_seq:
             Store.catch_up(self)
         try:
             cur = self.con.execute(query, params or [])

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, Sequence
 
 from m2store import events as E
-from m2store.reducer import ROOT, Node, TreeState
+from m2store.reducer import ROOT, Node, TreeState, child_node
 from miner.actions import ActionError, action_from_json, format_action
 from miner.agents.base import Candidate, InferAgent, JudgeAgent, OrchestraAgent, Step, Usage
 from miner.environment import DeviceError, DivergenceError, Environment, Observation, Task
@@ -555,9 +555,7 @@ def iteration(ctx: SearchContext, tree: TreeState) -> list[E.Event]:
         events.append(E.ChildrenCreated(parent_id=target, children=children))
         # the new children must exist for execution and judging: fold them into a scratch view
         for ch in children:
-            tree.nodes[ch.node_id] = Node(ch.node_id, target, node.depth + 1, action=ch.action,
-                                          description=ch.description, rank=ch.rank, prior=ch.prior,
-                                          candidate=ch.candidate, q=ch.prior)
+            tree.nodes[ch.node_id] = child_node(node, ch)
         try:
             target = children[0].node_id
             path = path + [target]

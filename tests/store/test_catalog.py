@@ -1,0 +1,130 @@
+"""Streams' catalogs: typed events, one reducer per stream, views over the projections."""
+
+from __future__ import annotations
+
+import random
+import warnings
+from typing import ClassVar
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from m2store import Store
+from m2store import events as E
+from m2store import runs
+from m2store.catalog import Catalog, catalog_of, catalogs, register, typed
+from m2store.events import RecordedEvent
+from m2store.reducer import TREE, TreeState, fold
+from m2store.synthetic import tree_batches
+
+
+def _recorded(batches, stream="t"):
+    out, seq = [], 1
+    for b in batches:
+        for ev in b:
+            out.append(RecordedEvent(seq, ev.event_id, stream, seq, ev.TYPE, ev.payload()))
+            seq += 1
+    return out
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 40))
+def test_a_recorded_event_is_built_into_the_object_validation_gives(seed, iterations):
+    for rec in _recorded(tree_batches(random.Random(seed), iterations, finish=True)):
+        built = typed(rec)
+        assert type(built) is E.CATALOG[rec.type]
+        assert built.model_dump(mode="json") == rec.typed().model_dump(mode="json") == rec.payload
+
+
+def test_a_payload_written_before_a_field_existed_gets_its_default():
+    rec = RecordedEvent(1, "00000000-0000-0000-0000-000000000001", "t", 1, "node_selected",
+                        {"node_id": 0, "path": [0]})  # no 'uct': an older payload
+    assert typed(rec).uct == []
+
+
+def test_every_stream_has_one_catalog_and_each_type_one_reducer():
+    names = set(catalogs())
+    assert {"tree", "run"} <= names
+    assert catalog_of("children_created") is TREE and catalog_of("tree_assigned") is runs.RUN
+    assert register(TREE) is TREE  # the same catalog again: nothing changes
+    with pytest.raises(ValueError, match="already belongs"):
+        register(Catalog("other", (E.NodeJudged,), TREE.reducer))
+
+
+def test_the_tree_ignores_events_of_other_catalogs_in_its_stream():
+    events = _recorded(tree_batches(random.Random(4), 12, finish=True))
+    alone = fold(events, "t")
+    foreign = RecordedEvent(len(events) + 1, "00000000-0000-0000-0000-0000000000ff", "t", len(events) + 1,
+                            "some_other_packages_event", {"node_id": 1})
+    state = fold(events + [foreign], "t")
+    assert state.version == alone.version + 1 and state.last_touched == ()
+    assert {i: (n.q, n.n, n.status) for i, n in state.nodes.items()} == \
+        {i: (n.q, n.n, n.status) for i, n in alone.nodes.items()}
+
+
+def test_the_live_fold_of_typed_events_equals_the_fold_of_the_log(tmp_path):
+    from m2store.reducer import commit
+
+    with Store.open(tmp_path / "s", durable=False) as store:
+        live = TreeState("t-live")
+        for batch in tree_batches(random.Random(9), 25, finish=True):
+            res = store.append("t-live", live.version, batch)
+            commit(live, res.first_seq, batch)
+        logged = store.fold("t-live")
+    for name in ("version", "iterations", "model_calls", "tokens", "env_steps", "outcome", "successes"):
+        assert getattr(live, name) == getattr(logged, name)
+    assert {i: (n.q, n.n, n.status, n.observation, n.action) for i, n in live.nodes.items()} == \
+        {i: (n.q, n.n, n.status, n.observation, n.action) for i, n in logged.nodes.items()}
+
+
+def test_the_views_read_the_projections_and_sql_catches_them_up(tmp_path):
+    with Store.open(tmp_path / "s", durable=False) as store:
+        v = 0
+        batches = list(tree_batches(random.Random(2), 20, finish=True))
+        for batch in batches[:10]:
+            v = store.append("t-a", v, batch).version
+        assert store.sql("SELECT nodes, version FROM trees")[1] == [(len(store.fold("t-a").nodes), v)]
+        for batch in batches[10:]:
+            v = store.append("t-a", v, batch).version
+        state = store.fold("t-a")
+        assert store.sql("SELECT nodes, version, outcome FROM trees")[1] == [(len(state.nodes), v, state.outcome)]
+        # the views hold what the tables hold: damage a table and the view shows it
+        store.con.execute("UPDATE proj_nodes SET q = 0.123 WHERE tree_id = 't-a' AND node_id = 0")
+        assert store.sql("SELECT q FROM nodes WHERE node_id = 0")[1] == [(0.123,)]
+
+
+class _Unowned(E.Event):
+    TYPE: ClassVar[str] = "test_unowned_event"
+    node_id: int
+
+
+def test_a_refresh_says_when_no_catalog_holds_an_event_type(tmp_path):
+    E.register(_Unowned)  # in the event registry, but no catalog gives it a meaning or a projection
+    try:
+        with Store.open(tmp_path / "s", durable=False) as store:
+            v = 0
+            for batch in tree_batches(random.Random(3), 3, finish=True):
+                v = store.append("t-u", v, batch).version
+            store.append("t-u", v, [_Unowned(node_id=0)])
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                store.sql("SELECT 1")
+            assert any("test_unowned_event" in str(w.message) for w in caught)
+            assert store.sql("SELECT version FROM trees")[1] == [(v + 1,)]
+    finally:
+        E.CATALOG.pop(_Unowned.TYPE)
+
+
+def test_the_run_stream_folds_to_its_state():
+    evs = [E.RunStarted(run_id="r1", config={"k": 3}, tasks=[{"task_id": "a"}], seed=2),
+           E.PoolStarted(engine="threads", devices=[E.DeviceInfo(name="phone-0", kind="virtual-phone")]),
+           E.TreeAssigned(tree_id="t-1", run_index=0, device="phone-0"),
+           E.RunFinished(run_id="r1", trees=["t-1"], totals={"errored": 1}),
+           E.PoolStarted(engine="threads", devices=[E.DeviceInfo(name="phone-0", kind="virtual-phone")])]
+    recs = [RecordedEvent(i + 1, ev.event_id, "run:r1", i + 1, ev.TYPE, ev.payload()) for i, ev in enumerate(evs)]
+    done = runs.fold(recs[:4])
+    assert done.ended and done.errored == 1 and done.trees == ["t-1"] and done.owner == {"t-1": "phone-0"}
+    assert done.record() == {"run_id": "r1", "config": {"k": 3}, "tasks": [{"task_id": "a"}], "seed": 2}
+    again = runs.fold(recs)
+    assert again.finished and not again.ended  # resumed after its end
