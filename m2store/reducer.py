@@ -157,7 +157,9 @@ def _check_chain(s: TreeState, path: list[int], kind: str) -> None:
 
 
 def _ref(obs: E.ObservationRef | None) -> dict[str, Any] | None:
-    return None if obs is None else obs.model_dump(mode="json")
+    # an ObservationRef's fields are plain strings and ints: its __dict__ is its JSON dump
+    # (for an event built from the log, the payload's own dict), copied without model_dump
+    return None if obs is None else dict(obs.__dict__)
 
 
 def child_node(parent: Node, child: E.NewChild, seq: int = 0) -> Node:

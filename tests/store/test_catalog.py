@@ -128,3 +128,8 @@ def test_the_run_stream_folds_to_its_state():
     assert done.record() == {"run_id": "r1", "config": {"k": 3}, "tasks": [{"task_id": "a"}], "seed": 2}
     again = runs.fold(recs)
     assert again.finished and not again.ended  # resumed after its end
+
+
+def test_an_observation_ref_holds_plain_values_only():
+    # the reducer copies an ObservationRef's __dict__ as its dump (m2store.reducer._ref)
+    assert all(f.annotation in (str, int) for f in E.ObservationRef.model_fields.values())
