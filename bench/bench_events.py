@@ -31,6 +31,10 @@ sys.path.insert(0, str(ROOT / "bench"))
 from _report import command_line, write_section  # noqa: E402
 
 BASELINE = "4552135"  # main before issue 16's typed reducers
+NOTE = ("The live fold (what the search pays per iteration) no longer dumps each event to a dict: it folds the "
+        "typed events it just appended. A fold of events read back builds each payload into its event classes (no "
+        "validation: payloads were validated on append), about 4 µs an event for ~3.5 objects; that is the cost "
+        "of the log fold, replay and a projection rebuild.")
 
 # Runs inside the measured checkout (its own m2store); prints one JSON line.
 _MEASURE = r'''
@@ -123,7 +127,7 @@ def main() -> None:
     body = (f"Baseline: revision `{args.baseline}` (untyped dict reducer), measured in the same run; "
             "each side twice in its own process, order alternated, medians; CPU seconds of the measuring "
             f"process (load average {load:.1f} on {os.cpu_count()} cores at the end).\n\n" + "\n".join(lines)
-            + f"\n\nCommand: `{command_line()}`")
+            + "\n\n" + NOTE + f"\n\nCommand: `{command_line()}`")
     print(body)
     write_section("Typed events, one reducer per stream (bench_events.py)", body)
 
