@@ -18,6 +18,7 @@ from typing import Any, Iterable, Sequence
 
 import orjson
 
+import recycler.events  # noqa: F401  (the recycling catalog: recycled trajectories come from its projection)
 from m2store import Store
 from m2store.errors import UnknownTree
 from miner.environment import element_at

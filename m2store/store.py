@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, ClassVar, Sequence
 
 import duckdb
 import orjson
@@ -116,6 +116,9 @@ class Store:
         self._versions: dict[str, int] = {}
         self._next_seq = self._query_next_seq()
         self.store_seconds = 0.0  # time spent in append, for the miner's accounting
+        self.projected_seq = -1  # the seq the projection tables were last brought up to here
+        # the connection may write the projection tables: a writable store, or a private snapshot
+        self.projects = not read_only or snapshot_dir is not None
 
     # -- opening -------------------------------------------------------------
     @classmethod
@@ -215,6 +218,7 @@ class Store:
             self.con.close()
             self.con = duckdb.connect(str(db), read_only=True)
             self.read_only = True
+            self.projects = False
 
     def close(self) -> None:
         with self._lock:
@@ -368,8 +372,17 @@ class Store:
         tree_id = self.resolve_tree(tree_id)
         return fold(self.events(tree_id, until_seq), tree_id)
 
+    # Brings the projection tables (what the views read) up to the end of the log:
+    # m2store.projections.refresh, installed when m2store is imported.
+    catch_up: ClassVar[Callable[["Store"], Any] | None] = None
+
     def sql(self, query: str, params: Sequence[Any] | None = None) -> tuple[list[str], list[tuple]]:
-        """Run any DuckDB SQL; returns (column names, rows)."""
+        """Run any DuckDB SQL; returns (column names, rows).  The views read the projection
+        tables: on a writable store or a snapshot they are caught up with the log first (a
+        no-op when no event was appended since; a read-only command refreshed them when it
+        opened the store)."""
+        if self.projects and Store.catch_up is not None and self.projected_seq != self.last_seq:
+            Store.catch_up(self)
         try:
             cur = self.con.execute(query, params or [])
         except duckdb.Error as err:

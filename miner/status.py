@@ -17,7 +17,7 @@ from typing import Any
 
 from m2.errors import NotFound
 from m2store import Store
-from m2store.reducer import fold_run
+from m2store.runs import fold as fold_run
 
 
 class NoRun(NotFound):
