@@ -88,7 +88,7 @@ class Action:
                 raise ActionError(f"{self.action}: missing parameter {name!r}")
         for name in ("coordinate", "coordinate2"):
             value = getattr(self, name)
-            if value is not None:
+            if value is not None and not _is_point(value):
                 object.__setattr__(self, name, _coerce_point(name, value))
         if self.text is not None:
             if not isinstance(self.text, str):
@@ -169,6 +169,12 @@ def _coerce_number(name: str, value: Any) -> float:
     return value
 
 
+def _is_point(value: Any) -> bool:
+    """Already what :func:`_coerce_point` makes of it (most actions are built from actions)."""
+    return (type(value) is tuple and len(value) == 2 and type(value[0]) is int and type(value[1]) is int
+            and 0 <= value[0] <= 1e6 and 0 <= value[1] <= 1e6)
+
+
 def _coerce_point(name: str, value: Any) -> tuple[int, int]:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ActionError(f"{name!r} must be [x, y]")
@@ -184,9 +190,23 @@ def _coerce_point(name: str, value: Any) -> tuple[int, int]:
 _TOOL_CALL = re.compile(r"<tool_call>\s*(.*?)\s*(?:</tool_call>|$)", re.S)
 
 
+_FORMATTED: dict[Action, str] = {}  # action -> its tool call (a search formats the same few again and again)
+_FORMATTED_MAX = 65_536
+
+
 def format_action(action: Action) -> str:
+    # equal actions format alike (coordinates are ints and time a float after __post_init__),
+    # except time -0.0 == 0.0, which JSON tells apart: a zero time is never cached
+    cached = _FORMATTED.get(action) if not action.time == 0.0 else None
+    if cached is not None:
+        return cached
     body = json.dumps({"name": TOOL_NAME, "arguments": action.to_args()}, ensure_ascii=False)
-    return f"<tool_call>\n{body}\n</tool_call>"
+    text = f"<tool_call>\n{body}\n</tool_call>"
+    if not action.time == 0.0:
+        if len(_FORMATTED) >= _FORMATTED_MAX:
+            _FORMATTED.clear()
+        _FORMATTED[action] = text
+    return text
 
 
 def parse_action(source: str | Mapping[str, Any], screen: tuple[int, int] | None = None) -> Action:

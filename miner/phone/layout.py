@@ -9,6 +9,7 @@ the tree (as on a phone, where off-screen list items are absent from the dump).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from dataclasses import fields as dataclass_fields
 from functools import lru_cache
 from typing import Any
 
@@ -57,16 +58,49 @@ def color(name: str) -> tuple[int, int, int]:
     return theme.COLORS.get(name) or theme.COLORS["blue"]
 
 
+class _PxTable(dict):
+    """Design units -> pixels at one scale, each value computed once (a layout asks ~100 times)."""
+
+    def __init__(self, u: float):
+        super().__init__()
+        self.u = u
+
+    def __missing__(self, v: float) -> int:
+        px = self[v] = int(v * self.u + 0.5)
+        return px
+
+
+@lru_cache(maxsize=64)
+def _px_table(u: float) -> _PxTable:
+    return _PxTable(u)
+
+
+# UIElement's fields and defaults, in declaration order (its __dict__ order, hence to_dict's)
+_ELEMENT_DEFAULTS = {f.name: f.default for f in dataclass_fields(UIElement)}
+_FAST_ELEMENTS = not hasattr(UIElement, "__post_init__")
+
+
+def _new_element(kw: dict) -> UIElement:
+    """``UIElement(**kw)`` without the frozen dataclass's per-field ``object.__setattr__``
+    (a layout makes a dozen elements); the same object: fields in order, defaults filled."""
+    if not _FAST_ELEMENTS:  # pragma: no cover - UIElement grew a check: go through it
+        return UIElement(**kw)
+    el = object.__new__(UIElement)
+    d = el.__dict__
+    d.update(_ELEMENT_DEFAULTS, **kw)
+    if len(d) != len(_ELEMENT_DEFAULTS):
+        raise TypeError(f"UIElement has no field {sorted(d.keys() - _ELEMENT_DEFAULTS.keys())[0]!r}")
+    return el
+
+
 class _Builder:
     def __init__(self, width: int, height: int, package: str):
         self.w, self.h, self.package = width, height, package
         self.u = width / 1080.0
+        self.px = _px_table(self.u).__getitem__  # px(v) = int(v * u + 0.5)
         self.ops: list[tuple] = []
         self.elements: list[UIElement] = []
         self.acts: list[tuple[Any, Any]] = []
-
-    def px(self, v: float) -> int:
-        return int(v * self.u + 0.5)
 
     def font(self, style: str) -> int:
         return self.px(theme.FONT[style])
@@ -104,8 +138,8 @@ class _Builder:
         rid = kw.get("resource_id", "")
         if rid and "/" not in rid:
             kw["resource_id"] = f"{kw['package']}:id/{rid}"
-        self.elements.append(UIElement(bounds=(l, t, r, b), clickable=click is not None,
-                                       long_clickable=long is not None, **kw))
+        kw["bounds"], kw["clickable"], kw["long_clickable"] = (l, t, r, b), click is not None, long is not None
+        self.elements.append(_new_element(kw))
         self.acts.append((click, long))
 
 

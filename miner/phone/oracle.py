@@ -42,8 +42,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import pickle
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 from miner.actions import Action
 from miner.environment import Task, element_at
@@ -60,31 +61,73 @@ class OracleError(RuntimeError):
     """The oracle cannot answer (no task with ground truth, or a path the phone refuses)."""
 
 
-def state_key(state: dict) -> bytes:
-    """What makes two phone states the same for the user: everything but the clock."""
+_CANON = dict(sort_keys=True, separators=(",", ":"), default=repr)
+
+
+def state_key(state: dict, memo: dict[bytes, str] | None = None) -> bytes:
+    """What makes two phone states the same for the user: everything but the clock.
+
+    The digest of one canonical JSON text.  ``memo`` (pickled app data -> its canonical
+    JSON) saves encoding the apps' data again at every step, where it rarely changes: the
+    same text is built part by part (equal pickles are equal data, so equal JSON)."""
     clock = state["clock"]
     stacks = {app: [{**fr, "until": fr["until"] > clock} for fr in frames]
               for app, frames in sorted(state["stacks"].items())}
     effects = [{k: v for k, v in e.items() if k != "t"} for e in state["effects"]]
     toast = state["toast"]["text"] if state["toast"] else None
-    canon = json.dumps([state["fg"], stacks, toast, state["data"], effects], sort_keys=True,
-                       separators=(",", ":"), default=repr)
+    if memo is None:
+        canon = json.dumps([state["fg"], stacks, toast, state["data"], effects], **_CANON)
+    else:
+        head = json.dumps([state["fg"], stacks, toast], **_CANON)
+        canon = "".join((head[:-1], ",", _data_json(state["data"], memo), ",", json.dumps(effects, **_CANON), "]"))
     return hashlib.blake2b(canon.encode(), digest_size=16).digest()
+
+
+def _data_json(data: dict, memo: dict[bytes, str]) -> str:
+    """``json.dumps(data, **_CANON)`` for the apps' data: the whole looked up in ``memo``,
+    else each app's part (one action changes one app's data, if any)."""
+    if len(memo) > 2048:
+        memo.clear()
+    whole = pickle.dumps(data, protocol=5)
+    text = memo.get(whole)
+    if text is None:
+        parts = []
+        for app in sorted(data):
+            blob = pickle.dumps(data[app], protocol=5)
+            part = memo.get(blob)
+            if part is None:
+                part = memo[blob] = json.dumps(data[app], **_CANON)
+            parts.append(f"{json.dumps(app)}:{part}")
+        text = memo[whole] = "{" + ",".join(parts) + "}"
+    return text
 
 
 @dataclass(eq=False)
 class PhoneState:
-    """One state of the phone, however it was reached, with the steps tried from it."""
+    """One state of the phone, however it was reached, with the steps tried from it.
+
+    Its layout (hence its elements) is laid out the first time someone asks: most states
+    a search reaches are the ends of wrong proposals that nothing ever looks at again."""
 
     key: bytes
     snapshot: bytes
     success: bool
     anchor: int | None  # j when this is the reference's state s_j
-    elements: tuple
     package: str
-    layout: object = field(repr=False)
+    load: Callable[["PhoneState"], object] = field(repr=False)  # its snapshot -> its layout
     next: dict = field(default_factory=dict, repr=False)  # action -> the PhoneState it leads to (None: refused)
     moves: list | None = field(default=None, repr=False)
+    _layout: object = field(default=None, repr=False)
+
+    @property
+    def layout(self):
+        if self._layout is None:
+            self._layout = self.load(self)
+        return self._layout
+
+    @property
+    def elements(self) -> tuple:
+        return self.layout.elements
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,6 +159,7 @@ class Oracle:
         self._private = VirtualPhone(phone.width, phone.height, phone.seed, render_cache=1, render=False)
         self._task_id: str | None = None
         self._cache_size = cache_size
+        self._json: dict[bytes, str] = {}  # state_key's memo
         self.replayed_steps = 0  # phone steps the oracle itself took (a cost figure)
 
     # -- the task ------------------------------------------------------------------
@@ -130,11 +174,11 @@ class Oracle:
         self._reference = tuple(reference_solution(task, self.phone))
         p = self._private
         p.reset_state(task)
-        self._anchors: dict[bytes, int] = {state_key(p._state): 0}
+        self._anchors: dict[bytes, int] = {state_key(p._state, self._json): 0}
         for j, a in enumerate(self._reference, 1):
             if not p.execute(a).ok:  # pragma: no cover - a template bug the task registry catches
                 raise OracleError(f"{task.task_id}: the reference solution fails at step {j}")
-            self._anchors[state_key(p._state)] = j
+            self._anchors[state_key(p._state, self._json)] = j
         self._texts = tuple(dict.fromkeys(a.text for a in self._reference if a.action == "type"))
         self._fixed = tuple(dict.fromkeys(a for a in self._reference if a.coordinate is None))
         self._restart()
@@ -163,20 +207,29 @@ class Oracle:
 
     # -- states and situations ----------------------------------------------------------
     def _state_of(self, p: VirtualPhone) -> PhoneState:
-        key = state_key(p._state)
+        key = state_key(p._state, self._json)
         st = self._states.get(key)
         if st is None:
             st = self._states[key] = PhoneState(key=key, snapshot=p.snapshot(), success=p.check(self._task),
-                                                anchor=self._anchors.get(key), elements=p.elements(),
-                                                package=p.foreground_package, layout=p.layout())
+                                                anchor=self._anchors.get(key), package=p.foreground_package,
+                                                load=self._layout_of, _layout=p._layout)
         return st
+
+    def _layout_of(self, st: PhoneState):
+        p = self._private
+        p.restore(st.snapshot)
+        return p.layout()
 
     def _step(self, st: PhoneState, action: Action) -> PhoneState | None:
         if action in st.next:
             return st.next[action]
         p = self._private
         p.restore(st.snapshot)
-        p._layout = st.layout  # the layout is a function of the state: no need to build it again
+        # the layout is a function of the state: build it once per state (a tap's hit test reads it)
+        if st._layout is None:
+            st._layout = p.layout()
+        else:
+            p._layout = st._layout
         self.replayed_steps += 1
         after = self._state_of(p) if p.execute(action).ok else None
         st.next[action] = after

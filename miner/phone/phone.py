@@ -125,8 +125,11 @@ class VirtualPhone:
     def snapshot(self) -> bytes:
         data = SNAPSHOT_MAGIC + pickle.dumps(self._state, protocol=5)
         # a search restores the same few snapshots again and again: keep their layouts (a
-        # layout is a function of the state) so a restore does not lay the screen out anew
-        self._layouts[data] = self.layout()
+        # layout is a function of the state) so a restore does not lay the screen out anew;
+        # one not built yet is built on the first restore that needs it
+        if self._layout is None:
+            return data
+        self._layouts[data] = self._layout
         if len(self._layouts) > 256:
             self._layouts.pop(next(iter(self._layouts)))
         return data
@@ -255,6 +258,8 @@ class VirtualPhone:
         if st["toast"] and st["toast"]["until"] <= st["clock"]:
             st["toast"] = None
         frame = phone_state.top(st)
+        if frame is not None and frame["focus"] is None and (frame["off"] == 0 or frame["overlay"] is not None or frame["until"] > st["clock"]):
+            return  # no field to keep on screen, no scroll offset to clamp: no layout needed yet
         lay = self.layout()
         if frame["focus"] is not None and frame["focus"] not in lay.fields:
             frame["focus"] = None
