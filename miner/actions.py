@@ -176,6 +176,8 @@ def _is_point(value: Any) -> bool:
 
 
 def _coerce_point(name: str, value: Any) -> tuple[int, int]:
+    if type(value) is list and _is_point(tuple(value)):  # the log's JSON: already whole pixels
+        return tuple(value)
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ActionError(f"{name!r} must be [x, y]")
     x, y = (_coerce_number(name, v) for v in value)

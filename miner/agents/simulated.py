@@ -118,8 +118,8 @@ class _Simulated:
         q = self.quality.to_dict()
         return {"backend": NAME, "quality": {k: q[k] for k in KEYS[self.role]}}
 
-    def _at(self, observation: Observation, history: Sequence[Step]) -> Situation:
-        sit = self.oracle.at(_path(history))
+    def _at(self, observation: Observation, path: tuple[Action, ...]) -> Situation:
+        sit = self.oracle.at(path)
         if observation.foreground_app != sit.package:
             raise RuntimeError("the simulated agent was shown a screen its history does not lead to")
         return sit
@@ -131,31 +131,31 @@ class SimulatedInferAgent(_Simulated):
     def propose(self, intent: str, observation: Observation, history: Sequence[Step],
                 previous: Sequence[Candidate]) -> Candidate:
         path = _path(history)
-        sit = self._at(observation, history)
+        sit = self._at(observation, path)
         q = self.quality
         rng = _rng(self.seed, "propose", intent, _key(path), [c.raw for c in previous])
         earlier = [c for c in previous if c.action is not None]
         if earlier and rng.random() < q.duplicate_rate:
             return self._candidate(self._duplicate(sit, rng.choice(earlier).action, rng))
-        if rng.random() < q.hit_rate and not any(self.oracle.is_correct(path, c.action) for c in earlier):
-            right = self.oracle.correct_step(path)
+        if rng.random() < q.hit_rate and not any(self.oracle.is_correct(sit, c.action) for c in earlier):
+            right = self.oracle.correct_step(sit)
             if right is not None:
                 return self._candidate(right)
-        return self._candidate(self._wrong(path, sit, earlier, rng))
+        return self._candidate(self._wrong(sit, earlier, rng))
 
     def _candidate(self, action: Action) -> Candidate:
         return Candidate(raw=format_action(action), action=action, backend=NAME, description=action.describe(),
                          usage=Usage(calls=1))
 
-    def _wrong(self, path, sit: Situation, earlier: Sequence[Candidate], rng: random.Random) -> Action:
+    def _wrong(self, sit: Situation, earlier: Sequence[Candidate], rng: random.Random) -> Action:
         moves = self.oracle.moves(sit)
         rng.shuffle(moves)
         for m in moves:
-            if not any(equivalent(m, c.action, sit.elements) for c in earlier) and not self.oracle.is_correct(path, m):
+            if not any(equivalent(m, c.action, sit.elements) for c in earlier) and not self.oracle.is_correct(sit, m):
                 return m
         # nothing wrong is left to offer: repeat an earlier wrong proposal, else wait
         for c in earlier:
-            if not self.oracle.is_correct(path, c.action):
+            if not self.oracle.is_correct(sit, c.action):
                 return c.action
         return Action(action="wait", time=1.0)
 
@@ -186,8 +186,8 @@ class SimulatedOrchestraAgent(_Simulated):
     def choose(self, intent: str, observation: Observation, history: Sequence[Step],
                options: Sequence[Candidate]) -> Choice:
         path = _path(history)
-        self._at(observation, history)
-        right = [i for i, o in enumerate(options) if self.oracle.is_correct(path, o.action)]
+        sit = self._at(observation, path)
+        right = [i for i, o in enumerate(options) if self.oracle.is_correct(sit, o.action)]
         wrong = [i for i in range(len(options)) if i not in right]
         rng = _rng(self.seed, "choose", intent, _key(path), [o.raw for o in options])
         if right and wrong:
@@ -201,16 +201,17 @@ class SimulatedJudgeAgent(_Simulated):
     role = "judge"
 
     def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome:
-        sit = self._at(observation, history)
+        path = _path(history)
+        sit = self._at(observation, path)
         q = self.quality
-        rng = _rng(self.seed, "outcome", intent, _key(_path(history)))
+        rng = _rng(self.seed, "outcome", intent, _key(path))
         says = rng.random() < (q.outcome_recall if sit.success else q.false_success_rate)
         return Outcome(status="success" if says else "intermediate", raw="success" if says else "intermediate",
                        usage=Usage(calls=1))
 
     def process(self, intent: str, observation: Observation, history: Sequence[Step]) -> ProcessJudgment:
-        self._at(observation, history)
         path = _path(history)
+        self._at(observation, path)
         q = self.quality
         correct = bool(path) and self.oracle.is_correct(path[:-1], path[-1])
         rng = _rng(self.seed, "process", intent, _key(path))

@@ -55,7 +55,10 @@ class Layout:
 
 
 def color(name: str) -> tuple[int, int, int]:
-    return theme.COLORS.get(name) or theme.COLORS["blue"]
+    return _COLORS(name) or theme.COLORS["blue"]
+
+
+_COLORS = theme.COLORS.get
 
 
 class _PxTable(dict):

@@ -157,6 +157,11 @@ class Oracle:
             raise OracleError(f"the oracle reads the virtual phone's ground truth; {type(phone).__name__} has none")
         self.phone = phone
         self._private = VirtualPhone(phone.width, phone.height, phone.seed, render_cache=1, render=False)
+        if self._private.apps is phone.apps:
+            # the same screen and apps: a layout the environment keeps for a snapshot is the one
+            # the private phone would build for the same state (equal pickles, equal states), and
+            # the search expands nodes the environment has just laid out
+            self._private._layouts = phone._layouts
         self._task_id: str | None = None
         self._cache_size = cache_size
         self._json: dict[bytes, str] = {}  # state_key's memo
@@ -224,7 +229,7 @@ class Oracle:
         if action in st.next:
             return st.next[action]
         p = self._private
-        p.restore(st.snapshot)
+        p.restore(st.snapshot)  # brings the snapshot's layout when the environment kept it
         # the layout is a function of the state: build it once per state (a tap's hit test reads it)
         if st._layout is None:
             st._layout = p.layout()
@@ -267,9 +272,13 @@ class Oracle:
         return after.anchor > sit.anchor if sit.on_path else after.anchor >= sit.progress
 
     # -- the questions the simulated agents ask -----------------------------------------
-    def is_correct(self, actions: Sequence[Action], action: Action) -> bool:
-        """Is ``action`` a correct next step at the node reached by ``actions``?"""
-        return self._leads_right(self.at(actions), action)
+    def _situation(self, where: "Sequence[Action] | Situation") -> Situation:
+        return where if isinstance(where, Situation) else self.at(where)
+
+    def is_correct(self, where: "Sequence[Action] | Situation", action: Action) -> bool:
+        """Is ``action`` a correct next step at the node reached by the actions ``where``
+        (or at the situation ``where``, as :meth:`at` answered: one look-up for many questions)?"""
+        return self._leads_right(self._situation(where), action)
 
     def moves(self, sit: Situation) -> list[Action]:
         """Every element-level action on the node's screen (the space wrong steps come from)."""
@@ -302,9 +311,9 @@ class Oracle:
         out.append(HOME)
         return list(dict.fromkeys(out))
 
-    def correct_steps(self, actions: Sequence[Action]) -> list[Action]:
+    def correct_steps(self, where: "Sequence[Action] | Situation") -> list[Action]:
         """The correct next steps known at the node (empty when it is lost)."""
-        sit = self.at(actions)
+        sit = self._situation(where)
         cache = (sit.key, sit.progress)
         found = self._correct.get(cache)
         if found is None:
@@ -319,8 +328,8 @@ class Oracle:
             self._correct[cache] = found
         return found
 
-    def correct_step(self, actions: Sequence[Action]) -> Action | None:
-        steps = self.correct_steps(actions)
+    def correct_step(self, where: "Sequence[Action] | Situation") -> Action | None:
+        steps = self.correct_steps(where)
         return steps[0] if steps else None
 
     def same_element(self, sit: Situation, action: Action, point: tuple[int, int]) -> bool:
