@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from evaluation.ground_truth import confirmed
+from m2.errors import UsageError
 from m2store import Store
 from miner import config as mconfig
 from miner.agents.scorer_file import load as load_scorer_file
@@ -60,7 +61,7 @@ from trainer.scorers import FeatureReader, from_reference, from_store
 STAGES = ("warmup", "basic", "complex", "recycled")
 
 
-class LoopError(ValueError):
+class LoopError(UsageError):
     """A loop request the user must change; one line."""
 
 

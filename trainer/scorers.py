@@ -38,6 +38,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from m2.errors import UsageError
 from miner import scratch
 from miner.actions import Action, action_from_json, equivalent
 from miner.agents import offline
@@ -51,7 +52,7 @@ from miner.search import Agents, SearchConfig, history
 from miner.session import UIXmlCodec
 
 
-class ScorerError(ValueError):
+class ScorerError(UsageError):
     """A training request the user must change (no data, bad file); one line."""
 
 

@@ -8,9 +8,8 @@ from pathlib import Path
 import click
 
 from m2.cli._common import UserError, echo_json, store_option
-from m2.loop import Loop, LoopConfig, LoopError, plot, results_json, table
+from m2.loop import Loop, LoopConfig, plot, results_json, table
 from m2store import Store
-from trainer.scorers import ScorerError
 
 
 @click.command("loop")
@@ -40,17 +39,14 @@ def loop(stages, store_dir, out_dir, loop_id, tasks_per_stage, iterations, k, ma
     virtual-phone tasks.  Rerunning the same command after an interruption resumes it."""
     if base is not None and not (Path(base) / "config.json").is_file():
         raise UserError(f"--train-models {base}: not a model directory (no config.json)")
-    try:
-        cfg = LoopConfig(stages=tuple(s.strip() for s in stages.split(",") if s.strip()),
-                         tasks_per_stage=tasks_per_stage, iterations=iterations, k=k, max_depth=max_depth,
-                         heldout=heldout, heldout_min_length=heldout_min_length, warmup_templates=warmup_templates,
-                         seed=seed, train_models=str(Path(base).resolve()) if base else None,
-                         lora_max_steps=lora_max_steps)
-        with Store.open(store_dir, create=True) as store:
-            results = Loop(store, out_dir, cfg, loop_id=loop_id,
-                           log=lambda m: click.echo(m, err=as_json)).run()
-    except (LoopError, ScorerError) as err:
-        raise UserError(str(err)) from None
+    cfg = LoopConfig(stages=tuple(s.strip() for s in stages.split(",") if s.strip()),
+                     tasks_per_stage=tasks_per_stage, iterations=iterations, k=k, max_depth=max_depth,
+                     heldout=heldout, heldout_min_length=heldout_min_length, warmup_templates=warmup_templates,
+                     seed=seed, train_models=str(Path(base).resolve()) if base else None,
+                     lora_max_steps=lora_max_steps)
+    with Store.open(store_dir, create=True) as store:
+        results = Loop(store, out_dir, cfg, loop_id=loop_id,
+                       log=lambda m: click.echo(m, err=as_json)).run()
     png = plot(results, Path(out_dir) / "loop.png")
     if as_json:
         echo_json(json.loads(results_json(results)))
