@@ -2,18 +2,23 @@
 
 :func:`iteration` takes the live tree (the fold of its log), the agents, the environment
 and the configuration, and **returns the events** of one iteration; it never writes to the
-store (``miner.session`` commits each batch in one transaction and folds it back in).
+store, nor to the tree (``miner.session`` commits each batch in one transaction and folds it
+back in).  A child created in the iteration is worked on as a value until then.
 
 The paper's M²-Miner and the ablation's vanilla MCTS are compositions of one loop with two
-swappable strategies (paper, fig. 4):
+swappable strategies (paper, fig. 4), passed to :func:`iteration` the way mctx passes its
+functions to ``search``: an :class:`Expansion` (how a node's proposals become children, in
+which order, with which initial values) and a :class:`Simulation` (how a newly executed
+node earns its reward).  :data:`VARIANTS` names the four compositions:
 
 =============  ======================================  =====================================
 variant        expansion                               simulation
 =============  ======================================  =====================================
-``m2``         OrchestraAgent merges and ranks         JudgeAgent outcome + process reward
-``orchestra``  OrchestraAgent merges and ranks         rollout with the InferAgent
-``judge``      random order, equal initial values      JudgeAgent outcome + process reward
-``vanilla``    random order, equal initial values      rollout with the InferAgent
+``m2``         :data:`ORCHESTRATED`: merge and rank     :data:`JUDGED`: outcome + process reward
+``orchestra``  :data:`ORCHESTRATED`                     :data:`ROLLOUT` with the InferAgent
+``judge``      :data:`RANDOM`: random order, equal      :data:`JUDGED`
+               initial values
+``vanilla``    :data:`RANDOM`                           :data:`ROLLOUT`
 =============  ======================================  =====================================
 
 Vanilla is the paper's (section 4.4): the InferAgent's K proposals kept unranked and in random
@@ -42,14 +47,6 @@ from m2store.reducer import ROOT, Node, TreeState
 from miner.actions import ActionError, action_from_json, format_action
 from miner.agents.base import Candidate, InferAgent, JudgeAgent, OrchestraAgent, Step, Usage
 from miner.environment import DeviceError, DivergenceError, Environment, Observation, Task
-
-VARIANTS: dict[str, tuple[str, str]] = {
-    "m2": ("orchestrated", "judge"),
-    "orchestra": ("orchestrated", "rollout"),
-    "judge": ("random", "judge"),
-    "vanilla": ("random", "rollout"),
-}
-
 
 @dataclass(frozen=True)
 class SearchConfig:
@@ -89,11 +86,11 @@ class SearchConfig:
             raise ValueError("max_widenings must not be negative")
 
     @property
-    def expansion(self) -> str:
+    def expansion(self) -> Expansion:
         return VARIANTS[self.variant][0]
 
     @property
-    def simulation(self) -> str:
+    def simulation(self) -> Simulation:
         return VARIANTS[self.variant][1]
 
     def to_dict(self) -> dict[str, Any]:
@@ -363,57 +360,157 @@ def earlier_candidates(tree: TreeState, node_id: int) -> list[tuple[int, Candida
     return out
 
 
-def order_candidates(ctx: SearchContext, tree: TreeState, node_id: int, cands: list[Candidate],
-                     earlier: Sequence[tuple[int, Candidate]] = (), offset: int = 0,
-                     ) -> tuple[list[int], list[E.Event]]:
-    """Indices into ``cands`` in the order children are created, with the events that
-    decided it (their candidate indices are ``offset`` + the index into ``cands``).  When
-    widening, a candidate equivalent to an ``earlier`` child is merged into it and dropped."""
-    valid = [i for i, c in enumerate(cands) if c.valid]
-    if not valid:
-        return [], []
-    obs = ctx.observation(tree, node_id)
-    if ctx.config.expansion == "random" or ctx.agents.orchestra is None:
+# -- the two strategies -------------------------------------------------------------
+class Expansion(Protocol):
+    """How an expanded node's proposals become its children."""
+
+    name: str
+
+    def order_candidates(self, ctx: SearchContext, tree: TreeState, node_id: int, cands: list[Candidate],
+                         earlier: Sequence[tuple[int, Candidate]], offset: int) -> tuple[list[int], list[E.Event]]:
+        """Indices into ``cands`` (at least one valid) in the order children are created, with
+        the events that decided it (their candidate indices are ``offset`` + the index into
+        ``cands``).  When widening, ``earlier`` holds (candidate index, candidate) of the
+        node's children so far."""
+        ...
+
+    def priors(self, config: SearchConfig, n: int) -> list[float]:
+        """The initial values of ``n`` children, by rank."""
+        ...
+
+
+class Simulation(Protocol):
+    """How a newly executed node that did not terminate the episode earns its reward."""
+
+    name: str
+
+    def simulate(self, ctx: SearchContext, tree: TreeState, node: Node, obs: Observation,
+                 ) -> tuple[list[E.Event], float]:
+        """The events recording the judgment (and rollout, if any) of ``node``, which shows
+        ``obs``, and the reward to backpropagate.  ``node`` may be a value not yet in ``tree``
+        (a child created in this iteration); its parent is in ``tree``."""
+        ...
+
+
+class RandomExpansion:
+    """Vanilla's expansion: every valid proposal, duplicates kept, in a random order seeded by
+    the node; equal initial values (``random_prior``)."""
+
+    name = "random"
+
+    def order_candidates(self, ctx: SearchContext, tree: TreeState, node_id: int, cands: list[Candidate],
+                         earlier: Sequence[tuple[int, Candidate]], offset: int) -> tuple[list[int], list[E.Event]]:
         rng = random.Random(node_seed(ctx.seed, ctx.task.task_id, node_id, f"expansion{offset or ''}"))
-        order = valid[:]
+        order = [i for i, c in enumerate(cands) if c.valid]
         rng.shuffle(order)
         return order, []
-    orchestra = ctx.agents.orchestra
-    shown = [c for _, c in earlier] + [cands[i] for i in valid]
-    index_of = [ci for ci, _ in earlier] + [offset + i for i in valid]  # position in ``shown`` -> index
-    merged = orchestra.merge(ctx.task.intent, obs, shown)
-    groups = [[index_of[j] for j in g] for g in merged.groups]
-    # a group holding an earlier child is that child again; of the others, the first is kept
-    kept = [valid[g[0] - len(earlier)] for g in merged.groups if all(j >= len(earlier) for j in g)]
-    events: list[E.Event] = [E.CandidatesMerged(node_id=node_id, groups=groups, raw=merged.raw,
-                                                usage=_usage(merged.usage))]
-    hist = history(ctx, tree, node_id)
-    remaining, order, queries = kept[:], [], []
-    while len(remaining) > 1:  # K-1 multiple-choice questions
-        choice = orchestra.choose(ctx.task.intent, obs, hist, [cands[i] for i in remaining])
-        pick = remaining[choice.index if 0 <= choice.index < len(remaining) else 0]
-        queries.append(E.RankQuery(options=[offset + i for i in remaining], choice=offset + pick, raw=choice.raw,
-                                   usage=_usage(choice.usage)))
-        order.append(pick)
-        remaining.remove(pick)
-    order.extend(remaining)
-    events.append(E.CandidatesRanked(node_id=node_id, order=[offset + i for i in order], queries=queries))
-    return order, events
+
+    def priors(self, config: SearchConfig, n: int) -> list[float]:
+        return [config.random_prior] * n
+
+
+class OrchestratedExpansion:
+    """M²'s expansion (paper, section 3.2): the OrchestraAgent merges equivalent proposals
+    and ranks the rest by K'-1 multiple-choice questions; initial values decrease by rank
+    from ``prior_top`` to ``prior_bottom``.  Without an OrchestraAgent the order is random
+    (the initial values still decrease)."""
+
+    name = "orchestrated"
+
+    def order_candidates(self, ctx: SearchContext, tree: TreeState, node_id: int, cands: list[Candidate],
+                         earlier: Sequence[tuple[int, Candidate]], offset: int) -> tuple[list[int], list[E.Event]]:
+        orchestra = ctx.agents.orchestra
+        if orchestra is None:
+            return RANDOM.order_candidates(ctx, tree, node_id, cands, earlier, offset)
+        obs = ctx.observation(tree, node_id)
+        valid = [i for i, c in enumerate(cands) if c.valid]
+        shown = [c for _, c in earlier] + [cands[i] for i in valid]
+        index_of = [ci for ci, _ in earlier] + [offset + i for i in valid]  # position in ``shown`` -> index
+        merged = orchestra.merge(ctx.task.intent, obs, shown)
+        groups = [[index_of[j] for j in g] for g in merged.groups]
+        # a group holding an earlier child is that child again; of the others, the first is kept
+        kept = [valid[g[0] - len(earlier)] for g in merged.groups if all(j >= len(earlier) for j in g)]
+        events: list[E.Event] = [E.CandidatesMerged(node_id=node_id, groups=groups, raw=merged.raw,
+                                                    usage=_usage(merged.usage))]
+        hist = history(ctx, tree, node_id)
+        remaining, order, queries = kept[:], [], []
+        while len(remaining) > 1:  # K-1 multiple-choice questions
+            choice = orchestra.choose(ctx.task.intent, obs, hist, [cands[i] for i in remaining])
+            pick = remaining[choice.index if 0 <= choice.index < len(remaining) else 0]
+            queries.append(E.RankQuery(options=[offset + i for i in remaining], choice=offset + pick, raw=choice.raw,
+                                       usage=_usage(choice.usage)))
+            order.append(pick)
+            remaining.remove(pick)
+        order.extend(remaining)
+        events.append(E.CandidatesRanked(node_id=node_id, order=[offset + i for i in order], queries=queries))
+        return order, events
+
+    def priors(self, config: SearchConfig, n: int) -> list[float]:
+        if n == 1:
+            return [config.prior_top]
+        step = (config.prior_top - config.prior_bottom) / (n - 1)
+        return [round(config.prior_top - r * step, 9) for r in range(n)]
+
+
+class JudgedSimulation:
+    """M²'s simulation (paper, section 3.3): the JudgeAgent's outcome model, then, for an
+    intermediate node, its process reward."""
+
+    name = "judge"
+
+    def simulate(self, ctx: SearchContext, tree: TreeState, node: Node, obs: Observation,
+                 ) -> tuple[list[E.Event], float]:
+        judged = judge(ctx, tree, node, obs, process=True)
+        return [judged], judged.reward
+
+
+class RolloutSimulation:
+    """Vanilla's simulation: the outcome model judges the node; an intermediate one is
+    scored by a rollout (:func:`rollout`), whose reward the judgment then carries."""
+
+    name = "rollout"
+
+    def simulate(self, ctx: SearchContext, tree: TreeState, node: Node, obs: Observation,
+                 ) -> tuple[list[E.Event], float]:
+        judged = judge(ctx, tree, node, obs, process=False)
+        if judged.status != "intermediate":
+            return [judged], judged.reward
+        ro = rollout(ctx, tree, node, obs)
+        return [ro, judged.model_copy(update={"reward": ro.reward})], ro.reward
+
+
+RANDOM = RandomExpansion()
+ORCHESTRATED = OrchestratedExpansion()
+JUDGED = JudgedSimulation()
+ROLLOUT = RolloutSimulation()
+
+VARIANTS: dict[str, tuple[Expansion, Simulation]] = {
+    "m2": (ORCHESTRATED, JUDGED),
+    "orchestra": (ORCHESTRATED, ROLLOUT),
+    "judge": (RANDOM, JUDGED),
+    "vanilla": (RANDOM, ROLLOUT),
+}
 
 
 def priors(config: SearchConfig, n: int) -> list[float]:
-    if config.expansion == "random":
-        return [config.random_prior] * n
-    if n == 1:
-        return [config.prior_top]
-    step = (config.prior_top - config.prior_bottom) / (n - 1)
-    return [round(config.prior_top - r * step, 9) for r in range(n)]
+    """The initial values of ``n`` children under ``config``'s variant."""
+    return config.expansion.priors(config, n)
 
 
-def execute(ctx: SearchContext, tree: TreeState, node_id: int) -> tuple[list[E.Event], Observation | None]:
-    """Put the environment at the parent, carry out the node's action, observe.  Environment
-    errors become events and retries; after the last retry the node fails (ok=False)."""
-    node = tree.nodes[node_id]
+# -- the steps the strategies share ---------------------------------------------------
+def step_into(ctx: SearchContext, tree: TreeState, node: Node) -> list[Step]:
+    """The history an agent is shown at ``node``: the executed steps from the root to it, the
+    last one into ``node`` itself (which need not be in ``tree`` yet)."""
+    action = action_from_json(node.action)
+    return history(ctx, tree, node.parent_id) + [
+        Step(action=action, description=node.description, observation=ctx.observation(tree, node.parent_id))]
+
+
+def execute(ctx: SearchContext, tree: TreeState, node: Node) -> tuple[list[E.Event], Observation | None]:
+    """Put the environment at the node's parent, carry out the node's action, observe.
+    Environment errors become events and retries; after the last retry the node fails
+    (ok=False)."""
+    node_id = node.node_id
     action = action_from_json(node.action)
     events: list[E.Event] = []
     cost = {"steps": 0, "restores": 0, "replayed_steps": 0, "device_s": 0.0}
@@ -452,11 +549,12 @@ def _cost(cost: dict[str, float]) -> E.EnvironmentCost:
                              replayed_steps=int(cost["replayed_steps"]), device_s=cost["device_s"])
 
 
-def judge(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation, *,
+def judge(ctx: SearchContext, tree: TreeState, node: Node, obs: Observation, *,
           process: bool, forced_terminal: bool = False) -> E.NodeJudged:
     """The JudgeAgent's outcome model, then (for an intermediate node) its process model."""
+    node_id = node.node_id
     j = ctx.agents.judge
-    hist = history(ctx, tree, node_id)  # ends with the step into node_id
+    hist = step_into(ctx, tree, node)
     out = j.outcome(ctx.task.intent, obs, hist)
     status = out.status
     if forced_terminal and status == "intermediate":
@@ -476,7 +574,7 @@ def judge(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation, *
                                                         backend=j.name, usage=_usage(pj.usage)))
 
 
-def rollout(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation) -> E.RolloutFinished:
+def rollout(ctx: SearchContext, tree: TreeState, node: Node, obs: Observation) -> E.RolloutFinished:
     """Vanilla simulation (paper, section 4.4 and appendix A.1): the (first) InferAgent acts
     from the node, one proposal a step, until it outputs ``terminate`` or the depth limit is
     reached; then the JudgeAgent's outcome model scores the state the rollout ended in, once
@@ -484,9 +582,10 @@ def rollout(ctx: SearchContext, tree: TreeState, node_id: int, obs: Observation)
     device refuses ends the rollout with reward 0 and no judgment.
 
     Model calls: one per rollout step (the terminating output included) plus one judgment."""
+    node_id = node.node_id
     infer = ctx.agents.proposers(1)[0]
-    hist = history(ctx, tree, node_id)  # ends with the step into node_id
-    depth = tree.nodes[node_id].depth
+    hist = step_into(ctx, tree, node)
+    depth = node.depth
     steps: list[E.RolloutStep] = []
     calls = Usage(calls=0)
     cost = {"steps": 0, "restores": 0, "replayed_steps": 0, "device_s": 0.0}
@@ -529,8 +628,13 @@ def _add(a: Usage, b: Usage) -> Usage:
                  completion_tokens=a.completion_tokens + b.completion_tokens, latency_s=a.latency_s + b.latency_s)
 
 
-def iteration(ctx: SearchContext, tree: TreeState) -> list[E.Event]:
-    """The events of one MCTS iteration (empty when no node is left to work on)."""
+# -- the loop -------------------------------------------------------------------------
+def iteration(ctx: SearchContext, tree: TreeState, *, expansion: Expansion | None = None,
+              simulation: Simulation | None = None) -> list[E.Event]:
+    """The events of one MCTS iteration (empty when no node is left to work on), with the
+    variant's strategies unless others are given.  ``tree`` is read, never changed."""
+    expansion = expansion or ctx.config.expansion
+    simulation = simulation or ctx.config.simulation
     chosen = select(tree, ctx.config)
     if chosen is None:
         return []
@@ -539,59 +643,65 @@ def iteration(ctx: SearchContext, tree: TreeState) -> list[E.Event]:
     events: list[E.Event] = [E.NodeSelected(node_id=target, path=path, uct=[round(s, 9) for s in scores])]
     node = tree.nodes[target]
     if node.expanded:  # an executed leaf: expansion proper (or, with children, widening)
-        earlier = earlier_candidates(tree, target) if node.children else []
-        offset = node.proposed
-        cands, proposed = propose(ctx, tree, target, [c for _, c in earlier])
-        events.append(proposed)
-        order, decided = order_candidates(ctx, tree, target, cands, earlier, offset)
-        events.extend(decided)
-        if not order:
+        expanded, created = expand(ctx, tree, target, expansion)
+        events.extend(expanded)
+        if created is None:
             return events  # every proposal was invalid (or, widening, nothing new): nothing to try
-        values = priors(ctx.config, len(order))
-        first_id = max(tree.nodes) + 1
-        children = [E.NewChild(node_id=first_id + r, candidate=offset + ci, action=cands[ci].action.to_args(),
-                               description=cands[ci].description or cands[ci].action.describe(), rank=r,
-                               prior=values[r]) for r, ci in enumerate(order)]
-        events.append(E.ChildrenCreated(parent_id=target, children=children))
-        # the new children must exist for execution and judging: fold them into a scratch view
-        for ch in children:
-            tree.nodes[ch.node_id] = Node(ch.node_id, target, node.depth + 1, action=ch.action,
-                                          description=ch.description, rank=ch.rank, prior=ch.prior,
-                                          candidate=ch.candidate, q=ch.prior)
-        try:
-            target = children[0].node_id
-            path = path + [target]
-            return events + _execute_and_evaluate(ctx, tree, target, path)
-        finally:
-            for ch in children:  # the session folds the committed events for real
-                del tree.nodes[ch.node_id]
-    return events + _execute_and_evaluate(ctx, tree, target, path)
+        first = created.children[0]  # worked on as a value: the session folds the batch into the tree
+        node = Node(first.node_id, target, node.depth + 1, action=first.action, description=first.description,
+                    rank=first.rank, prior=first.prior, candidate=first.candidate, q=first.prior)
+        path = path + [node.node_id]
+    return events + evaluate(ctx, tree, node, path, simulation)
 
 
-def _execute_and_evaluate(ctx: SearchContext, tree: TreeState, target: int, path: list[int]) -> list[E.Event]:
-    events, obs = execute(ctx, tree, target)
+def expand(ctx: SearchContext, tree: TreeState, node_id: int, expansion: Expansion,
+           ) -> tuple[list[E.Event], E.ChildrenCreated | None]:
+    """Propose K candidates at ``node_id`` and let ``expansion`` order them: the events, the
+    last one creating the children (None when no candidate is left to try)."""
+    node = tree.nodes[node_id]
+    earlier = earlier_candidates(tree, node_id) if node.children else []
+    offset = node.proposed
+    cands, proposed = propose(ctx, tree, node_id, [c for _, c in earlier])
+    events: list[E.Event] = [proposed]
+    if not any(c.valid for c in cands):
+        return events, None
+    order, decided = expansion.order_candidates(ctx, tree, node_id, cands, earlier, offset)
+    events.extend(decided)
+    if not order:
+        return events, None
+    values = expansion.priors(ctx.config, len(order))
+    first_id = max(tree.nodes) + 1
+    created = E.ChildrenCreated(parent_id=node_id, children=[
+        E.NewChild(node_id=first_id + r, candidate=offset + ci, action=cands[ci].action.to_args(),
+                   description=cands[ci].description or cands[ci].action.describe(), rank=r, prior=values[r])
+        for r, ci in enumerate(order)])
+    return events + [created], created
+
+
+def evaluate(ctx: SearchContext, tree: TreeState, node: Node, path: list[int], simulation: Simulation,
+             ) -> list[E.Event]:
+    """Execute ``node`` (the end of ``path``), let ``simulation`` score it, backpropagate.  A
+    ``terminate`` action ends the episode: its outcome is judged, nothing simulated."""
+    target = node.node_id
+    events, obs = execute(ctx, tree, node)
     if obs is None:  # the device could not do it: a failed node, reward 0
         return events + [E.Backpropagated(node_id=target, reward=0.0, path=path)]
-    action = tree.nodes[target].action or {}
-    terminate = action.get("action") == "terminate"
-    if ctx.config.simulation == "judge" or terminate:
-        judged = judge(ctx, tree, target, obs, process=ctx.config.simulation == "judge", forced_terminal=terminate)
-        events.append(judged)
-        reward = judged.reward
+    if (node.action or {}).get("action") == "terminate":
+        judged = judge(ctx, tree, node, obs, process=False, forced_terminal=True)
+        scored, reward = [judged], judged.reward
     else:
-        judged = judge(ctx, tree, target, obs, process=False)
-        if judged.status == "intermediate":
-            ro = rollout(ctx, tree, target, obs)
-            events.append(ro)
-            judged = judged.model_copy(update={"reward": ro.reward})
-        events.append(judged)
-        reward = judged.reward
-    events.append(E.Backpropagated(node_id=target, reward=reward, path=path))
-    return events
+        scored, reward = simulation.simulate(ctx, tree, node, obs)
+    return events + scored + [E.Backpropagated(node_id=target, reward=reward, path=path)]
 
 
 __all__ = [
     "Agents",
+    "Expansion",
+    "JUDGED",
+    "ORCHESTRATED",
+    "RANDOM",
+    "ROLLOUT",
+    "Simulation",
     "may_widen",
     "stop_reason",
     "SearchConfig",
