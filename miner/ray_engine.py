@@ -31,7 +31,7 @@ from m2store.reducer import TreeState, fold
 from m2store.store import AppendResult
 from miner import devices as D
 from miner.environment import Task
-from miner.pool import Device, DeviceLost, DevicePool, RunStopped, _suspicious, _Work
+from miner.pool import Device, DeviceLost, DevicePool, RunStopped, Writer, _suspicious, _Work
 from miner.session import MiningSession, TreeResult
 
 ACTOR_CPUS = 0.25  # an actor waits on models and devices: four share a CPU of the cluster
@@ -104,6 +104,16 @@ class _Outbox:
         self.out.put(("batch", stream_id, expected_version, list(events), self.blobs.take()))
         n = len(events)
         return AppendResult(stream_id, 0, n - 1, expected_version + n)  # seqs are the driver's
+
+
+def commit_batch(writer: Writer, item: tuple, run_id: str | None) -> AppendResult:
+    """The driver's side of an :class:`_Outbox`: commit one ``("batch", stream, expected,
+    events, blobs)`` message in its own transaction, the blobs first (an event never names a
+    missing file).  A stale expected version raises the store's ConcurrencyConflict here."""
+    _, stream_id, expected, batch, blobs = item
+    for data in blobs:
+        writer.store.blobs.put(data)
+    return writer.append(stream_id, expected, batch, run_id)[0]
 
 
 class _ActorSession(MiningSession):
@@ -211,10 +221,7 @@ class RayDevicePool(DevicePool):
                     raise RunStopped()
                 item = ray.get(ref)
                 if item[0] == "batch":
-                    _, stream_id, expected, batch, blobs = item
-                    for data in blobs:  # blobs first: an event never names a missing file
-                        self.store.blobs.put(data)
-                    self.writer.append(stream_id, expected, batch, run_id)
+                    commit_batch(self.writer, item, run_id)
                 elif item[0] == "done":
                     return item[1]
                 elif item[0] == "lost":

@@ -1,5 +1,6 @@
 import os
 import random
+import shutil
 
 import pytest
 
@@ -12,12 +13,13 @@ def store_dir(tmp_path):
     return tmp_path / "store"
 
 
-@pytest.fixture
-def populated(store_dir):
-    """A store with three synthetic trees (two finished, one still running)."""
+@pytest.fixture(scope="session")
+def synthetic_trees(tmp_path_factory):
+    """A store with three synthetic trees (two finished, one still running), built once."""
     from m2store import Store
     from m2store.synthetic import tree_batches
 
+    store_dir = tmp_path_factory.mktemp("synthetic") / "store"
     ids = []
     with Store.open(store_dir, durable=False) as store:
         for i, (iters, finish) in enumerate([(30, True), (60, True), (10, False)]):
@@ -27,3 +29,41 @@ def populated(store_dir):
                 v = store.append(tid, v, batch).version
             ids.append(tid)
     return store_dir, ids
+
+
+@pytest.fixture
+def populated(synthetic_trees, store_dir):
+    """A test's own copy of the synthetic store: (store dir, tree ids)."""
+    src, ids = synthetic_trees
+    shutil.copytree(src, store_dir)
+    return store_dir, ids
+
+
+@pytest.fixture(scope="session")
+def mined_store(tmp_path_factory):
+    """The suite's one mined store (tests/mined.py), mined once.  Shared: a test may read it
+    (projections refreshed included) but must not append to it — one that writes takes
+    ``mined_copy``; the session's end checks that its log is as it was mined."""
+    from tests.mined import log_digest, mine_store
+
+    store_dir = mine_store(tmp_path_factory.mktemp("mined") / "store")
+    before = log_digest(store_dir)
+    yield store_dir
+    assert log_digest(store_dir) == before, "a test appended to the shared mined store; give it mined_copy"
+
+
+@pytest.fixture
+def mined_copy(mined_store, tmp_path):
+    """A private copy of the shared mined store, for a test that writes to it."""
+    from tests.mined import copy_store
+
+    return copy_store(mined_store, tmp_path / "mined-copy")
+
+
+@pytest.fixture(scope="session")
+def tiny_qwen(tmp_path_factory):
+    """A tiny random Qwen2.5-VL checkpoint, built once (its directory is only read)."""
+    pytest.importorskip("transformers")
+    from miner.agents.tiny_qwen import build_tiny_qwen25vl
+
+    return build_tiny_qwen25vl(tmp_path_factory.mktemp("tiny-qwen") / "model", seed=0)

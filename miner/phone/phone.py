@@ -50,7 +50,9 @@ class GroundTruth:
         return copy.deepcopy(self._phone._state["data"][app_id])
 
     def state(self) -> dict:
-        return copy.deepcopy(self._phone._state)
+        # the state is plain data (snapshots pickle it): a pickle round trip is a deep copy
+        # at C speed, several times faster than copy.deepcopy on a state this size
+        return pickle.loads(pickle.dumps(self._phone._state, protocol=5))
 
 
 class VirtualPhone:

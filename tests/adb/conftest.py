@@ -81,3 +81,37 @@ def make_device(adb_server):
     for dev in made:
         dev.stop()
         adb_server.adb("disconnect", dev.serial)
+
+
+def _emulator_ports():
+    """A free (console, adb) pair inside the range a fresh adb server scans for emulators."""
+    for console in range(5584, 5552, -2):
+        try:
+            with socket.socket() as a, socket.socket() as b:
+                a.bind(("127.0.0.1", console))
+                b.bind(("127.0.0.1", console + 1))
+            return console
+        except OSError:
+            continue
+    pytest.skip("no free emulator port pair in 5554..5585")
+
+
+@pytest.fixture
+def emulator_device(adb_server):
+    """(device, AdbEnvironment with emulator snapshots): a virtual device on an emulator port
+    pair, found by a fresh adb server as ``emulator-N`` (a server scans those ports when it
+    starts), whose ``adb emu avd snapshot save|load`` reach the device's console."""
+    console = _emulator_ports()
+    dev = VirtualAdbDevice(port=console + 1, console_port=console, idle_timeout=60).start()
+    server = AdbServer(free_port())
+    subprocess.run([ADB, "start-server"], env=server.env, capture_output=True, timeout=30)
+    try:
+        serial = f"emulator-{console}"
+        deadline = time.monotonic() + 10
+        while f"{serial}\tdevice" not in server.adb("devices"):
+            assert time.monotonic() < deadline, server.adb("devices")
+            time.sleep(0.1)
+        yield dev, AdbEnvironment(serial, port=server.port, packages=virtual_packages(), emulator_snapshots=True)
+    finally:
+        subprocess.run([ADB, "kill-server"], env=server.env, capture_output=True, timeout=30)
+        dev.stop()

@@ -1,29 +1,21 @@
-"""AdbEnvironment's contract through adbutils -> the real adb server -> the virtual ADB device,
-compared with the same virtual phone driven in-process."""
+"""AdbEnvironment through adbutils -> the real adb server -> the virtual ADB device, compared
+with the same virtual phone driven in-process (the protocol every environment passes is
+tests/contracts/test_environment.py)."""
 
 from __future__ import annotations
 
 import io
 import socket
-import time
 
 import pytest
 from PIL import Image
 
 from miner.actions import Action
-from miner.adb import AdbEnvironment, VirtualAdbDevice, virtual_packages
-from miner.environment import DeviceError, Environment
+from miner.adb import AdbEnvironment, VirtualAdbDevice
+from miner.environment import DeviceError
 from miner.phone import VirtualPhone, instantiate, reference_solution
 
 from .conftest import free_port
-
-
-def test_is_an_environment_without_exact_snapshots(make_device):
-    _, env = make_device()
-    assert isinstance(env, Environment)
-    assert env.supports_snapshot is False
-    with pytest.raises(DeviceError, match="emulator"):
-        env.snapshot()
 
 
 @pytest.mark.parametrize("template", ["settings.wifi", "notes.create_note", "maps.route", "shop.add_to_cart"])
@@ -160,48 +152,3 @@ def test_the_device_stops_by_itself_when_idle():
 def test_the_device_listens_on_loopback_only():
     with pytest.raises(ValueError, match="loopback"):
         VirtualAdbDevice(host="0.0.0.0")
-
-
-def _emulator_ports():
-    """A free (console, adb) pair inside the range a fresh adb server scans for emulators."""
-    for console in range(5584, 5552, -2):
-        try:
-            with socket.socket() as a, socket.socket() as b:
-                a.bind(("127.0.0.1", console))
-                b.bind(("127.0.0.1", console + 1))
-            return console
-        except OSError:
-            continue
-    pytest.skip("no free emulator port pair in 5554..5585")
-
-
-def test_emulator_snapshots_through_adb_emu(adb_server):
-    """A device on an emulator port pair is found by a fresh adb server as emulator-N, and
-    `adb emu avd snapshot save|load` reach its console: restore is exact."""
-    from .conftest import ADB, AdbServer
-    import subprocess
-
-    console = _emulator_ports()
-    dev = VirtualAdbDevice(task=instantiate("settings.wifi", seed=1), port=console + 1, console_port=console,
-                           idle_timeout=60).start()
-    server = AdbServer(free_port())
-    subprocess.run([ADB, "start-server"], env=server.env, capture_output=True, timeout=30)
-    try:
-        serial = f"emulator-{console}"
-        deadline = time.monotonic() + 10
-        while f"{serial}\tdevice" not in server.adb("devices"):
-            assert time.monotonic() < deadline, server.adb("devices")
-            time.sleep(0.1)
-        env = AdbEnvironment(serial, port=server.port, packages=virtual_packages(), emulator_snapshots=True)
-        assert env.supports_snapshot
-        start = env.observe()
-        snap = env.snapshot()
-        assert env.execute(Action(action="open", text="Settings")).ok
-        assert env.observe().foreground_app == "com.m2.settings"
-        env.restore(snap)
-        assert env.observe().ui_hash() == start.ui_hash()
-        with pytest.raises(DeviceError, match="does not exist"):
-            env.restore(b"m2-000000000000")
-    finally:
-        subprocess.run([ADB, "kill-server"], env=server.env, capture_output=True, timeout=30)
-        dev.stop()

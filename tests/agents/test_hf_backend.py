@@ -16,7 +16,6 @@ from miner.actions import Action  # noqa: E402
 from miner.agents import hf_backend as hb  # noqa: E402
 from miner.agents import qwen  # noqa: E402
 from miner.agents.base import Candidate, Step  # noqa: E402
-from miner.agents.tiny_qwen import build_tiny_qwen25vl  # noqa: E402
 from miner.config import ConfigError  # noqa: E402
 from miner.environment import Observation  # noqa: E402
 
@@ -24,8 +23,8 @@ W, H = 360, 640  # a small phone keeps the random vision tower fast
 
 
 @pytest.fixture(scope="module")
-def model_dir(tmp_path_factory):
-    return build_tiny_qwen25vl(tmp_path_factory.mktemp("tiny-qwen25vl"), seed=0)
+def model_dir(tiny_qwen):
+    return tiny_qwen
 
 
 def observation(color=(30, 120, 200), size=(W, H)) -> Observation:

@@ -17,10 +17,8 @@ MAX_PIXELS = 64 * 28 * 28  # small images keep the CPU step short; export and pr
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    from miner.agents.tiny_qwen import build_tiny_qwen25vl
-
-    return build_tiny_qwen25vl(tmp_path_factory.mktemp("tiny-qwen") / "model", seed=0)
+def tiny(tiny_qwen):
+    return tiny_qwen
 
 
 def processor(model_dir: Path):
