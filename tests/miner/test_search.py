@@ -165,3 +165,52 @@ def test_environment_errors_become_events_and_a_retry_or_a_failed_node(store_dir
     tree = store.fold(result.tree_id)
     assert tree.finished and tree.env_failures == len(fail_on)
     store.close()
+
+
+class ReadOnlyNodes(dict):
+    """A tree's node table that refuses every write (a write, even undone later, is the bug)."""
+
+    def _refuse(self, *args, **kw):
+        raise AssertionError("the iteration wrote to the live tree")
+
+    __setitem__ = __delitem__ = pop = popitem = update = setdefault = clear = _refuse
+
+
+class HalfReward:
+    """A simulation of the test's own: every executed node earns 0.25, nothing judged."""
+
+    name = "half"
+
+    def __init__(self):
+        self.nodes = []
+
+    def simulate(self, ctx, tree, node, obs):
+        self.nodes.append(node.node_id)
+        return [], 0.25
+
+
+def test_an_iteration_reads_the_live_tree_and_never_changes_it(store_dir):
+    """The live tree changes only when the session folds a committed batch in; the loop takes
+    its strategies as arguments (here a simulation of the test's own)."""
+    import copy
+
+    from miner.search import ORCHESTRATED, iteration
+
+    agents = Agents(infer=[(ScriptedInfer([MAIL, SWIPE, BACK]), 3)], judge=ScriptedJudge(success_label="Never"),
+                    orchestra=ScriptedOrchestra())
+    store, session = _session(store_dir, agents, k=3, iterations=6)
+    tree, ctx = session.start(instantiate("launcher.open_app", seed=1))
+    half = HalfReward()
+    for _ in range(6):
+        before = copy.deepcopy(tree)
+        tree.nodes = ReadOnlyNodes(tree.nodes)
+        batch = iteration(ctx, tree, expansion=ORCHESTRATED, simulation=half)
+        tree.nodes = dict(tree.nodes)
+        assert tree == before
+        session.commit(tree, batch, tree.run_id)
+        backed = [e for e in batch if isinstance(e, E.Backpropagated)]
+        assert len(backed) == 1 and backed[0].reward == 0.25 and backed[0].node_id == half.nodes[-1]
+        assert not any(isinstance(e, E.NodeJudged) for e in batch)
+    assert len(half.nodes) == 6 and len(set(half.nodes)) == 6
+    assert all(tree.nodes[n].expanded and tree.nodes[n].n >= 1 for n in half.nodes)
+    store.close()
