@@ -64,6 +64,12 @@ def adb_server():
         subprocess.run([ADB, "kill-server"], env=server.env, capture_output=True, timeout=30)
 
 
+def _attached(adb_server, dev, env_kw=None):
+    adb_server.connect(dev)
+    return AdbEnvironment(dev.serial, port=adb_server.port, packages=virtual_packages(),
+                          **{"retries": 2, "retry_delay_s": 0.05, "timeout_s": 10, **(env_kw or {})})
+
+
 @pytest.fixture
 def make_device(adb_server):
     """make_device(task=..., adb_keyboard=...) -> (device, AdbEnvironment) through the adb server."""
@@ -72,13 +78,21 @@ def make_device(adb_server):
     def make(task=None, *, adb_keyboard=False, env_kw=None, **kw):
         dev = VirtualAdbDevice(task=task, adb_keyboard=adb_keyboard, idle_timeout=120, **kw).start()
         made.append(dev)
-        adb_server.connect(dev)
-        env = AdbEnvironment(dev.serial, port=adb_server.port, packages=virtual_packages(),
-                             **{"retries": 2, "retry_delay_s": 0.05, "timeout_s": 10, **(env_kw or {})})
-        return dev, env
+        return dev, _attached(adb_server, dev, env_kw)
 
     yield make
     for dev in made:
+        dev.stop()
+        adb_server.adb("disconnect", dev.serial)
+
+
+@pytest.fixture(scope="module")
+def adb_device(adb_server):
+    """One (device, AdbEnvironment) for a module whose tests each begin with ``env.reset``."""
+    dev = VirtualAdbDevice(idle_timeout=300).start()
+    try:
+        yield dev, _attached(adb_server, dev)
+    finally:
         dev.stop()
         adb_server.adb("disconnect", dev.serial)
 
@@ -96,13 +110,13 @@ def _emulator_ports():
     pytest.skip("no free emulator port pair in 5554..5585")
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def emulator_device(adb_server):
     """(device, AdbEnvironment with emulator snapshots): a virtual device on an emulator port
     pair, found by a fresh adb server as ``emulator-N`` (a server scans those ports when it
     starts), whose ``adb emu avd snapshot save|load`` reach the device's console."""
     console = _emulator_ports()
-    dev = VirtualAdbDevice(port=console + 1, console_port=console, idle_timeout=60).start()
+    dev = VirtualAdbDevice(port=console + 1, console_port=console, idle_timeout=300).start()
     server = AdbServer(free_port())
     subprocess.run([ADB, "start-server"], env=server.env, capture_output=True, timeout=30)
     try:

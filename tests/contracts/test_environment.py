@@ -21,10 +21,11 @@ TASK = ("settings.wifi", 1)
 
 @pytest.fixture(params=["virtual-phone", "adb", "adb-emulator"])
 def env(request):
+    """Each implementation; the ADB devices are the module's (every test begins with a reset)."""
     if request.param == "virtual-phone":
         env = VirtualPhone(image_format="png")
     elif request.param == "adb":
-        _, env = request.getfixturevalue("make_device")()
+        _, env = request.getfixturevalue("adb_device")
     else:
         _, env = request.getfixturevalue("emulator_device")
     yield env
