@@ -87,14 +87,17 @@ def injected_store(path: Path) -> tuple[Path, str]:
     return path, "t-inject"
 
 
-@pytest.fixture
-def synth(tmp_path):
-    return synthetic_store(tmp_path / "store")
-
-
 @pytest.fixture(scope="session")
 def synth_session(tmp_path_factory):
+    """The synthetic store, built once; tests that only read share it."""
     return synthetic_store(tmp_path_factory.mktemp("viewer-synth") / "store")
+
+
+@pytest.fixture
+def synth(synth_session, tmp_path):
+    """A test's own copy of the synthetic store (it may write to it)."""
+    store, ids = synth_session
+    return shutil.copytree(store, tmp_path / "store"), ids
 
 
 @pytest.fixture(scope="session")

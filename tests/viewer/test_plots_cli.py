@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+import shutil
 import struct
 
 import pytest
@@ -20,10 +21,10 @@ def _png_size(data: bytes) -> tuple[int, int]:
     return struct.unpack(">II", data[16:24])
 
 
-@pytest.fixture
-def variants_store(tmp_path):
+@pytest.fixture(scope="module")
+def variants_built(tmp_path_factory):
     """Finished trees of two variants and three task lengths, and a loop of two stages."""
-    store = tmp_path / "store"
+    store = tmp_path_factory.mktemp("variants") / "store"
     with Store.open(store, durable=False) as s:
         for i in range(8):
             variant, length = ("m2", "vanilla")[i % 2], 2 + (i // 2) % 3
@@ -43,6 +44,12 @@ def variants_store(tmp_path):
                                           "step_accuracy": 0.5})])
     return store
 
+
+
+@pytest.fixture
+def variants_store(variants_built, tmp_path):
+    """A test's own copy of the variants store."""
+    return shutil.copytree(variants_built, tmp_path / "store")
 
 def test_the_figures_data_come_from_the_trees(variants_store):
     with Store.open(variants_store, create=False, snapshot=True) as s:
