@@ -3,9 +3,16 @@ import random
 import shutil
 
 import pytest
+from hypothesis import settings
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+
+# Property tests draw the same examples on every run, so a run passes or fails on the code
+# alone; M2_HYPOTHESIS_EXPLORE=1 draws fresh ones (to look for new counterexamples, then
+# pin what it finds with @example).
+settings.register_profile("m2", derandomize=not os.environ.get("M2_HYPOTHESIS_EXPLORE"))
+settings.load_profile("m2")
 
 
 @pytest.fixture

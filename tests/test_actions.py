@@ -119,7 +119,9 @@ def test_smart_resize_properties(h, w):
     assert 4 * 28 * 28 <= rh * rw <= 16384 * 28 * 28
     # the aspect ratio survives up to the rounding of each side to a multiple of 28
     assert abs((rh / rw) / (h / w) - 1) <= 2 * (28 / rh + 28 / rw)
-    if 4 * 28 * 28 <= h * w <= 16384 * 28 * 28:  # in range: only rounding, no rescaling
+    # sides whose rounding to multiples of 28 lands in range are only rounded, not rescaled
+    # (h * w in range is not enough: 37 x 85 rounds to 28 x 84, below the minimum)
+    if 4 * 28 * 28 <= max(28, round(h / 28) * 28) * max(28, round(w / 28) * 28) <= 16384 * 28 * 28:
         assert abs(rh - h) <= 14 and abs(rw - w) <= 14
 
 
