@@ -77,6 +77,7 @@ def test_trl_sft_trains_one_step(mined, tiny, tmp_path):
     assert any(not (before[k] == after[k]).all() for k in before), "the step changed no LoRA weight"
 
 
+@pytest.mark.slow  # about 5 s: TRL's DPO trainer; the SFT one stays in the fast tier
 def test_trl_dpo_trains_one_step(mined, tiny, tmp_path):
     from transformers import Qwen2_5_VLForConditionalGeneration
     from trl import DPOConfig, DPOTrainer

@@ -30,7 +30,7 @@ def hyper(**kw):
     return Hyper(**{"r": 4, "alpha": 8, "lr": 5e-3, "max_steps": 2, "max_pixels": MAX_PIXELS, **kw})
 
 
-@pytest.mark.parametrize("kind", ["sft", "dpo", "judge"])
+@pytest.mark.parametrize("kind", ["sft", pytest.param("dpo", marks=pytest.mark.slow), "judge"])  # DPO: the slowest step
 def test_lora_step_and_reload(kind, mined, tiny, tmp_path):
     from peft import PeftModel
     from transformers import Qwen2_5_VLForConditionalGeneration
