@@ -53,10 +53,18 @@ def _batches(store: Store) -> list[tuple[str, list]]:
 
 
 def _copy_prefix(src_root, batches, n: int, dst_root) -> None:
-    """A store holding exactly the first ``n`` transactions of ``batches`` (and the blobs)."""
+    """A store holding exactly the events of the first ``n`` transactions of ``batches`` (and
+    the blobs), at the same positions; consecutive batches of one stream are appended as one
+    (what a resumed run reads is the events, not where transactions were cut)."""
     shutil.copytree(src_root / "blobs", dst_root / "blobs")
+    runs: list[tuple[str, list]] = []
+    for stream, evs in batches[:n]:
+        if runs and runs[-1][0] == stream and runs[-1][1][0].run_id == evs[0].run_id:
+            runs[-1][1].extend(evs)
+        else:
+            runs.append((stream, list(evs)))
     with Store.open(dst_root, durable=False) as dst:
-        for stream, evs in batches[:n]:
+        for stream, evs in runs:
             dst.append(stream, evs[0].version - 1, [e.typed() for e in evs], run_id=evs[0].run_id)
 
 
