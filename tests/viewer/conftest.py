@@ -111,7 +111,7 @@ def mined_viewer(tmp_path_factory):
     from click.testing import CliRunner
 
     from m2.cli import cli
-    from tests.export.conftest import mine_store
+    from tests.mined import mine_store
 
     store = mine_store(tmp_path_factory.mktemp("viewer-mined") / "store", tasks=("notes.pin_note", "settings.wifi"))
     r = CliRunner().invoke(cli, ["recycle", "--all", "--store", str(store)])
