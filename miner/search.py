@@ -11,15 +11,15 @@ functions to ``search``: an :class:`Expansion` (how a node's proposals become ch
 which order, with which initial values) and a :class:`Simulation` (how a newly executed
 node earns its reward).  :data:`VARIANTS` names the four compositions:
 
-=============  ======================================  =====================================
-variant        expansion                               simulation
-=============  ======================================  =====================================
-``m2``         :data:`ORCHESTRATED`: merge and rank     :data:`JUDGED`: outcome + process reward
-``orchestra``  :data:`ORCHESTRATED`                     :data:`ROLLOUT` with the InferAgent
-``judge``      :data:`RANDOM`: random order, equal      :data:`JUDGED`
+=============  =====================================  =========================================
+variant        expansion                              simulation
+=============  =====================================  =========================================
+``m2``         :data:`ORCHESTRATED`: merge and rank   :data:`JUDGED`: outcome + process reward
+``orchestra``  :data:`ORCHESTRATED`                   :data:`ROLLOUT` with the InferAgent
+``judge``      :data:`RANDOM`: random order, equal    :data:`JUDGED`
                initial values
-``vanilla``    :data:`RANDOM`                           :data:`ROLLOUT`
-=============  ======================================  =====================================
+``vanilla``    :data:`RANDOM`                         :data:`ROLLOUT`
+=============  =====================================  =========================================
 
 Vanilla is the paper's (section 4.4): the InferAgent's K proposals kept unranked and in random
 order, and rollouts by the InferAgent until it outputs ``terminate`` or the depth limit, the
