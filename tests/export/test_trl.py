@@ -17,10 +17,8 @@ MAX_PIXELS = 64 * 28 * 28  # small images keep the CPU step short; export and pr
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    from miner.agents.tiny_qwen import build_tiny_qwen25vl
-
-    return build_tiny_qwen25vl(tmp_path_factory.mktemp("tiny-qwen") / "model", seed=0)
+def tiny(tiny_qwen):
+    return tiny_qwen
 
 
 def processor(model_dir: Path):
@@ -79,6 +77,7 @@ def test_trl_sft_trains_one_step(mined, tiny, tmp_path):
     assert any(not (before[k] == after[k]).all() for k in before), "the step changed no LoRA weight"
 
 
+@pytest.mark.slow  # about 5 s: TRL's DPO trainer; the SFT one stays in the fast tier
 def test_trl_dpo_trains_one_step(mined, tiny, tmp_path):
     from transformers import Qwen2_5_VLForConditionalGeneration
     from trl import DPOConfig, DPOTrainer
