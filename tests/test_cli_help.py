@@ -1,5 +1,5 @@
-"""`m2 --help` lists every command without importing it, and what it lists is each
-command's own short help."""
+"""`m2 --help` lists every command without importing it (the CLI imports only the stream
+catalogs it registers), and what it lists is each command's own short help."""
 
 from __future__ import annotations
 
@@ -25,11 +25,11 @@ def test_help_lists_every_command():
         assert name in out and summary in out
 
 
-def test_help_imports_no_command_module_and_no_store():
+def test_help_imports_no_command_module_and_no_model():
     code = ("import sys; from m2.cli import main; sys.argv = ['m2', '--help']\n"
             "try:\n    main()\nexcept SystemExit:\n    pass\n"
             "bad = [m for m in sys.modules if m.startswith('m2.cli.') and m not in ('m2.cli._common',)]\n"
-            "bad += [m for m in ('duckdb', 'torch', 'miner.search') if m in sys.modules]\n"
+            "bad += [m for m in ('torch', 'transformers', 'miner.search') if m in sys.modules]\n"
             "print('LOADED', bad)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120).stdout
     assert "LOADED []" in out, out
