@@ -29,7 +29,8 @@ from miner.environment import element_at
 _CONFIRMS: tuple[tuple[str, str], ...] = (
     (r"thank you|all set|completed|success\w*", r"buy|order|purchase|pay|check ?out|get me|book|reserve|rent"),
     (r"sent|forwarded", r"send|sent|text|message|e-?mail|reply|respond|forward|tell|share|recommend"),
-    (r"saved", r"save|add|create|new|jot|write|note|store|keep|update|edit|change|set"),
+    (r"saved", r"save|add|create|new|jot|write|note|store|keep|update|edit|change|set|schedule|reschedule|invite|"
+               r"plan|remind|move|rename"),
     (r"added", r"add|put|save|create|new|include|invite"),
     (r"calling", r"call|ring|phone|dial"),
     (r"muted|unmuted", r"mute|unmute|silence|notification"),
@@ -121,6 +122,7 @@ def assess(ctx: Context) -> Assessment:
         "depth": len(history) / 10.0,
     }
     feats.update(_progress_features(ctx))
+    feats.update(_change_features(ctx, relevance))
     if any(s.action.action == "type" for s in history):
         seen_text = norm("\n".join(x for p in ctx.path if p is not None for x in p.static))
         feats["misfit"] = float(bool(_form_misfit(ctx, seen_text)))  # a field holds what no form asks
@@ -150,6 +152,31 @@ def assess(ctx: Context) -> Assessment:
     elif history and error_cue and not screen.editables and not screen.clickables:
         status, done, why = "failure", 0.0, f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do"
     return Assessment(status, done, coverage, why, feats)
+
+
+def _change_features(ctx: Context, relevance: float) -> dict[str, float]:
+    """What the last step changed, against the intent: whether the screen as a whole got closer
+    to it, how relevant what appeared is, intent values that vanished, a step back."""
+    out: dict[str, float] = {}
+    parent = ctx.parent
+    if parent is None:
+        return out
+    was = [x for x in parent.text.splitlines() if x]
+    before = float(np.max(ctx.embedder.similarity(ctx.intent.text, was))) if was else 0.0
+    out["gain"] = relevance - before
+    new = ctx.new_lines() or []
+    if new:
+        out["new_sim"] = float(np.max(ctx.embedder.similarity(ctx.intent.text, new[:40])))
+    vals = ctx.intent.values
+    if vals:
+        gone = [v for v in vals if in_text(v, parent.shown) and not in_text(v, ctx.screen.shown)]
+        out["lost_values"] = len(gone) / len(vals)
+    last = ctx.history[-1]
+    a = last.action
+    if (a.action == "system_button" and a.button == "Back") or (
+            a.action == "click" and re.search(r"^(navigate up|back)$", step_target(last), re.I)):
+        out["back_step"] = 1.0
+    return out
 
 
 def _progress_features(ctx: Context) -> dict[str, float]:
@@ -307,6 +334,8 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
         if page is None:
             continue
         chosen += list(page.fields) + [page.dialog, page.title]
+        if not chain_ok and page.fields:  # the form that was submitted: what it showed is what it held
+            chosen += list(page.static)
         if step.action.action in ("click", "long_press", "type"):
             chosen.append(norm(step_target(step)))
     chosen_text = "\n".join(x for x in chosen if x)
@@ -532,11 +561,16 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
         return _fit(v, label, ctx.sims_between(label, f"{v.cue} {v.text}"))
 
     for label, content, fields in _entries(ctx):
-        c = norm(content)
+        c = norm(content).rstrip(".!?;, ")
         if not c:
             continue
         role, takes = _field_takes(label)
-        v = next((v for v in vals if norm(v.text) == c), None)
+        v = next((v for v in vals if norm(v.text).rstrip(".!?;, ") == c), None)
+        if v is None:
+            # adjacent values the intent writes as one ("41" and "Queen's Walk" in "lives at 41 Queen's Walk")
+            span = [u for u in vals if re.search(rf"(?<![\w]){re.escape(norm(u.text))}(?![\w])", c)]
+            if len(span) >= 2 and re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", norm(ctx.intent.text)):
+                v = Value(text=content.strip(), kind="phrase", cue=span[0].cue, start=span[0].start)
         part = v is None and next((v for v in vals if re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", norm(v.text))), None)
         if v is None and part:
             v = part
@@ -564,7 +598,8 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
         if role == "free" and (has_message or recipient) and v is not None and v.kind in ("name", "email", "phone") \
                 and not any(norm(v.text) in norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
             return f"{v.text!r} went into the message field '{label}' instead of the message"
-        if v is not None and not part and len(fields) > 1:
+        if v is not None and not part and len(fields) > 1 and not (takes is not None and kind in takes) \
+                and not (role == "free" and kind in ("quoted", "phrase")):
             # another field of the same form fits the value far better ("Trip ideas", titled, in the body)
             here = fit_of(v, label)
             better = [f for f in fields if f != label and fit_of(v, f) > here + 0.3]
@@ -591,12 +626,34 @@ def _refers(text: str, v: Value) -> bool:
             and not attribute)
 
 
+def _abandoned(ctx: Context) -> set[int]:
+    """The steps whose pages the path went back from (Back, Navigate up): what was picked or
+    shown there was given up, not kept.  A step back to a screen like an earlier one of the
+    path (same app and title) gives up every step since that screen; otherwise the page it
+    was taken on."""
+    out: set[int] = set()
+    screens = list(ctx.path) + [ctx.screen]
+    for i, step in enumerate(ctx.history):
+        a = step.action
+        back = (a.action == "system_button" and a.button == "Back") or (
+            a.action == "click" and bool(re.search(r"^(navigate up|back)$", step_target(step), re.I)))
+        after = screens[i + 1]
+        if not back or after is None:
+            continue
+        j = next((j for j in range(i - 1, -1, -1) if screens[j] is not None and screens[j].app == after.app
+                  and (screens[j].hash == after.hash or (screens[j].title and screens[j].title == after.title))), None)
+        out.update(range(j if j is not None else i, i + 1))
+    return out
+
+
 def _picked_text(ctx: Context) -> str:
     """What the path picked: every tapped element with the texts inside it, and the titles and
-    dialogs of the pages it went through (normalised, one per line)."""
+    dialogs of the pages it went through (normalised, one per line), except on the pages it
+    went back from."""
     out = []
-    for step, page in zip(ctx.history, ctx.path):
-        if page is None:
+    gone = _abandoned(ctx)
+    for i, (step, page) in enumerate(zip(ctx.history, ctx.path)):
+        if page is None or i in gone:
             continue
         out += [page.title, page.dialog]
         if step.action.action in ("click", "long_press") and step.action.coordinate and step.observation is not None:
@@ -643,8 +700,14 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     picked = _picked_text(ctx)
     for v in vals:
         if _refers(ctx.intent.text, v):
-            if any(norm(v.text) == norm(c) for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
+            # typed: a new item was made instead, unless the field is named like what the intent
+            # calls the value ("apply the code WELCOME5" into "Promo code")
+            noun = _THE_ITEM.search(ctx.intent.text[: v.start]).group(0).split()[1]
+            if any(norm(v.text) == norm(c) and noun not in words_of(label)
+                   for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
                 return None
+            if any(norm(v.text) == norm(c) for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
+                continue
             if not in_text(v, picked):
                 return None
     if eff.kind == "deleted":
