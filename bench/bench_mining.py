@@ -63,7 +63,7 @@ def baseline_module(rev: str):
     return mod
 
 
-def agents_of(module, k: int, *, weights: dict | None = None) -> Agents:
+def agents_of(module, k: int, *, weights: dict | None = None, judge_weights: dict | None = None) -> Agents:
     if weights is None:
         infer, orchestra, judge = module.offline_agents()
     else:
@@ -73,7 +73,7 @@ def agents_of(module, k: int, *, weights: dict | None = None) -> Agents:
         emb = get_embedder()
         infer = module.OfflineInferAgent(0, scorer=scorer, embedder=emb)
         orchestra = module.OfflineOrchestraAgent(scorer=scorer, embedder=emb)
-        judge = module.OfflineJudgeAgent(embedder=emb, scorer=scorer)
+        judge = module.OfflineJudgeAgent(embedder=emb, scorer=scorer, weights=judge_weights)
     return Agents(infer=[(infer, k)], orchestra=orchestra, judge=judge)
 
 
@@ -134,7 +134,7 @@ def main(argv=None) -> int:
     ap.add_argument("--iterations", type=int, default=40)
     ap.add_argument("--k", type=int, default=4)
     ap.add_argument("--max-depth", type=int, default=15)
-    ap.add_argument("--c", type=float, default=0.3, help="UCT exploration constant")
+    ap.add_argument("--c", type=float, default=SearchConfig().c, help="UCT exploration constant (the search default)")
     ap.add_argument("--baseline", default=BASELINE, help="git revision of the agents to compare with ('' : none)")
     ap.add_argument("--leave-out", nargs="*", default=["maps", "music"], help="apps held out of the warm start")
     ap.add_argument("--quick", action="store_true", help="do not write docs/BENCHMARKS.md")
@@ -169,10 +169,12 @@ def main(argv=None) -> int:
         from trainer.scorers import reference_tasks, warm_start
 
         held = [t for t in tasks if {TASKS[t.template].app, *TASKS[t.template].apps} & set(args.leave_out)]
-        learned = warm_start(reference_tasks([3, 4, 5], exclude_apps=args.leave_out), judge=False)
+        learned = warm_start(reference_tasks([3, 4, 5], exclude_apps=args.leave_out))
         out_w = dict(zip(learned["infer"]["features"], learned["infer"]["weights"]))
-        lao = {"warm-started without the held-out apps": agents_of(offline, args.k, weights=out_w),
-               "hand-set weights": agents_of(offline, args.k, weights=dict(offline.features.HAND_WEIGHTS)),
+        out_j = dict(zip(learned["judge"]["features"], learned["judge"]["weights"]))
+        lao = {"warm-started without the held-out apps": agents_of(offline, args.k, weights=out_w, judge_weights=out_j),
+               "hand-set weights": agents_of(offline, args.k, weights=dict(offline.features.HAND_WEIGHTS),
+                                             judge_weights=dict(offline.features.HAND_JUDGE_WEIGHTS)),
                "shipped weights (all apps, seeds 3-5)": sets["new"]}
         lrows: dict[str, list[dict]] = defaultdict(list)
         for task in held:
@@ -190,7 +192,8 @@ def main(argv=None) -> int:
             lines.append(f"| {', '.join(args.leave_out)} | {name} | {len(rs)} | "
                          f"{sum(r['success'] for r in short)}/{len(short)} | {sum(r['success'] for r in long)}/{len(long)} | "
                          f"{f'{conf}/{mined}' if mined else 'n/a'} |")
-        body += ("\n\nLeave-apps-out: the action scorer warm-started on the reference solutions (seeds 3-5) of the "
+        body += ("\n\nLeave-apps-out: the action scorer and the process model warm-started on the reference "
+                 "solutions (seeds 3-5; the process model also on search trees of seed 3) of the "
                  f"{learned['trained_on']['templates']} templates that touch none of {', '.join(args.leave_out)}; "
                  f"mining measured on the {len(held)} held-out trees.\n\n" + "\n".join(lines))
     body += (f"\n\nSettings: K={args.k}, c={args.c}, {args.iterations} iterations, depth limit {args.max_depth}, "

@@ -84,6 +84,7 @@ def main(argv=None) -> int:
     ap.add_argument("--k", type=int, default=4)
     ap.add_argument("--c", type=float, default=None)
     ap.add_argument("--max-depth", type=int, default=15)
+    ap.add_argument("--hand-judge", action="store_true", help="the process model's hand-set weights, not the learned ones")
     ap.add_argument("--json")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
@@ -97,6 +98,11 @@ def main(argv=None) -> int:
 
     get_embedder()
     infer, orchestra, judge = offline_agents()
+    if args.hand_judge:
+        from miner.agents.offline import OfflineJudgeAgent
+        from miner.agents.offline.features import HAND_JUDGE_WEIGHTS
+
+        judge = OfflineJudgeAgent(weights=HAND_JUDGE_WEIGHTS, embedder=infer.embedder)
     agents = Agents(infer=[(infer, args.k)], orchestra=orchestra, judge=judge)
     cfg = SearchConfig(k=args.k, iterations=args.iterations, max_depth=args.max_depth,
                        **({"c": args.c} if args.c is not None else {}))

@@ -199,11 +199,13 @@ def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = Tr
 
 
 def from_reference(tasks: Sequence[Any], *, reader: FeatureReader | None = None, judge: bool = True,
-                   max_negatives: int = 8, width: int = 1080, height: int = 2400) -> Dataset:
+                   max_negatives: int = 8, judge_negatives: int = 1, width: int = 1080,
+                   height: int = 2400) -> Dataset:
     """Decisions from the reference solutions of virtual-phone template tasks (the warm-up data):
     positive = the reference action, negatives = the options the agent scores above it (else
     its best others); judge: valid = the screen after each reference step, invalid = the
-    screen after the agent's best wrong option there."""
+    screens after the agent's ``judge_negatives`` best wrong options there (the siblings a
+    search with K = ``judge_negatives`` + 1 would put beside the right step)."""
     from miner.phone import VirtualPhone, reference_solution
 
     reader = reader or FeatureReader()
@@ -221,22 +223,24 @@ def from_reference(tasks: Sequence[Any], *, reader: FeatureReader | None = None,
                 if negs:
                     out.decisions.append(Decision(f"{task.task_id}/{i}", task.task_id, options[pi][0].vector(),
                                                   np.stack([options[j][0].vector() for j in negs])))
-                if judge and negs:
-                    wrong = options[negs[0]][0]
-                    if wrong.action.action not in ("terminate", "wait"):
-                        snap = phone.snapshot()
-                        phone.execute(wrong.action)
-                        wobs = phone.observe()
-                        if wobs.elements != obs.elements:
-                            out.judge.append(JudgeSample(f"{task.task_id}/{i}/wrong", task.task_id,
-                                                         reader.judge_features(task.intent, wobs, history + [
-                                                             Step(wrong.action, wrong.description, obs)]), 0))
-                        phone.restore(snap)
+                for j in negs[:judge_negatives] if judge else ():
+                    wrong = options[j][0]
+                    if wrong.action.action in ("terminate", "wait"):
+                        continue
+                    snap = phone.snapshot()
+                    phone.execute(wrong.action)
+                    wobs = phone.observe()
+                    whist = history + [Step(wrong.action, wrong.description, obs)]
+                    # a wrong step that changed nothing, or that the outcome model ends, is no process sample
+                    if wobs.elements != obs.elements and reader.judge.outcome(task.intent, wobs, whist).status == "intermediate":
+                        out.judge.append(JudgeSample(f"{task.task_id}/{i}/wrong{j}", task.task_id,
+                                                     reader.judge_features(task.intent, wobs, whist), 0))
+                    phone.restore(snap)
             phone.execute(action)
             new = phone.observe()
             history = history + [Step(action, desc, obs)]
             obs = new
-            if judge:
+            if judge and reader.judge.outcome(task.intent, obs, history).status == "intermediate":
                 out.judge.append(JudgeSample(f"{task.task_id}/{i}", task.task_id,
                                              reader.judge_features(task.intent, obs, history), 1))
     return out
@@ -446,7 +450,7 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
 
     hyper = hyper or ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, test_fraction=0.2)
     reader = reader or FeatureReader()
-    data = from_reference(tasks, reader=reader, judge=judge, max_negatives=40)
+    data = from_reference(tasks, reader=reader, judge=judge, max_negatives=40, judge_negatives=3)
     infer, im = train_infer(data.decisions, init=HAND_WEIGHTS, hyper=hyper)
     # a feature that no reference step shows (e.g. "open" an app missing from the home screen:
     # every template's app has an icon) has only negatives to learn from; it keeps its hand weight
@@ -464,7 +468,9 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
     # the process model learns from the branches a search with the learned action scorer explores
     reader.infer.scorer = LinearScorer(dict(zip(FEATURES, weights)))
     reader.judge.scorer = reader.infer.scorer
-    data.judge += from_search(tasks, reader=reader).judge
+    # (the trees of the first seed's tasks only: a search per task is the costly part)
+    first = min(t.seed for t in tasks)
+    data.judge += from_search([t for t in tasks if t.seed == first], reader=reader).judge
     model, jm = train_judge(data.judge, init=HAND_JUDGE_WEIGHTS, hyper=hyper)
     learned["judge"] = {"features": list(JUDGE_FEATURES),
                         "weights": [round(w, 5) for w in weights_of(model, "judge").values()], "metrics": jm}
@@ -531,8 +537,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="template seeds to learn from (the benchmarks measure seeds 0 1 2)")
     ap.add_argument("--exclude-apps", nargs="*", default=[], help="leave these apps out")
     ap.add_argument("--out", default=str(LEARNED))
-    ap.add_argument("--judge", action="store_true",
-                    help="also ship the learned process weights (the search's priors are set for the hand-set ones)")
+    ap.add_argument("--no-judge", dest="judge", action="store_false",
+                    help="learn the action scorer only (the process model keeps the hand-set weights)")
     args = ap.parse_args(argv)
     import torch
 

@@ -330,23 +330,39 @@ class OfflineJudgeAgent(_OfflineBase):
                        usage=Usage(calls=1, latency_s=time.perf_counter() - t0))
 
     def _features(self, intent: str, observation: Observation, history: Sequence[Step]) -> dict[str, float]:
-        a = self._assessed(self._reading(intent, observation, history))
-        return {**a.features, "policy": self._policy(intent, history)}
+        reading = self._reading(intent, observation, history)
+        a = self._assessed(reading)
+        return {**a.features, **self._policy(intent, history, reading)}
 
-    def _policy(self, intent: str, history: Sequence[Step]) -> float:
-        """The softmax probability of the last step among the options of the screen it was taken
-        on: a step the action scorer would have taken is on track until the screens say otherwise."""
+    def _policy(self, intent: str, history: Sequence[Step], reading: _Reading) -> dict[str, float]:
+        """How the action scorer saw the last step: its softmax probability among the options of
+        the screen it was taken on (a step the scorer would have taken is on track until the
+        screens say otherwise), whether it was the first choice, and how well the best option
+        here scores against the best there (a step onto a screen that affords a fitting next
+        step is promising; one onto a screen with nothing fitting is not)."""
         if not history or history[-1].observation is None:
-            return 0.0
+            return {}
         last = history[-1]
         parent = self._reading(intent, last.observation, history[:-1])
         options, scores, _ = self._scored(parent, self.scorer)
         if not options:
-            return 0.0
+            return {}
         mine = option_for_action(last.action, parent.ctx, options)
         s = float(self.scorer(mine.vector()[None, :])[0])
         z = np.exp(np.concatenate([scores, [s]]) - max(float(scores.max()), s))
-        return float(z[-1] / (z[:-1].sum() + (0.0 if any(o is mine for o in options) else z[-1])))
+        out = {"policy": float(z[-1] / (z[:-1].sum() + (0.0 if any(o is mine for o in options) else z[-1]))),
+               "policy_top": float(s >= float(scores.max()) - 1e-6)}
+        here, here_scores, judged = self._scored(reading, self.scorer)
+        if here and judged.status == "intermediate":
+            # the next step's best plain option (not Back, Home, wait or terminate)
+            plain = [float(x) for o, x in zip(here, here_scores)
+                     if o.action.action not in ("terminate", "wait") and not (
+                         o.action.action == "system_button" and o.action.button in ("Back", "Home"))]
+            if plain:
+                best = max(plain)
+                out["ahead"] = math.tanh(best / 3.0)
+                out["lookahead"] = math.tanh((best - float(scores.max())) / 3.0)
+        return out
 
     def features(self, intent: str, observation: Observation, history: Sequence[Step]) -> np.ndarray:
         """The process model's feature vector (over ``JUDGE_FEATURES``): what its logit weighs."""

@@ -131,6 +131,14 @@ JUDGE_FEATURES: tuple[str, ...] = (
     "entry",  # a field on screen fits a value of the intent that is not entered yet (a search box, a form)
     "policy",  # how likely the action scorer found the last step on the screen it was taken on (0..1)
     "misfit",  # a field holds text the intent cannot want there (two values run together, a value in the wrong field)
+    # what the last step changed, against the intent (a right step brings the intent closer)
+    "gain",  # relevance now minus relevance on the screen the step was taken on
+    "new_sim",  # best cosine with the intent of the lines the last step made appear
+    "lost_values",  # share of the intent's values shown before the last step and gone now
+    "policy_top",  # the last step was the action scorer's first choice where it was taken
+    "lookahead",  # tanh of the action scorer's best option here minus its best where the step was taken
+    "ahead",  # tanh of the action scorer's best option on this screen (a screen that affords a fitting next step)
+    "back_step",  # the last step went back (Back, Navigate up)
 )
 HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "bias": -2.2,
@@ -150,6 +158,13 @@ HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "entry": 1.2,
     "policy": 2.0,
     "misfit": -3.0,
+    "gain": 0.0,
+    "new_sim": 0.0,
+    "lost_values": 0.0,
+    "policy_top": 0.0,
+    "lookahead": 0.0,
+    "ahead": 0.0,
+    "back_step": 0.0,
 }
 
 # The shipped weights: learned on the reference solutions of the virtual phone's task templates

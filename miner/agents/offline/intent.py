@@ -56,7 +56,9 @@ _VALUE_PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
 _PHRASE_CUES = re.compile(
     r"\b(saying|that says|with (?:the )?(?:text|message|note|title|subject|body|content|name)"
     r"|titled|named|called|search for|look up|look for|find|type|write|note|reminder to|remind me to"
-    r"|as)\s+(?!the\b|a\b|an\b|called\b|named\b|titled\b|saying\b|with\b)",
+    r"|as)\s+(?!the\b|a\b|an\b|called\b|named\b|titled\b|saying\b|with\b"
+    # a text does not start with a preposition: "my Shopping note to the cart" is no note to write
+    r"|to\b|in\b|into\b|on\b|at\b|from\b|for\b|of\b|by\b)",
     re.I,
 )
 # cues after which the whole rest of the sentence is the message ("saying I'll be late, sorry")

@@ -21,6 +21,7 @@ from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
                                          overlap, words_of)
 from miner.agents.offline.options import _KIND_FIELDS, _fit, value_fits
+from miner.agents.offline.screen import read_screen as read_screen_of
 from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
                                          value_in)
 from miner.environment import element_at
@@ -338,7 +339,8 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
             chosen += list(page.static)
         if step.action.action in ("click", "long_press", "type"):
             chosen.append(norm(step_target(step)))
-    chosen_text = "\n".join(x for x in chosen if x)
+    pending = _unapplied(ctx)
+    chosen_text = "\n".join(x for x in chosen if x and x not in pending)
     parent = facts["parent"]
     # a bare number ("2 x Desk lamp") shows everywhere (prices, counters): it counts only where the
     # path put it, or as the whole of a small slot (a quantity, a level) on the last two screens
@@ -359,6 +361,32 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
             continue
         missing.append(v)
     return not missing, missing
+
+
+def _unapplied(ctx: Context) -> set[str]:
+    """Texts typed into a field that has its own button beside it (Apply, Add, Go, OK…) which
+    the path never tapped afterwards: typed, but never applied (normalised)."""
+    out: set[str] = set()
+    hist = list(ctx.history)
+    for i, step in enumerate(hist):
+        obs = step.observation
+        if step.action.action != "type" or obs is None:
+            continue
+        el = next((e for e in obs.elements if e.editable and e.focused), None)
+        if el is None:
+            continue
+        l, t, r, b = el.bounds
+        inline = [lab for e, lab in read_screen_of(obs).clickables if not e.editable and SUBMIT.search(lab)
+                  and e.bounds[1] < b and e.bounds[3] > t and e.bounds[0] >= (l + r) // 2]
+        if not inline:
+            continue
+        later = {norm(step_target(s)) for s in hist[i + 1:] if s.action.action == "click"}
+        if not any(norm(lab) in later for lab in inline) and not any(
+                s.action.action in ("key", "system_button") and (s.action.button or s.action.text or "").casefold() == "enter"
+                for s in hist[i + 1:]):
+            out.add(norm(field_text(el) + (step.action.text or "")))
+            out.add(norm(step.action.text or ""))
+    return out
 
 
 def _effects(ctx: Context, facts: dict) -> list[_Effect]:
@@ -622,7 +650,9 @@ def _refers(text: str, v: Value) -> bool:
     head = text[: v.start]
     # "with the text …", "and the subject …" name a field to fill, not an item that exists
     attribute = re.search(r"\b(with|and|saying)\s+the\s+\w+\s*[\"“‘']?$", head, re.I)
-    return (v.kind in ("name", "quoted", "phrase") and bool(_THE_ITEM.search(head)) and not _CREATES.search(head)
+    # "my Shopping note", "the Rent reminder email": a possessive or article right before the value
+    named_before = bool(_THE_ITEM.search(head)) or bool(re.search(r"\b(my|the)\s+[\"“‘']?$", head, re.I))
+    return (v.kind in ("name", "quoted", "phrase") and named_before and not _CREATES.search(head)
             and not attribute)
 
 
@@ -702,7 +732,8 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
         if _refers(ctx.intent.text, v):
             # typed: a new item was made instead, unless the field is named like what the intent
             # calls the value ("apply the code WELCOME5" into "Promo code")
-            noun = _THE_ITEM.search(ctx.intent.text[: v.start]).group(0).split()[1]
+            m = _THE_ITEM.search(ctx.intent.text[: v.start])
+            noun = m.group(0).split()[1] if m else ""
             if any(norm(v.text) == norm(c) and noun not in words_of(label)
                    for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
                 return None
