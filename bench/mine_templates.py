@@ -85,6 +85,7 @@ def main(argv=None) -> int:
     ap.add_argument("--c", type=float, default=None)
     ap.add_argument("--max-depth", type=int, default=15)
     ap.add_argument("--hand-judge", action="store_true", help="the process model's hand-set weights, not the learned ones")
+    ap.add_argument("--judge-bias", type=float, default=0.0, help="added to the process model's bias (calibration)")
     ap.add_argument("--json")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
@@ -98,11 +99,13 @@ def main(argv=None) -> int:
 
     get_embedder()
     infer, orchestra, judge = offline_agents()
-    if args.hand_judge:
-        from miner.agents.offline import OfflineJudgeAgent
+    if args.hand_judge or args.judge_bias:
+        from miner.agents.offline import JUDGE_WEIGHTS, OfflineJudgeAgent
         from miner.agents.offline.features import HAND_JUDGE_WEIGHTS
 
-        judge = OfflineJudgeAgent(weights=HAND_JUDGE_WEIGHTS, embedder=infer.embedder)
+        w = dict(HAND_JUDGE_WEIGHTS if args.hand_judge else JUDGE_WEIGHTS)
+        w["bias"] += args.judge_bias
+        judge = OfflineJudgeAgent(weights=w, embedder=infer.embedder)
     agents = Agents(infer=[(infer, args.k)], orchestra=orchestra, judge=judge)
     cfg = SearchConfig(k=args.k, iterations=args.iterations, max_depth=args.max_depth,
                        **({"c": args.c} if args.c is not None else {}))

@@ -122,9 +122,9 @@ def test_offline_agents_mine_a_task_on_an_app_they_never_saw(greenhouse, tmp_pat
     cfg = mconfig.MiningConfig()
     env = mconfig.build_environment(cfg)
     with Store.open(tmp_path / "store", create=True) as store:
-        # the search the offline agents were measured with (bench/bench_mining.py): K = 4, c = 0.3;
-        # at the sweep's K = 6 the judge confirms a wrong greenhouse note (issue 13 is open on it)
-        session = MiningSession(store, env, mconfig.build_agents(cfg), SearchConfig(k=4, c=0.3), seed=0)
+        # the search the offline agents were measured with (bench/bench_mining.py): K = 4, the
+        # default c (issue 15's sweep); at K = 6 the note is not mined in 40 iterations (issue 13)
+        session = MiningSession(store, env, mconfig.build_agents(cfg), SearchConfig(k=4), seed=0)
         result = session.mine(task)
         state = store.fold(result.tree_id)
     assert result.success, f"no success mined for {task.intent!r}"
