@@ -676,14 +676,14 @@ def _abandoned(ctx: Context) -> set[int]:
     return out
 
 
-def _picked_text(ctx: Context) -> str:
+def _picked_text(ctx: Context, app: str | None = None) -> str:
     """What the path picked: every tapped element with the texts inside it, and the titles and
     dialogs of the pages it went through (normalised, one per line), except on the pages it
     went back from."""
     out = []
     gone = _abandoned(ctx)
     for i, (step, page) in enumerate(zip(ctx.history, ctx.path)):
-        if page is None or i in gone:
+        if page is None or i in gone or (app is not None and page.app != app):
             continue
         out += [page.title, page.dialog]
         if step.action.action in ("click", "long_press") and step.action.coordinate and step.observation is not None:
@@ -741,6 +741,14 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
                 continue
             if not in_text(v, picked):
                 return None
+            # picked in another app than the one the effect shows in: the path must have carried
+            # something from there (typed what it read there), or it left the item behind
+            if not in_text(v, _picked_text(ctx, app=now.app)):
+                elsewhere = {x for p in facts["pages"] if p.app != now.app for x in p.static}
+                carried = [t for t in ctx.typed() if norm(t) and norm(t) not in intent_norm
+                           and any(norm(t) in x for x in elsewhere)]
+                if not carried:
+                    return None
     if eff.kind == "deleted":
         return "success", eff.done, f"{eff.why}"
     if eff.kind in ("flipped", "switched"):  # on the page of the very item the intent names
