@@ -21,6 +21,7 @@ from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
                                          overlap, words_of)
 from miner.agents.offline.options import _KIND_FIELDS, _fit, value_fits
+from miner.agents.offline.screen import read_screen as read_screen_of
 from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
                                          value_in)
 from miner.environment import element_at
@@ -29,7 +30,8 @@ from miner.environment import element_at
 _CONFIRMS: tuple[tuple[str, str], ...] = (
     (r"thank you|all set|completed|success\w*", r"buy|order|purchase|pay|check ?out|get me|book|reserve|rent"),
     (r"sent|forwarded", r"send|sent|text|message|e-?mail|reply|respond|forward|tell|share|recommend"),
-    (r"saved", r"save|add|create|new|jot|write|note|store|keep|update|edit|change|set"),
+    (r"saved", r"save|add|create|new|jot|write|note|store|keep|update|edit|change|set|schedule|reschedule|invite|"
+               r"plan|remind|move|rename"),
     (r"added", r"add|put|save|create|new|include|invite"),
     (r"calling", r"call|ring|phone|dial"),
     (r"muted|unmuted", r"mute|unmute|silence|notification"),
@@ -121,6 +123,7 @@ def assess(ctx: Context) -> Assessment:
         "depth": len(history) / 10.0,
     }
     feats.update(_progress_features(ctx))
+    feats.update(_change_features(ctx, relevance))
     if any(s.action.action == "type" for s in history):
         seen_text = norm("\n".join(x for p in ctx.path if p is not None for x in p.static))
         feats["misfit"] = float(bool(_form_misfit(ctx, seen_text)))  # a field holds what no form asks
@@ -150,6 +153,31 @@ def assess(ctx: Context) -> Assessment:
     elif history and error_cue and not screen.editables and not screen.clickables:
         status, done, why = "failure", 0.0, f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do"
     return Assessment(status, done, coverage, why, feats)
+
+
+def _change_features(ctx: Context, relevance: float) -> dict[str, float]:
+    """What the last step changed, against the intent: whether the screen as a whole got closer
+    to it, how relevant what appeared is, intent values that vanished, a step back."""
+    out: dict[str, float] = {}
+    parent = ctx.parent
+    if parent is None:
+        return out
+    was = [x for x in parent.text.splitlines() if x]
+    before = float(np.max(ctx.embedder.similarity(ctx.intent.text, was))) if was else 0.0
+    out["gain"] = relevance - before
+    new = ctx.new_lines() or []
+    if new:
+        out["new_sim"] = float(np.max(ctx.embedder.similarity(ctx.intent.text, new[:40])))
+    vals = ctx.intent.values
+    if vals:
+        gone = [v for v in vals if in_text(v, parent.shown) and not in_text(v, ctx.screen.shown)]
+        out["lost_values"] = len(gone) / len(vals)
+    last = ctx.history[-1]
+    a = last.action
+    if (a.action == "system_button" and a.button == "Back") or (
+            a.action == "click" and re.search(r"^(navigate up|back)$", step_target(last), re.I)):
+        out["back_step"] = 1.0
+    return out
 
 
 def _progress_features(ctx: Context) -> dict[str, float]:
@@ -307,9 +335,12 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
         if page is None:
             continue
         chosen += list(page.fields) + [page.dialog, page.title]
+        if not chain_ok and page.fields:  # the form that was submitted: what it showed is what it held
+            chosen += list(page.static)
         if step.action.action in ("click", "long_press", "type"):
             chosen.append(norm(step_target(step)))
-    chosen_text = "\n".join(x for x in chosen if x)
+    pending = _unapplied(ctx)
+    chosen_text = "\n".join(x for x in chosen if x and x not in pending)
     parent = facts["parent"]
     # a bare number ("2 x Desk lamp") shows everywhere (prices, counters): it counts only where the
     # path put it, or as the whole of a small slot (a quantity, a level) on the last two screens
@@ -330,6 +361,32 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
             continue
         missing.append(v)
     return not missing, missing
+
+
+def _unapplied(ctx: Context) -> set[str]:
+    """Texts typed into a field that has its own button beside it (Apply, Add, Go, OK…) which
+    the path never tapped afterwards: typed, but never applied (normalised)."""
+    out: set[str] = set()
+    hist = list(ctx.history)
+    for i, step in enumerate(hist):
+        obs = step.observation
+        if step.action.action != "type" or obs is None:
+            continue
+        el = next((e for e in obs.elements if e.editable and e.focused), None)
+        if el is None:
+            continue
+        l, t, r, b = el.bounds
+        inline = [lab for e, lab in read_screen_of(obs).clickables if not e.editable and SUBMIT.search(lab)
+                  and e.bounds[1] < b and e.bounds[3] > t and e.bounds[0] >= (l + r) // 2]
+        if not inline:
+            continue
+        later = {norm(step_target(s)) for s in hist[i + 1:] if s.action.action == "click"}
+        if not any(norm(lab) in later for lab in inline) and not any(
+                s.action.action in ("key", "system_button") and (s.action.button or s.action.text or "").casefold() == "enter"
+                for s in hist[i + 1:]):
+            out.add(norm(field_text(el) + (step.action.text or "")))
+            out.add(norm(step.action.text or ""))
+    return out
 
 
 def _effects(ctx: Context, facts: dict) -> list[_Effect]:
@@ -532,11 +589,16 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
         return _fit(v, label, ctx.sims_between(label, f"{v.cue} {v.text}"))
 
     for label, content, fields in _entries(ctx):
-        c = norm(content)
+        c = norm(content).rstrip(".!?;, ")
         if not c:
             continue
         role, takes = _field_takes(label)
-        v = next((v for v in vals if norm(v.text) == c), None)
+        v = next((v for v in vals if norm(v.text).rstrip(".!?;, ") == c), None)
+        if v is None:
+            # adjacent values the intent writes as one ("41" and "Queen's Walk" in "lives at 41 Queen's Walk")
+            span = [u for u in vals if re.search(rf"(?<![\w]){re.escape(norm(u.text))}(?![\w])", c)]
+            if len(span) >= 2 and re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", norm(ctx.intent.text)):
+                v = Value(text=content.strip(), kind="phrase", cue=span[0].cue, start=span[0].start)
         part = v is None and next((v for v in vals if re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", norm(v.text))), None)
         if v is None and part:
             v = part
@@ -564,7 +626,8 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
         if role == "free" and (has_message or recipient) and v is not None and v.kind in ("name", "email", "phone") \
                 and not any(norm(v.text) in norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
             return f"{v.text!r} went into the message field '{label}' instead of the message"
-        if v is not None and not part and len(fields) > 1:
+        if v is not None and not part and len(fields) > 1 and not (takes is not None and kind in takes) \
+                and not (role == "free" and kind in ("quoted", "phrase")):
             # another field of the same form fits the value far better ("Trip ideas", titled, in the body)
             here = fit_of(v, label)
             better = [f for f in fields if f != label and fit_of(v, f) > here + 0.3]
@@ -587,16 +650,40 @@ def _refers(text: str, v: Value) -> bool:
     head = text[: v.start]
     # "with the text …", "and the subject …" name a field to fill, not an item that exists
     attribute = re.search(r"\b(with|and|saying)\s+the\s+\w+\s*[\"“‘']?$", head, re.I)
-    return (v.kind in ("name", "quoted", "phrase") and bool(_THE_ITEM.search(head)) and not _CREATES.search(head)
+    # "my Shopping note", "the Rent reminder email": a possessive or article right before the value
+    named_before = bool(_THE_ITEM.search(head)) or bool(re.search(r"\b(my|the)\s+[\"“‘']?$", head, re.I))
+    return (v.kind in ("name", "quoted", "phrase") and named_before and not _CREATES.search(head)
             and not attribute)
 
 
-def _picked_text(ctx: Context) -> str:
+def _abandoned(ctx: Context) -> set[int]:
+    """The steps whose pages the path went back from (Back, Navigate up): what was picked or
+    shown there was given up, not kept.  A step back to a screen like an earlier one of the
+    path (same app and title) gives up every step since that screen; otherwise the page it
+    was taken on."""
+    out: set[int] = set()
+    screens = list(ctx.path) + [ctx.screen]
+    for i, step in enumerate(ctx.history):
+        a = step.action
+        back = (a.action == "system_button" and a.button == "Back") or (
+            a.action == "click" and bool(re.search(r"^(navigate up|back)$", step_target(step), re.I)))
+        after = screens[i + 1]
+        if not back or after is None:
+            continue
+        j = next((j for j in range(i - 1, -1, -1) if screens[j] is not None and screens[j].app == after.app
+                  and (screens[j].hash == after.hash or (screens[j].title and screens[j].title == after.title))), None)
+        out.update(range(j if j is not None else i, i + 1))
+    return out
+
+
+def _picked_text(ctx: Context, app: str | None = None) -> str:
     """What the path picked: every tapped element with the texts inside it, and the titles and
-    dialogs of the pages it went through (normalised, one per line)."""
+    dialogs of the pages it went through (normalised, one per line), except on the pages it
+    went back from."""
     out = []
-    for step, page in zip(ctx.history, ctx.path):
-        if page is None:
+    gone = _abandoned(ctx)
+    for i, (step, page) in enumerate(zip(ctx.history, ctx.path)):
+        if page is None or i in gone or (app is not None and page.app != app):
             continue
         out += [page.title, page.dialog]
         if step.action.action in ("click", "long_press") and step.action.coordinate and step.observation is not None:
@@ -643,10 +730,25 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     picked = _picked_text(ctx)
     for v in vals:
         if _refers(ctx.intent.text, v):
-            if any(norm(v.text) == norm(c) for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
+            # typed: a new item was made instead, unless the field is named like what the intent
+            # calls the value ("apply the code WELCOME5" into "Promo code")
+            m = _THE_ITEM.search(ctx.intent.text[: v.start])
+            noun = m.group(0).split()[1] if m else ""
+            if any(norm(v.text) == norm(c) and noun not in words_of(label)
+                   for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
                 return None
+            if any(norm(v.text) == norm(c) for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
+                continue
             if not in_text(v, picked):
                 return None
+            # picked in another app than the one the effect shows in: the path must have carried
+            # something from there (typed what it read there), or it left the item behind
+            if not in_text(v, _picked_text(ctx, app=now.app)):
+                elsewhere = {x for p in facts["pages"] if p.app != now.app for x in p.static}
+                carried = [t for t in ctx.typed() if norm(t) and norm(t) not in intent_norm
+                           and any(norm(t) in x for x in elsewhere)]
+                if not carried:
+                    return None
     if eff.kind == "deleted":
         return "success", eff.done, f"{eff.why}"
     if eff.kind in ("flipped", "switched"):  # on the page of the very item the intent names
