@@ -9,6 +9,7 @@ the effect log) is reachable through :attr:`VirtualPhone.ground_truth` and
 from __future__ import annotations
 
 import copy
+import io
 import pickle
 from typing import Any, Mapping, Sequence
 
@@ -55,6 +56,19 @@ class GroundTruth:
         # the state is plain data (snapshots pickle it): a pickle round trip is a deep copy
         # at C speed, several times faster than copy.deepcopy on a state this size
         return pickle.loads(pickle.dumps(self._phone._state, protocol=5))
+
+
+def canonical_pickle(state: dict) -> bytes:
+    """The state's bytes with pickle's memo off: equal states give equal bytes.  With the memo
+    on, the bytes also record which parts of the state are one object seen twice, and that
+    depends on the phone's history (a state restored cold shares less than the same state
+    reached live), so a tree resumed on another device would record other snapshot digests
+    than the uninterrupted run.  The state is plain data without cycles."""
+    buf = io.BytesIO()
+    pickler = pickle.Pickler(buf, protocol=5)
+    pickler.fast = True
+    pickler.dump(state)
+    return buf.getvalue()
 
 
 class VirtualPhone:
@@ -125,7 +139,7 @@ class VirtualPhone:
         return StepResult(ok=True, cost_s=cost)
 
     def snapshot(self) -> bytes:
-        data = SNAPSHOT_MAGIC + pickle.dumps(self._state, protocol=5)
+        data = SNAPSHOT_MAGIC + canonical_pickle(self._state)
         # a search restores the same few snapshots again and again: keep their layouts (a
         # layout is a function of the state) so a restore does not lay the screen out anew;
         # one not built yet is built on the first restore that needs it
