@@ -47,6 +47,7 @@ from miner.agents.offline import JUDGE_WEIGHTS, WEIGHTS, OfflineOrchestraAgent
 from miner.agents.offline.features import (FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES, LEARNED,
                                           LinearScorer)
 from miner.agents.scorer_file import load as load_scorer_file
+from miner.agents.scorer_file import save  # noqa: F401  (trainer.scorers.save: the trainer writes scorer files)
 from miner.phone import TASKS, VirtualPhone, instantiate, reference_solution
 from miner.search import Agents, SearchConfig, history
 from miner.session import UIXmlCodec
@@ -483,22 +484,6 @@ def save_weights(learned: dict[str, Any], path: str | Path) -> Path:
 
 
 # -- files ---------------------------------------------------------------------------------
-def save(module, kind: str, path: str | Path, metrics: dict[str, Any] | None = None) -> Path:
-    import torch
-
-
-    if kind not in ("infer", "judge"):
-        raise ScorerError(f"scorer kind must be infer or judge, not {kind!r}")
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_suffix(p.suffix + ".tmp")
-    torch.save({"kind": kind, "features": list(FEATURES if kind == "infer" else JUDGE_FEATURES),
-                "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
-                "metrics": metrics or {}}, tmp)
-    tmp.replace(p)
-    return p
-
-
 def weights_of(module, kind: str) -> dict[str, float]:
     names = FEATURES if kind == "infer" else JUDGE_FEATURES
     w = module.weight.detach().reshape(-1).tolist()

@@ -1,9 +1,10 @@
-"""The file of a trained offline scorer, as ``trainer.scorers.save`` writes it and the offline
-backend's ``scorer = FILE`` reads it: ``torch.save`` of ``{"kind": "infer" | "judge",
-"features": [...], "state_dict": {"weight": ...}, "metrics": {...}}``.
+"""The file of a trained offline scorer: ``torch.save`` of ``{"kind": "infer" | "judge",
+"features": [...], "state_dict": {"weight": ...}, "metrics": {...}}``.  The trainer writes it
+(``trainer.scorers`` trains, then calls :func:`save`); the offline backend's ``scorer = FILE``
+reads it (:func:`load`).
 
-It is read here, beside the offline agents whose features it names, because mining (below
-the trainer in the layers) loads it.
+Both halves of the format live here, beside the offline agents whose features it names:
+mining, below the trainer in the layers, must read it, so the trainer cannot own it alone.
 """
 
 from __future__ import annotations
@@ -11,10 +12,27 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from m2.errors import ConfigError
+from m2.errors import ConfigError, UsageError
 from miner.agents import offline
 
 KINDS = ("infer", "judge")  # infer: the action scorer (also the OrchestraAgent's); judge: the process scorer
+
+
+def save(module, kind: str, path: str | Path, metrics: dict[str, Any] | None = None) -> Path:
+    """Write the linear scorer ``module`` (a torch ``nn.Linear`` over the kind's features)
+    atomically to ``path``."""
+    import torch
+
+    if kind not in KINDS:
+        raise UsageError(f"scorer kind must be infer or judge, not {kind!r}")
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    torch.save({"kind": kind, "features": list(offline.FEATURES if kind == "infer" else offline.JUDGE_FEATURES),
+                "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
+                "metrics": metrics or {}}, tmp)
+    tmp.replace(p)
+    return p
 
 
 def load(path: str | Path, kind: str) -> dict[str, Any]:
@@ -42,4 +60,4 @@ def load(path: str | Path, kind: str) -> dict[str, Any]:
             "metrics": data.get("metrics", {})}
 
 
-__all__ = ["KINDS", "load"]
+__all__ = ["KINDS", "load", "save"]
