@@ -1,18 +1,21 @@
 """Projection tables refreshed incrementally, and the check that SQL agrees with the fold.
 
-``proj_trees`` / ``proj_nodes`` hold the tree reducer's state, and the SQL views users
-query (``trees``, ``nodes``, ``edges``, ``trajectories``, migration 005) read them: no view
-interprets a payload.  :func:`refresh` reads the events after the stored checkpoint, folds
-them onto the stored state of each touched tree (the same :func:`m2store.reducer.apply`
-the miner uses), rewrites only the rows of nodes those events touched, and moves the
-checkpoint — all in one transaction; then each registered catalog with a projection of its
+``proj_trees`` / ``proj_nodes`` hold the tree reducer's state, ``proj_candidates`` /
+``proj_judgments`` the rows its events add beside it (:func:`m2store.reducer.rows`), and
+the SQL views users query (``trees``, ``nodes``, ``edges``, ``trajectories``, migration 005;
+``candidates``, ``judgments``, migration 006) read them: no view interprets a payload.
+:func:`refresh` reads the events after the stored checkpoint, folds them onto the stored
+state of each touched tree (the same :func:`m2store.reducer.apply` the miner uses),
+rewrites only the rows of nodes those events touched, appends the events' rows, and moves
+the checkpoint — all in one transaction; then each registered catalog with a projection of its
 own (intent recycling's) catches up the same way.  Readers refresh before they query
 (``m2`` read commands, the viewer's snapshots, exports).
 
 :func:`verify` folds each tree from the log and compares the result with the projection
 tables, the views over them, and an oracle: the same facts computed in SQL straight from
-the events' payloads (:data:`ORACLE_NODES`, :data:`ORACLE_TREES`, the views of migration
-002 kept as a test); it also checks the stream's invariants.
+the events' payloads (:data:`ORACLE_NODES`, :data:`ORACLE_TREES`, :data:`ORACLE_CANDIDATES`,
+:data:`ORACLE_JUDGMENTS`, the views of migration 002 kept as a test); it also checks the
+stream's invariants.
 """
 
 from __future__ import annotations
@@ -27,8 +30,8 @@ from typing import Any, Iterable
 
 import pyarrow as pa
 
-from m2store.catalog import catalog_of, catalogs
-from m2store.reducer import InvalidStream, Node, TreeState, apply, without_gc
+from m2store.catalog import catalog_of, catalogs, typed
+from m2store.reducer import ROW_TABLES, ROW_TYPES, InvalidStream, Node, TreeState, apply, rows, without_gc
 from m2store.replay import frames
 from m2store.store import Store
 
@@ -66,6 +69,21 @@ _NODE_SCHEMA = pa.schema([
     ("n", pa.int32()), ("proposed", pa.int32()), ("valid_proposed", pa.int32()), ("error", pa.string()),
     ("created_seq", pa.int64()), ("rounds", pa.int32()),
 ])
+# the tables of rows the tree's events add beside the state (m2store.reducer.rows), in order
+_ROW_SCHEMAS = {
+    "proj_candidates": pa.schema([
+        ("tree_id", pa.string()), ("node_id", pa.int32()), ("candidate", pa.int32()), ("backend", pa.string()),
+        ("raw", pa.string()), ("action", pa.string()), ("valid", pa.bool_()), ("error", pa.string()),
+        ("description", pa.string()), ("thought", pa.string()), ("seq", pa.int64()),
+    ]),
+    "proj_judgments": pa.schema([
+        ("tree_id", pa.string()), ("node_id", pa.int32()), ("status", pa.string()), ("reward", pa.float64()),
+        ("rationale", pa.string()), ("outcome_backend", pa.string()), ("logit_valid", pa.float64()),
+        ("logit_invalid", pa.float64()), ("process_reward", pa.float64()), ("seq", pa.int64()),
+    ]),
+}
+_JSON_ROWS = {"action"}
+assert all(tuple(_ROW_SCHEMAS[t].names) == cols for t, cols in ROW_TABLES.items())
 
 
 def checkpoint(store: Store) -> int:
@@ -124,8 +142,9 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
         states: dict[str, TreeState] = {}
         touched: dict[str, set[int]] = {}
         skip: set[str] = set()
+        added: dict[str, list[dict[str, Any]]] = {t: [] for t in ROW_TABLES}
         with without_gc():
-            _fold_new(store, new, cache, states, touched, skip)
+            _fold_new(store, new, cache, states, touched, skip, added)
         tree_rows, node_rows = [], []
         for sid, state in states.items():
             tree_rows.append(_tree_row(state))
@@ -142,6 +161,11 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
                 con.execute(
                     f"INSERT OR REPLACE INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} FROM _m2_nodes"
                 )
+            for table, table_rows in added.items():
+                if table_rows:  # appended once: the checkpoint below passes their events
+                    con.register("_m2_rows", pa.Table.from_pylist(table_rows, _ROW_SCHEMAS[table]))
+                    con.execute(f"INSERT INTO {table} SELECT {_casts(ROW_TABLES[table], _JSON_ROWS)} FROM _m2_rows")
+                    con.unregister("_m2_rows")
             con.execute(
                 "INSERT OR REPLACE INTO projection_checkpoints VALUES (?, ?, ?)",
                 [CHECKPOINT, new[-1].seq, datetime.now(timezone.utc)],
@@ -152,7 +176,7 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
             cache.clear()
             raise
         finally:
-            for name in ("_m2_trees", "_m2_nodes"):
+            for name in ("_m2_trees", "_m2_nodes", "_m2_rows"):
                 try:
                     con.unregister(name)
                 except Exception:
@@ -165,8 +189,9 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
 
 
 def _fold_new(store: Store, new: list[Any], cache: dict[str, TreeState], states: dict[str, TreeState],
-              touched: dict[str, set[int]], skip: set[str]) -> None:
-    """Fold a batch of the log onto the stored (or cached) state of each tree it touches."""
+              touched: dict[str, set[int]], skip: set[str], added: dict[str, list[dict[str, Any]]]) -> None:
+    """Fold a batch of the log onto the stored (or cached) state of each tree it touches,
+    and collect the rows its events add beside the state (``added``, by table)."""
     for ev in new:
         sid = ev.stream_id
         if catalog_of(ev.type) is None and ev.type not in _warned:
@@ -189,7 +214,13 @@ def _fold_new(store: Store, new: list[Any], cache: dict[str, TreeState], states:
                 state = TreeState(sid)
             states[sid] = state
             touched[sid] = set()
-        apply(state, ev)
+        if ev.type in ROW_TYPES:  # parsed once, for the reducer and the rows
+            event = typed(ev)
+            apply(state, ev, event)
+            for table, row in rows(event, sid, ev.seq):
+                added[table].append(row)
+        else:
+            apply(state, ev)
         touched[sid].update(state.last_touched)
 
 
@@ -286,6 +317,41 @@ SELECT stream_id AS tree_id,
        CASE WHEN bool_or(type = 'tree_errored') THEN 'errored'
             ELSE max(payload ->> '$.outcome') FILTER (WHERE type = 'tree_finished') END AS outcome
 FROM events GROUP BY stream_id"""
+
+
+# what the ``candidates`` and ``judgments`` views said before they read proj_candidates /
+# proj_judgments (migration 002)
+ORACLE_CANDIDATES = """
+SELECT e.stream_id AS tree_id,
+       CAST(e.payload ->> '$.node_id' AS INTEGER) AS node_id,
+       CAST(c ->> '$.index' AS INTEGER)           AS candidate,
+       c ->> '$.backend'                          AS backend,
+       c ->> '$.raw'                              AS raw,
+       c -> '$.action'                            AS action,
+       (c ->> '$.action') IS NOT NULL AND json_type(c, '$.action') <> 'NULL' AS valid,
+       c ->> '$.error'                            AS error,
+       c ->> '$.description'                      AS description,
+       c ->> '$.thought'                          AS thought,
+       e.seq
+FROM events e, unnest(json_extract(e.payload, '$.candidates[*]')) AS u(c)
+WHERE e.type = 'candidates_proposed'"""
+
+ORACLE_JUDGMENTS = """
+SELECT stream_id AS tree_id,
+       CAST(payload ->> '$.node_id' AS INTEGER) AS node_id,
+       payload ->> '$.status'                   AS status,
+       CAST(payload ->> '$.reward' AS DOUBLE)   AS reward,
+       payload -> '$.outcome' ->> '$.rationale' AS rationale,
+       payload -> '$.outcome' ->> '$.backend'   AS outcome_backend,
+       TRY_CAST(payload -> '$.process' ->> '$.logit_valid' AS DOUBLE)   AS logit_valid,
+       TRY_CAST(payload -> '$.process' ->> '$.logit_invalid' AS DOUBLE) AS logit_invalid,
+       TRY_CAST(payload -> '$.process' ->> '$.reward' AS DOUBLE)        AS process_reward,
+       seq
+FROM events WHERE type = 'node_judged'"""
+
+# view -> (its oracle, its columns): the rows of both must be the same
+_ROW_ORACLES = {"candidates": (ORACLE_CANDIDATES, ROW_TABLES["proj_candidates"]),
+                "judgments": (ORACLE_JUDGMENTS, ROW_TABLES["proj_judgments"])}
 
 
 # -- verification -------------------------------------------------------------
@@ -400,6 +466,8 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
                 name = "the trees view" if where == "trees" else "the payload oracle"
                 report.problems.append(
                     f"{tid}: {name} says (version, iterations, nodes, outcome) = {row}, the fold {want}")
+        for view in _ROW_ORACLES:
+            _compare_rows(store, tid, view, report.problems)
         paths = store.con.execute(
             "SELECT node_id, path FROM trajectories WHERE tree_id = ? AND source = 'mined'", [tid]
         ).fetchall()
@@ -414,6 +482,25 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
             if cat.verify is not None:
                 cat.verify(store, tid, events, report.problems)
     return report
+
+
+def _compare_rows(store: Store, tid: str, view: str, problems: list[str]) -> None:
+    """A view over rows the refresh appended (``candidates``, ``judgments``) against its
+    payload oracle: the same rows, in the same order, value for value."""
+    oracle, cols = _ROW_ORACLES[view]
+    order = "seq, candidate" if "candidate" in cols else "seq"
+    got, want = (store.con.execute(f"SELECT {', '.join(cols)} FROM {rel} WHERE tree_id = ? ORDER BY {order}",
+                                   [tid]).fetchall() for rel in (view, f"({oracle})"))
+    if len(got) != len(want):
+        problems.append(f"{tid}: the {view} view has {len(got)} rows, the payload oracle {len(want)}")
+        return
+    for a, b in zip(got, want):
+        for col, x, y in zip(cols, a, b):
+            if col in _JSON_ROWS:
+                x, y = (None if v is None else json.loads(v) for v in (x, y))
+            if not _close(x, y):
+                problems.append(f"{tid} seq {a[-1]}: {col} is {x!r} in the {view} view but {y!r} in the payload oracle")
+                return
 
 
 _NOT_COMPARED = {"nodes", "successes", "last_touched"}
@@ -478,4 +565,4 @@ def _reachable(state: TreeState, node: Node) -> bool:
 
 Store.catch_up = refresh
 
-__all__ = ["ORACLE_NODES", "ORACLE_TREES", "RefreshResult", "VerifyReport", "checkpoint", "fold_checked", "load_state", "refresh", "verify"]
+__all__ = ["ORACLE_CANDIDATES", "ORACLE_JUDGMENTS", "ORACLE_NODES", "ORACLE_TREES", "RefreshResult", "VerifyReport", "checkpoint", "fold_checked", "load_state", "refresh", "verify"]

@@ -25,6 +25,8 @@ from datetime import datetime
 from functools import singledispatch
 from typing import Any, Iterable, Iterator
 
+import orjson
+
 from m2store import events as E
 from m2store.catalog import Catalog, register, typed
 
@@ -329,13 +331,65 @@ def _(event: E.TreeErrored, s: TreeState, rec: Any) -> tuple[int, ...]:
     return (node,) if node in s.nodes else ()
 
 
+# -- what a tree's events add to the projection tables beside the state ----------------
+# One row per proposed candidate and one per judgment (the ``candidates`` and ``judgments``
+# views, migration 006): facts of one event that no later event changes, so the refresh
+# appends them (m2store.projections.refresh) instead of folding them into the state.
+ROW_TABLES: dict[str, tuple[str, ...]] = {
+    "proj_candidates": ("tree_id", "node_id", "candidate", "backend", "raw", "action", "valid", "error",
+                        "description", "thought", "seq"),
+    "proj_judgments": ("tree_id", "node_id", "status", "reward", "rationale", "outcome_backend", "logit_valid",
+                       "logit_invalid", "process_reward", "seq"),
+}
+
+
+@singledispatch
+def rows(event: E.Event, tree_id: str, seq: int) -> list[tuple[str, dict[str, Any]]]:
+    """The ``(table, row)`` pairs an event adds to the projection tables beside the state."""
+    return []
+
+
+@rows.register
+def _(event: E.CandidatesProposed, tree_id: str, seq: int) -> list[tuple[str, dict[str, Any]]]:
+    # compact JSON text, as the payload holds it; an unparsable proposal's action is JSON null
+    # (not SQL NULL), as the payload view showed it
+    return [("proj_candidates", {
+        "tree_id": tree_id, "node_id": event.node_id, "candidate": c.index, "backend": c.backend, "raw": c.raw,
+        "action": orjson.dumps(c.action).decode(), "valid": c.action is not None, "error": c.error,
+        "description": c.description, "thought": c.thought, "seq": seq,
+    }) for c in event.candidates]
+
+
+@rows.register
+def _(event: E.NodeJudged, tree_id: str, seq: int) -> list[tuple[str, dict[str, Any]]]:
+    outcome, process = event.outcome, event.process
+    return [("proj_judgments", {
+        "tree_id": tree_id, "node_id": event.node_id, "status": event.status, "reward": event.reward,
+        "rationale": None if outcome is None else outcome.rationale,
+        "outcome_backend": None if outcome is None else outcome.backend,
+        "logit_valid": None if process is None else process.logit_valid,
+        "logit_invalid": None if process is None else process.logit_invalid,
+        "process_reward": None if process is None else process.reward,
+        "seq": seq,
+    })]
+
+
+ROW_TYPES = frozenset(cls.TYPE for cls in rows.registry if cls is not object)
+
+
 TREE = register(Catalog("tree", E.TREE_EVENTS, _meaning, doc="a tree's search, one iteration per transaction"))
 _TREE_SEARCH_TYPES = TREE.types - {E.TreeStarted.TYPE}
 
 
-def apply(state: TreeState, event: Any) -> TreeState:
+# each class's handler, looked up in ``_meaning``'s registry once (every ``register`` above
+# runs at import; calling through the singledispatch wrapper cost a frame per event)
+_MEANINGS: dict[type, Any] = {}
+
+
+def apply(state: TreeState, event: Any, typed_event: E.Event | None = None) -> TreeState:
     """Fold one recorded event (anything with ``type``, ``version``, ``seq`` and a payload or
-    a typed ``event``) into a tree's state.
+    a typed ``event``) into a tree's state; ``typed_event``: the event already parsed
+    (:func:`m2store.catalog.typed`), for a caller that reads it too.
 
     Events of other catalogs in the tree's stream (intent recycling's, after the tree's end)
     advance its version and mean nothing for the tree: its state is the same whether or
@@ -347,12 +401,13 @@ def apply(state: TreeState, event: Any) -> TreeState:
     kind = event.type
     if kind != "tree_started" and not state.started:
         raise InvalidStream(f"{kind}: the tree has not started")
-    if kind in _TREE_SEARCH_TYPES:
-        if state.finished:
+    if kind in _TREE_SEARCH_TYPES or kind == "tree_started":
+        if state.finished and kind != "tree_started":
             raise InvalidStream(f"{kind}: the tree has already finished")
-        state.last_touched = _meaning(typed(event), state, event)
-    elif kind == "tree_started":
-        state.last_touched = _meaning(typed(event), state, event)
+        ev = typed(event) if typed_event is None else typed_event
+        cls = ev.__class__
+        meaning = _MEANINGS.get(cls) or _MEANINGS.setdefault(cls, _meaning.dispatch(cls))
+        state.last_touched = meaning(ev, state, event)
     else:
         state.last_touched = ()
     state.version = event.version
@@ -394,4 +449,5 @@ def commit(state: TreeState, first_seq: int, batch: Iterable[E.Event], run_id: s
     return state
 
 
-__all__ = ["InvalidStream", "Node", "ROOT", "TREE", "TreeState", "apply", "child_node", "commit", "fold"]
+__all__ = ["InvalidStream", "Node", "ROOT", "ROW_TABLES", "ROW_TYPES", "TREE", "TreeState", "apply", "child_node",
+           "commit", "fold", "rows"]

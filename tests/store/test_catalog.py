@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import random
 import warnings
 from typing import ClassVar
@@ -15,7 +16,8 @@ from m2store import events as E
 from m2store import runs
 from m2store.catalog import Catalog, catalog_of, catalogs, register, typed
 from m2store.events import RecordedEvent
-from m2store.reducer import TREE, TreeState, fold
+from m2store.projections import ORACLE_CANDIDATES, ORACLE_JUDGMENTS, verify
+from m2store.reducer import ROW_TABLES, TREE, TreeState, fold
 from m2store.synthetic import tree_batches
 
 
@@ -92,6 +94,43 @@ def test_the_views_read_the_projections_and_sql_catches_them_up(tmp_path):
         # the views hold what the tables hold: damage a table and the view shows it
         store.con.execute("UPDATE proj_nodes SET q = 0.123 WHERE tree_id = 't-a' AND node_id = 0")
         assert store.sql("SELECT q FROM nodes WHERE node_id = 0")[1] == [(0.123,)]
+
+
+@settings(max_examples=4, deadline=None)
+@given(seed=st.integers(0, 10_000), every=st.integers(1, 6))
+def test_the_candidates_and_judgments_views_equal_their_payload_oracles(seed, every, tmp_path_factory):
+    """The rows the refresh appends (refreshing after every few batches, across trees) are
+    the rows migration 002's payload SQL gives, value for value; verify compares both."""
+    rng = random.Random(seed)
+    with Store.open(tmp_path_factory.mktemp("s") / "s", durable=False) as store:
+        streams = {t: iter(tree_batches(random.Random(seed + i), rng.randint(1, 10), k=rng.randint(1, 4),
+                                        finish=rng.random() < 0.5)) for i, t in enumerate(("t-a", "t-b"))}
+        versions = dict.fromkeys(streams, 0)
+        n = 0
+        while streams:
+            t = rng.choice(sorted(streams))
+            batch = next(streams[t], None)
+            if batch is None:
+                del streams[t]
+                continue
+            versions[t] = store.append(t, versions[t], batch).version
+            n += 1
+            if n % every == 0:
+                store.sql("SELECT 1")  # a refresh, mid-way
+        for view, oracle in (("candidates", ORACLE_CANDIDATES), ("judgments", ORACLE_JUDGMENTS)):
+            cols = ", ".join(ROW_TABLES["proj_" + view])
+            order = "seq, candidate" if view == "candidates" else "seq"
+            got = store.sql(f"SELECT {cols} FROM {view} ORDER BY {order}")[1]
+            want = store.con.execute(f"SELECT {cols} FROM ({oracle}) ORDER BY {order}").fetchall()
+            if view == "candidates":  # JSON: the same value (DuckDB may format a number its own way)
+                got, want = ([r[:5] + (json.loads(r[5]),) + r[6:] for r in rows] for rows in (got, want))
+            assert got == want
+            types = store.con.execute(f"SELECT column_name, column_type FROM (DESCRIBE {view})").fetchall()
+            assert types == store.con.execute(f"SELECT column_name, column_type FROM (DESCRIBE ({oracle}))").fetchall()
+        assert verify(store).ok
+        # the views read the tables: damage one and verify names it
+        store.con.execute("UPDATE proj_judgments SET reward = 0.5 - reward WHERE seq = (SELECT min(seq) FROM proj_judgments)")
+        assert any("judgments view" in p for p in verify(store).problems)
 
 
 class _Unowned(E.Event):
