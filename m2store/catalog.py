@@ -110,47 +110,72 @@ def typed(event: Any) -> E.Event:
 
 
 _BUILDERS: dict[type, Callable[[dict[str, Any]], Any]] = {}
-_new = object.__new__
-_set = object.__setattr__
+
+
+# what pydantic's own construction sets on a model, written through the slots' descriptors
+# (no lookup by name: a third less than object.__setattr__)
+_SETTERS = {alias: BaseModel.__dict__[slot].__set__ for alias, slot in (
+    ("_dict", "__dict__"), ("_fields_set", "__pydantic_fields_set__"), ("_extra", "__pydantic_extra__"),
+    ("_private", "__pydantic_private__"))}
 
 
 def _builder(cls: type[BaseModel]) -> Callable[[dict[str, Any]], Any]:
-    """``payload dict -> cls instance`` without validation: nested models built the same way."""
-    convert = tuple((name, c) for name, f in cls.model_fields.items() if (c := _nested(f.annotation)) is not None)
+    """``payload dict -> cls instance`` without validation, nested models built the same way.
+
+    The function is generated per class (its fields known when it is written), so that
+    building an event costs the objects it makes and little else: no loop over the fields,
+    no closure per nested value (this is most of what a fold of the log costs)."""
     names = frozenset(name for name, f in cls.model_fields.items() if not f.exclude)
-    size, validate = len(names), cls.model_validate
-
-    def build(d: dict[str, Any]) -> Any:
-        if len(d) != size:  # an older payload, without a field added since: defaults by validation
-            return validate(d)
-        if convert:
-            d = d.copy()
-            for name, c in convert:
-                d[name] = c(d[name])
-        obj = _new(cls)
-        _set(obj, "__dict__", d)
-        _set(obj, "__pydantic_fields_set__", names)
-        _set(obj, "__pydantic_extra__", None)
-        _set(obj, "__pydantic_private__", None)
-        return obj
-
+    env: dict[str, Any] = {"_cls": cls, "_new": object.__new__, "_names": names, "_validate": cls.model_validate,
+                           **_SETTERS}
+    lines = []
+    for i, (name, f) in enumerate(cls.model_fields.items()):
+        kind, inner = _nested(f.annotation)
+        if kind is None:
+            if _holds_model(f.annotation):  # a shape not written out here: validation builds it
+                _BUILDERS[cls] = cls.model_validate
+                return cls.model_validate
+            continue
+        b = f"_b{i}"
+        env[b] = _BUILDERS.get(inner) or _builder(inner)
+        if kind == "model":
+            lines.append(f"    d[{name!r}] = {b}(d[{name!r}])")
+        elif kind == "optional":
+            lines.append(f"    v = d[{name!r}]\n    if v is not None: d[{name!r}] = {b}(v)")
+        else:
+            lines.append(f"    d[{name!r}] = [{b}(x) for x in d[{name!r}]]")
+    src = (f"def build(d):\n"
+           f"    if len(d) != {len(names)}: return _validate(d)  # older payload: defaults by validation\n"
+           + ("    d = d.copy()\n" + "\n".join(lines) + "\n" if lines else "")
+           + "    obj = _new(_cls)\n    _dict(obj, d)\n    _fields_set(obj, _names)\n    _extra(obj, None)\n"
+             "    _private(obj, None)\n    return obj\n")
+    exec(compile(src, f"<builder of {cls.__name__}>", "exec"), env)
+    build = env["build"]
     _BUILDERS[cls] = build
     return build
 
 
-def _nested(annotation: Any) -> Callable[[Any], Any] | None:
-    """How to build a field's value if it holds models (``M``, ``M | None``, ``list[M]``)."""
+def _holds_model(annotation: Any) -> bool:
+    if isinstance(annotation, type):
+        return issubclass(annotation, BaseModel)
+    return any(_holds_model(a) for a in typing.get_args(annotation))
+
+
+def _nested(annotation: Any) -> tuple[str | None, Any]:
+    """Whether a field holds models: ``("model", M)``, ``("optional", M)`` for ``M | None``,
+    ``("list", M)`` for ``list[M]``, else ``(None, None)``."""
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return _BUILDERS.get(annotation) or _builder(annotation)
+        return "model", annotation
     origin = typing.get_origin(annotation)
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(annotation) if a is not type(None)]
-        inner = _nested(args[0]) if len(args) == 1 else None
-        return None if inner is None else (lambda v: None if v is None else inner(v))
-    if origin is list:
-        inner = _nested(typing.get_args(annotation)[0])
-        return None if inner is None else (lambda v: [inner(x) for x in v])
-    return None
+        if len(args) == 1 and _nested(args[0])[0] == "model":
+            return "optional", args[0]
+    elif origin is list:
+        (arg,) = typing.get_args(annotation)
+        if _nested(arg)[0] == "model":
+            return "list", arg
+    return None, None
 
 
 __all__ = ["Catalog", "catalog_of", "catalogs", "register", "typed"]

@@ -22,6 +22,7 @@ A tree's stream, in the order the miner appends it (one transaction per iteratio
 from __future__ import annotations
 
 import uuid
+from operator import itemgetter
 from typing import Any, Callable, ClassVar, Literal, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -411,16 +412,17 @@ class RecordedEvent(tuple):
         """An event just appended at ``seq`` / ``version``, folded without a round trip."""
         return tuple.__new__(cls, (seq, event.event_id, stream_id, version, event.TYPE, None, None, run_id, event))
 
-    seq = property(lambda self: self[0])
+    # itemgetters: read in C, no Python frame per access (a fold reads several per event)
+    seq = property(itemgetter(0))
     # stored as text, turned into a UUID only when asked (folding never asks)
     event_id = property(lambda self: self[1] if isinstance(self[1], uuid.UUID) else uuid.UUID(self[1]))
-    stream_id = property(lambda self: self[2])
-    version = property(lambda self: self[3])
-    type = property(lambda self: self[4])
+    stream_id = property(itemgetter(2))
+    version = property(itemgetter(3))
+    type = property(itemgetter(4))
     payload = property(lambda self: self[5] if self[5] is not None else self[8].payload())
-    recorded_at = property(lambda self: self[6])
-    run_id = property(lambda self: self[7])
-    event = property(lambda self: self[8])
+    recorded_at = property(itemgetter(6))
+    run_id = property(itemgetter(7))
+    event = property(itemgetter(8))
 
     @classmethod
     def batch(cls, stream_id: str, first_seq: int, first_version: int, events: Sequence[Event],

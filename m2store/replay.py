@@ -108,11 +108,6 @@ def _(ev: E.TreeFinished) -> str:
     return f"finished: {ev.outcome}, successes {ev.success_nodes}"
 
 
-def _node_view(state: TreeState, nid: int) -> dict[str, Any]:
-    n = state.nodes[nid]
-    return {"node": nid, "status": n.status, "q": round(n.q, 6), "n": n.n}
-
-
 # events after which the best path can differ (Q, statuses, successes or the final word)
 _MOVES_BEST_PATH = frozenset({"tree_started", "node_expanded", "node_judged", "backpropagated", "tree_finished"})
 
@@ -129,14 +124,22 @@ def frames(store: Store, tree_id: str, until_seq: int | None = None) -> Iterator
         block = []
         with without_gc():  # frames hold no reference cycles (see reducer.without_gc)
             for ev in events[start:start + _BLOCK]:
-                if catalog_of(ev.type) is not None:  # parsed once: for the reducer and the summary
-                    ev = E.RecordedEvent(*ev[:8], event=typed(ev))
-                apply(state, ev)
-                if ev.type in _MOVES_BEST_PATH:
+                kind = ev.type
+                if catalog_of(kind) is not None:  # parsed once: for the reducer and the summary
+                    event = typed(ev)
+                    apply(state, ev, event)
+                    summary = _summary(event)
+                else:
+                    apply(state, ev)
+                    summary = kind
+                if kind in _MOVES_BEST_PATH:
                     best = tuple(state.best_path())
+                nodes = state.nodes
                 block.append(Frame(
-                    ev.seq, ev.version, ev.type, summarize(ev),
-                    tuple(_node_view(state, i) for i in state.last_touched),
-                    len(state.nodes), best,
+                    ev.seq, ev.version, kind, summary,
+                    # each node it changed: its status, Q and N after it
+                    tuple({"node": i, "status": (n := nodes[i]).status, "q": round(n.q, 6), "n": n.n}
+                          for i in state.last_touched),
+                    len(nodes), best,
                 ))
         yield from block
