@@ -95,18 +95,75 @@ def typed(event: Any) -> E.Event:
     that lacks fields (written before a field with a default was added) is validated.  The
     objects built share the payload's plain values, and carry no ``event_id`` (the recorded
     envelope has it; :meth:`RecordedEvent.typed` gives a validated event with it)."""
-    if isinstance(event, E.Event):
+    if event.__class__ is _Recorded:  # its fields by index: no property call per field
+        done, kind, payload = event[8], event[4], event[5]
+    elif isinstance(event, E.Event):
         return event
-    done = event.event
+    else:
+        done, kind, payload = event.event, event.type, None
     if done is not None:
         return done
-    cls = E.CATALOG.get(event.type)
+    cls = E.CATALOG.get(kind)
     if cls is None:
-        raise InvalidEvent(f"unknown event type {event.type!r}: no registered catalog holds it")
+        raise InvalidEvent(f"unknown event type {kind!r}: no registered catalog holds it")
     build = _BUILDERS.get(cls)
     if build is None:
         build = _builder(cls)
-    return build(event.payload)
+    return build(event.payload if payload is None else payload)
+
+
+_Recorded = E.RecordedEvent
+
+
+def shallow(event: Any) -> E.Event:
+    """A recorded event as its class for a fold: the event object itself, its nested parts
+    (a candidate, a usage, an observation) as the payload holds them — plain dicts, read
+    with :func:`part` — or as built, for an event folded as committed.
+
+    The tree's reducer, replay and the projection's rows read events this way: building
+    each nested model was most of the cost of folding the log (~3.5 objects an event)."""
+    if event.__class__ is _Recorded:
+        done, kind, payload = event[8], event[4], event[5]
+    elif isinstance(event, E.Event):
+        return event
+    else:
+        done, kind, payload = event.event, event.type, None
+    if done is not None:
+        return done
+    cls = E.CATALOG.get(kind)
+    if cls is None:
+        raise InvalidEvent(f"unknown event type {kind!r}: no registered catalog holds it")
+    build = _SHALLOW.get(cls)
+    if build is None:
+        build = _shallow_builder(cls)
+    return build(event.payload if payload is None else payload)
+
+
+def part(value: Any, name: str) -> Any:
+    """A field of an event's nested part, whether built (a model) or as the payload holds it."""
+    return value[name] if value.__class__ is dict else getattr(value, name)
+
+
+_SHALLOW: dict[type, Callable[[dict[str, Any]], Any]] = {}
+
+
+def _shallow_builder(cls: type[BaseModel]) -> Callable[[dict[str, Any]], Any]:
+    names = frozenset(name for name, f in cls.model_fields.items() if not f.exclude)
+    size, validate, new = len(names), cls.model_validate, object.__new__
+    set_dict, set_fields, set_extra, set_private = (_SETTERS[k] for k in ("_dict", "_fields_set", "_extra", "_private"))
+
+    def build(d: dict[str, Any]) -> Any:
+        if len(d) != size:  # an older payload, without a field added since: defaults by validation
+            return validate(d)
+        obj = new(cls)
+        set_dict(obj, d)
+        set_fields(obj, names)
+        set_extra(obj, None)
+        set_private(obj, None)
+        return obj
+
+    _SHALLOW[cls] = build
+    return build
 
 
 _BUILDERS: dict[type, Callable[[dict[str, Any]], Any]] = {}
@@ -178,4 +235,4 @@ def _nested(annotation: Any) -> tuple[str | None, Any]:
     return None, None
 
 
-__all__ = ["Catalog", "catalog_of", "catalogs", "register", "typed"]
+__all__ = ["Catalog", "catalog_of", "catalogs", "part", "register", "shallow", "typed"]

@@ -30,7 +30,7 @@ from typing import Any, Iterable
 
 import pyarrow as pa
 
-from m2store.catalog import catalog_of, catalogs, typed
+from m2store.catalog import catalog_of, catalogs, shallow
 from m2store.reducer import ROW_TABLES, ROW_TYPES, InvalidStream, Node, TreeState, apply, rows, without_gc
 from m2store.replay import frames
 from m2store.store import Store
@@ -215,7 +215,7 @@ def _fold_new(store: Store, new: list[Any], cache: dict[str, TreeState], states:
             states[sid] = state
             touched[sid] = set()
         if ev.type in ROW_TYPES:  # parsed once, for the reducer and the rows
-            event = typed(ev)
+            event = shallow(ev)
             apply(state, ev, event)
             for table, row in rows(event, sid, ev.seq):
                 added[table].append(row)

@@ -28,7 +28,7 @@ from typing import Any, Iterable, Iterator
 import orjson
 
 from m2store import events as E
-from m2store.catalog import Catalog, register, typed
+from m2store.catalog import Catalog, part, register, shallow
 
 ROOT = 0
 
@@ -138,8 +138,13 @@ class TreeState:
             path.append(cur.node_id)
 
 
-def _usage(state: TreeState, usage: E.Usage | None) -> None:
-    if usage is not None:
+def _usage(state: TreeState, usage: E.Usage | dict[str, Any] | None) -> None:
+    if usage is None:
+        return
+    if usage.__class__ is dict:  # as the payload holds it (catalog.shallow)
+        state.model_calls += usage["calls"]
+        state.tokens += usage["prompt_tokens"] + usage["completion_tokens"]
+    else:
         state.model_calls += usage.calls
         state.tokens += usage.prompt_tokens + usage.completion_tokens
 
@@ -152,24 +157,32 @@ def _node(state: TreeState, node_id: int, kind: str) -> Node:
 
 
 def _check_chain(s: TreeState, path: list[int], kind: str) -> None:
+    nodes = s.nodes  # looked up here, not through _node: two checks per iteration, a path each
     for parent, child in zip(path, path[1:]):
-        if _node(s, child, kind).parent_id != parent:
+        node = nodes.get(child)
+        if node is None:
+            raise InvalidStream(f"{kind}: node {child} does not exist")
+        if node.parent_id != parent:
             raise InvalidStream(f"{kind}: node {child} is not a child of {parent}")
     _node(s, path[0], kind)
 
 
-def _ref(obs: E.ObservationRef | None) -> dict[str, Any] | None:
-    # an ObservationRef's fields are plain strings and ints: its __dict__ is its JSON dump
-    # (for an event built from the log, the payload's own dict), copied without model_dump
-    return None if obs is None else dict(obs.__dict__)
+def _ref(obs: E.ObservationRef | dict[str, Any] | None) -> dict[str, Any] | None:
+    # an ObservationRef's fields are plain strings and ints: its __dict__ is its JSON dump,
+    # copied without model_dump (read from the log, it is the payload's own dict)
+    if obs is None:
+        return None
+    return dict(obs) if obs.__class__ is dict else dict(obs.__dict__)
 
 
-def child_node(parent: Node, child: E.NewChild, seq: int = 0) -> Node:
-    """The node a ``children_created`` entry makes under ``parent``: unvisited, its initial
-    value by rank as Q."""
-    return Node(child.node_id, parent.node_id, parent.depth + 1, action=child.action,
-                description=child.description, rank=child.rank, prior=child.prior,
-                candidate=child.candidate, q=child.prior, created_seq=seq)
+def child_node(parent: Node, child: E.NewChild | dict[str, Any], seq: int = 0) -> Node:
+    """The node a ``children_created`` entry makes under ``parent`` (a :class:`E.NewChild`,
+    or as the payload holds it): unvisited, its initial value by rank as Q."""
+    c = child if child.__class__ is dict else child.__dict__  # a model's fields are its __dict__
+    prior = c["prior"]
+    return Node(c["node_id"], parent.node_id, parent.depth + 1, action=c["action"],
+                description=c["description"], rank=c["rank"], prior=prior,
+                candidate=c["candidate"], q=prior, created_seq=seq)
 
 
 @singledispatch
@@ -209,9 +222,9 @@ def _(event: E.CandidatesProposed, s: TreeState, rec: Any) -> tuple[int, ...]:
     node = _node(s, event.node_id, "candidates_proposed")
     node.rounds += 1
     for c in event.candidates:
-        _usage(s, c.usage)
+        _usage(s, part(c, "usage"))
         node.proposed += 1
-        node.valid_proposed += c.action is not None
+        node.valid_proposed += part(c, "action") is not None
     return (node.node_id,)
 
 
@@ -224,7 +237,7 @@ def _(event: E.CandidatesMerged, s: TreeState, rec: Any) -> tuple[int, ...]:
 @_meaning.register
 def _(event: E.CandidatesRanked, s: TreeState, rec: Any) -> tuple[int, ...]:
     for q in event.queries:
-        _usage(s, q.usage)
+        _usage(s, part(q, "usage"))
     return (_node(s, event.node_id, "candidates_ranked").node_id,)
 
 
@@ -233,11 +246,12 @@ def _(event: E.ChildrenCreated, s: TreeState, rec: Any) -> tuple[int, ...]:
     parent = _node(s, event.parent_id, "children_created")
     made = []
     for c in event.children:
-        if c.node_id in s.nodes:
-            raise InvalidStream(f"children_created: node {c.node_id} already exists")
-        s.nodes[c.node_id] = child_node(parent, c, rec.seq)
-        parent.children.append(c.node_id)
-        made.append(c.node_id)
+        node = child_node(parent, c, rec.seq)
+        if node.node_id in s.nodes:
+            raise InvalidStream(f"children_created: node {node.node_id} already exists")
+        s.nodes[node.node_id] = node
+        parent.children.append(node.node_id)
+        made.append(node.node_id)
     return (parent.node_id, *made)
 
 
@@ -259,7 +273,7 @@ def _(event: E.NodeExpanded, s: TreeState, rec: Any) -> tuple[int, ...]:
     node.snapshot = event.snapshot
     if not node.ok:
         node.status = "failure"
-    s.env_steps += event.cost.steps
+    s.env_steps += part(event.cost, "steps")
     return (node.node_id,)
 
 
@@ -272,9 +286,9 @@ def _(event: E.NodeJudged, s: TreeState, rec: Any) -> tuple[int, ...]:
         s.successes.append(node.node_id)
     node.status = event.status
     node.reward = event.reward
-    for part in (event.outcome, event.process):
-        if part is not None:
-            _usage(s, part.usage)
+    for judgment in (event.outcome, event.process):
+        if judgment is not None:
+            _usage(s, part(judgment, "usage"))
     return (node.node_id,)
 
 
@@ -283,7 +297,7 @@ def _(event: E.RolloutFinished, s: TreeState, rec: Any) -> tuple[int, ...]:
     _node(s, event.node_id, "rollout_finished")
     s.rollouts += 1
     _usage(s, event.usage)
-    s.env_steps += event.cost.steps
+    s.env_steps += part(event.cost, "steps")
     return (event.node_id,)
 
 
@@ -353,11 +367,15 @@ def rows(event: E.Event, tree_id: str, seq: int) -> list[tuple[str, dict[str, An
 def _(event: E.CandidatesProposed, tree_id: str, seq: int) -> list[tuple[str, dict[str, Any]]]:
     # compact JSON text, as the payload holds it; an unparsable proposal's action is JSON null
     # (not SQL NULL), as the payload view showed it
-    return [("proj_candidates", {
-        "tree_id": tree_id, "node_id": event.node_id, "candidate": c.index, "backend": c.backend, "raw": c.raw,
-        "action": orjson.dumps(c.action).decode(), "valid": c.action is not None, "error": c.error,
-        "description": c.description, "thought": c.thought, "seq": seq,
-    }) for c in event.candidates]
+    out = []
+    for c in event.candidates:
+        c = c if c.__class__ is dict else c.__dict__  # a model's fields are its __dict__
+        out.append(("proj_candidates", {
+            "tree_id": tree_id, "node_id": event.node_id, "candidate": c["index"], "backend": c["backend"],
+            "raw": c["raw"], "action": orjson.dumps(c["action"]).decode(), "valid": c["action"] is not None,
+            "error": c["error"], "description": c["description"], "thought": c["thought"], "seq": seq,
+        }))
+    return out
 
 
 @rows.register
@@ -365,11 +383,11 @@ def _(event: E.NodeJudged, tree_id: str, seq: int) -> list[tuple[str, dict[str, 
     outcome, process = event.outcome, event.process
     return [("proj_judgments", {
         "tree_id": tree_id, "node_id": event.node_id, "status": event.status, "reward": event.reward,
-        "rationale": None if outcome is None else outcome.rationale,
-        "outcome_backend": None if outcome is None else outcome.backend,
-        "logit_valid": None if process is None else process.logit_valid,
-        "logit_invalid": None if process is None else process.logit_invalid,
-        "process_reward": None if process is None else process.reward,
+        "rationale": None if outcome is None else part(outcome, "rationale"),
+        "outcome_backend": None if outcome is None else part(outcome, "backend"),
+        "logit_valid": None if process is None else part(process, "logit_valid"),
+        "logit_invalid": None if process is None else part(process, "logit_invalid"),
+        "process_reward": None if process is None else part(process, "reward"),
         "seq": seq,
     })]
 
@@ -404,7 +422,7 @@ def apply(state: TreeState, event: Any, typed_event: E.Event | None = None) -> T
     if kind in _TREE_SEARCH_TYPES or kind == "tree_started":
         if state.finished and kind != "tree_started":
             raise InvalidStream(f"{kind}: the tree has already finished")
-        ev = typed(event) if typed_event is None else typed_event
+        ev = shallow(event) if typed_event is None else typed_event
         cls = ev.__class__
         meaning = _MEANINGS.get(cls) or _MEANINGS.setdefault(cls, _meaning.dispatch(cls))
         state.last_touched = meaning(ev, state, event)

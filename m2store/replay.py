@@ -5,18 +5,19 @@ line per event is a ``singledispatch`` over the typed events, saying what each r
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import singledispatch
-from typing import Any, Iterator
+from typing import Any, Iterator, NamedTuple
 
 from m2store import events as E
-from m2store.catalog import catalog_of, typed
+from m2store.catalog import catalog_of, part, shallow
 from m2store.reducer import TreeState, apply, without_gc
 from m2store.store import Store
 
 
-@dataclass(frozen=True)
-class Frame:
+class Frame(NamedTuple):
+    """The tree after one event (a named tuple: a replay makes one per event, and a frozen
+    dataclass spent a microsecond on each)."""
+
     seq: int
     version: int
     type: str
@@ -36,7 +37,7 @@ def summarize(ev: Any) -> str:
     """One line saying what an event records (its type, for an event no summary knows)."""
     if catalog_of(ev.type) is None:
         return ev.type
-    return _summary(typed(ev))
+    return _summary(shallow(ev))
 
 
 @singledispatch
@@ -56,8 +57,8 @@ def _(ev: E.NodeSelected) -> str:
 
 @_summary.register
 def _(ev: E.CandidatesProposed) -> str:
-    parts = [(c.description or c.action.get("action", "?")) if c.action else f"invalid ({c.error})"
-             for c in ev.candidates]
+    parts = [(part(c, "description") or action.get("action", "?")) if (action := part(c, "action"))
+             else f"invalid ({part(c, 'error')})" for c in ev.candidates]
     return f"node {ev.node_id}: {len(parts)} proposals: " + "; ".join(parts)
 
 
@@ -73,7 +74,7 @@ def _(ev: E.CandidatesRanked) -> str:
 
 @_summary.register
 def _(ev: E.ChildrenCreated) -> str:
-    kids = ", ".join(f"{c.node_id} (prior {c.prior:.2f})" for c in ev.children)
+    kids = ", ".join(f"{part(c, 'node_id')} (prior {part(c, 'prior'):.2f})" for c in ev.children)
     return f"node {ev.parent_id}: children {kids}"
 
 
@@ -126,7 +127,7 @@ def frames(store: Store, tree_id: str, until_seq: int | None = None) -> Iterator
             for ev in events[start:start + _BLOCK]:
                 kind = ev.type
                 if catalog_of(kind) is not None:  # parsed once: for the reducer and the summary
-                    event = typed(ev)
+                    event = shallow(ev)
                     apply(state, ev, event)
                     summary = _summary(event)
                 else:

@@ -534,7 +534,11 @@ def _recorded(row: tuple) -> RecordedEvent:
     if cls is not None and schema_version < cls.VERSION:
         data = catalog.upcast(kind, schema_version, data)
     recorded_at = datetime.fromtimestamp(recorded_us / 1e6, timezone.utc)
-    return RecordedEvent(seq, event_id, stream_id, version, kind, data, recorded_at, run_id)
+    # the tuple built directly: RecordedEvent.__new__ is a Python frame per event read
+    return _tuple_new(RecordedEvent, (seq, event_id, stream_id, version, kind, data, recorded_at, run_id, None))
+
+
+_tuple_new = tuple.__new__
 
 
 def new_tree_id() -> str:
