@@ -15,8 +15,9 @@ catalog       its events live in                           registered by
 ``loop``      ``loop:<id>`` / ``loop``                     :mod:`trainer.events`
 ============  ===========================================  ==============================
 
-A reducer never reads a payload dict: a recorded event is parsed into its class once
-(:func:`typed`, after upcasting) and dispatched on that class.  A stream's reducer ignores
+A reducer dispatches on the event's class: a recorded event is parsed into its class once
+(:func:`typed`, after upcasting; for a fold of the log :func:`shallow`, the event object
+alone, its nested parts read with :func:`part` as the payload holds them).  A stream's reducer ignores
 events of other catalogs that share its stream id (the tree's state never depends on
 recycling), so every process folds a stream to the same state whatever it imported.
 """

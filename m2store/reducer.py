@@ -3,12 +3,13 @@ tree's events mean.
 
 It is a ``functools.singledispatch`` over the event classes of the tree catalog
 (:data:`TREE`, registered in :mod:`m2store.catalog`): a recorded event is parsed into its
-class once and dispatched on it; no payload dict is read.  The live miner folds each batch
-as it commits it (the typed events it just wrote, no round trip), ``m2 replay`` folds event
-by event, the projection tables are written from the fold's state and the SQL views read
-them.  For speed the state is mutated in
-place and returned (a fold owns its state); :meth:`TreeState.copy` gives an independent
-snapshot where one is needed.
+class once and dispatched on it (read back from the log, the event object alone: its nested
+parts are read with :func:`m2store.catalog.part`, as the payload holds them).  The live
+miner folds each batch as it commits it (the typed events it just wrote, no round trip),
+``m2 replay`` folds event by event, the projection tables are written from the fold's state
+(and from :func:`rows`, what each event adds beside it) and the SQL views read them.  For
+speed the state is mutated in place and returned (a fold owns its state);
+:meth:`TreeState.copy` gives an independent snapshot where one is needed.
 
 Q and N follow the paper (eq. 2): on each backpropagation through a node,
 ``Q_i = (Q_{i-1} N_{i-1} + R_i) / (N_{i-1} + 1)`` and ``N_i = N_{i-1} + 1``.  A node that
@@ -407,7 +408,8 @@ _MEANINGS: dict[type, Any] = {}
 def apply(state: TreeState, event: Any, typed_event: E.Event | None = None) -> TreeState:
     """Fold one recorded event (anything with ``type``, ``version``, ``seq`` and a payload or
     a typed ``event``) into a tree's state; ``typed_event``: the event already parsed
-    (:func:`m2store.catalog.typed`), for a caller that reads it too.
+    (:func:`m2store.catalog.typed` or :func:`~m2store.catalog.shallow`), for a caller that
+    reads it too.
 
     Events of other catalogs in the tree's stream (intent recycling's, after the tree's end)
     advance its version and mean nothing for the tree: its state is the same whether or
