@@ -1,7 +1,7 @@
 """Typed events and one reducer per stream (issue 16), measured against an earlier revision.
 
-    python bench/bench_events.py                    # against the revision before the change
-    python bench/bench_events.py --baseline REV     # against any revision
+    python bench/bench_events.py                    # against main's typed events and the revision before them
+    python bench/bench_events.py --baseline REV     # against any revision (repeat for several)
 
 The same measurement runs on this working tree and on the baseline revision (extracted
 with ``git archive`` into a temporary directory), each in its own process, twice, order
@@ -30,11 +30,13 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from _report import command_line, write_section  # noqa: E402
 
-BASELINE = "4552135"  # main before issue 16's typed reducers
-NOTE = ("The live fold (what the search pays per iteration) no longer dumps each event to a dict: it folds the "
-        "typed events it just appended. A fold of events read back builds each payload into its event classes (no "
-        "validation: payloads were validated on append), about 4 µs an event for ~3.5 objects; that is the cost "
-        "of the log fold, replay and a projection rebuild.")
+# main with issue 16's typed reducers (f330a6e), and main before them (4552135)
+BASELINES = ["f330a6e", "4552135"]
+NOTE = ("The live fold (what the search pays per iteration) folds the typed events it just appended. At f330a6e a "
+        "fold of events read back built each payload into its event classes, nested models included (~3.5 objects "
+        "an event, about 4 µs); now it builds the event object alone over its payload (`m2store.catalog.shallow`), "
+        "its nested parts read as the payload holds them (`catalog.part`), dispatched on its class as before; replay "
+        "frames are named tuples. Baselines run on the same store builder, each in its own process.")
 
 # Runs inside the measured checkout (its own m2store); prints one JSON line.
 _MEASURE = r'''
@@ -98,6 +100,7 @@ def measure(checkout: Path) -> dict:
 
 
 def extract(rev: str, into: Path) -> Path:
+    into.mkdir(parents=True)
     archive = into / "base.tar"
     subprocess.run(["git", "archive", "-o", str(archive), rev], cwd=ROOT, check=True)
     with tarfile.open(archive) as tar:
@@ -107,27 +110,31 @@ def extract(rev: str, into: Path) -> Path:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--baseline", default=BASELINE, help="the revision to compare with")
+    ap.add_argument("--baseline", action="append", help="a revision to compare with (repeatable) "
+                    f"[{', '.join(BASELINES)}]")
     args = ap.parse_args()
+    revs = args.baseline or BASELINES
     with tempfile.TemporaryDirectory() as tmp:
-        base = extract(args.baseline, Path(tmp))
-        runs: dict[str, list[dict]] = {"baseline": [], "now": []}
-        for who in ("baseline", "now", "now", "baseline"):
-            runs[who].append(measure(base if who == "baseline" else ROOT))
+        where = {"now": ROOT, **{rev: extract(rev, Path(tmp) / rev) for rev in revs}}
+        runs: dict[str, list[dict]] = {who: [] for who in where}
+        order = list(where)
+        for who in order + order[::-1]:  # each twice, the second round in the reverse order
+            runs[who].append(measure(where[who]))
     med = {who: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for who, rs in runs.items()}
-    b, m = med["baseline"], med["now"]
-    rows = [("live fold (batches as committed), events per CPU-second", f"{m['live']:,.0f}", f"{b['live']:,.0f}"),
-            (f"log fold ({int(m['events']):,} events read back), events per CPU-second", f"{m['fold']:,.0f}",
-             f"{b['fold']:,.0f}"),
-            ("replay of a 10,000-node tree, CPU s", f"{m['replay_s']:.2f}", f"{b['replay_s']:.2f}"),
-            ("projection refresh of 1,000 new events, CPU ms", f"{m['refresh_ms']:.1f}", f"{b['refresh_ms']:.1f}"),
-            ("projection rebuild of 20 trees, CPU ms", f"{m['rebuild_ms']:.0f}", f"{b['rebuild_ms']:.0f}")]
-    lines = ["| what | now | baseline |", "| --- | ---: | ---: |"] + [f"| {a} | {x} | {y} |" for a, x, y in rows]
+    whos = list(where)
+    def row(label: str, key: str, fmt: str) -> str:
+        return f"| {label} | " + " | ".join(format(med[w][key], fmt) for w in whos) + " |"
+    lines = ["| what | now | " + " | ".join(f"`{r}`" for r in revs) + " |", "| --- |" + " ---: |" * len(whos),
+             row("live fold (batches as committed), events per CPU-second", "live", ",.0f"),
+             row(f"log fold ({int(med['now']['events']):,} events read back), events per CPU-second", "fold", ",.0f"),
+             row("replay of a 10,000-node tree, CPU s (target <= 1 s)", "replay_s", ".2f"),
+             row("projection refresh of 1,000 new events, CPU ms (target <= 50 ms)", "refresh_ms", ".1f"),
+             row("projection rebuild of 20 trees, CPU ms", "rebuild_ms", ",.0f")]
     load = os.getloadavg()[0]
-    body = (f"Baseline: revision `{args.baseline}` (untyped dict reducer), measured in the same run; "
-            "each side twice in its own process, order alternated, medians; CPU seconds of the measuring "
-            f"process (load average {load:.1f} on {os.cpu_count()} cores at the end).\n\n" + "\n".join(lines)
-            + "\n\n" + NOTE + f"\n\nCommand: `{command_line()}`")
+    body = (f"Baselines: revisions {', '.join(f'`{r}`' for r in revs)}, measured in the same run; "
+            "each twice in its own process, the second round in the reverse order, medians; CPU seconds of the "
+            f"measuring process (load average {load:.1f} on {os.cpu_count()} cores at the end).\n\n"
+            + "\n".join(lines) + "\n\n" + NOTE + f"\n\nCommand: `{command_line()}`")
     print(body)
     write_section("Typed events, one reducer per stream (bench_events.py)", body)
 

@@ -133,59 +133,66 @@ def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
     cache: dict[str, TreeState] = store.__dict__.setdefault("_proj_cache", {})
     while True:
         new = store.events_since(result.last_seq, limit=batch)
-        if not new:
+        if new:
+            _project(store, new, cache, result)
+        if len(new) < batch:  # the end of the log (no query more to find it empty)
             for cat in catalogs().values():
                 if cat.projection is not None:
                     cat.projection(store)
             store.projected_seq = result.last_seq
             return result
-        states: dict[str, TreeState] = {}
-        touched: dict[str, set[int]] = {}
-        skip: set[str] = set()
-        added: dict[str, list[dict[str, Any]]] = {t: [] for t in ROW_TABLES}
-        with without_gc():
-            _fold_new(store, new, cache, states, touched, skip, added)
-        tree_rows, node_rows = [], []
-        for sid, state in states.items():
-            tree_rows.append(_tree_row(state))
-            node_rows.extend(_node_row(sid, state.nodes[i]) for i in sorted(touched[sid]))
-        con = store.con
-        con.execute("BEGIN TRANSACTION")
-        try:
-            if states:
-                con.register("_m2_trees", pa.Table.from_pylist(tree_rows, _TREE_SCHEMA))
-                con.register("_m2_nodes", pa.Table.from_pylist(node_rows, _NODE_SCHEMA))
-                # rows keyed by their primary key: replaced in place, no scan for deletes
-                con.execute(f"INSERT OR REPLACE INTO proj_trees ({', '.join(_TREE_COLS)}) "
-                            f"SELECT {_casts(_TREE_COLS, _JSON_TREE | _NULLABLE_JSON_TREE)} FROM _m2_trees")
-                con.execute(
-                    f"INSERT OR REPLACE INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} FROM _m2_nodes"
-                )
-            for table, table_rows in added.items():
-                if table_rows:  # appended once: the checkpoint below passes their events
-                    con.register("_m2_rows", pa.Table.from_pylist(table_rows, _ROW_SCHEMAS[table]))
-                    con.execute(f"INSERT INTO {table} SELECT {_casts(ROW_TABLES[table], _JSON_ROWS)} FROM _m2_rows")
-                    con.unregister("_m2_rows")
+
+
+def _project(store: Store, new: list[Any], cache: dict[str, TreeState], result: RefreshResult) -> None:
+    """Fold one batch of the log onto the projection tables, in one transaction with the
+    checkpoint that passes it."""
+    states: dict[str, TreeState] = {}
+    touched: dict[str, set[int]] = {}
+    skip: set[str] = set()
+    added: dict[str, list[dict[str, Any]]] = {t: [] for t in ROW_TABLES}
+    with without_gc():
+        _fold_new(store, new, cache, states, touched, skip, added)
+    tree_rows, node_rows = [], []
+    for sid, state in states.items():
+        tree_rows.append(_tree_row(state))
+        node_rows.extend(_node_row(sid, state.nodes[i]) for i in sorted(touched[sid]))
+    con = store.con
+    con.execute("BEGIN TRANSACTION")
+    try:
+        if states:
+            con.register("_m2_trees", pa.Table.from_pylist(tree_rows, _TREE_SCHEMA))
+            con.register("_m2_nodes", pa.Table.from_pylist(node_rows, _NODE_SCHEMA))
+            # rows keyed by their primary key: replaced in place, no scan for deletes
+            con.execute(f"INSERT OR REPLACE INTO proj_trees ({', '.join(_TREE_COLS)}) "
+                        f"SELECT {_casts(_TREE_COLS, _JSON_TREE | _NULLABLE_JSON_TREE)} FROM _m2_trees")
             con.execute(
-                "INSERT OR REPLACE INTO projection_checkpoints VALUES (?, ?, ?)",
-                [CHECKPOINT, new[-1].seq, datetime.now(timezone.utc)],
+                f"INSERT OR REPLACE INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} FROM _m2_nodes"
             )
-            con.execute("COMMIT")
-        except BaseException:
-            con.execute("ROLLBACK")
-            cache.clear()
-            raise
-        finally:
-            for name in ("_m2_trees", "_m2_nodes", "_m2_rows"):
-                try:
-                    con.unregister(name)
-                except Exception:
-                    pass
-        cache.update(states)
-        result.events += len(new)
-        result.trees += len(states)
-        result.nodes_written += len(node_rows)
-        result.last_seq = new[-1].seq
+        for table, table_rows in added.items():
+            if table_rows:  # appended once: the checkpoint below passes their events
+                con.register("_m2_rows", pa.Table.from_pylist(table_rows, _ROW_SCHEMAS[table]))
+                con.execute(f"INSERT INTO {table} SELECT {_casts(ROW_TABLES[table], _JSON_ROWS)} FROM _m2_rows")
+                con.unregister("_m2_rows")
+        con.execute(
+            "INSERT OR REPLACE INTO projection_checkpoints VALUES (?, ?, ?)",
+            [CHECKPOINT, new[-1].seq, datetime.now(timezone.utc)],
+        )
+        con.execute("COMMIT")
+    except BaseException:
+        con.execute("ROLLBACK")
+        cache.clear()
+        raise
+    finally:
+        for name in ("_m2_trees", "_m2_nodes", "_m2_rows"):
+            try:
+                con.unregister(name)
+            except Exception:
+                pass
+    cache.update(states)
+    result.events += len(new)
+    result.trees += len(states)
+    result.nodes_written += len(node_rows)
+    result.last_seq = new[-1].seq
 
 
 def _fold_new(store: Store, new: list[Any], cache: dict[str, TreeState], states: dict[str, TreeState],
@@ -205,7 +212,7 @@ def _fold_new(store: Store, new: list[Any], cache: dict[str, TreeState], states:
         if state is None:
             cached = cache.get(sid)
             state = cached if cached is not None and cached.last_seq == _tree_seq(store, sid, cached) else None
-            if state is None:
+            if state is None and ev.version != 1:  # a stream's first event: nothing is projected yet
                 state = load_state(store, sid)
             if state is None:
                 if ev.type != "tree_started":
