@@ -14,10 +14,12 @@ from hypothesis import strategies as st
 from m2store import Store
 from m2store import events as E
 from m2store import runs
-from m2store.catalog import Catalog, catalog_of, catalogs, register, typed
+from m2store import replay
+from m2store.catalog import Catalog, catalog_of, catalogs, register, shallow, typed
 from m2store.events import RecordedEvent
 from m2store.projections import ORACLE_CANDIDATES, ORACLE_JUDGMENTS, verify
-from m2store.reducer import ROW_TABLES, TREE, TreeState, fold
+from m2store.reducer import ROW_TABLES, TREE, TreeState, fold, rows
+from m2store.replay import summarize
 from m2store.synthetic import tree_batches
 
 
@@ -37,6 +39,20 @@ def test_a_recorded_event_is_built_into_the_object_validation_gives(seed, iterat
         built = typed(rec)
         assert type(built) is E.CATALOG[rec.type]
         assert built.model_dump(mode="json") == rec.typed().model_dump(mode="json") == rec.payload
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 30))
+def test_a_shallow_event_reads_as_the_typed_one(seed, iterations):
+    """What the fold of the log reads (catalog.shallow: nested parts as the payload holds
+    them) says what the typed event says: the same summary, the same projected rows."""
+    events = [ev for b in tree_batches(random.Random(seed), iterations, finish=True) for ev in b]
+    for ev, rec in zip(events, _recorded([events])):
+        flat = shallow(rec)
+        assert type(flat) is type(ev)
+        assert getattr(flat, "node_id", None) == getattr(ev, "node_id", None)
+        assert summarize(RecordedEvent(*rec[:8], event=flat)) == summarize(rec) == replay._summary(ev)
+        assert rows(flat, "t", rec.seq) == rows(typed(rec), "t", rec.seq) == rows(ev, "t", rec.seq)
 
 
 def test_a_payload_written_before_a_field_existed_gets_its_default():
