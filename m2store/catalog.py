@@ -15,8 +15,9 @@ catalog       its events live in                           registered by
 ``loop``      ``loop:<id>`` / ``loop``                     :mod:`trainer.events`
 ============  ===========================================  ==============================
 
-A reducer never reads a payload dict: a recorded event is parsed into its class once
-(:func:`typed`, after upcasting) and dispatched on that class.  A stream's reducer ignores
+A reducer dispatches on the event's class: a recorded event is parsed into its class once
+(:func:`typed`, after upcasting; for a fold of the log :func:`shallow`, the event object
+alone, its nested parts read with :func:`part` as the payload holds them).  A stream's reducer ignores
 events of other catalogs that share its stream id (the tree's state never depends on
 recycling), so every process folds a stream to the same state whatever it imported.
 """
@@ -95,62 +96,144 @@ def typed(event: Any) -> E.Event:
     that lacks fields (written before a field with a default was added) is validated.  The
     objects built share the payload's plain values, and carry no ``event_id`` (the recorded
     envelope has it; :meth:`RecordedEvent.typed` gives a validated event with it)."""
-    if isinstance(event, E.Event):
+    if event.__class__ is _Recorded:  # its fields by index: no property call per field
+        done, kind, payload = event[8], event[4], event[5]
+    elif isinstance(event, E.Event):
         return event
-    done = event.event
+    else:
+        done, kind, payload = event.event, event.type, None
     if done is not None:
         return done
-    cls = E.CATALOG.get(event.type)
+    cls = E.CATALOG.get(kind)
     if cls is None:
-        raise InvalidEvent(f"unknown event type {event.type!r}: no registered catalog holds it")
+        raise InvalidEvent(f"unknown event type {kind!r}: no registered catalog holds it")
     build = _BUILDERS.get(cls)
     if build is None:
         build = _builder(cls)
-    return build(event.payload)
+    return build(event.payload if payload is None else payload)
 
 
-_BUILDERS: dict[type, Callable[[dict[str, Any]], Any]] = {}
-_new = object.__new__
-_set = object.__setattr__
+_Recorded = E.RecordedEvent
 
 
-def _builder(cls: type[BaseModel]) -> Callable[[dict[str, Any]], Any]:
-    """``payload dict -> cls instance`` without validation: nested models built the same way."""
-    convert = tuple((name, c) for name, f in cls.model_fields.items() if (c := _nested(f.annotation)) is not None)
+def shallow(event: Any) -> E.Event:
+    """A recorded event as its class for a fold: the event object itself, its nested parts
+    (a candidate, a usage, an observation) as the payload holds them — plain dicts, read
+    with :func:`part` — or as built, for an event folded as committed.
+
+    The tree's reducer, replay and the projection's rows read events this way: building
+    each nested model was most of the cost of folding the log (~3.5 objects an event)."""
+    if event.__class__ is _Recorded:
+        done, kind, payload = event[8], event[4], event[5]
+    elif isinstance(event, E.Event):
+        return event
+    else:
+        done, kind, payload = event.event, event.type, None
+    if done is not None:
+        return done
+    cls = E.CATALOG.get(kind)
+    if cls is None:
+        raise InvalidEvent(f"unknown event type {kind!r}: no registered catalog holds it")
+    build = _SHALLOW.get(cls)
+    if build is None:
+        build = _shallow_builder(cls)
+    return build(event.payload if payload is None else payload)
+
+
+def part(value: Any, name: str) -> Any:
+    """A field of an event's nested part, whether built (a model) or as the payload holds it."""
+    return value[name] if value.__class__ is dict else getattr(value, name)
+
+
+_SHALLOW: dict[type, Callable[[dict[str, Any]], Any]] = {}
+
+
+def _shallow_builder(cls: type[BaseModel]) -> Callable[[dict[str, Any]], Any]:
     names = frozenset(name for name, f in cls.model_fields.items() if not f.exclude)
-    size, validate = len(names), cls.model_validate
+    size, validate, new = len(names), cls.model_validate, object.__new__
+    set_dict, set_fields, set_extra, set_private = (_SETTERS[k] for k in ("_dict", "_fields_set", "_extra", "_private"))
 
     def build(d: dict[str, Any]) -> Any:
         if len(d) != size:  # an older payload, without a field added since: defaults by validation
             return validate(d)
-        if convert:
-            d = d.copy()
-            for name, c in convert:
-                d[name] = c(d[name])
-        obj = _new(cls)
-        _set(obj, "__dict__", d)
-        _set(obj, "__pydantic_fields_set__", names)
-        _set(obj, "__pydantic_extra__", None)
-        _set(obj, "__pydantic_private__", None)
+        obj = new(cls)
+        set_dict(obj, d)
+        set_fields(obj, names)
+        set_extra(obj, None)
+        set_private(obj, None)
         return obj
 
+    _SHALLOW[cls] = build
+    return build
+
+
+_BUILDERS: dict[type, Callable[[dict[str, Any]], Any]] = {}
+
+
+# what pydantic's own construction sets on a model, written through the slots' descriptors
+# (no lookup by name: a third less than object.__setattr__)
+_SETTERS = {alias: BaseModel.__dict__[slot].__set__ for alias, slot in (
+    ("_dict", "__dict__"), ("_fields_set", "__pydantic_fields_set__"), ("_extra", "__pydantic_extra__"),
+    ("_private", "__pydantic_private__"))}
+
+
+def _builder(cls: type[BaseModel]) -> Callable[[dict[str, Any]], Any]:
+    """``payload dict -> cls instance`` without validation, nested models built the same way.
+
+    The function is generated per class (its fields known when it is written), so that
+    building an event costs the objects it makes and little else: no loop over the fields,
+    no closure per nested value (this is most of what a fold of the log costs)."""
+    names = frozenset(name for name, f in cls.model_fields.items() if not f.exclude)
+    env: dict[str, Any] = {"_cls": cls, "_new": object.__new__, "_names": names, "_validate": cls.model_validate,
+                           **_SETTERS}
+    lines = []
+    for i, (name, f) in enumerate(cls.model_fields.items()):
+        kind, inner = _nested(f.annotation)
+        if kind is None:
+            if _holds_model(f.annotation):  # a shape not written out here: validation builds it
+                _BUILDERS[cls] = cls.model_validate
+                return cls.model_validate
+            continue
+        b = f"_b{i}"
+        env[b] = _BUILDERS.get(inner) or _builder(inner)
+        if kind == "model":
+            lines.append(f"    d[{name!r}] = {b}(d[{name!r}])")
+        elif kind == "optional":
+            lines.append(f"    v = d[{name!r}]\n    if v is not None: d[{name!r}] = {b}(v)")
+        else:
+            lines.append(f"    d[{name!r}] = [{b}(x) for x in d[{name!r}]]")
+    src = (f"def build(d):\n"
+           f"    if len(d) != {len(names)}: return _validate(d)  # older payload: defaults by validation\n"
+           + ("    d = d.copy()\n" + "\n".join(lines) + "\n" if lines else "")
+           + "    obj = _new(_cls)\n    _dict(obj, d)\n    _fields_set(obj, _names)\n    _extra(obj, None)\n"
+             "    _private(obj, None)\n    return obj\n")
+    exec(compile(src, f"<builder of {cls.__name__}>", "exec"), env)
+    build = env["build"]
     _BUILDERS[cls] = build
     return build
 
 
-def _nested(annotation: Any) -> Callable[[Any], Any] | None:
-    """How to build a field's value if it holds models (``M``, ``M | None``, ``list[M]``)."""
+def _holds_model(annotation: Any) -> bool:
+    if isinstance(annotation, type):
+        return issubclass(annotation, BaseModel)
+    return any(_holds_model(a) for a in typing.get_args(annotation))
+
+
+def _nested(annotation: Any) -> tuple[str | None, Any]:
+    """Whether a field holds models: ``("model", M)``, ``("optional", M)`` for ``M | None``,
+    ``("list", M)`` for ``list[M]``, else ``(None, None)``."""
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return _BUILDERS.get(annotation) or _builder(annotation)
+        return "model", annotation
     origin = typing.get_origin(annotation)
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(annotation) if a is not type(None)]
-        inner = _nested(args[0]) if len(args) == 1 else None
-        return None if inner is None else (lambda v: None if v is None else inner(v))
-    if origin is list:
-        inner = _nested(typing.get_args(annotation)[0])
-        return None if inner is None else (lambda v: [inner(x) for x in v])
-    return None
+        if len(args) == 1 and _nested(args[0])[0] == "model":
+            return "optional", args[0]
+    elif origin is list:
+        (arg,) = typing.get_args(annotation)
+        if _nested(arg)[0] == "model":
+            return "list", arg
+    return None, None
 
 
-__all__ = ["Catalog", "catalog_of", "catalogs", "register", "typed"]
+__all__ = ["Catalog", "catalog_of", "catalogs", "part", "register", "shallow", "typed"]
