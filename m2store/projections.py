@@ -150,26 +150,33 @@ def _project(store: Store, new: list[Any], cache: dict[str, TreeState], result: 
     touched: dict[str, set[int]] = {}
     skip: set[str] = set()
     added: dict[str, list[dict[str, Any]]] = {t: [] for t in ROW_TABLES}
+    projected: dict[str, int] = {}  # tree -> its highest node id already in proj_nodes
     with without_gc():
-        _fold_new(store, new, cache, states, touched, skip, added)
-    tree_rows, node_rows = [], []
+        _fold_new(store, new, cache, states, touched, skip, added, projected)
+    tree_rows, node_rows, new_node_rows = [], [], []
     for sid, state in states.items():
         tree_rows.append(_tree_row(state))
-        node_rows.extend(_node_row(sid, state.nodes[i]) for i in sorted(touched[sid]))
+        last = projected[sid]
+        for i in sorted(touched[sid]):  # node ids only grow: a higher one has no row yet
+            (node_rows if i <= last else new_node_rows).append(_node_row(sid, state.nodes[i]))
     con = store.con
     con.execute("BEGIN TRANSACTION")
     try:
         if states:
             con.register("_m2_trees", pa.Table.from_pylist(tree_rows, _TREE_SCHEMA))
             con.register("_m2_nodes", pa.Table.from_pylist(node_rows, _NODE_SCHEMA))
+            con.register("_m2_new_nodes", pa.Table.from_pylist(new_node_rows, _NODE_SCHEMA))
             # rows keyed by their primary key: replaced in place, no scan for deletes (a tree's
             # few rows are deleted and written again: a fifth less than DuckDB's replace)
             con.execute("DELETE FROM proj_trees WHERE tree_id IN (SELECT tree_id FROM _m2_trees)")
             con.execute(f"INSERT INTO proj_trees ({', '.join(_TREE_COLS)}) "
                         f"SELECT {_casts(_TREE_COLS, _JSON_TREE | _NULLABLE_JSON_TREE)} FROM _m2_trees")
-            con.execute(
-                f"INSERT OR REPLACE INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} FROM _m2_nodes"
-            )
+            if node_rows:
+                con.execute(f"INSERT OR REPLACE INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} "
+                            "FROM _m2_nodes")
+            if new_node_rows:  # a plain insert: a third of the replace's cost
+                con.execute(f"INSERT INTO proj_nodes SELECT tree_id, {_casts(_NODE_COLS, _JSON_NODE)} "
+                            "FROM _m2_new_nodes")
         for table, table_rows in added.items():
             if table_rows:  # appended once: the checkpoint below passes their events
                 con.register("_m2_rows", pa.Table.from_pylist(table_rows, _ROW_SCHEMAS[table]))
@@ -186,7 +193,7 @@ def _project(store: Store, new: list[Any], cache: dict[str, TreeState], result: 
         cache.clear()
         raise
     finally:
-        for name in ("_m2_trees", "_m2_nodes", "_m2_rows"):
+        for name in ("_m2_trees", "_m2_nodes", "_m2_new_nodes", "_m2_rows"):
             try:
                 con.unregister(name)
             except Exception:
@@ -194,14 +201,16 @@ def _project(store: Store, new: list[Any], cache: dict[str, TreeState], result: 
     cache.update(states)
     result.events += len(new)
     result.trees += len(states)
-    result.nodes_written += len(node_rows)
+    result.nodes_written += len(node_rows) + len(new_node_rows)
     result.last_seq = new[-1].seq
 
 
 def _fold_new(store: Store, new: list[Any], cache: dict[str, TreeState], states: dict[str, TreeState],
-              touched: dict[str, set[int]], skip: set[str], added: dict[str, list[dict[str, Any]]]) -> None:
+              touched: dict[str, set[int]], skip: set[str], added: dict[str, list[dict[str, Any]]],
+              projected: dict[str, int]) -> None:
     """Fold a batch of the log onto the stored (or cached) state of each tree it touches,
-    and collect the rows its events add beside the state (``added``, by table)."""
+    and collect the rows its events add beside the state (``added``, by table) and, per
+    tree, the highest node id its projection held before (``projected``)."""
     for ev in new:
         sid = ev.stream_id
         if catalog_of(ev.type) is None and ev.type not in _warned:
@@ -224,6 +233,7 @@ def _fold_new(store: Store, new: list[Any], cache: dict[str, TreeState], states:
                 state = TreeState(sid)
             states[sid] = state
             touched[sid] = set()
+            projected[sid] = max(state.nodes, default=-1)
         if ev.type in ROW_TYPES:  # parsed once, for the reducer and the rows
             event = shallow(ev)
             apply(state, ev, event)
