@@ -13,12 +13,22 @@ def data(mined_more):
     from trainer.scorers import from_store
 
     with Store.open(mined_more) as store:
-        return from_store(store)
+        data = from_store(store)
+        # tree ids are random: name each tree by the order it was mined in, so the split is fixed
+        data.names = {tid: f"{i:03d}" for i, (tid,) in enumerate(store.sql(
+            "SELECT stream_id FROM events WHERE type = 'tree_started' ORDER BY seq")[1])}
+        return data
 
 
-def _split(items, test_every=3):
-    """A fixed held-out split: every third decision point (by key order)."""
-    items = sorted(items, key=lambda d: d.key)
+def _stable(key: str, names: dict[str, str]) -> tuple[str, int]:
+    tree, _, node = key.rpartition("/")
+    return names[tree], int(node)
+
+
+def _split(items, names, test_every=3):
+    """A fixed held-out split: every third decision point, in the order of (when its tree was
+    mined, node) — the same split in every run of the suite."""
+    items = sorted(items, key=lambda d: _stable(d.key, names))
     test = items[::test_every]
     train = [d for i, d in enumerate(items) if i % test_every]
     return train, test
@@ -38,7 +48,7 @@ def test_infer_scorer_training_improves_heldout_accuracy(data):
     from miner.agents.offline import FEATURES, LinearScorer
     from trainer.scorers import ScorerHyper, decision_accuracy, pair_accuracy, train_infer
 
-    train, test = _split(data.decisions)
+    train, test = _split(data.decisions, data.names)
     train = [dataclasses.replace(d, group="train") for d in train]  # the split is fixed above
     # a start that knows nothing: every weight 0 scores every candidate alike, so it orders
     # no held-out pair and picks no decision (strict comparisons); the trained scorer must
@@ -58,21 +68,25 @@ def test_judge_scorer_training_improves_heldout_accuracy(data):
     from miner.agents.offline import JUDGE_FEATURES, JUDGE_WEIGHTS, LinearScorer
     from trainer.scorers import ScorerHyper, judge_accuracy, train_judge
 
-    train, test = _split(data.judge)
-    train = [dataclasses.replace(s, group="train") for s in train]
     # a start that knows nothing: every weight 0, so every step is called valid (balanced
-    # accuracy exactly 0.5); training must find the signal in the mined data, by a margin
-    # (measured: 0.62 on 22 held-out samples)
+    # accuracy exactly 0.5); training must find the signal in the mined data, by a margin.
+    # Three folds (every sample held out once): one fold of ~23 samples swings by +-0.2
     init = {k: 0.0 for k in JUDGE_WEIGHTS}
-    module, _ = train_judge(train, init, hyper=ScorerHyper(test_fraction=0.0))
     start = LinearScorer(init, JUDGE_FEATURES).to_torch()
+    items = sorted(data.judge, key=lambda d: _stable(d.key, data.names))
+    scores = []
+    for fold in range(3):
+        test = items[fold::3]
+        train = [dataclasses.replace(s, group="train") for i, s in enumerate(items) if i % 3 != fold]
+        module, _ = train_judge(train, init, hyper=ScorerHyper(test_fraction=0.0))
 
-    def balanced(m):
-        a = judge_accuracy(m, test)
-        return (a["positive"] + a["negative"]) / 2
+        def balanced(m):
+            a = judge_accuracy(m, test)
+            return (a["positive"] + a["negative"]) / 2
 
-    assert balanced(start) == pytest.approx(0.5)
-    assert balanced(module) >= 0.55
+        assert balanced(start) == pytest.approx(0.5)
+        scores.append(balanced(module))
+    assert sum(scores) / len(scores) >= 0.55, scores
 
 
 def test_saved_scorer_loads_through_config(data, tmp_path):
