@@ -100,6 +100,7 @@ unicode_text = st.text(st.characters(codec="utf-8", exclude_categories=["Cs"]), 
     lambda t: t.strip() and not set(t) <= K.TYPABLE)
 
 
+@pytest.mark.slow  # 25 round trips through the real adb server (~5 s), as its ASCII sibling above
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(unicode_text)
 @_examples("日本語 ✓", "naïve; rm -rf /", "emoji 🎉")

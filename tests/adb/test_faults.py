@@ -46,7 +46,10 @@ def _bounded(fn, limit_s=90.0):
     return out["value"]
 
 
-@pytest.mark.parametrize("kind,command", FAULTS, ids=IDS)
+# a hang costs its full timeout before the retry: the two hang kinds run in the slow tier
+# (the fast tier keeps test_a_tap_that_hangs_is_a_device_error_and_is_not_sent_twice)
+@pytest.mark.parametrize("kind,command", [pytest.param(k, c, marks=pytest.mark.slow) if k == "hang" else (k, c)
+                                          for k, c in FAULTS], ids=IDS)
 def test_a_passing_fault_is_retried_away(make_device, kind, command):
     dev, env = make_device(task=instantiate("settings.wifi", seed=1), env_kw=FAST)
     good = env.observe()
