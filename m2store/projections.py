@@ -130,7 +130,7 @@ class RefreshResult:
 def refresh(store: Store, batch: int = 50_000) -> RefreshResult:
     """Bring ``proj_trees`` / ``proj_nodes`` up to the end of the log."""
     result = RefreshResult(last_seq=checkpoint(store))
-    cache: dict[str, TreeState] = store.__dict__.setdefault("_proj_cache", {})
+    cache: dict[str, TreeState] = store.projection_cache
     while True:
         new = store.events_since(result.last_seq, limit=batch)
         if new:

@@ -117,6 +117,7 @@ class Store:
         self._next_seq = self._query_next_seq()
         self.store_seconds = 0.0  # time spent in append, for the miner's accounting
         self.projected_seq = -1  # the seq the projection tables were last brought up to here
+        self.projection_cache: dict[str, Any] = {}  # tree -> its projected state, kept by the refresh
         # the connection may write the projection tables: a writable store, or a private snapshot
         self.projects = not read_only or snapshot_dir is not None
 
