@@ -253,10 +253,6 @@ def _is_navigation(step: Step) -> bool:
     return a.action == "click" and bool(re.search(r"navigate up|^back$", step_target(step), re.I))
 
 
-def in_text(v: Value, text: str) -> bool:
-    return value_in(v, norm(text))
-
-
 def _name_in(v: Value, text: str, path_text: str) -> bool:
     """A value on screen; a person's name also by its first name ("Carmen" for Carmen Diaz) when
     the full name showed earlier on the path."""
