@@ -96,6 +96,14 @@ def typed(event: Any) -> E.Event:
     that lacks fields (written before a field with a default was added) is validated.  The
     objects built share the payload's plain values, and carry no ``event_id`` (the recorded
     envelope has it; :meth:`RecordedEvent.typed` gives a validated event with it)."""
+    return _built(event, _BUILDERS, _builder)
+
+
+_Recorded = E.RecordedEvent
+
+
+def _built(event: Any, builders: dict, make: Any) -> E.Event:
+    """``event`` as its class, by the builder ``builders`` holds for it (made by ``make``)."""
     if event.__class__ is _Recorded:  # its fields by index: no property call per field
         done, kind, payload = event[8], event[4], event[5]
     elif isinstance(event, E.Event):
@@ -107,13 +115,10 @@ def typed(event: Any) -> E.Event:
     cls = E.CATALOG.get(kind)
     if cls is None:
         raise InvalidEvent(f"unknown event type {kind!r}: no registered catalog holds it")
-    build = _BUILDERS.get(cls)
+    build = builders.get(cls)
     if build is None:
-        build = _builder(cls)
+        build = make(cls)
     return build(event.payload if payload is None else payload)
-
-
-_Recorded = E.RecordedEvent
 
 
 def shallow(event: Any) -> E.Event:
@@ -123,21 +128,7 @@ def shallow(event: Any) -> E.Event:
 
     The tree's reducer, replay and the projection's rows read events this way: building
     each nested model was most of the cost of folding the log (~3.5 objects an event)."""
-    if event.__class__ is _Recorded:
-        done, kind, payload = event[8], event[4], event[5]
-    elif isinstance(event, E.Event):
-        return event
-    else:
-        done, kind, payload = event.event, event.type, None
-    if done is not None:
-        return done
-    cls = E.CATALOG.get(kind)
-    if cls is None:
-        raise InvalidEvent(f"unknown event type {kind!r}: no registered catalog holds it")
-    build = _SHALLOW.get(cls)
-    if build is None:
-        build = _shallow_builder(cls)
-    return build(event.payload if payload is None else payload)
+    return _built(event, _SHALLOW, _shallow_builder)
 
 
 def part(value: Any, name: str) -> Any:

@@ -71,7 +71,6 @@ def assess(ctx: Context) -> Assessment:
     text_norm = screen.text_norm
     typed = ctx.typed()
     vals = intent.values
-    present = [v for v in vals if value_in(v, text_norm)]
     typed_norm = {norm(t) for t in typed}
     entered = [v for v in vals if value_in(v, text_norm) or norm(v.text) in typed_norm]
     intent_norm = norm(intent.text)
@@ -84,10 +83,9 @@ def assess(ctx: Context) -> Assessment:
         relevance = screen_sim = 0.0
     if vals:
         coverage = len(entered) / len(vals)
-        shown = len(present) / len(vals)
     else:
         ws = set(words_of(screen.text))
-        coverage = shown = (len(intent.words & ws) / len(intent.words)) if intent.words else 0.0
+        coverage = (len(intent.words & ws) / len(intent.words)) if intent.words else 0.0
     progress = 0.0
     if history:
         descs = " ; ".join(s.description for s in history if s.description)
@@ -359,18 +357,24 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
     return not missing, missing
 
 
+def _typed_fields(history):
+    """(index, step, the screen it was typed on, the focused field) for every type step of
+    ``history`` whose screen shows a focused field."""
+    for i, step in enumerate(history):
+        obs = step.observation
+        if step.action.action != "type" or obs is None:
+            continue
+        el = next((e for e in obs.elements if e.editable and e.focused), None)
+        if el is not None:
+            yield i, step, obs, el
+
+
 def _unapplied(ctx: Context) -> set[str]:
     """Texts typed into a field that has its own button beside it (Apply, Add, Go, OK…) which
     the path never tapped afterwards: typed, but never applied (normalised)."""
     out: set[str] = set()
     hist = list(ctx.history)
-    for i, step in enumerate(hist):
-        obs = step.observation
-        if step.action.action != "type" or obs is None:
-            continue
-        el = next((e for e in obs.elements if e.editable and e.focused), None)
-        if el is None:
-            continue
+    for i, step, obs, el in _typed_fields(hist):
         l, t, r, b = el.bounds
         inline = [lab for e, lab in read_screen_of(obs).clickables if not e.editable and SUBMIT.search(lab)
                   and e.bounds[1] < b and e.bounds[3] > t and e.bounds[0] >= (l + r) // 2]
@@ -559,13 +563,7 @@ def _entries(ctx: Context) -> list[tuple[str, str, tuple[str, ...]]]:
     """(field label, the field's content after typing, the labels of the form's fields) for
     every type step of the path."""
     out = []
-    for step in ctx.history:
-        obs = step.observation
-        if step.action.action != "type" or obs is None:
-            continue
-        el = next((e for e in obs.elements if e.editable and e.focused), None)
-        if el is None:
-            continue
+    for _, step, obs, el in _typed_fields(ctx.history):
         before = field_text(el)
         form = tuple(field_label(e) for e in obs.elements if e.editable and e.enabled)
         out.append((field_label(el), before + (step.action.text or ""), form))
