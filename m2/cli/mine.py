@@ -226,12 +226,12 @@ def _next_steps(store_dir, summary) -> str:
     store = "" if str(store_dir) in ("m2data", "./m2data") else f" --store {store_dir}"
     won = next((t for t in summary.trees if t.success), None)
     example = (won or summary.trees[0]).tree_id if summary.trees else "TREE_ID"
-    return "\n".join([
-        f"\nThe trees are in {store_dir}/ (event log m2.duckdb, screenshots in blobs/). Next:",
-        f"  m2 show {example}{store}        # a tree, its success path marked",
-        f"  m2 export jsonl out/{store}     # the mined trajectories as a dataset",
-        f"  m2 recycle --all{store}         # new intents from the trees' other paths",
-    ])
+    steps = [(f"m2 show {example}{store}", "a tree, its success path marked"),
+             (f"m2 export jsonl out/{store}", "the mined trajectories as a dataset"),
+             (f"m2 recycle --all{store}", "new intents from the trees' other paths")]
+    width = max(len(cmd) for cmd, _ in steps) + 2
+    return "\n".join([f"\nThe trees are in {store_dir}/ (event log m2.duckdb, screenshots in blobs/). Next:"]
+                     + [f"  {cmd:<{width}}# {why}" for cmd, why in steps])
 
 
 @click.command()
