@@ -120,7 +120,10 @@ class PriceTable:
         data = configfile.read_toml(p, PriceError)
         if "prices" not in data:
             raise PriceError(f"{p} has no [prices] section; add one (see 'm2 cost --help')")
-        return cls.from_config(data["prices"], where=f"{p}: prices")
+        try:
+            return cls.from_config(data["prices"])
+        except PriceError as err:  # the file first, then the table's own path ([prices.openai] ...)
+            raise PriceError(f"{p}: {err}") from None
 
     def price(self, backend: str) -> Price | None:
         kind = backend.partition(":")[0]

@@ -139,3 +139,12 @@ def test_m2_cost_table_json_and_errors(tmp_path):
     assert r.exit_code == 1 and "unknown key 'per_token'" in r.output and "Traceback" not in r.output
     r = CliRunner().invoke(cli, ["cost", "--store", str(tmp_path / "none")])
     assert r.exit_code == 1 and "no m2 store" in r.output
+
+
+def test_a_bad_price_table_in_a_file_names_the_file_and_the_table(tmp_path):
+    cfg = tmp_path / "m2.toml"
+    cfg.write_text("[prices]\nopenai = 3\n")
+    r = CliRunner().invoke(cli, ["cost", "--store", str(tmp_path / "s"), "--config", str(cfg)])
+    assert r.exit_code == 1
+    assert r.stderr.strip() == (f"m2: {cfg}: prices.openai must be a table of prices, "
+                                "e.g. [prices.openai] per_call = 0.001")
