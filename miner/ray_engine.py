@@ -52,12 +52,14 @@ def connect(address: str, timeout_s: float = 3.0) -> None:
     if ray.is_initialized():
         return
     if address != "auto":  # fail in seconds, not after Ray's own minute of retries
-        host, _, port = address.rpartition(":")
-        host = host.removeprefix("ray://") or "127.0.0.1"
+        host, colon, port = address.removeprefix("ray://").rpartition(":")
+        if not colon or not port.isdigit() or not 0 < int(port) < 65536:
+            raise RayUnreachable(f"the Ray address must be auto or HOST:PORT of the cluster's head "
+                                 f"(e.g. --ray 127.0.0.1:6379), not {address!r}")
         try:
-            with socket.create_connection((host, int(port)), timeout=timeout_s):
+            with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s):
                 pass
-        except (OSError, ValueError) as err:
+        except OSError as err:
             raise RayUnreachable(f"cannot reach the Ray cluster at {address} ({err}); start its head with "
                                  "`ray start --head --port 6379`, or pass --ray HOST:PORT of a running one") from None
     try:

@@ -21,7 +21,7 @@ from miner.devices import DeviceSpecError, device_specs, virtual_phones
 from miner.environment import Task
 from miner.phone import instantiate, list_templates
 from miner.pool import build_pool
-from miner.ray_engine import build_ray_pool
+from miner.ray_engine import build_ray_pool, connect
 from miner.session import MiningSession, run_to_resume
 from recycler import events as recycling
 
@@ -103,6 +103,8 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
                                       ("--config", config_file)) if v not in (None, ())]
         if given:
             raise UserError(f"--resume continues the run as it was recorded; drop {', '.join(given)}")
+    if cfg.engine == "ray" and not resume:
+        connect(cfg.ray)  # before the store is created: an unreachable cluster leaves nothing behind
     with _exit_at_once_after_sigterm(), Store.open(store_dir, create=True) as store:
         if resume:
             found = run_to_resume(store, retry_errored)

@@ -26,6 +26,16 @@ def test_an_unreachable_ray_address_is_one_clear_line(tmp_path):
     r = CliRunner().invoke(cli, ["mine", "--store", str(tmp_path / "s"), "--ray", "127.0.0.1:1", "--tasks", "1"])
     assert r.exit_code == 1
     assert r.stderr.strip().splitlines()[-1].startswith("m2: cannot reach the Ray cluster at 127.0.0.1:1")
+    assert not (tmp_path / "s").exists()  # nothing half-made: the store is created once the cluster answers
+
+
+@pytest.mark.parametrize("address", ["foo", "host:notaport", "", "127.0.0.1:99999", "ray://head"])
+def test_a_malformed_ray_address_is_one_clear_line(tmp_path, address):
+    r = CliRunner().invoke(cli, ["mine", "--store", str(tmp_path / "s"), "--ray", address, "--tasks", "1"])
+    assert r.exit_code == 1
+    assert r.stderr.strip() == ("m2: the Ray address must be auto or HOST:PORT of the cluster's head "
+                                f"(e.g. --ray 127.0.0.1:6379), not {address!r}")
+    assert not (tmp_path / "s").exists()
 
 
 def _ray_pool(store, cfg, n, address):
