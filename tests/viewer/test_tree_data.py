@@ -74,3 +74,27 @@ def test_an_errored_tree_shows_why_it_ended():
     assert tree["outcome"] == "errored" and tree["finished"]
     assert tree["error"] == {"kind": "AssertionError", "message": "frame is None <b>", "where": "phone.py:200 in _build",
                              "phase": "execute", "node_id": 1}
+
+
+def test_a_recycled_path_is_marked_and_replayed():
+    """The marks the page draws for recycling come from the recycler's reducer, in the
+    served payload and in m2 view's frames alike."""
+    from m2store import events as E
+    from recycler import events as R
+
+    batches = list(tree_batches(random.Random(11), 30, p_success=0.0))
+    tree = fold(recorded("t-rec", batches), "t-rec")
+    deep = max((n for n in tree.nodes.values() if n.expanded and n.node_id != 0), key=lambda n: (n.depth, n.node_id))
+    path = tree.path_to(deep.node_id)
+    batches.append([R.RecycleFiltered(node_id=deep.node_id, path=path, score=0.9, threshold=0.5, passed=True),
+                    R.RecycledIntentGenerated(node_id=deep.node_id, intent="Pin <b>the</b> note"),
+                    R.TrajectoryRecycled(node_id=deep.node_id, intent="Pin <b>the</b> note",
+                                         judgment=E.OutcomeJudgment(status="success"))])
+    events = recorded("t-rec", batches)
+    payload = tree_payload(R.fold(events))
+    assert deep.depth >= 2 and payload["marks"]["recycled_path"] == sorted(path)
+    assert payload["marks"]["success_path"] == []
+    end = next(r for r in payload["nodes"] if r["id"] == deep.node_id)
+    assert (end["recycle_stage"], end["recycled_intent"]) == ("recycled", "Pin <b>the</b> note")
+    assert replay_frames(frames("t-rec", events), len(events))["marks"] == payload["marks"]
+    assert replay_frames(frames("t-rec", events), len(events) - 1)["marks"]["recycled_path"] == []
