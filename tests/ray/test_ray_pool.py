@@ -99,3 +99,30 @@ def test_killing_an_actor_mid_tree_continues_its_tree_elsewhere(ray_cluster, tmp
         assert run.devices[victim.device.name].quarantined.startswith("the actor is gone")
         assert canonical_trees(store) == sequential  # nothing lost, nothing twice
         assert verify(store).ok
+
+
+@pytest.mark.slow
+def test_a_device_with_a_node_gets_its_actor_there_and_an_unknown_node_is_one_line(ray_cluster, tmp_path):
+    import ray
+
+    from miner.ray_engine import RayUnreachable, build_ray_pool
+
+    cfg = _cfg()
+
+    def pool_on(store, node):
+        return build_ray_pool(store, cfg, device_specs([{"kind": "virtual-phone", "node": node}], cfg.environment),
+                              ray_cluster.address, health_delay_s=0.0)
+
+    with Store.open(tmp_path / "s", durable=False) as store:
+        with pytest.raises(RayUnreachable, match=r"^device phone-0: no live node 10\.255\.255\.1 in the Ray cluster"):
+            pool_on(store, "10.255.255.1")
+        ip = next(n["NodeManagerAddress"] for n in ray.nodes() if n["Alive"])  # Ray picks the machine's address
+        pool = pool_on(store, ip)
+        try:
+            ran_on = ray.get(pool._workers[0].actor.__ray_call__.remote(
+                lambda self: ray.get_runtime_context().get_node_id()))
+        finally:
+            pool.close()
+            pool.writer.close()
+        on_that_ip = [n["NodeID"] for n in ray.nodes() if n["Alive"] and n["NodeManagerAddress"] == ip]
+        assert ran_on == on_that_ip[0]  # pinned (not spread): the first live node with the device's address
