@@ -147,6 +147,9 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
                     summary = session.resume(run_id, tasks, progress=progress, retry_errored=retry_errored)
                 else:
                     summary = session.run(tasks, config_record=cfg.to_dict(), progress=progress)
+            except KeyboardInterrupt:  # Ctrl-C: stopped between iterations, like SIGTERM
+                click.echo(f"\nm2: interrupted (Ctrl-C); {_KEPT}", err=True)
+                raise _Terminated(INTERRUPTED_EXIT) from None
             finally:
                 env.close()
     rows = [(t.tree_id, t.task.task_id, t.task.length, "yes" if t.success else "no", t.iterations,
@@ -181,10 +184,12 @@ def _pool(store, cfg):
 
 ERRORED_EXIT = 3  # the run finished, but some trees errored
 TERMINATED_EXIT = 128 + signal.SIGTERM
+INTERRUPTED_EXIT = 128 + signal.SIGINT
+_KEPT = "every committed iteration is kept: m2 mine --resume continues"
 
 
 class _Terminated(SystemExit):
-    """The SystemExit our SIGTERM handler raises (told apart from any other exit)."""
+    """The SystemExit a stopped run raises (SIGTERM or Ctrl-C; told apart from any other exit)."""
 
 
 @contextlib.contextmanager
@@ -196,10 +201,10 @@ def _exit_at_once_after_sigterm():
     into a crash exit status.  Nothing is left to write at that point."""
     try:
         yield
-    except _Terminated:
+    except _Terminated as stop:
         sys.stdout.flush()
         sys.stderr.flush()
-        os._exit(TERMINATED_EXIT)
+        os._exit(stop.code)
 
 
 @contextlib.contextmanager
@@ -208,8 +213,7 @@ def _sigterm_stops_the_run():
     never appended (one transaction per iteration), the store is closed cleanly, and
     ``--resume`` continues from the last committed iteration."""
     def stop(signum, frame):
-        click.echo("\nm2: terminated (SIGTERM); every committed iteration is kept: m2 mine --resume continues",
-                   err=True)
+        click.echo(f"\nm2: terminated (SIGTERM); {_KEPT}", err=True)
         raise _Terminated(TERMINATED_EXIT)
 
     try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
 
 import pytest
 from click.testing import CliRunner
@@ -295,11 +296,13 @@ def test_the_summary_and_exit_status_say_how_many_trees_errored(tmp_path, script
 
 
 @pytest.mark.slow
-def test_sigterm_stops_the_run_cleanly_and_resume_finishes_it(tmp_path):
-    """A real `m2 mine` process gets SIGTERM after a few committed iterations: it exits 143,
-    the store is closed cleanly, every tree holds whole iterations, and --resume finishes."""
+@pytest.mark.parametrize("sig,said", [(signal.SIGTERM, "terminated (SIGTERM)"), (signal.SIGINT, "interrupted (Ctrl-C)")],
+                         ids=["sigterm", "ctrl-c"])
+def test_sigterm_stops_the_run_cleanly_and_resume_finishes_it(tmp_path, sig, said):
+    """A real `m2 mine` process gets SIGTERM (or Ctrl-C) after a few committed iterations: it
+    exits 128 + the signal with one line saying how to go on, the store is closed cleanly,
+    every tree holds whole iterations, and --resume finishes."""
     import os
-    import signal
     import subprocess
     import sys
     import time
@@ -323,13 +326,13 @@ def test_sigterm_stops_the_run_cleanly_and_resume_finishes_it(tmp_path):
                 if done >= 3:
                     break
             time.sleep(0.2)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         out, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 128 + signal.SIGTERM, err
-    assert "terminated (SIGTERM)" in err and "m2 mine --resume continues" in err
+    assert proc.returncode == 128 + sig, err
+    assert err.strip().splitlines()[-1] == f"m2: {said}; every committed iteration is kept: m2 mine --resume continues"
     assert not (store_dir / "m2.duckdb.wal").exists()  # closed cleanly: the log was checkpointed
     with Store.open(store_dir) as store:
         assert verify(store).ok
