@@ -21,6 +21,7 @@ intents, texts read off real apps' screens):
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 from collections import OrderedDict
 from typing import Any
@@ -28,7 +29,7 @@ from typing import Any
 import orjson
 from flask import Flask, Response, abort, render_template, request
 from werkzeug.exceptions import HTTPException
-from werkzeug.serving import make_server
+from werkzeug.serving import get_sockaddr, make_server, select_address_family
 
 from m2store.errors import BlobCorrupt, BlobMissing, StoreError, UnknownTree
 
@@ -259,9 +260,16 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
 def serve(app: Flask, host: str, port: int, *, ready=None) -> None:
     """Serve until interrupted (threaded; one snapshot read at a time)."""
     logging.getLogger("werkzeug").setLevel(logging.WARNING)
-    server = make_server(host, port, app, threaded=True)
+    # bound here, not by werkzeug: a port in use is our OSError (one line from m2 serve), not
+    # werkzeug's two printed lines and exit
+    family = select_address_family(host, port)
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(get_sockaddr(host, port, family))
+        sock.listen(128)
+        server = make_server(host, port, app, threaded=True, fd=sock.fileno())  # holds its own copy
     if ready is not None:
-        ready(server.server_port)
+        ready(server.port)
     try:
         server.serve_forever()
     finally:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 import shutil
+import socket
 import struct
 
 import pytest
@@ -97,6 +98,13 @@ def test_view_and_serve_errors_are_one_line(tmp_path, variants_store):
     bad.write_text("[prices]\ndevice_per_hour = -1\n")
     r = CliRunner().invoke(cli, ["serve", "--store", str(variants_store), "--config", str(bad)])
     assert r.exit_code == 1 and "device_per_hour" in r.output
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = CliRunner().invoke(cli, ["serve", "--store", str(variants_store), "--port", str(port)])
+    assert r.exit_code == 1
+    assert r.stderr.strip() == f"m2: cannot listen on 127.0.0.1:{port}: Address already in use; pick another with --port"
 
 
 def test_view_writes_one_file(tmp_path, variants_store):
