@@ -5,6 +5,8 @@ nothing lost or duplicated; an unreachable cluster is one clear line."""
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
 import time
 
@@ -67,12 +69,15 @@ def test_a_ray_pooled_run_equals_the_sequential_run(ray_cluster, tmp_path, seque
 
 
 @pytest.mark.slow
-def test_killing_an_actor_mid_tree_continues_its_tree_elsewhere(ray_cluster, tmp_path, sequential):  # noqa: F811
+@pytest.mark.parametrize("how", ["ray.kill", "sigkill"])  # Ray's own kill, or the actor's worker process killed
+def test_killing_an_actor_mid_tree_continues_its_tree_elsewhere(ray_cluster, tmp_path, sequential, how):  # noqa: F811
     import ray
 
     cfg = _cfg()
     with Store.open(tmp_path / "s", durable=False) as store:
         pool = _ray_pool(store, cfg, 2, ray_cluster.address)
+        # asked before the run: an actor answers one call at a time, and mining is a long one
+        pid = ray.get(pool._workers[0].actor.__ray_call__.remote(lambda self: os.getpid()))
         out = {}
         t = threading.Thread(target=lambda: out.update(summary=pool.run(_tasks(), config_record=cfg.to_dict())))
         t.start()
@@ -87,7 +92,10 @@ def test_killing_an_actor_mid_tree_continues_its_tree_elsewhere(ray_cluster, tmp
                 "AND a.payload ->> '$.device' = ? AND e.stream_id = a.payload ->> '$.tree_id' "
                 "WHERE e.type = 'node_selected'", [victim.device.name])[1][0][0])
             if n >= 1:
-                ray.kill(victim.actor)
+                if how == "ray.kill":
+                    ray.kill(victim.actor)
+                else:
+                    os.kill(pid, signal.SIGKILL)
                 killed = True
                 break
         t.join(300)
