@@ -473,3 +473,74 @@ def test_process_reward_separates_progress_from_dead_ends(embedder):
     nowhere = judge.process(intent, songs_list(), [Step(Action(action="click", coordinate=(540, 150)), "click 'Music'",
                                                         observation=songs_list())]).reward
     assert good > 0.6 and bad < 0.35 and nowhere < 0.35
+
+
+# -- general GUI patterns, on screens of apps the phone does not have ---------------------------
+def _library_card() -> Observation:
+    """A member page of a library app: values in rows, captions under them."""
+    return screen(el((0, 100, 1080, 200), "Rosa Marin"),
+                  el((0, 300, 1080, 480), "Card 77-2031", clickable=True), el((40, 400, 400, 460), "Library card"),
+                  el((0, 480, 1080, 660), "12 Quay Road", clickable=True), el((40, 580, 400, 640), "Postal address"),
+                  el((0, 660, 1080, 840), "Loans", clickable=True), app="org.example.library")
+
+
+def _courier_form(text: str = "") -> Observation:
+    return screen(el((0, 100, 1080, 200), "New delivery"),
+                  el((40, 300, 1040, 420), text, content_desc="Deliver to", resource_id="courier:id/dest", editable=True,
+                     clickable=True, focused=True),
+                  el((700, 500, 1040, 620), "Order", clickable=True), app="org.example.courier")
+
+
+def test_a_text_the_intent_asks_to_carry_is_typed_on_another_app(embedder):
+    """"Rosa Marin's postal address" names a caption, not a value: the text by that caption on an
+    earlier screen is what goes into the courier's field."""
+    intent = "Send a parcel to Rosa Marin's postal address with the courier app"
+    card = _library_card()
+    hist = [Step(Action(action="click", coordinate=(540, 560)), "click 'Rosa Marin'", observation=card),
+            Step(Action(action="open", text="Courier"), "open Courier", observation=card)]
+    cands = propose_k(offline.OfflineInferAgent(embedder=embedder), intent, _courier_form(), 4, hist)
+    typed = [c.action.text for c in cands if c.action is not None and c.action.action == "type"]
+    assert "12 Quay Road" in typed
+    assert "Card 77-2031" not in typed[:1]  # the other caption is not what the intent names
+
+
+def test_k_proposals_are_not_all_one_kind_of_move(embedder):
+    """Typing each of the intent's values into the one focused field is one kind of move: the K
+    proposals keep room for the screen's other moves."""
+    obs = screen(el((0, 100, 1080, 200), "Add a plant"),
+                 el((40, 300, 1040, 420), "", content_desc="Plant name", editable=True, clickable=True, focused=True),
+                 el((40, 450, 1040, 570), "", content_desc="Watering time", editable=True, clickable=True),
+                 el((700, 650, 1040, 770), "Save", clickable=True), app="org.example.garden")
+    cands = propose_k(offline.OfflineInferAgent(embedder=embedder),
+                      "Add a plant named Fern, water it at 7:30 on Monday", obs, 4)
+    kinds = [c.action.action for c in cands if c.action is not None]
+    assert kinds.count("type") <= 2 and "click" in kinds
+
+
+def test_the_confirmation_of_what_was_just_asked_ranks_above_dismissing_it(embedder):
+    listing = screen(el((0, 100, 1080, 200), "Recipes"), el((0, 300, 1080, 440), "Lemon tart", clickable=True),
+                     el((800, 2100, 1040, 2220), "Discard", clickable=True), app="org.example.recipes")
+    dialog = screen(el((100, 1000, 900, 1060), "Discard recipe?", resource_id="android:id/alertTitle"),
+                    el((600, 1200, 900, 1300), "Discard", clickable=True), el((100, 1200, 400, 1300), "Keep", clickable=True),
+                    app="org.example.recipes")
+    hist = [Step(click_at(listing, "Discard"), "click 'Discard'", observation=listing)]
+    ranked = offline.OfflineInferAgent(embedder=embedder).rank("Discard the Lemon tart recipe", dialog, hist)
+    order = [o.target for o, _ in ranked if o.action.action == "click"]
+    assert order.index("Discard") < order.index("Keep")
+
+
+def test_sending_a_form_without_the_intent_s_text_is_a_worse_step(embedder):
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    intent = 'Send a delivery to 12 Quay Road with the note "Leave at the door"'
+    sent = screen(el((0, 100, 1080, 200), "Deliveries"), el((0, 300, 1080, 440), "12 Quay Road", clickable=True),
+                  app="org.example.courier")
+    form = lambda note: screen(el((0, 100, 1080, 200), "New delivery"),  # noqa: E731
+                               el((40, 300, 1040, 420), "12 Quay Road", content_desc="Deliver to", editable=True, clickable=True),
+                               el((40, 450, 1040, 570), note, content_desc="Note", editable=True, clickable=True),
+                               el((700, 650, 1040, 770), "Send", clickable=True), app="org.example.courier")
+    early = [Step(click_at(form(""), "Send"), "click 'Send'", observation=form(""))]
+    full = [Step(Action(action="type", text="Leave at the door"), "type 'Leave at the door' into 'Note'",
+                 observation=form("")),
+            Step(click_at(form("Leave at the door"), "Send"), "click 'Send'", observation=form("Leave at the door"))]
+    assert judge.features(intent, sent, early)[offline.JUDGE_FEATURES.index("premature")] > 0  # the note is missing
+    assert judge.features(intent, sent, full)[offline.JUDGE_FEATURES.index("premature")] == 0.0

@@ -152,7 +152,7 @@ class OfflineInferAgent(_OfflineBase):
             keep = [i for i, o in enumerate(options) if not any(equivalent(o.action, p, els) for p in taken)]
             pick = None
             if keep:
-                s = scores[keep]
+                s = scores[keep] - REPEAT_PENALTY * np.array([_repeats(options[i].action, taken) for i in keep])
                 if self.temperature > 0:
                     z = (s - s.max()) / self.temperature
                     w = np.exp(z)
@@ -182,6 +182,23 @@ class OfflineInferAgent(_OfflineBase):
         options, scores, _ = self._scored(self._reading(intent, observation, history), self.scorer)
         order = sorted(range(len(options)), key=lambda i: -scores[i])
         return [(options[i], float(scores[i])) for i in order]
+
+
+# Several proposals of one kind of move (type a value into the focused field, each with
+# another text; scroll one list each way; terminate either way) crowd out the screen's other
+# moves when a search asks for K of them: the paper gets its K from distinct models, so that
+# they differ.  Each earlier candidate of the same kind lowers an option's score by this much.
+REPEAT_PENALTY = 2.0
+
+
+def _repeats(action: Action, taken: Sequence[Action]) -> int:
+    """How many earlier candidates make the same kind of move as ``action`` without being
+    equivalent to it: typing into the focused field (whatever the text), a swipe (any
+    direction), a terminate (either status).  Taps on different elements are different moves."""
+    kind = action.action
+    if kind not in ("type", "swipe", "terminate"):
+        return 0
+    return sum(1 for p in taken if p.action == kind)
 
 
 def _weighted_index(rng: random.Random, p: np.ndarray) -> int:
@@ -392,20 +409,9 @@ def offline_agents(seed: int = 0, *, policy: Policy = "scored") -> tuple[Offline
 
 
 __all__ = [
-    "FEATURES",
-    "JUDGE_FEATURES",
-    "JUDGE_WEIGHTS",
-    "WEIGHTS",
-    "Intent",
-    "LinearScorer",
     "OfflineInferAgent",
     "OfflineJudgeAgent",
     "OfflineOrchestraAgent",
-    "Option",
-    "Scorer",
-    "TorchScorer",
-    "Value",
+    "REPEAT_PENALTY",
     "offline_agents",
-    "parse_intent",
-    "read_screen",
 ]

@@ -11,8 +11,9 @@ from typing import Iterable, Sequence
 
 from miner.agents.base import Step
 from miner.agents.embedding import Embedder
-from miner.agents.offline.intent import Intent, norm
-from miner.agents.offline.screen import Screen
+from miner.agents.offline.intent import _VALUE_PATTERNS, Intent, Value, norm, words_of
+from miner.agents.offline.screen import Screen, inside
+from miner.environment import UIElement
 
 def step_target(step: Step) -> str:
     """The label a step acted on, from its description ("click 'Route'" → "Route")."""
@@ -25,6 +26,11 @@ def step_target(step: Step) -> str:
 
 
 
+def _area(e: UIElement) -> int:
+    l, t, r, b = e.bounds
+    return (r - l) * (b - t)
+
+
 @dataclass
 class Context:
     intent: Intent
@@ -35,6 +41,7 @@ class Context:
 
     # lazily filled
     _sims: dict[str, float] = field(default_factory=dict)
+    _carried: list[Value] | None = None
 
     def sims(self, texts: Iterable[str]) -> list[float]:
         texts = list(texts)
@@ -83,6 +90,58 @@ class Context:
             if t:
                 out[t] = out.get(t, 0) + 1
         return out
+
+    def carried(self) -> list[Value]:
+        """Texts an earlier screen of the path showed under a caption the intent names but gives
+        no value for ("Carmen Diaz's address" → the row captioned "Home address" on her contact
+        page): what the intent asks to carry from one screen, or app, to another."""
+        if self._carried is not None:
+            return self._carried
+        given = {w for v in self.intent.values for w in words_of(v.text.split("'s ")[0])}
+        free = set(self.intent.words) - given
+        intent_norm = norm(self.intent.text)
+        out: dict[str, Value] = {}
+        for page in self.path:
+            if page is None or not free:
+                continue
+            els = page.elements
+            for i, cap in enumerate(els):
+                words = set(words_of(cap.text))
+                if cap.clickable or not words & free or len(cap.text.split()) > 3:
+                    continue
+                # the row the caption sits in, else the text just above it
+                rows = [e for e in els if e is not cap and e.text and inside(cap, e) and norm(e.text) != norm(cap.text)]
+                above = [e for e in els[:i] if e.text and not e.editable][-1:]
+                for e in (min(rows, key=lambda e: _area(e)),) if rows else tuple(above):
+                    x = e.text.strip()
+                    nx = norm(x)
+                    if not nx or nx in intent_norm or set(words_of(x)) & free or len(x) > 80:
+                        continue
+                    kind = next((k for k, pat in _VALUE_PATTERNS if k in ("email", "phone", "url")
+                                 and pat.fullmatch(x)), "phrase")
+                    owner = self._owner(words & free)
+                    out.setdefault(nx, Value(x, kind, owner.cue if owner is not None else norm(cap.text)))
+        self._carried = list(out.values())
+        return self._carried
+
+    def _owner(self, attribute: set[str]) -> Value | None:
+        """The intent value whose attribute this is ("Rosa Marin" of "Rosa Marin's postal address")."""
+        for v in self.intent.values:
+            head, _, tail = v.text.partition("'s ")
+            if tail and attribute & set(words_of(tail)):  # the value is the whole phrase
+                return v
+            after = self.intent.text[v.start + len(v.text):][:40]
+            if re.match(r"['’]s\b", after) and attribute & set(words_of(after)):
+                return v
+        return None
+
+    def possessed(self) -> set[Value]:
+        """Intent values that stand for one of their attributes the path has seen (the person
+        whose address is to be typed, not the person's name)."""
+        if not self.carried():
+            return set()
+        free = set(self.intent.words) - {w for v in self.intent.values for w in words_of(v.text.split("'s ")[0])}
+        return {v for v in self.intent.values if self._owner(free) is v}
 
     def typed(self) -> list[str]:
         return [s.action.text or "" for s in self.history if s.action.action == "type"]

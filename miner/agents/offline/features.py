@@ -39,6 +39,7 @@ FEATURES: tuple[str, ...] = (
     "pending",  # click elsewhere while the focused field still waits for a value that fits it
     "clear",  # clear a field that holds text the intent does not ask for
     "submit",  # a submit-like button (Save, Send, OK) once the intent's values are entered
+    "early_submit",  # the same button while some of the intent's texts (not names) are not entered (share missing)
     "toggle",  # a switch the intent asks to flip, in the wrong state
     "toggle_ok",  # a switch already in the state the intent asks for
     "long_press_cue",  # the intent says delete / remove / pin / long press
@@ -47,8 +48,11 @@ FEATURES: tuple[str, ...] = (
     "nav_up",  # the app's own Back ("Navigate up")
     "dismiss",  # Cancel / No / Close: dismisses what is open
     "choice",  # an unselected option in a row of choices that the intent names (Walk, XL)
+    "off_choice",  # an option of a row of choices the intent names another one of (Drive, when it says walk)
     "slot_fit",  # a control named like the kind of an intent value not shown yet ("Time" for 10:30)
     "append",  # type into a field that holds text already (typing appends to it)
+    "creates",  # a control that starts something new (Compose, New event), for an intent that makes something, no form open yet
+    "confirm",  # the label the last step tapped, offered again on the screen it led to (a confirmation)
     # what the path did
     "visited",  # this target was acted on earlier in the path
     "loop",  # doing this again from a screen the path has already been on
@@ -87,6 +91,7 @@ HAND_WEIGHTS: dict[str, float] = {  # the starting point of learning
     "pending": -0.8,
     "clear": 1.4,
     "submit": 0.7,
+    "early_submit": -1.5,
     "toggle": 0.9,
     "toggle_ok": -0.8,
     "long_press_cue": 1.0,
@@ -95,8 +100,11 @@ HAND_WEIGHTS: dict[str, float] = {  # the starting point of learning
     "nav_up": -0.6,
     "dismiss": -0.6,
     "choice": 1.0,
+    "off_choice": -1.0,
     "slot_fit": 0.8,
     "append": -0.8,
+    "confirm": 1.0,
+    "creates": 1.0,
     "visited": -0.35,
     "loop": -1.2,
     "nowhere": -2.0,
@@ -139,6 +147,7 @@ JUDGE_FEATURES: tuple[str, ...] = (
     "lookahead",  # tanh of the action scorer's best option here minus its best where the step was taken
     "ahead",  # tanh of the action scorer's best option on this screen (a screen that affords a fitting next step)
     "back_step",  # the last step went back (Back, Navigate up)
+    "premature",  # the last step submitted (Send, Save, Enter) while some of the intent's texts (not names) were not entered
 )
 HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "bias": -2.2,
@@ -165,6 +174,7 @@ HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "lookahead": 0.0,
     "ahead": 0.0,
     "back_step": 0.0,
+    "premature": -1.5,
 }
 
 # The shipped weights: learned on the reference solutions of the virtual phone's task templates

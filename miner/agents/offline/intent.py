@@ -69,6 +69,11 @@ _CLAUSE_END = re.compile(r"[.,;!?]|\s(?:and then|then|and|in the|on the|at|from 
 _NAME = re.compile(r"\b[A-Z][\w'&.-]*(?:\s+(?:of\s+|de\s+|the\s+|&\s+)?[A-Z][\w'&.-]*)*")
 
 
+# an intent that makes something new (general verbs, not an app's)
+_CREATES = re.compile(r"^(?:please\s+)?(?:send|create|add|new|write|compose|make|schedule|set up|draft|post|start a|"
+                      r"text|email|message|invite|book|plan)\b|\b(?:a|an) new\b")
+
+
 @dataclass(frozen=True)
 class Value:
     """One thing the intent wants entered or found: a name, a number, a quoted text…"""
@@ -87,6 +92,7 @@ class Intent:
     app_names: tuple[str, ...]  # apps the intent may be naming ("in Maps", "open Calendar")
     wants_on: bool | None  # "turn on" / "enable" → True, "turn off" / "disable" → False
     long_press: bool  # the intent suggests a long press (delete, remove, pin…)
+    creates: bool = False  # the intent asks for something new: a message, an event, a contact, a list
 
 
 def norm(s: str) -> str:
@@ -120,7 +126,13 @@ def parse_intent(text: str) -> Intent:
 
     def add(kind: str, a: int, b: int, value: str) -> None:
         # a message keeps its own question or exclamation mark ("Can we move lunch to 1pm?")
-        value = value.strip().rstrip(".,;:").strip() if kind in ("quoted", "phrase") else value.strip(" .,;:!?")
+        # a quoted text keeps what is inside the quotes ("… from our trip." ends with its full stop)
+        if kind == "quoted":
+            value = value.strip()
+        elif kind == "phrase":
+            value = value.strip().rstrip(".,;:").strip()
+        else:
+            value = value.strip(" .,;:!?")
         if value and free(a, b):
             taken.append((a, b))
             values.append(Value(value, kind, cue_before(a), a))
@@ -228,6 +240,7 @@ def parse_intent(text: str) -> Intent:
     if re.search(r"\b(disable|deactivate|turn off|switch off)\b|\b(turn|switch|set|put|make|have)\b.{1,30}\boff\b", low):
         wants_on = False
     long_press = bool(re.search(r"\b(delete|remove|long[- ]press|pin|unpin|select multiple)\b", low))
+    creates = bool(_CREATES.search(low))
     return Intent(
         text=text,
         values=tuple(values),
@@ -235,6 +248,7 @@ def parse_intent(text: str) -> Intent:
         app_names=tuple(dict.fromkeys(apps)),
         wants_on=wants_on,
         long_press=long_press,
+        creates=creates,
     )
 
 

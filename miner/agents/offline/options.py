@@ -12,11 +12,11 @@ from typing import Sequence
 import numpy as np
 
 from miner.actions import Action, equivalent, swipe_direction
-from miner.agents.offline.context import Context
+from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.features import FEATURES
 from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, norm, overlap, stem,
                                          words_of)
-from miner.agents.offline.screen import (CANCEL, NAV_UP, SUBMIT, element_label, field_label, field_text, inside, tap_point,
+from miner.agents.offline.screen import (CANCEL, CREATE, NAV_UP, SUBMIT, element_label, field_label, field_text, inside, tap_point,
                                          value_in)
 from miner.environment import UIElement, element_at
 
@@ -87,6 +87,13 @@ _CUE_FIELDS: dict[str, str] = {
     "with": "note message text",
     "find": "search query find",
     "up": "search query find",
+    # the object of a verb that makes something is that thing's title or name ("Schedule Haircut")
+    "schedule": "title name subject event",
+    "create": "title name",
+    "new": "title name",
+    "add": "name title",
+    "make": "title name",
+    "plan": "title name subject event",
 }
 _KIND_FIELDS: dict[str, str] = {
     "email": r"mail",
@@ -98,6 +105,28 @@ _KIND_FIELDS: dict[str, str] = {
 }
 
 
+def _named(label: str, intent) -> bool:
+    """The intent names this label (every content word of it)."""
+    words = set(words_of(label))
+    return bool(words) and words <= intent.words
+
+
+def _moved(a: Action, b: Action) -> bool:
+    """Taps well apart: the same label elsewhere is another control (a dialog's button), the
+    same label in the same place the one that stayed (a tab, a toolbar)."""
+    if a.coordinate is None or b.coordinate is None:
+        return False
+    return abs(a.coordinate[0] - b.coordinate[0]) + abs(a.coordinate[1] - b.coordinate[1]) > 60
+
+
+def _typed_kind(label: str) -> str | None:
+    """The kind of value a field's label asks for, when it names one ("Phone" → phone)."""
+    low = label.casefold()
+    if re.search(r"\bname\b", low):  # "To: name or number" takes a name too
+        return None
+    return next((k for k in ("email", "phone", "time", "date") if re.search(_KIND_FIELDS[k], low)), None)
+
+
 def _fit(value: Value, label: str, sim: float) -> float:
     """How well ``value`` fits a field labelled ``label`` (about 0..2)."""
     lab_words = set(re.findall(r"[a-z]+", label.casefold()))
@@ -106,6 +135,10 @@ def _fit(value: Value, label: str, sim: float) -> float:
     pattern = _KIND_FIELDS.get(value.kind)
     if pattern and re.search(pattern, label.casefold()):
         fit += 0.6
+    elif _typed_kind(label) is not None and (pattern or value.kind in ("name", "quoted", "phrase")):
+        fit -= 0.8  # an e-mail address into the Phone field, a name or a message into the Time field
+    elif pattern and (FIRST_NAME.search(label) or LAST_NAME.search(label)):
+        fit -= 0.8  # an e-mail address or a time is nobody's name
     cue = re.findall(r"[a-z]+", value.cue)
     if cue:
         last = cue[-1]
@@ -139,7 +172,7 @@ def value_fits(ctx: Context, el: UIElement) -> list[tuple[Value, float]]:
     label = field_label(el)
     current = norm(field_text(el))
     typed = {norm(t) for t in ctx.typed()}
-    values = [_name_part(v, label) for v in ctx.intent.values]
+    values = [_name_part(v, label) for v in ctx.intent.values] + ctx.carried()
     values = [v for v in values if norm(v.text) != current]
     if not values:
         return []
@@ -147,12 +180,18 @@ def value_fits(ctx: Context, el: UIElement) -> list[tuple[Value, float]]:
     sims = ctx.embedder.encode([label, *cue_texts])
     cos = sims[1:] @ sims[0]
     out = []
+    carried = set(ctx.carried())
+    possessed = ctx.possessed()
     for v, s in zip(values, cos):
         f = _fit(v, label, float(s))
+        if v in carried and v.kind in ctx.intent.words:
+            f += 0.4  # "Alice's email address": the carried text that is an e-mail address
+        if any(norm(v.text) == norm(p.text) for p in possessed):
+            f -= 0.8  # "to Rosa's address": her address goes there, not her name
         if norm(v.text) in typed:
             f -= 0.8
         elif value_in(v, ctx.screen.text_norm):
-            f -= 0.3  # shown somewhere already (maybe entered in another field)
+            f -= 0.6  # shown on the form already (entered in another field, or picked)
         out.append((v, f))
     out.sort(key=lambda p: -p[1])
     return out
@@ -168,12 +207,17 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     last = ctx.last
     nowhere = ctx.last_led_nowhere()
     entered = [v for v in intent.values if value_in(v, scr.text_norm) or norm(v.text) in {norm(t) for t in ctx.typed()}]
-    frac_entered = len(entered) / len(intent.values) if intent.values else 0.0
     depth = len(ctx.history) / 10.0
+
+    # the last step tapped a label, and the screen it led to offers that label again: the app
+    # asks to confirm what was just asked for ("Delete" → "Delete event?  Cancel / Delete")
+    asked = norm(step_target(last)) if last is not None and last.action.action == "click" and not nowhere else ""
 
     def path_features(action: Action, target: str) -> dict[str, float]:
         f: dict[str, float] = {"depth": depth, "home_screen": float(scr.home)}
-        if target and norm(target) in acted:
+        if asked and action.action == "click" and norm(target) == asked and _moved(action, last.action):
+            f["confirm"] = 1.0  # not "visited": the same word, another question
+        elif target and norm(target) in acted:
             f["visited"] = float(min(acted[norm(target)], 3))
         if any(equivalent(action, a, els) for a in loop_actions):
             f["loop"] = 1.0
@@ -182,11 +226,18 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         return f
 
     hints = app_hints(intent.text) if scr.home else {}
+    forms = [e for e in scr.editables if not re.search(r"search|find|query", field_label(e), re.I)]
     focused_fits = value_fits(ctx, scr.focused) if scr.focused is not None else []
     pending = float(bool(focused_fits) and focused_fits[0][1] >= 0.6 and not norm(scr.focused.text))
     checks = [e for e in scr.elements if e.checkable and (e.text or e.content_desc)]
     choice_labels = {norm(e.text or e.content_desc) for e in checks
                      if sum(abs(o.bounds[1] - e.bounds[1]) < 40 for o in checks) > 1}  # rows of choices
+    # what a submit would send: the intent's values entered and the choices it names selected
+    asked_choices = [e for e in checks if norm(e.text or e.content_desc) in choice_labels
+                     and _named(e.text or e.content_desc, intent)]
+    ready = len(entered) + sum(e.checked for e in asked_choices)
+    content = [v for v in intent.values if v.kind != "name"]
+    frac_ready = ready / (len(intent.values) + len(asked_choices)) if (intent.values or asked_choices) else 0.0
 
     # -- clicks (and focusing fields) -------------------------------------------------
     seen_points: list[Action] = []
@@ -217,6 +268,8 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             hit = [v for v in intent.values if value_in(v, row) and not value_in(v, norm(label))]
             if hit:
                 f["item"] = 1.0
+        if intent.creates and not forms and CREATE.match(label):
+            f["creates"] = 1.0  # "Send an email …" on a screen with no form yet: Compose
         if NAV_UP.match(label):
             f["nav_up"] = 1.0
         elif CANCEL.match(label):
@@ -231,17 +284,26 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         if re.match(r"(sponsored|ad|advertisement)\b", el.content_desc or el.text, re.I):
             f["sponsored"] = 1.0
         if el.editable:
+            f.pop("confirm", None)  # a field that moved (the keyboard opened) asks nothing
             fits = value_fits(ctx, el)
             f["field_fit"] = max(fits[0][1], 0.0) if fits else 0.0
             if norm(el.text) and any(norm(v.text) == norm(el.text) for v in intent.values):
                 f["field_done"] = 1.0
             if el.focused:
                 f["nowhere"] = max(f.get("nowhere", 0.0), 0.5)  # already focused
-        if SUBMIT.search(label or "") and intent.values:
-            f["submit"] = frac_entered
-        if el.checkable and not el.checked and label and set(words_of(label)) and \
-                set(words_of(label)) <= intent.words and norm(label) in choice_labels:
-            f["choice"] = 1.0  # one of a row of choices (a mode, a size) that the intent names
+        if SUBMIT.search(label or "") and not el.editable and (intent.values or asked_choices):  # "Add title" is a field
+            f["submit"] = frac_ready
+            if content:  # sending a form the intent's texts are not all in (names are often picked, not typed)
+                f["early_submit"] = sum(v not in entered for v in content) / len(content)
+        if el.checkable and label and norm(label) in choice_labels:
+            if _named(label, intent):
+                if not el.checked:
+                    f["choice"] = 1.0  # one of a row of choices (a mode, a size) that the intent names
+                else:
+                    f["toggle_ok"] = 1.0  # chosen already: tapping it again changes nothing
+            elif any(_named(o.text or o.content_desc, intent) for o in checks
+                     if o is not el and abs(o.bounds[1] - el.bounds[1]) < 40):
+                f["off_choice"] = 1.0  # the intent names another choice of this row (Walk, not Drive)
         if el.clickable and not el.editable and label and len(label.split()) <= 3:
             # a control that opens a picker for a value the intent gives ("Time" for "at 10:30")
             kinds = {v.kind for v in intent.values if not value_in(v, scr.text_norm)}

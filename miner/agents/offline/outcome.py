@@ -74,7 +74,8 @@ def assess(ctx: Context) -> Assessment:
     typed_norm = {norm(t) for t in typed}
     entered = [v for v in vals if value_in(v, text_norm) or norm(v.text) in typed_norm]
     intent_norm = norm(intent.text)
-    wrong = [t for t in typed if norm(t) and norm(t) not in intent_norm]
+    carried = {norm(v.text) for v in ctx.carried()}
+    wrong = [t for t in typed if norm(t) and norm(t) not in intent_norm and norm(t) not in carried]
     labels = [line for line in screen.text.splitlines() if line]
     if labels:
         sims = embedder.similarity(intent.text, labels + [screen.text[:2000]])
@@ -172,10 +173,27 @@ def _change_features(ctx: Context, relevance: float) -> dict[str, float]:
         out["lost_values"] = len(gone) / len(vals)
     last = ctx.history[-1]
     a = last.action
+    submitted = (a.action == "click" and bool(SUBMIT.search(step_target(last))) and not _tapped_field(last)) or \
+        (a.action == "system_button" and a.button == "Enter")
+    content = [v for v in vals if v.kind != "name"]  # names are often picked, not typed
+    if submitted and content:
+        # what the form held when it was sent: the texts shown on the parent or typed on the path
+        typed = {norm(t) for t in ctx.typed()}
+        missing = [v for v in content if not in_text(v, parent.shown) and norm(v.text) not in typed]
+        out["premature"] = len(missing) / len(content)
     if (a.action == "system_button" and a.button == "Back") or (
             a.action == "click" and re.search(r"^(navigate up|back)$", step_target(last), re.I)):
         out["back_step"] = 1.0
     return out
+
+
+def _tapped_field(step: Step) -> bool:
+    """The step tapped an editable field ("Add title" is a field, not a submit)."""
+    obs = step.observation
+    if obs is None or step.action.coordinate is None:
+        return False
+    el = element_at(obs.elements, *step.action.coordinate, want="clickable")
+    return el is not None and el.editable
 
 
 def _progress_features(ctx: Context) -> dict[str, float]:
@@ -496,7 +514,8 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
                 break
 
     # 5. something the intent asks to delete is gone from the page it was on
-    if _DELETE_INTENT.search(asked) and not now.dialog:
+    # (seen in the app itself: leaving the app, or the home screen, hides everything)
+    if _DELETE_INTENT.search(asked) and not now.dialog and parent is not None and parent.app == now.app:
         steps = list(history[-2:])
         if any(s.action.action == "click" and _DELETE_CONTROL.search(step_target(s)) for s in steps):
             objs = [v for v in intent.values if v.kind in ("name", "quoted", "phrase", "number")]

@@ -42,6 +42,8 @@ SUBMIT = re.compile(
 )
 CANCEL = re.compile(r"^(cancel|no|not now|dismiss|close|keep\b.*)$", re.I)
 NAV_UP = re.compile(r"^(navigate up|back)$", re.I)
+# a control that starts something new (a floating action button, a "New …" entry)
+CREATE = re.compile(r"^(compose|new\b|create|add\b|\+|start (?:a |new )?(?:chat|conversation|message)|write|draft)", re.I)
 _LAUNCHER = re.compile(r"launcher|home", re.I)
 _KEYBOARD = re.compile(r"keyboard|inputmethod", re.I)
 _SYSTEM_UI = "com.android.systemui"
