@@ -43,7 +43,7 @@ from evaluation.ground_truth import confirmed  # noqa: E402
 from miner.search import Agents, SearchConfig  # noqa: E402
 
 BANDS = ((1, 3), (4, 6), (7, 9), (10, 12), (13, 15))
-BASELINE = "3b17591"  # the agents before issue 13 (miner/agents/offline.py)
+BASELINE = "dd0e6a8"  # the agents before this change (the package miner/agents/offline/)
 
 
 def band_of(length: int) -> str:
@@ -51,12 +51,31 @@ def band_of(length: int) -> str:
 
 
 def baseline_module(rev: str):
-    """The offline agents module of revision ``rev``, imported from git under another name."""
-    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:miner/agents/offline.py"], check=True,
-                         capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp(prefix="m2-baseline-")) / "offline_baseline.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location("offline_baseline", path)
+    """The offline agents of revision ``rev``, imported from git under another name: the one
+    module ``miner/agents/offline.py`` of older revisions, or the package ``miner/agents/offline/``
+    (its modules copied with their imports of one another renamed, and its ``weights.json``)."""
+    def show(path: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"], capture_output=True)
+
+    tmp = Path(tempfile.mkdtemp(prefix="m2-baseline-"))
+    single = show("miner/agents/offline.py")
+    if single.returncode == 0:
+        path = tmp / "offline_baseline.py"
+        path.write_bytes(single.stdout)
+    else:
+        names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", f"{rev}:miner/agents/offline"],
+                               check=True, capture_output=True, text=True).stdout.split()
+        pkg = tmp / "offline_baseline"
+        pkg.mkdir()
+        for name in names:
+            data = show(f"miner/agents/offline/{name}").stdout
+            if name.endswith(".py"):
+                data = data.replace(b"miner.agents.offline.", b"offline_baseline.")
+            (pkg / name).write_bytes(data)
+        path = pkg / "__init__.py"
+    sys.path.insert(0, str(tmp))
+    spec = importlib.util.spec_from_file_location("offline_baseline", path,
+                                                  submodule_search_locations=None if single.returncode == 0 else [str(path.parent)])
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # dataclasses look their module up while it is being defined
     spec.loader.exec_module(mod)
