@@ -26,6 +26,12 @@ def step_target(step: Step) -> str:
 
 
 
+# the details a contact or place card shows, which an intent may ask to carry elsewhere (stemmed)
+_DETAILS = frozenset({"addres", "email", "e-mail", "phone", "number", "mobile", "place", "home", "location",
+                      "website", "link", "birthday"})
+_WHERE = frozenset({"addres", "place", "home", "location"})
+
+
 def _area(e: UIElement) -> int:
     l, t, r, b = e.bounds
     return (r - l) * (b - t)
@@ -97,8 +103,10 @@ class Context:
         page): what the intent asks to carry from one screen, or app, to another."""
         if self._carried is not None:
             return self._carried
-        given = {w for v in self.intent.values for w in words_of(v.text.split("'s ")[0])}
-        free = set(self.intent.words) - given
+        owner = self.owner()
+        free = self._free_words() & _DETAILS if owner is not None else set()
+        if free & _WHERE:  # "Kenji's place" is what a card calls an address
+            free |= _WHERE
         intent_norm = norm(self.intent.text)
         out: dict[str, Value] = {}
         for page in self.path:
@@ -115,33 +123,50 @@ class Context:
                 for e in (min(rows, key=lambda e: _area(e)),) if rows else tuple(above):
                     x = e.text.strip()
                     nx = norm(x)
-                    if not nx or nx in intent_norm or set(words_of(x)) & free or len(x) > 80:
+                    if not nx or nx in intent_norm or set(words_of(x)) & set(words_of(cap.text)) or len(x) > 80:
                         continue
                     kind = next((k for k, pat in _VALUE_PATTERNS if k in ("email", "phone", "url")
                                  and pat.fullmatch(x)), "phrase")
-                    owner = self._owner(words & free)
-                    out.setdefault(nx, Value(x, kind, owner.cue if owner is not None else norm(cap.text)))
+                    out.setdefault(nx, Value(x, kind, owner.cue))
         self._carried = list(out.values())
         return self._carried
 
     def _owner(self, attribute: set[str]) -> Value | None:
-        """The intent value whose attribute this is ("Rosa Marin" of "Rosa Marin's postal address")."""
+        """The intent value whose detail this is ("Rosa Marin" of "Rosa Marin's postal address"):
+        a detail a card shows (an address, a number…) that the intent gives no value for ("Update
+        Vera's number to +1 555-0340" gives it; "Leo's message" is an item, not a detail)."""
+        attribute = attribute & _DETAILS
+        kinds = {v.kind for v in self.intent.values}
+        if not attribute or ("email" in attribute and "email" in kinds) or (
+                attribute & {"number", "phone", "mobile"} and kinds & {"phone", "number"}):
+            return None
         for v in self.intent.values:
             head, _, tail = v.text.partition("'s ")
-            if tail and attribute & set(words_of(tail)):  # the value is the whole phrase
+            if tail[:1].islower() and attribute & set(words_of(tail)):  # the value is the whole phrase
                 return v
             after = self.intent.text[v.start + len(v.text):][:40]
             if re.match(r"['’]s\b", after) and attribute & set(words_of(after)):
                 return v
         return None
 
+    def _free_words(self) -> set[str]:
+        """The intent's content words that no value of it gives ("address" of "Rosa's address")."""
+        given: set[str] = set()
+        for v in self.intent.values:
+            head, _, tail = v.text.partition("'s ")
+            # "Carmen Diaz's address" names a detail; "Queen's Walk" is a name
+            given |= set(words_of(head if tail and tail[:1].islower() else v.text))
+        return set(self.intent.words) - given
+
+    def owner(self) -> Value | None:
+        """The value whose detail the intent names ("Rosa Marin" of "Rosa Marin's postal address")."""
+        return self._owner(self._free_words())
+
     def possessed(self) -> set[Value]:
-        """Intent values that stand for one of their attributes the path has seen (the person
+        """Intent values that stand for one of their details the path has seen (the person
         whose address is to be typed, not the person's name)."""
-        if not self.carried():
-            return set()
-        free = set(self.intent.words) - {w for v in self.intent.values for w in words_of(v.text.split("'s ")[0])}
-        return {v for v in self.intent.values if self._owner(free) is v}
+        owner = self.owner()
+        return {owner} if owner is not None and self.carried() else set()
 
     def typed(self) -> list[str]:
         return [s.action.text or "" for s in self.history if s.action.action == "type"]

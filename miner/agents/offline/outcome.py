@@ -147,6 +147,9 @@ def assess(ctx: Context) -> Assessment:
     judged = _judge_outcome(ctx)
     if judged is not None:
         status, done, why = judged
+        if status == "success" and not _carried_over(ctx):
+            status, done, why = "intermediate", 0.3, (
+                "the intent asks for something an earlier screen shows (its owner's detail), and no step used it")
     elif opened:
         status, done, why = "success", 0.9, f"the intent asks to open {opened}, and {opened} is on screen"
     elif history and error_cue and not screen.editables and not screen.clickables:
@@ -185,6 +188,16 @@ def _change_features(ctx: Context, relevance: float) -> dict[str, float]:
             a.action == "click" and re.search(r"^(navigate up|back)$", step_target(last), re.I)):
         out["back_step"] = 1.0
     return out
+
+
+def _carried_over(ctx: Context) -> bool:
+    """An intent that names a detail of one of its values ("Alice's email address") is done only
+    by a path that typed or tapped a text read from an earlier screen (:meth:`Context.carried`)."""
+    if ctx.owner() is None:
+        return True
+    carried = {norm(v.text) for v in ctx.carried()}
+    used = {norm(t) for t in ctx.typed()} | {norm(step_target(s)) for s in ctx.history}
+    return bool(carried & used)
 
 
 def _tapped_field(step: Step) -> bool:
@@ -364,7 +377,11 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
     if len(now.static) <= 12:  # a detail page (a player, an app's info, a conversation), not a list
         result += "\n" + now.shown
     missing = []
+    # the value whose detail the path carried ("Carmen Diaz's address" → 59 Hill Street typed)
+    carried = ctx.possessed() if _carried_over(ctx) else set()
     for v in vals:
+        if v in carried:
+            continue
         if v.kind == "number":
             token = rf"(?<![\w.,]){re.escape(norm(v.text))}(?![\w.,])"
             if in_text(v, chosen_text) or any(len(t.split()) <= 4 and re.search(token, t) for t in small):
