@@ -544,3 +544,25 @@ def test_sending_a_form_without_the_intent_s_text_is_a_worse_step(embedder):
             Step(click_at(form("Leave at the door"), "Send"), "click 'Send'", observation=form("Leave at the door"))]
     assert judge.features(intent, sent, early)[offline.JUDGE_FEATURES.index("premature")] > 0  # the note is missing
     assert judge.features(intent, sent, full)[offline.JUDGE_FEATURES.index("premature")] == 0.0
+
+
+def test_an_intent_naming_a_detail_is_done_only_with_that_detail(embedder):
+    """"Rosa Marin's postal address" is done by sending the address the path read, not her name."""
+    judge = offline.OfflineJudgeAgent(embedder=embedder)
+    intent = "Send Rosa Marin's postal address to Ben"
+    card = _library_card()
+
+    def chat(body: str, sent: bool) -> Observation:
+        return screen(el((0, 100, 1080, 200), "Ben"),
+                      *((el((40, 300, 1040, 400), body),) if sent else ()),
+                      el((40, 2000, 800, 2120), "" if sent else body, content_desc="Message", editable=True, clickable=True),
+                      el((820, 2000, 1040, 2120), "Send", clickable=True), app="org.example.chat")
+
+    def path(body: str) -> list[Step]:
+        return [Step(Action(action="click", coordinate=(540, 560)), "click 'Rosa Marin'", observation=card),
+                Step(Action(action="open", text="Chat"), "open Chat", observation=card),
+                Step(Action(action="type", text=body), f"type '{body}' into 'Message'", observation=chat("", False)),
+                Step(click_at(chat(body, False), "Send"), "click 'Send'", observation=chat(body, False))]
+
+    assert judge.outcome(intent, chat("12 Quay Road", True), path("12 Quay Road")).status == "success"
+    assert judge.outcome(intent, chat("Rosa Marin", True), path("Rosa Marin")).status != "success"
