@@ -33,6 +33,7 @@ from miner.phone import instantiate  # noqa: E402
 from miner.session import MiningSession  # noqa: E402
 from evaluation.recycling import check  # noqa: E402
 from evaluation.diversity import IntentSets, intent_sets, measure, tsne_plot  # noqa: E402
+from recycler import events as recycling_events  # noqa: E402
 from recycler.recycle import RecycleConfig, Recycler  # noqa: E402
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
@@ -89,7 +90,7 @@ def main() -> None:
         rows, why_bad, per_tree = [], Counter(), Counter()
         kinds = Counter()
         for tid, s in states.items():
-            for nid, intent in sorted(s.recycled.items()):
+            for nid, intent in sorted(recycling_events.load(store, s).recycled.items()):
                 v = check(s, nid, intent)
                 per_tree[tid] += 1
                 kinds["effect" if v.effects else "navigation"] += 1
