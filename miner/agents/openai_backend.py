@@ -18,9 +18,11 @@ Process reward
     :data:`~miner.agents.qwen.LOGPROB_FLOOR`.
 
 Concurrency
-    ``max_concurrency`` (default 8) bounds the requests in flight to one server (one base URL)
-    from this process, over every agent and every device of a pool; below it, requests from
-    the threads of a pool go out at once (the client is thread-safe).
+    ``max_concurrency`` (default 8) bounds the requests in flight to one server (one base URL),
+    over every agent and every device of a pool; below it, requests from the threads of a
+    pool go out at once (the client is thread-safe).  In one process the bound is a
+    semaphore; inside a Ray actor it is the server's slots actor, so that it holds over the
+    whole cluster (:mod:`miner.agents.cluster_slots`: leases that a killed actor cannot keep).
 
 Structured output (``structured_output = true``)
     merge and rank send ``extra_body={"structured_outputs": {"json": schema}}`` /
@@ -38,7 +40,7 @@ import typing
 from typing import Any, Mapping, Sequence
 
 from m2.errors import BackendError, ConfigError
-from miner.agents import qwen
+from miner.agents import cluster_slots, qwen
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.environment import Observation
 
@@ -160,7 +162,9 @@ class Client:
         _build_response_models()
         self._client = openai.OpenAI(base_url=config.base_url, api_key=os.environ.get(config.api_key_env) or "EMPTY",
                                      timeout=config.timeout, max_retries=0)
-        self._slots = server_slots(config.base_url, config.max_concurrency)
+        # the bound holds per server: over this process's threads, or over a Ray cluster's actors
+        self._slots = (cluster_slots.cluster_slots(config.base_url, config.max_concurrency)
+                       if cluster_slots.in_ray_actor() else server_slots(config.base_url, config.max_concurrency))
 
     def _retryable(self, err: Exception) -> bool:
         o = self._openai

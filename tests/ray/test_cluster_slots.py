@@ -1,0 +1,130 @@
+"""max_concurrency over a Ray cluster (issue 11): several actors, each with several threads,
+against one loopback OpenAI-compatible server never have more than the limit in flight
+there; a killed actor's slots come back when their leases expire."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+pytest.importorskip("openai", reason="the openai extra is not installed (pip install -e '.[openai]')")
+
+from miner.agents import cluster_slots
+from miner.agents import openai_backend as ob
+from miner.agents.loopback import LoopbackModelServer
+from miner.phone import VirtualPhone
+
+
+class Asker:
+    """An actor asking a model server from several threads at once, as a pool's actors do."""
+
+    def __init__(self, url: str, limit: int, lease_s: float = cluster_slots.LEASE_S) -> None:
+        cluster_slots.LEASE_S = lease_s  # this actor's process only
+        self.spec = {"backend": "openai", "base_url": url, "model": "qwen", "max_concurrency": limit, "retries": 0}
+        self.obs = VirtualPhone().reset(None)
+
+    def ask(self, threads: int) -> list[str]:
+        agents = [ob.make_agent("judge", self.spec) for _ in range(threads)]
+        out: list[str] = []
+        lock = threading.Lock()
+
+        def one(agent) -> None:
+            status = agent.outcome("Open the settings", self.obs, []).status
+            with lock:
+                out.append(status)
+
+        workers = [threading.Thread(target=one, args=(a,)) for a in agents]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join(120)
+        return out
+
+    def hold(self, n: int) -> int:
+        """Take ``n`` slots and keep them (until this actor is killed)."""
+        slots = cluster_slots.cluster_slots(self.spec["base_url"], self.spec["max_concurrency"])
+        self._held = [slots.__enter__() for _ in range(n)]
+        return n
+
+
+def _actors(n: int, *args):
+    import ray
+
+    cls = ray.remote(num_cpus=0.25, max_restarts=0)(Asker)
+    return [cls.options(scheduling_strategy="SPREAD").remote(*args) for _ in range(n)]
+
+
+def _slots_stats(url: str, limit: int) -> dict:
+    import ray
+
+    return ray.get(ray.get_actor(cluster_slots.actor_name(url, limit), namespace=cluster_slots.NAMESPACE).stats.remote())
+
+
+@pytest.mark.slow
+def test_max_concurrency_holds_per_server_across_the_cluster(ray_cluster):
+    import ray
+
+    from miner.ray_engine import connect
+
+    connect(ray_cluster.address)
+    limit, n_actors, threads = 2, 4, 3  # 12 requests at once would go out with a bound per actor
+    with LoopbackModelServer(latency_s=0.5, lifetime_s=300) as server:
+        actors = _actors(n_actors, server.url, limit)
+        try:
+            answers = ray.get([a.ask.remote(threads) for a in actors], timeout=180)
+            nodes = set(ray.get([a.__ray_call__.remote(lambda self: ray.get_runtime_context().get_node_id())
+                                 for a in actors]))
+        finally:
+            for a in actors:
+                ray.kill(a)
+        assert [sorted(a) for a in answers] == [["intermediate"] * threads] * n_actors
+        assert server.requests == n_actors * threads
+        assert server.max_in_flight == limit  # at once up to the limit, never more, over every actor
+        assert len(nodes) == 2  # the actors were on both nodes of the cluster
+        stats = _slots_stats(server.url, limit)
+        assert stats["granted"] == n_actors * threads and stats["max_held"] == limit and stats["held"] == 0
+
+
+@pytest.mark.slow
+def test_a_killed_actors_slots_come_back_when_their_leases_expire(ray_cluster):
+    import ray
+
+    from miner.ray_engine import connect
+
+    connect(ray_cluster.address)
+    limit = 2
+    with LoopbackModelServer(latency_s=0.2, lifetime_s=300) as server:
+        [holder] = _actors(1, server.url, limit, 3.0)  # leases of 3 s: no finally, no renewal once killed
+        [asker] = _actors(1, server.url, limit)
+        try:
+            assert ray.get(holder.hold.remote(limit), timeout=60) == limit
+            assert _slots_stats(server.url, limit)["held"] == limit
+            ray.kill(holder)
+            answers = ray.get(asker.ask.remote(3), timeout=120)  # waits for the leases, then gets them
+        finally:
+            ray.kill(asker)
+        assert answers == ["intermediate"] * 3
+        stats = _slots_stats(server.url, limit)
+        assert stats["expired"] == limit and stats["held"] == 0 and stats["max_held"] == limit
+        assert server.max_in_flight <= limit
+
+
+@pytest.mark.slow
+def test_an_idle_slots_actor_ends_and_the_next_request_makes_it_again(ray_cluster, monkeypatch):
+    import ray
+
+    from miner.ray_engine import connect
+
+    connect(ray_cluster.address)
+    monkeypatch.setattr(cluster_slots, "IDLE_EXIT_S", 1.0)
+    slots = cluster_slots.ClusterSlots("http://127.0.0.1:9/v1", 1)  # no request is sent: only slots
+    with slots:
+        first = slots.handle()
+    with pytest.raises(ray.exceptions.RayActorError):  # idle: it ends itself, freeing its name
+        for _ in range(30):
+            ray.get(first.stats.remote(), timeout=10)
+            threading.Event().wait(0.5)
+    with slots:  # the cached handle is stale: a new actor of the same name takes over
+        assert slots.handle() is not first
+    assert _slots_stats("http://127.0.0.1:9/v1", 1)["granted"] == 1
