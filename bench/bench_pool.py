@@ -2,7 +2,8 @@
 
 Every agent is the OpenAI-compatible backend talking to a loopback model server
 (:mod:`miner.agents.loopback`) whose answers take ``--latency`` seconds, as a served model's
-do; the devices are virtual phones.  For N = 1, 2, 4, 8, 16 devices the pool mines N trees
+do, and are the simulated agents' answers for the request's intent, history and screen
+(read from the real protocol: text and screenshot); the devices are virtual phones.  For N = 1, 2, 4, 8, 16 devices the pool mines N trees
 (one per device) for ``--iterations`` iterations each; iterations/s is the committed
 iterations over the run's wall time.  The baseline is N = 1, measured first and last in the
 same run (after a warm-up) and averaged.  Target: >= 0.8 x N times the N = 1 rate up to
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
+import os
 import sys
 import tempfile
 import time
@@ -28,18 +31,20 @@ from _report import command_line, write_section  # noqa: E402
 
 from m2store import Store  # noqa: E402
 from miner import config as mconfig  # noqa: E402
-from miner.agents.loopback import LoopbackModelServer  # noqa: E402
+from miner.agents.loopback import LoopbackProcess, SimulatedModel  # noqa: E402
 from miner.devices import DeviceSpec  # noqa: E402
 from miner.phone import VirtualPhone, instantiate, list_templates  # noqa: E402
 from miner.pool import Device, DevicePool  # noqa: E402
 from miner.search import SearchConfig  # noqa: E402
+
+SEED = 1  # the devices' and the simulated agents'
 
 
 def _config(url: str, k: int, iterations: int, concurrency: int) -> mconfig.MiningConfig:
     spec = {"backend": "openai", "base_url": url, "model": "loopback", "max_concurrency": concurrency,
             "retries": 0, "timeout": 60.0}
     return mconfig.MiningConfig(search=SearchConfig(k=k, iterations=iterations, stop_on_success=False),
-                                agents={"infer": [dict(spec)], "orchestra": dict(spec), "judge": dict(spec)}, seed=1)
+                                agents={"infer": [dict(spec)], "orchestra": dict(spec), "judge": dict(spec)}, seed=SEED)
 
 
 def measure(cfg: mconfig.MiningConfig, n: int, tasks, engine: str = "threads") -> dict[str, float]:
@@ -69,7 +74,7 @@ def measure(cfg: mconfig.MiningConfig, n: int, tasks, engine: str = "threads") -
             its = sum(t.iterations for t in summary.trees)
             return {"n": n, "engine": engine, "iterations": its, "wall_s": wall, "rate": its / wall,
                     "store_s": pool.writer.seconds, "appends": pool.writer.appends,
-                    "store_share": pool.writer.seconds / wall}
+                    "store_share": pool.writer.seconds / wall, "load": os.getloadavg()[0]}
 
 
 def main() -> None:
@@ -90,8 +95,6 @@ def main() -> None:
     tasks = [instantiate(templates[(7 * i) % len(templates)], seed=i) for i in range(max(sizes))]
     engines = ["threads"] + (["ray"] if args.ray else [])
     if args.ray:
-        import os
-
         import ray
 
         os.environ.setdefault("RAY_AUTH_MODE", "disabled")  # a loopback-only local instance
@@ -99,7 +102,8 @@ def main() -> None:
                  runtime_env={"env_vars": {"PYTHONPATH": str(Path(__file__).resolve().parent.parent),
                                            "OMP_NUM_THREADS": "1"}})
     runs: dict[str, list[dict[str, float]]] = {e: [] for e in engines}
-    with LoopbackModelServer(latency_s=args.latency) as server:
+    # the model server in a process of its own, as a served model is: its work is not the miner's
+    with LoopbackProcess(args.latency, model=functools.partial(SimulatedModel, tasks, seed=SEED, agent_seed=SEED)) as server:
         cfg = _config(server.url, args.k, args.iterations, args.concurrency)
         warm = dataclasses.replace(cfg, search=dataclasses.replace(cfg.search, iterations=1))
         for e in engines:
@@ -113,12 +117,12 @@ def main() -> None:
                 print(f"{e} N={n}: {runs[e][-1]['rate']:.3f} it/s, max in flight {server.max_in_flight}", flush=True)
         for e in engines[::-1]:
             runs[e].append(measure(cfg, 1, tasks, e))
-        calls = server.requests
+        calls, placed, fallbacks, unplaced = server.requests, server.placed, server.fallbacks, server.unplaced
     if args.ray:
         ray.shutdown()
     base = {e: (r[0]["rate"] + r[-1]["rate"]) / 2 for e, r in runs.items()}
     lines = ["| engine | devices N | iterations | wall s | iterations/s | x N=1 (threads) | target (0.8 x N, up to 8) "
-             "| store share |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| store share | load average |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     met = True
     for e in engines:
         for r in runs[e]:
@@ -129,7 +133,7 @@ def main() -> None:
                 met = met and ok and r["store_share"] <= 0.05
             lines.append(f"| {e} | {r['n']} | {r['iterations']} | {r['wall_s']:.1f} | {r['rate']:.3f} | {speedup:.2f} | "
                          f"{'%.1f %s' % (target, 'met' if ok else 'NOT met') if target else '-'} | "
-                         f"{100 * r['store_share']:.2f}% ({r['appends']} appends, {r['store_s']:.2f} s) |")
+                         f"{100 * r['store_share']:.2f}% ({r['appends']} appends, {r['store_s']:.2f} s) | {r['load']:.1f} |")
     overhead = []
     if args.ray:
         for rt, rr in zip(runs["threads"], runs["ray"]):
@@ -139,12 +143,14 @@ def main() -> None:
     body = "\n".join([
         f"`{command_line()}`",
         "",
-        f"Every agent is the OpenAI-compatible backend on a loopback model server answering after {args.latency} s "
+        f"Every agent is the OpenAI-compatible backend on a loopback model server (a process of its own) answering after {args.latency} s "
         f"(max_concurrency {args.concurrency}); K = {args.k}, {args.iterations} iterations per tree, one tree per "
         f"virtual phone; durable store (fsync per commit). `threads`: one process, a thread per device, one writer "
         f"thread; `ray`: a local Ray instance, an actor per device, the driver the one writer. Baseline N = 1 "
         f"in process measured first and last in the same run ({first['rate']:.3f} and {last['rate']:.3f} it/s; "
-        f"mean {base['threads']:.3f}); {calls} model calls in all. Store share = the writer's time in appends / wall.",
+        f"mean {base['threads']:.3f}); {calls} model calls in all, {placed} answered by the simulated agents "
+        f"(default quality) from what the request carries, {fallbacks} by the fallback"
+        f"{f' (last: {unplaced})' if fallbacks else ''}. Store share = the writer's time in appends / wall.",
         "",
         *lines,
         "",
