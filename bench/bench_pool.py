@@ -74,7 +74,8 @@ def measure(cfg: mconfig.MiningConfig, n: int, tasks, engine: str = "threads") -
             its = sum(t.iterations for t in summary.trees)
             return {"n": n, "engine": engine, "iterations": its, "wall_s": wall, "rate": its / wall,
                     "store_s": pool.writer.seconds, "appends": pool.writer.appends,
-                    "store_share": pool.writer.seconds / wall, "load": os.getloadavg()[0]}
+                    "store_share": pool.writer.seconds / wall, "wait_share": pool.writer.waited / (n * wall),
+                    "load": os.getloadavg()[0]}
 
 
 def main() -> None:
@@ -122,7 +123,8 @@ def main() -> None:
         ray.shutdown()
     base = {e: (r[0]["rate"] + r[-1]["rate"]) / 2 for e, r in runs.items()}
     lines = ["| engine | devices N | iterations | wall s | iterations/s | x N=1 (threads) | target (0.8 x N, up to 8) "
-             "| store share | load average |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| store share | devices' wait for the store | load average |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     met = True
     for e in engines:
         for r in runs[e]:
@@ -133,7 +135,8 @@ def main() -> None:
                 met = met and ok and r["store_share"] <= 0.05
             lines.append(f"| {e} | {r['n']} | {r['iterations']} | {r['wall_s']:.1f} | {r['rate']:.3f} | {speedup:.2f} | "
                          f"{'%.1f %s' % (target, 'met' if ok else 'NOT met') if target else '-'} | "
-                         f"{100 * r['store_share']:.2f}% ({r['appends']} appends, {r['store_s']:.2f} s) | {r['load']:.1f} |")
+                         f"{100 * r['store_share']:.2f}% ({r['appends']} appends, {r['store_s']:.2f} s) | "
+                         f"{100 * r['wait_share']:.2f}% | {r['load']:.1f} |")
     overhead = []
     if args.ray:
         for rt, rr in zip(runs["threads"], runs["ray"]):
@@ -150,13 +153,19 @@ def main() -> None:
         f"in process measured first and last in the same run ({first['rate']:.3f} and {last['rate']:.3f} it/s; "
         f"mean {base['threads']:.3f}); {calls} model calls in all, {placed} answered by the simulated agents "
         f"(default quality) from what the request carries, {fallbacks} by the fallback"
-        f"{f' (last: {unplaced})' if fallbacks else ''}. Store share = the writer's time in appends / wall.",
+        f"{f' (last: {unplaced})' if fallbacks else ''}. Store share = the writer's time in appends / wall (the target's figure); devices' wait = the time "
+        f"the device threads spent from handing a batch to the writer to its result, over N x wall (what the "
+        f"store cost the devices).",
         "",
         *lines,
         "",
         f"Targets in process (>= 0.8 x N up to N = 8, store <= 5% of wall time up to N = 8): "
         f"{'met' if met else 'NOT all met'}.  An iteration is {args.k} proposals + a merge + {args.k - 1} ranking "
         f"queries + the outcome and process judgments, each {args.latency} s: the model's latency sets the N = 1 rate.",
+        "",
+        "The store's share of wall time at the largest N (target <= 5%): " + "; ".join(
+            f"{e} N={runs[e][-2]['n']}: {100 * runs[e][-2]['store_share']:.2f}% "
+            f"({'met' if runs[e][-2]['store_share'] <= 0.05 else 'NOT met'})" for e in engines) + ".",
         "",
         ("Ray's overhead per iteration (a device's seconds per iteration on Ray minus in process, same N): "
          + ", ".join(f"N={n}: {o:+.2f} s" for n, o in overhead)) if overhead else "Ray: not measured (--no-ray).",

@@ -69,6 +69,10 @@ class Writer:
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="m2-writer")
         self.seconds = 0.0  # time spent appending (the store's share of the run)
         self.appends = 0
+        # what the appends cost the devices: from hand-over to result, summed over the
+        # threads that waited (the queue behind other commits included)
+        self.waited = 0.0
+        self._waited_lock = threading.Lock()
 
     def call(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
         return self._thread.submit(fn, *args, **kw).result()
@@ -82,7 +86,12 @@ class Writer:
             self.seconds += dt
             self.appends += 1
             return result, dt
-        return self.call(do)
+        t0 = time.perf_counter()
+        try:
+            return self.call(do)
+        finally:
+            with self._waited_lock:
+                self.waited += time.perf_counter() - t0
 
     def append_run(self, stream: str, batch: Sequence[store_events.Event], run_id: str) -> AppendResult:
         """Append to a run stream at its current version (only this writer appends to it)."""
