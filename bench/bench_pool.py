@@ -47,12 +47,13 @@ def _config(url: str, k: int, iterations: int, concurrency: int) -> mconfig.Mini
                                 agents={"infer": [dict(spec)], "orchestra": dict(spec), "judge": dict(spec)}, seed=SEED)
 
 
-def measure(cfg: mconfig.MiningConfig, n: int, tasks, engine: str = "threads") -> dict[str, float]:
-    """One pooled run of ``n`` trees on ``n`` virtual phones: iterations/s and the store's share.
-    On Ray the actors are started (and health-checked once) before the clock starts."""
+def measure(cfg: mconfig.MiningConfig, n: int, tasks, engine: str = "threads", devices: int | None = None) -> dict:
+    """One pooled run of ``n`` trees on ``devices`` (default ``n``) virtual phones: iterations/s,
+    the store's share and each tree's (iterations, seconds).  On Ray the actors are started
+    (and health-checked once) before the clock starts."""
     with tempfile.TemporaryDirectory(prefix="m2-bench-pool-") as tmp:
         with Store.open(Path(tmp) / "s") as store:  # durable: the commit rate is the real one
-            specs = [DeviceSpec(f"phone-{i}", {"kind": "virtual-phone"}) for i in range(n)]
+            specs = [DeviceSpec(f"phone-{i}", {"kind": "virtual-phone"}) for i in range(devices or n)]
             info = {"environment_info": lambda d: {"kind": "virtual-phone"}}
             if engine == "ray":
                 import ray
@@ -72,7 +73,8 @@ def measure(cfg: mconfig.MiningConfig, n: int, tasks, engine: str = "threads") -
             finally:
                 pool.close()
             its = sum(t.iterations for t in summary.trees)
-            return {"n": n, "engine": engine, "iterations": its, "wall_s": wall, "rate": its / wall,
+            by_task = {t.task.task_id: (t.iterations, t.wall_s) for t in summary.trees}
+            return {"n": n, "engine": engine, "trees": [by_task[t.task_id] for t in tasks[:n]], "iterations": its, "wall_s": wall, "rate": its / wall,
                     "store_s": pool.writer.seconds, "appends": pool.writer.appends,
                     "store_share": pool.writer.seconds / wall, "wait_share": pool.writer.waited / (n * wall),
                     "load": os.getloadavg()[0]}
@@ -112,6 +114,12 @@ def main() -> None:
         server.reset_counts()
         for e in engines:
             runs[e].append(measure(cfg, 1, tasks, e))
+        # the trees differ (the simulated agents' answers depend on the task): the baseline of
+        # N devices is one device mining the same N trees one after another
+        one = measure(cfg, max(sizes), tasks, "threads", devices=1)
+        # each tree's share of the run, the pool's own time (health checks, resets) spread over them
+        scale = one["wall_s"] / sum(w for _, w in one["trees"])
+        solo = [(i, w * scale) for i, w in one["trees"]]
         for j, n in enumerate([n for n in sizes if n != 1]):
             for e in (engines if j % 2 == 0 else engines[::-1]):  # order alternated
                 runs[e].append(measure(cfg, n, tasks, e))
@@ -122,18 +130,20 @@ def main() -> None:
     if args.ray:
         ray.shutdown()
     base = {e: (r[0]["rate"] + r[-1]["rate"]) / 2 for e, r in runs.items()}
-    lines = ["| engine | devices N | iterations | wall s | iterations/s | x N=1 (threads) | target (0.8 x N, up to 8) "
-             "| store share | devices' wait for the store | load average |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| engine | devices N | iterations | wall s | iterations/s | x N=1 (threads, tree 0) | one device, same N trees: "
+             "it/s | x that | target (0.8 x N, up to 8) | store share | devices' wait for the store | load average |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     met = True
     for e in engines:
         for r in runs[e]:
-            speedup = r["rate"] / base["threads"]
+            same = sum(i for i, _ in solo[:r["n"]]) / sum(w for _, w in solo[:r["n"]])
+            speedup = r["rate"] / same
             target = 0.8 * r["n"] if r["n"] <= 8 else None
             ok = target is None or speedup >= target
             if e == "threads" and r["n"] <= 8:
                 met = met and ok and r["store_share"] <= 0.05
-            lines.append(f"| {e} | {r['n']} | {r['iterations']} | {r['wall_s']:.1f} | {r['rate']:.3f} | {speedup:.2f} | "
+            lines.append(f"| {e} | {r['n']} | {r['iterations']} | {r['wall_s']:.1f} | {r['rate']:.3f} | "
+                         f"{r['rate'] / base['threads']:.2f} | {same:.3f} | {speedup:.2f} | "
                          f"{'%.1f %s' % (target, 'met' if ok else 'NOT met') if target else '-'} | "
                          f"{100 * r['store_share']:.2f}% ({r['appends']} appends, {r['store_s']:.2f} s) | "
                          f"{100 * r['wait_share']:.2f}% | {r['load']:.1f} |")
@@ -151,7 +161,11 @@ def main() -> None:
         f"virtual phone; durable store (fsync per commit). `threads`: one process, a thread per device, one writer "
         f"thread; `ray`: a local Ray instance, an actor per device, the driver the one writer. Baseline N = 1 "
         f"in process measured first and last in the same run ({first['rate']:.3f} and {last['rate']:.3f} it/s; "
-        f"mean {base['threads']:.3f}); {calls} model calls in all, {placed} answered by the simulated agents "
+        f"mean {base['threads']:.3f}). The trees differ in cost (the simulated agents' answers depend on the task: how "
+        f"many candidates merge, how many rankings follow), so the target is read against one device mining the same "
+        f"N trees one after another (measured once, {sum(w for _, w in solo):.0f} s for the {len(solo)} trees: "
+        f"{', '.join(f'{w:.1f}' for _, w in solo)} s); with one tree per device the wall time is the slowest tree's. "
+        f"{calls} model calls in all, {placed} answered by the simulated agents "
         f"(default quality) from what the request carries, {fallbacks} by the fallback"
         f"{f' (last: {unplaced})' if fallbacks else ''}. Store share = the writer's time in appends / wall (the target's figure); devices' wait = the time "
         f"the device threads spent from handing a batch to the writer to its result, over N x wall (what the "

@@ -21,7 +21,9 @@ Lifetime
     Detached, so that it outlives the actor that created it (another actor may still hold
     slots); it ends itself after :data:`IDLE_EXIT_S` without leases or calls, and the next
     actor that needs it creates it again (a handle to an ended one is replaced on the next
-    call).
+    call).  Should the slots actor itself be lost (its node gone), the new one starts empty:
+    the requests then in flight are not counted, so until they end the server may see up to
+    twice the limit; the bound holds again from then on.
 """
 
 from __future__ import annotations
