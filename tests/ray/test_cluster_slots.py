@@ -95,7 +95,7 @@ def test_a_killed_actors_slots_come_back_when_their_leases_expire(ray_cluster):
     connect(ray_cluster.address)
     limit = 2
     with LoopbackModelServer(latency_s=0.2, lifetime_s=300) as server:
-        [holder] = _actors(1, server.url, limit, 3.0)  # leases of 3 s: no finally, no renewal once killed
+        [holder] = _actors(1, server.url, limit, 6.0)  # leases of 6 s: no finally, no renewal once killed
         [asker] = _actors(1, server.url, limit)
         try:
             assert ray.get(holder.hold.remote(limit), timeout=60) == limit
