@@ -96,6 +96,8 @@ class AdbEnvironment:
                  retries: int = 3, retry_delay_s: float = 0.25, timeout_s: float = 30.0, adb_path: str = "adb"):
         try:
             import adbutils
+
+            from miner.adb.client import AdbClient
         except ImportError:
             raise DeviceError("the adb environment needs adbutils: pip install 'm2[adb]'") from None
         self._adbutils = adbutils
@@ -111,7 +113,7 @@ class AdbEnvironment:
         self.wait_scale, self.settle_s, self.clear_data = float(wait_scale), float(settle_s), bool(clear_data)
         self.retries, self.retry_delay_s, self.timeout_s = int(retries), float(retry_delay_s), float(timeout_s)
         self.adb_path = adb_path
-        self._client = adbutils.AdbClient(host, self.port, socket_timeout=timeout_s)
+        self._client = AdbClient(host, self.port, socket_timeout=timeout_s)
         self.serial = self._resolve(serial)
         self._device = self._client.device(self.serial)
         if emulator_snapshots and not self.serial.startswith("emulator-"):
@@ -156,6 +158,7 @@ class AdbEnvironment:
             time.sleep(0.1)
 
     def _reconnect(self) -> None:
+        self._client.forget_version()
         if ":" not in self.serial:
             return  # USB and emulators come back by themselves; the next try will tell
         try:
