@@ -1,3 +1,4 @@
+import gc
 import os
 import random
 import shutil
@@ -7,12 +8,41 @@ from hypothesis import settings
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+# The suite's torch work is tiny (the test model, the scorers, one sentence at a time): a
+# second intra-op thread costs more than it gives, and on a shared CPU the threads contend
+# (the LoRA tests take 2.5x as long on two threads here).  Set before anything imports torch,
+# and inherited by the CLI processes the tests start; an explicit setting wins.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 # Property tests draw the same examples on every run, so a run passes or fails on the code
 # alone; M2_HYPOTHESIS_EXPLORE=1 draws fresh ones (to look for new counterexamples, then
 # pin what it finds with @example).
 settings.register_profile("m2", derandomize=not os.environ.get("M2_HYPOTHESIS_EXPLORE"))
 settings.load_profile("m2")
+
+
+# The suite's heap is large (torch, transformers, the embedding model, session fixtures) and
+# lives to the end, yet every full collection walks all of it — automatic ones, the one
+# accelerate runs after each training step, pytest's at exit.  After collection and after
+# each test module (its fixtures torn down), collect once and freeze what survives, so that
+# later collections walk only what the next tests allocate.  Refcounting still frees frozen
+# objects; only a reference cycle among them would outlive the session.
+def _collect_and_freeze():
+    gc.collect()
+    gc.freeze()
+
+
+def pytest_collection_finish(session):
+    _collect_and_freeze()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_teardown(item, nextitem):
+    result = yield
+    if nextitem is None or nextitem.path != item.path:
+        _collect_and_freeze()
+    return result
 
 
 @pytest.fixture
