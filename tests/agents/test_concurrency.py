@@ -7,12 +7,13 @@ import threading
 
 import pytest
 
-pytest.importorskip("openai", reason="the openai extra is not installed (pip install -e '.[openai]')")
-
 from miner.agents import openai_backend as ob
 from miner.agents.loopback import LoopbackModelServer
 from miner.config import ConfigError
 from miner.phone import VirtualPhone
+from tests.optional import requires
+
+pytestmark = requires("openai", extra="openai")
 
 
 def _ask_from_threads(url: str, limit: int, threads: int) -> list[str]:

@@ -7,18 +7,18 @@ import io
 
 import pytest
 
-torch = pytest.importorskip("torch")
-pytest.importorskip("transformers")
+from PIL import Image
 
-from PIL import Image  # noqa: E402
+from miner.actions import Action
+from miner.agents import backends
+from miner.agents import hf_backend as hb
+from miner.agents import qwen
+from miner.agents.base import Candidate, Step
+from miner.config import ConfigError
+from miner.environment import Observation
+from tests.optional import requires
 
-from miner.actions import Action  # noqa: E402
-from miner.agents import backends  # noqa: E402
-from miner.agents import hf_backend as hb  # noqa: E402
-from miner.agents import qwen  # noqa: E402
-from miner.agents.base import Candidate, Step  # noqa: E402
-from miner.config import ConfigError  # noqa: E402
-from miner.environment import Observation  # noqa: E402
+pytestmark = requires("torch", "transformers", extra="train")
 
 W, H = 360, 640  # a small phone keeps the random vision tower fast
 
@@ -90,6 +90,7 @@ def test_orchestra_and_outcome_never_raise(model_dir):
 def direct_logits(model_dir, req: qwen.Request):
     """The next-token logits computed without the backend: tokenizer, image processor and
     model straight from the directory, image tokens expanded by hand."""
+    import torch
     from transformers import AutoImageProcessor, AutoTokenizer, Qwen2_5_VLForConditionalGeneration
 
     tok = AutoTokenizer.from_pretrained(model_dir)
@@ -111,6 +112,8 @@ def direct_logits(model_dir, req: qwen.Request):
 
 
 def test_process_reward_is_the_softmax_of_two_logits(model_dir):
+    import torch
+
     judge = hb.make_agent("judge", spec(model_dir), 0)
     obs = observation()
     hist = [Step(Action(action="click", coordinate=(100, 200)), "click 'Maps'", observation=obs)]
@@ -140,6 +143,7 @@ def test_batching_gives_the_same_rewards_as_one_by_one(model_dir):
 
 
 def test_lora_adapter_gives_the_in_memory_peft_logits(model_dir, tmp_path):
+    import torch
     from peft import LoraConfig, get_peft_model
     from transformers import Qwen2_5_VLForConditionalGeneration
 

@@ -16,9 +16,6 @@ import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
-
-pytest.importorskip("openai", reason="the openai extra is not installed (pip install -e '.[openai]')")
-
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -31,6 +28,9 @@ from miner.agents import qwen
 from miner.agents.base import Candidate, Step
 from miner.config import ConfigError
 from miner.environment import Observation
+from tests.optional import requires
+
+pytestmark = requires("openai", extra="openai")
 
 W, H = 1080, 2400
 MH, MW = smart_resize(H, W)  # 2408 x 1092: what the model sees

@@ -9,9 +9,9 @@ import pytest
 from click.testing import CliRunner
 
 from m2.cli import cli
+from tests.optional import requires
 
-pytest.importorskip("trl")
-pytest.importorskip("peft")
+pytestmark = requires("torch", "transformers", "peft", "trl", extra="train")
 
 MAX_PIXELS = 64 * 28 * 28  # small images keep the CPU step short; export and processor agree on it
 
