@@ -11,6 +11,9 @@ committed up to that moment, and nothing half-written.  The snapshot is deleted 
 Appends (:meth:`Store.append`) are one transaction per batch: all events of the batch or
 none, global ``seq`` assigned here, the stream's expected version checked first, a retried
 batch (same event ids at the same versions) acknowledged without writing anything.
+
+A new store's database is a copy of an empty one that the process migrated once
+(:func:`_empty_database`), its migrations stamped with the store's own creation time.
 """
 
 from __future__ import annotations
@@ -152,8 +155,10 @@ class Store:
                     f"no m2 store at {root} (no {DB_FILE}); create one with 'm2 db migrate --store {root}' or 'm2 mine'"
                 )
             root.mkdir(parents=True, exist_ok=True)
+            created = migrate and _create_database(db, durable=durable)
         else:
             _check_header(db)
+            created = False
         if snapshot:
             return cls._open_snapshot(root, None, durable=durable)
         try:
@@ -176,6 +181,8 @@ class Store:
             raise StoreCorrupt(f"cannot open {db}: {_first_line(str(err))}; the file is damaged or not an m2 store") from None
         try:
             _prepare(con, root, read_only=read_only, migrate=migrate)
+            if created:  # the copy's migrations are applied now, to this store
+                con.execute("UPDATE m2_migrations SET applied_at = ?", [datetime.now(timezone.utc)])
             return cls(root, con, read_only=read_only, durable=durable)
         except BaseException:
             con.close()
@@ -433,6 +440,50 @@ def _rollback(con: duckdb.DuckDBPyConnection) -> None:
         con.execute("ROLLBACK")
     except duckdb.Error:
         pass
+
+
+_EMPTY_DB: bytes | None = None
+_EMPTY_DB_LOCK = threading.Lock()
+
+
+def _empty_database() -> bytes:
+    """A new store's database with every migration applied, built once per process: DuckDB
+    takes tens of milliseconds to plan the migrations' DDL, a copy of the result well under one,
+    and a process may create many stores (a test suite, a benchmark, a pool's workers)."""
+    global _EMPTY_DB
+    with _EMPTY_DB_LOCK:
+        if _EMPTY_DB is None:
+            tmp = Path(tempfile.mkdtemp(prefix="m2-empty-"))
+            try:
+                con = duckdb.connect(str(tmp / DB_FILE))
+                try:
+                    _prepare(con, tmp, read_only=False, migrate=True)
+                finally:
+                    con.close()  # checkpointed: the file alone is the database
+                _EMPTY_DB = (tmp / DB_FILE).read_bytes()
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+        return _EMPTY_DB
+
+
+def _create_database(db: Path, *, durable: bool) -> bool:
+    """Put a copy of the empty database at ``db``, whole or not at all (written aside, then
+    linked: a second process creating the same store at once opens the first one's file).
+    False when it was not put there (another process was first, or the file system has no
+    hard links: then DuckDB creates the file and the migrations run on it)."""
+    tmp = db.with_name(f".{db.name}.{uuid.uuid4().hex}.new")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(_empty_database())
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
+        os.link(tmp, db)
+        return True
+    except OSError:
+        return False
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _prepare(con: duckdb.DuckDBPyConnection, root: Path, *, read_only: bool, migrate: bool) -> None:
