@@ -1,8 +1,9 @@
 """Paint a layout's draw operations with Pillow, fast enough for search.
 
 Three caches keep a 1080x2400 frame cheap: encoded screens by their draw operations (two
-states that look alike share one image), text masks by (text, size), and static groups
-(the keyboard) as ready tiles.  The observation's screenshot is JPEG at a fixed quality:
+states that look alike share one image; shared by every phone of the process, so that a
+pool's devices, or the phones of one search after another, paint a screen once), text masks
+by (text, size), and static groups (the keyboard) as ready tiles.  The observation's screenshot is JPEG at a fixed quality:
 measured in ``bench/bench_phone.py``, it is ~10x cheaper than Pillow's default PNG at this
 size and keeps text legible; :data:`IMAGE_FORMAT` says which.
 """
@@ -10,6 +11,7 @@ size and keeps text legible; :data:`IMAGE_FORMAT` says which.
 from __future__ import annotations
 
 import io
+import threading
 from collections import OrderedDict
 
 from PIL import Image, ImageDraw
@@ -19,6 +21,10 @@ from miner.phone.fonts import font, line_height
 IMAGE_FORMAT = "jpeg"
 JPEG_QUALITY = 88
 _DIM = [int(v * 0.42) for v in range(256)] * 3
+# encoded screens by (width, height, format, ops), for every Renderer of the process
+_SCREENS: OrderedDict[tuple, bytes] = OrderedDict()
+_SCREENS_LOCK = threading.Lock()
+SHARED_SCREENS = 256  # the shared cache holds at least this many (or a renderer's cache_size)
 
 
 class Renderer:
@@ -27,24 +33,31 @@ class Renderer:
             raise ValueError("image_format must be 'jpeg' or 'png'")
         self.width, self.height = width, height
         self.image_format = image_format
-        self._screens: OrderedDict[tuple, bytes] = OrderedDict()
         self._cache_size = cache_size
         self._masks: dict[tuple[str, int], Image.Image] = {}
         self._groups: dict[tuple, Image.Image] = {}
         self.hits = self.misses = 0
 
     def encode(self, ops: tuple) -> bytes:
-        """The encoded screenshot for ``ops`` (cached by the operations themselves)."""
-        data = self._screens.get(ops)
+        """The encoded screenshot for ``ops`` (cached by the operations themselves, unless
+        ``cache_size`` is 0: then painted every time)."""
+        if self._cache_size <= 0:
+            self.misses += 1
+            return self.to_bytes(self.paint(ops))
+        key = (self.width, self.height, self.image_format, ops)
+        with _SCREENS_LOCK:
+            data = _SCREENS.get(key)
+            if data is not None:
+                _SCREENS.move_to_end(key)
         if data is not None:
-            self._screens.move_to_end(ops)
             self.hits += 1
             return data
         self.misses += 1
-        data = self.to_bytes(self.paint(ops))
-        self._screens[ops] = data
-        if len(self._screens) > self._cache_size:
-            self._screens.popitem(last=False)
+        data = self.to_bytes(self.paint(ops))  # outside the lock: other phones go on meanwhile
+        with _SCREENS_LOCK:
+            _SCREENS[key] = data
+            while len(_SCREENS) > max(SHARED_SCREENS, self._cache_size):
+                _SCREENS.popitem(last=False)
         return data
 
     def to_bytes(self, im: Image.Image) -> bytes:
