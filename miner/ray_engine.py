@@ -49,8 +49,8 @@ def connect(address: str, timeout_s: float = 3.0) -> None:
         import ray
     except ImportError:
         raise RayUnreachable("mining on Ray needs the ray extra: pip install 'm2[ray]'") from None
-    if ray.is_initialized():
-        return
+    # the address is checked even in a process already on a cluster (a driver that mines twice),
+    # which then stays on the cluster it joined
     if address != "auto":  # fail in seconds, not after Ray's own minute of retries
         host, colon, port = address.removeprefix("ray://").rpartition(":")
         if not colon or not port.isdigit() or not 0 < int(port) < 65536:
@@ -62,6 +62,8 @@ def connect(address: str, timeout_s: float = 3.0) -> None:
         except OSError as err:
             raise RayUnreachable(f"cannot reach the Ray cluster at {address} ({err}); start its head with "
                                  "`ray start --head --port 6379`, or pass --ray HOST:PORT of a running one") from None
+    if ray.is_initialized():
+        return
     try:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     except (ConnectionError, RuntimeError, ValueError) as err:

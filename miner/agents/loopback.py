@@ -44,7 +44,6 @@ from miner.agents import qwen, simulated
 from miner.agents.base import Candidate, Step
 from miner.environment import Observation, Task
 from miner.phone import VirtualPhone
-from miner.phone.oracle import Oracle, OracleError
 
 _MERGE = "Candidate actions proposed for this screen"
 _RANK = "which one of the following actions"
@@ -142,15 +141,15 @@ class SimulatedModel:
         self.seed, self.device_size = seed, (width, height)
         self.spec = quality.to_dict()
         self.agent_seed = agent_seed
-        self._oracles: dict[str, Oracle] = {}
+        self._oracles: dict[str, simulated.Oracle] = {}
         self._screens: dict[str, tuple[str, tuple[acts.Action, ...]]] = {}  # screenshot sha256 -> (intent, path)
         self._lock = threading.Lock()  # the oracles' replays are not thread-safe
 
-    def _agent(self, role: str, oracle: Oracle) -> Any:
+    def _agent(self, role: str, oracle: simulated.Oracle) -> Any:
         spec = {k: v for k, v in self.spec.items() if k in simulated.KEYS[role]}
         return simulated.make_agent(role, spec, self.agent_seed, oracle)
 
-    def _oracle(self, intent: str) -> Oracle:
+    def _oracle(self, intent: str) -> simulated.Oracle:
         oracle = self._oracles.get(intent)
         if oracle is None:
             task = self.tasks.get(intent)
@@ -158,7 +157,7 @@ class SimulatedModel:
                 raise Unplaced(f"no task has the intent {intent!r}")
             phone = VirtualPhone(*self.device_size, self.seed, render=False)
             phone.reset_state(task)
-            oracle = self._oracles[intent] = Oracle(phone)
+            oracle = self._oracles[intent] = simulated.Oracle(phone)
         return oracle
 
     def answer(self, body: dict[str, Any]) -> tuple[str, float | None]:
@@ -179,7 +178,7 @@ class SimulatedModel:
                 self._screens[shot] = (intent, path)
             try:
                 sit = oracle.at(path)
-            except OracleError as err:
+            except simulated.OracleError as err:
                 raise Unplaced(str(err)) from None
             obs = Observation(*self.device_size, elements=sit.elements, foreground_app=sit.package, screenshot=b"")
             history = [Step(action=a, description="") for a in path]

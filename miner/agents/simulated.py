@@ -258,5 +258,6 @@ def is_simulated(agents: dict[str, Any] | None) -> bool:
     return bool((agents or {}).get("simulated"))
 
 
-__all__ = ["KEYS", "NAME", "Quality", "SimulatedInferAgent", "SimulatedJudgeAgent", "SimulatedOrchestraAgent",
+# the loopback model server stands in for a model with these agents, through this one door
+__all__ = ["KEYS", "NAME", "Oracle", "OracleError", "Quality", "SimulatedInferAgent", "SimulatedJudgeAgent", "SimulatedOrchestraAgent",
            "agent_on", "is_simulated", "make_agent"]

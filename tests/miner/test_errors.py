@@ -308,8 +308,11 @@ def test_sigterm_stops_the_run_cleanly_and_resume_finishes_it(tmp_path, sig, sai
     import time
 
     store_dir = tmp_path / "s"
-    cmd = [sys.executable, "-m", "m2", "mine", "--store", str(store_dir), "--task", "settings.wifi",
-           "--task", "notes.create_note", "--task", "maps.route", "--seed", "5", "--iterations", "8", "--k", "3"]
+    # long tasks and a budget the run cannot spend before the signal arrives (the agents mine
+    # short tasks in a few iterations, and a run that ends by itself proves nothing)
+    cmd = [sys.executable, "-m", "m2", "mine", "--store", str(store_dir), "--task", "maps.route",
+           "--task", "contacts.add_full_contact", "--task", "cross.ride_to_contact", "--seed", "5",
+           "--iterations", "20", "--k", "3"]
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
