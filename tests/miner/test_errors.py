@@ -314,7 +314,10 @@ def test_sigterm_stops_the_run_cleanly_and_resume_finishes_it(tmp_path, sig, sai
            "--task", "contacts.add_full_contact", "--task", "cross.ride_to_contact", "--seed", "5",
            "--iterations", "20", "--k", "3"]
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a shell's background job (a CI runner's, or `pytest &`) ignores SIGINT, and a child inherits
+    # that: the child gets the default disposition back, as an interactive m2 has it
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 240
         while True:  # read snapshots of the store while it is written, until iterations are in
