@@ -18,6 +18,7 @@ A new store's database is a copy of an empty one that the process migrated once
 
 from __future__ import annotations
 
+import functools
 import gc
 import hashlib
 import os
@@ -294,16 +295,28 @@ class Store:
                     return done
                 raise ConcurrencyConflict(stream_id, expected_version, current)
             first = self._next_seq
-            table = _arrow_batch(stream_id, expected_version, first, typed, run_id)
             con = self.con
             try:
-                con.execute("BEGIN TRANSACTION")
-                con.register("_m2_batch", table)
-                con.execute(
-                    "INSERT INTO events SELECT seq, CAST(event_id AS UUID), stream_id, version, type, "
-                    "schema_version, CAST(payload AS JSON), recorded_at, run_id FROM _m2_batch"
-                )
-                con.execute("COMMIT")
+                if len(typed) <= _VALUES_MAX:
+                    # one statement, its own transaction: the whole append is a single call
+                    # into DuckDB (a pool's writer thread competes for the interpreter with
+                    # every device thread; each call back into Python is a wait for it)
+                    con.execute(_values_insert(len(typed)), _values_params(stream_id, expected_version, first, typed, run_id))
+                else:  # a bulk batch: one Arrow scan in one transaction
+                    table = _arrow_batch(stream_id, expected_version, first, typed, run_id)
+                    con.execute("BEGIN TRANSACTION")
+                    con.register("_m2_batch", table)
+                    try:
+                        con.execute(
+                            "INSERT INTO events SELECT seq, CAST(event_id AS UUID), stream_id, version, type, "
+                            "schema_version, CAST(payload AS JSON), recorded_at, run_id FROM _m2_batch"
+                        )
+                        con.execute("COMMIT")
+                    except duckdb.Error:
+                        _rollback(con)  # before the unregister, which an aborted transaction refuses
+                        raise
+                    finally:
+                        con.unregister("_m2_batch")
             except duckdb.Error as err:
                 _rollback(con)
                 self._versions.pop(stream_id, None)
@@ -313,8 +326,6 @@ class Store:
                         f"batch for {stream_id!r} clashes with the log ({_first_line(str(err))}); nothing was written"
                     ) from None
                 raise
-            finally:
-                con.unregister("_m2_batch")
             n = len(typed)
             self._next_seq = first + n
             self._versions[stream_id] = expected_version + n
@@ -546,6 +557,27 @@ _BATCH_SCHEMA = pa.schema(
         ("run_id", pa.string()),
     ]
 )
+
+
+# Batches up to this many events are one parameterised INSERT ... VALUES (9 parameters an
+# event); larger ones (bulk imports, synthetic stores) are one Arrow scan.
+_VALUES_MAX = 128
+_VALUES_ROW = "(?, CAST(? AS UUID), ?, ?, ?, ?, CAST(? AS JSON), ?, ?)"
+
+
+@functools.lru_cache(maxsize=_VALUES_MAX)
+def _values_insert(n: int) -> str:
+    return ("INSERT INTO events (seq, event_id, stream_id, version, type, schema_version, payload, recorded_at, "
+            "run_id) VALUES " + ", ".join([_VALUES_ROW] * n))
+
+
+def _values_params(stream_id: str, expected: int, first_seq: int, typed: list[Event], run_id: str | None) -> list[Any]:
+    now = datetime.now(timezone.utc)
+    params: list[Any] = []
+    for i, e in enumerate(typed):
+        params += (first_seq + i, str(e.event_id), stream_id, expected + 1 + i, e.TYPE, e.VERSION, e.payload_json(),
+                   now, run_id)
+    return params
 
 
 def _arrow_batch(stream_id: str, expected: int, first_seq: int, typed: list[Event], run_id: str | None) -> pa.Table:

@@ -8,6 +8,7 @@ import pytest
 
 from m2store import ConcurrencyConflict, InvalidEvent, Store, StoreError
 from m2store import events as E
+from m2store import store as store_module
 from m2store.synthetic import fake_observation, tree_batches
 
 
@@ -80,3 +81,25 @@ def test_read_only_store_refuses_appends(populated):
     with Store.open(store_dir, read_only=True) as store:
         with pytest.raises(StoreError, match="read-only"):
             store.append("x", 0, [])
+
+
+@pytest.mark.parametrize("size", [1, store_module._VALUES_MAX, store_module._VALUES_MAX + 1])
+def test_small_and_bulk_batches_store_the_same_rows(store_dir, size):
+    """A batch up to _VALUES_MAX events is one INSERT ... VALUES, a larger one an Arrow scan:
+    both give the same columns and types, read back as the events appended; a clash in
+    either rolls the whole batch back."""
+    events = [ev for b in tree_batches(random.Random(8), 60) for ev in b][:size]
+    assert len(events) == size
+    with Store.open(store_dir, durable=False) as store:
+        store.append("t", 0, events, run_id="r-1")
+        rows = store.con.execute(
+            "SELECT seq, version, typeof(event_id), typeof(payload), typeof(recorded_at), run_id FROM events "
+            "ORDER BY seq").fetchall()
+        assert [r[:2] for r in rows] == [(i + 1, i + 1) for i in range(size)]
+        assert {r[2:] for r in rows} == {("UUID", "JSON", "TIMESTAMP WITH TIME ZONE", "r-1")}
+        assert [ev.typed() for ev in store.events("t")] == events
+        clash = [ev.model_copy(update={"event_id": uuid.uuid4()}) for ev in events]
+        clash[-1] = clash[-1].model_copy(update={"event_id": events[0].event_id})
+        with pytest.raises(InvalidEvent, match="nothing was written"):
+            store.append("u", 0, clash)
+        assert _count(store) == size and store.stream_version("u") == 0
