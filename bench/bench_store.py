@@ -30,7 +30,7 @@ from m2store import Store  # noqa: E402
 from m2store.projections import refresh  # noqa: E402
 from m2store.reducer import fold  # noqa: E402
 from m2store.replay import frames  # noqa: E402
-from m2store.store import _arrow_batch, known_migrations  # noqa: E402
+from m2store.store import Store as _Store, _arrow_batch, known_migrations  # noqa: E402
 from m2store.synthetic import tree_batches  # noqa: E402
 
 
@@ -58,7 +58,7 @@ def raw_append(con, stream, batches):
     """Baseline: the same rows, the same table and constraints, one Arrow insert + commit per batch."""
     v, seq = 0, 1
     for b in batches:
-        table = _arrow_batch(stream, v, seq, b, None)
+        table = _arrow_batch(stream, v, seq, _Store.prepare(b), None)
         con.execute("BEGIN TRANSACTION")
         con.register("b", table)
         con.execute("INSERT INTO events SELECT seq, CAST(event_id AS UUID), stream_id, version, type, "

@@ -406,6 +406,9 @@ class RecordedEvent(tuple):
     def __new__(cls, seq, event_id, stream_id, version, type, payload, recorded_at=None, run_id=None, event=None):
         return tuple.__new__(cls, (seq, event_id, stream_id, version, type, payload, recorded_at, run_id, event))
 
+    def __getnewargs__(self) -> tuple:  # pickled (to and from another process) as its fields
+        return tuple(self)
+
     @classmethod
     def committed(cls, seq: int, stream_id: str, version: int, event: Event, run_id: str | None = None
                   ) -> "RecordedEvent":

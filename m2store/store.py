@@ -18,6 +18,7 @@ A new store's database is a copy of an empty one that the process migrated once
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import gc
 import hashlib
@@ -26,12 +27,13 @@ import re
 import shutil
 import tempfile
 import threading
+import time
 import uuid
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, ClassVar, Sequence
+from typing import Any, Callable, ClassVar, Iterator, NamedTuple, Sequence
 
 import duckdb
 import orjson
@@ -104,6 +106,19 @@ def resolve_store_dir(path: str | os.PathLike[str] | None) -> Path:
     return Path(path or os.environ.get("M2_STORE") or DEFAULT_STORE)
 
 
+class PreparedEvent(NamedTuple):
+    """An event as the log stores it, but for its position and time (see :meth:`Store.prepare`)."""
+
+    event_id: str
+    type: str
+    schema_version: int
+    payload: str  # JSON
+
+
+class PreparedBatch(list):
+    """A batch of :class:`PreparedEvent` (a list, so that it pickles as one)."""
+
+
 class Store:
     """An open store.  Use :meth:`open`; close it (or use ``with``) when done."""
 
@@ -113,6 +128,7 @@ class Store:
         self.root = root
         self.con = con
         self.read_only = read_only
+        self.durable = durable
         self.snapshot_dir = snapshot_dir
         self.snapshot_holder = snapshot_holder
         self.blobs = BlobStore(root / BLOB_DIR, durable=durable)
@@ -229,6 +245,30 @@ class Store:
             self.read_only = True
             self.projects = False
 
+    @contextlib.contextmanager
+    def handed_over(self) -> Iterator[Path]:
+        """Close the connection for the duration, so that another process (the pool's writer
+        process, :class:`miner.writer.WriterProcess`) can open the store and own it; reopen it
+        afterwards, caught up with what that process appended.  Yields the store's root.
+        DuckDB lets one process at a time hold a database for writing: while handed over,
+        this object writes and reads nothing (its blobs directory stays usable)."""
+        if self.read_only or self.snapshot_dir is not None:
+            raise StoreError(f"store {self.root} is open read-only; it cannot be handed to a writer")
+        # the lock is not held while handed over: the hand-over may start in one thread (a
+        # device's, with the pool's first append) and end in another
+        with self._lock:
+            self.con.close()
+            self.con = _HandedOver(self.root)  # type: ignore[assignment]
+        try:
+            yield self.root
+        finally:
+            with self._lock:
+                self.con = _reconnect(self.root / DB_FILE)
+                self._versions.clear()
+                self._next_seq = self._query_next_seq()
+                self.projection_cache.clear()
+                self.projected_seq = -1
+
     def close(self) -> None:
         with self._lock:
             if self.con is not None:
@@ -269,11 +309,13 @@ class Store:
         self,
         stream_id: str,
         expected_version: int,
-        events: Sequence[Event | tuple[str, dict[str, Any]]],
+        events: "Sequence[Event | tuple[str, dict[str, Any]]] | PreparedBatch",
         *,
         run_id: str | None = None,
     ) -> AppendResult:
         """Append a batch to one stream atomically, after checking its expected version.
+        ``events``: the events, or what :meth:`prepare` made of them (elsewhere: another
+        thread or process than the writer's).
 
         Raises :class:`ConcurrencyConflict` (nothing written) if the stream is not at
         ``expected_version``, unless the batch is a retry of one already committed at exactly
@@ -283,27 +325,27 @@ class Store:
             raise StoreError(f"store {self.root} is open read-only")
         if not stream_id:
             raise InvalidEvent("stream id must not be empty")
-        typed = [catalog.validate(e) for e in events]
+        rows = events if isinstance(events, PreparedBatch) else Store.prepare(events)
         started = _now_s()
         with self._lock:
             current = self.stream_version(stream_id)
-            if not typed:
+            if not rows:
                 return AppendResult(stream_id, self._next_seq, self._next_seq - 1, current)
             if current != expected_version:
-                done = self._committed_batch(stream_id, expected_version, typed)
+                done = self._committed_batch(stream_id, expected_version, rows)
                 if done is not None:
                     return done
                 raise ConcurrencyConflict(stream_id, expected_version, current)
             first = self._next_seq
             con = self.con
             try:
-                if len(typed) <= _VALUES_MAX:
+                if len(rows) <= _VALUES_MAX:
                     # one statement, its own transaction: the whole append is a single call
                     # into DuckDB (a pool's writer thread competes for the interpreter with
                     # every device thread; each call back into Python is a wait for it)
-                    con.execute(_values_insert(len(typed)), _values_params(stream_id, expected_version, first, typed, run_id))
+                    con.execute(_values_insert(len(rows)), _values_params(stream_id, expected_version, first, rows, run_id))
                 else:  # a bulk batch: one Arrow scan in one transaction
-                    table = _arrow_batch(stream_id, expected_version, first, typed, run_id)
+                    table = _arrow_batch(stream_id, expected_version, first, rows, run_id)
                     con.execute("BEGIN TRANSACTION")
                     con.register("_m2_batch", table)
                     try:
@@ -326,20 +368,30 @@ class Store:
                         f"batch for {stream_id!r} clashes with the log ({_first_line(str(err))}); nothing was written"
                     ) from None
                 raise
-            n = len(typed)
+            n = len(rows)
             self._next_seq = first + n
             self._versions[stream_id] = expected_version + n
             self.store_seconds += _now_s() - started
             return AppendResult(stream_id, first, first + n - 1, expected_version + n)
 
-    def _committed_batch(self, stream_id: str, expected: int, typed: list[Event]) -> AppendResult | None:
+    @staticmethod
+    def prepare(events: Sequence[Event | tuple[str, dict[str, Any]]]) -> "PreparedBatch":
+        """Validate and serialise a batch for :meth:`append`: its rows but for the positions
+        (seq, version) and the time, which the writer assigns."""
+        rows = PreparedBatch()
+        for e in events:
+            ev = catalog.validate(e)
+            rows.append(PreparedEvent(str(ev.event_id), ev.TYPE, ev.VERSION, ev.payload_json()))
+        return rows
+
+    def _committed_batch(self, stream_id: str, expected: int, batch: "PreparedBatch") -> AppendResult | None:
         rows = self.con.execute(
             "SELECT seq, event_id, version FROM events WHERE stream_id = ? AND version > ? AND version <= ? "
             "ORDER BY version",
-            [stream_id, expected, expected + len(typed)],
+            [stream_id, expected, expected + len(batch)],
         ).fetchall()
-        if len(rows) == len(typed) and all(r[1] == e.event_id for r, e in zip(rows, typed)):
-            return AppendResult(stream_id, rows[0][0], rows[-1][0], expected + len(typed), duplicate=True)
+        if len(rows) == len(batch) and all(str(r[1]) == e.event_id for r, e in zip(rows, batch)):
+            return AppendResult(stream_id, rows[0][0], rows[-1][0], expected + len(batch), duplicate=True)
         return None
 
     def _query_next_seq(self) -> int:
@@ -444,6 +496,40 @@ def _check_header(db: Path) -> None:
         raise StoreCorrupt(
             f"{db} is not a DuckDB database; move it away or point --store at an m2 store (nothing was changed)"
         )
+
+
+RECONNECT_WAIT_S = 30.0
+
+
+def _reconnect(db: Path) -> duckdb.DuckDBPyConnection:
+    """Open the database again after a hand-over; a reader that opened it in the moment it was
+    free holds it briefly (read-only commands copy a snapshot and let go)."""
+    deadline = time.monotonic() + RECONNECT_WAIT_S
+    while True:
+        try:
+            return duckdb.connect(str(db))
+        except duckdb.IOException as err:
+            if "lock" not in str(err).lower():
+                raise StoreError(f"cannot open {db} again: {_first_line(str(err))}") from None
+            if time.monotonic() > deadline:
+                m = _PID.search(str(err))
+                raise StoreLocked(f"store {db.parent} was taken by another process (PID {m.group(1) if m else '?'}) "
+                                  "while the pool's writer had it; nothing was lost: m2 mine --resume continues",
+                                  int(m.group(1)) if m else None) from None
+            time.sleep(0.05)
+
+
+class _HandedOver:
+    """The connection of a store handed to another process: any use is a bug, said plainly."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+
+    def __getattr__(self, name: str) -> Any:
+        raise StoreError(f"store {self.root} is handed to the pool's writer process; use the writer while it runs")
+
+    def close(self) -> None:
+        pass
 
 
 def _rollback(con: duckdb.DuckDBPyConnection) -> None:
@@ -571,27 +657,26 @@ def _values_insert(n: int) -> str:
             "run_id) VALUES " + ", ".join([_VALUES_ROW] * n))
 
 
-def _values_params(stream_id: str, expected: int, first_seq: int, typed: list[Event], run_id: str | None) -> list[Any]:
+def _values_params(stream_id: str, expected: int, first_seq: int, rows: PreparedBatch, run_id: str | None) -> list[Any]:
     now = datetime.now(timezone.utc)
     params: list[Any] = []
-    for i, e in enumerate(typed):
-        params += (first_seq + i, str(e.event_id), stream_id, expected + 1 + i, e.TYPE, e.VERSION, e.payload_json(),
-                   now, run_id)
+    for i, (event_id, kind, schema_version, payload) in enumerate(rows):
+        params += (first_seq + i, event_id, stream_id, expected + 1 + i, kind, schema_version, payload, now, run_id)
     return params
 
 
-def _arrow_batch(stream_id: str, expected: int, first_seq: int, typed: list[Event], run_id: str | None) -> pa.Table:
-    n = len(typed)
+def _arrow_batch(stream_id: str, expected: int, first_seq: int, rows: PreparedBatch, run_id: str | None) -> pa.Table:
+    n = len(rows)
     now = datetime.now(timezone.utc)
     return pa.Table.from_arrays(
         [
             pa.array(range(first_seq, first_seq + n), pa.int64()),
-            pa.array([str(e.event_id) for e in typed], pa.string()),
+            pa.array([r.event_id for r in rows], pa.string()),
             pa.array([stream_id] * n, pa.string()),
             pa.array(range(expected + 1, expected + n + 1), pa.int32()),
-            pa.array([e.TYPE for e in typed], pa.string()),
-            pa.array([e.VERSION for e in typed], pa.int16()),
-            pa.array([e.payload_json() for e in typed], pa.string()),
+            pa.array([r.type for r in rows], pa.string()),
+            pa.array([r.schema_version for r in rows], pa.int16()),
+            pa.array([r.payload for r in rows], pa.string()),
             pa.array([now] * n, pa.timestamp("us", tz="UTC")),
             pa.array([run_id] * n, pa.string()),
         ],

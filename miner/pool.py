@@ -6,8 +6,9 @@ in a thread of its own: model calls and device calls are I/O, so the threads ove
 it matters.  The search is the session's own loop (``MiningSession.search`` over
 ``miner.search.iteration``), unchanged: a tree mined in a pool is the tree mined alone.
 
-One :class:`Writer` owns the store: every append of every device goes through its single
-thread, one transaction per iteration, with the tree's expected version checked as always.
+One writer owns the store (:mod:`miner.writer`; by default a process of its own, to which the
+store is handed over for the run): every append of every device goes through it, one
+transaction per iteration, with the tree's expected version checked as always.
 The run stream records the pool (``pool_started``), which device works on which tree
 (``tree_assigned``) and which device left the pool (``device_quarantined``); ``m2 status``
 reads the live state back from these and the trees' own events.
@@ -28,7 +29,6 @@ import threading
 import time
 import uuid
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -42,6 +42,7 @@ from miner import config as mconfig
 from miner.environment import Environment, Task
 from miner.search import Agents, SearchConfig
 from miner.session import MiningSession, RunSummary, TreeResult, trees_of_run
+from miner.writer import Writer, WriterProcess, WriterView
 
 
 SWITCH_INTERVAL_S = 0.0001
@@ -59,65 +60,6 @@ class RunStopped(BaseException):
 
 class PoolExhausted(PoolError):
     """Every device of the pool was quarantined before the run finished."""
-
-
-class Writer:
-    """The store's single writer: one thread runs every call on the store, in order."""
-
-    def __init__(self, store: Store) -> None:
-        self.store = store
-        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="m2-writer")
-        self.seconds = 0.0  # time spent appending (the store's share of the run)
-        self.appends = 0
-        # what the appends cost the devices: from hand-over to result, summed over the
-        # threads that waited (the queue behind other commits included)
-        self.waited = 0.0
-        self._waited_lock = threading.Lock()
-
-    def call(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
-        return self._thread.submit(fn, *args, **kw).result()
-
-    def append(self, stream: str, expected: int, batch: Sequence[store_events.Event], run_id: str | None) -> tuple[AppendResult, float]:
-        """Append one batch in its own transaction; (result, seconds it took in the store)."""
-        def do() -> tuple[AppendResult, float]:
-            t0 = time.perf_counter()
-            result = self.store.append(stream, expected, batch, run_id=run_id)
-            dt = time.perf_counter() - t0
-            self.seconds += dt
-            self.appends += 1
-            return result, dt
-        t0 = time.perf_counter()
-        try:
-            return self.call(do)
-        finally:
-            with self._waited_lock:
-                self.waited += time.perf_counter() - t0
-
-    def append_run(self, stream: str, batch: Sequence[store_events.Event], run_id: str) -> AppendResult:
-        """Append to a run stream at its current version (only this writer appends to it)."""
-        return self.call(lambda: self.store.append(stream, self.store.stream_version(stream), batch, run_id=run_id))
-
-    def fold(self, tree_id: str) -> TreeState:
-        return self.call(lambda: fold(self.store.events(tree_id), tree_id))
-
-    def close(self) -> None:
-        self._thread.shutdown(wait=True)
-
-
-class WriterView:
-    """What a device's session sees of the store: appends go to the writer, blobs straight
-    to the content-addressed directory (written before the events that name them)."""
-
-    def __init__(self, writer: Writer) -> None:
-        self.writer = writer
-        self.blobs = writer.store.blobs
-        self.store_seconds = 0.0
-
-    def append(self, stream_id: str, expected_version: int, events: Sequence[store_events.Event], *,
-               run_id: str | None = None) -> AppendResult:
-        result, dt = self.writer.append(stream_id, expected_version, events, run_id)
-        self.store_seconds += dt
-        return result
 
 
 def _suspicious(batch: Sequence[store_events.Event]) -> bool:
@@ -179,12 +121,14 @@ class DevicePool:
     health_attempts: int = 3
     health_delay_s: float = 0.2
     engine: str = "threads"
+    # the one writer in a process of its own (False: a thread of this one; see miner.writer)
+    writer_process: bool = True
     stopping: threading.Event = field(default_factory=threading.Event)
 
     def __post_init__(self) -> None:
         if not self.devices:
             raise ValueError("a pool needs at least one device")
-        self.writer = Writer(self.store)
+        self.writer = WriterProcess(self.store) if self.writer_process else Writer(self.store)
         self._cond = threading.Condition()
         self._queue: deque[_Work] = deque()
         self._busy = 0
@@ -204,7 +148,7 @@ class DevicePool:
             progress: Callable[[int, TreeResult], None] | None = None) -> RunSummary:
         run_id = run_id or "r-" + uuid.uuid4().hex[:12]
         stream = f"run:{run_id}"
-        if self.writer.call(self.store.stream_version, stream) == 0:
+        if self.writer.stream_version(stream) == 0:
             self.writer.append_run(stream, [store_events.RunStarted(run_id=run_id, config=config_record,
                                                          tasks=[t.to_dict() for t in tasks], seed=self.seed)], run_id)
         return self._run_tasks(run_id, tasks, progress)
@@ -218,7 +162,7 @@ class DevicePool:
         self._progress = progress
         self.writer.append_run(stream, [store_events.PoolStarted(engine=self.engine, devices=[
             store_events.DeviceInfo(name=d.name, kind=d.spec.kind) for d in self.devices])], run_id)
-        existing = self.writer.call(trees_of_run, self.store, run_id)
+        existing = trees_of_run(self.writer, run_id)  # type: ignore[arg-type] - a writer reads as a store does
         for i, task in enumerate(tasks):
             tid = existing.get(i)
             tree = self.writer.fold(tid) if tid is not None else None
@@ -232,7 +176,7 @@ class DevicePool:
             summary = RunSummary(run_id, [self._results[i] for i in sorted(self._results)],
                                  wall_s=time.perf_counter() - started)
             trees = [t.tree_id for t in summary.trees]
-            last = self.writer.call(self.store.events, stream)[-1]
+            last = self.writer.events(stream)[-1]
             if last.type != "run_finished" or last.payload.get("trees") != trees:
                 self.writer.append_run(stream, [store_events.RunFinished(run_id=run_id, trees=trees, totals=summary.totals())],
                                        run_id)

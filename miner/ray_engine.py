@@ -33,7 +33,8 @@ from m2store.store import AppendResult, new_tree_id
 from miner.devices import DeviceSpec, healthy
 from miner import config as mconfig
 from miner.environment import Task
-from miner.pool import Device, DeviceLost, DevicePool, RunStopped, Writer, _suspicious, _Work
+from miner.pool import Device, DeviceLost, DevicePool, RunStopped, _suspicious, _Work
+from miner.writer import Writer, WriterProcess
 from miner.session import MiningSession, TreeResult
 
 ACTOR_CPUS = 0.25  # an actor waits on models and devices: four share a CPU of the cluster
@@ -112,7 +113,7 @@ class _Outbox:
         return AppendResult(stream_id, 0, n - 1, expected_version + n)  # seqs are the driver's
 
 
-def commit_batch(writer: Writer, item: tuple, run_id: str | None) -> AppendResult:
+def commit_batch(writer: Writer | WriterProcess, item: tuple, run_id: str | None) -> AppendResult:
     """The driver's side of an :class:`_Outbox`: commit one ``("batch", stream, expected,
     events, blobs)`` message in its own transaction, the blobs first (an event never names a
     missing file).  A stale expected version raises the store's ConcurrencyConflict here."""
@@ -214,7 +215,7 @@ class RayDevicePool(DevicePool):
             work.tree_id = new_tree_id()
         self.writer.append_run(f"run:{run_id}", [store_events.TreeAssigned(tree_id=work.tree_id, run_index=work.index,
                                                                  device=dev.name)], run_id)
-        events = self.writer.call(self.store.events, work.tree_id)
+        events = self.writer.events(work.tree_id)
         stream = handle.actor.mine.options(num_returns="streaming").remote(
             work.task.to_dict(), run_id, work.index, work.tree_id, [tuple(e) for e in events])
         try:

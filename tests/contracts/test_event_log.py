@@ -1,6 +1,7 @@
 """The event log's contract, passed by everything a mining session appends through: the store
-itself (a real DuckDB file), the pool's writer (one thread owns the store), and a Ray actor's
-outbox (each batch a message, committed by the driver as ``RayDevicePool`` commits it).
+itself (a real DuckDB file), the pool's writer (one thread owns the store, or a process of its
+own, to which the store is handed over), and a Ray actor's outbox (each batch a message,
+committed by the driver as ``RayDevicePool`` commits it).
 
 A session needs of its log exactly ``append(stream, expected_version, events, *, run_id)``
 and ``blobs.put`` / ``blobs.get``; what was appended is read back from the store."""
@@ -19,7 +20,7 @@ from m2store import events as E
 from m2store.blobs import sha256
 from m2store.reducer import fold
 from m2store.synthetic import recorded, tree_batches
-from miner.pool import Writer, WriterView
+from miner.writer import Writer, WriterProcess, WriterView
 from miner.ray_engine import _ActorBlobs, _Outbox, commit_batch
 
 
@@ -57,12 +58,34 @@ def _pool_writer(store):
     return Log(WriterView(writer), store, writer.close)
 
 
+class _ReadsThroughWriter:
+    """The store as the parent process reads it while a writer process holds it."""
+
+    def __init__(self, writer: WriterProcess) -> None:
+        self.writer = writer
+
+    def __getattr__(self, name):
+        return lambda *a, **kw: self.writer.read(name, *a, **kw)
+
+    def fold(self, tree_id):
+        return fold(self.writer.events(tree_id), tree_id)
+
+    def get_blob(self, digest):
+        return self.writer.store.blobs.get(digest)
+
+
+def _pool_writer_process(store):
+    writer = WriterProcess(store)
+    return Log(WriterView(writer), _ReadsThroughWriter(writer), writer.close)
+
+
 def _ray_outbox(store):
     box = DeliveredOutbox(store)
     return Log(box, store, box.close)
 
 
-@pytest.fixture(params=[_duckdb, _pool_writer, _ray_outbox], ids=["duckdb", "pool-writer", "ray-outbox"])
+@pytest.fixture(params=[_duckdb, _pool_writer, _pool_writer_process, _ray_outbox],
+                ids=["duckdb", "pool-writer", "pool-writer-process", "ray-outbox"])
 def log(request, store_dir):
     with Store.open(store_dir, durable=False) as store:
         made = request.param(store)

@@ -87,10 +87,10 @@ def test_killing_an_actor_mid_tree_continues_its_tree_elsewhere(ray_cluster, tmp
         while time.monotonic() < deadline and t.is_alive():
             time.sleep(0.1)
             tree = victim.device.tree_id if hasattr(victim.device, "tree_id") else None
-            n = pool.writer.call(lambda: store.sql(
+            n = pool.writer.sql(
                 "SELECT count(*) FROM events e JOIN events a ON a.type = 'tree_assigned' "
                 "AND a.payload ->> '$.device' = ? AND e.stream_id = a.payload ->> '$.tree_id' "
-                "WHERE e.type = 'node_selected'", [victim.device.name])[1][0][0])
+                "WHERE e.type = 'node_selected'", [victim.device.name])[1][0][0]
             if n >= 1:
                 if how == "ray.kill":
                     ray.kill(victim.actor)
