@@ -110,10 +110,17 @@ def filter_score(r: PathReading) -> tuple[float, str]:
         score, why = 0.9, f"the last screen shows the effect: {effects[-1].phrase}"
     elif effects:
         score, why = 0.45, f"the path did '{effects[-1].phrase}' and then moved on to an unrelated screen"
+    elif r.awaiting:
+        return 0.25, f"the last screen waits for a choice ({r.awaiting!r}): the action is not done"
+    elif last.step != len(r.screens) - 2 or not r.moved:
+        # a scroll, a tapped field, a tab that kept the title: the shorter path says the same
+        return 0.3, f"the last step stayed on the page ({last.phrase}): the shorter path's intent"
     elif last.kind == "opened" and len(r.signs) == 1:
         score, why = 0.6, f"the path opens {final.app_name}"
     elif last.kind == "searched":
-        score, why = 0.45, f"the path searches ({last.phrase})"
+        score, why = 0.65, f"the path searches and shows the results ({last.phrase})"
+    elif last.objects and len(last.objects) > 1:  # a page of the app, named: an item, a section
+        score, why = 0.6, f"the path reaches a page of {final.app_name} ({last.phrase})"
     else:
         score, why = 0.4, f"navigation only ({last.phrase})"
     if r.wasted:

@@ -159,6 +159,8 @@ class PathReading:
     error: str = ""  # an error the last screen shows
     unsent: bool = False  # the last screen still holds typed text in a field
     loop: bool = False  # the last screen is one the path was already on
+    awaiting: str = ""  # the last screen is a dialog or pop-up menu waiting for a choice (its title)
+    moved: bool = False  # the last step reached another page (another app or title; waits looked through)
 
     @property
     def final(self) -> ScreenReading:
@@ -290,6 +292,10 @@ class _PathReader:
         r.error = bad
         typed = {norm(t) for t in r.typed}
         r.unsent = any(norm(v) in typed for v in final.fields.values() if v)
+        r.awaiting = final.dialog_title or (final.buttons and not final.title and not final.static and "a menu") or ""
+        # the page the last step left: the one before the loading screens it waited through
+        before = next((s for s in reversed(self.screens[:-1]) if not s.loading), self.screens[0])
+        r.moved = len(self.screens) > 1 and (final.app != before.app or norm(final.title) != norm(before.title))
         return r
 
     # -- what step i did --------------------------------------------------------------------

@@ -37,7 +37,7 @@ from miner.session import UIXmlCodec
 from miner.environment import Observation
 from recycler import events as recycling_events
 from recycler.agents import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
-from recycler.reading import PathStep, CandidatePath, norm, read_screen
+from recycler.reading import PathStep, CandidatePath, norm, read_path, read_screen
 
 SKIP_REASONS = {
     "original": "the original intent's own success path",
@@ -45,6 +45,7 @@ SKIP_REASONS = {
     "unchanged": "the last step did not change the screen (the shorter path is the candidate)",
     "undo": "the last step is Back / Home / Navigate up (its effect is a shorter path's)",
     "loading": "the last screen is loading (the path through the wait is the candidate)",
+    "opening": "a one-step app opening on the way of a longer kept trajectory (which says more)",
 }
 
 
@@ -150,6 +151,18 @@ def candidates(state: TreeState, loading: Callable[[int], bool] | None = None) -
     return out
 
 
+def _on_kept_path(state: recycling_events.RecyclingState, node_id: int) -> bool:
+    """Whether a longer trajectory of the tree (a success path or a recycled one) starts with the
+    node's step: passes through it, or through a sibling that reached the same screen."""
+    tree = state.tree
+    screen = (tree.nodes[node_id].observation or {}).get("ui_hash")
+    for k in (*tree.successes, *state.recycled):
+        path = tree.path_to(k)
+        if len(path) > 2 and (path[1] == node_id or (tree.nodes[path[1]].observation or {}).get("ui_hash") == screen):
+            return True
+    return False
+
+
 # -- reading a tree's observations ---------------------------------------------------------
 class TreeReader:
     """Observations of a tree's nodes, decoded from the blobs (cached per tree).  The history
@@ -174,6 +187,13 @@ class TreeReader:
 
     def loading(self, node_id: int) -> bool:
         return read_screen(self.observation(self.state, node_id)).loading
+
+    def opening(self, node_id: int) -> bool:
+        """Whether the path to the node is one step that only opened an app (from the screens)."""
+        if self.state.nodes[node_id].depth != 1:
+            return False
+        signs = read_path(self.trajectory(node_id)).signs
+        return len(signs) == 1 and signs[0].kind == "opened"
 
     def trajectory(self, node_id: int) -> CandidatePath:
         path = self.state.path_to(node_id)
@@ -233,12 +253,19 @@ class Recycler:
             summary.unfinished += 1
             return summary
         reader = TreeReader(self.store, state.tree)
-        for node_id, reason in candidates(state.tree, reader.loading):
+        found = candidates(state.tree, reader.loading)
+        # one-step app openings last: each is kept only if no longer trajectory through it was
+        # (an opening is the first step of nearly every path, and tells nearly nothing on its own)
+        openings = [n for n, reason in found if reason is None and reader.opening(n)]
+        for node_id, reason in [c for c in found if c[0] not in openings] + [(n, None) for n in openings]:
             if reason is not None:
                 summary.skipped[reason] += 1
                 continue
             if node_id in state.stage:
                 summary.already += 1
+                continue
+            if node_id in openings and _on_kept_path(state, node_id):
+                summary.skipped["opening"] += 1
                 continue
             batch = self.consider(state, reader, node_id)
             try:

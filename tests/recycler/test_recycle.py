@@ -66,27 +66,32 @@ def test_recycling_a_constructed_tree_yields_exactly_the_expected_events(recycle
                                    (p["intent"],) if t in ("recycled_intent_generated", "trajectory_recycled") else
                                    (p["reason"],)) for t, p in events]
     assert steps == [
-        ("recycle_filtered", 1, True), ("recycled_intent_generated", 1, "Open Settings"),
-        ("trajectory_recycled", 1, "Open Settings"),
-        ("recycle_filtered", 2, True), ("recycled_intent_generated", 2, "Open Music"),
-        ("trajectory_recycled", 2, "Open Music"),
-        ("recycle_filtered", 9, True), ("recycled_intent_generated", 9, "Open Mail"),
-        ("trajectory_recycled", 9, "Open Mail"),
-        ("recycle_filtered", 11, True), ("recycled_intent_generated", 11, "Open Music"),
-        ("recycle_rejected", 11, "duplicate"),
         ("recycle_filtered", 3, True), ("recycled_intent_generated", 3, "Turn on Bluetooth"),
         ("trajectory_recycled", 3, "Turn on Bluetooth"),
         ("recycle_filtered", 7, True), ("recycled_intent_generated", 7, "Play Golden Hour"),
         ("trajectory_recycled", 7, "Play Golden Hour"),
-        ("recycle_filtered", 10, False),
+        ("recycle_filtered", 10, True), ("recycled_intent_generated", 10, "Open Compose in Mail"),
+        ("trajectory_recycled", 10, "Open Compose in Mail"),
+        ("recycle_filtered", 14, True), ("recycled_intent_generated", 14, "Open Display in Settings"),
+        ("trajectory_recycled", 14, "Open Display in Settings"),
+        ("recycle_filtered", 16, True), ("recycled_intent_generated", 16, "Play Golden Hour"),
+        ("recycle_rejected", 16, "duplicate"),
         ("recycle_filtered", 8, True), ("recycled_intent_generated", 8, "Like Golden Hour"),
         ("trajectory_recycled", 8, "Like Golden Hour"),
+        ("recycle_filtered", 13, False),  # a field tapped: the page of node 10 still
+        ("recycle_filtered", 15, False),  # a dialog waiting for a choice
+        # the one-step app openings last: only Calendar's, which no longer kept path starts with
+        ("recycle_filtered", 12, True), ("recycled_intent_generated", 12, "Open Calendar"),
+        ("trajectory_recycled", 12, "Open Calendar"),
     ]
-    # node 4 is the original intent's success path, 5 changed nothing, 6 is a Back: not candidates
-    assert dict(summary.skipped) == {"original": 1, "unchanged": 1, "undo": 1}
-    assert (summary.candidates, summary.filtered_out, summary.generated, summary.recycled) == (8, 1, 7, 6)
+    # node 4 is the original intent's success path, 5 changed nothing, 6 is a Back; the openings
+    # of Settings (under 4 and 14), Music (under 7 and 8; 11 reached the same screen) and Mail
+    # (under 10) are on the way of longer kept trajectories: not candidates
+    assert dict(summary.skipped) == {"original": 1, "unchanged": 1, "undo": 1, "opening": 4}
+    assert (summary.candidates, summary.filtered_out, summary.generated, summary.recycled) == (9, 2, 7, 6)
     filtered = {p["node_id"]: p for t, p in events if t == "recycle_filtered"}
-    assert filtered[10]["score"] < filtered[10]["threshold"] == 0.5 and filtered[3]["path"] == [0, 1, 3]
+    assert filtered[13]["score"] < filtered[13]["threshold"] == 0.5 and filtered[3]["path"] == [0, 1, 3]
+    assert filtered[15]["score"] < 0.5 and "waits for a choice" in filtered[15]["rationale"]
     assert all(p["judgment"]["status"] == "success" and p["judgment"]["backend"] == "offline-judge"
                for t, p in events if t == "trajectory_recycled")
 
@@ -95,10 +100,10 @@ def test_the_fold_knows_each_nodes_recycled_intent(recycled):
     d, _, _ = recycled
     with Store.open(d) as store:
         state = recycling.fold(store.events("t-constructed"))
-    assert state.recycled == {1: "Open Settings", 2: "Open Music", 3: "Turn on Bluetooth", 7: "Play Golden Hour",
-                              8: "Like Golden Hour", 9: "Open Mail"}
-    assert state.stage[10] == "filtered_out" and state.stage[11] == "rejected"
-    assert 4 not in state.stage
+    assert state.recycled == {3: "Turn on Bluetooth", 7: "Play Golden Hour", 8: "Like Golden Hour",
+                              10: "Open Compose in Mail", 12: "Open Calendar", 14: "Open Display in Settings"}
+    assert state.stage[13] == "filtered_out" and state.stage[16] == "rejected"
+    assert not {1, 2, 4, 9, 11} & set(state.stage)
 
 
 def test_recycled_intents_are_the_verified_ones_and_recycling_them_is_idempotent(pristine, tmp_path):
@@ -124,7 +129,8 @@ def test_a_second_run_appends_nothing(recycled, tmp_path):
         again = Recycler(store).run()
         assert store.stream_version("t-constructed") == before
         assert canonical(store, "t-constructed") == events
-    assert (again.candidates, again.already, again.recycled) == (0, 8, 0)
+    assert (again.candidates, again.already, again.recycled) == (0, 9, 0)
+    assert again.skipped["opening"] == 4
 
 
 def test_the_trajectories_view_shows_the_recycled_rows_and_verify_passes(recycled):
@@ -137,10 +143,11 @@ def test_the_trajectories_view_shows_the_recycled_rows_and_verify_passes(recycle
         cols = store.sql("SELECT * FROM trajectories LIMIT 0")[0]
         report = verify(store)
     assert [(r[0], r[1], r[2]) for r in rows] == [
-        (1, "Open Settings", "success"), (2, "Open Music", "success"), (3, "Turn on Bluetooth", "success"),
-        (7, "Play Golden Hour", "success"), (8, "Like Golden Hour", "success"), (9, "Open Mail", "success")]
-    assert rows[4][3] == [0, 2, 7, 8] and rows[4][4] == 3
-    assert mined == (11, "Can you turn the Wi-Fi on?", "Can you turn the Wi-Fi on?")  # mined rows unchanged
+        (3, "Turn on Bluetooth", "success"), (7, "Play Golden Hour", "success"), (8, "Like Golden Hour", "success"),
+        (10, "Open Compose in Mail", "success"), (12, "Open Calendar", "success"),
+        (14, "Open Display in Settings", "success")]
+    assert rows[2][3] == [0, 2, 7, 8] and rows[2][4] == 3
+    assert mined == (16, "Can you turn the Wi-Fi on?", "Can you turn the Wi-Fi on?")  # mined rows unchanged
     assert cols == ["tree_id", "node_id", "source", "intent", "length", "status", "q", "n", "path", "actions",
                     "descriptions", "observations"]
     assert report.ok, report.problems
@@ -153,7 +160,7 @@ def test_verify_catches_a_projection_that_lost_a_recycled_intent(recycled, tmp_p
     shutil.copytree(recycled[0], copy)
     with Store.open(copy) as store:
         refresh(store)
-        store.con.execute("DELETE FROM proj_recycling WHERE tree_id = 't-constructed' AND node_id <> 1")
+        store.con.execute("DELETE FROM proj_recycling WHERE tree_id = 't-constructed' AND node_id <> 3")
         report = verify(store)
     assert not report.ok and any("recycled" in p for p in report.problems)
 
@@ -168,12 +175,12 @@ def test_show_marks_recycled_paths(recycled):
     j = json.loads(CliRunner().invoke(cli, ["show", "t-constructed", "--json", "--store", str(d)]).output)
     by_id = {n["node_id"]: n for n in j["nodes"]}
     assert by_id[7]["on_recycled_path"] and by_id[7]["recycled_intent"] == "Play Golden Hour"
-    assert not by_id[10]["on_recycled_path"] and by_id[10]["recycled_intent"] is None
+    assert not by_id[13]["on_recycled_path"] and by_id[13]["recycled_intent"] is None
     assert {"node_id": 3, "intent": "Turn on Bluetooth", "path": [0, 1, 3]} in j["recycled"]
 
 
 class RefusingJudge:
-    """The real offline judge, except that it never verifies an intent about Music."""
+    """The real offline judge, except that it never verifies an intent about Mail."""
 
     name = "refusing-judge"
 
@@ -185,8 +192,8 @@ class RefusingJudge:
     def outcome(self, intent, observation, history):
         from miner.agents.base import Outcome
 
-        if "Music" in intent:
-            return Outcome(status="intermediate", rationale="not about Music")
+        if "Mail" in intent:
+            return Outcome(status="intermediate", rationale="not about Mail")
         return self.inner.outcome(intent, observation, history)
 
 
@@ -198,13 +205,15 @@ def test_no_path_is_recycled_whose_last_node_the_judge_did_not_verify(pristine, 
         state = recycling.fold(store.events("t-constructed"))
         events = canonical(store, "t-constructed")
     verdicts = {p["node_id"]: (t, p) for t, p in events if t in ("trajectory_recycled", "recycle_rejected")}
-    assert verdicts[2][0] == "recycle_rejected" and verdicts[2][1]["reason"] == "judge"
-    assert verdicts[11][0] == "recycle_rejected" and verdicts[11][1]["reason"] == "judge"  # not a duplicate now
-    assert "intermediate" in verdicts[2][1]["detail"]
-    assert 2 not in state.recycled and 11 not in state.recycled
+    assert verdicts[10][0] == "recycle_rejected" and verdicts[10][1]["reason"] == "judge"
+    # no longer trajectory starts with the opening of Mail now: it is asked (and refused) too
+    assert verdicts[9][0] == "recycle_rejected" and verdicts[9][1]["reason"] == "judge"
+    assert "intermediate" in verdicts[10][1]["detail"]
+    assert 9 not in state.recycled and 10 not in state.recycled
     for t, p in verdicts.values():
-        assert (t == "trajectory_recycled") == (p["judgment"]["status"] == "success")
-    assert summary.rejected["judge"] == 2 and summary.recycled == 5
+        if p.get("reason") != "duplicate":  # a duplicate is rejected before the judge is asked
+            assert (t == "trajectory_recycled") == (p["judgment"]["status"] == "success")
+    assert summary.rejected["judge"] == 2 and summary.recycled == 5 and summary.skipped["opening"] == 3
 
 
 def test_unfinished_trees_are_not_recycled(tmp_path):
@@ -249,8 +258,9 @@ def test_cli_recycle(pristine, tmp_path):
     r = run(cli, ["recycle", "t-constr", "--config", str(cfg), "--json", "--store", str(copy)])
     assert r.exit_code == 0, r.output
     out = json.loads(r.output[r.output.index("{"):])
-    # threshold 0.7: the app openings (0.6) are filtered out, the effects (0.9) recycled
-    assert (out["candidates"], out["filtered_out"], out["recycled"]) == (8, 5, 3)
+    # threshold 0.7: the pages and app openings (0.6) are filtered out, the effects (0.9) recycled;
+    # the openings of Mail and Calendar start no kept trajectory now, so they are considered
+    assert (out["candidates"], out["filtered_out"], out["recycled"]) == (10, 6, 3)
     r = run(cli, ["recycle", "--all", "--store", str(copy)])
     assert r.exit_code == 0 and "considered by an earlier run" in r.output and "0 trajectories recycled" in r.output
     cfg.write_text('[recycle]\nmin_scor = 1\n')

@@ -25,6 +25,11 @@ PLAN = [
     (9, 0, ("tap", "Mail"), "intermediate"),
     (10, 9, ("tap", "Compose"), "intermediate"),
     (11, 0, ("tap", "Music"), "intermediate"),  # a second way to the same screen
+    (12, 0, ("tap", "Calendar"), "intermediate"),  # an opening no longer path goes through
+    (13, 10, ("tap", "To"), "intermediate"),  # a field tapped: still the same page
+    (14, 1, ("tap", "Display"), "intermediate"),  # a page of the app
+    (15, 14, ("tap", "Font size"), "intermediate"),  # a dialog that waits for a choice
+    (16, 11, ("tap", "Golden Hour"), "intermediate"),  # what node 7 did, by the second way
 ]
 
 

@@ -145,6 +145,7 @@ def assess(ctx: Context) -> Assessment:
 
     status, done, why = "intermediate", 0.0, "the screen does not show the intent achieved yet"
     judged = _judge_outcome(ctx)
+    viewed = _viewed(ctx) if judged is None and not opened else ""
     if judged is not None:
         status, done, why = judged
         if status == "success" and not _carried_over(ctx):
@@ -152,9 +153,47 @@ def assess(ctx: Context) -> Assessment:
                 "the intent asks for something an earlier screen shows (its owner's detail), and no step used it")
     elif opened:
         status, done, why = "success", 0.9, f"the intent asks to open {opened}, and {opened} is on screen"
+    elif viewed:
+        status, done, why = "success", 0.85, f"the intent asks to see {viewed}, and the page in front is {viewed}"
     elif history and error_cue and not screen.editables and not screen.clickables:
         status, done, why = "failure", 0.0, f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do"
     return Assessment(status, done, coverage, why, feats)
+
+
+# "Open Display in Settings", "Show the Cookbook in Shop", "Search for yoga mat in Shop": an intent
+# that asks only to reach a page of an app (what recycled navigation paths are described as)
+_VIEW_INTENT = re.compile(r"\W*(?:please\s+)?(?:open|show(?: me)?|go to|view|see)\s+(?:the\s+|my\s+)?(.+?)"
+                          r"\s+(?:in|on)\s+(?:the\s+)?([\w+ -]+?)(?:\s+app)?\W*", re.I)
+_SEARCH_INTENT = re.compile(r"\W*(?:please\s+)?(?:search|look up|find)\s+(?:for\s+)?(.+?)"
+                            r"\s+(?:in|on)\s+(?:the\s+)?([\w+ -]+?)(?:\s+app)?\W*", re.I)
+
+
+def _viewed(ctx: Context) -> str:
+    """The page a navigation intent asks for, when it is the page in front ("" otherwise): the
+    app named is in front, no dialog, menu or loading screen covers the page, and the page's
+    title is the place named (for a search: the path typed the query and submitted it, and the
+    screen shows it)."""
+    scr = ctx.screen
+    if not ctx.history or scr.home or scr.loading or scr.dialog:
+        return ""
+    m = _VIEW_INTENT.fullmatch(ctx.intent.text) or _SEARCH_INTENT.fullmatch(ctx.intent.text)
+    if m is None or re.search(r"\b(and|then)\b", ctx.intent.text, re.I):
+        return ""
+    place, app = norm(m.group(1)), norm(m.group(2)).replace(" ", "")
+    if app != norm(scr.app.rsplit(".", 1)[-1]):
+        return ""
+    if m.re is _SEARCH_INTENT:
+        hist = list(ctx.history)
+        typed_at = [i for i, s in enumerate(hist) if s.action.action == "type" and norm(s.action.text or "") == place]
+        submitted = bool(typed_at) and any(_submits(s) for s in hist[typed_at[-1] + 1:])
+        return m.group(1) if submitted and (place in scr.title or place in scr.lines) else ""
+    return m.group(1) if place == scr.title else ""
+
+
+def _submits(step: Step) -> bool:
+    a = step.action
+    return (a.action == "click" and bool(SUBMIT.search(step_target(step)))) or (
+        a.action in ("key", "system_button") and (a.button or a.text or "").casefold() == "enter")
 
 
 def _change_features(ctx: Context, relevance: float) -> dict[str, float]:
