@@ -224,6 +224,14 @@ def check(state: TreeState, node_id: int, intent: str) -> Verdict | None:
     phone = replay_path(state, node_id, task, root.get("width", 1080), root.get("height", 2400))
     if phone is None:
         return None
+    verdict = judge_on(phone, intent)
+    phone.close()
+    return verdict
+
+
+def judge_on(phone: Any, intent: str) -> Verdict:
+    """Apply the rule to ``intent`` and what a virtual phone did since its reset: its effects, and
+    the screen in front (app, start screen or not, the frame's args, the page's title)."""
     effects = list(phone.ground_truth.effects)
     st = phone.ground_truth.state()
     fg = st["fg"]
@@ -234,8 +242,7 @@ def check(state: TreeState, node_id: int, intent: str) -> Verdict | None:
     screen = {"app_name": APPS[fg].name if fg in APPS and fg != "launcher" else "", "start": len(stack) <= 1
               and not frame.get("overlay"), "screen": frame.get("screen"), "args": dict(frame.get("args") or {}),
               "title": title}
-    phone.close()
     return judge_intent(intent, effects, screen)
 
 
-__all__ = ["KEY_VALUES", "KIND_WORDS", "Verdict", "check", "judge_intent", "names_effect"]
+__all__ = ["KEY_VALUES", "KIND_WORDS", "Verdict", "check", "judge_intent", "judge_on", "names_effect"]

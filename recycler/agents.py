@@ -110,6 +110,11 @@ def filter_score(r: PathReading) -> tuple[float, str]:
         score, why = 0.9, f"the last screen shows the effect: {effects[-1].phrase}"
     elif effects:
         score, why = 0.45, f"the path did '{effects[-1].phrase}' and then moved on to an unrelated screen"
+    elif r.returned:  # a loop, or a step that did something unseen and closed its page (a purchase)
+        return 0.2, "the last step went back to a page the path had left, and no screen shows anything done"
+    elif r.silent:
+        i, label = r.silent[-1]
+        return 0.3, f"step {i + 1} tapped {label!r} and no screen shows what it did: the path may have done more"
     elif r.awaiting:
         return 0.25, f"the last screen waits for a choice ({r.awaiting!r}): the action is not done"
     elif last.step != len(r.screens) - 2 or not r.moved:

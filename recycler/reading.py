@@ -161,6 +161,10 @@ class PathReading:
     loop: bool = False  # the last screen is one the path was already on
     awaiting: str = ""  # the last screen is a dialog or pop-up menu waiting for a choice (its title)
     moved: bool = False  # the last step reached another page (another app or title; waits looked through)
+    returned: bool = False  # the last step went back to a page (app and title) the path had left
+    # (step, label) of taps on a committing control ("Buy now", "Save", "Confirm") after the last
+    # effect that left no sign of what they did: the phone may have changed unseen
+    silent: list[tuple[int, str]] = field(default_factory=list)
 
     @property
     def final(self) -> ScreenReading:
@@ -284,6 +288,10 @@ class _PathReader:
             sign = self.sign(i)
             if sign is not None:
                 r.signs.append(sign)
+            if sign is not None and sign.effect:
+                r.silent.clear()
+            elif st.action.action == "click" and _SUBMIT.match(step_target(st)) and (sign is None or sign.kind != "searched"):
+                r.silent.append((i, step_target(st)))
         final = self.screens[-1]
         r.loop = len(self.screens) > 1 and any(final.hash == s.hash for s in self.screens[:-1])
         bad = next((t for t in final.toasts if _ERROR.search(t)), "")
@@ -296,6 +304,7 @@ class _PathReader:
         # the page the last step left: the one before the loading screens it waited through
         before = next((s for s in reversed(self.screens[:-1]) if not s.loading), self.screens[0])
         r.moved = len(self.screens) > 1 and (final.app != before.app or norm(final.title) != norm(before.title))
+        r.returned = r.moved and any((s.app, norm(s.title)) == (final.app, norm(final.title)) for s in self.screens[:-2])
         return r
 
     # -- what step i did --------------------------------------------------------------------
@@ -309,11 +318,17 @@ class _PathReader:
             s = fn(i, st, before, after, target)
             if s is not None:
                 return s
-        if a.action == "open" or (before.home and not after.home):
-            return Sign("opened", i, f"Open {after.app_name}", False, (after.app_name,))
-        if after.app != before.app and not after.home:
-            return Sign("opened", i, f"Open {after.app_name}", False, (after.app_name,))
+        if a.action == "open" or (before.home and not after.home) or (after.app != before.app and not after.home):
+            return self._opened(i, after)
         return self._navigated(i, before, after)
+
+    def _opened(self, i: int, after: ScreenReading) -> Sign:
+        """An app brought to the front: on the page it shows ("Open Cloud+ in Settings" from a
+        banner that leads into an app; "Open Inbox in Mail"), else by its name."""
+        title = after.title
+        if title and norm(title) != norm(after.app_name) and not after.dialog_title and not _GENERIC_OBJECT.match(title):
+            return Sign("opened", i, f"Open {title} in {after.app_name}", False, (title, after.app_name))
+        return Sign("opened", i, f"Open {after.app_name}", False, (after.app_name,))
 
     def _switched(self, i, st, before, after, target) -> Sign | None:
         if st.action.action not in ("click", "long_press") or after.app != before.app:
@@ -323,8 +338,7 @@ class _PathReader:
                 where = self.object_at(i) if after.title in (after.app_name, "") else after.title
                 if where and (norm(where) == norm(lab) or where in (after.app_name,)):
                     where = ""
-                if where and re.search(r"\binfo\b", where, re.I):  # "App info": the app is shown below
-                    where = next((x for x in after.static if x != after.title and app_like(x)), "")
+                where = _shown_subject(after, where)
                 phrase = f"Turn {'on' if on else 'off'} {lab}" + (f" for {where}" if where else "")
                 return Sign("switched", i, phrase, True, tuple(x for x in (lab, where) if x))
         return None
@@ -337,7 +351,7 @@ class _PathReader:
         if _ERROR.search(t):
             return None
         filled = [v for v in self._fields_before_submit(i).values() if v]
-        obj = self.object_at(i)
+        obj = _shown_subject(after, self.object_at(i))
         if filled:  # a form was saved: what it is called is the title after, or its first value
             obj = after.title if after.title and any(norm(v) in norm(after.title) for v in filled) else filled[0]
         m = re.match(r"(?i)calling (.+?)\W*$", t)
@@ -369,6 +383,9 @@ class _PathReader:
             phrase = f"Mark {what} as unread" if verb.startswith("Mark") else (
                 f"Copy {what}" if verb == "Copy" else f"Archive the email {what}")
             return Sign("toast", i, phrase, True, (obj,) if obj else ())
+        m = re.fullmatch(r"(?i)(\w+ed)", t)  # one past participle ("Borrowed", "Watered"): do it to the object
+        if m and obj:
+            return Sign("toast", i, f"{_imperative(m.group(1))} {obj}", True, (obj,))
         return Sign("toast", i, f"{t} ({obj})" if obj else t, True, (obj,) if obj else ())
 
     def _email(self, i: int, verb: str) -> Sign:
@@ -584,6 +601,13 @@ class _PathReader:
         if not title or norm(title) == norm(app):
             return Sign("navigated", i, f"Open {app}", False, (app,))
         return Sign("navigated", i, f"Open {title} in {app}", False, (title, app))
+
+
+def _shown_subject(screen: ScreenReading, obj: str) -> str:
+    """The thing a details page is about: "App info" is about the app it shows below its title."""
+    if obj and re.search(r"\binfo\b", obj, re.I):
+        return next((x for x in screen.static if x != screen.title and app_like(x)), "")
+    return obj
 
 
 def app_like(text: str) -> bool:

@@ -187,7 +187,7 @@ def _viewed(ctx: Context) -> str:
         typed_at = [i for i, s in enumerate(hist) if s.action.action == "type" and norm(s.action.text or "") == place]
         submitted = bool(typed_at) and any(_submits(s) for s in hist[typed_at[-1] + 1:])
         return m.group(1) if submitted and (place in scr.title or place in scr.lines) else ""
-    return m.group(1) if place == scr.title else ""
+    return m.group(1) if scr.title in (place, f"the {place}", f"my {place}") else ""  # "Open The Deep Ocean in …"
 
 
 def _submits(step: Step) -> bool:
