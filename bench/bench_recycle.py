@@ -1,13 +1,16 @@
 """Intent recycling on the virtual phone: recycled trajectories per tree, their correctness
 against the phone's ground truth, and intent diversity.
 
-    python bench/bench_recycle.py                 # 16 tasks over 9 apps, 10 iterations each
-    python bench/bench_recycle.py --tasks 4       # a smoke run
+    python bench/bench_recycle.py                 # 40 tasks (20 templates x 2 seeds) over 9 apps
+    python bench/bench_recycle.py --tasks 6       # a smoke run
 
-Mines the tasks with the offline agents (M² variant), recycles every finished tree with
-the offline filter, describer and judge, then replays each recycled path on a fresh phone
-and applies the correctness rule of :mod:`evaluation.recycling`.  Baseline in the same run:
-the trajectories the mining gives without recycling (one per successful tree).  Writes the
+Mines the tasks with the offline agents (M² variant) at the default search budget (K = 4,
+40 iterations, depth 15, stop on success: the trees `m2 mine` gives, so recycling is
+measured on what a user recycles; the offline agents mine a tree in ~3 s here, so 40 tasks
+stay near two minutes on this 2-core machine), recycles every finished tree with the
+offline filter, describer and judge, then replays each recycled path on a fresh phone and
+applies the correctness rule of :mod:`evaluation.recycling`.  Baseline in the same run: the
+trajectories the mining gives without recycling (one per successful tree).  Writes the
 "Recycling" section of docs/BENCHMARKS.md and the t-SNE picture docs/recycling_tsne.png.
 """
 
@@ -19,7 +22,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -52,9 +55,9 @@ def _opening(row) -> bool:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--tasks", type=int, default=16)
-    ap.add_argument("--iterations", type=int, default=10)
-    ap.add_argument("--k", type=int, default=3)
+    ap.add_argument("--tasks", type=int, default=2 * len(TEMPLATES), help="templates in turn, seed + i each")
+    ap.add_argument("--iterations", type=int, default=40)
+    ap.add_argument("--k", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--min-score", type=float, default=0.5)
     ap.add_argument("--keep", type=Path, default=None, help="keep the store here")
@@ -63,7 +66,7 @@ def main() -> None:
 
     tmp = Path(tempfile.mkdtemp(prefix="m2-bench-recycle-"))
     store_dir = args.keep or tmp / "store"
-    tasks = [instantiate(t, seed=args.seed + i) for i, t in enumerate(TEMPLATES[: args.tasks])]
+    tasks = [instantiate(TEMPLATES[i % len(TEMPLATES)], seed=args.seed + i) for i in range(args.tasks)]
     cfg = mconfig.MiningConfig(seed=args.seed)
     cfg.search = dataclasses.replace(cfg.search, k=args.k, iterations=args.iterations)
     env = mconfig.build_environment(cfg)
@@ -87,7 +90,7 @@ def main() -> None:
         states = {tid: store.fold(tid) for tid in ids}
         finished = [s for s in states.values() if s.finished]
         successful = [s for s in finished if s.successes]
-        rows, why_bad, per_tree = [], Counter(), Counter()
+        rows, why_bad, per_tree, by_tree = [], Counter(), Counter(), defaultdict(list)
         kinds = Counter()
         for tid, s in states.items():
             for nid, intent in sorted(recycling_events.load(store, s).recycled.items()):
@@ -95,6 +98,7 @@ def main() -> None:
                 per_tree[tid] += 1
                 kinds["effect" if v.effects else "navigation"] += 1
                 rows.append((s.task.get("task_id"), nid, len(s.path_to(nid)) - 1, intent, v.correct, v.why))
+                by_tree[tid].append(rows[-1])
                 if not v.correct:
                     why_bad[v.why] += 1
         # every generated intent, including those the judge rejected (what the judge saves us from)
@@ -134,11 +138,15 @@ def main() -> None:
         f"(min {min((per_tree[s.tree_id] for s in finished), default=0)}, max {max(per_tree.values(), default=0)}) "
         f"| 0 | >= 1 (paper: 2) |",
         f"| recycled trajectories of >= 2 steps per finished tree | "
-        f"{sum(r[2] >= 2 for r in rows) / max(len(finished), 1):.2f} | 0 | >= 1 |",
+        f"{sum(r[2] >= 2 for r in rows) / max(len(finished), 1):.2f} ({sum(r[2] >= 2 for r in rows)}; trees with one: "
+        f"{sum(any(r[2] >= 2 for r in by_tree[s.tree_id]) for s in finished)}/{len(finished)}) | 0 | >= 1 |",
+        f"| recycled trajectories by length (steps) | "
+        + ", ".join(f"{n}: {c}" for n, c in sorted(Counter(r[2] for r in rows).items())) + " | | |",
         f"| one-step app openings among the recycled | {sum(_opening(r) for r in rows)}/{n_rec} = "
         f"{sum(_opening(r) for r in rows) / max(n_rec, 1):.0%} | | <= 30% |",
         f"| recycled intents correct by the ground-truth rule | {correct}/{n_rec} = {correct / max(n_rec, 1):.0%} "
-        f"({kinds['effect']} name an effect, {kinds['navigation']} a navigation) | | >= 90% |",
+        f"({kinds['effect']} name an effect, {kinds['navigation']} a navigation; of >= 2 steps "
+        f"{sum(r[4] for r in rows if r[2] >= 2)}/{sum(r[2] >= 2 for r in rows)}) | | >= 90% |",
         f"| intent dispersion (mean pairwise cosine distance) | {div.dispersion_all:.3f} over {div.original + div.recycled} "
         f"intents | {div.dispersion_original:.3f} over {div.original} original intents | |",
         f"| the same over distinct intents | {ddiv.dispersion_all:.3f} over {ddiv.original + ddiv.recycled} "
@@ -160,7 +168,8 @@ def main() -> None:
     if why_bad:
         lines += ["", "Wrong: " + "; ".join(f"{w} ({n})" for w, n in why_bad.most_common(5)) + "."]
     lines += ["", "| task | node | steps | recycled intent | correct |", "| --- | --- | --- | --- | --- |"]
-    shown = sorted(rows, key=lambda r: (not any(x in r[5] for x in ("names",)), r[0], r[1]))[:16]
+    # the wrong ones first, then the longest (effects before navigation), then by task
+    shown = sorted(rows, key=lambda r: (r[4], -r[2], not r[5].startswith("names"), r[0], r[1]))[:20]
     for task, nid, length, intent, ok, why in shown:
         lines.append(f"| {task} | {nid} | {length} | {intent} | {'yes' if ok else 'no: ' + why} |")
     lines += ["", "![t-SNE of original and recycled intents](recycling_tsne.png)"]

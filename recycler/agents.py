@@ -105,6 +105,9 @@ def filter_score(r: PathReading) -> tuple[float, str]:
         return 0.25, "a form is still being filled in (typed text not submitted)"
     if not r.signs:
         return 0.2, "no step changed anything a user would want"
+    if r.unseen:
+        i, label = r.unseen[0]
+        return 0.3, f"step {i + 1} ({label!r}) changed what the page shows with no sign of what it did"
     last = r.signs[-1]
     if effects and last.effect:
         score, why = 0.9, f"the last screen shows the effect: {effects[-1].phrase}"

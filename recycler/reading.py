@@ -165,6 +165,10 @@ class PathReading:
     # (step, label) of taps on a committing control ("Buy now", "Save", "Confirm") after the last
     # effect that left no sign of what they did: the phone may have changed unseen
     silent: list[tuple[int, str]] = field(default_factory=list)
+    # (step, label) of taps that changed what a page shows in place (same page, same controls,
+    # other texts: a player's "Next") with no sign of what they did: what the path acts on after
+    # them is not known
+    unseen: list[tuple[int, str]] = field(default_factory=list)
 
     @property
     def final(self) -> ScreenReading:
@@ -292,6 +296,8 @@ class _PathReader:
                 r.silent.clear()
             elif st.action.action == "click" and _SUBMIT.match(step_target(st)) and (sign is None or sign.kind != "searched"):
                 r.silent.append((i, step_target(st)))
+            if sign is not None and sign.kind == "navigated" and _in_place(st, before, after):
+                r.unseen.append((i, step_target(st)))
         final = self.screens[-1]
         r.loop = len(self.screens) > 1 and any(final.hash == s.hash for s in self.screens[:-1])
         bad = next((t for t in final.toasts if _ERROR.search(t)), "")
@@ -534,6 +540,9 @@ class _PathReader:
             now = after.buttons.get(k)
             if now is not None and now != target and before.title == after.title:
                 obj = self.object_at(i)
+                undo = self._undone(target, now, obj)
+                if undo:
+                    return Sign("flipped", i, undo, True, (obj,))
                 verb = target
                 if re.fullmatch(r"(?i)play|resume", verb):
                     verb = "Resume"
@@ -544,6 +553,20 @@ class _PathReader:
                     phrase = f"{verb} {obj}" if obj and norm(obj) not in norm(verb) else verb
                 return Sign("flipped", i, phrase, True, (obj,) if obj else ())
         return None
+
+    @staticmethod
+    def _undone(target: str, now: str, obj: str) -> str:
+        """A control that showed a done state ("Saved to wishlist", "Liked") and now offers it
+        again ("Save to wishlist", "Like"): the tap undid it ("Remove X from wishlist", "Unlike X")."""
+        words = target.split()
+        if not obj or not words or not re.fullmatch(r"(?i)\w+ed", words[0]):
+            return ""
+        verb = _imperative(words[0])
+        if not norm(now).startswith(norm(verb)):
+            return ""
+        if len(words) > 2 and words[1].casefold() in ("to", "in", "into", "as"):
+            return f"Remove {obj} from {' '.join(words[2:])}"
+        return f"Un{verb.casefold()} {obj}"
 
     def _changed(self, i, st, before, after, target) -> Sign | None:
         if st.action.action != "click" or after.app != before.app or before.title != after.title or before.dialog_title:
@@ -573,6 +596,8 @@ class _PathReader:
         if after.app != before.app or after.title == before.title:
             return None
         t = after.title.casefold()
+        if re.search(r"(?i)playing|navigating", target):  # "Playing: X" opens the page of what already plays
+            return None
         if t.startswith("now playing"):
             song = next((x for x in after.static if x not in (after.title,) and not re.search(r" - \d", x)), "")
             return Sign("result", i, f"Play {song}" if song else "Play music", True, (song,) if song else ())
@@ -601,6 +626,13 @@ class _PathReader:
         if not title or norm(title) == norm(app):
             return Sign("navigated", i, f"Open {app}", False, (app,))
         return Sign("navigated", i, f"Open {title} in {app}", False, (title, app))
+
+
+def _in_place(step: PathStep, before: ScreenReading, after: ScreenReading) -> bool:
+    """A tap that left the page and its controls as they were but changed its texts."""
+    return step.action.action == "click" and after.app == before.app and norm(after.title) == norm(before.title) \
+        and not before.dialog_title and not after.dialog_title \
+        and set(before.buttons.values()) == set(after.buttons.values()) and set(before.static) != set(after.static)
 
 
 def _shown_subject(screen: ScreenReading, obj: str) -> str:

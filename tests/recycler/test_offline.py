@@ -6,12 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from miner.agents.offline import element_label
+from miner.agents.base import Step
+from miner.agents.offline import OfflineJudgeAgent, element_label
 from miner.environment import element_at
+from miner.actions import Action
 from miner.phone import VirtualPhone, instantiate, list_templates, reference_solution
-from miner.phone.apps import APPS
 from recycler.agents import OfflineDescriber, OfflineFilter, make_filter
-from evaluation.recycling import judge_intent
+from evaluation.recycling import judge_intent, judge_on
 from evaluation.diversity import IntentSets, dispersion, tsne_plot
 from recycler.reading import PathStep, CandidatePath
 
@@ -40,12 +41,23 @@ def reference_path(template: str, seed: int = 0):
     return CandidatePath(tuple(steps), tuple(obs)), phone
 
 
-def _screen(phone) -> dict:
-    st = phone.ground_truth.state()
-    fg = st["fg"]
-    stack = st["stacks"].get(fg, [])
-    return {"app_name": APPS[fg].name if fg != "launcher" else "", "start": len(stack) <= 1,
-            "args": (stack[-1]["args"] if stack else {}), "title": ""}
+def tap_path(*labels: str, template: str = "settings.wifi"):
+    """From a task's first screen, tap each label in turn (the first tappable element whose label
+    is, or starts with, it; "wait" waits 2 s): the trajectory and the phone after it."""
+    phone = VirtualPhone()
+    obs = [phone.reset(instantiate(template, seed=0))]
+    steps = []
+    for lab in labels:
+        if lab == "wait":
+            a = Action(action="wait", time=2.0)
+        else:
+            hits = [e for e in obs[-1].elements if e.clickable and e.label]
+            el = next((e for e in hits if e.label == lab), None) or next(e for e in hits if e.label.startswith(lab))
+            a = Action(action="click", coordinate=el.center)
+        steps.append(PathStep(a, _describe(a, obs[-1])))
+        phone.execute(a)
+        obs.append(phone.observe())
+    return CandidatePath(tuple(steps), tuple(obs)), phone
 
 
 @pytest.mark.parametrize("template,intent", [
@@ -77,7 +89,7 @@ def test_described_reference_paths_are_correct_by_the_ground_truth_rule():
         if OfflineFilter().score(traj).score < 0.5:
             continue
         intent = OfflineDescriber().describe(traj).intent
-        v = judge_intent(intent, phone.ground_truth.effects, _screen(phone))
+        v = judge_on(phone, intent)
         passed += 1
         correct += v.correct
         if not v.correct:
@@ -99,6 +111,36 @@ def test_the_filter_scores_down_what_is_not_worth_keeping():
                       (t2.observations[0], t2.observations[1], t2.observations[1]))
     v = OfflineFilter().score(home)
     assert v.score <= 0.15 and "loop" in v.rationale
+
+
+@pytest.mark.parametrize("labels,passes,why,intent", [
+    # a page of an app, named: kept
+    (("Settings", "Display"), True, "reaches a page", "Open Display in Settings"),
+    (("Shop", "Books"), True, "reaches a page", "Open Books in Shop"),
+    # an app brought to the front on a deep page (a banner on the home screen) is named by it
+    (("Cloud+",), True, "opens", "Open Cloud+ in Settings"),
+    # a dialog waiting for a choice: the action it leads to is not done
+    (("Settings", "Display", "Font size"), False, "waits for a choice", None),
+    # a field tapped: still the page the shorter path reached
+    (("Mail", "Compose", "To"), False, "stayed on the page", None),
+    # "Buy now" committed something no screen confirms (the item went into the cart)
+    (("Shop", "Throw pillow", "Buy now", "wait"), False, "no screen shows what it did", None),
+    # a control that showed a done state, tapped again: the tap undid it (right after the save it
+    # would be a loop: the page as it was)
+    (("Shop", "Throw pillow", "Save to wishlist", "Add to cart", "Saved to wishlist"), True, "effect",
+     "Add Throw pillow to the cart, then remove Throw pillow from wishlist"),
+    # a bar saying what already plays opens its page: no effect (a task that starts with a song on)
+    (("music.pause", "Music", "Playing:"), True, "reaches a page", "Open Now playing in Music"),
+])
+def test_the_filter_keeps_what_a_path_reached_and_no_unfinished_or_unseen_action(labels, passes, why, intent):
+    template = labels[0] if "." in labels[0] else "settings.wifi"
+    traj, phone = tap_path(*labels[template == labels[0]:], template=template)
+    v = OfflineFilter().score(traj)
+    assert (v.score >= 0.5) == passes and why in v.rationale, v.rationale
+    if intent is not None:
+        got = OfflineDescriber().describe(traj).intent
+        assert got == intent
+        assert judge_on(phone, got).correct
 
 
 def test_model_filter_needs_a_model_backend():
@@ -144,3 +186,18 @@ def test_dispersion_and_the_tsne_picture(tmp_path):
     assert d.original == 3 and d.recycled == 3 and 0 < d.dispersion_original <= 2 and 0 < d.dispersion_all <= 2
     with pytest.raises(ValueError, match="at least 3"):
         tsne_plot(IntentSets(["a"], ["b"]), tmp_path / "u.png")
+
+
+@pytest.mark.parametrize("labels,intent,status", [
+    (("Settings", "Display"), "Open Display in Settings", "success"),
+    (("Settings", "Display"), "Show the Display in the Settings app", "success"),
+    (("Settings",), "Open Display in Settings", "intermediate"),  # not there yet
+    (("Settings", "Display"), "Open Display in Mail", "intermediate"),  # another app
+    (("Settings", "Display", "Font size"), "Open Font size in Settings", "intermediate"),  # a dialog covers it
+    (("Settings", "Display"), "Open Display in Settings and turn on Dark theme", "intermediate"),  # more asked
+])
+def test_the_judge_verifies_a_navigation_intent_on_the_page_it_names(labels, intent, status):
+    traj, _ = tap_path(*labels)
+    history = [Step(action=s.action, description=s.description, observation=traj.observations[i])
+               for i, s in enumerate(traj.steps)]
+    assert OfflineJudgeAgent().outcome(intent, traj.observations[-1], history).status == status
