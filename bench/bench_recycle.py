@@ -9,8 +9,11 @@ Mines the tasks with the offline agents (M² variant) at the default search budg
 measured on what a user recycles; the offline agents mine a tree in ~3 s here, so 40 tasks
 stay near two minutes on this 2-core machine), recycles every finished tree with the
 offline filter, describer and judge, then replays each recycled path on a fresh phone and
-applies the correctness rule of :mod:`evaluation.recycling`.  Baseline in the same run: the
-trajectories the mining gives without recycling (one per successful tree).  Writes the
+applies the correctness rule of :mod:`evaluation.recycling`.  Baselines in the same run: the
+trajectories the mining gives without recycling (one per successful tree), and the recycler
+of an earlier commit (``--baseline-rev``, by default the one before issue 13's item 6) run on
+a copy of the same mined trees (``git archive`` of that commit, in a subprocess; counts only,
+no timing is compared).  Writes the
 "Recycling" section of docs/BENCHMARKS.md and the t-SNE picture docs/recycling_tsne.png.
 """
 
@@ -18,7 +21,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -48,6 +54,37 @@ TEMPLATES = (
 )
 
 
+# the recycler as it was before issue 13 (item 6) made it keep multi-step paths: the baseline
+# that runs on a copy of the same mined trees (git archive of that commit, in a subprocess)
+PREVIOUS = "7007740"
+_RECYCLE_CHILD = """
+import json, sys
+from m2store import Store
+from recycler import events
+from recycler.recycle import Recycler
+with Store.open(sys.argv[1]) as store:
+    Recycler(store).run()
+    print(json.dumps([[t, n, i] for t in store.tree_ids() for n, i in events.fold(store.events(t), t).recycled.items()]))
+"""
+
+
+def previous_recycler(rev: str, store_dir: Path, tmp: Path) -> list[tuple[str, int, str]] | str:
+    """(tree, node, intent) of what the recycler of commit ``rev`` recycles from ``store_dir``, or
+    the one line saying why it could not run."""
+    code = tmp / f"recycler-{rev}"
+    code.mkdir()
+    root = Path(__file__).resolve().parent.parent
+    try:
+        archive = subprocess.run(["git", "-C", str(root), "archive", rev], capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(code)], input=archive, check=True)
+        out = subprocess.run([sys.executable, "-c", _RECYCLE_CHILD, str(store_dir)], cwd=code, capture_output=True,
+                             text=True, check=True, env={**os.environ, "PYTHONPATH": str(code)})
+    except (OSError, subprocess.CalledProcessError) as e:
+        err = getattr(e, "stderr", b"") or b""
+        return f"the recycler of {rev} did not run ({(err.decode() if isinstance(err, bytes) else err).strip()[-200:] or e})"
+    return [(t, int(n), i) for t, n, i in json.loads(out.stdout.strip().splitlines()[-1])]
+
+
 def _opening(row) -> bool:
     """A one-step recycled path whose intent opens an app ("Open Settings")."""
     return row[2] == 1 and row[3].casefold().startswith(("open ", "launch ", "start "))
@@ -62,6 +99,9 @@ def main() -> None:
     ap.add_argument("--min-score", type=float, default=0.5)
     ap.add_argument("--keep", type=Path, default=None, help="keep the store here")
     ap.add_argument("--no-write", action="store_true", help="do not touch docs/")
+    ap.add_argument("--baseline-rev", default=PREVIOUS,
+                    help=f"also recycle a copy of the trees with the recycler of this commit (default {PREVIOUS}, "
+                         "the one before issue 13's item 6; '' for none)")
     args = ap.parse_args()
 
     tmp = Path(tempfile.mkdtemp(prefix="m2-bench-recycle-"))
@@ -78,6 +118,10 @@ def main() -> None:
                               progress=lambda i, r: print(f"mined {r.task.task_id:<36} {r.outcome:<9} "
                                                           f"{r.iterations:>3} it {r.wall_s:6.1f}s", flush=True))
         mine_s = time.perf_counter() - t0
+    baseline_dir = tmp / "baseline-store"
+    if args.baseline_rev:
+        shutil.copytree(store_dir, baseline_dir)  # the same mined trees, not recycled yet
+    with Store.open(store_dir) as store:
         t1 = time.perf_counter()
         rs = Recycler(store, RecycleConfig(min_score=args.min_score)).run(
             progress=lambda tid, s: print(f"recycled {tid}: {s.recycled} so far", flush=True))
@@ -117,6 +161,21 @@ def main() -> None:
         ddiv = measure(IntentSets(list(dict.fromkeys(sets.original)), distinct_rec))[0]
         traj_rows = store.sql("SELECT source, count(*) FROM trajectories WHERE status = 'success' GROUP BY 1 ORDER BY 1")[1]
     env.close()
+    previous = previous_recycler(args.baseline_rev, baseline_dir, tmp) if args.baseline_rev else "no baseline asked"
+    prev_rows = [] if isinstance(previous, str) else [
+        (states[t].task.get("task_id"), n, len(states[t].path_to(n)) - 1, i, v.correct, v.why)
+        for t, n, i in previous for v in [check(states[t], n, i)]]
+
+    def per_tree_figures(rs_rows) -> tuple[str, str, str, str]:
+        """recycled per tree, >= 2 steps per tree, one-step openings, correct."""
+        n, f = len(rs_rows), max(len(finished), 1)
+        two, op, ok = sum(r[2] >= 2 for r in rs_rows), sum(_opening(r) for r in rs_rows), sum(r[4] for r in rs_rows)
+        return (f"{n / f:.2f} ({n})", f"{two / f:.2f} ({two})", f"{op}/{n} = {op / max(n, 1):.0%}",
+                f"{ok}/{n} = {ok / max(n, 1):.0%}")
+
+    prev = per_tree_figures(prev_rows) if not isinstance(previous, str) else ("",) * 4
+    prev_head = (f"previous recycler ({args.baseline_rev}), same trees" if not isinstance(previous, str)
+                 else f"previous recycler: {previous}")
 
     n_rec = len(rows)
     correct = sum(r[4] for r in rows)
@@ -125,33 +184,37 @@ def main() -> None:
         f"Command: `{command_line()}`",
         "",
         f"{len(tasks)} tasks over {len(apps)} apps ({', '.join(apps)}), mined with the offline agents (M², K = {args.k}, "
-        f"{args.iterations} iterations, stop on success) in {mine_s:.0f} s; recycled with the offline filter "
-        f"(threshold {args.min_score}), describer and judge in {recycle_s:.0f} s.",
+        f"{args.iterations} iterations, depth {cfg.search.max_depth}, stop on success) in {mine_s:.0f} s; recycled "
+        f"with the offline filter (threshold {args.min_score}), describer and judge in {recycle_s:.0f} s.  The budget "
+        "is the default search (what `m2 mine` does), so recycling is measured on the trees a user recycles; "
+        "stopping on success keeps the trees small (a 2-step task's tree is its success path and the app opening "
+        "before it), which is the hard case for these targets.",
         "",
-        "| measure | with recycling | baseline: mining alone (same run) | target |",
-        "| --- | --- | --- | --- |",
+        f"| measure | with recycling | baseline: mining alone (same run) | {prev_head} | target |",
+        "| --- | --- | --- | --- | --- |",
         f"| trajectories with a verified intent | {len(successful) + n_rec} ({len(successful)} mined + {n_rec} recycled) "
-        f"| {len(successful)} (one per successful tree, {len(successful)}/{len(finished)} trees) | |",
+        f"| {len(successful)} (one per successful tree, {len(successful)}/{len(finished)} trees) | | |",
         f"| per finished tree | {(len(successful) + n_rec) / max(len(finished), 1):.2f} | "
-        f"{len(successful) / max(len(finished), 1):.2f} | |",
+        f"{len(successful) / max(len(finished), 1):.2f} | | |",
         f"| recycled trajectories per finished tree | {n_rec / max(len(finished), 1):.2f} "
         f"(min {min((per_tree[s.tree_id] for s in finished), default=0)}, max {max(per_tree.values(), default=0)}) "
-        f"| 0 | >= 1 (paper: 2) |",
+        f"| 0 | {prev[0]} | >= 1 (paper: 2) |",
         f"| recycled trajectories of >= 2 steps per finished tree | "
         f"{sum(r[2] >= 2 for r in rows) / max(len(finished), 1):.2f} ({sum(r[2] >= 2 for r in rows)}; trees with one: "
-        f"{sum(any(r[2] >= 2 for r in by_tree[s.tree_id]) for s in finished)}/{len(finished)}) | 0 | >= 1 |",
+        f"{sum(any(r[2] >= 2 for r in by_tree[s.tree_id]) for s in finished)}/{len(finished)}) | 0 | {prev[1]} | >= 1 |",
         f"| recycled trajectories by length (steps) | "
-        + ", ".join(f"{n}: {c}" for n, c in sorted(Counter(r[2] for r in rows).items())) + " | | |",
+        + ", ".join(f"{n}: {c}" for n, c in sorted(Counter(r[2] for r in rows).items())) + " | | "
+        + ", ".join(f"{n}: {c}" for n, c in sorted(Counter(r[2] for r in prev_rows).items())) + " | |",
         f"| one-step app openings among the recycled | {sum(_opening(r) for r in rows)}/{n_rec} = "
-        f"{sum(_opening(r) for r in rows) / max(n_rec, 1):.0%} | | <= 30% |",
+        f"{sum(_opening(r) for r in rows) / max(n_rec, 1):.0%} | | {prev[2]} | <= 30% |",
         f"| recycled intents correct by the ground-truth rule | {correct}/{n_rec} = {correct / max(n_rec, 1):.0%} "
         f"({kinds['effect']} name an effect, {kinds['navigation']} a navigation; of >= 2 steps "
-        f"{sum(r[4] for r in rows if r[2] >= 2)}/{sum(r[2] >= 2 for r in rows)}) | | >= 90% |",
+        f"{sum(r[4] for r in rows if r[2] >= 2)}/{sum(r[2] >= 2 for r in rows)}) | | {prev[3]} | >= 90% |",
         f"| intent dispersion (mean pairwise cosine distance) | {div.dispersion_all:.3f} over {div.original + div.recycled} "
-        f"intents | {div.dispersion_original:.3f} over {div.original} original intents | |",
+        f"intents | {div.dispersion_original:.3f} over {div.original} original intents | | |",
         f"| the same over distinct intents | {ddiv.dispersion_all:.3f} over {ddiv.original + ddiv.recycled} "
-        f"({ddiv.recycled} distinct recycled) | {ddiv.dispersion_original:.3f} over {ddiv.original} | |",
-        f"| distinct intents | {div.distinct_all} | {div.distinct_original} | |",
+        f"({ddiv.recycled} distinct recycled) | {ddiv.dispersion_original:.3f} over {ddiv.original} | | |",
+        f"| distinct intents | {div.distinct_all} | {div.distinct_original} | | |",
         "",
         f"Candidates: {rs.candidates} paths considered ({sum(rs.skipped.values())} skipped: "
         + ", ".join(f"{k} {v}" for k, v in sorted(rs.skipped.items())) + f"); {rs.filtered_out} filtered out, "

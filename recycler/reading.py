@@ -21,8 +21,8 @@ from miner.environment import Observation, UIElement, element_at
 
 _SWITCH = re.compile(r"switch|checkbox|toggle", re.I)
 # the word lists are the one screen reader's (miner.agents.offline.screen), shared by every reader
-_SUBMIT, _CANCEL, _ERROR, _LOADING, _NAV_UP = screen_words.SUBMIT, screen_words.CANCEL, screen_words.ERROR, \
-    screen_words.LOADING, screen_words.NAV_UP
+_SUBMIT, _CANCEL, _ERROR, _LOADING, _NAV_UP, _CREATE = screen_words.SUBMIT, screen_words.CANCEL, screen_words.ERROR, \
+    screen_words.LOADING, screen_words.NAV_UP, screen_words.CREATE
 _GENERIC_OBJECT = re.compile(r"^(list|map|artwork|text|title|summary|more options|navigate up|search|clear text)$", re.I)
 
 
@@ -294,7 +294,8 @@ class _PathReader:
                 r.signs.append(sign)
             if sign is not None and sign.effect:
                 r.silent.clear()
-            elif st.action.action == "click" and _SUBMIT.match(step_target(st)) and (sign is None or sign.kind != "searched"):
+            elif st.action.action == "click" and _SUBMIT.match(step_target(st)) and (sign is None or sign.kind != "searched") \
+                    and not (_CREATE.match(step_target(st)) and after.fields):  # "Create contact" opened its form
                 r.silent.append((i, step_target(st)))
             if sign is not None and sign.kind == "navigated" and _in_place(st, before, after):
                 r.unseen.append((i, step_target(st)))

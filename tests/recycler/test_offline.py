@@ -123,6 +123,8 @@ def test_the_filter_scores_down_what_is_not_worth_keeping():
     (("Settings", "Display", "Font size"), False, "waits for a choice", None),
     # a field tapped: still the page the shorter path reached
     (("Mail", "Compose", "To"), False, "stayed on the page", None),
+    # a "Create …" button that opened its form is no commit: the form is the page reached
+    (("Contacts", "Create contact"), True, "reaches a page", "Open Create contact in Contacts"),
     # "Buy now" committed something no screen confirms (the item went into the cart)
     (("Shop", "Throw pillow", "Buy now", "wait"), False, "no screen shows what it did", None),
     # a control that showed a done state, tapped again: the tap undid it (right after the save it
