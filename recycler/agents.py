@@ -105,15 +105,30 @@ def filter_score(r: PathReading) -> tuple[float, str]:
         return 0.25, "a form is still being filled in (typed text not submitted)"
     if not r.signs:
         return 0.2, "no step changed anything a user would want"
+    if r.unseen:
+        i, label = r.unseen[0]
+        return 0.3, f"step {i + 1} ({label!r}) changed what the page shows with no sign of what it did"
     last = r.signs[-1]
     if effects and last.effect:
         score, why = 0.9, f"the last screen shows the effect: {effects[-1].phrase}"
     elif effects:
         score, why = 0.45, f"the path did '{effects[-1].phrase}' and then moved on to an unrelated screen"
+    elif r.returned:  # a loop, or a step that did something unseen and closed its page (a purchase)
+        return 0.2, "the last step went back to a page the path had left, and no screen shows anything done"
+    elif r.silent:
+        i, label = r.silent[-1]
+        return 0.3, f"step {i + 1} tapped {label!r} and no screen shows what it did: the path may have done more"
+    elif r.awaiting:
+        return 0.25, f"the last screen waits for a choice ({r.awaiting!r}): the action is not done"
+    elif last.step != len(r.screens) - 2 or not r.moved:
+        # a scroll, a tapped field, a tab that kept the title: the shorter path says the same
+        return 0.3, f"the last step stayed on the page ({last.phrase}): the shorter path's intent"
     elif last.kind == "opened" and len(r.signs) == 1:
         score, why = 0.6, f"the path opens {final.app_name}"
     elif last.kind == "searched":
-        score, why = 0.45, f"the path searches ({last.phrase})"
+        score, why = 0.65, f"the path searches and shows the results ({last.phrase})"
+    elif last.objects and len(last.objects) > 1:  # a page of the app, named: an item, a section
+        score, why = 0.6, f"the path reaches a page of {final.app_name} ({last.phrase})"
     else:
         score, why = 0.4, f"navigation only ({last.phrase})"
     if r.wasted:
