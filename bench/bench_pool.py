@@ -158,8 +158,9 @@ def main() -> None:
         "",
         f"Every agent is the OpenAI-compatible backend on a loopback model server (a process of its own) answering after {args.latency} s "
         f"(max_concurrency {args.concurrency}); K = {args.k}, {args.iterations} iterations per tree, one tree per "
-        f"virtual phone; durable store (fsync per commit). `threads`: one process, a thread per device, one writer "
-        f"thread; `ray`: a local Ray instance, an actor per device, the driver the one writer. Baseline N = 1 "
+        f"virtual phone; durable store (fsync per commit). `threads`: one process, a thread per device, the one writer "
+        f"a process of its own (miner.writer.WriterProcess); `ray`: a local Ray instance, an actor per device, the "
+        f"driver's writer process the one writer. Baseline N = 1 "
         f"in process measured first and last in the same run ({first['rate']:.3f} and {last['rate']:.3f} it/s; "
         f"mean {base['threads']:.3f}). The trees differ in cost (the simulated agents' answers depend on the task: how "
         f"many candidates merge, how many rankings follow), so the target is read against one device mining the same "

@@ -2,10 +2,12 @@
 and what reading sharded stores together with DuckDB ATTACH costs.
 
 1. Commit rate: ``--producers`` threads hand realistic MCTS iteration batches
-   (:func:`m2store.synthetic.tree_batches`, ~8 events each) to one :class:`miner.pool.Writer`
-   over a durable store (one transaction and one WAL fsync per iteration), as many devices
-   would; iterations/s is what one writer sustains with nothing else to do.  Baseline: the
-   same batches appended from one thread straight to ``Store.append``.
+   (:func:`m2store.synthetic.tree_batches`, ~8 events each) to one writer over a durable
+   store (one transaction and one WAL fsync per iteration), as many devices would: the
+   writer thread (:class:`miner.writer.Writer`) and the writer process
+   (:class:`miner.writer.WriterProcess`, what a pool uses); iterations/s is what one writer
+   sustains with nothing else to do.  Baseline: the same batches appended from one thread
+   straight to ``Store.append``.
 2. Shards: the same events in one store, and split over ``--shards`` stores (one per
    writer), read together by ATTACHing them to one DuckDB connection: a count by event type
    and a per-tree iteration count, each the median of 5.
@@ -32,7 +34,7 @@ from _report import command_line, write_section  # noqa: E402
 
 from m2store import Store  # noqa: E402
 from m2store.synthetic import tree_batches  # noqa: E402
-from miner.pool import Writer  # noqa: E402
+from miner.writer import Writer, WriterProcess  # noqa: E402
 
 
 def _trees(n_trees: int, iterations: int, seed: int = 0):
@@ -40,9 +42,10 @@ def _trees(n_trees: int, iterations: int, seed: int = 0):
             for i in range(n_trees)]
 
 
-def commit_rate(root: Path, trees, producers: int) -> tuple[float, int]:
+def commit_rate(root: Path, trees, producers: int, kind=Writer) -> tuple[float, int]:
     with Store.open(root) as store:
-        writer = Writer(store)
+        writer = kind(store)
+        writer.stream_version("warm")  # a writer process starts (imports, opens the store) before the clock
         jobs = list(trees)
         lock = threading.Lock()
 
@@ -136,6 +139,7 @@ def main() -> None:
         direct_rate(tmp / "warm", trees[:4])  # warm-up
         base1 = direct_rate(tmp / "direct1", trees)
         pooled, n = commit_rate(tmp / "writer", trees, args.producers)
+        process, _ = commit_rate(tmp / "process", trees, args.producers, WriterProcess)
         base2 = direct_rate(tmp / "direct2", trees)
         base = (base1 + base2) / 2
         big = _trees(args.shard_trees, args.iterations, seed=1000)
@@ -146,7 +150,8 @@ def main() -> None:
         "",
         f"Commit rate of the pool's one writer (durable store, one transaction + WAL fsync per MCTS iteration "
         f"of ~{sum(len(b) for _, bs in trees for b in bs) / sum(len(bs) for _, bs in trees):.1f} events): "
-        f"**{pooled:.0f} iterations/s** with {args.producers} threads handing it batches ({n} commits); "
+        f"**{process:.0f} iterations/s** for the writer process (what a pool uses), {pooled:.0f} iterations/s "
+        f"for a writer thread, with {args.producers} threads handing it batches ({n} commits each); "
         f"baseline, the same batches appended from one thread without the writer: {base:.0f} iterations/s "
         f"(first {base1:.0f}, last {base2:.0f}).",
         "",
