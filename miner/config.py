@@ -3,7 +3,7 @@ search parameters, and the factories that build them.
 
     [search]
     variant = "m2"          # m2 | orchestra | judge | vanilla
-    k = 6
+    k = 4
     c = 0.1
     iterations = 40
     max_calls = 2000        # optional: model-call budget per tree

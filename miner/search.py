@@ -51,7 +51,10 @@ from miner.environment import DeviceError, DivergenceError, Environment, Observa
 @dataclass(frozen=True)
 class SearchConfig:
     variant: str = "m2"
-    k: int = 6  # candidate actions proposed per expansion (bench_search sweep)
+    # candidate actions proposed per expansion: the search issue 13 defines as the default (K = 4,
+    # 40 iterations, depth 15) and bench_mining measures; within 40 iterations the offline agents
+    # mine more at 4 than at 6 (bench_search's sweep chose 6 at 1,500 calls a tree)
+    k: int = 4
     c: float = 0.1  # UCT exploration constant (bench_search sweep; 1.0 made the search breadth-first)
     iterations: int = 40  # iteration budget per tree
     max_calls: int | None = None  # model-call budget per tree (None: only the iteration budget)

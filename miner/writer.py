@@ -22,11 +22,15 @@ coordinator is SIGKILLed.
 from __future__ import annotations
 
 import itertools
-import multiprocessing
+import os
 import signal
+import socket
+import subprocess
+import sys
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -109,6 +113,7 @@ class WriterProcess(_Counters):
         self._ids = itertools.count()
         self._pending: dict[int, Future] = {}
         self._gone: BaseException | None = None
+        self._pipe_closed = False  # the process is gone (not: an answer that did not unpickle)
         self._closed = False
         self._proc: Any = None
 
@@ -116,14 +121,20 @@ class WriterProcess(_Counters):
         with self._start_lock:
             if self._proc is not None or self._closed:
                 return
-            ctx = multiprocessing.get_context("spawn")  # no fork of a process that runs threads
-            conn, child = ctx.Pipe()
-            proc = ctx.Process(target=_serve, args=(child, str(self.store.root), self.store.durable), daemon=True,
-                               name="m2-store-writer")
-            handed = None
+            # a fresh interpreter (not multiprocessing's spawn, which imports the caller's main
+            # module again and refuses a script without a __main__ guard; no fork of a process
+            # that runs threads), talking over a socket pair as a multiprocessing Connection
+            ours, theirs = socket.socketpair()
+            env = dict(os.environ)
+            env["PYTHONPATH"] = os.pathsep.join(p for p in (_SOURCE_ROOT, env.get("PYTHONPATH")) if p)
+            proc = handed = None
+            conn = Connection(ours.detach())
             try:
-                proc.start()
-                child.close()
+                proc = subprocess.Popen(
+                    [sys.executable, "-c", "import sys; from miner.writer import _child_main; _child_main(*sys.argv[1:])",
+                     str(theirs.fileno()), str(self.store.root), "1" if self.store.durable else "0"],
+                    pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env)
+                theirs.close()
                 # the process imports first; the store is handed over only once it is ready to
                 # open it, so that the file is unheld for the shortest time (a reader opening it
                 # then would hold it, and the writer waits for that reader)
@@ -133,6 +144,7 @@ class WriterProcess(_Counters):
                 conn.send("open")
                 self._expect(conn, "ready")
             except BaseException:
+                theirs.close()
                 _stop(proc, conn, wait_s=5.0)
                 if handed is not None:
                     handed.__exit__(None, None, None)
@@ -144,7 +156,11 @@ class WriterProcess(_Counters):
     def _expect(self, conn: Any, what: str) -> None:
         if not conn.poll(self.START_TIMEOUT_S):
             raise StoreError(f"the store's writer process did not start within {self.START_TIMEOUT_S:.0f} s")
-        got = conn.recv()
+        try:
+            got = conn.recv()
+        except (OSError, EOFError):
+            raise StoreError("the store's writer process exited as it started (see the lines above); "
+                             "nothing was written") from None
         if isinstance(got, BaseException):
             raise got
         if got != what:
@@ -156,8 +172,10 @@ class WriterProcess(_Counters):
             self._start()
         future: Future = Future()
         with self._send_lock:
-            if self._gone is not None or self._closed:
-                raise self._gone or StoreError("the store's writer is closed")
+            if self._closed:
+                raise StoreError("the store's writer is closed")
+            if self._gone is not None:  # said again: its exit status may be known by now
+                raise self._lost() if self._pipe_closed else self._gone
             rid = next(self._ids)
             self._pending[rid] = future
             try:
@@ -172,7 +190,8 @@ class WriterProcess(_Counters):
             try:
                 rid, ok, value = self._conn.recv()
             except BaseException as failed:  # noqa: BLE001 - the pipe closed, or an answer did not unpickle
-                err = self._lost() if isinstance(failed, (OSError, EOFError)) else StoreError(
+                self._pipe_closed = isinstance(failed, (OSError, EOFError))
+                err = self._lost() if self._pipe_closed else StoreError(
                     f"an answer of the store's writer process could not be read ({type(failed).__name__}: {failed})")
                 with self._send_lock:
                     self._gone = err
@@ -191,7 +210,10 @@ class WriterProcess(_Counters):
     def _lost(self) -> StoreError:
         if self._closed:
             return StoreError("the store's writer is closed")
-        code = self._proc.exitcode
+        try:
+            code = self._proc.wait(2.0)  # its pipe closes as it dies: wait for its exit status
+        except subprocess.TimeoutExpired:
+            code = None
         how = f"exit status {code}" if code is not None and code >= 0 else f"signal {-code}" if code else "its pipe closed"
         return StoreError(f"the store's writer process is gone ({how}); every committed iteration is kept: "
                           "m2 mine --resume continues")
@@ -232,7 +254,7 @@ class WriterProcess(_Counters):
                 return
             try:
                 with self._send_lock:
-                    if self._gone is None:
+                    if not self._pipe_closed:
                         self._pending[-1] = Future()
                         try:
                             self._conn.send((-1, "stop", ()))
@@ -245,11 +267,13 @@ class WriterProcess(_Counters):
                 self._handed.__exit__(None, None, None)
 
 
-def _stop(proc: Any, conn: Any, wait_s: float = 60.0) -> None:
-    proc.join(wait_s)
-    if proc.is_alive():
-        proc.kill()
-        proc.join(10.0)
+def _stop(proc: subprocess.Popen | None, conn: Connection, wait_s: float = 60.0) -> None:
+    if proc is not None:
+        try:
+            proc.wait(wait_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10.0)
     conn.close()
 
 
@@ -275,6 +299,14 @@ def _read(store: Store, name: str, args: tuple, kw: dict[str, Any]) -> Any:
 
 
 _OPS: dict[str, Callable[..., Any]] = {"append": _timed_append, "append_run": _append_at_current, "read": _read}
+
+
+_SOURCE_ROOT = str(Path(__file__).resolve().parent.parent)  # where miner and m2store are imported from
+
+
+def _child_main(fd: str, root: str, durable: str) -> None:
+    """The writer process's entry point (see :meth:`WriterProcess._start`)."""
+    _serve(Connection(int(fd)), root, durable == "1")
 
 
 def _serve(conn: Any, root: str, durable: bool) -> None:

@@ -56,7 +56,7 @@ def _choose_tasks(app: str | None, templates: tuple[str, ...], intent: str | Non
 @click.option("--seed", type=int, default=None, help="Seed for task sampling, parameters and agents [0].")
 @click.option("--variant", type=click.Choice(["m2", "vanilla", "orchestra", "judge"]), default=None,
               help="Search variant [m2].")
-@click.option("--k", type=click.IntRange(1), default=None, help="Candidate actions per expansion [6].")
+@click.option("--k", type=click.IntRange(1), default=None, help="Candidate actions per expansion [4].")
 @click.option("--iterations", type=click.IntRange(1), default=None, help="Iteration budget per tree [40].")
 @click.option("--max-calls", type=click.IntRange(1), default=None,
               help="Model-call budget per tree, beside --iterations (compare variants at equal cost).")

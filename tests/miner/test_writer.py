@@ -95,7 +95,7 @@ def test_a_writer_process_that_dies_is_one_clear_error_and_leaves_whole_batches(
         writer = WriterProcess(store)
         v = writer.append("t-c", 0, batches[0], None)[0].version
         os.kill(writer._proc.pid, signal.SIGKILL)
-        writer._proc.join(10)
+        writer._proc.wait(10)
         with pytest.raises(StoreError, match=r"writer process is gone \(signal 9\).*--resume continues"):
             writer.append("t-c", v, batches[1], None)
         writer.close()
