@@ -186,10 +186,11 @@ class DevicePool:
 
     def _mine_all(self, run_id: str) -> None:
         previous = sys.getswitchinterval()
-        # The writer and the devices' I/O threads wait for the GIL after every blocking call
-        # (a commit, a socket read); at the default 5 ms switch interval a thread busy with a
-        # screenshot holds them up that long each time (~30 ms a commit with 4 devices;
-        # bench_pool: 0.5 ms -> 8.2%, 0.1 ms -> 6.2% store share at 16 devices).
+        # The devices' I/O threads (and a writer thread, with writer_process=False) wait for
+        # the GIL after every blocking call (a socket read, a commit); at the default 5 ms
+        # switch interval a thread busy with a screenshot holds them up that long each time
+        # (with the writer thread: ~30 ms a commit with 4 devices; bench_pool: 0.5 ms -> 8.2%,
+        # 0.1 ms -> 6.2% store share at 16 devices).
         sys.setswitchinterval(min(previous, SWITCH_INTERVAL_S))
         try:
             self._run_devices(run_id)

@@ -71,28 +71,28 @@ class Writer(_Counters):
         self.store = store
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="m2-writer")
 
-    def call(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
+    def _call(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
         return self._thread.submit(fn, *args, **kw).result()
 
     def append(self, stream: str, expected: int, batch: Sequence[store_events.Event], run_id: str | None) -> tuple[AppendResult, float]:
         """Append one batch in its own transaction; (result, seconds it took in the store)."""
         t0 = time.perf_counter()
-        result, dt = self.call(_timed_append, self.store, stream, expected, batch, run_id)
+        result, dt = self._call(_timed_append, self.store, stream, expected, batch, run_id)
         self._count(dt, time.perf_counter() - t0)
         return result, dt
 
     def append_run(self, stream: str, batch: Sequence[store_events.Event], run_id: str) -> AppendResult:
         """Append to a run stream at its current version (only this writer appends to it)."""
-        return self.call(_append_at_current, self.store, stream, batch, run_id)
+        return self._call(_append_at_current, self.store, stream, batch, run_id)
 
     def events(self, stream_id: str) -> list[store_events.RecordedEvent]:
-        return self.call(self.store.events, stream_id)
+        return self._call(self.store.events, stream_id)
 
     def stream_version(self, stream_id: str) -> int:
-        return self.call(self.store.stream_version, stream_id)
+        return self._call(self.store.stream_version, stream_id)
 
     def sql(self, query: str, params: Sequence[Any] | None = None) -> tuple[list[str], list[tuple]]:
-        return self.call(self.store.sql, query, params)
+        return self._call(self.store.sql, query, params)
 
     def close(self) -> None:
         self._thread.shutdown(wait=True)
@@ -292,9 +292,7 @@ READS = frozenset({"events", "events_since", "last_seq", "stream_version", "sql"
 
 
 def _read(store: Store, name: str, args: tuple, kw: dict[str, Any]) -> Any:
-    if name not in READS:
-        raise StoreError(f"{name!r} is not one of the store's reading methods")
-    member = getattr(store, name)
+    member = getattr(store, name)  # a name of READS: WriterProcess.read sends no other
     return member(*args, **kw) if callable(member) else member
 
 
