@@ -12,7 +12,7 @@ from typing import Iterable, Sequence
 from miner.agents.base import Step
 from miner.agents.embedding import Embedder
 from miner.agents.offline.intent import _VALUE_PATTERNS, Intent, Value, norm, words_of
-from miner.agents.offline.screen import Screen, inside
+from miner.agents.offline.screen import Screen, inside, value_in
 from miner.environment import UIElement
 
 def step_target(step: Step) -> str:
@@ -110,7 +110,8 @@ class Context:
         intent_norm = norm(self.intent.text)
         out: dict[str, Value] = {}
         for page in self.path:
-            if page is None or not free:
+            # the owner's detail is read where the owner is shown (Sam's page, not Laura's)
+            if page is None or not free or not value_in(owner, page.text_norm):
                 continue
             els = page.elements
             for i, cap in enumerate(els):

@@ -148,6 +148,8 @@ JUDGE_FEATURES: tuple[str, ...] = (
     "ahead",  # tanh of the action scorer's best option on this screen (a screen that affords a fitting next step)
     "back_step",  # the last step went back (Back, Navigate up)
     "premature",  # the last step submitted (Send, Save, Enter) while some of the intent's texts (not names) were not entered
+    "loading",  # the screen shows a loading indicator (the last step started something)
+    "off_item",  # the last step tapped a list row that shows none of the intent's values, for an intent that names a name
 )
 HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "bias": -2.2,
@@ -175,6 +177,8 @@ HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "ahead": 0.0,
     "back_step": 0.0,
     "premature": -1.5,
+    "loading": 1.0,
+    "off_item": -0.5,
 }
 
 # The shipped weights: learned on the reference solutions of the virtual phone's task templates

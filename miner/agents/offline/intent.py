@@ -58,7 +58,9 @@ _PHRASE_CUES = re.compile(
     r"|titled|named|called|search for|look up|look for|find|type|write|note|reminder to|remind me to"
     r"|as)\s+(?!the\b|a\b|an\b|called\b|named\b|titled\b|saying\b|with\b"
     # a text does not start with a preposition: "my Shopping note to the cart" is no note to write
-    r"|to\b|in\b|into\b|on\b|at\b|from\b|for\b|of\b|by\b)",
+    r"|to\b|in\b|into\b|on\b|at\b|from\b|for\b|of\b|by\b"
+    # nor with a conjunction: "open the Shopping note and add …" names a note, it writes none
+    r"|and\b|or\b|then\b)",
     re.I,
 )
 # cues after which the whole rest of the sentence is the message ("saying I'll be late, sorry")
@@ -70,7 +72,7 @@ _NAME = re.compile(r"\b[A-Z][\w'&.-]*(?:\s+(?:of\s+|de\s+|the\s+|&\s+)?[A-Z][\w'
 
 
 # an intent that makes something new (general verbs, not an app's)
-_CREATES = re.compile(r"^(?:please\s+)?(?:send|create|add|new|write|compose|make|schedule|set up|draft|post|start a|"
+_CREATES = re.compile(r"^(?:please\s+)?(?:send|create|add|new|write|compose|make|schedule|set up|draft|post|start a|put|jot|log|record|"
                       r"text|email|message|invite|book|plan)\b|\b(?:a|an) new\b")
 
 
@@ -110,6 +112,22 @@ def words_of(text: str) -> list[str]:
     return [stem(w) for w in re.findall(r"[a-z0-9]+", text.casefold()) if w not in STOP]
 
 
+def own_words(intent: "Intent") -> set[str]:
+    """The intent's own words, lower-case and outside its values ("to contacts", not "Isla Ward")."""
+    text = intent.text
+    for v in intent.values:
+        if text[v.start:v.start + len(v.text)] == v.text:
+            text = text[:v.start] + " " * len(v.text) + text[v.start + len(v.text):]
+    return set(re.findall(r"[a-z0-9]+", text.casefold()))
+
+
+def names_word(label: str, words: set[str]) -> bool:
+    """A one-word label the intent says, singular or plural ("Contacts" in "to contacts",
+    "Messages" in "by message"; not "Notes" in "do-not-disturb")."""
+    low = norm(label)
+    return bool(low) and " " not in low and (low in words or low.removesuffix("s") in words or f"{low}s" in words)
+
+
 def parse_intent(text: str) -> Intent:
     """The values, content words, app names and switch direction of an intent."""
     taken: list[tuple[int, int]] = []
@@ -118,9 +136,10 @@ def parse_intent(text: str) -> Intent:
     def free(a: int, b: int) -> bool:
         return all(b <= s or a >= e for s, e in taken)
 
-    def cue_before(i: int) -> str:
+    def cue_before(i: int, kind: str = "name") -> str:
         before = [w.casefold() for w in re.findall(r"[A-Za-z]+", text[:i])]
-        if before and before[-1] in _RECIPIENT_VERBS:  # "Text David", "Email Bob": a recipient
+        if before and before[-1] in _RECIPIENT_VERBS and kind not in ("quoted", "phrase"):
+            # "Text David", "Email Bob": a recipient (but text "See you" is the message)
             before.append("to")
         return " ".join(before[-3:])
 
@@ -135,7 +154,7 @@ def parse_intent(text: str) -> Intent:
             value = value.strip(" .,;:!?")
         if value and free(a, b):
             taken.append((a, b))
-            values.append(Value(value, kind, cue_before(a), a))
+            values.append(Value(value, kind, cue_before(a, kind), a))
 
     def patterns(kinds: tuple[str, ...]) -> None:
         for kind, pat in _VALUE_PATTERNS:
@@ -149,6 +168,10 @@ def parse_intent(text: str) -> Intent:
     patterns(("quoted", "email", "url", "phone"))
     # "Text David: Don't forget the tickets": after a colon comes the message
     m = re.search(r":\s+(?=\S)", text)
+    # (unless an instruction follows: "Laura needs Sam's email: message it to them")
+    instruction = re.match(r"([a-z]+)\b", text[m.end():]) if m else None
+    if instruction and instruction.group(1) in _VERBS:
+        m = None
     if m and not re.match(r"\d", text[m.end():]) and re.search(
             r"\b(text|message|send|e-?mail|write|say|tell|reply|respond|note|jot|post|ask)\b", text[:m.start()], re.I):
         a = m.end()
@@ -252,6 +275,8 @@ def parse_intent(text: str) -> Intent:
     )
 
 
+_LOOKUP = re.compile(r"\b[A-Z][\w-]*(?:\s+[A-Z][\w-]*)*['’]s\s+(?:\w+\s+)?"
+                     r"(?:e-?mail|address|number|phone|birthday|details|contact)\b")
 # what any phone user knows about where things live: intent words → the usual app's name
 _APP_WORDS: dict[str, tuple[str, str]] = {  # app → (strong words, weak words)
     "settings": (r"volume|ring(er|tone)?|wi-?fi|bluetooth|airplane|flight mode|dark (theme|mode)|font|text size|"
@@ -269,9 +294,18 @@ _APP_WORDS: dict[str, tuple[str, str]] = {  # app → (strong words, weak words)
 
 
 def app_hints(intent: str) -> dict[str, float]:
-    """How strongly the intent points at each usual app (1.0 = the best match)."""
+    """How strongly the intent points at each usual app (1.0 = the best match).  Words inside
+    the intent's addresses and quoted texts are values, not hints ("isla@mail.com" names no
+    Mail app; a quoted "see you at the cafe" no Maps)."""
+    for kind, pattern in _VALUE_PATTERNS:
+        if kind in ("quoted", "email", "url"):
+            intent = pattern.sub(" ", intent)
     counts = {app: 2 * len(re.findall(rf"\b({strong})\b", intent, re.I)) + len(re.findall(rf"\b({weak})\b", intent, re.I))
               for app, (strong, weak) in _APP_WORDS.items()}
+    # a person's detail the intent does not give ("Alice Nguyen's email address") is looked up
+    # where people's details are kept, before it goes anywhere
+    if _LOOKUP.search(intent):
+        counts["contacts"] = max(counts.values()) + 2
     best = max(counts.values(), default=0)
     return {app: c / best for app, c in counts.items() if best and c}
 

@@ -14,7 +14,7 @@ import numpy as np
 from miner.actions import Action, equivalent, swipe_direction
 from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.features import FEATURES
-from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, norm, overlap, stem,
+from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, names_word, norm, own_words, overlap, stem,
                                          words_of)
 from miner.agents.offline.screen import (CANCEL, CREATE, NAV_UP, SUBMIT, element_label, field_label, field_text, inside, tap_point,
                                          value_in)
@@ -72,8 +72,8 @@ _CUE_FIELDS: dict[str, str] = {
     "from": "from origin start pickup",
     "saying": "message text body content compose",
     "says": "message text body content compose",
-    "message": "message text body content",
-    "text": "message text body content",
+    "message": "message text body content compose write",
+    "text": "message text body content compose write",
     "titled": "title name subject",
     "named": "name title label",
     "called": "name title label",
@@ -119,11 +119,16 @@ def _moved(a: Action, b: Action) -> bool:
     return abs(a.coordinate[0] - b.coordinate[0]) + abs(a.coordinate[1] - b.coordinate[1]) > 60
 
 
+_FREE_TEXT = re.compile(r"\b(compose|write|body|message|text|note|comment|description)\b", re.I)
+
+
 def _typed_kind(label: str) -> str | None:
     """The kind of value a field's label asks for, when it names one ("Phone" → phone)."""
     low = label.casefold()
     if re.search(r"\bname\b", low):  # "To: name or number" takes a name too
         return None
+    if _FREE_TEXT.search(low):
+        return None  # "Compose email", "Message text": a free text, whatever it is about
     return next((k for k in ("email", "phone", "time", "date") if re.search(_KIND_FIELDS[k], low)), None)
 
 
@@ -133,8 +138,11 @@ def _fit(value: Value, label: str, sim: float) -> float:
     lab_words |= {stem(w) for w in lab_words}
     fit = 0.5 * sim
     pattern = _KIND_FIELDS.get(value.kind)
-    if pattern and re.search(pattern, label.casefold()):
+    free_text = bool(_FREE_TEXT.search(label))
+    if pattern and re.search(pattern, label.casefold()) and not free_text:
         fit += 0.6
+    elif pattern and free_text:
+        fit -= 0.3  # an address or a time is no message body ("Compose email" wants the text)
     elif _typed_kind(label) is not None and (pattern or value.kind in ("name", "quoted", "phrase")):
         fit -= 0.8  # an e-mail address into the Phone field, a name or a message into the Time field
     elif pattern and (FIRST_NAME.search(label) or LAST_NAME.search(label)):
@@ -146,7 +154,7 @@ def _fit(value: Value, label: str, sim: float) -> float:
             fit += 0.7
         if set(cue[:-1]) & lab_words:
             fit += 0.15
-    if value.kind in ("quoted", "phrase") and lab_words & {"message", "text", "note", "body", "title", "subject",
+    if value.kind in ("quoted", "phrase") and lab_words & {"message", "text", "note", "body", "title", "subject", "compose",
                                                            "search", "name", "content", "comment", "description"}:
         fit += 0.2
     if value.kind == "name" and lab_words & {"to", "name", "contact", "recipient", "search", "city", "place",
@@ -226,6 +234,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         return f
 
     hints = app_hints(intent.text) if scr.home else {}
+    named_words = own_words(intent) if scr.home else set()
     forms = [e for e in scr.editables if not re.search(r"search|find|query", field_label(e), re.I)]
     focused_fits = value_fits(ctx, scr.focused) if scr.focused is not None else []
     pending = float(bool(focused_fits) and focused_fits[0][1] >= 0.6 and not norm(scr.focused.text))
@@ -275,7 +284,9 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         elif CANCEL.match(label):
             f["dismiss"] = 1.0
         if scr.home and label:
-            named = any(norm(a) == norm(label) for a in intent.app_names)
+            # the app it names ("in Settings"), else one it says ("to contacts", "by message")
+            named = any(norm(a) == norm(label) for a in intent.app_names) or (
+                not intent.app_names and names_word(label, named_words))
             f["app_hint"] = 1.5 if named else hints.get(norm(label), 0.0)
         if re.match(r"clear\b", label, re.I):
             host = next((e for e in scr.editables if inside(el, e)), None)
@@ -307,7 +318,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         if el.clickable and not el.editable and label and len(label.split()) <= 3:
             # a control that opens a picker for a value the intent gives ("Time" for "at 10:30")
             kinds = {v.kind for v in intent.values if not value_in(v, scr.text_norm)}
-            if any(re.search(_KIND_FIELDS[k], label.casefold()) for k in kinds if k in _KIND_FIELDS):
+            if not scr.home and any(re.search(_KIND_FIELDS[k], label.casefold()) for k in kinds if k in _KIND_FIELDS):
                 f["slot_fit"] = 1.0
         if el.checkable and intent.wants_on is not None and (s > 0.4 or f["overlap"] > 0.5):
             if el.checked != intent.wants_on:

@@ -20,7 +20,7 @@ from miner.agents.base import Step
 from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
                                          overlap, words_of)
-from miner.agents.offline.options import _KIND_FIELDS, _fit, value_fits
+from miner.agents.offline.options import _FREE_TEXT, _KIND_FIELDS, _fit, value_fits
 from miner.agents.offline.screen import read_screen as read_screen_of
 from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
                                          value_in)
@@ -223,6 +223,15 @@ def _change_features(ctx: Context, relevance: float) -> dict[str, float]:
         typed = {norm(t) for t in ctx.typed()}
         missing = [v for v in content if not in_text(v, parent.shown) and norm(v.text) not in typed]
         out["premature"] = len(missing) / len(content)
+    out["loading"] = float(ctx.screen.loading)  # the step started something that is still on its way
+    if a.action == "click" and a.coordinate is not None and any(v.kind == "name" for v in vals):
+        # a row of a list tapped that shows none of the intent's values, while the intent names
+        # a name (another place, person or song than the one asked for)
+        el = element_at(parent.elements, *a.coordinate, want="clickable")
+        if el is not None and not el.editable and any(inside(el, s) for s in parent.scrollables):
+            row = norm(" ".join(e.label for e in parent.elements if e.label and (e is el or inside(e, el))))
+            if row and not any(value_in(v, row) for v in vals):
+                out["off_item"] = 1.0
     if (a.action == "system_button" and a.button == "Back") or (
             a.action == "click" and re.search(r"^(navigate up|back)$", step_target(last), re.I)):
         out["back_step"] = 1.0
@@ -803,7 +812,7 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
             # calls the value ("apply the code WELCOME5" into "Promo code")
             m = _THE_ITEM.search(ctx.intent.text[: v.start])
             noun = m.group(0).split()[1] if m else ""
-            if any(norm(v.text) == norm(c) and noun not in words_of(label)
+            if any(norm(v.text) == norm(c) and (noun not in words_of(label) or _FREE_TEXT.search(label))
                    for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
                 return None
             if any(norm(v.text) == norm(c) for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):

@@ -240,12 +240,19 @@ def value_in(value: Value, text_norm: str) -> bool:
     v = norm(value.text)
     if not v:
         return False
-    if re.search(rf"(?<![\w]){re.escape(v)}(?![\w])" if len(v) <= 4 or value.kind == "number" else re.escape(v),
-                 text_norm):
+    if value.kind == "number":
+        exact = rf"(?<![\w])(?<!\d[.,]){re.escape(v)}(?![\w]|[.,]\d)"  # not a part of "1,000" or "17.99"
+    else:
+        exact = rf"(?<![\w]){re.escape(v)}(?![\w])" if len(v) <= 4 else re.escape(v)
+    if re.search(exact, text_norm):
         return True
-    if value.kind in ("phone", "number"):
+    if value.kind == "phone":  # formatted another way: "+1 555-0417" as "(555) 0417"
         digits = re.sub(r"\D", "", v)
-        return bool(digits) and digits in re.sub(r"\D", "", text_norm)
+        return len(digits) >= 4 and digits in re.sub(r"\D", "", text_norm)
+    if value.kind == "number":  # "1,000" for "1000": the same number, not a digit inside another ("1" in "$17.99")
+        digits = re.sub(r"\D", "", v)
+        return bool(digits) and any(re.sub(r"\D", "", t) == digits
+                                    for t in re.findall(r"(?<![\w.,])\d[\d,.]*\d(?![\w])|(?<![\w.,])\d(?![\w])", text_norm))
     return False
 
 

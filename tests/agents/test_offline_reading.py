@@ -1,0 +1,114 @@
+"""What the offline agents read off an intent and a screen: the cases behind the mining fixes of
+issue 13 (a number inside a price, an address that named an app, an instruction after a colon,
+a free-text field, a detail read on somebody else's page), on hand-built screens."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from miner.actions import Action  # noqa: E402
+from miner.agents import offline  # noqa: E402
+from miner.agents.base import Step  # noqa: E402
+from miner.agents.embedding import get_embedder  # noqa: E402
+from miner.agents.offline.context import Context  # noqa: E402
+from miner.agents.offline.intent import Value, app_hints, names_word, own_words, parse_intent  # noqa: E402
+from miner.agents.offline.options import _fit  # noqa: E402
+from miner.agents.offline.screen import value_in  # noqa: E402
+from miner.environment import Observation, UIElement  # noqa: E402
+
+W, H = 1080, 2400
+
+
+@pytest.fixture(scope="module")
+def embedder():
+    return get_embedder()
+
+
+def el(bounds, text="", **kw) -> UIElement:
+    return UIElement(bounds=bounds, text=text, **kw)
+
+
+def screen(*elements: UIElement, app: str) -> Observation:
+    return Observation(W, H, tuple(elements), app, b"")
+
+
+@pytest.mark.parametrize("text, shown", [("qty 1", True), ("1 x", True), ("$1", True), ("$17.99", False),
+                                         ("puzzle 1000 pieces", False), ("1,000", False), ("x1", False)])
+def test_a_number_is_a_whole_number_on_screen(text, shown):
+    assert value_in(Value("1", "number", "", 0), text) is shown
+
+
+def test_a_number_shows_with_its_thousands_separator():
+    assert value_in(Value("1000", "number", "", 0), "1,000 pieces")
+    assert value_in(Value("+1 555-0417", "phone", "", 0), "+1 (555) 0417")
+    assert not value_in(Value("+1 555-0417", "phone", "", 0), "call 911")
+
+
+def test_words_inside_an_address_or_a_quote_hint_no_app():
+    assert "mail" not in app_hints("Add a contact with the address isla.ward@mail.com")
+    assert "mail" in app_hints("Email Isla about the trip")
+
+
+def test_a_person_s_detail_is_looked_up_where_people_are_kept():
+    hints = app_hints("Send Alice Nguyen's email address to Morty by message")
+    assert hints["contacts"] == 1.0
+
+
+@pytest.mark.parametrize("intent, label, named", [
+    ("Add Isla Ward to contacts: phone +1 555-0564", "Contacts", True),
+    ("Send it by message", "Messages", True),
+    ("Set do-not-disturb on", "Notes", False),
+    ("Add Notes Pro to the cart", "Notes", False),  # a value's word is no app's name
+])
+def test_a_one_word_app_the_intent_says(intent, label, named):
+    assert names_word(label, own_words(parse_intent(intent))) is named
+
+
+def test_an_instruction_after_a_colon_is_no_message():
+    values = parse_intent("Laura needs Sam's email: message it to them").values
+    assert all(v.kind != "phrase" for v in values)
+    msg = parse_intent("Text David: Don't forget the tickets").values
+    assert any(v.kind == "phrase" and v.text == "Don't forget the tickets" for v in msg)
+
+
+def test_a_note_named_before_a_conjunction_writes_no_note():
+    values = parse_intent("Open the Shopping note and add what it says to my cart").values
+    assert not any(v.text.startswith("and ") for v in values)
+    assert any(v.text == "buy milk" for v in parse_intent("Make a note saying buy milk").values)
+
+
+def test_a_message_fits_the_body_and_an_address_the_recipient():
+    intent = parse_intent('Send an email to david.kim@example.com, subject Holiday photos, text "Here are the photos."')
+    address, subject, body = intent.values
+    assert body.kind == "quoted" and "to" not in body.cue.split()  # 'text "…"' names the message, not a recipient
+    assert _fit(body, "Compose email", 0.0) > _fit(address, "Compose email", 0.0)
+    assert _fit(address, "To", 0.0) > _fit(body, "To", 0.0)
+    assert _fit(subject, "Subject", 0.0) > _fit(subject, "To", 0.0)
+
+
+def contact_page(name: str, email: str) -> Observation:
+    return screen(el((0, 0, 1080, 160), name),
+                  el((40, 300, 1040, 520), email, clickable=True),  # the row, captioned inside
+                  el((60, 310, 400, 380), "Email"),
+                  app="com.example.people")
+
+
+def test_a_detail_is_carried_only_from_its_owner_s_page(embedder):
+    intent = "Laura needs Sam Lee's email: send it to her"
+    laura = contact_page("Laura Bennett", "laura.bennett@example.com")
+    sam = contact_page("Sam Lee", "sam.lee@example.com")
+    here = screen(el((0, 0, 1080, 160), "New message"), app="com.example.chat")
+    tap = Action(action="click", coordinate=(540, 470))
+
+    def carried(*pages):
+        history = [Step(tap, "click", observation=p) for p in pages]
+        ctx = Context(intent=parse_intent(intent), screen=offline.read_screen(here), history=history,
+                      path=[offline.read_screen(p) for p in pages], embedder=embedder)
+        return [v.text for v in ctx.carried()]
+
+    assert carried(laura) == []
+    assert carried(laura, sam) == ["sam.lee@example.com"]
