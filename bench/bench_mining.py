@@ -82,17 +82,21 @@ def baseline_module(rev: str):
     return mod
 
 
-def agents_of(module, k: int, *, weights: dict | None = None, judge_weights: dict | None = None) -> Agents:
-    if weights is None:
+def agents_of(module, k: int, *, learned: dict | None = None) -> Agents:
+    """The agents of ``module`` with its shipped weights, or with ``learned`` ones (as
+    ``trainer.scorers.warm_start`` returns them: linear weights and hidden layers)."""
+    if learned is None:
         infer, orchestra, judge = module.offline_agents()
     else:
-        scorer = module.LinearScorer(weights)
         from miner.agents.embedding import get_embedder
 
+        inf, jud = learned["infer"], learned["judge"]
+        scorer = module.ResidualScorer(dict(zip(inf["features"], inf["weights"])), inf.get("hidden"))
         emb = get_embedder()
         infer = module.OfflineInferAgent(0, scorer=scorer, embedder=emb)
         orchestra = module.OfflineOrchestraAgent(scorer=scorer, embedder=emb)
-        judge = module.OfflineJudgeAgent(embedder=emb, scorer=scorer, weights=judge_weights)
+        judge = module.OfflineJudgeAgent(embedder=emb, scorer=scorer, weights=dict(zip(jud["features"], jud["weights"])),
+                                         hidden=jud.get("hidden"))
     return Agents(infer=[(infer, k)], orchestra=orchestra, judge=judge)
 
 
@@ -146,6 +150,20 @@ def summary_line(name: str, rows: list[dict]) -> str:
             f"{len(cost)} iterations)")
 
 
+def targets_line(rows: list[dict]) -> str:
+    """Issue 13's targets against the new agents' figures, each met or not."""
+    short = [r for r in rows if r["length"] <= 9]
+    long = [r for r in rows if r["length"] >= 10]
+    wins = [r for r in rows if r["success"]]
+    mined, conf = sum(r["mined"] for r in rows), sum(r["confirmed"] for r in rows)
+    figures = [("mining success <= 9 steps", sum(r["success"] for r in short) / max(len(short), 1), 0.90),
+               ("mining success >= 10 steps", sum(r["success"] for r in long) / max(len(long), 1), 0.60),
+               ("data quality", conf / max(mined, 1), 0.97),
+               ("judge precision", sum(r["confirmed"] > 0 for r in wins) / max(len(wins), 1), 0.97)]
+    return "Targets (issue 13): " + "; ".join(
+        f"{name} {v:.0%} (target >= {t:.0%}: {'met' if v >= t else 'not met'})" for name, v, t in figures) + "."
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -183,17 +201,19 @@ def main(argv=None) -> int:
             print(f"{name:>18} {'ok' if r['success'] and r['confirmed'] else 'FP' if r['success'] else '--'} "
                   f"{task.task_id:40s} L{task.length:<2} it={r['iterations']}", flush=True)
     body = "\n".join(band_table(rows)) + "\n\n" + "\n\n".join(summary_line(n, rs) for n, rs in rows.items())
+    body += "\n\n" + targets_line(rows["new"])
 
     if args.leave_out:
         from trainer.scorers import reference_tasks, warm_start
 
         held = [t for t in tasks if {TASKS[t.template].app, *TASKS[t.template].apps} & set(args.leave_out)]
         learned = warm_start(reference_tasks([3, 4, 5], exclude_apps=args.leave_out))
-        out_w = dict(zip(learned["infer"]["features"], learned["infer"]["weights"]))
-        out_j = dict(zip(learned["judge"]["features"], learned["judge"]["weights"]))
-        lao = {"warm-started without the held-out apps": agents_of(offline, args.k, weights=out_w, judge_weights=out_j),
-               "hand-set weights": agents_of(offline, args.k, weights=dict(offline.features.HAND_WEIGHTS),
-                                             judge_weights=dict(offline.features.HAND_JUDGE_WEIGHTS)),
+        F = offline.features
+        hand = {"infer": {"features": list(F.FEATURES), "weights": [F.HAND_WEIGHTS[n] for n in F.FEATURES]},
+                "judge": {"features": list(F.JUDGE_FEATURES),
+                          "weights": [F.HAND_JUDGE_WEIGHTS[n] for n in F.JUDGE_FEATURES]}}
+        lao = {"warm-started without the held-out apps": agents_of(offline, args.k, learned=learned),
+               "hand-set weights (linear)": agents_of(offline, args.k, learned=hand),
                "shipped weights (all apps, seeds 3-5)": sets["new"]}
         lrows: dict[str, list[dict]] = defaultdict(list)
         for task in held:

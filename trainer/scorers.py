@@ -29,6 +29,7 @@ scorer = "infer.pt"`` (and ``[agents.judge] ... scorer = "judge.pt"``) loads it
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import math
@@ -45,9 +46,12 @@ from miner.agents import offline
 from miner.agents.base import Step
 from miner.agents.offline import JUDGE_WEIGHTS, WEIGHTS, OfflineOrchestraAgent
 from miner.agents.offline.features import (FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES, LEARNED,
-                                          LinearScorer)
+                                          LinearScorer, ResidualScorer, hidden_of, residual_module)
+from miner.agents.offline.intent import norm, parse_intent
+from miner.agents.offline.screen import inside
 from miner.agents.scorer_file import load as load_scorer_file
 from miner.agents.scorer_file import save  # noqa: F401  (trainer.scorers.save: the trainer writes scorer files)
+from miner.environment import element_at
 from miner.phone import TASKS, VirtualPhone, instantiate, reference_solution
 from miner.search import Agents, SearchConfig, history
 from miner.session import UIXmlCodec
@@ -243,6 +247,8 @@ def from_reference(tasks: Sequence[Any], *, reader: FeatureReader | None = None,
                         out.judge.append(JudgeSample(f"{task.task_id}/{i}/wrong{j}", task.task_id,
                                                      reader.judge_features(task.intent, wobs, whist), 0))
                     phone.restore(snap)
+            if not history:
+                out.decisions += _opening_decisions(task, obs, action, reader, max_negatives)
             phone.execute(action)
             new = phone.observe()
             history = history + [Step(action, desc, obs)]
@@ -251,6 +257,28 @@ def from_reference(tasks: Sequence[Any], *, reader: FeatureReader | None = None,
                 out.judge.append(JudgeSample(f"{task.task_id}/{i}", task.task_id,
                                              reader.judge_features(task.intent, obs, history), 1))
     return out
+
+
+def _opening_decisions(task, obs, action: Action, reader: FeatureReader, max_negatives: int) -> list[Decision]:
+    """The first step taps the icon of an app the intent names: the same decision on a home
+    screen without that icon, where the right step is to open the app by name.  Every template's
+    app has an icon, so without these no reference step would ever open one (and nothing would
+    learn that an app missing from the screen is opened, not looked for among the others)."""
+    if action.action != "click" or action.coordinate is None:
+        return []
+    icon = element_at(obs.elements, *action.coordinate, want="clickable")
+    label = (icon.text or icon.content_desc).strip() if icon is not None else ""
+    if not label or not any(norm(a) == norm(label) for a in parse_intent(task.intent).app_names):
+        return []
+    bare = dataclasses.replace(obs, elements=tuple(e for e in obs.elements if e is not icon and not inside(e, icon)))
+    options = reader.options(task.intent, bare, [])
+    pi = next((i for i, (o, _) in enumerate(options)
+               if o.action.action == "open" and norm(o.action.text or "") == norm(label)), None)
+    negs = [j for j in range(len(options)) if j != pi][:max_negatives]
+    if pi is None or not negs:
+        return []
+    return [Decision(f"{task.task_id}/open", task.task_id, options[pi][0].vector(),
+                     np.stack([options[j][0].vector() for j in negs]))]
 
 
 def from_search(tasks: Sequence[Any], *, reader: FeatureReader | None = None, config: Any = None,
@@ -347,6 +375,10 @@ class ScorerHyper:
     l2_to_init: float = 0.01
     seed: int = 0
     test_fraction: float = 0.2
+    hidden: int = 0  # the hidden layer (0: linear; the warm start gives the action scorer 64 units)
+    hidden_lr: float = 0.01
+    hidden_decay: float = 1e-4
+    residual_penalty: float = 0.05  # L2 on the hidden layer's output (it stays a correction)
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -361,6 +393,28 @@ def _linear(weights: dict[str, float], names: Sequence[str]):
     return layer
 
 
+def _model(linear, n_features: int, hyper: ScorerHyper, unseen: np.ndarray | None = None):
+    """The module to train from ``linear`` (the residual one when ``hyper.hidden``: the linear
+    scorer plus a hidden layer starting at zero), its linear weight and Adam's parameter groups.
+    The hidden layer never reads the ``unseen`` features (no positive example shows them: there
+    is nothing to learn of them but their hand-set weight)."""
+    import torch
+
+    if hyper.hidden <= 0:
+        return linear, linear.weight, [{"params": [linear.weight], "lr": hyper.lr}]
+    model = residual_module(n_features, hyper.hidden)
+    with torch.no_grad():
+        model.linear.weight.copy_(linear.weight)
+        if unseen is not None and unseen.any():
+            keep = torch.from_numpy(~unseen).float()[None, :]
+            model.hidden.weight.mul_(keep)
+            model.hidden.weight.register_hook(lambda g: g * keep)
+    groups = [{"params": [model.linear.weight], "lr": hyper.lr},
+              {"params": [p for n, p in model.named_parameters() if not n.startswith("linear.")],
+               "lr": hyper.hidden_lr, "weight_decay": hyper.hidden_decay}]
+    return model, model.linear.weight, groups
+
+
 def train_infer(decisions: Sequence[Decision], init: dict[str, float] | None = None,
                 hyper: ScorerHyper = ScorerHyper()) -> tuple[Any, dict[str, Any]]:
     """Train the action scorer; returns the ``nn.Linear`` and its metrics (held-out accuracy before/after)."""
@@ -372,17 +426,27 @@ def train_infer(decisions: Sequence[Decision], init: dict[str, float] | None = N
     train = [d for d in decisions if split_of(d.group, hyper.seed, hyper.test_fraction) == "train"] or list(decisions)
     test = [d for d in decisions if split_of(d.group, hyper.seed, hyper.test_fraction) == "test"]
     torch.manual_seed(hyper.seed)
-    model = _linear(WEIGHTS if init is None else init, FEATURES)
-    w0 = model.weight.detach().clone()
+    seen = np.zeros(len(FEATURES), dtype=bool)
+    for d in train:
+        seen |= d.positive != 0
+    model, lin_w, groups = _model(_linear(WEIGHTS if init is None else init, FEATURES), len(FEATURES), hyper,
+                                  unseen=~seen)
+    w0 = lin_w.detach().clone()
     before = {"train": decision_accuracy(model, train), "test": decision_accuracy(model, test)}
     x, mask = _pad(train, len(FEATURES))
-    opt = torch.optim.Adam(model.parameters(), lr=hyper.lr)
+    opt = torch.optim.Adam(groups)
     loss = torch.tensor(0.0)
     for _ in range(hyper.epochs):
         opt.zero_grad()
         s = model(x).squeeze(-1).masked_fill(~mask, -1e9)
         loss = torch.nn.functional.cross_entropy(s, torch.zeros(len(train), dtype=torch.long))
-        loss = loss + hyper.l2_to_init * ((model.weight - w0) ** 2).sum()
+        loss = loss + hyper.l2_to_init * ((lin_w - w0) ** 2).sum()
+        if hyper.hidden > 0 and hyper.residual_penalty > 0:
+            # the hidden layer corrects the linear scorer; it does not replace it: its output stays
+            # small, so an option it cannot read (an app to open that no reference step opened)
+            # still competes on its linear score
+            h = model.residual(x).squeeze(-1)[mask]
+            loss = loss + hyper.residual_penalty * (h ** 2).mean()
         loss.backward()
         opt.step()
     after = {"train": decision_accuracy(model, train), "test": decision_accuracy(model, test)}
@@ -402,19 +466,20 @@ def train_judge(samples: Sequence[JudgeSample], init: dict[str, float] | None = 
     train = [s for s in samples if split_of(s.group, hyper.seed, hyper.test_fraction) == "train"] or list(samples)
     test = [s for s in samples if split_of(s.group, hyper.seed, hyper.test_fraction) == "test"]
     torch.manual_seed(hyper.seed)
-    model = _linear(JUDGE_WEIGHTS if init is None else init, JUDGE_FEATURES)
-    w0 = model.weight.detach().clone()
+    model, lin_w, groups = _model(_linear(JUDGE_WEIGHTS if init is None else init, JUDGE_FEATURES),
+                                  len(JUDGE_FEATURES), hyper)
+    w0 = lin_w.detach().clone()
     before = {"train": judge_accuracy(model, train), "test": judge_accuracy(model, test)}
     x = torch.from_numpy(np.stack([s.features for s in train]))
     y = torch.tensor([float(s.label) for s in train])
     npos = float(y.sum())
     pos_weight = torch.tensor((len(y) - npos) / max(npos, 1.0))
-    opt = torch.optim.Adam(model.parameters(), lr=hyper.lr)
+    opt = torch.optim.Adam(groups)
     loss = torch.tensor(0.0)
     for _ in range(hyper.epochs):
         opt.zero_grad()
         loss = torch.nn.functional.binary_cross_entropy_with_logits(model(x).reshape(-1), y, pos_weight=pos_weight)
-        loss = loss + hyper.l2_to_init * ((model.weight - w0) ** 2).sum()
+        loss = loss + hyper.l2_to_init * ((lin_w - w0) ** 2).sum()
         loss.backward()
         opt.step()
     after = {"train": judge_accuracy(model, train), "test": judge_accuracy(model, test)}
@@ -443,7 +508,7 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
     """Learn both scorers from the reference solutions of ``tasks`` (the paper warm-starts its
     agents on open data; the offline agents warm-start on the virtual phone's templates), from
     the hand-set weights.  Returns ``{"infer": ..., "judge": ...}`` as :func:`save_weights` writes it."""
-    hyper = hyper or ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, test_fraction=0.2)
+    hyper = hyper or ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, test_fraction=0.2, hidden=64)
     reader = reader or FeatureReader()
     data = from_reference(tasks, reader=reader, judge=judge, max_negatives=40, judge_negatives=3)
     infer, im = train_infer(data.decisions, init=HAND_WEIGHTS, hyper=hyper)
@@ -456,19 +521,24 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
     kept = [n for n, s in zip(FEATURES, seen) if not s]
     weights = [round(HAND_WEIGHTS.get(n, 0.0) if n in kept else w, 5) for n, w in learned_w.items()]
     im["kept_hand_weights"] = kept
-    learned = {"infer": {"features": list(FEATURES), "weights": weights, "metrics": im},
+    hidden = hidden_of(infer)
+    learned = {"infer": {"features": list(FEATURES), "weights": weights, "hidden": hidden, "metrics": im},
                "trained_on": {"tasks": len(tasks), "templates": len({t.template for t in tasks}), **data.sizes()}}
     if not judge:
         return learned
     # the process model learns from the branches a search with the learned action scorer explores
-    reader.infer.scorer = LinearScorer(dict(zip(FEATURES, weights)))
+    reader.infer.scorer = ResidualScorer(dict(zip(FEATURES, weights)), hidden)
     reader.judge.scorer = reader.infer.scorer
     # (the trees of the first seed's tasks only: a search per task is the costly part)
     first = min(t.seed for t in tasks)
     data.judge += from_search([t for t in tasks if t.seed == first], reader=reader).judge
-    model, jm = train_judge(data.judge, init=HAND_JUDGE_WEIGHTS, hyper=hyper)
+    # the process model stays linear: a hidden layer classifies the samples better (88% against
+    # 79% held out) but its overconfident rewards send the search down wrong paths on long tasks
+    # (bench_mining: 4/37 mined at >= 10 steps against 14/37)
+    model, jm = train_judge(data.judge, init=HAND_JUDGE_WEIGHTS, hyper=dataclasses.replace(hyper, hidden=0))
     learned["judge"] = {"features": list(JUDGE_FEATURES),
-                        "weights": [round(w, 5) for w in weights_of(model, "judge").values()], "metrics": jm}
+                        "weights": [round(w, 5) for w in weights_of(model, "judge").values()],
+                        "hidden": hidden_of(model), "metrics": jm}
     learned["trained_on"].update(data.sizes())
     return learned
 
@@ -485,8 +555,9 @@ def save_weights(learned: dict[str, Any], path: str | Path) -> Path:
 
 # -- files ---------------------------------------------------------------------------------
 def weights_of(module, kind: str) -> dict[str, float]:
+    """The linear weights of a trained scorer (of a residual one: its linear part)."""
     names = FEATURES if kind == "infer" else JUDGE_FEATURES
-    w = module.weight.detach().reshape(-1).tolist()
+    w = getattr(module, "linear", module).weight.detach().reshape(-1).tolist()
     return {n: float(v) for n, v in zip(names, w)}
 
 

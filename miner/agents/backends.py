@@ -86,6 +86,7 @@ def _offline_agent(role: str, spec: dict[str, Any], seed: int):
         loaded = scorer_file.load(opts.pop("scorer"), "judge" if role == "judge" else "infer")
         if role == "judge":
             opts["weights"] = loaded["weights"]
+            opts["hidden"] = loaded.get("hidden")
         else:
             opts["scorer"] = offline.TorchScorer(loaded["module"])
     try:

@@ -1,5 +1,6 @@
 """The file of a trained offline scorer: ``torch.save`` of ``{"kind": "infer" | "judge",
-"features": [...], "state_dict": {"weight": ...}, "metrics": {...}}``.  The trainer writes it
+"features": [...], "state_dict": {"weight": ...}, "metrics": {...}}`` (a residual action scorer's
+state_dict holds ``linear.weight`` and its hidden layer instead).  The trainer writes it
 (``trainer.scorers`` trains, then calls :func:`save`); the offline backend's ``scorer = FILE``
 reads it (:func:`load`).
 
@@ -19,8 +20,8 @@ KINDS = ("infer", "judge")  # infer: the action scorer (also the OrchestraAgent'
 
 
 def save(module, kind: str, path: str | Path, metrics: dict[str, Any] | None = None) -> Path:
-    """Write the linear scorer ``module`` (a torch ``nn.Linear`` over the kind's features)
-    atomically to ``path``."""
+    """Write the scorer ``module`` (a torch ``nn.Linear`` over the kind's features, or an action
+    scorer's :func:`~miner.agents.offline.features.residual_module`) atomically to ``path``."""
     import torch
 
     if kind not in KINDS:
@@ -30,6 +31,7 @@ def save(module, kind: str, path: str | Path, metrics: dict[str, Any] | None = N
     tmp = p.with_suffix(p.suffix + ".tmp")
     torch.save({"kind": kind, "features": list(offline.FEATURES if kind == "infer" else offline.JUDGE_FEATURES),
                 "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
+                **({"bound": float(module.bound)} if hasattr(module, "bound") else {}),
                 "metrics": metrics or {}}, tmp)
     tmp.replace(p)
     return p
@@ -46,7 +48,15 @@ def load(path: str | Path, kind: str) -> dict[str, Any]:
 
         data = torch.load(p, map_location="cpu", weights_only=True)
         names = list(data["features"])
-        weight = data["state_dict"]["weight"].reshape(-1).tolist()
+        state = data["state_dict"]
+        hidden = None
+        if "linear.weight" in state:  # a residual scorer: its linear part and hidden layer
+            weight = state["linear.weight"].reshape(-1).tolist()
+            hidden = {"w1": state["hidden.weight"].tolist(), "b1": state["hidden.bias"].tolist(),
+                      "w2": state["out.weight"].reshape(-1).tolist(), "b2": float(state["out.bias"].reshape(-1)[0]),
+                      "bound": float(data.get("bound", offline.features.RESIDUAL_BOUND))}
+        else:
+            weight = state["weight"].reshape(-1).tolist()
         file_kind = data["kind"]
     except Exception as err:  # noqa: BLE001 - any unreadable file is the same user error
         raise ConfigError(f"scorer file {p} is not a trained scorer ({type(err).__name__})") from None
@@ -56,8 +66,8 @@ def load(path: str | Path, kind: str) -> dict[str, Any]:
     if names != expected:
         raise ConfigError(f"scorer file {p} was trained on other features than this offline backend's; retrain it")
     weights = {n: float(w) for n, w in zip(names, weight)}
-    return {"weights": weights, "module": offline.LinearScorer(weights, names).to_torch(),
-            "metrics": data.get("metrics", {})}
+    scorer = offline.ResidualScorer(weights, hidden, names) if hidden else offline.LinearScorer(weights, names)
+    return {"weights": weights, "hidden": hidden, "module": scorer.to_torch(), "metrics": data.get("metrics", {})}
 
 
 __all__ = ["KINDS", "load", "save"]

@@ -299,10 +299,16 @@ def test_judge_fails_a_confirmed_form_with_wrong_values(embedder):
 def test_judge_sees_what_the_last_step_changed(embedder):
     judge = offline.OfflineJudgeAgent(embedder=embedder)
     intent = "Set the font size to Large"
+    # (a page of the settings app: an effect in an app the intent does not point at is no success)
     before = screen(el((0, 0, 1080, 160), "Display"), el((0, 200, 1080, 340), "Font size", clickable=True),
-                    el((40, 300, 600, 340), "Default"), el((0, 400, 1080, 540), "Dark theme", clickable=True))
-    after = screen(*before.elements[:2], el((40, 300, 600, 340), "Large"), before.elements[3])
+                    el((40, 300, 600, 340), "Default"), el((0, 400, 1080, 540), "Dark theme", clickable=True),
+                    app="com.android.settings")
+    after = screen(*before.elements[:2], el((40, 300, 600, 340), "Large"), before.elements[3],
+                   app="com.android.settings")
     tap = Step(Action(action="click", coordinate=(500, 270)), "click 'Large'")
+    in_maps = screen(*after.elements)
+    assert judge.outcome(intent, in_maps, [Step(tap.action, tap.description, observation=screen(*before.elements))]
+                         ).status == "intermediate"
     assert judge.outcome(intent, before, []).status == "intermediate"
     assert judge.outcome(intent, before, [tap]).status == "intermediate"
     # the step's own observation shows what changed …

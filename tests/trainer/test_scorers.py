@@ -109,3 +109,39 @@ def test_saved_scorer_loads_through_config(data, tmp_path):
         backends.make_agent("judge", {"backend": "offline", "scorer": str(path)}, 0)
     with pytest.raises(mconfig.ConfigError, match="does not exist"):
         backends.make_agent("infer", {"backend": "offline", "scorer": str(tmp_path / "nope.pt")}, 0)
+
+
+def test_residual_scorer_starts_as_its_linear_part_and_learns_past_it(data, tmp_path):
+    """The residual action scorer (the shipped kind): before training it scores exactly as its
+    linear part; trained, it fits the training decisions at least as well as the linear scorer
+    trained alike; numpy inference equals the torch module; a saved one loads through the config."""
+    import dataclasses
+
+    import torch
+
+    from miner.agents import backends
+    from miner.agents.offline import FEATURES, WEIGHTS, LinearScorer, ResidualScorer
+    from miner.agents.offline.features import hidden_of, residual_module
+    from trainer import scorers as S
+
+    x = np.stack([d.positive for d in data.decisions] + [n for d in data.decisions for n in d.negatives])
+    fresh = residual_module(len(FEATURES), 16)
+    with torch.no_grad():
+        fresh.linear.weight.copy_(torch.tensor([[WEIGHTS[n] for n in FEATURES]]))
+    assert np.allclose(ResidualScorer(WEIGHTS, hidden_of(fresh))(x), LinearScorer(WEIGHTS)(x), atol=1e-5)
+
+    train = [dataclasses.replace(d, group="train") for d in data.decisions]
+    hyper = S.ScorerHyper(test_fraction=0.0, epochs=150)
+    linear, lm = S.train_infer(train, hyper=hyper)
+    residual, rm = S.train_infer(train, hyper=dataclasses.replace(hyper, hidden=16))
+    assert rm["accuracy_after"]["train"] >= lm["accuracy_after"]["train"]
+    scorer = ResidualScorer(S.weights_of(residual, "infer"), hidden_of(residual))
+    with torch.no_grad():
+        want = residual(torch.from_numpy(x)).numpy().reshape(-1)
+    assert np.allclose(scorer(x), want, atol=1e-4)
+    assert np.allclose(scorer.to_torch()(torch.from_numpy(x)).detach().numpy().reshape(-1), want, atol=1e-4)
+
+    path = S.save(residual, "infer", tmp_path / "residual.pt", rm)
+    agent = backends.make_agent("infer", {"backend": "offline", "scorer": str(path)}, 0)
+    assert np.allclose(agent.scorer(x), want, atol=1e-4)
+

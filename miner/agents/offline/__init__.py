@@ -19,8 +19,8 @@ One module per concern:
 
 How a proposal is made
     Every action the screen affords becomes an :class:`Option` with a feature vector; a
-    :data:`Scorer` maps the matrix of feature vectors to scores (:class:`LinearScorer`
-    over :data:`WEIGHTS` by default; a trained ``torch.nn.Module`` can replace it,
+    :data:`Scorer` maps the matrix of feature vectors to scores (:class:`ResidualScorer`:
+    :data:`WEIGHTS` and a small learned hidden layer, by default; a trained ``torch.nn.Module`` can replace it,
     :class:`TorchScorer`).  ``propose`` returns the best option not equivalent to an
     earlier candidate; ``choose`` returns the best option among the given candidates.
 
@@ -32,8 +32,8 @@ The path
 """
 
 from miner.agents.offline.agents import OfflineInferAgent, OfflineJudgeAgent, OfflineOrchestraAgent, offline_agents
-from miner.agents.offline.features import (FEATURES, JUDGE_FEATURES, JUDGE_WEIGHTS, WEIGHTS, LinearScorer, Scorer,
-                                           TorchScorer)
+from miner.agents.offline.features import (FEATURES, JUDGE_FEATURES, JUDGE_WEIGHTS, WEIGHTS, LinearScorer,
+                                           ResidualScorer, Scorer, TorchScorer, default_scorer)
 from miner.agents.offline.intent import Intent, Value, parse_intent
 from miner.agents.offline.options import Option
 from miner.agents.offline.screen import Screen, element_label, read_screen
@@ -45,6 +45,7 @@ __all__ = [
     "WEIGHTS",
     "Intent",
     "LinearScorer",
+    "ResidualScorer",
     "OfflineInferAgent",
     "OfflineJudgeAgent",
     "OfflineOrchestraAgent",
@@ -53,6 +54,7 @@ __all__ = [
     "Screen",
     "TorchScorer",
     "Value",
+    "default_scorer",
     "element_label",
     "offline_agents",
     "parse_intent",

@@ -20,7 +20,8 @@ from miner.actions import Action, equivalent, format_action, group_equivalent
 from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from miner.agents.embedding import Embedder, get_embedder
 from miner.agents.offline.context import Context
-from miner.agents.offline.features import FEATURES, JUDGE_FEATURES, JUDGE_WEIGHTS, LinearScorer, Scorer
+from miner.agents.offline.features import (FEATURES, JUDGE_FEATURES, JUDGE_HIDDEN, JUDGE_WEIGHTS, ResidualScorer, Scorer,
+                                           default_scorer)
 from miner.agents.offline.intent import STOP, norm, parse_intent
 from miner.agents.offline.options import Option, describe, enumerate_options, option_for_action, shorten, swipe
 from miner.agents.offline.outcome import Assessment, assess
@@ -126,7 +127,7 @@ class OfflineInferAgent(_OfflineBase):
         self.seed = seed
         self.policy = policy
         self.temperature = temperature
-        self.scorer: Scorer = scorer if scorer is not None else LinearScorer()
+        self.scorer: Scorer = scorer if scorer is not None else default_scorer()
         self.name = name or ("offline-random" if policy == "random" else "offline-infer")
 
     def propose(
@@ -275,7 +276,7 @@ class OfflineOrchestraAgent(_OfflineBase):
 
     def __init__(self, *, scorer: Scorer | None = None, embedder: Embedder | None = None):
         super().__init__(embedder)
-        self.scorer: Scorer = scorer if scorer is not None else LinearScorer()
+        self.scorer: Scorer = scorer if scorer is not None else default_scorer()
 
     def merge(self, intent: str, observation: Observation, candidates: Sequence[Candidate]) -> MergeResult:
         t0 = time.perf_counter()
@@ -328,16 +329,21 @@ class OfflineJudgeAgent(_OfflineBase):
 
     name = "offline-judge"
 
-    def __init__(self, *, weights: dict[str, float] | None = None, embedder: Embedder | None = None,
-                 scorer: Scorer | None = None):
+    def __init__(self, *, weights: dict[str, float] | None = None, hidden: dict[str, list] | None = None,
+                 embedder: Embedder | None = None, scorer: Scorer | None = None):
         super().__init__(embedder)
         # the action scorer, to read how sensible the last step was where it was taken
-        self.scorer: Scorer = scorer if scorer is not None else LinearScorer()
-        w = JUDGE_WEIGHTS if weights is None else weights
+        self.scorer: Scorer = scorer if scorer is not None else default_scorer()
+        if weights is None:  # the shipped process model (with its learned hidden layer)
+            w, hidden = JUDGE_WEIGHTS, JUDGE_HIDDEN
+        else:
+            w = weights
         unknown = set(w) - set(JUDGE_FEATURES)
         if unknown:
             raise ValueError(f"unknown judge feature(s): {', '.join(sorted(unknown))}")
         self.weights = {n: float(w.get(n, 0.0)) for n in JUDGE_FEATURES}
+        # the process logit: the weighted sum of the features, plus the hidden layer's share
+        self.process_model = ResidualScorer(self.weights, hidden, JUDGE_FEATURES)
 
     def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome:
         t0 = time.perf_counter()
@@ -389,7 +395,7 @@ class OfflineJudgeAgent(_OfflineBase):
     def process(self, intent: str, observation: Observation, history: Sequence[Step]) -> ProcessJudgment:
         t0 = time.perf_counter()
         f = self._features(intent, observation, history)
-        lv = sum(self.weights[n] * f.get(n, 0.0) for n in JUDGE_FEATURES)
+        lv = float(self.process_model(np.array([[f.get(n, 0.0) for n in JUDGE_FEATURES]], dtype=np.float32))[0])
         top = sorted(((self.weights[n] * f.get(n, 0.0), n) for n in JUDGE_FEATURES if n != "bias"),
                      key=lambda p: -abs(p[0]))[:3]
         rationale = ", ".join(f"{n} {v:+.2f}" for v, n in top)

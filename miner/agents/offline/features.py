@@ -199,6 +199,22 @@ def _learned(kind: str, names: Sequence[str], hand: dict[str, float]) -> dict[st
 WEIGHTS: dict[str, float] = _learned("infer", FEATURES, HAND_WEIGHTS)
 JUDGE_WEIGHTS: dict[str, float] = _learned("judge", JUDGE_FEATURES, HAND_JUDGE_WEIGHTS)
 
+
+def _learned_hidden(kind: str, names: Sequence[str]) -> dict[str, list] | None:
+    """The hidden layer learned beside the linear weights (None: a linear scorer)."""
+    try:
+        data = json.loads(LEARNED.read_text(encoding="utf-8"))[kind]
+    except (FileNotFoundError, KeyError):
+        return None
+    if list(data["features"]) != list(names):
+        return None
+    return data.get("hidden")
+
+
+# The learned hidden layers: ``{"w1": H x F, "b1": H, "w2": H, "b2": float}`` (None: linear).
+HIDDEN: dict[str, list] | None = _learned_hidden("infer", FEATURES)
+JUDGE_HIDDEN: dict[str, list] | None = _learned_hidden("judge", JUDGE_FEATURES)
+
 # A scorer maps an (n, len(FEATURES)) float32 matrix to n scores.
 Scorer = Callable[[np.ndarray], np.ndarray]
 
@@ -225,6 +241,95 @@ class LinearScorer:
         with torch.no_grad():
             layer.weight.copy_(torch.from_numpy(self.weights)[None, :])
         return layer
+
+
+class ResidualScorer(LinearScorer):
+    """``features @ weights + bound · tanh((w2 · relu(W1 @ features + b1) + b2) / bound)``: the
+    linear scorer plus one small hidden layer, its share bounded, that learns what the features mean together (a value shown *and* a
+    field focused; a submit *while* the form is incomplete).  Without a hidden layer it is the
+    linear scorer.  Pure numpy at inference: no torch in the search's inner loop."""
+
+    def __init__(self, weights: dict[str, float] | None = None, hidden: dict[str, list] | None = None,
+                 names: Sequence[str] = FEATURES):
+        super().__init__(weights, names)
+        self.hidden = hidden
+        if hidden is not None:
+            self.w1 = np.asarray(hidden["w1"], dtype=np.float32)
+            self.b1 = np.asarray(hidden["b1"], dtype=np.float32)
+            self.w2 = np.asarray(hidden["w2"], dtype=np.float32).reshape(-1)
+            self.b2 = np.float32(hidden["b2"])
+            self.bound = np.float32(hidden.get("bound", RESIDUAL_BOUND))
+            if self.w1.shape != (self.b1.shape[0], len(self.names)) or self.w2.shape != self.b1.shape:
+                raise ValueError(f"hidden layer of shape {self.w1.shape} does not fit {len(self.names)} features")
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float32)
+        out = x @ self.weights
+        if self.hidden is not None:
+            h = np.maximum(x @ self.w1.T + self.b1, 0.0) @ self.w2 + self.b2
+            out = out + self.bound * np.tanh(h / self.bound)
+        return out
+
+    def to_torch(self):
+        """A :func:`residual_module` holding these weights (for fine-tuning)."""
+        import torch
+
+        if self.hidden is None:
+            return super().to_torch()
+        module = residual_module(len(self.names), self.b1.shape[0], float(self.bound))
+        with torch.no_grad():
+            module.linear.weight.copy_(torch.from_numpy(self.weights)[None, :])
+            module.hidden.weight.copy_(torch.from_numpy(self.w1))
+            module.hidden.bias.copy_(torch.from_numpy(self.b1))
+            module.out.weight.copy_(torch.from_numpy(self.w2)[None, :])
+            module.out.bias.fill_(float(self.b2))
+        return module
+
+
+# The residual's reach: it moves a score by less than this either way, so it reorders options
+# the linear scorer finds close and never overturns a clear linear verdict (off the training
+# data, an unbounded hidden layer extrapolates: a scroll outscored the button the intent names)
+RESIDUAL_BOUND = 2.0
+
+
+def residual_module(n_features: int, hidden: int, bound: float = RESIDUAL_BOUND):
+    """The torch module a :class:`ResidualScorer` is trained as:
+    ``linear(x) + bound * tanh(out(relu(hidden(x))) / bound)``, the residual starting at zero
+    (so training starts from the linear scorer it is given)."""
+    import torch
+
+    class Residual(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.linear = torch.nn.Linear(n_features, 1, bias=False)
+            self.hidden = torch.nn.Linear(n_features, hidden)
+            self.out = torch.nn.Linear(hidden, 1)
+            self.bound = bound
+            torch.nn.init.zeros_(self.out.weight)
+            torch.nn.init.zeros_(self.out.bias)
+
+        def residual(self, x):
+            return self.bound * torch.tanh(self.out(torch.relu(self.hidden(x))) / self.bound)
+
+        def forward(self, x):
+            return self.linear(x) + self.residual(x)
+
+    return Residual()
+
+
+def hidden_of(module) -> dict[str, list] | None:
+    """The hidden layer of a trained :func:`residual_module` as :data:`HIDDEN` stores it (None: linear)."""
+    if not hasattr(module, "hidden"):
+        return None
+    return {"w1": [[round(float(v), 6) for v in row] for row in module.hidden.weight.detach().tolist()],
+            "b1": [round(float(v), 6) for v in module.hidden.bias.detach().tolist()],
+            "w2": [round(float(v), 6) for v in module.out.weight.detach().reshape(-1).tolist()],
+            "b2": round(float(module.out.bias.detach().reshape(-1)[0]), 6), "bound": float(module.bound)}
+
+
+def default_scorer() -> ResidualScorer:
+    """The shipped action scorer: the learned weights and hidden layer of ``weights.json``."""
+    return ResidualScorer(WEIGHTS, HIDDEN)
 
 
 class TorchScorer:

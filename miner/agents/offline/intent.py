@@ -282,7 +282,7 @@ _APP_WORDS: dict[str, tuple[str, str]] = {  # app → (strong words, weak words)
     "settings": (r"volume|ring(er|tone)?|wi-?fi|bluetooth|airplane|flight mode|dark (theme|mode)|font|text size|"
                  r"brightness|battery|do[- ]not[- ]disturb|dnd|location|vibrat\w*|device name|phone's name|"
                  r"screen timeout|force stop|app info", r"notifications|network|storage"),
-    "messages": (r"text|sms|chat|conversation", r"messages?|send"),
+    "messages": (r"text|sms|chat|conversation|messages?", r"messages?|send"),
     "mail": (r"e-?mail|mail|inbox|archive|reply|respond|forward|cc|subject", r"messages?|send"),
     "contacts": (r"contacts?|favou?rite|phone number|new number|address book", r"address"),
     "music": (r"songs?|playlists?|pause|listen|album|artist|track", r"play(ing)?"),

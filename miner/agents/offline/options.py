@@ -95,6 +95,7 @@ _CUE_FIELDS: dict[str, str] = {
     "make": "title name",
     "plan": "title name subject event",
 }
+_VERB_CUES = frozenset(("schedule", "create", "new", "add", "make", "plan", "find", "up"))
 _KIND_FIELDS: dict[str, str] = {
     "email": r"mail",
     "phone": r"phone|number|mobile|tel",
@@ -150,7 +151,9 @@ def _fit(value: Value, label: str, sim: float) -> float:
     cue = re.findall(r"[a-z]+", value.cue)
     if cue:
         last = cue[-1]
-        if last in lab_words or set(_CUE_FIELDS.get(last, "").split()) & lab_words:
+        # the cue names the field ("subject Holiday photos" → Subject), or says what fields it
+        # goes in ("to Alice" → To, Recipient); a verb cue ("Add X") is no field's name ("Add location")
+        if (last in lab_words and last not in _VERB_CUES) or set(_CUE_FIELDS.get(last, "").split()) & lab_words:
             fit += 0.7
         if set(cue[:-1]) & lab_words:
             fit += 0.15
@@ -320,7 +323,8 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             kinds = {v.kind for v in intent.values if not value_in(v, scr.text_norm)}
             if not scr.home and any(re.search(_KIND_FIELDS[k], label.casefold()) for k in kinds if k in _KIND_FIELDS):
                 f["slot_fit"] = 1.0
-        if el.checkable and intent.wants_on is not None and (s > 0.4 or f["overlap"] > 0.5):
+        # the switch the intent names: its words, or the closest label on screen (not any switch)
+        if el.checkable and intent.wants_on is not None and ((s > 0.4 and s >= best_sim - 0.05) or f["overlap"] > 0.5):
             if el.checked != intent.wants_on:
                 f["toggle"] = 1.0
             else:

@@ -18,7 +18,7 @@ import numpy as np
 
 from miner.agents.base import Step
 from miner.agents.offline.context import Context, step_target
-from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
+from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, _APP_WORDS, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
                                          overlap, words_of)
 from miner.agents.offline.options import _FREE_TEXT, _KIND_FIELDS, _fit, value_fits
 from miner.agents.offline.screen import read_screen as read_screen_of
@@ -589,7 +589,8 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
                 if in_text(v, now.shown):
                     continue
                 in_dialog = parent is not None and in_text(v, parent.dialog)
-                on_page = any(in_text(v, p.shown) and p.similar(now) >= 0.35 for p in facts["pages"]
+                # shown on the page as an item (not a field's content cleared)
+                on_page = any(in_text(v, "\n".join(p.static)) and p.similar(now) >= 0.35 for p in facts["pages"]
                               if p.app == now.app and not p.dialog)
                 if in_dialog or on_page:
                     gone.append(v)
@@ -626,7 +627,7 @@ _FIELD_KINDS: tuple[tuple[re.Pattern[str], frozenset[str] | None], ...] = tuple(
         (r"\btime\b|\bhour|\bat\b", "time number"),
         (r"\bdate\b|\bday\b|\bwhen\b", "date number"),
         (r"location|address|where|place|destination|city|street", "name phrase quoted number"),
-        (r"title|subject|name|label", "name quoted phrase number date"),
+        (r"title|subject|name|label", "name quoted phrase number"),
     ))
 def _field_takes(label: str) -> tuple[str, frozenset[str] | None]:
     for i, (pat, kinds) in enumerate(_FIELD_KINDS):
@@ -700,11 +701,15 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
         if v is not None and v.kind == "name" and len(v.text.split()) >= 2 and not part and (
                 FIRST_NAME.search(label) or LAST_NAME.search(label)):
             return f"the whole name {v.text!r} went into '{label}'"
+        if role == "recipient" and kind == "name" and any(re.search(r"e-?mail", f, re.I) for f in fields) \
+                and not re.search(r"e-?mail", label, re.I) and re.search(r"^(to|cc|bcc)\b", label, re.I):
+            # an e-mail form's To / Cc takes an address: a bare name is nobody's ("Julia", not julia@…)
+            return f"the name {content!r} went into '{label}' of an e-mail, which takes an address"
         recipient = v is not None and v.kind in ("name", "email", "phone") and v.cue.endswith(" to")
         if role == "free" and (has_message or recipient) and v is not None and v.kind in ("name", "email", "phone") \
                 and not any(norm(v.text) in norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
             return f"{v.text!r} went into the message field '{label}' instead of the message"
-        if v is not None and not part and len(fields) > 1 and not (takes is not None and kind in takes) \
+        if v is not None and not part and len(fields) > 1 and not (role == "recipient" and kind in takes) \
                 and not (role == "free" and kind in ("quoted", "phrase")):
             # another field of the same form fits the value far better ("Trip ideas", titled, in the body)
             here = fit_of(v, label)
@@ -773,6 +778,21 @@ def _picked_text(ctx: Context, app: str | None = None) -> str:
     return "\n".join(x for x in out if x)
 
 
+def _elsewhere(ctx: Context, now: Screen) -> bool:
+    """The effect shows in an app whose usual uses are known and that nothing in the intent
+    points at, while its words point at others ("Create a note …" saved as a calendar event).
+    An app nothing is known of is never vetoed; nor is one the intent's words hint at at all
+    ("Stop Messages from sending notifications" is done in Settings)."""
+    app = norm((now.app or "").rsplit(".", 1)[-1]).replace(" ", "")
+    if not app or now.home or app not in _APP_WORDS:
+        return False
+    text = ctx.intent.text  # what the intent asks, without the texts it gives ("a note Meeting agenda")
+    for v in ctx.intent.values:
+        text = text.replace(v.text, " ")
+    hints = app_hints(text)
+    return bool(hints) and hints.get(app, 0.0) == 0.0
+
+
 def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     """(status, done, why) when the path's screens show the intent achieved or ruined; else None."""
     if not ctx.history:
@@ -786,6 +806,8 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     if filling and not any(e.kind in ("switched", "delivered") for e in effects):
         return None  # a form still being filled in (a search box holding its query is no form)
     eff = effects[0]
+    if _elsewhere(ctx, now):
+        return None  # achieved in another app than the one the intent asks for
     # what the path typed that is neither in the intent nor copied from a screen on the path
     intent_norm = norm(ctx.intent.text)
     seen_text = norm("\n".join(x for p in facts["pages"] for x in p.static))
@@ -800,8 +822,10 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     # name means a new one was made instead
     if _UPDATE_INTENT.search(ctx.intent.text):
         typed = {norm(t) for t in ctx.typed()}
-        if any(v.kind == "name" and norm(v.text) in typed and not re.search(r"\b(to|as|named|called|titled)$", v.cue)
-               for v in vals):
+        typed_words = {w for t in typed for w in t.split()}
+        # typed whole, or in parts (first and last name into their fields)
+        if any(v.kind == "name" and (norm(v.text) in typed or (len(norm(v.text).split()) >= 2 and set(norm(v.text).split()) <= typed_words))
+               and not re.search(r"\b(to|as|named|called|titled)$", v.cue) for v in vals):
             return None
     # "the email 'Rent reminder'", "the contact Laura Bennett": an item that exists already; the
     # path must have picked it (tapped it, opened its page), not typed it or merely passed it
