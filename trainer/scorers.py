@@ -417,7 +417,8 @@ def _model(linear, n_features: int, hyper: ScorerHyper, unseen: np.ndarray | Non
 
 def train_infer(decisions: Sequence[Decision], init: dict[str, float] | None = None,
                 hyper: ScorerHyper = ScorerHyper()) -> tuple[Any, dict[str, Any]]:
-    """Train the action scorer; returns the ``nn.Linear`` and its metrics (held-out accuracy before/after)."""
+    """Train the action scorer; returns the module (``nn.Linear``, or the residual module when
+    ``hyper.hidden``) and its metrics (held-out accuracy before/after)."""
     import torch
 
 

@@ -334,7 +334,7 @@ class OfflineJudgeAgent(_OfflineBase):
         super().__init__(embedder)
         # the action scorer, to read how sensible the last step was where it was taken
         self.scorer: Scorer = scorer if scorer is not None else default_scorer()
-        if weights is None:  # the shipped process model (with its learned hidden layer)
+        if weights is None:  # the shipped process model (and its hidden layer, when it was learned with one)
             w, hidden = JUDGE_WEIGHTS, JUDGE_HIDDEN
         else:
             w = weights
