@@ -112,3 +112,42 @@ def test_a_detail_is_carried_only_from_its_owner_s_page(embedder):
 
     assert carried(laura) == []
     assert carried(laura, sam) == ["sam.lee@example.com"]
+
+
+@pytest.mark.parametrize("a, b", [("like", "liked"), ("note", "notes"), ("save", "saved"), ("message", "messages"),
+                                  ("place", "places"), ("play", "playing")])
+def test_a_word_and_its_forms_meet(a, b):
+    from miner.agents.offline.intent import stem
+
+    assert stem(a) == stem(b)
+
+
+def test_a_name_right_before_the_colon_is_the_title_of_what_follows():
+    values = parse_intent("Write a page Weekly plan: gym, groceries").values
+    assert [(v.text, v.cue) for v in values] == [("Weekly plan", "titled"), ("gym, groceries", "saying")]
+    # a recipient stays a recipient ("Tell Anna: …"), and the name is not run on into the message
+    told = parse_intent("Tell Anna: see you soon").values
+    assert [(v.text, v.cue) for v in told] == [("Anna", "tell to"), ("see you soon", "saying")]
+
+
+def test_an_e_mail_to_a_named_person_is_addressed_from_where_people_are_kept():
+    assert app_hints("Send Omar an email about the lease")["contacts"] == 1.0
+    assert "contacts" not in app_hints("Send an email to omar@example.com about the lease")
+    assert "contacts" not in app_hints("Reply to the email from Omar")
+
+
+def stepper_page(count: int) -> Observation:
+    return screen(el((0, 0, 1080, 160), "Lamp"),
+                  el((0, 600, 700, 700), "Guests"), el((980, 620, 1040, 680), str(count)),
+                  el((40, 720, 520, 840), "Fewer", clickable=True), el((560, 720, 1040, 840), "More", clickable=True),
+                  el((40, 900, 1040, 1020), "Reserve", clickable=True),
+                  app="com.example.tables")
+
+
+@pytest.mark.parametrize("count, more, fewer", [(1, 1.0, -1.0), (3, -1.0, -1.0), (5, -1.0, 1.0)])
+def test_a_stepper_moves_toward_the_count_the_intent_asks_for(count, more, fewer):
+    infer = offline.OfflineInferAgent(0)
+    got = {o.description: o.features for o, _ in infer.rank("Reserve a table for 3 guests", stepper_page(count), [])}
+    assert got["click 'More'"]["step"] == more and got["click 'Fewer'"]["step"] == fewer
+    # the submit waits until the count is the intent's
+    assert got["click 'Reserve'"].get("early_submit", 0.0) == (0.0 if count == 3 else 1.0)

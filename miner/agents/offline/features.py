@@ -53,6 +53,7 @@ FEATURES: tuple[str, ...] = (
     "append",  # type into a field that holds text already (typing appends to it)
     "creates",  # a control that starts something new (Compose, New event), for an intent that makes something, no form open yet
     "confirm",  # the label the last step tapped, offered again on the screen it led to (a confirmation)
+    "step",  # a stepper (Increase / Decrease) next to a count: +1 toward the intent's number, -1 away from it or past it
     # what the path did
     "visited",  # this target was acted on earlier in the path
     "loop",  # doing this again from a screen the path has already been on
@@ -117,6 +118,7 @@ HAND_WEIGHTS: dict[str, float] = {  # the starting point of learning
     "app_named": 1.6,
     "app_hint": 0.9,
     "home_screen": 0.0,
+    "step": 2.0,
     "depth": 0.0,
 }
 
@@ -186,14 +188,23 @@ HAND_JUDGE_WEIGHTS: dict[str, float] = {
 LEARNED = Path(__file__).with_name("weights.json")
 
 
-def _learned(kind: str, names: Sequence[str], hand: dict[str, float]) -> dict[str, float]:
+def _stored(kind: str, names: Sequence[str]) -> dict | None:
+    """The learned entry of ``kind``, if it was learned on these features or on a part of them
+    (features added since keep their hand weights, and the hidden layer does not read them);
+    None when a feature it was learned on is gone (then all are hand-set)."""
     try:
         data = json.loads(LEARNED.read_text(encoding="utf-8"))[kind]
     except (FileNotFoundError, KeyError):
+        return None
+    return data if set(data["features"]) <= set(names) else None
+
+
+def _learned(kind: str, names: Sequence[str], hand: dict[str, float]) -> dict[str, float]:
+    data = _stored(kind, names)
+    if data is None:
         return dict(hand)
-    if list(data["features"]) != list(names):  # features changed since: the hand-set ones
-        return dict(hand)
-    return {n: float(w) for n, w in zip(names, data["weights"])}
+    learned = {n: float(w) for n, w in zip(data["features"], data["weights"])}
+    return {n: learned.get(n, hand.get(n, 0.0)) for n in names}
 
 
 WEIGHTS: dict[str, float] = _learned("infer", FEATURES, HAND_WEIGHTS)
@@ -201,14 +212,15 @@ JUDGE_WEIGHTS: dict[str, float] = _learned("judge", JUDGE_FEATURES, HAND_JUDGE_W
 
 
 def _learned_hidden(kind: str, names: Sequence[str]) -> dict[str, list] | None:
-    """The hidden layer learned beside the linear weights (None: a linear scorer)."""
-    try:
-        data = json.loads(LEARNED.read_text(encoding="utf-8"))[kind]
-    except (FileNotFoundError, KeyError):
-        return None
-    if list(data["features"]) != list(names):
-        return None
-    return data.get("hidden")
+    """The hidden layer learned beside the linear weights (None: a linear scorer), its input
+    columns laid out as ``names`` (zero for a feature added since it was learned)."""
+    data = _stored(kind, names)
+    hidden = data.get("hidden") if data is not None else None
+    if hidden is None or list(data["features"]) == list(names):
+        return hidden
+    col = {n: i for i, n in enumerate(data["features"])}
+    w1 = [[row[col[n]] if n in col else 0.0 for n in names] for row in hidden["w1"]]
+    return {**hidden, "w1": w1}
 
 
 # The learned hidden layers: ``{"w1": H x F, "b1": H, "w2": H, "b2": float}`` (None: linear).

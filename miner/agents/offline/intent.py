@@ -104,8 +104,10 @@ def norm(s: str) -> str:
 def stem(w: str) -> str:
     for suf in ("ing", "ies", "es", "ed", "s"):
         if len(w) > len(suf) + 2 and w.endswith(suf):
-            return w[: -len(suf)] + ("y" if suf == "ies" else "")
-    return w
+            w = w[: -len(suf)] + ("y" if suf == "ies" else "")
+            break
+    # a silent e goes too, so that a word and its forms meet ("like"/"liked", "note"/"notes")
+    return w[:-1] if len(w) > 3 and w.endswith("e") else w
 
 
 def words_of(text: str) -> list[str]:
@@ -168,6 +170,7 @@ def parse_intent(text: str) -> Intent:
     patterns(("quoted", "email", "url", "phone"))
     # "Text David: Don't forget the tickets": after a colon comes the message
     m = re.search(r":\s+(?=\S)", text)
+    heading = -1
     # (unless an instruction follows: "Laura needs Sam's email: message it to them")
     instruction = re.match(r"([a-z]+)\b", text[m.end():]) if m else None
     if instruction and instruction.group(1) in _VERBS:
@@ -180,6 +183,7 @@ def parse_intent(text: str) -> Intent:
         if phrase.strip(" .") and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
             taken.append((a, a + len(phrase)))
             values.append(Value(phrase.strip().rstrip("."), "phrase", "saying", a))
+            heading = m.start()  # "a note Meeting agenda: Budget, …": what comes right before is its title
     elif m and re.match(r"[A-Za-z]", text[m.end():]):  # "mode: walk", "class: XL": a label and its value
         word = re.match(r"[^,;.!?]+", text[m.end():])
         first = word.group(0).split()[0].casefold() if word else ""
@@ -212,7 +216,7 @@ def parse_intent(text: str) -> Intent:
         if a == 0 or text[:a].rstrip().endswith((".", "!", "?")):
             words = name.split()
             # a sentence opens with its verb: "Water the Aloe", "Repot the Fern" (known or not)
-            if first.casefold() in _VERBS or first.casefold() in STOP or (
+            if first.casefold() in _VERBS or first.casefold() in _RECIPIENT_VERBS or first.casefold() in STOP or (
                     len(words) > 1 and words[1].casefold() in ("the", "of", "de", "&", "my", "a", "an")):
                 rest = name[len(first):].strip()
                 if not rest:
@@ -231,7 +235,7 @@ def parse_intent(text: str) -> Intent:
             # "to Work phone in About phone": a name runs on through lower-case words until a
             # small word ("in", "as", "and"), punctuation or the end
             more, n_more = "", 0
-            for w in re.findall(r"\s+([\w'-]+)", text[b:]):
+            for w in re.findall(r"\s+([\w'-]+)", re.match(r"(?:\s+[\w'-]+)*", text[b:]).group(0)):
                 if (w.casefold() in STOP or w.casefold() in _VERBS or w.casefold() in _NAME_BREAK or w[0].isupper()
                         or not re.match(r"[a-z0-9]", w)):
                     break
@@ -246,6 +250,9 @@ def parse_intent(text: str) -> Intent:
             values[:] = [v for v in values if v not in inner]
             taken[:] = [(x, y) for x, y in taken if not any(x == v.start for v in inner)]
         add("name", a, b, name)
+    if heading >= 0:
+        values = [Value(v.text, v.kind, "titled", v.start) if v.kind == "name" and v.cue and not re.search(r"\bto$", v.cue)
+                  and not text[v.start + len(v.text):heading].strip() else v for v in values]
     apps: list[str] = []
     for m in re.finditer(r"\b(?:in|using|open|launch|via|go to|switch to|from|through)\s+(?:the\s+)?([A-Z][\w]*(?:\s+[A-Z][\w]*)?)(?:\s+app)?", text):
         apps.append(m.group(1))
@@ -297,15 +304,22 @@ def app_hints(intent: str) -> dict[str, float]:
     """How strongly the intent points at each usual app (1.0 = the best match).  Words inside
     the intent's addresses and quoted texts are values, not hints ("isla@mail.com" names no
     Mail app; a quoted "see you at the cafe" no Maps)."""
+    original = intent
     for kind, pattern in _VALUE_PATTERNS:
         if kind in ("quoted", "email", "url"):
             intent = pattern.sub(" ", intent)
-    counts = {app: 2 * len(re.findall(rf"\b({strong})\b", intent, re.I)) + len(re.findall(rf"\b({weak})\b", intent, re.I))
+    counts = {app: 2 * len(re.findall(rf"\b({strong})(?:s|es)?\b", intent, re.I))
+              + len(re.findall(rf"\b({weak})(?:s|es)?\b", intent, re.I))
               for app, (strong, weak) in _APP_WORDS.items()}
     # a person's detail the intent does not give ("Alice Nguyen's email address") is looked up
     # where people's details are kept, before it goes anywhere
     if _LOOKUP.search(intent):
         counts["contacts"] = max(counts.values()) + 2
+    elif counts["mail"] and not dict(_VALUE_PATTERNS)["email"].search(original) and any(
+            v.kind == "name" and re.search(r"\b(to|send|cc|copy)$", v.cue) for v in parse_intent(original).values):
+        # an e-mail to someone the intent names but gives no address for: the address is kept
+        # with the person ("Send Omar an email …": Mail, or first Contacts)
+        counts["contacts"] = max(counts["contacts"], max(counts.values()))
     best = max(counts.values(), default=0)
     return {app: c / best for app, c in counts.items() if best and c}
 

@@ -32,6 +32,9 @@ class Option:
         return np.array([self.features.get(n, 0.0) for n in FEATURES], dtype=np.float32)
 
 
+_STEP_UP = re.compile(r"^\+$|^(increase|increment|raise|more|plus|add one)\b|\b(increase|increment|plus)\b", re.I)
+_STEP_DOWN = re.compile(r"^[-−]$|^(decrease|decrement|lower|less|fewer|minus|remove one)\b|\b(decrease|decrement|minus)\b", re.I)
+
 def shorten(label: str, limit: int = 40) -> str:
     label = " ".join(label.split())
     return label if len(label) <= limit else label[: limit - 1] + "…"
@@ -217,7 +220,10 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     loop_actions = [s.action for s in ctx.loop_steps()]
     last = ctx.last
     nowhere = ctx.last_led_nowhere()
-    entered = [v for v in intent.values if value_in(v, scr.text_norm) or norm(v.text) in {norm(t) for t in ctx.typed()}]
+    # the values on screen or typed, and the ones picked on the way (the plant, the contact tapped)
+    picked = [t for t in acted if t]
+    entered = [v for v in intent.values if value_in(v, scr.text_norm) or norm(v.text) in {norm(t) for t in ctx.typed()}
+               or (v.kind == "name" and any(value_in(v, t) for t in picked))]
     depth = len(ctx.history) / 10.0
 
     # the last step tapped a label, and the screen it led to offers that label again: the app
@@ -251,6 +257,33 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     content = [v for v in intent.values if v.kind != "name"]
     frac_ready = ready / (len(intent.values) + len(asked_choices)) if (intent.values or asked_choices) else 0.0
 
+    # a count the intent asks for ("2 x Desk lamp", "add 3 of …"): the small numbers it gives
+    counts = [int(v.text) for v in intent.values if v.kind == "number" and v.text.isdigit() and int(v.text) <= 99]
+    numbers = [e for e in els if not e.clickable and not e.editable and re.fullmatch(r"\d{1,3}", (e.text or "").strip())]
+
+    def stepper(el: UIElement, label: str) -> float:
+        """+1: this stepper moves the count beside it toward the intent's count; -1: away, or the
+        count is reached already; 0: no stepper, no count."""
+        up, down = bool(_STEP_UP.search(label)), bool(_STEP_DOWN.search(label))
+        if not counts or up == down or not numbers:
+            return 0.0
+        cy = (el.bounds[1] + el.bounds[3]) / 2
+        near = min(numbers, key=lambda e: abs((e.bounds[1] + e.bounds[3]) / 2 - cy))
+        if abs((near.bounds[1] + near.bounds[3]) / 2 - cy) > 400:
+            return 0.0
+        now, want = int(near.text.strip()), counts[0]
+        return 1.0 if (up and now < want) or (down and now > want) else -1.0
+
+    # a stepper's count that is not the intent's yet: that number is not entered, whatever else
+    # on the screen shows it ("2 days" is no quantity of 2)
+    steppers = [stepper(el, lab) for el, lab in scr.clickables if el.clickable and not el.editable]
+    if any(x > 0 for x in steppers):
+        short = [v for v in entered if v.kind == "number" and v.text.isdigit() and int(v.text) == counts[0]]
+        if short:
+            entered = [v for v in entered if v not in short]
+            ready = len(entered) + sum(e.checked for e in asked_choices)
+            frac_ready = ready / (len(intent.values) + len(asked_choices))
+
     # -- clicks (and focusing fields) -------------------------------------------------
     seen_points: list[Action] = []
     click_items: list[tuple[Action, UIElement, str]] = []
@@ -271,7 +304,8 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         f = path_features(a, label)
         f.update(is_click=1.0, sim=s if label else 0.0, sim_gap=(s - best_sim) if label else -1.0,
                  overlap=overlap(label, intent.words), pending=0.0 if el.focused else pending)
-        full = norm(" ".join([label, element_label(el, els) if el.clickable else el.text]))
+        # (a field's own text is what was typed into it, not what it leads to)
+        full = norm(label) if el.editable else norm(" ".join([label, element_label(el, els) if el.clickable else el.text]))
         if any(value_in(v, full) for v in intent.values):
             f["value"] = 1.0
         if el.clickable and not el.editable:
@@ -280,6 +314,8 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             hit = [v for v in intent.values if value_in(v, row) and not value_in(v, norm(label))]
             if hit:
                 f["item"] = 1.0
+        if el.clickable and not el.editable:
+            f["step"] = stepper(el, label)
         if intent.creates and not forms and CREATE.match(label):
             f["creates"] = 1.0  # "Send an email …" on a screen with no form yet: Compose
         if NAV_UP.match(label):

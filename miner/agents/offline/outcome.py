@@ -434,8 +434,22 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
             token = rf"(?<![\w.,]){re.escape(norm(v.text))}(?![\w.,])"
             if in_text(v, chosen_text) or any(len(t.split()) <= 4 and re.search(token, t) for t in small):
                 continue
-        elif _name_in(v, result, path_text) or _name_in(v, chosen_text, path_text) or _name_in(v, picked, path_text):
-            continue
+        else:
+            # a name that the intent's message also contains ("about Book saying … that book?")
+            # is not accounted for by the message: its own place (a subject) must show it
+            inside = [norm(u.text) for u in vals if u is not v and u.kind in ("quoted", "phrase")
+                      and norm(v.text) in norm(u.text)]
+
+            def own(text: str) -> str:
+                for t in inside:
+                    text = text.replace(t, " ")
+                return text
+            if inside:
+                r, c, k = own(norm(result)), own(norm(chosen_text)), own(norm(picked))
+            else:
+                r, c, k = result, chosen_text, picked
+            if _name_in(v, r, path_text) or _name_in(v, c, path_text) or _name_in(v, k, path_text):
+                continue
         missing.append(v)
     return not missing, missing
 
@@ -705,7 +719,9 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
                 and not re.search(r"e-?mail", label, re.I) and re.search(r"^(to|cc|bcc)\b", label, re.I):
             # an e-mail form's To / Cc takes an address: a bare name is nobody's ("Julia", not julia@…)
             return f"the name {content!r} went into '{label}' of an e-mail, which takes an address"
-        recipient = v is not None and v.kind in ("name", "email", "phone") and v.cue.endswith(" to")
+        # the one it goes to: "to Alice", "text Bob", "share … with Quentin"
+        recipient = v is not None and v.kind in ("name", "email", "phone") and (
+            v.cue.endswith(" to") or (v.cue.endswith(" with") and re.search(r"\b(share|send|forward)\b", ctx.intent.text, re.I)))
         if role == "free" and (has_message or recipient) and v is not None and v.kind in ("name", "email", "phone") \
                 and not any(norm(v.text) in norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
             return f"{v.text!r} went into the message field '{label}' instead of the message"
@@ -849,7 +865,11 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
                 elsewhere = {x for p in facts["pages"] if p.app != now.app for x in p.static}
                 carried = [t for t in ctx.typed() if norm(t) and norm(t) not in intent_norm
                            and any(norm(t) in x for x in elsewhere)]
-                if not carried:
+                # or the app it went to received it (a share fills the message with the song)
+                typed = {norm(t) for t in ctx.typed()}
+                arrived = any(in_text(v, f) and f not in typed for p in facts["pages"] if p.app == now.app
+                              for f in p.fields)
+                if not carried and not arrived:
                     return None
     if eff.kind == "deleted":
         return "success", eff.done, f"{eff.why}"
