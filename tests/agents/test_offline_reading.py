@@ -151,3 +151,22 @@ def test_a_stepper_moves_toward_the_count_the_intent_asks_for(count, more, fewer
     assert got["click 'More'"]["step"] == more and got["click 'Fewer'"]["step"] == fewer
     # the submit waits until the count is the intent's
     assert got["click 'Reserve'"].get("early_submit", 0.0) == (0.0 if count == 3 else 1.0)
+
+
+def test_the_apps_back_is_no_match_for_the_intent_s_words():
+    page = screen(el((16, 108, 136, 228), content_desc="Navigate up", clickable=True),
+                  el((160, 135, 600, 201), "Office"),
+                  el((40, 400, 520, 520), "Directions", clickable=True),
+                  el((560, 400, 1040, 520), "Share", clickable=True), app="com.example.atlas")
+    infer = offline.OfflineInferAgent(0)
+    got = {o.description: o.features for o, _ in infer.rank("Navigate to the Office", page, [])}
+    up = got["click 'Navigate up'"]
+    assert up["nav_up"] == 1.0 and up.get("overlap", 0.0) == 0.0 and up.get("sim", 0.0) == 0.0
+
+
+def test_a_route_home_must_end_at_home():
+    from miner.agents.offline.intent import kept_places
+
+    assert [v.text for v in kept_places("Take me home - walk route")] == ["home"]
+    assert [v.text for v in kept_places("Get directions to work by bike")] == ["work"]
+    assert kept_places("Go to the home screen") == [] and kept_places("Work out at the gym") == []

@@ -325,6 +325,17 @@ def app_hints(intent: str) -> dict[str, float]:
 
 
 
+_KEPT_PLACE = re.compile(r"\b(?:take me|get me|go|head|navigate|drive|walk|ride|cycle|directions|route|way)\s+"
+                         r"(?:back\s+)?(?:to\s+)?(home|work)\b", re.I)
+
+
+def kept_places(text: str) -> list[Value]:
+    """The places every phone keeps by a common word ("take me home", "directions to work"): no
+    value to type or look for, but where a route must end (the outcome checks it)."""
+    return [Value(m.group(1), "name", m.group(0)[: m.start(1) - m.start()].strip().casefold(), m.start(1))
+            for m in _KEPT_PLACE.finditer(text)]
+
+
 FIRST_NAME = re.compile(r"\b(first|given)\s*name\b", re.I)
 LAST_NAME = re.compile(r"\b(last|family|sur)\s*name\b", re.I)
 

@@ -320,6 +320,9 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             f["creates"] = 1.0  # "Send an email …" on a screen with no form yet: Compose
         if NAV_UP.match(label):
             f["nav_up"] = 1.0
+            # the app's Back says where it goes, not what: its words are no match for the intent's
+            # ("Navigate up" for "Navigate home")
+            f.update(sim=0.0, sim_gap=-best_sim, overlap=0.0)
         elif CANCEL.match(label):
             f["dismiss"] = 1.0
         if scr.home and label:

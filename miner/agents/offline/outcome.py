@@ -18,8 +18,8 @@ import numpy as np
 
 from miner.agents.base import Step
 from miner.agents.offline.context import Context, step_target
-from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, _APP_WORDS, Intent, Value, _VALUE_PATTERNS, app_hints, norm,
-                                         overlap, words_of)
+from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, _APP_WORDS, Intent, Value, _VALUE_PATTERNS, app_hints,
+                                         kept_places, norm, overlap, words_of)
 from miner.agents.offline.options import _FREE_TEXT, _KIND_FIELDS, _fit, value_fits
 from miner.agents.offline.screen import read_screen as read_screen_of
 from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
@@ -880,7 +880,8 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
             return None
     parent = facts["parent"]
     chain_ok = parent is None or not parent.fields
-    ok, missing = _values_accounted(ctx, facts, vals, chain_ok=chain_ok)
+    # (and the place a route must end at that the intent names by a common word: home, work)
+    ok, missing = _values_accounted(ctx, facts, (*vals, *kept_places(ctx.intent.text)), chain_ok=chain_ok)
     if not ok:
         return None
     # a choice the intent names (walk, XL, transit) must be the one selected when it was submitted
