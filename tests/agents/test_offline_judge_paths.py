@@ -58,3 +58,65 @@ def test_judge_never_calls_an_incomplete_or_wrong_path_a_success(judge, template
             assert phone.execute(action).ok
             history.append(Step(action, described(action, obs), obs))
             obs = phone.observe()
+
+
+def _judged(judge, task, solve) -> tuple[str, bool]:
+    """Drive ``solve`` on a fresh phone, then replay its steps to the judge: (its final status,
+    whether the phone's ground truth passes)."""
+    from miner.phone.tasks.base import Driver
+
+    phone = VirtualPhone(seed=task.seed)
+    phone.reset(task)
+    driver = Driver(phone)
+    solve(driver, task.params)
+    replay = VirtualPhone(seed=task.seed)
+    obs = replay.reset(task)
+    history: list[Step] = []
+    for action in driver.actions:
+        assert replay.execute(action).ok
+        history.append(Step(action, described(action, obs), obs))
+        obs = replay.observe()
+    return judge.outcome(task.intent, obs, history).status, replay.check(task)
+
+
+def _name_elsewhere(d, p):  # the first name in its field, the whole name in another
+    d.open("Contacts")
+    d.tap("Create contact")
+    d.fill("First name", p["first"])
+    d.fill("Phone", p["phone"])
+    d.fill("Address", p["name"])
+    d.fill("Email", p["email"])
+    d.tap("Save")
+
+
+def _first_name_only(d, p):
+    d.open("Contacts")
+    d.tap("Create contact")
+    d.fill("First name", p["first"])
+    d.fill("Phone", p["phone"])
+    d.fill("Email", p["email"])
+    d.tap("Save")
+
+
+def _code_never_applied(d, p):  # the code typed into its field, its Apply never tapped
+    from miner.phone.tasks.shop import find_product
+
+    d.open("Shop")
+    find_product(d, p["query"], p["item"])
+    d.tap("Buy now")
+    d.wait_loaded()
+    d.fill("Promo code", p["code"])
+    d.tap("Place order")
+    d.tap("Pay")
+
+
+@pytest.mark.parametrize("template, solve", [("contacts.add_contact", _name_elsewhere),
+                                             ("contacts.add_contact", _first_name_only),
+                                             ("shop.buy_with_coupon", _code_never_applied)])
+def test_judge_never_calls_a_mined_wrong_path_a_success(judge, template, solve):
+    """Wrong paths the search once mined as successes (issue 13's data-quality figure)."""
+    for seed in SEEDS:
+        task = instantiate(template, seed)
+        status, passes = _judged(judge, task, solve)
+        assert not passes, f"{task.task_id}: the wrong path passes the phone's check"
+        assert status != "success", f"{task.task_id}: the judge calls the wrong path a success"

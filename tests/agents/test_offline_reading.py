@@ -170,3 +170,14 @@ def test_a_route_home_must_end_at_home():
     assert [v.text for v in kept_places("Take me home - walk route")] == ["home"]
     assert [v.text for v in kept_places("Get directions to work by bike")] == ["work"]
     assert kept_places("Go to the home screen") == [] and kept_places("Work out at the gym") == []
+
+
+def test_a_person_named_like_a_word_is_still_a_person():
+    assert [v.text for v in parse_intent("Invite Will to Lunch on Friday").values][0] == "Will"
+    assert [v.text for v in parse_intent("Text May: running late").values] == ["May", "running late"]
+    assert parse_intent("Will you open the door").values == ()
+
+
+def test_the_full_stop_that_ends_the_intent_ends_its_message():
+    assert parse_intent("Reply to Bob saying I'll call you tomorrow.").values[-1].text == "I'll call you tomorrow."
+    assert parse_intent("Tell Bob saying hi. Then call him").values[-1].text == "hi"

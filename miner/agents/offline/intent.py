@@ -151,7 +151,10 @@ def parse_intent(text: str) -> Intent:
         if kind == "quoted":
             value = value.strip()
         elif kind == "phrase":
-            value = value.strip().rstrip(".,;:").strip()
+            # (a full stop that ends the intent ends the message too: "saying I'll be late.")
+            value = value.strip().rstrip(",;:").strip()
+            value = value if a + len(value) >= len(text.rstrip()) - 1 and value.endswith(".") and not value.endswith("..") \
+                else value.rstrip(".").strip()
         else:
             value = value.strip(" .,;:!?")
         if value and free(a, b):
@@ -182,7 +185,7 @@ def parse_intent(text: str) -> Intent:
         phrase = text[a: a + end.start()] if end else text[a:]
         if phrase.strip(" .") and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
             taken.append((a, a + len(phrase)))
-            values.append(Value(phrase.strip().rstrip("."), "phrase", "saying", a))
+            values.append(Value(phrase.strip(), "phrase", "saying", a))
             heading = m.start()  # "a note Meeting agenda: Budget, …": what comes right before is its title
     elif m and re.match(r"[A-Za-z]", text[m.end():]):  # "mode: walk", "class: XL": a label and its value
         word = re.match(r"[^,;.!?]+", text[m.end():])
@@ -193,7 +196,7 @@ def parse_intent(text: str) -> Intent:
     for m in _SAYING.finditer(text):
         a = m.end()
         rest = text[a:]
-        end = re.search(r"[;]|\.(?:\s|$)|(?<=[!?])(?:\s|$)|\s(?:and then|then)\s", rest)
+        end = re.search(r"[;]|\.\s|(?<=[!?])(?:\s|$)|\s(?:and then|then)\s", rest)
         phrase = rest[: end.start()] if end else rest
         if phrase.strip() and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
             add("phrase", a, a + len(phrase), phrase)
@@ -225,9 +228,9 @@ def parse_intent(text: str) -> Intent:
         lead = re.match(r"(?i)(the|a|an|my|your|our)\s+", name)
         if lead:  # "the Mystery novel" → "Mystery novel"
             a, name = a + lead.end(), name[lead.end():]
-        if name.split() and name.split()[0].casefold() in _NOT_NAMES:  # "How do I…", "I'll go…"
-            continue
-        if name.casefold() in STOP or name.casefold() in ("i",) or not free(a, b):
+        if name.split() and name.split()[0].casefold() in _NOT_NAMES and not cue_before(a).endswith(" to"):
+            continue  # "How do I…", "I'll go…" (but "Invite Will", "Text Will": a person)
+        if (name.casefold() in STOP and not cue_before(a).endswith(" to")) or name.casefold() in ("i",) or not free(a, b):
             continue
         if name.endswith(("'s", "’s")):  # "Priya's chat" → Priya
             name, b = name[:-2], b - 2

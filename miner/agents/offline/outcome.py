@@ -473,8 +473,10 @@ def _unapplied(ctx: Context) -> set[str]:
     hist = list(ctx.history)
     for i, step, obs, el in _typed_fields(hist):
         l, t, r, b = el.bounds
-        inline = [lab for e, lab in read_screen_of(obs).clickables if not e.editable and SUBMIT.search(lab)
-                  and e.bounds[1] < b and e.bounds[3] > t and e.bounds[0] >= (l + r) // 2]
+        # beside it, or right under it with nothing between ("Promo code" over "Apply")
+        inline = [lab for e, lab in read_screen_of(obs).clickables if not e.editable and SUBMIT.search(lab) and (
+                  (e.bounds[1] < b and e.bounds[3] > t and e.bounds[0] >= (l + r) // 2)
+                  or (0 <= e.bounds[1] - b <= (b - t) and e.bounds[0] < r and e.bounds[2] > l))]
         if not inline:
             continue
         later = {norm(step_target(s)) for s in hist[i + 1:] if s.action.action == "click"}
@@ -669,11 +671,12 @@ def _entries(ctx: Context) -> list[tuple[str, str, tuple[str, ...]]]:
     return out
 
 
-def _form_misfit(ctx: Context, seen_text: str) -> str:
+def _form_misfit(ctx: Context, seen_text: str, *, submitted: bool = False) -> str:
     """Why the path's typing cannot be what the intent asks for ("" when it can): a field's
     content that is no intent value (two values run together), a value in a field that does
     not take its kind (a subject in To, a time in Location), a whole name in a first- or
-    last-name field, a recipient typed into the message, one value in two fields."""
+    last-name field, a recipient typed into the message, one value in two fields; and, once the
+    form was ``submitted``, a name only partly entered in its name fields."""
     vals = ctx.intent.values
     has_message = any(v.kind in ("quoted", "phrase") for v in vals)
     placed: dict[str, str] = {}
@@ -737,6 +740,25 @@ def _form_misfit(ctx: Context, seen_text: str) -> str:
             if placed.get(key, label) != label:
                 return f"{v.text!r} went into both '{placed[key]}' and '{label}'"
             placed[key] = label
+    # a person's name split over a form's first- and last-name fields goes there whole: the rest
+    # in the last-name field, and nowhere else in full ("Lena" as first name, "Lena Vogel" as address)
+    entries = _entries(ctx)
+    for v in vals:
+        parts = v.text.split()
+        if v.kind != "name" or len(parts) < 2:
+            continue
+        first, rest = norm(parts[0]), norm(" ".join(parts[1:]))
+        has_first = any(FIRST_NAME.search(lab) and norm(c) == first for lab, c, _ in entries)
+        has_last = any(LAST_NAME.search(lab) and norm(c) == rest for lab, c, _ in entries)
+        if not (has_first or has_last):
+            continue
+        elsewhere = [lab for lab, c, _ in entries if norm(c) == norm(v.text) and not (FIRST_NAME.search(lab) or LAST_NAME.search(lab))]
+        if elsewhere:
+            return f"the name {v.text!r} went into '{elsewhere[0]}' beside its name fields"
+        forms = {f for _, _, fs in entries for f in fs}
+        if submitted and ((any(FIRST_NAME.search(f) for f in forms) and not has_first) or (
+                any(LAST_NAME.search(f) for f in forms) and not has_last)):
+            return f"only part of the name {v.text!r} was entered in its name fields"
     return ""
 
 
@@ -830,7 +852,7 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     wrong = [t for t in ctx.typed() if norm(t) and norm(t) not in intent_norm and norm(t) not in seen_text]
     if wrong:
         return "failure", 0.0, f"the path typed {wrong[0]!r}, which the intent does not ask for, and {eff.why}"
-    misfit = _form_misfit(ctx, seen_text)
+    misfit = _form_misfit(ctx, seen_text, submitted=True)
     if misfit:
         return "failure", 0.0, f"{misfit}, although {eff.why}"
     vals = ctx.intent.values
