@@ -30,6 +30,9 @@ def step_target(step: Step) -> str:
 _DETAILS = frozenset({"addres", "email", "e-mail", "phone", "number", "mobile", "place", "home", "location",
                       "website", "link", "birthday"})
 _WHERE = frozenset({"addres", "place", "home", "location"})
+# the intent points at what a page says without saying it
+_UNNAMED = re.compile(r"\b(?:the|that|this)\s+(?:item|thing|product|one|text|content|entry|words)\b"
+                      r"|\bwhat (?:it|the \w+) says\b|\bwhat(?:'s| is) (?:on|in)\b", re.I)
 
 
 def _area(e: UIElement) -> int:
@@ -89,9 +92,12 @@ class Context:
         return [s for s, h in zip(self.history, self.path_screens) if h == self.screen.hash]
 
     def acted_on(self) -> dict[str, int]:
-        """How many times the path acted on each target label."""
+        """How many times the path acted on each target label (tapped, pressed: not text typed,
+        which the search result that shows it is no repeat of)."""
         out: dict[str, int] = {}
         for s in self.history:
+            if s.action.action == "type":
+                continue
             t = norm(step_target(s))
             if t:
                 out[t] = out.get(t, 0) + 1
@@ -129,8 +135,44 @@ class Context:
                     kind = next((k for k, pat in _VALUE_PATTERNS if k in ("email", "phone", "url")
                                  and pat.fullmatch(x)), "phrase")
                     out.setdefault(nx, Value(x, kind, owner.cue))
+        for v in self._contents():
+            out.setdefault(norm(v.text), v)
         self._carried = list(out.values())
         return self._carried
+
+    def opened_pages(self) -> list[tuple[Value, Screen]]:
+        """(the named thing, the page a tap on it opened), when the intent asks for what is on
+        it without saying it."""
+        if not _UNNAMED.search(self.intent.text):
+            return []
+        named = [v for v in self.intent.values if v.kind == "name"]
+        pages = [*self.path[1:], self.screen]
+        out = []
+        for step, page in zip(self.history, pages):
+            target = norm(step_target(step))
+            v = next((v for v in named if target and norm(v.text) == target), None)
+            if step.action.action == "click" and v is not None and page is not None:
+                out.append((v, page))
+        return out
+
+    def _opened(self) -> list[Value]:
+        return [v for v, _ in self.opened_pages()]
+
+    def _contents(self) -> list[Value]:
+        """The lines of the page the path opened for a thing the intent names, when the intent
+        asks for what is on it without saying it ("the item on my Shopping note", "what it
+        says"): each short text line there (after its caption's colon: "Buy: Socks" → "Socks")."""
+        out: list[Value] = []
+        for v, page in self.opened_pages():
+            for e in page.elements:
+                x = (e.text or "").strip()
+                if (not x or e.clickable or e.editable or "systemui" in e.resource_id or len(x) > 60
+                        or len(x.split()) > 8 or norm(x) == norm(v.text) or re.fullmatch(r"[\d:. ]+", x)):
+                    continue
+                head, sep, tail = x.partition(": ")
+                # (a caption's line is its value: "Buy: Running socks" says what to buy)
+                out.append(Value(tail.strip() if sep and tail.strip() and len(head.split()) <= 3 else x, "phrase", v.cue))
+        return out
 
     def _owner(self, attribute: set[str]) -> Value | None:
         """The intent value whose detail this is ("Rosa Marin" of "Rosa Marin's postal address"):
@@ -167,7 +209,8 @@ class Context:
         """Intent values that stand for one of their details the path has seen (the person
         whose address is to be typed, not the person's name)."""
         owner = self.owner()
-        return {owner} if owner is not None and self.carried() else set()
+        out = {owner} if owner is not None and self.carried() else set()
+        return out | set(self._opened())
 
     def typed(self) -> list[str]:
         return [s.action.text or "" for s in self.history if s.action.action == "type"]

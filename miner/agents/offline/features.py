@@ -54,6 +54,7 @@ FEATURES: tuple[str, ...] = (
     "creates",  # a control that starts something new (Compose, New event), for an intent that makes something, no form open yet
     "confirm",  # the label the last step tapped, offered again on the screen it led to (a confirmation)
     "step",  # a stepper (Increase / Decrease) next to a count: +1 toward the intent's number, -1 away from it or past it
+    "destroys",  # a control that deletes or removes something, for an intent that asks to delete nothing
     # what the path did
     "visited",  # this target was acted on earlier in the path
     "loop",  # doing this again from a screen the path has already been on
@@ -119,6 +120,7 @@ HAND_WEIGHTS: dict[str, float] = {  # the starting point of learning
     "app_hint": 0.9,
     "home_screen": 0.0,
     "step": 2.0,
+    "destroys": -1.5,
     "depth": 0.0,
 }
 
@@ -152,6 +154,7 @@ JUDGE_FEATURES: tuple[str, ...] = (
     "premature",  # the last step submitted (Send, Save, Enter) while some of the intent's texts (not names) were not entered
     "loading",  # the screen shows a loading indicator (the last step started something)
     "off_item",  # the last step tapped a list row that shows none of the intent's values, for an intent that names a name
+    "read",  # the last step opened the page of a thing the intent names and asks for what it says ("the item on my note")
 )
 HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "bias": -2.2,
@@ -181,6 +184,7 @@ HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "premature": -1.5,
     "loading": 1.0,
     "off_item": -0.5,
+    "read": 1.5,
 }
 
 # The shipped weights: learned on the reference solutions of the virtual phone's task templates

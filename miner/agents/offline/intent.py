@@ -4,6 +4,7 @@ names, the direction of a switch, whether it suggests a long press.
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -84,6 +85,7 @@ class Value:
     kind: str  # quoted | email | url | phone | time | date | number | name | phrase
     cue: str  # the words right before it in the intent, e.g. "message saying"
     start: int = 0
+    part: bool = False  # a person's first or last name, split from the whole name for its own field
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,7 @@ class Intent:
     wants_on: bool | None  # "turn on" / "enable" → True, "turn off" / "disable" → False
     long_press: bool  # the intent suggests a long press (delete, remove, pin…)
     creates: bool = False  # the intent asks for something new: a message, an event, a contact, a list
+    destroys: bool = False  # the intent asks to delete, remove or empty something
 
 
 def norm(s: str) -> str:
@@ -183,6 +186,13 @@ def parse_intent(text: str) -> Intent:
         a = m.end()
         end = re.search(r"[;]|\s(?:and then|then)\s", text[a:])
         phrase = text[a: a + end.start()] if end else text[a:]
+        # "email them: Keys - I left my keys at yours": an e-mail's subject, a dash, its text
+        dash = re.match(r"(\S[^-–—:]{0,40}?)\s+[-–—]\s+(?=\S)", phrase) if re.search(
+            r"\be-?mail\b", text[:m.start()], re.I) else None
+        if dash and len(dash.group(1).split()) <= 5 and free(a, a + len(phrase)):
+            taken.append((a, a + dash.end(1)))
+            values.append(Value(dash.group(1), "name", "subject", a))
+            a, phrase = a + dash.end(), phrase[dash.end():]
         if phrase.strip(" .") and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
             taken.append((a, a + len(phrase)))
             values.append(Value(phrase.strip(), "phrase", "saying", a))
@@ -248,6 +258,13 @@ def parse_intent(text: str) -> Intent:
             if more and (named_cue or more.replace(" ", "").isdigit() or (n_more <= 2 and len(name.split()) == 1
                                                                          and not re.search(r"\d", more))):
                 name, b = name + more, b + len(more)
+        # "lives at 41 Queen's Walk", "deliver to 12 High Street": a house number opens the address
+        house = next((v for v in values if v.kind == "number" and v.text.isdigit() and v.start + len(v.text) + 1 == a
+                      and text[v.start + len(v.text)] == " " and re.search(r"\b(at|to|from|address|is)$", v.cue)), None)
+        if house is not None:
+            values.remove(house)
+            taken.remove(next(t for t in taken if t[0] == house.start))
+            a, name = house.start, f"{house.text} {name}"
         inner = [v for v in values if a <= v.start < b and v.kind == "number"]  # "Terminal 2"
         if inner:
             values[:] = [v for v in values if v not in inner]
@@ -274,6 +291,8 @@ def parse_intent(text: str) -> Intent:
         wants_on = False
     long_press = bool(re.search(r"\b(delete|remove|long[- ]press|pin|unpin|select multiple)\b", low))
     creates = bool(_CREATES.search(low))
+    destroys = bool(re.search(r"\b(delete|remove|discard|erase|uninstall|reset|wipe|empty|clear|get rid of|throw away|"
+                              r"take \w+ off|cancel|unsubscribe)\b", low))
     return Intent(
         text=text,
         values=tuple(values),
@@ -282,6 +301,7 @@ def parse_intent(text: str) -> Intent:
         wants_on=wants_on,
         long_press=long_press,
         creates=creates,
+        destroys=destroys,
     )
 
 
@@ -303,6 +323,7 @@ _APP_WORDS: dict[str, tuple[str, str]] = {  # app → (strong words, weak words)
 }
 
 
+@functools.lru_cache(maxsize=256)
 def app_hints(intent: str) -> dict[str, float]:
     """How strongly the intent points at each usual app (1.0 = the best match).  Words inside
     the intent's addresses and quoted texts are values, not hints ("isla@mail.com" names no
@@ -311,6 +332,15 @@ def app_hints(intent: str) -> dict[str, float]:
     for kind, pattern in _VALUE_PATTERNS:
         if kind in ("quoted", "email", "url"):
             intent = pattern.sub(" ", intent)
+    # nor a word of the name of a thing the intent says what it is ("my Shopping note" is a
+    # note, not the Shop)
+    parsed = parse_intent(original)
+    strong = "|".join(s for s, _ in _APP_WORDS.values())
+    for v in parsed.values:
+        after = original[v.start + len(v.text):]
+        if v.kind == "name" and original[v.start:v.start + len(v.text)] == v.text and re.match(
+                rf"\s+({strong})(?:s|es)?\b", after, re.I):
+            intent = intent.replace(v.text, " " * len(v.text), 1)
     counts = {app: 2 * len(re.findall(rf"\b({strong})(?:s|es)?\b", intent, re.I))
               + len(re.findall(rf"\b({weak})(?:s|es)?\b", intent, re.I))
               for app, (strong, weak) in _APP_WORDS.items()}
@@ -318,7 +348,8 @@ def app_hints(intent: str) -> dict[str, float]:
     # where people's details are kept, before it goes anywhere
     if _LOOKUP.search(intent):
         counts["contacts"] = max(counts.values()) + 2
-    elif counts["mail"] and not dict(_VALUE_PATTERNS)["email"].search(original) and any(
+    elif re.search(rf"\b({_APP_WORDS['mail'][0]})\b", intent, re.I) and not dict(_VALUE_PATTERNS)["email"].search(
+            original) and any(
             v.kind == "name" and re.search(r"\b(to|send|cc|copy)$", v.cue) for v in parse_intent(original).values):
         # an e-mail to someone the intent names but gives no address for: the address is kept
         # with the person ("Send Omar an email …": Mail, or first Contacts)
@@ -337,6 +368,12 @@ def kept_places(text: str) -> list[Value]:
     value to type or look for, but where a route must end (the outcome checks it)."""
     return [Value(m.group(1), "name", m.group(0)[: m.start(1) - m.start()].strip().casefold(), m.start(1))
             for m in _KEPT_PLACE.finditer(text)]
+
+
+def is_recipient(v: Value) -> bool:
+    """The person a recipient verb addresses ("Invite Carmen", "Text Bob", "an email to Ana"):
+    a person, for a person's field, not the title or the place of what is sent."""
+    return v.kind == "name" and bool(re.search(rf"\b(?:{'|'.join(sorted(_RECIPIENT_VERBS))}) to$", v.cue))
 
 
 FIRST_NAME = re.compile(r"\b(first|given)\s*name\b", re.I)

@@ -14,10 +14,10 @@ import numpy as np
 from miner.actions import Action, equivalent, swipe_direction
 from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.features import FEATURES
-from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, names_word, norm, own_words, overlap, stem,
-                                         words_of)
-from miner.agents.offline.screen import (CANCEL, CREATE, NAV_UP, SUBMIT, element_label, field_label, field_text, inside, tap_point,
-                                         value_in)
+from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, is_recipient, names_word, norm, own_words,
+                                         overlap, stem, words_of)
+from miner.agents.offline.screen import (CANCEL, CREATE, DESTROY, NAV_UP, SUBMIT, element_label, field_label, field_text, inside,
+                                         tap_point, value_in)
 from miner.environment import UIElement, element_at
 
 @dataclass
@@ -166,7 +166,27 @@ def _fit(value: Value, label: str, sim: float) -> float:
     if value.kind == "name" and lab_words & {"to", "name", "contact", "recipient", "search", "city", "place",
                                              "destination", "location", "where", "title"}:
         fit += 0.2
+    if value.kind == "name" and _STREET.match(value.text) and re.search(r"address|street|where|location|place", label, re.I):
+        fit += 0.6  # "41 Queen's Walk": a house number and a street is an address
+    if is_recipient(value):
+        if lab_words & _PERSON_FIELDS:
+            fit += 0.3
+        elif lab_words & _THING_FIELDS:
+            fit -= 0.6  # "Invite Carmen to Dentist": Carmen is a guest, not the event's title
+    elif value.kind == "name" and (FIRST_NAME.search(label) or LAST_NAME.search(label)):
+        if re.search(r"\b(at|in|on|near|from|via)$", value.cue):
+            fit -= 0.8  # "works at Tailspin Toys", "lives at 41 Queen's Walk": a place is nobody's name
+        elif value.part:
+            fit += 0.5  # "Vogel" of "Lena Vogel" for the Last name
     return fit
+
+
+_STREET = re.compile(r"\d{1,5}[a-z]?\s+[A-Z]")
+# the fields a person goes in, and the fields for what is made or said (not who it is for)
+_PERSON_FIELDS = frozenset("to recipient recipients guest guests invite invitee invitees attendee attendees "
+                           "participant participants people person contact with cc bcc".split())
+_THING_FIELDS = frozenset("title subject location where place body message note description company event "
+                          "compose content".split())
 
 
 def _name_part(v: Value, label: str) -> Value:
@@ -175,39 +195,68 @@ def _name_part(v: Value, label: str) -> Value:
     if v.kind != "name" or len(parts) < 2:
         return v
     if FIRST_NAME.search(label):
-        return Value(parts[0], "name", v.cue, v.start)
+        return Value(parts[0], "name", v.cue, v.start, part=True)
     if LAST_NAME.search(label):
-        return Value(" ".join(parts[1:]), "name", v.cue, v.start + len(parts[0]) + 1)
+        return Value(" ".join(parts[1:]), "name", v.cue, v.start + len(parts[0]) + 1, part=True)
     return v
 
 
-def value_fits(ctx: Context, el: UIElement) -> list[tuple[Value, float]]:
-    """Intent values not yet in ``el`` or typed on this path, best fit first."""
+def _raw_fits(ctx: Context, el: UIElement) -> list[tuple[Value, Value, float]]:
+    """(the intent's value, the part of it this field takes, its fit here) for the values not
+    yet in ``el`` or typed on this path; cached on ``ctx`` per field."""
+    cache = ctx.__dict__.setdefault("_field_fits", {})
+    key = (el.bounds, field_label(el), field_text(el))
+    if key in cache:
+        return cache[key]
     label = field_label(el)
     current = norm(field_text(el))
     typed = {norm(t) for t in ctx.typed()}
-    values = [_name_part(v, label) for v in ctx.intent.values] + ctx.carried()
-    values = [v for v in values if norm(v.text) != current]
-    if not values:
-        return []
-    cue_texts = [f"{v.cue} {v.text}" for v in values]
-    sims = ctx.embedder.encode([label, *cue_texts])
-    cos = sims[1:] @ sims[0]
+    whole = [*ctx.intent.values, *ctx.carried()]
+    pairs = [(v, _name_part(v, label)) for v in whole]
+    pairs = [(v, p) for v, p in pairs if norm(p.text) != current]
+    out: list[tuple[Value, Value, float]] = []
+    if pairs:
+        sims = ctx.embedder.encode([label, *(f"{p.cue} {p.text}" for _, p in pairs)])
+        cos = sims[1:] @ sims[0]
+        carried = set(ctx.carried())
+        possessed = ctx.possessed()
+        for (v, p), s in zip(pairs, cos):
+            f = _fit(p, label, float(s))
+            if p in carried and p.kind in ctx.intent.words:
+                f += 0.4  # "Alice's email address": the carried text that is an e-mail address
+            if any(norm(p.text) == norm(q.text) for q in possessed):
+                f -= 0.8  # "to Rosa's address": her address goes there, not her name
+            if norm(p.text) in typed or (p.kind == "name" and len(p.text.split()) > 1
+                                         and all(norm(w) in typed for w in p.text.split())):
+                f -= 0.8  # (a name typed in parts, into the first- and last-name fields, is typed)
+            elif value_in(p, ctx.screen.text_norm):
+                f -= 0.6  # shown on the form already (entered in another field, or picked)
+            out.append((v, p, f))
+    cache[key] = out
+    return out
+
+
+def value_fits(ctx: Context, el: UIElement) -> list[tuple[Value, float]]:
+    """Intent values not yet in ``el`` or typed on this path, best fit first.  A value that fits
+    another empty field of the form clearly better gives way there ("works at Tailspin Toys" is
+    the Company's, not the Address's, though both take a place)."""
+    own = _raw_fits(ctx, el)
+    others = [e for e in ctx.screen.editables if e is not el and not norm(field_text(e))
+              and not re.search(r"search|find|query", field_label(e), re.I)]
+    if re.search(r"search|find|query", field_label(el), re.I):
+        others = []  # a search box is no slot of the form: anything may be looked for
+    best_else: dict[tuple[str, int], float] = {}
+    for e in others:
+        for v, _p, f in _raw_fits(ctx, e):
+            k = (v.text, v.start)
+            best_else[k] = max(best_else.get(k, -9.0), f)
     out = []
-    carried = set(ctx.carried())
-    possessed = ctx.possessed()
-    for v, s in zip(values, cos):
-        f = _fit(v, label, float(s))
-        if v in carried and v.kind in ctx.intent.words:
-            f += 0.4  # "Alice's email address": the carried text that is an e-mail address
-        if any(norm(v.text) == norm(p.text) for p in possessed):
-            f -= 0.8  # "to Rosa's address": her address goes there, not her name
-        if norm(v.text) in typed:
-            f -= 0.8
-        elif value_in(v, ctx.screen.text_norm):
-            f -= 0.6  # shown on the form already (entered in another field, or picked)
-        out.append((v, f))
-    out.sort(key=lambda p: -p[1])
+    for v, p, f in own:
+        other = best_else.get((v.text, v.start))
+        if other is not None and other > f + 0.1:
+            f -= min(0.5 * (other - f), 0.6)
+        out.append((p, f))
+    out.sort(key=lambda q: -q[1])
     return out
 
 
@@ -225,6 +274,8 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     entered = [v for v in intent.values if value_in(v, scr.text_norm) or norm(v.text) in {norm(t) for t in ctx.typed()}
                or (v.kind == "name" and any(value_in(v, t) for t in picked))]
     depth = len(ctx.history) / 10.0
+    # what the path read off a page the intent points at ("the item on my Shopping note")
+    contents = [v for v in ctx.carried() if v.kind == "phrase" and len(v.text) > 2]
 
     # the last step tapped a label, and the screen it led to offers that label again: the app
     # asks to confirm what was just asked for ("Delete" → "Delete event?  Cancel / Delete")
@@ -308,6 +359,10 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         full = norm(label) if el.editable else norm(" ".join([label, element_label(el, els) if el.clickable else el.text]))
         if any(value_in(v, full) for v in intent.values):
             f["value"] = 1.0
+        elif any(value_in(v, full) for v in contents):
+            # the thing the intent points at ("the item on my note"), read on the way: it matches
+            # the intent as well as anything here does
+            f.update(value=1.0, sim=max(s, best_sim), sim_gap=0.0)
         if el.clickable and not el.editable:
             # a row names what it opens with the texts inside it (sender, subject, date…)
             row = norm(" ".join(e.label for e in els if e.label and e is not el and inside(e, el)))
@@ -318,6 +373,8 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             f["step"] = stepper(el, label)
         if intent.creates and not forms and CREATE.match(label):
             f["creates"] = 1.0  # "Send an email …" on a screen with no form yet: Compose
+        if DESTROY.match(label) and not intent.destroys:
+            f["destroys"] = 1.0  # "Delete" on the event the intent asks to reschedule
         if NAV_UP.match(label):
             f["nav_up"] = 1.0
             # the app's Back says where it goes, not what: its words are no match for the intent's
@@ -391,11 +448,14 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     # -- typing into the focused field -----------------------------------------------
     if scr.focused is not None:
         fl = field_label(scr.focused)
+        held = norm(field_text(scr.focused))
+        # the field holds one of the intent's values whole: it is done, more text only spoils it
+        whole = bool(held) and any(norm(v.text) == held for v in [*intent.values, *ctx.carried()])
         for v, fit in focused_fits[:4]:
             a = Action(action="type", text=v.text)
             f = path_features(a, v.text)
             f.pop("visited", None)
-            f.update(is_type=1.0, field_fit=fit, append=float(bool(norm(field_text(scr.focused)))))
+            f.update(is_type=1.0, field_fit=fit, append=float(bool(held)), field_done=float(whole))
             opts.append(Option(a, describe(a, field_name=fl), v.text, f, why=f"the intent's {v.kind} {v.text!r} fits '{fl}'"))
         if norm(scr.focused.text):
             a = Action(action="system_button", button="Enter")
@@ -439,15 +499,46 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     opts.append(Option(a, "wait 2 s", "", f))
     icon_labels = norm(" | ".join(lab for _, lab in scr.clickables))
     for app in intent.app_names:
+        # (after the app it names is left: "open app X" once more opens it again)
         a = Action(action="open", text=app)
         f = path_features(a, app)
         f.update(is_open=1.0, app_named=float(scr.home and norm(app) not in icon_labels) * (1.0 if not ctx.history else 0.6))
         opts.append(Option(a, f"open app {app}", app, f))
+    if not scr.home:
+        # inside an app: the other apps the intent's kind of task belongs in, among those the
+        # launcher showed on this path ("… to Morty by message" from Alice's contact card)
+        for app, hint in _next_apps(ctx, hints=app_hints(intent.text)):
+            if any(norm(app) == norm(n) for n in intent.app_names):
+                continue
+            a = Action(action="open", text=app)
+            f = path_features(a, app)
+            f.update(is_open=1.0, app_hint=0.5 * hint)  # (a launcher icon's hint counts in full)
+            opts.append(Option(a, f"open app {app}", app, f))
     a = Action(action="terminate", status="success")
     opts.append(Option(a, "terminate: success", "", {"is_done": 1.0, "done": judge_done, "depth": depth}))
     a = Action(action="terminate", status="failure")
     opts.append(Option(a, "terminate: failure", "", {"is_give_up": 1.0, "depth": depth}))
     return opts
+
+
+def _next_apps(ctx: Context, *, hints: dict[str, float]) -> list[tuple[str, float]]:
+    """(the launcher label, its hint) of the apps the intent points at (hint >= 0.5) that a home
+    screen of this path showed, other than the one the path is in now."""
+    if not hints:
+        return []
+    icons: dict[str, str] = {}
+    current = None
+    for page, step in zip(ctx.path, ctx.history):
+        if page is not None and page.home:
+            for _el, lab in page.clickables:
+                if lab and norm(lab) in hints:
+                    icons.setdefault(norm(lab), lab)
+            current = norm(step_target(step)) or current
+        if step.action.action == "open" and step.action.text:
+            current = norm(step.action.text)
+    visited = {norm(step_target(s)) for p, s in zip(ctx.path, ctx.history) if p is not None and p.home}
+    visited |= {norm(s.action.text) for s in ctx.history if s.action.action == "open" and s.action.text}
+    return [(lab, hints[k]) for k, lab in icons.items() if k != current and k not in visited and hints[k] >= 0.5]
 
 
 def option_for_action(action: Action, ctx: Context, options: Sequence[Option]) -> Option:

@@ -280,6 +280,9 @@ def _progress_features(ctx: Context) -> dict[str, float]:
         fields = [scr.focused] if scr.focused is not None else scr.editables[:3]
         best = max((f for el in fields for _, f in value_fits(ctx, el)[:1]), default=0.0)
         out["entry"] = float(min(max(best - 0.4, 0.0), 1.0))
+    opened = ctx.opened_pages()
+    if opened and opened[-1][1] is scr and ctx.carried():
+        out["read"] = 1.0
     last = ctx.history[-1] if ctx.history else None
     obs = getattr(last, "observation", None) if last is not None else None
     if last is not None and obs is not None and last.action.action in ("click", "long_press") and last.action.coordinate:

@@ -40,6 +40,8 @@ SUBMIT = re.compile(
     r"set|finish|place order|pay|reserve|update|yes|allow|start|schedule|reply|buy now)\b",
     re.I,
 )
+# a control that destroys something (not "Clear text", which empties a field)
+DESTROY = re.compile(r"^(delete|remove|discard|erase|uninstall|reset|wipe|empty trash|clear (?:all|history|data))\b", re.I)
 CANCEL = re.compile(r"^(cancel|no|not now|dismiss|close|keep\b.*)$", re.I)
 NAV_UP = re.compile(r"^(navigate up|back)$", re.I)
 # a control that starts something new (a floating action button, a "New …" entry)
