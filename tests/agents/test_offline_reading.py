@@ -181,3 +181,72 @@ def test_a_person_named_like_a_word_is_still_a_person():
 def test_the_full_stop_that_ends_the_intent_ends_its_message():
     assert parse_intent("Reply to Bob saying I'll call you tomorrow.").values[-1].text == "I'll call you tomorrow."
     assert parse_intent("Tell Bob saying hi. Then call him").values[-1].text == "hi"
+
+
+def test_a_house_number_opens_an_address_and_a_count_stays_a_count():
+    values = {v.text: v.kind for v in parse_intent("Ship the parcel to 12 Elm Road").values}
+    assert values.get("12 Elm Road") == "name" and "12" not in values
+    values = {v.text: v.kind for v in parse_intent("Add 3 Lemons to my basket").values}
+    assert values.get("3") == "number"
+
+
+def test_an_e_mail_s_subject_comes_before_its_dash():
+    values = [(v.text, v.kind) for v in parse_intent("Email Priya: Offsite - bring your laptops").values]
+    assert ("Offsite", "name") in values and ("bring your laptops", "phrase") in values
+    # a text message has no subject: the dash is part of it
+    assert ("Hi - running late", "phrase") in [(v.text, v.kind) for v in parse_intent("Text Bo: Hi - running late").values]
+
+
+def form(*labels: str) -> Observation:
+    return screen(el((0, 0, 1080, 160), "New entry"),
+                  *(el((40, 200 + 160 * i, 1040, 320 + 160 * i), "", content_desc=lab, editable=True, clickable=True)
+                    for i, lab in enumerate(labels)),
+                  el((40, 1500, 1040, 1620), "Save", clickable=True), app="com.example.people")
+
+
+def best_values(intent: str, page: Observation, embedder) -> dict[str, str]:
+    from miner.agents.offline.options import value_fits
+    from miner.agents.offline.screen import field_label
+
+    scr = offline.read_screen(page)
+    ctx = Context(intent=parse_intent(intent), screen=scr, history=[], path=[], embedder=embedder)
+    return {field_label(e): value_fits(ctx, e)[0][0].text for e in scr.editables}
+
+
+def test_each_value_goes_to_the_field_it_fits_best(embedder):
+    got = best_values("Save Omar Haddad as a contact: employed at Northwind Labs, living at 7 Birch Lane",
+                      form("First name", "Last name", "Company", "Street address"), embedder)
+    assert got == {"First name": "Omar", "Last name": "Haddad", "Company": "Northwind Labs",
+                   "Street address": "7 Birch Lane"}
+
+
+def test_the_person_invited_is_a_guest_not_the_title(embedder):
+    got = best_values("Invite Noor to Pottery night", form("Event name", "Invitees"), embedder)
+    assert got == {"Event name": "Pottery night", "Invitees": "Noor"}
+
+
+@pytest.mark.parametrize("intent, destroys", [("Move my dentist visit to Friday", True),
+                                              ("Remove the dentist visit", False)])
+def test_a_control_that_deletes_is_marked_for_an_intent_that_deletes_nothing(intent, destroys):
+    page = screen(el((0, 0, 1080, 160), "Dentist visit"), el((40, 300, 500, 420), "Remove", clickable=True),
+                  el((580, 300, 1040, 420), "Change", clickable=True), app="com.example.agenda")
+    got = {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, page, [])}
+    assert got["click 'Remove'"].get("destroys", 0.0) == float(destroys)
+    assert "destroys" not in got["click 'Change'"]
+
+
+def test_what_a_page_the_intent_points_at_says_is_carried_and_the_next_app_can_be_opened(embedder):
+    intent = "Order the thing on my Groceries list from the shop"
+    home = screen(el((40, 300, 300, 560), "Lists", clickable=True), el((340, 300, 600, 560), "Shop", clickable=True),
+                  el((640, 300, 900, 560), "Clock", clickable=True), app="com.example.launcher")
+    lists = screen(el((0, 0, 1080, 160), "Lists"), el((40, 300, 1040, 420), "Groceries", clickable=True),
+                   app="com.example.lists")
+    page = screen(el((0, 0, 1080, 160), "Groceries"), el((40, 300, 1040, 420), "Get: Oat milk"),
+                  el((40, 500, 1040, 620), "Edit", clickable=True), app="com.example.lists")
+    history = [Step(Action(action="click", coordinate=(470, 430)), "click 'Lists'", observation=home),
+               Step(Action(action="click", coordinate=(540, 360)), "click 'Groceries'", observation=lists)]
+    ctx = Context(intent=parse_intent(intent), screen=offline.read_screen(page), history=history,
+                  path=[offline.read_screen(home), offline.read_screen(lists)], embedder=embedder)
+    assert [v.text for v in ctx.carried()] == ["Oat milk"]
+    got = [o.description for o, _ in offline.OfflineInferAgent(0).rank(intent, page, history)]
+    assert "open app Shop" in got and "open app Lists" not in got and "open app Clock" not in got

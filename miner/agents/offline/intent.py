@@ -201,7 +201,9 @@ def parse_intent(text: str) -> Intent:
         word = re.match(r"[^,;.!?]+", text[m.end():])
         first = word.group(0).split()[0].casefold() if word else ""
         n_words = len(word.group(0).split()) if word else 0
-        if word and n_words <= 5 and first not in STOP and (first not in _VERBS or n_words == 1):
+        # (a clause is no label's value: "employed at Northwind Labs" says where the name is)
+        clause = word and re.search(r"\s(at|in|on|to|from|with|by|for)\s", word.group(0), re.I)
+        if word and n_words <= 5 and first not in STOP and (first not in _VERBS or n_words == 1) and not clause:
             add("name", m.end(), m.end() + len(word.group(0).rstrip()), word.group(0))
     for m in _SAYING.finditer(text):
         a = m.end()

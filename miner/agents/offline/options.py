@@ -536,6 +536,9 @@ def _next_apps(ctx: Context, *, hints: dict[str, float]) -> list[tuple[str, floa
             current = norm(step_target(step)) or current
         if step.action.action == "open" and step.action.text:
             current = norm(step.action.text)
+    # (an app the intent speaks of as a thing is no place to go: "Disable Notes notifications")
+    spoken = {w for v in ctx.intent.values for w in norm(v.text).split()}
+    icons = {k: lab for k, lab in icons.items() if k not in spoken}
     visited = {norm(step_target(s)) for p, s in zip(ctx.path, ctx.history) if p is not None and p.home}
     visited |= {norm(s.action.text) for s in ctx.history if s.action.action == "open" and s.action.text}
     return [(lab, hints[k]) for k, lab in icons.items() if k != current and k not in visited and hints[k] >= 0.5]
