@@ -23,6 +23,8 @@ _SWITCH = re.compile(r"switch|checkbox|toggle", re.I)
 # the word lists are the one screen reader's (miner.agents.offline.screen), shared by every reader
 _SUBMIT, _CANCEL, _ERROR, _LOADING, _NAV_UP, _CREATE = screen_words.SUBMIT, screen_words.CANCEL, screen_words.ERROR, \
     screen_words.LOADING, screen_words.NAV_UP, screen_words.CREATE
+# a control that names a price commits to paying it ("Upgrade for $1.99/month"), whatever its verb
+_PRICE = re.compile(r"[$€£¥]\s?\d|\b\d+(?:[.,]\d{2})?\s?(?:usd|eur|gbp)\b", re.I)
 _GENERIC_OBJECT = re.compile(r"^(list|map|artwork|text|title|summary|more options|navigate up|search|clear text)$", re.I)
 
 
@@ -229,7 +231,11 @@ def _lead_name(text: str) -> str:
     if m:
         return m.group(1)
     m = re.match(r"([A-Z][\w'.-]*(?: [A-Z][\w'.-]*)*) will\b", text)
-    return m.group(1) if m else ""
+    # ("It will be moved to the bin…": a pronoun names nothing; the page it was asked on does)
+    return m.group(1) if m and m.group(1).casefold() not in _PRONOUNS else ""
+
+
+_PRONOUNS = frozenset("it this that they he she you we i these those everything all".split())
 
 
 class _PathReader:
@@ -294,7 +300,8 @@ class _PathReader:
                 r.signs.append(sign)
             if sign is not None and sign.effect:
                 r.silent.clear()
-            elif st.action.action == "click" and _SUBMIT.match(step_target(st)) and (sign is None or sign.kind != "searched") \
+            elif st.action.action == "click" and (_SUBMIT.match(step_target(st)) or _PRICE.search(step_target(st))) \
+                    and (sign is None or sign.kind != "searched") \
                     and not (_CREATE.match(step_target(st)) and after.fields):  # "Create contact" opened its form
                 r.silent.append((i, step_target(st)))
             if sign is not None and sign.kind == "navigated" and _in_place(st, before, after):
@@ -449,7 +456,12 @@ class _PathReader:
                 return Sign("confirmed", i, f"Buy {item}" if item else f"Pay {m.group(2)}", True,
                             tuple(items) or ((item,) if item else ()))
             q = re.sub(r"(?i)\bthis\b", "the", q)
-            obj = _quoted(msg) or _lead_name(msg) or self.object_at(i)
+            # what the dialog asks about: named in it, else the page it was raised over (the e-mail
+            # "Library books due", not its sender's row tapped before it), else the step's object
+            page = self.screens[i - 1] if i > 0 else None
+            over = page.title if page is not None and page.title and page.title != page.app_name and not \
+                page.dialog_title and not _GENERIC_OBJECT.match(page.title) and page.app == before.app else ""
+            obj = _quoted(msg) or _lead_name(msg) or over or self.object_at(i)
             if obj and norm(obj) in norm(q):
                 obj = ""
             if not obj and i > 0:  # "Cancel your ride?" over a page that says "… to Pine Hotel"

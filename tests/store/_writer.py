@@ -15,7 +15,7 @@ from m2store.synthetic import tree_batches
 def batches_for(seed: int):
     """The deterministic batch sizes of each stream the writer appends (for checking)."""
     rng = random.Random(seed)
-    return {f"t-{seed}-{i}": list(tree_batches(random.Random(rng.randrange(1 << 30)), 150)) for i in range(4)}
+    return {f"t-{seed}-{i}": list(tree_batches(random.Random(rng.randrange(1 << 30)), 400)) for i in range(4)}
 
 
 def main() -> None:

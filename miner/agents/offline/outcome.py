@@ -453,15 +453,15 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
                 r, c, k = result, chosen_text, picked
             if _name_in(v, r, path_text) or _name_in(v, c, path_text) or _name_in(v, k, path_text):
                 continue
-            # a name the intent ran on into the words after it ("Notes notifications"): its name
-            # where a name must be, and the words after it on the result screen (the Notifications
-            # switch on the Notes page)
+            # a name the intent ran on into the words after it ("Notes notifications"): the name
+            # is the result page's title or what the path picked, and the words after it show on
+            # that page (the Notifications switch on the Notes app's page)
             words = v.text.split()
             n_head = next((i for i, w in enumerate(words) if not w[:1].isupper()), len(words))
             if v.kind == "name" and 0 < n_head < len(words):
                 head = Value(" ".join(words[:n_head]), v.kind, v.cue, v.start)
                 seen = set(words_of(now.shown))
-                if any(_name_in(head, t, path_text) for t in (r, c, k)) and set(words_of(" ".join(words[n_head:]))) <= seen:
+                if any(_name_in(head, t, path_text) for t in (now.title, k)) and set(words_of(" ".join(words[n_head:]))) <= seen:
                     continue
         missing.append(v)
     return not missing, missing
