@@ -458,10 +458,8 @@ class _PathReader:
             q = re.sub(r"(?i)\bthis\b", "the", q)
             # what the dialog asks about: named in it, else the page it was raised over (the e-mail
             # "Library books due", not its sender's row tapped before it), else the step's object
-            page = self.screens[i - 1] if i > 0 else None
-            over = page.title if page is not None and page.title and page.title != page.app_name and not \
-                page.dialog_title and not _GENERIC_OBJECT.match(page.title) and page.app == before.app else ""
-            obj = _quoted(msg) or _lead_name(msg) or over or self.object_at(i)
+            obj = _quoted(msg) or _lead_name(msg) or (self.object_at(i - 1, prefer_title=True) if i > 0 else "") \
+                or self.object_at(i)
             if obj and norm(obj) in norm(q):
                 obj = ""
             if not obj and i > 0:  # "Cancel your ride?" over a page that says "… to Pine Hotel"

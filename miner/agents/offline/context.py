@@ -51,6 +51,8 @@ class Context:
     # lazily filled
     _sims: dict[str, float] = field(default_factory=dict)
     _carried: list[Value] | None = None
+    _opened: list[tuple[Value, Screen]] | None = None
+    _field_fits: dict = field(default_factory=dict)  # options.value_fits' per-field fits
 
     def sims(self, texts: Iterable[str]) -> list[float]:
         texts = list(texts)
@@ -143,20 +145,17 @@ class Context:
     def opened_pages(self) -> list[tuple[Value, Screen]]:
         """(the named thing, the page a tap on it opened), when the intent asks for what is on
         it without saying it."""
-        if not _UNNAMED.search(self.intent.text):
-            return []
-        named = [v for v in self.intent.values if v.kind == "name"]
-        pages = [*self.path[1:], self.screen]
-        out = []
-        for step, page in zip(self.history, pages):
-            target = norm(step_target(step))
-            v = next((v for v in named if target and norm(v.text) == target), None)
-            if step.action.action == "click" and v is not None and page is not None:
-                out.append((v, page))
-        return out
-
-    def _opened(self) -> list[Value]:
-        return [v for v, _ in self.opened_pages()]
+        if self._opened is not None:
+            return self._opened
+        self._opened = []
+        if _UNNAMED.search(self.intent.text):
+            named = [v for v in self.intent.values if v.kind == "name"]
+            for step, page in zip(self.history, [*self.path[1:], self.screen]):
+                target = norm(step_target(step))
+                v = next((v for v in named if target and norm(v.text) == target), None)
+                if step.action.action == "click" and v is not None and page is not None:
+                    self._opened.append((v, page))
+        return self._opened
 
     def _contents(self) -> list[Value]:
         """The lines of the page the path opened for a thing the intent names, when the intent
@@ -210,7 +209,7 @@ class Context:
         whose address is to be typed, not the person's name)."""
         owner = self.owner()
         out = {owner} if owner is not None and self.carried() else set()
-        return out | set(self._opened())
+        return out | {v for v, _ in self.opened_pages()}
 
     def typed(self) -> list[str]:
         return [s.action.text or "" for s in self.history if s.action.action == "type"]

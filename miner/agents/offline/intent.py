@@ -351,8 +351,7 @@ def app_hints(intent: str) -> dict[str, float]:
     if _LOOKUP.search(intent):
         counts["contacts"] = max(counts.values()) + 2
     elif re.search(rf"\b({_APP_WORDS['mail'][0]})\b", intent, re.I) and not dict(_VALUE_PATTERNS)["email"].search(
-            original) and any(
-            v.kind == "name" and re.search(r"\b(to|send|cc|copy)$", v.cue) for v in parse_intent(original).values):
+            original) and any(v.kind == "name" and re.search(r"\b(to|send|cc|copy)$", v.cue) for v in parsed.values):
         # an e-mail to someone the intent names but gives no address for: the address is kept
         # with the person ("Send Omar an email …": Mail, or first Contacts)
         counts["contacts"] = max(counts["contacts"], max(counts.values()))

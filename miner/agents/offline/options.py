@@ -181,6 +181,7 @@ def _fit(value: Value, label: str, sim: float) -> float:
     return fit
 
 
+_SEARCH_FIELD = re.compile(r"search|find|query", re.I)
 _STREET = re.compile(r"\d{1,5}[a-z]?\s+[A-Z]")
 # the fields a person goes in, and the fields for what is made or said (not who it is for)
 _PERSON_FIELDS = frozenset("to recipient recipients guest guests invite invitee invitees attendee attendees "
@@ -204,10 +205,9 @@ def _name_part(v: Value, label: str) -> Value:
 def _raw_fits(ctx: Context, el: UIElement) -> list[tuple[Value, Value, float]]:
     """(the intent's value, the part of it this field takes, its fit here) for the values not
     yet in ``el`` or typed on this path; cached on ``ctx`` per field."""
-    cache = ctx.__dict__.setdefault("_field_fits", {})
     key = (el.bounds, field_label(el), field_text(el))
-    if key in cache:
-        return cache[key]
+    if key in ctx._field_fits:
+        return ctx._field_fits[key]
     label = field_label(el)
     current = norm(field_text(el))
     typed = {norm(t) for t in ctx.typed()}
@@ -232,7 +232,7 @@ def _raw_fits(ctx: Context, el: UIElement) -> list[tuple[Value, Value, float]]:
             elif value_in(p, ctx.screen.text_norm):
                 f -= 0.6  # shown on the form already (entered in another field, or picked)
             out.append((v, p, f))
-    cache[key] = out
+    ctx._field_fits[key] = out
     return out
 
 
@@ -241,10 +241,9 @@ def value_fits(ctx: Context, el: UIElement) -> list[tuple[Value, float]]:
     another empty field of the form clearly better gives way there ("works at Tailspin Toys" is
     the Company's, not the Address's, though both take a place)."""
     own = _raw_fits(ctx, el)
-    others = [e for e in ctx.screen.editables if e is not el and not norm(field_text(e))
-              and not re.search(r"search|find|query", field_label(e), re.I)]
-    if re.search(r"search|find|query", field_label(el), re.I):
-        others = []  # a search box is no slot of the form: anything may be looked for
+    # (a search box is no slot of the form: anything may be looked for there)
+    others = [] if _SEARCH_FIELD.search(field_label(el)) else [
+        e for e in ctx.screen.editables if e is not el and not norm(field_text(e)) and not _SEARCH_FIELD.search(field_label(e))]
     best_else: dict[tuple[str, int], float] = {}
     for e in others:
         for v, _p, f in _raw_fits(ctx, e):
@@ -274,7 +273,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     entered = [v for v in intent.values if value_in(v, scr.text_norm) or norm(v.text) in {norm(t) for t in ctx.typed()}
                or (v.kind == "name" and any(value_in(v, t) for t in picked))]
     depth = len(ctx.history) / 10.0
-    # what the path read off a page the intent points at ("the item on my Shopping note")
+    # texts the path carried from an earlier page (a person's detail, what a note says)
     contents = [v for v in ctx.carried() if v.kind == "phrase" and len(v.text) > 2]
 
     # the last step tapped a label, and the screen it led to offers that label again: the app
@@ -295,7 +294,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
 
     hints = app_hints(intent.text) if scr.home else {}
     named_words = own_words(intent) if scr.home else set()
-    forms = [e for e in scr.editables if not re.search(r"search|find|query", field_label(e), re.I)]
+    forms = [e for e in scr.editables if not _SEARCH_FIELD.search(field_label(e))]
     focused_fits = value_fits(ctx, scr.focused) if scr.focused is not None else []
     pending = float(bool(focused_fits) and focused_fits[0][1] >= 0.6 and not norm(scr.focused.text))
     checks = [e for e in scr.elements if e.checkable and (e.text or e.content_desc)]
@@ -360,8 +359,8 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         if any(value_in(v, full) for v in intent.values):
             f["value"] = 1.0
         elif any(value_in(v, full) for v in contents):
-            # the thing the intent points at ("the item on my note"), read on the way: it matches
-            # the intent as well as anything here does
+            # what the intent points at, read on the way ("the item on my note"): it matches the
+            # intent as well as anything here does
             f.update(value=1.0, sim=max(s, best_sim), sim_gap=0.0)
         if el.clickable and not el.editable:
             # a row names what it opens with the texts inside it (sender, subject, date…)
@@ -499,7 +498,6 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     opts.append(Option(a, "wait 2 s", "", f))
     icon_labels = norm(" | ".join(lab for _, lab in scr.clickables))
     for app in intent.app_names:
-        # (after the app it names is left: "open app X" once more opens it again)
         a = Action(action="open", text=app)
         f = path_features(a, app)
         f.update(is_open=1.0, app_named=float(scr.home and norm(app) not in icon_labels) * (1.0 if not ctx.history else 0.6))
@@ -523,25 +521,22 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
 
 def _next_apps(ctx: Context, *, hints: dict[str, float]) -> list[tuple[str, float]]:
     """(the launcher label, its hint) of the apps the intent points at (hint >= 0.5) that a home
-    screen of this path showed, other than the one the path is in now."""
+    screen of this path showed and the path has not been in (launched from there, or opened)."""
     if not hints:
         return []
     icons: dict[str, str] = {}
-    current = None
+    visited: set[str] = set()
     for page, step in zip(ctx.path, ctx.history):
         if page is not None and page.home:
             for _el, lab in page.clickables:
                 if lab and norm(lab) in hints:
                     icons.setdefault(norm(lab), lab)
-            current = norm(step_target(step)) or current
+            visited.add(norm(step_target(step)))
         if step.action.action == "open" and step.action.text:
-            current = norm(step.action.text)
+            visited.add(norm(step.action.text))
     # (an app the intent speaks of as a thing is no place to go: "Disable Notes notifications")
     spoken = {w for v in ctx.intent.values for w in norm(v.text).split()}
-    icons = {k: lab for k, lab in icons.items() if k not in spoken}
-    visited = {norm(step_target(s)) for p, s in zip(ctx.path, ctx.history) if p is not None and p.home}
-    visited |= {norm(s.action.text) for s in ctx.history if s.action.action == "open" and s.action.text}
-    return [(lab, hints[k]) for k, lab in icons.items() if k != current and k not in visited and hints[k] >= 0.5]
+    return [(lab, hints[k]) for k, lab in icons.items() if k not in visited and k not in spoken and hints[k] >= 0.5]
 
 
 def option_for_action(action: Action, ctx: Context, options: Sequence[Option]) -> Option:
