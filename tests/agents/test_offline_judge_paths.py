@@ -110,7 +110,18 @@ def _code_never_applied(d, p):  # the code typed into its field, its Apply never
     d.tap("Pay")
 
 
+def _place_typed_by_hand(d, p):  # the place's name typed into a message, not shared from Maps
+    d.open("Maps")
+    d.open("Messages")
+    d.tap("Start chat")
+    d.fill("To: name or number", p["to"])
+    d.tap(p["full"])
+    d.fill("Text message", p["place"])
+    d.tap("Send")
+
+
 @pytest.mark.parametrize("template, solve", [("contacts.add_contact", _name_elsewhere),
+                                             ("cross.share_place", _place_typed_by_hand),
                                              ("contacts.add_contact", _first_name_only),
                                              ("shop.buy_with_coupon", _code_never_applied)])
 def test_judge_never_calls_a_mined_wrong_path_a_success(judge, template, solve):

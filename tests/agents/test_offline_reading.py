@@ -250,3 +250,32 @@ def test_what_a_page_the_intent_points_at_says_is_carried_and_the_next_app_can_b
     assert [v.text for v in ctx.carried()] == ["Oat milk"]
     got = [o.description for o, _ in offline.OfflineInferAgent(0).rank(intent, page, history)]
     assert "open app Shop" in got and "open app Lists" not in got and "open app Clock" not in got
+
+
+def test_what_an_e_mail_is_about_is_its_subject_to_the_end_of_its_clause():
+    values = [(v.text, v.kind) for v in parse_intent(
+        "Mail dana@example.org about Budget for Q3 and copy li@example.org").values]
+    assert ("Budget for Q3", "name") in values and ("dana@example.org", "email") in values
+
+
+def test_an_intent_that_updates_something_creates_nothing():
+    assert not parse_intent("Omar has a new address: update his card").creates
+    assert parse_intent("Add a new card for Omar").creates
+
+
+def edit_page(held: str) -> Observation:
+    return screen(el((0, 0, 1080, 160), "Edit card"),
+                  el((40, 300, 1040, 420), held, content_desc="Mobile", editable=True, clickable=True, focused=True),
+                  el((940, 320, 1020, 400), "", content_desc="Clear text", clickable=True),
+                  el((40, 500, 1040, 620), "", content_desc="Notes", editable=True, clickable=True),
+                  el((40, 1500, 1040, 1620), "Save", clickable=True), app="com.example.cards")
+
+
+def test_text_in_the_way_of_a_value_is_cleared_not_appended_to():
+    intent = "Omar's mobile is now +1 555-0199: update his card"
+    got = {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, edit_page("+1 555-0100"), [])}
+    assert got["click 'Clear text'"]["clear"] == 1.0 and got["click 'Clear text'"]["field_fit"] > 0.5
+    assert not any(d.startswith("type ") for d in got)  # typing would append to the old number
+    # once the field holds the intent's value whole, nothing more is typed into it
+    done = [o.description for o, _ in offline.OfflineInferAgent(0).rank(intent, edit_page("+1 555-0199"), [])]
+    assert not any(d.startswith("type ") for d in done) and "click 'Clear text'" in done

@@ -189,6 +189,10 @@ class Context:
             after = self.intent.text[v.start + len(v.text):][:40]
             if re.match(r"['’]s\b", after) and attribute & set(words_of(after)):
                 return v
+            # "the location of St. Mary Hospital", "the address of the bakery"
+            before = re.search(r"\b([\w-]+)\s+of\s+(?:the\s+)?$", self.intent.text[:v.start])
+            if before and attribute & set(words_of(before.group(1))):
+                return v
         return None
 
     def _free_words(self) -> set[str]:

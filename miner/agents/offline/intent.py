@@ -69,6 +69,8 @@ _SAYING = re.compile(r"\b(saying|that says|and say|say|with the (?:text|message)
                      r"|(?:tell|text|message|remind|ask)\s+[A-Z][\w ]{0,30}?\s+that)\s+(?!the\b|a\b|an\b)", re.I)
 _CLAUSE_END = re.compile(r"[.,;!?]|\s(?:and then|then|and|in the|on the|at|from the|using|via)\s"
                          r"|\s(?:in|on|from|with|through|by)\s(?=[A-Z])", re.I)
+# where the subject after "about" ends: punctuation, the next clause, the message's cue, the place it goes
+_SUBJECT_END = re.compile(r"[,;:!?]|\.(?:\s|$)|\s(?:and|then|saying|says|that says|with|on to|to the|to my|to (?=[A-Z]))\b", re.I)
 _NAME = re.compile(r"\b[A-Z][\w'&.-]*(?:\s+(?:of\s+|de\s+|the\s+|&\s+)?[A-Z][\w'&.-]*)*")
 
 
@@ -212,6 +214,18 @@ def parse_intent(text: str) -> Intent:
         phrase = rest[: end.start()] if end else rest
         if phrase.strip() and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
             add("phrase", a, a + len(phrase), phrase)
+    # "an email about Slides for Monday and copy …": what an e-mail is about is its subject, to
+    # the end of its clause (the times and days inside it are the subject's words)
+    if re.search(r"\be-?mails?\b|\bmail\b", text, re.I):
+        for m in re.finditer(r"\babout\s+(?=[A-Z\d])", text):
+            a = m.end()
+            end = _SUBJECT_END.search(text[a:])
+            b = a + (end.start() if end else len(text) - a)
+            b = min([b, *(s for s, _ in taken if s >= a)])
+            subject = text[a:b].rstrip(" :")
+            subject = subject + text[b] if text[b:b + 1] in ("?", "!") else subject  # "Dinner on Friday?"
+            if subject and len(subject.split()) <= 8 and free(a, a + len(subject)):
+                add("name", a, a + len(subject), subject)
     patterns(("time", "date", "number"))
     # "2 x Desk lamp": an item with a quantity
     for m in re.finditer(r"\b\d+\s*x\s+([A-Za-z][\w'-]*(?:\s+[A-Za-z][\w'-]*)*?)(?=\s+(?:in|to|into|from|on|at|for)\b|[,.;]|$)", text):
@@ -292,7 +306,8 @@ def parse_intent(text: str) -> Intent:
     if re.search(r"\b(disable|deactivate|turn off|switch off)\b|\b(turn|switch|set|put|make|have)\b.{1,30}\boff\b", low):
         wants_on = False
     long_press = bool(re.search(r"\b(delete|remove|long[- ]press|pin|unpin|select multiple)\b", low))
-    creates = bool(_CREATES.search(low))
+    # ("Rick has a new number: update the contact" changes one that is there)
+    creates = bool(_CREATES.search(low)) and not re.search(r"\b(update|edit|change|rename|correct|fix|replace)\b", low)
     destroys = bool(re.search(r"\b(delete|remove|discard|erase|uninstall|reset|wipe|empty|clear|get rid of|throw away|"
                               r"take \w+ off|cancel|unsubscribe)\b", low))
     return Intent(

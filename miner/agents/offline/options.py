@@ -88,6 +88,10 @@ _CUE_FIELDS: dict[str, str] = {
     "by": "date day when time",
     "as": "name title label",
     "with": "note message text",
+    "copy": "cc copy",
+    "write": "message text body content compose",
+    "about": "subject title topic",
+    "cc": "cc copy",
     "find": "search query find",
     "up": "search query find",
     # the object of a verb that makes something is that thing's title or name ("Schedule Haircut")
@@ -166,6 +170,8 @@ def _fit(value: Value, label: str, sim: float) -> float:
     if value.kind == "name" and lab_words & {"to", "name", "contact", "recipient", "search", "city", "place",
                                              "destination", "location", "where", "title"}:
         fit += 0.2
+    if value.kind == "email" and lab_words & {"to", "recipient", "recipients", "cc", "bcc"}:
+        fit += 0.6  # an e-mail address is whom an e-mail goes to
     if value.kind == "name" and _STREET.match(value.text) and re.search(r"address|street|where|location|place", label, re.I):
         fit += 0.6  # "41 Queen's Walk": a house number and a street is an address
     if is_recipient(value):
@@ -388,8 +394,12 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             f["app_hint"] = 1.5 if named else hints.get(norm(label), 0.0)
         if re.match(r"clear\b", label, re.I):
             host = next((e for e in scr.editables if inside(el, e)), None)
-            if host is not None and norm(host.text) and not any(norm(v.text) == norm(host.text) for v in intent.values):
-                f["clear"] = 1.0 if host.focused else 0.5
+            # (the text in the way of a value the intent has for that field: the old number)
+            fits = value_fits(ctx, host)[:1] if host is not None else []
+            if host is not None and norm(host.text) and not any(norm(v.text) == norm(host.text) for v in intent.values) \
+                    and fits and fits[0][1] >= 0.5:
+                # (clearing it is the way to the value: as fitting as tapping the field)
+                f.update(clear=1.0 if host.focused else 0.5, field_fit=fits[0][1])
         if re.match(r"(sponsored|ad|advertisement)\b", el.content_desc or el.text, re.I):
             f["sponsored"] = 1.0
         if el.editable:
@@ -450,11 +460,14 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         held = norm(field_text(scr.focused))
         # the field holds one of the intent's values whole: it is done, more text only spoils it
         whole = bool(held) and any(norm(v.text) == held for v in [*intent.values, *ctx.carried()])
-        for v, fit in focused_fits[:4]:
+        # other text, with a control that clears it: typing would only append to what is in the way
+        clearable = bool(held) and any(re.match(r"clear\b", lab, re.I) and inside(el, scr.focused)
+                                       for el, lab in scr.clickables)
+        for v, fit in ([] if whole or clearable else focused_fits[:4]):
             a = Action(action="type", text=v.text)
             f = path_features(a, v.text)
             f.pop("visited", None)
-            f.update(is_type=1.0, field_fit=fit, append=float(bool(held)), field_done=float(whole))
+            f.update(is_type=1.0, field_fit=fit, append=float(bool(held)))
             opts.append(Option(a, describe(a, field_name=fl), v.text, f, why=f"the intent's {v.kind} {v.text!r} fits '{fl}'"))
         if norm(scr.focused.text):
             a = Action(action="system_button", button="Enter")

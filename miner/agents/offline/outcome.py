@@ -868,6 +868,10 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     misfit = _form_misfit(ctx, seen_text, submitted=True)
     if misfit:
         return "failure", 0.0, f"{misfit}, although {eff.why}"
+    # "share X from Maps with Mateo": a share goes through the app's Share, not a message typed by hand
+    if re.search(r"\bshare\b", ctx.intent.text, re.I) and ctx.intent.app_names and not any(
+            re.match(r"share\b", step_target(s), re.I) for s in ctx.history):
+        return None
     vals = ctx.intent.values
     # "update the contact", "reschedule the event": the thing to change exists already; typing its
     # name means a new one was made instead
