@@ -131,3 +131,23 @@ def test_judge_never_calls_a_mined_wrong_path_a_success(judge, template, solve):
         status, passes = _judged(judge, task, solve)
         assert not passes, f"{task.task_id}: the wrong path passes the phone's check"
         assert status != "success", f"{task.task_id}: the judge calls the wrong path a success"
+
+
+@pytest.mark.slow
+def test_judge_recognises_the_reference_solutions(judge):
+    """Recall: a reference solution the judge does not call a success can never be mined.  Measured
+    when written: 162 of the 171 template x seed 0-2 solutions (the misses: a mute the chat page
+    does not show, a route to an address carried from Contacts, 'add what it says to my Shop cart')."""
+    missed = []
+    tasks = [instantiate(t, s) for t in TASKS for s in SEEDS]
+    for task in tasks:
+        phone = VirtualPhone(seed=task.seed)
+        obs = phone.reset(task)
+        history: list[Step] = []
+        for action in reference_solution(task, phone):
+            assert phone.execute(action).ok
+            history.append(Step(action, described(action, obs), obs))
+            obs = phone.observe()
+        if judge.outcome(task.intent, obs, history).status != "success":
+            missed.append(task.task_id)
+    assert len(missed) <= 0.06 * len(tasks), missed

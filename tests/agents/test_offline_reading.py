@@ -279,3 +279,12 @@ def test_text_in_the_way_of_a_value_is_cleared_not_appended_to():
     # once the field holds the intent's value whole, nothing more is typed into it
     done = [o.description for o, _ in offline.OfflineInferAgent(0).rank(intent, edit_page("+1 555-0199"), [])]
     assert not any(d.startswith("type ") for d in done) and "click 'Clear text'" in done
+
+
+@pytest.mark.parametrize("intent, value, kind", [
+    ("Start a Weekend playlist and add Blue Sky to it", "Weekend", "name"),
+    ("Start a Monday playlist and add Blue Sky to it", "Monday", "name"),  # a day named before what it names
+    ("Put Board meeting in the agenda: Friday, 9 June, 10:00", "Friday", "date"),
+    ("Compose a mail to ann@example.org, body: Are you in on Thursday?", "Are you in on Thursday?", "phrase")])
+def test_what_a_value_is_by_where_it_stands(intent, value, kind):
+    assert (value, kind) in [(v.text, v.kind) for v in parse_intent(intent).values]

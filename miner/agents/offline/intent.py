@@ -184,7 +184,8 @@ def parse_intent(text: str) -> Intent:
     if instruction and instruction.group(1) in _VERBS:
         m = None
     if m and not re.match(r"\d", text[m.end():]) and re.search(
-            r"\b(text|message|send|e-?mail|write|say|tell|reply|respond|note|jot|post|ask)\b", text[:m.start()], re.I):
+            r"\b(text|message|send|e-?mail|mail|compose|body|write|say|tell|reply|respond|note|jot|post|ask)\b", text[:m.start()],
+            re.I):
         a = m.end()
         end = re.search(r"[;]|\s(?:and then|then)\s", text[a:])
         phrase = text[a: a + end.start()] if end else text[a:]
@@ -205,7 +206,10 @@ def parse_intent(text: str) -> Intent:
         n_words = len(word.group(0).split()) if word else 0
         # (a clause is no label's value: "employed at Northwind Labs" says where the name is)
         clause = word and re.search(r"\s(at|in|on|to|from|with|by|for)\s", word.group(0), re.I)
-        if word and n_words <= 5 and first not in STOP and (first not in _VERBS or n_words == 1) and not clause:
+        # (nor a date or a time: "in the calendar: Tuesday, 7 May" — the patterns take those)
+        when = word and any(k in ("date", "time") and p.match(word.group(0)) for k, p in _VALUE_PATTERNS)
+        if word and n_words <= 5 and first not in STOP and (first not in _VERBS or n_words == 1) and not clause \
+                and not when:
             add("name", m.end(), m.end() + len(word.group(0).rstrip()), word.group(0))
     for m in _SAYING.finditer(text):
         a = m.end()
@@ -227,6 +231,10 @@ def parse_intent(text: str) -> Intent:
             if subject and len(subject.split()) <= 8 and free(a, a + len(subject)):
                 add("name", a, a + len(subject), subject)
     patterns(("time", "date", "number"))
+    strong = "|".join(s for s, _ in _APP_WORDS.values())
+    for i, v in enumerate(values):
+        if v.kind == "date" and re.match(rf"\s+({strong})(?:s|es)?\b", text[v.start + len(v.text):], re.I):
+            values[i] = Value(v.text, "name", v.cue, v.start)  # "Start a Sunday playlist": the playlist's name
     # "2 x Desk lamp": an item with a quantity
     for m in re.finditer(r"\b\d+\s*x\s+([A-Za-z][\w'-]*(?:\s+[A-Za-z][\w'-]*)*?)(?=\s+(?:in|to|into|from|on|at|for)\b|[,.;]|$)", text):
         if free(m.start(1), m.end(1)):
@@ -309,7 +317,7 @@ def parse_intent(text: str) -> Intent:
     # ("Rick has a new number: update the contact" changes one that is there)
     creates = bool(_CREATES.search(low)) and not re.search(r"\b(update|edit|change|rename|correct|fix|replace)\b", low)
     destroys = bool(re.search(r"\b(delete|remove|discard|erase|uninstall|reset|wipe|empty|clear|get rid of|throw away|"
-                              r"take \w+ off|cancel|unsubscribe)\b", low))
+                              r"take\b.{1,40}?\b(?:out of|off)|cancel|unsubscribe)\b", low))
     return Intent(
         text=text,
         values=tuple(values),
@@ -329,7 +337,7 @@ _APP_WORDS: dict[str, tuple[str, str]] = {  # app → (strong words, weak words)
     "settings": (r"volume|ring(er|tone)?|wi-?fi|bluetooth|airplane|flight mode|dark (theme|mode)|font|text size|"
                  r"brightness|battery|do[- ]not[- ]disturb|dnd|location|vibrat\w*|device name|phone's name|"
                  r"screen timeout|force stop|app info", r"notifications|network|storage"),
-    "messages": (r"text|sms|chat|conversation|messages?", r"messages?|send"),
+    "messages": (r"text|sms|chat|conversation|messages?", r"messages?|send|share"),
     "mail": (r"e-?mail|mail|inbox|archive|reply|respond|forward|cc|subject", r"messages?|send"),
     "contacts": (r"contacts?|favou?rite|phone number|new number|address book", r"address"),
     "music": (r"songs?|playlists?|pause|listen|album|artist|track", r"play(ing)?"),

@@ -19,7 +19,7 @@ import numpy as np
 from miner.agents.base import Step
 from miner.agents.offline.context import Context, step_target
 from miner.agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, _APP_WORDS, Intent, Value, _VALUE_PATTERNS, app_hints,
-                                         kept_places, norm, overlap, words_of)
+                                         kept_places, norm, overlap, own_words, stem, words_of)
 from miner.agents.offline.options import _FREE_TEXT, _KIND_FIELDS, _fit, value_fits
 from miner.agents.offline.screen import read_screen as read_screen_of
 from miner.agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
@@ -29,14 +29,14 @@ from miner.environment import element_at
 # confirmation word → the intent words it confirms (a confirmation not listed confirms anything)
 _CONFIRMS: tuple[tuple[str, str], ...] = (
     (r"thank you|all set|completed|success\w*", r"buy|order|purchase|pay|check ?out|get me|book|reserve|rent"),
-    (r"sent|forwarded", r"send|sent|text|message|e-?mail|reply|respond|forward|tell|share|recommend"),
+    (r"sent|forwarded", r"send|sent|text|message|e-?mail|mail|compose|reply|respond|forward|tell|share|recommend|say|chat|ask"),
     (r"saved", r"save|add|create|new|jot|write|note|store|keep|update|edit|change|set|schedule|reschedule|invite|"
-               r"plan|remind|move|rename"),
+               r"plan|remind|move|rename|put"),
     (r"added", r"add|put|save|create|new|include|invite"),
     (r"calling", r"call|ring|phone|dial"),
     (r"muted|unmuted", r"mute|unmute|silence|notification"),
     (r"booked|reserved|confirmed", r"book|reserve|ride|order|table"),
-    (r"deleted|removed|cancell?ed|canceled", r"delete|remove|cancel|get rid|throw|discard|clear"),
+    (r"deleted|removed|cancell?ed|canceled", r"delete|remove|cancel|get rid|throw|discard|clear|take\b.{1,40}?\b(?:out of|off)\b"),
     (r"renamed", r"rename|name"),
     (r"ordered|placed|paid|purchased", r"buy|order|purchase|pay|check ?out|get me"),
     (r"copied", r"copy"),
@@ -306,7 +306,8 @@ _RESULT_CUES: tuple[tuple[str, str], ...] = (
 _SYNONYMS = {"stop": "pause", "pause": "stop", "favourite": "favorite", "favorite": "favourite", "remove": "delete",
              "delete": "remove", "silence": "mute", "save": "bookmark"}
 _NEGATED_PLAY = re.compile(r"\b(stop|pause|end|quit|cancel)\b", re.I)
-_DELETE_INTENT = re.compile(r"\b(delete|remove|get rid|throw (?:away|out)|trash|discard|erase|cancel|clear)\b", re.I)
+_DELETE_INTENT = re.compile(r"\b(delete|remove|get rid|throw (?:away|out)|trash|discard|erase|cancel|clear"
+                            r"|take\b.{1,40}?\b(?:out of|off))\b", re.I)
 _DELETE_CONTROL = re.compile(r"^(delete|remove|discard|trash|erase|clear|yes|ok|confirm|cancel \w+)", re.I)
 _DELETED = re.compile(r"delet|remov|cancel|discard|clear|trash|eras|archiv", re.I)
 _UPDATE_INTENT = re.compile(r"\b(update|edit|change|modify|reschedule|rename|move|correct|new (?:number|address|email))\b", re.I)
@@ -392,7 +393,9 @@ def asked_of(intent: Intent) -> str:
             head = asked[: v.start] if asked[v.start: v.start + len(v.text)] == v.text else None
             if head is not None:
                 m = re.search(r"(\w+)\W*$", head)
-                if m and m.group(1).casefold() in ("email", "e-mail", "mail", "phone", "number", "mobile", "url"):
+                # (the intent's first word is its verb: "Email ann@…, cc …" asks to send one)
+                if m and m.group(1).casefold() in ("email", "e-mail", "mail", "phone", "number", "mobile", "url") \
+                        and head[: m.start()].strip(" .!?,;:"):
                     asked = head[: m.start()] + " " + asked[v.start:]
     return asked
 
@@ -891,7 +894,7 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
             # calls the value ("apply the code WELCOME5" into "Promo code")
             m = _THE_ITEM.search(ctx.intent.text[: v.start])
             noun = m.group(0).split()[1] if m else ""
-            if any(norm(v.text) == norm(c) and (noun not in words_of(label) or _FREE_TEXT.search(label))
+            if any(norm(v.text) == norm(c) and (stem(noun) not in words_of(label) or _FREE_TEXT.search(label))
                    for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
                 return None
             if any(norm(v.text) == norm(c) for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
@@ -924,8 +927,13 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     if not ok:
         return None
     # a choice the intent names (walk, XL, transit) must be the one selected when it was submitted
+    # (named by the intent's own words, or as one of its values: "XL"; not a word inside a name —
+    # the Hotels chip is no choice of "Pine Hotel")
+    own = set(words_of(" ".join(own_words(ctx.intent))))
+    given = {norm(v.text) for v in vals}
     for p in [now] + facts["chain"]:
-        named = [(lab, on) for lab, on in p.choices if set(words_of(lab)) and set(words_of(lab)) <= ctx.intent.words]
+        named = [(lab, on) for lab, on in p.choices
+                 if set(words_of(lab)) and (set(words_of(lab)) <= own or norm(lab) in given)]
         if p.choices:
             if any(not on for _, on in named):
                 return None
