@@ -288,3 +288,21 @@ def test_text_in_the_way_of_a_value_is_cleared_not_appended_to():
     ("Compose a mail to ann@example.org, body: Are you in on Thursday?", "Are you in on Thursday?", "phrase")])
 def test_what_a_value_is_by_where_it_stands(intent, value, kind):
     assert (value, kind) in [(v.text, v.kind) for v in parse_intent(intent).values]
+
+
+def test_the_artist_that_says_which_song_is_no_song_of_hers():
+    intent = "Put Blue Sky by Nora Vale on my Road trip playlist"
+    page = screen(el((0, 0, 1080, 160), "Songs"),
+                  el((40, 300, 1040, 420), "", content_desc="Paper Moon", clickable=True, resource_id="x:id/row"),
+                  el((60, 310, 600, 360), "Paper Moon"), el((60, 365, 600, 410), "Nora Vale"),
+                  el((40, 440, 1040, 560), "", content_desc="Blue Sky", clickable=True, resource_id="x:id/row"),
+                  el((60, 450, 600, 500), "Blue Sky"), el((60, 505, 600, 550), "Nora Vale"), app="com.example.tunes")
+    got = {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, page, [])}
+    rows = {d: f for d, f in got.items() if d.startswith("click")}
+    assert any(f.get("value") or f.get("item") for d, f in rows.items() if "Blue Sky" in d)
+    assert not any(f.get("item") for d, f in rows.items() if "Paper Moon" in d)
+
+
+def test_a_value_named_before_what_a_field_is_of_fits_that_field(embedder):
+    got = best_values("Start a Weekend playlist and add Blue Sky by Nora Vale to it", form("Playlist name"), embedder)
+    assert got == {"Playlist name": "Weekend"}

@@ -111,15 +111,32 @@ class Context:
         page): what the intent asks to carry from one screen, or app, to another."""
         if self._carried is not None:
             return self._carried
+        out = self._details(self.path)
+        for v in self._contents():
+            out.setdefault(norm(v.text), v)
+        self._carried = list(out.values())
+        return self._carried
+
+    def holds_detail(self) -> bool:
+        """The path has read, or this screen shows, the detail the intent asks to carry."""
+        return bool(self.carried() or self._details([self.screen]))
+
+    def _details(self, pages: Sequence[Screen | None]) -> dict[str, Value]:
+        """The owner's details that ``pages`` show under a caption the intent names (see carried)."""
         owner = self.owner()
         free = self._free_words() & _DETAILS if owner is not None else set()
+        if "email" in free or "e-mail" in free:
+            free -= {"addres"}  # "Alice's email address" is one detail, her e-mail
         if free & _WHERE:  # "Kenji's place" is what a card calls an address
             free |= _WHERE
         intent_norm = norm(self.intent.text)
         out: dict[str, Value] = {}
-        for page in self.path:
+        # (the owner by its name: "Carmen Diaz" of the phrase "Carmen Diaz's address")
+        head, _, tail = owner.text.partition("'s ") if owner is not None else ("", "", "")
+        shown = Value(head, "name", owner.cue, owner.start) if owner is not None and tail[:1].islower() else owner
+        for page in pages:
             # the owner's detail is read where the owner is shown (Sam's page, not Laura's)
-            if page is None or not free or not value_in(owner, page.text_norm):
+            if page is None or not free or not value_in(shown, page.text_norm):
                 continue
             els = page.elements
             for i, cap in enumerate(els):
@@ -137,10 +154,7 @@ class Context:
                     kind = next((k for k, pat in _VALUE_PATTERNS if k in ("email", "phone", "url")
                                  and pat.fullmatch(x)), "phrase")
                     out.setdefault(nx, Value(x, kind, owner.cue))
-        for v in self._contents():
-            out.setdefault(norm(v.text), v)
-        self._carried = list(out.values())
-        return self._carried
+        return out
 
     def opened_pages(self) -> list[tuple[Value, Screen]]:
         """(the named thing, the page a tap on it opened), when the intent asks for what is on

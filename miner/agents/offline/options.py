@@ -226,8 +226,15 @@ def _raw_fits(ctx: Context, el: UIElement) -> list[tuple[Value, Value, float]]:
         cos = sims[1:] @ sims[0]
         carried = set(ctx.carried())
         possessed = ctx.possessed()
+        # "a Sunday playlist" for "Playlist name": the value right before the noun the field is
+        # the name of is that name (and the others are not: "add Wild Heart" is a song)
+        of = re.match(r"\s*([a-z]+)\s+(?:name|title)\s*$", label, re.I)
+        named = {(v.text, v.start) for v, _ in pairs if of and v.kind == "name" and _noun_after(ctx.intent.text, v) == stem(
+            of.group(1).casefold())}
         for (v, p), s in zip(pairs, cos):
             f = _fit(p, label, float(s))
+            if named:
+                f += 0.6 if (v.text, v.start) in named else -0.8
             if p in carried and p.kind in ctx.intent.words:
                 f += 0.4  # "Alice's email address": the carried text that is an e-mail address
             if any(norm(p.text) == norm(q.text) for q in possessed):
@@ -240,6 +247,14 @@ def _raw_fits(ctx: Context, el: UIElement) -> list[tuple[Value, Value, float]]:
             out.append((v, p, f))
     ctx._field_fits[key] = out
     return out
+
+
+def _noun_after(text: str, v: Value) -> str:
+    """The stem of the lower-case word right after ``v`` in the intent ("playlist" of "a Sunday playlist")."""
+    if text[v.start:v.start + len(v.text)] != v.text:
+        return ""
+    m = re.match(r"\s+([a-z]+)\b", text[v.start + len(v.text):])
+    return stem(m.group(1)) if m else ""
 
 
 def value_fits(ctx: Context, el: UIElement) -> list[tuple[Value, float]]:
@@ -279,6 +294,9 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     entered = [v for v in intent.values if value_in(v, scr.text_norm) or norm(v.text) in {norm(t) for t in ctx.typed()}
                or (v.kind == "name" and any(value_in(v, t) for t in picked))]
     depth = len(ctx.history) / 10.0
+    # "Wild Heart by Ruby Lane": the artist says which song; a row of hers is not that song
+    qualifiers = {v for u, v in zip(intent.values, intent.values[1:])
+                  if v.kind == "name" and u.kind == "name" and re.fullmatch(r"\s+by\s+", intent.text[u.start + len(u.text):v.start])}
     # texts the path carried from an earlier page (a person's detail, what a note says)
     contents = [v for v in ctx.carried() if v.kind == "phrase" and len(v.text) > 2]
 
@@ -371,7 +389,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         if el.clickable and not el.editable:
             # a row names what it opens with the texts inside it (sender, subject, date…)
             row = norm(" ".join(e.label for e in els if e.label and e is not el and inside(e, el)))
-            hit = [v for v in intent.values if value_in(v, row) and not value_in(v, norm(label))]
+            hit = [v for v in intent.values if value_in(v, row) and not value_in(v, norm(label)) and v not in qualifiers]
             if hit:
                 f["item"] = 1.0
         if el.clickable and not el.editable:
@@ -523,7 +541,9 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
                 continue
             a = Action(action="open", text=app)
             f = path_features(a, app)
-            f.update(is_open=1.0, app_hint=0.5 * hint)  # (a launcher icon's hint counts in full)
+            # (a launcher icon's hint counts in full; here, once the path holds what the intent
+            # carries to the next app: Carmen's address read off her card)
+            f.update(is_open=1.0, app_hint=hint if ctx.holds_detail() else 0.5 * hint)
             opts.append(Option(a, f"open app {app}", app, f))
     a = Action(action="terminate", status="success")
     opts.append(Option(a, "terminate: success", "", {"is_done": 1.0, "done": judge_done, "depth": depth}))

@@ -228,7 +228,9 @@ def _change_features(ctx: Context, relevance: float) -> dict[str, float]:
         # a row of a list tapped that shows none of the intent's values, while the intent names
         # a name (another place, person or song than the one asked for)
         el = element_at(parent.elements, *a.coordinate, want="clickable")
-        if el is not None and not el.editable and any(inside(el, s) for s in parent.scrollables):
+        # (a list: rows in a scrolling view, or siblings of one kind — a dialog's playlists)
+        if el is not None and not el.editable and (any(inside(el, s) for s in parent.scrollables) or (
+                el.resource_id and sum(e.clickable and e.resource_id == el.resource_id for e in parent.elements) >= 2)):
             row = norm(" ".join(e.label for e in parent.elements if e.label and (e is el or inside(e, el))))
             if row and not any(value_in(v, row) for v in vals):
                 out["off_item"] = 1.0
@@ -381,6 +383,16 @@ def _past(verb: str) -> tuple[str, ...]:
     return (verb + "ed", verb + verb[-1] + "ed")
 
 
+def _run_on(v: Value) -> tuple[str, str]:
+    """(its name, the lower-case words the intent ran on after it) of a name value ("Notes
+    notifications" → "Notes", "notifications"; "XL car" → "XL", "car"); else (its text, "")."""
+    words = v.text.split()
+    n = next((i for i, w in enumerate(words) if not w[:1].isupper()), len(words))
+    if v.kind != "name" or not 0 < n < len(words):
+        return v.text, ""
+    return " ".join(words[:n]), " ".join(words[n:])
+
+
 def asked_of(intent: Intent) -> str:
     """The intent without its free texts and without the words that name a field ("with phone
     +1 555…", "and email ann@…"): what it asks to be done ("Call me when you land" is the
@@ -388,7 +400,9 @@ def asked_of(intent: Intent) -> str:
     asked = intent.text
     for v in sorted(intent.values, key=lambda v: -v.start):
         if v.kind in ("quoted", "phrase", "name"):  # objects, not requests ("Notes", "Call me…")
-            asked = asked.replace(v.text, " ")
+            # (a name run on into the words after it keeps them: "a XL car" asks for a car)
+            head, tail = _run_on(v)
+            asked = asked.replace(v.text, " " + tail if tail else " ")
         elif v.kind in ("email", "phone", "url"):
             head = asked[: v.start] if asked[v.start: v.start + len(v.text)] == v.text else None
             if head is not None:
@@ -407,19 +421,24 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
     value among others does not count (the path may have picked another item)."""
     now = facts["now"]
     path_text = "\n".join(x for p in facts["pages"] for x in p.static + p.fields)
-    chosen: list[str] = []  # what the path committed to on each screen of the chain
+    chosen: list[tuple[str, str]] = []  # (app, text): what the path committed to on each screen of the chain
     hist = list(ctx.history)
     n_chain = len(facts["chain"]) if chain_ok else 1
     for step, page in list(zip(hist, ctx.path))[-n_chain:]:
         if page is None:
             continue
-        chosen += list(page.fields) + [page.dialog, page.title]
+        got = list(page.fields) + [page.dialog, page.title]
         if not chain_ok and page.fields:  # the form that was submitted: what it showed is what it held
-            chosen += list(page.static)
+            got += list(page.static)
         if step.action.action in ("click", "long_press", "type"):
-            chosen.append(norm(step_target(step)))
+            got.append(norm(step_target(step)))
+        chosen += [(page.app, x) for x in got]
     pending = _unapplied(ctx)
-    chosen_text = "\n".join(x for x in chosen if x and x not in pending)
+    chosen_text = "\n".join(x for _, x in chosen if x and x not in pending)
+    chosen_here = "\n".join(x for a, x in chosen if x and x not in pending and a == now.app)
+    # the pages since the path last came into the app it ends in (its last stint there)
+    stint = next((i + 1 for i in range(len(ctx.path) - 1, -1, -1)
+                  if ctx.path[i] is not None and ctx.path[i].app != now.app), 0)
     parent = facts["parent"]
     # a bare number ("2 x Desk lamp") shows everywhere (prices, counters): it counts only where the
     # path put it, or as the whole of a small slot (a quantity, a level) on the last two screens
@@ -450,22 +469,23 @@ def _values_accounted(ctx: Context, facts: dict, vals: Sequence[Value], *, chain
                 for t in inside:
                     text = text.replace(t, " ")
                 return text
+            # whom it goes to is picked where it is sent from (Morty tapped in Messages is no
+            # recipient of the e-mail sent in Mail)
+            recipient = bool(re.search(r"\bto$", v.cue))
+            k = _picked_text(ctx, app=now.app, since=stint) if recipient else picked
+            c = chosen_here if recipient else chosen_text
             if inside:
-                r, c, k = own(norm(result)), own(norm(chosen_text)), own(norm(picked))
+                r, c, k = own(norm(result)), own(norm(c)), own(norm(k))
             else:
-                r, c, k = result, chosen_text, picked
+                r = result
             if _name_in(v, r, path_text) or _name_in(v, c, path_text) or _name_in(v, k, path_text):
                 continue
-            # a name the intent ran on into the words after it ("Notes notifications"): the name
-            # is the result page's title or what the path picked, and the words after it show on
-            # that page (the Notifications switch on the Notes app's page)
-            words = v.text.split()
-            n_head = next((i for i, w in enumerate(words) if not w[:1].isupper()), len(words))
-            if v.kind == "name" and 0 < n_head < len(words):
-                head = Value(" ".join(words[:n_head]), v.kind, v.cue, v.start)
-                seen = set(words_of(now.shown))
-                if any(_name_in(head, t, path_text) for t in (now.title, k)) and set(words_of(" ".join(words[n_head:]))) <= seen:
-                    continue
+            # a name the intent ran on into the words after it ("Notes notifications", "a XL car"):
+            # the name is the result page's title or what the path picked (the words after it are
+            # the intent's own: asked_of keeps them)
+            head, tail = _run_on(v)
+            if tail and any(_name_in(Value(head, v.kind, v.cue, v.start), t, path_text) for t in (now.title, k)):
+                continue
         missing.append(v)
     return not missing, missing
 
@@ -813,14 +833,14 @@ def _abandoned(ctx: Context) -> set[int]:
     return out
 
 
-def _picked_text(ctx: Context, app: str | None = None) -> str:
+def _picked_text(ctx: Context, app: str | None = None, since: int = 0) -> str:
     """What the path picked: every tapped element with the texts inside it, and the titles and
     dialogs of the pages it went through (normalised, one per line), except on the pages it
-    went back from."""
+    went back from; only in ``app`` and from step ``since`` on, when given."""
     out = []
     gone = _abandoned(ctx)
     for i, (step, page) in enumerate(zip(ctx.history, ctx.path)):
-        if page is None or i in gone or (app is not None and page.app != app):
+        if page is None or i in gone or i < since or (app is not None and page.app != app):
             continue
         out += [page.title, page.dialog]
         if step.action.action in ("click", "long_press") and step.action.coordinate and step.observation is not None:
