@@ -235,8 +235,10 @@ def _raw_fits(ctx: Context, el: UIElement) -> list[tuple[Value, Value, float]]:
             f = _fit(p, label, float(s))
             if named:
                 f += 0.6 if (v.text, v.start) in named else -0.8
-            if p in carried and p.kind in ctx.intent.words:
-                f += 0.4  # "Alice's email address": the carried text that is an e-mail address
+            if p in carried:
+                # what the intent asks to bring along; "Alice's email address": the carried text
+                # that is an e-mail address above all
+                f += 0.4 if p.kind in ctx.intent.words else 0.2
             if any(norm(p.text) == norm(q.text) for q in possessed):
                 f -= 0.8  # "to Rosa's address": her address goes there, not her name
             if norm(p.text) in typed or (p.kind == "name" and len(p.text.split()) > 1
@@ -394,7 +396,9 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
                 f["item"] = 1.0
         if el.clickable and not el.editable:
             f["step"] = stepper(el, label)
-        if intent.creates and not forms and CREATE.match(label):
+        # (not before the detail the new thing needs is read: "Book a ride to Leo's address"
+        # makes no contact in Contacts)
+        if intent.creates and not forms and CREATE.match(label) and (ctx.owner() is None or ctx.carried()):
             f["creates"] = 1.0  # "Send an email …" on a screen with no form yet: Compose
         if DESTROY.match(label) and not intent.destroys:
             f["destroys"] = 1.0  # "Delete" on the event the intent asks to reschedule
