@@ -306,3 +306,12 @@ def test_the_artist_that_says_which_song_is_no_song_of_hers():
 def test_a_value_named_before_what_a_field_is_of_fits_that_field(embedder):
     got = best_values("Start a Weekend playlist and add Blue Sky by Nora Vale to it", form("Playlist name"), embedder)
     assert got == {"Playlist name": "Weekend"}
+
+
+@pytest.mark.parametrize("intent, creates", [("Book a ride to Omar Haddad's address", False),
+                                             ("Create a card for Omar Haddad", True)])
+def test_nothing_new_is_made_before_the_detail_it_needs_is_read(intent, creates):
+    page = screen(el((0, 0, 1080, 160), "People"), el((40, 300, 1040, 420), "Omar Haddad", clickable=True),
+                  el((800, 2100, 1040, 2260), "Create card", clickable=True), app="com.example.people")
+    got = {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, page, [])}
+    assert got["click 'Create card'"].get("creates", 0.0) == float(creates)
