@@ -315,3 +315,8 @@ def test_nothing_new_is_made_before_the_detail_it_needs_is_read(intent, creates)
                   el((800, 2100, 1040, 2260), "Create card", clickable=True), app="com.example.people")
     got = {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, page, [])}
     assert got["click 'Create card'"].get("creates", 0.0) == float(creates)
+
+
+def test_whom_a_thing_is_shared_with_goes_in_the_recipient_field(embedder):
+    got = best_values("Share the song Blue Sky with Ada Park by message", form("To", "Text message"), embedder)
+    assert got["To"] == "Ada Park"

@@ -337,7 +337,7 @@ _APP_WORDS: dict[str, tuple[str, str]] = {  # app → (strong words, weak words)
     "settings": (r"volume|ring(er|tone)?|wi-?fi|bluetooth|airplane|flight mode|dark (theme|mode)|font|text size|"
                  r"brightness|battery|do[- ]not[- ]disturb|dnd|location|vibrat\w*|device name|phone's name|"
                  r"screen timeout|force stop|app info", r"notifications|network|storage"),
-    "messages": (r"text|sms|chat|conversation|messages?", r"messages?|send|share"),
+    "messages": (r"text|sms|chat|conversation|messages?", r"messages?|send"),
     "mail": (r"e-?mail|mail|inbox|archive|reply|respond|forward|cc|subject", r"messages?|send"),
     "contacts": (r"contacts?|favou?rite|phone number|new number|address book", r"address"),
     "music": (r"songs?|playlists?|pause|listen|album|artist|track", r"play(ing)?"),
@@ -395,9 +395,10 @@ def kept_places(text: str) -> list[Value]:
 
 
 def is_recipient(v: Value) -> bool:
-    """The person a recipient verb addresses ("Invite Carmen", "Text Bob", "an email to Ana"):
-    a person, for a person's field, not the title or the place of what is sent."""
-    return v.kind == "name" and bool(re.search(rf"\b(?:{'|'.join(sorted(_RECIPIENT_VERBS))}) to$", v.cue))
+    """The person a recipient verb addresses ("Invite Carmen", "Text Bob", "an email to Ana") or
+    a thing is shared, a chat held with ("share it with Quentin", "a chat with Zoe"): a person,
+    for a person's field, not the title or the place of what is sent."""
+    return v.kind == "name" and bool(re.search(rf"\b(?:{'|'.join(sorted(_RECIPIENT_VERBS))}) to$|\bwith$", v.cue))
 
 
 FIRST_NAME = re.compile(r"\b(first|given)\s*name\b", re.I)

@@ -418,7 +418,8 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             host = next((e for e in scr.editables if inside(el, e)), None)
             # (the text in the way of a value the intent has for that field: the old number)
             fits = value_fits(ctx, host)[:1] if host is not None else []
-            if host is not None and norm(host.text) and not any(norm(v.text) == norm(host.text) for v in intent.values) \
+            # (what holds one of the intent's values is no text in the way: a shared song's message)
+            if host is not None and norm(host.text) and not any(value_in(v, norm(host.text)) for v in intent.values) \
                     and fits and fits[0][1] >= 0.5:
                 # (clearing it is the way to the value: as fitting as tapping the field)
                 f.update(clear=1.0 if host.focused else 0.5, field_fit=fits[0][1])
@@ -428,8 +429,9 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             f.pop("confirm", None)  # a field that moved (the keyboard opened) asks nothing
             fits = value_fits(ctx, el)
             f["field_fit"] = max(fits[0][1], 0.0) if fits else 0.0
-            if norm(el.text) and any(norm(v.text) == norm(el.text) for v in intent.values):
-                f["field_done"] = 1.0
+            held = norm(field_text(el))
+            if held and any(norm(v.text) == held or value_in(v, held) for v in intent.values):
+                f["field_done"] = 1.0  # it holds the value (whole, or in the text a share put there)
             if el.focused:
                 f["nowhere"] = max(f.get("nowhere", 0.0), 0.5)  # already focused
         if SUBMIT.search(label or "") and not el.editable and (intent.values or asked_choices):  # "Add title" is a field
@@ -483,8 +485,8 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         # the field holds one of the intent's values whole: it is done, more text only spoils it
         whole = bool(held) and any(norm(v.text) == held for v in [*intent.values, *ctx.carried()])
         # other text, with a control that clears it: typing would only append to what is in the way
-        clearable = bool(held) and any(re.match(r"clear\b", lab, re.I) and inside(el, scr.focused)
-                                       for el, lab in scr.clickables)
+        clearable = bool(held) and not any(value_in(v, held) for v in intent.values) and any(
+            re.match(r"clear\b", lab, re.I) and inside(el, scr.focused) for el, lab in scr.clickables)
         for v, fit in ([] if whole or clearable else focused_fits[:4]):
             a = Action(action="type", text=v.text)
             f = path_features(a, v.text)

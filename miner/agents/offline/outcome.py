@@ -864,7 +864,8 @@ def _elsewhere(ctx: Context, now: Screen) -> bool:
     for v in ctx.intent.values:
         text = text.replace(v.text, " ")
     hints = app_hints(text)
-    return bool(hints) and hints.get(app, 0.0) == 0.0
+    # (a share leaves the app it starts in: "Share X from Maps with Vera" ends in Messages)
+    return bool(hints) and hints.get(app, 0.0) == 0.0 and not re.search(r"\bshare\b", text, re.I)
 
 
 def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
