@@ -1,11 +1,13 @@
 """The model-in-the-loop on the virtual phone: held-out MSR and the JudgeAgent's accuracy by stage.
 
     python bench/bench_loop.py                                   # four stages, held-out tasks of >= 9 steps
+    python bench/bench_loop.py --tasks-per-stage 40 --heldout 8 --iterations 20   # the documented run
     python bench/bench_loop.py --tasks-per-stage 2 --heldout 2 --iterations 6    # a smoke run
 
 Runs ``m2 loop``'s stages (m2/loop.py) in a fresh store with the CPU scorers and writes
 the "Model-in-the-loop" section of docs/BENCHMARKS.md: per stage, the held-out mining
-success ratio (judge's verdict), the ground-truth-confirmed success ratio, data quality,
+success ratio (judge's verdict) on the held-out templates and on the held-out app's templates
+apart, the ground-truth-confirmed success ratio, data quality,
 the judge's accuracy on held-out valid / invalid samples (paper figure 6) and the action
 scorer's step accuracy on held-out reference steps.  The warm-up row is the baseline,
 measured in the same run.
@@ -36,6 +38,7 @@ def main() -> None:
     ap.add_argument("--heldout", type=int, default=5)
     ap.add_argument("--heldout-min-length", type=int, default=9)
     ap.add_argument("--warmup-templates", type=int, default=16)
+    ap.add_argument("--heldout-apps", default="maps", help="comma-separated apps held out of the warm-up")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--keep", default=None, help="Keep the store and models here.")
     ap.add_argument("--no-write", action="store_true", help="Do not write docs/BENCHMARKS.md.")
@@ -43,7 +46,8 @@ def main() -> None:
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="m2-bench-loop-"))
     cfg = LoopConfig(stages=tuple(args.stages.split(",")), tasks_per_stage=args.tasks_per_stage,
                      iterations=args.iterations, heldout=args.heldout, heldout_min_length=args.heldout_min_length,
-                     warmup_templates=args.warmup_templates, seed=args.seed)
+                     warmup_templates=args.warmup_templates, seed=args.seed,
+                     heldout_apps=tuple(a for a in args.heldout_apps.split(",") if a))
     t0 = time.perf_counter()
     with Store.open(work / "store", create=True, durable=False) as store:
         results = Loop(store, work / "out", cfg, log=lambda m: print(m, flush=True)).run()
@@ -51,20 +55,29 @@ def main() -> None:
     png = plot(results, work / "out" / "loop.png")
     tab = table(results)
     print(tab)
-    base = results[0].evaluation["msr"]
-    last = results[-1].evaluation["msr"]
-    rising = all(b.evaluation["msr"] > a.evaluation["msr"] for a, b in zip(results, results[1:]))
+
+    def msr(r, group):
+        return r.evaluation.get("groups", {}).get(group, {}).get("msr")
+
+    verdicts = []
+    for group, name in (("templates", "held-out templates"), ("app", f"held-out app ({', '.join(cfg.heldout_apps)})")):
+        series = [msr(r, group) for r in results]
+        if not series or series[0] is None:
+            continue
+        rising = all(b > a for a, b in zip(series, series[1:]))
+        gain = series[-1] - series[0]
+        verdicts.append(f"* {name}, {results[0].evaluation['groups'][group]['tasks']} tasks: MSR "
+                        f"{' → '.join(f'{100 * v:.1f}' for v in series)} % ({100 * gain:+.1f} points; target: rising "
+                        f"at every stage and ≥ +15: {'met' if rising and gain >= 0.15 else 'not met'}).")
     lengths = sorted({t["length"] for t in results[0].evaluation["per_task"]})
-    body = f"""`{command_line()}` — {wall / 60:.1f} min; {cfg.heldout} held-out template tasks of
+    body = f"""`{command_line()}` — {wall / 60:.1f} min; held-out template tasks of
 {lengths} steps, {cfg.tasks_per_stage} generated intents per mining stage, {cfg.iterations} MCTS
-iterations per tree, K = {cfg.k}, CPU scorers (warm-up = hand-tuned weights trained on the
-reference solutions of {cfg.warmup_templates} disjoint templates).
+iterations per tree, K = {cfg.k}, CPU scorers (warm-up = the hand-set weights trained on the
+reference solutions of {cfg.warmup_templates} disjoint templates, none touching {', '.join(cfg.heldout_apps) or 'a held-out app'}).
 
 {tab}
 
-* held-out MSR: warm-up {100 * base:.1f} % → last stage {100 * last:.1f} %
-  ({100 * (last - base):+.1f} points; target ≥ +15 on tasks of ≥ 9 steps, rising at every stage:
-  {'met' if rising and last - base >= 0.15 else 'not met'}).
+{chr(10).join(verdicts)}
 * judge acc + / − : the process scorer's accuracy on held-out valid / invalid samples
   (the screens after reference steps / after the agent's best wrong option), paper figure 6.
 * step acc: the share of held-out reference steps whose action the scorer ranks first.

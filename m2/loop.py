@@ -4,8 +4,9 @@ Stages, in order (any prefix or subset of them):
 
 ``warmup``
     The paper fine-tunes on public datasets.  Here the warm-up model is the offline agents'
-    hand-tuned weights **trained on the reference solutions of a disjoint set of
-    virtual-phone templates** (none of the held-out templates): positives are the reference
+    hand-set weights (not the shipped ones, which saw every template) **trained on the
+    reference solutions of a disjoint set of virtual-phone templates** (none of the held-out
+    templates, none touching a held-out app): positives are the reference
     actions, negatives the other options the agent scores on the same screens; the judge's
     valid samples are the screens after reference steps, its invalid ones the screens after
     the agent's best wrong option.  No mining happens in this stage.
@@ -18,14 +19,18 @@ Stages, in order (any prefix or subset of them):
     (:func:`recycler.recycle.recycled_intents`; it recycles them first), longest paths first,
     plus the failed intents of earlier stages when there are too few.
 
-Each mining stage generates intents, mines them (a mining run ``<loop>-<stage>``), then
-**retrains on all data so far** (warm-up data + every tree the loop mined) — the CPU scorers
+Each mining stage generates intents (on every app, the held-out ones included: mining an
+app it has never seen is what the loop is for), mines them (a mining run ``<loop>-<stage>``),
+then **retrains on all data so far** (warm-up data + every tree the loop mined: its success
+paths, and the trajectories the recycler verified in it, each a demonstration of its
+recycled intent) — the CPU scorers
 of :mod:`trainer.scorers` by default, LoRA adapters (:mod:`trainer.train`) with
 ``train_models`` — and evaluates on a held-out set of template tasks (mining run
 ``<loop>-<stage>-eval``): mining success ratio (the judge's verdict), the share the phone's
 ground truth confirms, data quality (confirmed / mined successes), the judge's accuracy on
 valid and invalid held-out samples (paper figure 6) and the scorer's step accuracy on the
-held-out reference steps.
+held-out reference steps.  The held-out tasks are two groups, reported apart: held-out
+*templates* (on apps the warm-up saw) and the templates of the held-out *apps*.
 
 Everything is an event in ``loop:<id>`` (:mod:`trainer.events`).  A rerun of the same loop
 skips finished stages and continues an unfinished one: its mining runs resume from the log
@@ -48,7 +53,9 @@ from m2store import Store
 from miner import config as mconfig
 from miner.agents.scorer_file import load as load_scorer_file
 from miner.environment import Task
-from miner.phone import instantiate, list_templates
+from miner.agents.offline.features import HAND_JUDGE_WEIGHTS, HAND_WEIGHTS
+from miner.phone import TASKS, instantiate, list_apps, list_templates
+from miner.phone.apps import APPS
 from miner.search import SearchConfig
 from miner.session import MiningSession, trees_of_run
 from recycler.recycle import recycled_intents
@@ -75,12 +82,18 @@ class LoopConfig:
     heldout: int = 6
     heldout_min_length: int = 9
     warmup_templates: int = 16
+    heldout_apps: tuple[str, ...] = ("maps",)  # their templates are held out of the warm-up and evaluated apart
     seed: int = 0
     train_models: str | None = None  # a base model directory: train LoRA adapters too
     lora_max_steps: int | None = None
 
     def __post_init__(self) -> None:
         self.stages = tuple(self.stages)
+        ids = {k.casefold(): v for k, v in _app_ids().items()}
+        unknown = [a for a in self.heldout_apps if a.casefold() not in ids]
+        if unknown:
+            raise LoopError(f"unknown held-out app {unknown[0]!r}; apps are {', '.join(list_apps())}")
+        self.heldout_apps = tuple(ids[a.casefold()] for a in self.heldout_apps)
         bad = [s for s in self.stages if s not in STAGES]
         if bad:
             raise LoopError(f"unknown stage {bad[0]!r}; stages are {', '.join(STAGES)}")
@@ -95,29 +108,55 @@ class LoopConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["stages"] = list(self.stages)
+        d["heldout_apps"] = list(self.heldout_apps)
         return d
 
 
+def _app_ids() -> dict[str, str]:
+    """The virtual phone's apps by id and by name, both to its id (the templates name ids)."""
+    out = {}
+    for a in APPS.values():
+        if a.id != "launcher":
+            out[a.id], out[a.name] = a.id, a.id
+    return out
+
+
 # -- tasks ---------------------------------------------------------------------------------
+def _apps_of(template: str) -> set[str]:
+    t = TASKS[template]
+    return {t.app, *t.apps}
+
+
+def group_of(task: Task, cfg: LoopConfig) -> str:
+    """``"app"`` for a task of a held-out app's template, else ``"templates"``."""
+    return "app" if task.template and _apps_of(task.template) & set(cfg.heldout_apps) else "templates"
+
+
 def heldout_tasks(cfg: LoopConfig) -> list[Task]:
-    """Held-out template tasks: the longest-first templates with >= heldout_min_length steps."""
+    """Held-out template tasks with >= heldout_min_length steps: ``heldout`` of the templates on
+    the warm-up's apps (chosen by hash, so that no app is favoured), then up to ``heldout`` of
+    the held-out apps' templates."""
     found = []
     for t in sorted(list_templates(), key=lambda t: t.id):
         task = instantiate(t.id, seed=1000 + cfg.seed)
         if (task.length or 0) >= cfg.heldout_min_length:
             found.append(task)
-    # spread over lengths: sort by (hash) so that the choice does not favour one app
     found.sort(key=lambda t: hashlib.sha256(f"{cfg.seed}:{t.template}".encode()).hexdigest())
     if not found:
         raise LoopError(f"no template has a reference solution of >= {cfg.heldout_min_length} steps")
-    return found[:cfg.heldout]
+    templates = [t for t in found if group_of(t, cfg) == "templates"][:cfg.heldout]
+    return templates + [t for t in found if group_of(t, cfg) == "app"][:cfg.heldout]
 
 
 def warmup_tasks(cfg: LoopConfig, heldout: Sequence[Task]) -> list[Task]:
-    """Template tasks for warm-up training: none of the held-out templates, shortest first."""
+    """Template tasks for warm-up training: none of the held-out templates, none touching a held-out app."""
     held = {t.template for t in heldout}
-    pool = [instantiate(t.id, seed=cfg.seed) for t in sorted(list_templates(), key=lambda t: t.id) if t.id not in held]
+    pool = [instantiate(t.id, seed=cfg.seed) for t in sorted(list_templates(), key=lambda t: t.id)
+            if t.id not in held and not _apps_of(t.id) & set(cfg.heldout_apps)]
     pool.sort(key=lambda t: (hashlib.sha256(f"w{cfg.seed}:{t.template}".encode()).hexdigest()))
+    if not pool:
+        raise LoopError("no template is left for the warm-up once the held-out templates and apps are taken out; "
+                        "hold out fewer (--heldout, --heldout-apps)")
     return pool[:cfg.warmup_templates]
 
 
@@ -177,7 +216,13 @@ class Loop:
                             lambda: from_reference(tasks, reader=self.reader))
 
     def _tree_data(self, tree_id: str):
-        return self._cached("tree:" + tree_id, lambda: from_store(self.store, [tree_id], reader=self.reader))
+        """A finished tree's success paths and the trajectories the recycler verified in it
+        (recycled first, idempotently: the recycled stage recycles the same trees)."""
+        def build():
+            data = from_store(self.store, [tree_id], reader=self.reader)
+            return data.extend(S.from_recycled(self.store, recycled_intents(self.store, [tree_id]), reader=self.reader,
+                                               max_negatives=8))
+        return self._cached("tree+recycled:" + tree_id, build)
 
     def _mined_trees(self) -> list[str]:
         trees: list[str] = []
@@ -316,24 +361,30 @@ class Loop:
             data.extend(self._tree_data(tid))
         fp = data.fingerprint()
         out: dict[str, str] = {}
-        hyper = S.ScorerHyper(seed=self.cfg.seed)
-        for kind, samples, train in (("infer", data.decisions, S.train_infer), ("judge", data.judge, S.train_judge)):
+        # from the hand-set weights, as the warm start does: the action scorer with its hidden layer,
+        # the process scorer linear (trainer.scorers.warm_start says why)
+        for kind, samples, train, init, hyper in (
+                ("infer", data.decisions, S.train_infer, HAND_WEIGHTS, self._hyper(64)),
+                ("judge", data.judge, S.train_judge, HAND_JUDGE_WEIGHTS, self._hyper(0))):
             path = self.out / f"{index:02d}-{stage}" / f"{kind}.pt"
             prev = state.training.get((f"{kind}-scorer", stage))
             if prev and prev.data["sha256"] == fp and Path(prev.output).exists():
                 out[kind] = prev.output
                 continue
-            module, metrics = train(samples, None, hyper)
+            module, metrics = train(samples, init, hyper)
             S.save(module, kind, path, metrics)
             out[kind] = str(path)
             if not prev:
-                self._append(loop_events.TrainingRun(kind=f"{kind}-scorer", base="hand-tuned offline weights",
+                self._append(loop_events.TrainingRun(kind=f"{kind}-scorer", base="hand-set offline weights",
                                          data={"sha256": fp, "trees": len(trees), **data.sizes()},
                                          hyper=hyper.to_dict(), metrics=metrics, output=str(path),
                                          loop_id=self.loop_id, stage=stage))
         if self.cfg.train_models and stage != "warmup":
             out.update(self._train_lora(stage, index, trees))
         return out
+
+    def _hyper(self, hidden: int) -> S.ScorerHyper:
+        return S.ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, hidden=hidden, seed=self.cfg.seed)
 
     def _train_lora(self, stage: str, index: int, trees: list[str]) -> dict[str, str]:
         out = {}
@@ -364,7 +415,7 @@ class Loop:
             mined += len(conf)
             confirmed_trees += any(conf)
             per_task.append({"task": tr.task.task_id, "length": tr.task.length, "success": tr.success,
-                             "confirmed": any(conf)})
+                             "confirmed": any(conf), "group": group_of(tr.task, self.cfg)})
         n = max(1, len(summary.trees))
         if self._judge_test is None:
             ref = self._cached("heldout-ref:" + ",".join(t.task_id for t in heldout),
@@ -372,7 +423,13 @@ class Loop:
             self._ref_test, self._judge_test = ref.decisions, ref.judge
         inf = load_scorer_file(models["infer"], "infer")["module"]
         jud = load_scorer_file(models["judge"], "judge")["module"]
-        return {"tasks": len(summary.trees), "msr": summary.success_ratio,
+        groups = {}
+        for g in ("templates", "app"):
+            rows = [r for r in per_task if r["group"] == g]
+            if rows:
+                groups[g] = {"tasks": len(rows), "msr": sum(r["success"] for r in rows) / len(rows),
+                             "confirmed_sr": sum(r["confirmed"] for r in rows) / len(rows)}
+        return {"tasks": len(summary.trees), "msr": summary.success_ratio, "groups": groups,
                 "confirmed_sr": confirmed_trees / n,
                 "dqa": good / mined if mined else None,
                 "judge_accuracy": S.judge_accuracy(jud, self._judge_test),
@@ -384,14 +441,16 @@ def table(results: Sequence[StageResult]) -> str:
     def pct(v):
         return "-" if v is None else f"{100 * v:.1f}"
 
-    head = ("| stage | intents mined | mined MSR % | held-out MSR % | confirmed % | DQA % | judge acc + % | "
-            "judge acc − % | step acc % |\n|---|---|---|---|---|---|---|---|---|")
+    head = ("| stage | intents mined | mined MSR % | held-out MSR % | templates MSR % | app MSR % | confirmed % | DQA % | "
+            "judge acc + % | judge acc − % | step acc % |\n|---|---|---|---|---|---|---|---|---|---|---|")
     rows = [head]
     for r in results:
         e = r.evaluation
         ja = e.get("judge_accuracy", {})
+        g = e.get("groups", {})
         rows.append(f"| {r.stage} | {r.mined.get('intents', 0)} | {pct(r.mined.get('mining_success_ratio'))} | "
-                    f"{pct(e.get('msr'))} | {pct(e.get('confirmed_sr'))} | {pct(e.get('dqa'))} | "
+                    f"{pct(e.get('msr'))} | {pct(g.get('templates', {}).get('msr'))} | {pct(g.get('app', {}).get('msr'))} | "
+                    f"{pct(e.get('confirmed_sr'))} | {pct(e.get('dqa'))} | "
                     f"{pct(ja.get('positive'))} | {pct(ja.get('negative'))} | {pct(e.get('step_accuracy'))} |")
     return "\n".join(rows)
 
@@ -424,4 +483,4 @@ def results_json(results: Sequence[StageResult]) -> str:
     return json.dumps([dataclasses.asdict(r) for r in results], indent=2, default=str)
 
 
-__all__ = ["Loop", "LoopConfig", "LoopError", "STAGES", "StageResult", "heldout_tasks", "plot", "table", "warmup_tasks"]
+__all__ = ["Loop", "LoopConfig", "LoopError", "STAGES", "StageResult", "group_of", "heldout_tasks", "plot", "table", "warmup_tasks"]

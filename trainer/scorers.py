@@ -152,6 +152,29 @@ def _success_set(state) -> set[int]:
     return on
 
 
+def loop_erased(screens: Sequence[Any]) -> list[int]:
+    """The indices of ``screens`` (a path's screens in order; None: unknown, never equal to
+    another) whose steps the loop erasure keeps: wherever the path comes back to a screen, the
+    steps in between went round a loop and are cut, and of each screen the last visit stays
+    (its step is the one that went on).  The kept screens are all different, the first is the
+    path's first screen and the step from each kept index reaches the next one's screen."""
+    last = {u: i for i, u in enumerate(screens) if u is not None}
+    kept, i = [], 0
+    while i < len(screens):
+        u = screens[i]
+        i = last[u] if u is not None else i
+        kept.append(i)
+        i += 1
+    return kept
+
+
+def detours(state, path: Sequence[int]) -> set[int]:
+    """The nodes of ``path`` whose step goes round a loop (:func:`loop_erased` over their UI
+    trees): those steps demonstrate nothing."""
+    ui = [(state.nodes[n].observation or {}).get("ui") for n in path]
+    return set(path) - {path[i] for i in loop_erased(ui)}
+
+
 def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = True,
                reader: FeatureReader | None = None, max_negatives: int = 8) -> Dataset:
     """Decisions and judge samples from the finished trees of ``store`` (all, or ``tree_ids``)."""
@@ -166,6 +189,7 @@ def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = Tr
         on = _success_set(state)
         if not on:
             continue
+        loops = set().union(*(detours(state, state.path_to(n)) for n in state.successes))
         cache: dict[int, Any] = {}
 
         def obs(nid: int):
@@ -189,7 +213,7 @@ def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = Tr
             h = hist(pid)
             options = reader.options(state.intent, o, h)
             els = o.elements
-            pi = _match(action_from_json(pos[0].action), options, els)
+            pi = None if pid in loops else _match(action_from_json(pos[0].action), options, els)
             negs = []
             for k in kids:
                 if k.node_id in on:
@@ -208,6 +232,47 @@ def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = Tr
                     out.judge.append(JudgeSample(f"{tid}/{k.node_id}", tid,
                                                  reader.judge_features(state.intent, obs(k.node_id), hist(k.node_id)),
                                                  label))
+    return out
+
+
+def from_recycled(store, records: Iterable[dict[str, Any]], *, reader: FeatureReader | None = None,
+                  max_negatives: int = 8) -> Dataset:
+    """Decisions from recycled trajectories (``recycler.recycle.recycled_intents`` records): the
+    path to a recycled node is a verified demonstration of its recycled intent, so at each of
+    its steps the positive is the path's action and the negatives are the other options the
+    agent enumerates on that screen for that intent, best first (as for a reference solution);
+    not at the steps that go round a loop (:func:`detours`)."""
+    reader = reader or FeatureReader()
+    codec = UIXmlCodec()
+    out = Dataset()
+    states: dict[str, Any] = {}
+    cache: dict[tuple[str, int], Any] = {}
+    for rec in records:
+        tid, intent = rec["tree_id"], rec["intent"]
+        state = states.get(tid) or states.setdefault(tid, store.fold(tid))
+
+        def obs(nid: int, state=state, tid=tid):
+            if (tid, nid) not in cache:
+                ref = state.nodes[nid].observation
+                cache[tid, nid] = codec.decode(ref, store.get_blob(ref["screenshot"]), store.get_blob(ref["ui"]))
+            return cache[tid, nid]
+
+        path = state.path_to(rec["node_id"])
+        loops = detours(state, path)
+        steps: list[Step] = []
+        for p, c in zip(path, path[1:]):
+            if state.nodes[p].observation is None:
+                break
+            o = obs(p)
+            action = action_from_json(state.nodes[c].action)
+            options = reader.options(intent, o, steps)
+            pi = None if p in loops else _match(action, options, o.elements)
+            if pi is not None:
+                negs = [j for j in range(len(options)) if j != pi][:max_negatives]
+                if negs:
+                    out.decisions.append(Decision(f"{tid}/{rec['node_id']}/recycled/{p}", tid, options[pi][0].vector(),
+                                                  np.stack([options[j][0].vector() for j in negs])))
+            steps = steps + [Step(action=action, description=state.nodes[c].description, observation=o)]
     return out
 
 

@@ -59,7 +59,8 @@ def test_loop_runs_and_resumes_after_sigkill(tmp_path):
     assert sorted(runs) == sorted(set(runs)) and len(runs) == 4  # infer + judge scorer per stage, none twice
     for p in finished:
         e = p["evaluation"]
-        assert 0 <= e["msr"] <= 1 and e["tasks"] == 1
+        assert 0 <= e["msr"] <= 1 and e["tasks"] == 2  # one held-out template, one of the held-out app (maps)
+        assert {g: v["tasks"] for g, v in e["groups"].items()} == {"templates": 1, "app": 1}
         assert e["judge_accuracy"]["n_positive"] > 0 and e["step_accuracy"] is not None
         assert Path(p["models"]["infer"]).is_file() and Path(p["models"]["judge"]).is_file()
     assert finished[1]["mined"]["intents"] == 2 and finished[1]["mined"]["trees"] == 2
