@@ -177,7 +177,8 @@ def detours(state, path: Sequence[int]) -> set[int]:
 
 def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = True,
                reader: FeatureReader | None = None, max_negatives: int = 8) -> Dataset:
-    """Decisions and judge samples from the finished trees of ``store`` (all, or ``tree_ids``)."""
+    """Decisions and judge samples from the finished trees of ``store`` (all, or ``tree_ids``);
+    no decision at a success path's steps that go round a loop (:func:`detours`)."""
     if tree_ids is None:
         _, rows = store.sql("SELECT stream_id FROM events WHERE type = 'tree_finished' ORDER BY seq")
         tree_ids = [r[0] for r in rows]
