@@ -38,6 +38,7 @@ def main() -> None:
     ap.add_argument("--heldout", type=int, default=5)
     ap.add_argument("--heldout-min-length", type=int, default=9)
     ap.add_argument("--warmup-templates", type=int, default=16)
+    ap.add_argument("--heldout-seeds", type=int, default=1, help="instances of each held-out template")
     ap.add_argument("--heldout-apps", default="maps", help="comma-separated apps held out of the warm-up")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--keep", default=None, help="Keep the store and models here.")
@@ -47,7 +48,7 @@ def main() -> None:
     cfg = LoopConfig(stages=tuple(args.stages.split(",")), tasks_per_stage=args.tasks_per_stage,
                      iterations=args.iterations, heldout=args.heldout, heldout_min_length=args.heldout_min_length,
                      warmup_templates=args.warmup_templates, seed=args.seed,
-                     heldout_apps=tuple(a for a in args.heldout_apps.split(",") if a))
+                     heldout_seeds=args.heldout_seeds, heldout_apps=tuple(a for a in args.heldout_apps.split(",") if a))
     t0 = time.perf_counter()
     with Store.open(work / "store", create=True, durable=False) as store:
         results = Loop(store, work / "out", cfg, log=lambda m: print(m, flush=True)).run()

@@ -81,6 +81,7 @@ class LoopConfig:
     max_depth: int = 15
     heldout: int = 6
     heldout_min_length: int = 9
+    heldout_seeds: int = 1  # instances of each held-out template (seeds 1000 + seed, +1, ...)
     warmup_templates: int = 16
     heldout_apps: tuple[str, ...] = ("maps",)  # their templates are held out of the warm-up and evaluated apart
     seed: int = 0
@@ -101,7 +102,7 @@ class LoopConfig:
             raise LoopError("a stage is named twice")
         if [s for s in STAGES if s in self.stages] != list(self.stages):
             raise LoopError(f"stages must keep the order {', '.join(STAGES)}")
-        for name in ("tasks_per_stage", "iterations", "k", "max_depth", "heldout"):
+        for name in ("tasks_per_stage", "iterations", "k", "max_depth", "heldout", "heldout_seeds"):
             if getattr(self, name) < 1:
                 raise LoopError(f"{name.replace('_', '-')} must be at least 1")
 
@@ -135,7 +136,7 @@ def group_of(task: Task, cfg: LoopConfig) -> str:
 def heldout_tasks(cfg: LoopConfig) -> list[Task]:
     """Held-out template tasks with >= heldout_min_length steps: ``heldout`` of the templates on
     the warm-up's apps (chosen by hash, so that no app is favoured), then up to ``heldout`` of
-    the held-out apps' templates."""
+    the held-out apps' templates; each at ``heldout_seeds`` seeds."""
     found = []
     for t in sorted(list_templates(), key=lambda t: t.id):
         task = instantiate(t.id, seed=1000 + cfg.seed)
@@ -144,8 +145,10 @@ def heldout_tasks(cfg: LoopConfig) -> list[Task]:
     found.sort(key=lambda t: hashlib.sha256(f"{cfg.seed}:{t.template}".encode()).hexdigest())
     if not found:
         raise LoopError(f"no template has a reference solution of >= {cfg.heldout_min_length} steps")
-    templates = [t for t in found if group_of(t, cfg) == "templates"][:cfg.heldout]
-    return templates + [t for t in found if group_of(t, cfg) == "app"][:cfg.heldout]
+    chosen = ([t for t in found if group_of(t, cfg) == "templates"][:cfg.heldout]
+              + [t for t in found if group_of(t, cfg) == "app"][:cfg.heldout])
+    return [t if j == 0 else instantiate(t.template, seed=1000 + cfg.seed + j)
+            for t in chosen for j in range(cfg.heldout_seeds)]
 
 
 def warmup_tasks(cfg: LoopConfig, heldout: Sequence[Task]) -> list[Task]:

@@ -28,6 +28,8 @@ from m2store import Store
               help="Held-out tasks have reference solutions of at least this many steps.")
 @click.option("--warmup-templates", type=click.IntRange(1), default=16, show_default=True,
               help="Templates (disjoint from the held-out ones) whose reference solutions train the warm-up model.")
+@click.option("--heldout-seeds", type=click.IntRange(1), default=1, show_default=True,
+              help="Instances (seeds) of each held-out template.")
 @click.option("--heldout-apps", default="maps", show_default=True,
               help="Comma-separated apps whose templates the warm-up never sees; evaluated as their own group ('' for none).")
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -36,7 +38,7 @@ from m2store import Store
 @click.option("--lora-max-steps", type=click.IntRange(1), default=None, help="Cap LoRA training steps (smoke runs).")
 @click.option("--json", "as_json", is_flag=True, help="Print the per-stage results as JSON.")
 def loop(stages, store_dir, out_dir, loop_id, tasks_per_stage, iterations, k, max_depth, heldout, heldout_min_length,
-         warmup_templates, heldout_apps, seed, base, lora_max_steps, as_json) -> None:
+         warmup_templates, heldout_seeds, heldout_apps, seed, base, lora_max_steps, as_json) -> None:
     """Run the stages: generate intents, mine, retrain on all mined data, evaluate on held-out
     virtual-phone tasks.  Rerunning the same command after an interruption resumes it."""
     if base is not None and not (Path(base) / "config.json").is_file():
@@ -44,7 +46,7 @@ def loop(stages, store_dir, out_dir, loop_id, tasks_per_stage, iterations, k, ma
     cfg = LoopConfig(stages=tuple(s.strip() for s in stages.split(",") if s.strip()),
                      tasks_per_stage=tasks_per_stage, iterations=iterations, k=k, max_depth=max_depth,
                      heldout=heldout, heldout_min_length=heldout_min_length, warmup_templates=warmup_templates,
-                     heldout_apps=tuple(a.strip() for a in heldout_apps.split(",") if a.strip()),
+                     heldout_seeds=heldout_seeds, heldout_apps=tuple(a.strip() for a in heldout_apps.split(",") if a.strip()),
                      seed=seed, train_models=str(Path(base).resolve()) if base else None,
                      lora_max_steps=lora_max_steps)
     with Store.open(store_dir, create=True) as store:

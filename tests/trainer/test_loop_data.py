@@ -16,13 +16,16 @@ def _apps(task) -> set[str]:
     return {t.app, *t.apps}
 
 
-@pytest.mark.parametrize("apps", [("maps",), ("Music", "shop"), ()])
-def test_heldout_split_keeps_the_warmup_off_the_heldout_templates_and_apps(apps):
-    cfg = LoopConfig(heldout=4, heldout_apps=apps, warmup_templates=100)
+@pytest.mark.parametrize("apps,seeds", [(("maps",), 1), (("Music", "shop"), 2), ((), 3)])
+def test_heldout_split_keeps_the_warmup_off_the_heldout_templates_and_apps(apps, seeds):
+    cfg = LoopConfig(heldout=4, heldout_apps=apps, warmup_templates=100, heldout_seeds=seeds)
     held = heldout_tasks(cfg)
     ids = set(cfg.heldout_apps)
     groups = [group_of(t, cfg) for t in held]
-    assert groups.count("templates") == 4 and (groups.count("app") > 0) == bool(apps)
+    assert groups.count("templates") == 4 * seeds and (groups.count("app") > 0) == bool(apps)
+    assert len({t.task_id for t in held}) == len(held)  # each template at distinct seeds
+    for template in {t.template for t in held}:
+        assert sorted(t.seed for t in held if t.template == template) == list(range(1000, 1000 + seeds))
     for t, g in zip(held, groups):
         assert t.length >= cfg.heldout_min_length
         assert (g == "app") == bool(_apps(t) & ids)
