@@ -24,8 +24,17 @@ def machine() -> str:
 
 
 def write_section(title: str, body: str) -> None:
-    """Replace (or add) the section ``## title`` of docs/BENCHMARKS.md."""
+    """Replace (or add) the section ``## title`` of docs/BENCHMARKS.md (under a lock: two
+    benchmarks that finish together both keep their sections)."""
+    import fcntl
+
     DOC.parent.mkdir(parents=True, exist_ok=True)
+    with open(DOC.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        _write_section(title, body)
+
+
+def _write_section(title: str, body: str) -> None:
     text = DOC.read_text() if DOC.exists() else HEADER
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d")
     section = f"## {title}\n\n_{stamp}, {machine()}_\n\n{body.strip()}\n"

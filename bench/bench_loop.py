@@ -1,7 +1,7 @@
 """The model-in-the-loop on the virtual phone: held-out MSR and the JudgeAgent's accuracy by stage.
 
     python bench/bench_loop.py                                   # four stages, held-out tasks of >= 9 steps
-    python bench/bench_loop.py --tasks-per-stage 40 --heldout 8 --iterations 20   # the documented run
+    python bench/bench_loop.py --tasks-per-stage 40 --heldout 8 --heldout-seeds 3 --iterations 40   # the documented run
     python bench/bench_loop.py --tasks-per-stage 2 --heldout 2 --iterations 6    # a smoke run
 
 Runs ``m2 loop``'s stages (m2/loop.py) in a fresh store with the CPU scorers and writes

@@ -2,7 +2,7 @@
 warm-up data alone, on the warm-up data plus everything a loop mined, and on the warm-up data
 plus in-distribution demonstrations (the ceiling), measured on the loop's held-out tasks.
 
-    python bench/bench_loop_data.py                                        # the documented run
+    python bench/bench_loop_data.py --iterations 40                        # the documented run
     python bench/bench_loop_data.py --tasks-per-stage 10 --seeds 1         # a smoke run
 
 It runs the loop's mining stages (m2/loop.py, ``basic,complex,recycled``) in a fresh store,

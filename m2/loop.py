@@ -343,8 +343,10 @@ class Loop:
     def _recycled(self, n: int) -> list[Task]:
         """The recycler's verified intents on the trees mined so far (recycled now, idempotently);
         longer recycled paths first (a one-step app opening teaches least)."""
-        found = recycled_intents(self.store, self._mined_trees())
-        found.sort(key=lambda r: (-r["steps"], r["tree_id"], r["node_id"]))
+        trees = self._mined_trees()
+        order = {tid: i for i, tid in enumerate(trees)}  # tree ids are random: the order they were mined in is not
+        found = recycled_intents(self.store, trees)
+        found.sort(key=lambda r: (-r["steps"], order[r["tree_id"]], r["node_id"]))
         seen: set[str] = set()
         out = []
         for r in found:
@@ -387,7 +389,9 @@ class Loop:
         return out
 
     def _hyper(self, hidden: int) -> S.ScorerHyper:
-        return S.ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, hidden=hidden, seed=self.cfg.seed)
+        # all the data trains (test_fraction 0): the held-out tasks measure the models, and a split by
+        # tree id (random) would make two runs of one loop train on different data
+        return S.ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, hidden=hidden, seed=self.cfg.seed, test_fraction=0.0)
 
     def _train_lora(self, stage: str, index: int, trees: list[str]) -> dict[str, str]:
         out = {}

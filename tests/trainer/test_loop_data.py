@@ -78,3 +78,27 @@ def test_loop_erasure_keeps_a_loop_free_path_from_the_first_screen(screens):
         assert screens[b] == screens[a + 1]  # the kept step from a lands on b's screen
     if len(set(s for s in screens if s is not None)) == sum(s is not None for s in screens):
         assert kept == list(range(len(screens)))  # no loop: nothing cut
+
+
+@pytest.mark.slow
+def test_two_runs_of_one_loop_mine_and_train_the_same(tmp_path):
+    """Tree ids are random; nothing the loop mines or trains may depend on them."""
+    from m2.loop import Loop
+    from m2store import Store
+    from miner.agents.scorer_file import load as load_scorer_file
+    from trainer import events  # noqa: F401
+
+    cfg = LoopConfig(stages=("basic", "recycled"), tasks_per_stage=3, iterations=4, max_depth=6, heldout=1,
+                     heldout_min_length=3, warmup_templates=2)
+    seen = []
+    for run in ("a", "b"):
+        with Store.open(tmp_path / run / "store", create=True, durable=False) as store:
+            Loop(store, tmp_path / run / "out", cfg, log=lambda m: None).run()
+            evs = [(e.type, e.payload) for e in store.events("loop:default")]
+        intents = [[t["intent"] for t in p["intents"]] for t, p in evs if t == "stage_started"]
+        data = [p["data"]["decisions"] for t, p in evs if t == "training_run"]
+        weights = [load_scorer_file(p["models"][k], k)["weights"] for t, p in evs if t == "stage_finished"
+                   for k in ("infer", "judge")]
+        seen.append((intents, data, weights))
+    assert seen[0] == seen[1]
+    assert seen[0][0][1], "the recycled stage found no intents to mine"
