@@ -66,6 +66,7 @@ def main() -> None:
             evaluated = [instantiate(t.template, 1000 + s) for t in held for s in range(args.seeds)]
             ceiling = [instantiate(t.template, s) for t in held for s in range(3)]
             warm = loop._warmup_data(held)
+            n_warm = len(warmup_tasks(cfg, held))
             mined = S.Dataset()
             for tid in loop._mined_trees():
                 mined.extend(loop._tree_data(tid))
@@ -86,8 +87,8 @@ def main() -> None:
                 row = {"variant": name, "decisions": len(data.decisions)}
                 for group in ("templates", "app"):
                     trees = [tr for tr in summary.trees if group_of(tr.task, cfg) == group]
-                    ok = sum(any(confirmed(store.fold(tr.tree_id), n, tr.task) for n in store.fold(tr.tree_id).successes)
-                             for tr in trees)
+                    folded = [(store.fold(tr.tree_id), tr.task) for tr in trees]
+                    ok = sum(any(confirmed(state, n, task) for n in state.successes) for state, task in folded)
                     row[group] = (S.decision_accuracy(inf, ref[group]), ok, len(trees))
                 rows.append(row)
                 print(row, flush=True)
@@ -104,7 +105,7 @@ def main() -> None:
 ({cfg.tasks_per_stage} intents per stage, {cfg.iterations} iterations); held-out: {cfg.heldout} templates
 × {args.seeds} seeds and the templates of {', '.join(cfg.heldout_apps)} × {args.seeds} seeds (>= {cfg.heldout_min_length} steps),
 mined at {cfg.iterations} iterations, K = {cfg.k}; warm-up = reference solutions of
-{len(warmup_tasks(cfg, heldout_tasks(cfg)))} disjoint templates; the same learner (from the hand-set weights,
+{n_warm} disjoint templates; the same learner (from the hand-set weights,
 64 hidden units) in every row.
 
 {chr(10).join(lines)}

@@ -206,7 +206,7 @@ def main(argv=None) -> int:
     if args.leave_out:
         from trainer.scorers import reference_tasks, warm_start
 
-        held = [t for t in tasks if {TASKS[t.template].app, *TASKS[t.template].apps} & set(args.leave_out)]
+        held = [t for t in tasks if TASKS[t.template].touched & set(args.leave_out)]
         learned = warm_start(reference_tasks([3, 4, 5], exclude_apps=args.leave_out))
         F = offline.features
         hand = {"infer": {"features": list(F.FEATURES), "weights": [F.HAND_WEIGHTS[n] for n in F.FEATURES]},

@@ -123,14 +123,9 @@ def _app_ids() -> dict[str, str]:
 
 
 # -- tasks ---------------------------------------------------------------------------------
-def _apps_of(template: str) -> set[str]:
-    t = TASKS[template]
-    return {t.app, *t.apps}
-
-
 def group_of(task: Task, cfg: LoopConfig) -> str:
     """``"app"`` for a task of a held-out app's template, else ``"templates"``."""
-    return "app" if task.template and _apps_of(task.template) & set(cfg.heldout_apps) else "templates"
+    return "app" if task.template and TASKS[task.template].touched & set(cfg.heldout_apps) else "templates"
 
 
 def heldout_tasks(cfg: LoopConfig) -> list[Task]:
@@ -155,7 +150,7 @@ def warmup_tasks(cfg: LoopConfig, heldout: Sequence[Task]) -> list[Task]:
     """Template tasks for warm-up training: none of the held-out templates, none touching a held-out app."""
     held = {t.template for t in heldout}
     pool = [instantiate(t.id, seed=cfg.seed) for t in sorted(list_templates(), key=lambda t: t.id)
-            if t.id not in held and not _apps_of(t.id) & set(cfg.heldout_apps)]
+            if t.id not in held and not t.touched & set(cfg.heldout_apps)]
     pool.sort(key=lambda t: (hashlib.sha256(f"w{cfg.seed}:{t.template}".encode()).hexdigest()))
     if not pool:
         raise LoopError("no template is left for the warm-up once the held-out templates and apps are taken out; "

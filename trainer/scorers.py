@@ -175,6 +175,19 @@ def detours(state, path: Sequence[int]) -> set[int]:
     return set(path) - {path[i] for i in loop_erased(ui)}
 
 
+def _observer(store, state, codec: UIXmlCodec):
+    """The decoded observation of a node of ``state`` (decoded once)."""
+    cache: dict[int, Any] = {}
+
+    def obs(nid: int):
+        if nid not in cache:
+            ref = state.nodes[nid].observation
+            cache[nid] = codec.decode(ref, store.get_blob(ref["screenshot"]), store.get_blob(ref["ui"]))
+        return cache[nid]
+
+    return obs
+
+
 def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = True,
                reader: FeatureReader | None = None, max_negatives: int = 8) -> Dataset:
     """Decisions and judge samples from the finished trees of ``store`` (all, or ``tree_ids``);
@@ -191,13 +204,7 @@ def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = Tr
         if not on:
             continue
         loops = set().union(*(detours(state, state.path_to(n)) for n in state.successes))
-        cache: dict[int, Any] = {}
-
-        def obs(nid: int):
-            if nid not in cache:
-                ref = state.nodes[nid].observation
-                cache[nid] = codec.decode(ref, store.get_blob(ref["screenshot"]), store.get_blob(ref["ui"]))
-            return cache[nid]
+        obs = _observer(store, state, codec)
 
         def hist(nid: int) -> list[Step]:
             path = state.path_to(nid)
@@ -246,17 +253,13 @@ def from_recycled(store, records: Iterable[dict[str, Any]], *, reader: FeatureRe
     reader = reader or FeatureReader()
     codec = UIXmlCodec()
     out = Dataset()
-    states: dict[str, Any] = {}
-    cache: dict[tuple[str, int], Any] = {}
+    trees: dict[str, tuple[Any, Any]] = {}  # tree id -> (its state, its observations)
     for rec in records:
         tid, intent = rec["tree_id"], rec["intent"]
-        state = states.get(tid) or states.setdefault(tid, store.fold(tid))
-
-        def obs(nid: int, state=state, tid=tid):
-            if (tid, nid) not in cache:
-                ref = state.nodes[nid].observation
-                cache[tid, nid] = codec.decode(ref, store.get_blob(ref["screenshot"]), store.get_blob(ref["ui"]))
-            return cache[tid, nid]
+        if tid not in trees:
+            state = store.fold(tid)
+            trees[tid] = state, _observer(store, state, codec)
+        state, obs = trees[tid]
 
         path = state.path_to(rec["node_id"])
         loops = detours(state, path)
@@ -561,10 +564,9 @@ def reference_tasks(seeds: Sequence[int], *, apps: Sequence[str] | None = None,
     minus those touching ``exclude_apps`` (a leave-apps-out split)."""
     out = []
     for tid, t in TASKS.items():
-        touched = {t.app, *t.apps}
-        if apps is not None and not touched & set(apps):
+        if apps is not None and not t.touched & set(apps):
             continue
-        if touched & set(exclude_apps):
+        if t.touched & set(exclude_apps):
             continue
         out += [instantiate(tid, s) for s in seeds]
     return out

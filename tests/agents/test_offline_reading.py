@@ -220,6 +220,11 @@ def test_each_value_goes_to_the_field_it_fits_best(embedder):
                    "Street address": "7 Birch Lane"}
 
 
+
+def _features(intent, page):
+    """Each option's features on ``page`` (a path's first screen), by its description."""
+    return {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, page, [])}
+
 def test_the_person_invited_is_a_guest_not_the_title(embedder):
     got = best_values("Invite Noor to Pottery night", form("Event name", "Invitees"), embedder)
     assert got == {"Event name": "Pottery night", "Invitees": "Noor"}
@@ -230,7 +235,7 @@ def test_the_person_invited_is_a_guest_not_the_title(embedder):
 def test_a_control_that_deletes_is_marked_for_an_intent_that_deletes_nothing(intent, destroys):
     page = screen(el((0, 0, 1080, 160), "Dentist visit"), el((40, 300, 500, 420), "Remove", clickable=True),
                   el((580, 300, 1040, 420), "Change", clickable=True), app="com.example.agenda")
-    got = {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, page, [])}
+    got = _features(intent, page)
     assert got["click 'Remove'"].get("destroys", 0.0) == float(destroys)
     assert "destroys" not in got["click 'Change'"]
 
@@ -273,7 +278,7 @@ def edit_page(held: str) -> Observation:
 
 def test_text_in_the_way_of_a_value_is_cleared_not_appended_to():
     intent = "Omar's mobile is now +1 555-0199: update his card"
-    got = {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, edit_page("+1 555-0100"), [])}
+    got = _features(intent, edit_page("+1 555-0100"))
     assert got["click 'Clear text'"]["clear"] == 1.0 and got["click 'Clear text'"]["field_fit"] > 0.5
     assert not any(d.startswith("type ") for d in got)  # typing would append to the old number
     # once the field holds the intent's value whole, nothing more is typed into it
@@ -297,7 +302,7 @@ def test_the_artist_that_says_which_song_is_no_song_of_hers():
                   el((60, 310, 600, 360), "Paper Moon"), el((60, 365, 600, 410), "Nora Vale"),
                   el((40, 440, 1040, 560), "", content_desc="Blue Sky", clickable=True, resource_id="x:id/row"),
                   el((60, 450, 600, 500), "Blue Sky"), el((60, 505, 600, 550), "Nora Vale"), app="com.example.tunes")
-    got = {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, page, [])}
+    got = _features(intent, page)
     rows = {d: f for d, f in got.items() if d.startswith("click")}
     assert any(f.get("value") or f.get("item") for d, f in rows.items() if "Blue Sky" in d)
     assert not any(f.get("item") for d, f in rows.items() if "Paper Moon" in d)
@@ -313,7 +318,7 @@ def test_a_value_named_before_what_a_field_is_of_fits_that_field(embedder):
 def test_nothing_new_is_made_before_the_detail_it_needs_is_read(intent, creates):
     page = screen(el((0, 0, 1080, 160), "People"), el((40, 300, 1040, 420), "Omar Haddad", clickable=True),
                   el((800, 2100, 1040, 2260), "Create card", clickable=True), app="com.example.people")
-    got = {o.description: o.features for o, _ in offline.OfflineInferAgent(0).rank(intent, page, [])}
+    got = _features(intent, page)
     assert got["click 'Create card'"].get("creates", 0.0) == float(creates)
 
 

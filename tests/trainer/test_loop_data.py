@@ -11,9 +11,8 @@ from m2.loop import LoopConfig, LoopError, group_of, heldout_tasks, warmup_tasks
 from miner.phone import TASKS
 
 
-def _apps(task) -> set[str]:
-    t = TASKS[task.template]
-    return {t.app, *t.apps}
+def _apps(task) -> frozenset[str]:
+    return TASKS[task.template].touched
 
 
 @pytest.mark.parametrize("apps,seeds", [(("maps",), 1), (("Music", "shop"), 2), ((), 3)])

@@ -231,9 +231,8 @@ def parse_intent(text: str) -> Intent:
             if subject and len(subject.split()) <= 8 and free(a, a + len(subject)):
                 add("name", a, a + len(subject), subject)
     patterns(("time", "date", "number"))
-    strong = "|".join(s for s, _ in _APP_WORDS.values())
     for i, v in enumerate(values):
-        if v.kind == "date" and re.match(rf"\s+({strong})(?:s|es)?\b", text[v.start + len(v.text):], re.I):
+        if v.kind == "date" and _APP_NOUN_NEXT.match(text[v.start + len(v.text):]):
             values[i] = Value(v.text, "name", v.cue, v.start)  # "Start a Sunday playlist": the playlist's name
     # "2 x Desk lamp": an item with a quantity
     for m in re.finditer(r"\b\d+\s*x\s+([A-Za-z][\w'-]*(?:\s+[A-Za-z][\w'-]*)*?)(?=\s+(?:in|to|into|from|on|at|for)\b|[,.;]|$)", text):
@@ -348,6 +347,10 @@ _APP_WORDS: dict[str, tuple[str, str]] = {  # app → (strong words, weak words)
 }
 
 
+# right after a value, the noun of a thing some app keeps ("a Sunday playlist", "my Shopping note")
+_APP_NOUN_NEXT = re.compile(rf"\s+({'|'.join(s for s, _ in _APP_WORDS.values())})(?:s|es)?\b", re.I)
+
+
 @functools.lru_cache(maxsize=256)
 def app_hints(intent: str) -> dict[str, float]:
     """How strongly the intent points at each usual app (1.0 = the best match).  Words inside
@@ -360,11 +363,9 @@ def app_hints(intent: str) -> dict[str, float]:
     # nor a word of the name of a thing the intent says what it is ("my Shopping note" is a
     # note, not the Shop)
     parsed = parse_intent(original)
-    strong = "|".join(s for s, _ in _APP_WORDS.values())
     for v in parsed.values:
         after = original[v.start + len(v.text):]
-        if v.kind == "name" and original[v.start:v.start + len(v.text)] == v.text and re.match(
-                rf"\s+({strong})(?:s|es)?\b", after, re.I):
+        if v.kind == "name" and original[v.start:v.start + len(v.text)] == v.text and _APP_NOUN_NEXT.match(after):
             intent = intent.replace(v.text, " " * len(v.text), 1)
     counts = {app: 2 * len(re.findall(rf"\b({strong})(?:s|es)?\b", intent, re.I))
               + len(re.findall(rf"\b({weak})(?:s|es)?\b", intent, re.I))

@@ -188,6 +188,7 @@ def _fit(value: Value, label: str, sim: float) -> float:
 
 
 _SEARCH_FIELD = re.compile(r"search|find|query", re.I)
+_CLEAR = re.compile(r"clear\b", re.I)  # a field's Clear control
 _STREET = re.compile(r"\d{1,5}[a-z]?\s+[A-Z]")
 # the fields a person goes in, and the fields for what is made or said (not who it is for)
 _PERSON_FIELDS = frozenset("to recipient recipients guest guests invite invitee invitees attendee attendees "
@@ -414,7 +415,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             named = any(norm(a) == norm(label) for a in intent.app_names) or (
                 not intent.app_names and names_word(label, named_words))
             f["app_hint"] = 1.5 if named else hints.get(norm(label), 0.0)
-        if re.match(r"clear\b", label, re.I):
+        if _CLEAR.match(label):
             host = next((e for e in scr.editables if inside(el, e)), None)
             # (the text in the way of a value the intent has for that field: the old number)
             fits = value_fits(ctx, host)[:1] if host is not None else []
@@ -486,7 +487,7 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         whole = bool(held) and any(norm(v.text) == held for v in [*intent.values, *ctx.carried()])
         # other text, with a control that clears it: typing would only append to what is in the way
         clearable = bool(held) and not any(value_in(v, held) for v in intent.values) and any(
-            re.match(r"clear\b", lab, re.I) and inside(el, scr.focused) for el, lab in scr.clickables)
+            _CLEAR.match(lab) and inside(el, scr.focused) for el, lab in scr.clickables)
         for v, fit in ([] if whole or clearable else focused_fits[:4]):
             a = Action(action="type", text=v.text)
             f = path_features(a, v.text)

@@ -307,6 +307,7 @@ _RESULT_CUES: tuple[tuple[str, str], ...] = (
 )
 _SYNONYMS = {"stop": "pause", "pause": "stop", "favourite": "favorite", "favorite": "favourite", "remove": "delete",
              "delete": "remove", "silence": "mute", "save": "bookmark"}
+_SHARE = re.compile(r"\bshare\b", re.I)
 _NEGATED_PLAY = re.compile(r"\b(stop|pause|end|quit|cancel)\b", re.I)
 _DELETE_INTENT = re.compile(r"\b(delete|remove|get rid|throw (?:away|out)|trash|discard|erase|cancel|clear"
                             r"|take\b.{1,40}?\b(?:out of|off))\b", re.I)
@@ -865,7 +866,7 @@ def _elsewhere(ctx: Context, now: Screen) -> bool:
         text = text.replace(v.text, " ")
     hints = app_hints(text)
     # (a share leaves the app it starts in: "Share X from Maps with Vera" ends in Messages)
-    return bool(hints) and hints.get(app, 0.0) == 0.0 and not re.search(r"\bshare\b", text, re.I)
+    return bool(hints) and hints.get(app, 0.0) == 0.0 and not _SHARE.search(text)
 
 
 def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
@@ -893,7 +894,7 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     if misfit:
         return "failure", 0.0, f"{misfit}, although {eff.why}"
     # "share X from Maps with Mateo": a share goes through the app's Share, not a message typed by hand
-    if re.search(r"\bshare\b", ctx.intent.text, re.I) and ctx.intent.app_names and not any(
+    if _SHARE.search(ctx.intent.text) and ctx.intent.app_names and not any(
             re.match(r"share\b", step_target(s), re.I) for s in ctx.history):
         return None
     vals = ctx.intent.values

@@ -35,6 +35,11 @@ class TaskTemplate:
     start: str = "launcher"  # the app the phone starts in ("launcher" = home screen)
     apps: tuple[str, ...] = ()  # every app the reference solution touches (cross-app tasks)
 
+    @property
+    def touched(self) -> frozenset[str]:
+        """Every app this template's tasks touch: its own and those its reference solution goes through."""
+        return frozenset({self.app, *self.apps})
+
     def intent(self, params: dict, rng: random.Random) -> str:
         return rng.choice(self.phrasings).format(**params)
 
