@@ -32,7 +32,7 @@ TASKS = ("settings.wifi", "notes.pin_note", "settings.bluetooth")
 def mine(store_dir: Path) -> None:
     from m2store import Store
     from miner import config as mconfig
-    from miner.phone import instantiate
+    from environments.phone import instantiate
     from miner.search import SearchConfig
     from miner.session import MiningSession
 

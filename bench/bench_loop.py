@@ -4,7 +4,7 @@
     python bench/bench_loop.py --tasks-per-stage 40 --heldout 8 --heldout-seeds 3 --iterations 40   # the documented run
     python bench/bench_loop.py --tasks-per-stage 2 --heldout 2 --iterations 6    # a smoke run
 
-Runs ``m2 loop``'s stages (m2/loop.py) in a fresh store with the CPU scorers and writes
+Runs ``m2 loop``'s stages (trainer/loop.py) in a fresh store with the CPU scorers and writes
 the "Model-in-the-loop" section of docs/BENCHMARKS.md: per stage, the held-out mining
 success ratio (judge's verdict) on the held-out templates and on the held-out app's templates
 apart, the ground-truth-confirmed success ratio, data quality,
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import command_line, write_section  # noqa: E402
 from m2store import Store  # noqa: E402
-from m2.loop import Loop, LoopConfig, plot, table  # noqa: E402
+from trainer.loop import Loop, LoopConfig, plot, table  # noqa: E402
 
 
 def main() -> None:

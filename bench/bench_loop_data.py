@@ -5,7 +5,7 @@ plus in-distribution demonstrations (the ceiling), measured on the loop's held-o
     python bench/bench_loop_data.py --iterations 40                        # the documented run
     python bench/bench_loop_data.py --tasks-per-stage 10 --seeds 1         # a smoke run
 
-It runs the loop's mining stages (m2/loop.py, ``basic,complex,recycled``) in a fresh store,
+It runs the loop's mining stages (trainer/loop.py, ``basic,complex,recycled``) in a fresh store,
 then trains the action and process scorers exactly as the loop retrains them (from the hand-set
 weights, warm start's recipe) on:
 
@@ -36,10 +36,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import command_line, write_section  # noqa: E402
 from evaluation.ground_truth import confirmed  # noqa: E402
-from m2.loop import Loop, LoopConfig, group_of, heldout_tasks, warmup_tasks  # noqa: E402
+from trainer.loop import Loop, LoopConfig, group_of, heldout_tasks, warmup_tasks  # noqa: E402
 from m2store import Store  # noqa: E402
-from miner.agents.offline.features import HAND_JUDGE_WEIGHTS, HAND_WEIGHTS  # noqa: E402
-from miner.phone import instantiate  # noqa: E402
+from m2agents.offline.features import HAND_JUDGE_WEIGHTS, HAND_WEIGHTS  # noqa: E402
+from environments.phone import instantiate  # noqa: E402
 from trainer import scorers as S  # noqa: E402
 
 

@@ -43,7 +43,7 @@ from evaluation.ground_truth import confirmed  # noqa: E402
 from miner.search import Agents, SearchConfig  # noqa: E402
 
 BANDS = ((1, 3), (4, 6), (7, 9), (10, 12), (13, 15))
-BASELINE = "dd0e6a8"  # the agents before this change (the package miner/agents/offline/)
+BASELINE = "dd0e6a8"  # the agents before this change (the package m2agents/offline/)
 
 
 def band_of(length: int) -> str:
@@ -52,25 +52,25 @@ def band_of(length: int) -> str:
 
 def baseline_module(rev: str):
     """The offline agents of revision ``rev``, imported from git under another name: the one
-    module ``miner/agents/offline.py`` of older revisions, or the package ``miner/agents/offline/``
+    module ``m2agents/offline.py`` of older revisions, or the package ``m2agents/offline/``
     (its modules copied with their imports of one another renamed, and its ``weights.json``)."""
     def show(path: str) -> subprocess.CompletedProcess:
         return subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"], capture_output=True)
 
     tmp = Path(tempfile.mkdtemp(prefix="m2-baseline-"))
-    single = show("miner/agents/offline.py")
+    single = show("m2agents/offline.py")
     if single.returncode == 0:
         path = tmp / "offline_baseline.py"
         path.write_bytes(single.stdout)
     else:
-        names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", f"{rev}:miner/agents/offline"],
+        names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", f"{rev}:m2agents/offline"],
                                check=True, capture_output=True, text=True).stdout.split()
         pkg = tmp / "offline_baseline"
         pkg.mkdir()
         for name in names:
-            data = show(f"miner/agents/offline/{name}").stdout
+            data = show(f"m2agents/offline/{name}").stdout
             if name.endswith(".py"):
-                data = data.replace(b"miner.agents.offline.", b"offline_baseline.")
+                data = data.replace(b"m2agents.offline.", b"offline_baseline.")
             (pkg / name).write_bytes(data)
         path = pkg / "__init__.py"
     sys.path.insert(0, str(tmp))
@@ -88,7 +88,7 @@ def agents_of(module, k: int, *, learned: dict | None = None) -> Agents:
     if learned is None:
         infer, orchestra, judge = module.offline_agents()
     else:
-        from miner.agents.embedding import get_embedder
+        from m2agents.embedding import get_embedder
 
         inf, jud = learned["infer"], learned["judge"]
         scorer = module.ResidualScorer(dict(zip(inf["features"], inf["weights"])), inf.get("hidden"))
@@ -101,7 +101,7 @@ def agents_of(module, k: int, *, learned: dict | None = None) -> Agents:
 
 
 def mine_one(task, agents: Agents, config: SearchConfig) -> dict:
-    from miner.phone import VirtualPhone
+    from environments.phone import VirtualPhone
 
     phone = VirtualPhone(seed=task.seed)
     phone.renderer.encode = lambda ops: b""  # the offline agents never look at pixels
@@ -179,9 +179,9 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from miner.agents import offline
-    from miner.agents.embedding import get_embedder
-    from miner.phone import TASKS, instantiate
+    from m2agents import offline
+    from m2agents.embedding import get_embedder
+    from environments.phone import TASKS, instantiate
 
     emb = get_embedder()
     emb.similarity("warm up", ["the model", "loads once, before any timing"])

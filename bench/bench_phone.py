@@ -24,8 +24,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from PIL import Image  # noqa: E402
 
 import PIL  # noqa: E402
-from miner.phone import TASKS, VirtualPhone, instantiate, reference_solution  # noqa: E402
-from miner.phone.render import Renderer  # noqa: E402
+from environments.phone import TASKS, VirtualPhone, instantiate, reference_solution  # noqa: E402
+from environments.phone.render import Renderer  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOC = os.path.join(ROOT, "docs", "BENCHMARKS.md")

@@ -1,7 +1,7 @@
 """Mining throughput on a pool of N virtual phones, in process and on Ray (issue 11).
 
 Every agent is the OpenAI-compatible backend talking to a loopback model server
-(:mod:`miner.agents.loopback`) whose answers take ``--latency`` seconds, as a served model's
+(:mod:`m2agents.loopback`) whose answers take ``--latency`` seconds, as a served model's
 do, and are the simulated agents' answers for the request's intent, history and screen
 (read from the real protocol: text and screenshot); the devices are virtual phones.  For N = 1, 2, 4, 8, 16 devices the pool mines N trees
 (one per device) for ``--iterations`` iterations each; iterations/s is the committed
@@ -31,9 +31,9 @@ from _report import command_line, write_section  # noqa: E402
 
 from m2store import Store  # noqa: E402
 from miner import config as mconfig  # noqa: E402
-from miner.agents.loopback import LoopbackProcess, SimulatedModel  # noqa: E402
-from miner.devices import DeviceSpec  # noqa: E402
-from miner.phone import VirtualPhone, instantiate, list_templates  # noqa: E402
+from m2agents.loopback import LoopbackProcess, SimulatedModel  # noqa: E402
+from environments.devices import DeviceSpec  # noqa: E402
+from environments.phone import VirtualPhone, instantiate, list_templates  # noqa: E402
 from miner.pool import Device, DevicePool  # noqa: E402
 from miner.search import SearchConfig  # noqa: E402
 
@@ -159,7 +159,7 @@ def main() -> None:
         f"Every agent is the OpenAI-compatible backend on a loopback model server (a process of its own) answering after {args.latency} s "
         f"(max_concurrency {args.concurrency}); K = {args.k}, {args.iterations} iterations per tree, one tree per "
         f"virtual phone; durable store (fsync per commit). `threads`: one process, a thread per device, the one writer "
-        f"a process of its own (miner.writer.WriterProcess); `ray`: a local Ray instance, an actor per device, the "
+        f"a process of its own (m2store.writer.WriterProcess); `ray`: a local Ray instance, an actor per device, the "
         f"driver's writer process the one writer. Baseline N = 1 "
         f"in process measured first and last in the same run ({first['rate']:.3f} and {last['rate']:.3f} it/s; "
         f"mean {base['threads']:.3f}). The trees differ in cost (the simulated agents' answers depend on the task: how "

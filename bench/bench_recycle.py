@@ -38,7 +38,7 @@ from _report import command_line, write_section  # noqa: E402
 from m2store import Store  # noqa: E402
 from m2store.projections import refresh, verify  # noqa: E402
 from miner import config as mconfig  # noqa: E402
-from miner.phone import instantiate  # noqa: E402
+from environments.phone import instantiate  # noqa: E402
 from miner.session import MiningSession  # noqa: E402
 from evaluation.recycling import check  # noqa: E402
 from evaluation.diversity import IntentSets, intent_sets, measure, tsne_plot  # noqa: E402

@@ -4,8 +4,8 @@ and what reading sharded stores together with DuckDB ATTACH costs.
 1. Commit rate: ``--producers`` threads hand realistic MCTS iteration batches
    (:func:`m2store.synthetic.tree_batches`, ~8 events each) to one writer over a durable
    store (one transaction and one WAL fsync per iteration), as many devices would: the
-   writer thread (:class:`miner.writer.Writer`) and the writer process
-   (:class:`miner.writer.WriterProcess`, what a pool uses); iterations/s is what one writer
+   writer thread (:class:`m2store.writer.Writer`) and the writer process
+   (:class:`m2store.writer.WriterProcess`, what a pool uses); iterations/s is what one writer
    sustains with nothing else to do.  Baseline: the same batches appended from one thread
    straight to ``Store.append``.
 2. Shards: the same events in one store, and split over ``--shards`` stores (one per
@@ -34,7 +34,7 @@ from _report import command_line, write_section  # noqa: E402
 
 from m2store import Store  # noqa: E402
 from m2store.synthetic import tree_batches  # noqa: E402
-from miner.writer import Writer, WriterProcess  # noqa: E402
+from m2store.writer import Writer, WriterProcess  # noqa: E402
 
 
 def _trees(n_trees: int, iterations: int, seed: int = 0):

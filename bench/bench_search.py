@@ -6,7 +6,7 @@
     python bench/bench_search.py --tasks 4 --quick     # a smoke run, writes nothing
 
 Every tree runs the real search (``miner.search``, ``miner.session.MiningSession``) on the
-real virtual phone with the ``simulated`` agents (``miner.agents.simulated``: hit rate,
+real virtual phone with the ``simulated`` agents (``m2agents.simulated``: hit rate,
 duplicates, ranking accuracy, judge precision/recall and process-reward separation set by
 parameters).  Only the event log is kept in memory (the DuckDB store is measured in
 bench_store.py), and the phone paints no screenshots (the simulated agents read none).
@@ -36,9 +36,9 @@ from _report import DOC, command_line, write_section  # noqa: E402
 from m2store import Store  # noqa: E402
 from m2store.blobs import sha256  # noqa: E402
 from miner import config as mconfig  # noqa: E402
-from miner.actions import action_from_json  # noqa: E402
-from miner.agents.simulated import Quality  # noqa: E402
-from miner.phone import SolutionError, instantiate, list_templates  # noqa: E402
+from m2core.actions import action_from_json  # noqa: E402
+from m2agents.simulated import Quality  # noqa: E402
+from environments.phone import SolutionError, instantiate, list_templates  # noqa: E402
 from miner.search import SearchConfig  # noqa: E402
 from miner.session import MiningSession  # noqa: E402
 
@@ -510,7 +510,7 @@ def efficiency_text(args, notes, table_text, ups, speed, sources) -> str:
     if sources:
         cmds = "Commands: " + "; ".join(f"`{json.loads(Path(f).read_text())['command']}`" for f in sources) + \
             f"; then `{command_line()}`."
-    return ("The paper's figure 5, measured with simulated agents (`miner.agents.simulated`) on the virtual "
+    return ("The paper's figure 5, measured with simulated agents (`m2agents.simulated`) on the virtual "
             "phone. Within a row every variant had the same model-call budget per tree (`--max-calls`); vanilla "
             "also ran with larger budgets where noted, so that a figure it never reached is a meaningful lower "
             "bound.\n\n" + table_text +

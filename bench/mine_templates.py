@@ -92,16 +92,16 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from miner.agents.embedding import get_embedder
-    from miner.agents.offline import offline_agents
-    from miner.phone import VirtualPhone
-    from miner.phone import TASKS, instantiate
+    from m2agents.embedding import get_embedder
+    from m2agents.offline import offline_agents
+    from environments.phone import VirtualPhone
+    from environments.phone import TASKS, instantiate
 
     get_embedder()
     infer, orchestra, judge = offline_agents()
     if args.hand_judge or args.judge_bias:
-        from miner.agents.offline import JUDGE_WEIGHTS, OfflineJudgeAgent
-        from miner.agents.offline.features import HAND_JUDGE_WEIGHTS
+        from m2agents.offline import JUDGE_WEIGHTS, OfflineJudgeAgent
+        from m2agents.offline.features import HAND_JUDGE_WEIGHTS
 
         w = dict(HAND_JUDGE_WEIGHTS if args.hand_judge else JUDGE_WEIGHTS)
         w["bias"] += args.judge_bias

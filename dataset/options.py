@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import Any
 
-from m2.errors import UsageError
+from m2core.errors import UsageError
 
 
 _SPLIT_NAME = re.compile(r"^[A-Za-z0-9_-]+$")

@@ -5,7 +5,7 @@ view (every root-to-node path whose last node the JudgeAgent judged ``success``;
 ``include_recycled`` also the ``source = 'recycled'`` rows the intent recycler adds), joins
 each step with what the log knows about it — the candidate's thought (``candidates`` joined
 on the child's candidate index), the UI element the action hit (the step's UI blob parsed
-with :func:`miner.uitree.parse_uiautomator_xml`, then :func:`miner.environment.element_at`)
+with :func:`m2core.uitree.parse_uiautomator_xml`, then :func:`m2core.environment.element_at`)
 — and, for the preference and judge formats, the **wrong branches** beside each step:
 siblings that were executed and judged ``failure``, could not be executed, or got a process
 reward below :data:`REJECT_BELOW`, and candidates that did not parse.
@@ -21,8 +21,8 @@ import orjson
 import recycler.events  # noqa: F401  (the recycling catalog: recycled trajectories come from its projection)
 from m2store import Store
 from m2store.errors import UnknownTree
-from miner.environment import element_at
-from miner.uitree import UITreeError, parse_uiautomator_xml
+from m2core.environment import element_at
+from m2core.uitree import UITreeError, parse_uiautomator_xml
 from dataset.model import Branch, ScreenRecord, Trajectory, TrajectoryStep
 from dataset.options import DEFAULT_SPLIT_NAME, ExportError, ExportOptions, parse_since
 
@@ -100,7 +100,7 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
     params: list[Any] = []
     if not opts.include_recycled:
         where.append("t.source = 'mined'")
-    if not opts.include_simulated:  # see miner.agents.simulated: such trees measure the search, not data
+    if not opts.include_simulated:  # see m2agents.simulated: such trees measure the search, not data
         where.append("NOT coalesce(TRY_CAST(p.agents ->> '$.simulated' AS BOOLEAN), false)")
     if opts.trees:
         ids = _resolve_trees(store, opts.trees)

@@ -1,5 +1,5 @@
 """Intent diversity: the original and the recycled intents embedded with the packaged
-sentence model (all-MiniLM-L6-v2, :func:`miner.agents.embedding.get_embedder`), their
+sentence model (all-MiniLM-L6-v2, :func:`m2agents.embedding.get_embedder`), their
 dispersion (mean pairwise cosine distance), and a t-SNE picture like the paper's figure 1
 (right)."""
 
@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from m2store import Store
-from miner.agents.embedding import get_embedder
+from m2agents.embedding import get_embedder
 
 
 @dataclass(frozen=True)

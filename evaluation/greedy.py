@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-from miner.agents.base import Step
+from m2core.agents import Step
 
 
 def run_episode(phone, task, infer, judge, max_steps: int, log: Callable[[str], None] | None = None) -> dict[str, Any]:

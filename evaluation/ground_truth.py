@@ -7,9 +7,9 @@ fresh phone, leave the phone in a state that the task's ground-truth check accep
 from __future__ import annotations
 
 from m2store.reducer import TreeState
-from miner.actions import action_from_json
-from miner.environment import Task
-from miner.phone import VirtualPhone
+from m2core.actions import action_from_json
+from m2core.environment import Task
+from environments.phone import VirtualPhone
 
 
 def replay_path(state: TreeState, node_id: int, task: Task, width: int = 1080, height: int = 2400):

@@ -22,7 +22,7 @@ from typing import Any
 
 from evaluation import ground_truth
 from m2store import Store
-from miner.environment import Task, ui_hash
+from m2core.environment import Task, ui_hash
 
 
 @dataclass

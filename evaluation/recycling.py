@@ -27,8 +27,8 @@ from typing import Any
 
 from evaluation.ground_truth import replay_path
 from m2store.reducer import TreeState
-from miner.environment import Task
-from miner.phone.apps import APPS
+from m2core.environment import Task
+from environments.phone.apps import APPS
 
 KIND_WORDS: dict[str, tuple[str, ...]] = {
     "setting_changed": ("turn", "set", "switch", "enable", "disable", "change", "make", "rename", "increase",

@@ -47,11 +47,11 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from dataset.formats.androidcontrol import BUTTON_OF, SCROLL_TO_FINGER
-from m2.errors import UsageError
-from miner.actions import Action, ActionError, action_from_json, parse_action, swipe_direction
-from miner.agents.base import Step as AgentStep
-from miner.environment import Observation, element_at
-from miner.uitree import UITreeError, parse_uiautomator_xml
+from m2core.errors import UsageError
+from m2core.actions import Action, ActionError, action_from_json, parse_action, swipe_direction
+from m2core.agents import Step as AgentStep
+from m2core.environment import Observation, element_at
+from m2core.uitree import UITreeError, parse_uiautomator_xml
 
 TYPES = ("click", "long_press", "swipe", "type", "system_button", "wait", "terminate", "open", "key")
 

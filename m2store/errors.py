@@ -1,5 +1,5 @@
 """The store's errors.  Every one a user can cause is a :class:`StoreError` whose message is
-one line that says what is wrong and what to do (an :class:`m2.errors.M2Error`); the CLI prints it and exits non-zero.
+one line that says what is wrong and what to do (an :class:`m2core.errors.M2Error`); the CLI prints it and exits non-zero.
 
     StoreError
     ├── StoreNotFound        no store at the path
@@ -16,7 +16,7 @@ one line that says what is wrong and what to do (an :class:`m2.errors.M2Error`);
 
 from __future__ import annotations
 
-from m2.errors import StoreError  # the kind; m2.errors draws the whole hierarchy
+from m2core.errors import StoreError  # the kind; m2core.errors draws the whole hierarchy
 
 
 class StoreNotFound(StoreError):

@@ -248,7 +248,7 @@ class Store:
     @contextlib.contextmanager
     def handed_over(self) -> Iterator[Path]:
         """Close the connection for the duration, so that another process (the pool's writer
-        process, :class:`miner.writer.WriterProcess`) can open the store and own it; reopen it
+        process, :class:`m2store.writer.WriterProcess`) can open the store and own it; reopen it
         afterwards, caught up with what that process appended.  Yields the store's root.
         DuckDB lets one process at a time hold a database for writing: while handed over,
         this object writes and reads nothing (its blobs directory stays usable)."""

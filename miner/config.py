@@ -26,7 +26,7 @@ search parameters, and the factories that build them.
     backend = "offline"
 
 The ``simulated`` backend (virtual phone only; agents of set quality that read ground
-truth through the phone's oracle, to measure the search — see ``miner.agents.simulated``)
+truth through the phone's oracle, to measure the search — see ``m2agents.simulated``)
 takes its quality from keys of each role's table::
 
     [[agents.infer]]
@@ -51,7 +51,7 @@ agents that read no pixels, such as the simulated ones).
 
 A pool of devices and the engine::
 
-    [[devices]]             # optional: mine on a pool of devices at once (see miner.devices)
+    [[devices]]             # optional: mine on a pool of devices at once (see environments.devices)
     serial = "emulator-5554"
 
     engine = "ray"          # optional, at the top: an actor per device on a Ray cluster
@@ -67,12 +67,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from m2 import configfile
-from m2.errors import ConfigError, DeviceError
-from miner.adb import AdbEnvironment
-from miner.agents import backends
-from miner.devices import DeviceSpecError, device_specs
-from miner.phone import VirtualPhone
+from m2core import configfile
+from m2core.errors import ConfigError, DeviceError
+from environments.adb import AdbEnvironment
+from m2agents import backends
+from environments.devices import DeviceSpecError, device_specs
+from environments.phone import VirtualPhone
 from miner.search import Agents, SearchConfig
 
 
@@ -83,7 +83,7 @@ class MiningConfig:
     agents: dict[str, Any] = field(default_factory=lambda: {
         "infer": [{"backend": "offline"}], "orchestra": {"backend": "offline"}, "judge": {"backend": "offline"}})
     seed: int = 0
-    devices: list[dict[str, Any]] = field(default_factory=list)  # a pool (miner.devices); empty: one device
+    devices: list[dict[str, Any]] = field(default_factory=list)  # a pool (environments.devices); empty: one device
     engine: str = "threads"  # threads (one process) | ray (an actor per device: miner.ray_engine)
     ray: str = "auto"  # the Ray cluster's address, with engine = "ray"
 

@@ -6,14 +6,14 @@ in a thread of its own: model calls and device calls are I/O, so the threads ove
 it matters.  The search is the session's own loop (``MiningSession.search`` over
 ``miner.search.iteration``), unchanged: a tree mined in a pool is the tree mined alone.
 
-One writer owns the store (:mod:`miner.writer`; by default a process of its own, to which the
+One writer owns the store (:mod:`m2store.writer`; by default a process of its own, to which the
 store is handed over for the run): every append of every device goes through it, one
 transaction per iteration, with the tree's expected version checked as always.
 The run stream records the pool (``pool_started``), which device works on which tree
 (``tree_assigned``) and which device left the pool (``device_quarantined``); ``m2 status``
 reads the live state back from these and the trees' own events.
 
-A device is health-checked (:func:`miner.devices.healthy`) before it takes a tree and
+A device is health-checked (:func:`environments.devices.healthy`) before it takes a tree and
 whenever an iteration it produced holds an environment failure or an error.  If the check
 keeps failing, the iteration in flight is dropped (it was never appended), the device is
 quarantined, and its tree goes back to the queue: the next device folds it from the log
@@ -32,17 +32,17 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-from m2.errors import PoolError
+from m2core.errors import PoolError
 from m2store import Store
 from m2store import events as store_events
 from m2store.reducer import TreeState, fold
 from m2store.store import AppendResult, new_tree_id
-from miner.devices import DeviceSpec, healthy
+from environments.devices import DeviceSpec, healthy
 from miner import config as mconfig
-from miner.environment import Environment, Task
+from m2core.environment import Environment, Task
 from miner.search import Agents, SearchConfig
 from miner.session import MiningSession, RunSummary, TreeResult, trees_of_run
-from miner.writer import Writer, WriterProcess, WriterView
+from m2store.writer import Writer, WriterProcess, WriterView
 
 
 SWITCH_INTERVAL_S = 0.0001
@@ -121,7 +121,7 @@ class DevicePool:
     health_attempts: int = 3
     health_delay_s: float = 0.2
     engine: str = "threads"
-    # the one writer in a process of its own (False: a thread of this one; see miner.writer)
+    # the one writer in a process of its own (False: a thread of this one; see m2store.writer)
     writer_process: bool = True
     stopping: threading.Event = field(default_factory=threading.Event)
 

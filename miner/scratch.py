@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from m2store import events as store_events
 from m2store.events import RecordedEvent
 from m2store.reducer import TreeState, apply
-from miner.environment import Environment, Task
+from m2core.environment import Environment, Task
 from miner.search import Agents, SearchConfig, SearchContext, iteration
 
 

@@ -44,9 +44,9 @@ from typing import Any, Protocol, Sequence
 
 from m2store import events as E
 from m2store.reducer import ROOT, Node, TreeState, child_node
-from miner.actions import ActionError, action_from_json, format_action
-from miner.agents.base import Candidate, InferAgent, JudgeAgent, OrchestraAgent, Step, Usage
-from miner.environment import DeviceError, DivergenceError, Environment, Observation, Task
+from m2core.actions import ActionError, action_from_json, format_action
+from m2core.agents import Candidate, InferAgent, JudgeAgent, OrchestraAgent, Step, Usage
+from m2core.environment import DeviceError, DivergenceError, Environment, Observation, Task
 
 @dataclass(frozen=True)
 class SearchConfig:

@@ -23,9 +23,9 @@ from m2store import events as E
 from m2store import runs
 from m2store.reducer import TreeState, commit, fold
 from m2store.store import new_tree_id
-from miner.environment import DeviceError, Environment, Observation, Task
+from m2core.environment import DeviceError, Environment, Observation, Task
 from miner.search import Agents, SearchConfig, SearchContext, iteration, stop_reason
-from miner.uitree import parse_uiautomator_xml, to_uiautomator_xml
+from m2core.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
 # where m2's own modules live: tracebacks name frames relative to it
 _ROOT = Path(__file__).resolve().parents[1]

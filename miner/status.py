@@ -15,7 +15,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from m2.errors import NotFound
+from m2core.errors import NotFound
 from m2store import Store
 from m2store.runs import fold as fold_run
 

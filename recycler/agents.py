@@ -26,10 +26,10 @@ import time
 from dataclasses import dataclass
 from typing import Any, Mapping, Protocol
 
-from m2.errors import ConfigError
-from miner import prompts
-from miner.agents import backends, qwen
-from miner.agents.base import Step, Usage
+from m2core.errors import ConfigError
+from m2core import prompts
+from m2agents import backends, qwen
+from m2core.agents import Step, Usage
 from recycler.reading import PathReading, CandidatePath, norm, read_path
 
 DEFAULT_MIN_SCORE = 0.5

@@ -14,13 +14,13 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
-from miner.actions import Action
-from miner.agents.offline import screen as screen_words
-from miner.agents.offline.screen import app_name_of, is_chrome, is_key
-from miner.environment import Observation, UIElement, element_at
+from m2core.actions import Action
+from m2agents.offline import screen as screen_words
+from m2agents.offline.screen import app_name_of, is_chrome, is_key
+from m2core.environment import Observation, UIElement, element_at
 
 _SWITCH = re.compile(r"switch|checkbox|toggle", re.I)
-# the word lists are the one screen reader's (miner.agents.offline.screen), shared by every reader
+# the word lists are the one screen reader's (m2agents.offline.screen), shared by every reader
 _SUBMIT, _CANCEL, _ERROR, _LOADING, _NAV_UP, _CREATE = screen_words.SUBMIT, screen_words.CANCEL, screen_words.ERROR, \
     screen_words.LOADING, screen_words.NAV_UP, screen_words.CREATE
 # a control that names a price commits to paying it ("Upgrade for $1.99/month"), whatever its verb

@@ -23,18 +23,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
-from m2 import configfile
-from m2.errors import UsageError
+from m2core import configfile
+from m2core.errors import UsageError
 from m2store import Store
 from m2store import events as store_events
 from m2store.errors import ConcurrencyConflict
 from m2store.reducer import ROOT, TreeState
-from miner.actions import action_from_json
-from miner.agents import backends
+from m2core.actions import action_from_json
+from m2agents import backends
 from miner import search
-from miner.agents.base import Step
+from m2core.agents import Step
 from miner.session import UIXmlCodec
-from miner.environment import Observation
+from m2core.environment import Observation
 from recycler import events as recycling_events
 from recycler.agents import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
 from recycler.reading import PathStep, CandidatePath, norm, read_path, read_screen

@@ -101,6 +101,6 @@ def mined_copy(mined_store, tmp_path):
 def tiny_qwen(tmp_path_factory):
     """A tiny random Qwen2.5-VL checkpoint, built once (its directory is only read)."""
     pytest.importorskip("transformers")
-    from miner.agents.tiny_qwen import build_tiny_qwen25vl
+    from m2agents.tiny_qwen import build_tiny_qwen25vl
 
     return build_tiny_qwen25vl(tmp_path_factory.mktemp("tiny-qwen") / "model", seed=0)

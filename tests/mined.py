@@ -20,8 +20,8 @@ class UnsureInfer:
     name = "unsure-infer"
 
     def propose(self, intent, observation, history, previous):
-        from miner.actions import ActionError, parse_action
-        from miner.agents.base import Candidate
+        from m2core.actions import ActionError, parse_action
+        from m2core.agents import Candidate
 
         raw = "Thought: I am not sure what to do here.\nAction: look around"
         try:
@@ -37,7 +37,7 @@ def mine_store(store_dir, tasks=TASKS, iterations=10, first=0):
     (created, or added to: ``first`` continues a list mined before)."""
     from m2store import Store
     from miner import config as mconfig
-    from miner.phone import instantiate
+    from environments.phone import instantiate
     from miner.search import SearchConfig
     from miner.session import MiningSession
 

@@ -1,4 +1,4 @@
-"""The action parser, smart_resize and action equivalence (miner/actions.py)."""
+"""The action parser, smart_resize and action equivalence (m2core/actions.py)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from miner.actions import (ACTION_TYPES, Action, ActionError, equivalent, format_action, parse_action,
+from m2core.actions import (ACTION_TYPES, Action, ActionError, equivalent, format_action, parse_action,
                            smart_resize, swipe_direction, to_device, to_model)
-from miner.environment import UIElement
+from m2core.environment import UIElement
 
 coord = st.tuples(st.integers(0, 5000), st.integers(0, 5000))
 words = st.text(min_size=1, max_size=40).filter(lambda s: s.strip())

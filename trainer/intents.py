@@ -2,7 +2,7 @@
 
 * **basic intents** per app, from the app's home screen: offline, from the screen's element
   labels and simple templates of GUI verbs; with an MLLM (an agent with ``ask()``: the
-  OpenAI-compatible or transformers backend), through ``miner/prompts/intent_basic.txt``;
+  OpenAI-compatible or transformers backend), through ``m2core/prompts/intent_basic.txt``;
 * **conditional rewriting**: concrete values (dates, places, items, amounts, names) in place
   of the generic ones; offline, values *seen on the app's screens* are substituted;
 * **complex intents** that combine two intents or add a condition (offline: joining two
@@ -23,11 +23,11 @@ import re
 from dataclasses import dataclass
 from typing import Any, Protocol, Sequence
 
-from m2.errors import UsageError
-from miner.agents.offline.screen import is_chrome, is_key, read_screen
-from miner.environment import Observation, Task
-from miner.phone import VirtualPhone, list_apps
-from miner.prompts import load
+from m2core.errors import UsageError
+from m2agents.offline.screen import is_chrome, is_key, read_screen
+from m2core.environment import Observation, Task
+from environments.phone import VirtualPhone, list_apps
+from m2core.prompts import load
 
 
 class IntentError(UsageError):

@@ -1,7 +1,7 @@
 """The CPU path of training: the offline agents' small torch scorers, trained on mined data.
 
 The offline InferAgent (and the OrchestraAgent, which ranks with the same scorer) scores every
-option a screen affords with a linear model over :data:`miner.agents.offline.FEATURES`; the
+option a screen affords with a linear model over :data:`m2agents.offline.FEATURES`; the
 offline JudgeAgent's process logit is a linear model over ``JUDGE_FEATURES``.  Both start
 from the hand-tuned weights and are trained here from the log, the same data the LoRA path
 exports:
@@ -11,7 +11,7 @@ exports:
   on one (judged failure, could not be executed, judged lower, or not tried).  Each
   child's action is matched to the option the agent enumerates on the parent's screen
   (``OfflineInferAgent.rank`` → options with their feature vectors,
-  :func:`miner.actions.equivalent`).  Loss: softmax cross-entropy of the positive among
+  :func:`m2core.actions.equivalent`).  Loss: softmax cross-entropy of the positive among
   the decision's options, plus an L2 pull towards the starting weights.
 * **process scorer** — *valid* = every executed step of a success path, *invalid* = the
   executed wrong branches beside them.  Logistic regression on the judge's features.
@@ -23,7 +23,7 @@ that feature.
 A scorer file is ``torch.save`` of ``{"kind": "infer" | "judge", "features": [...],
 "state_dict": ..., "metrics": ...}``; ``[agents.infer] backend = "offline"
 scorer = "infer.pt"`` (and ``[agents.judge] ... scorer = "judge.pt"``) loads it
-(:func:`miner.agents.scorer_file.load`).
+(:func:`m2agents.scorer_file.load`).
 """
 
 from __future__ import annotations
@@ -39,20 +39,20 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from m2.errors import UsageError
+from m2core.errors import UsageError
 from miner import scratch
-from miner.actions import Action, action_from_json, equivalent
-from miner.agents import offline
-from miner.agents.base import Step
-from miner.agents.offline import JUDGE_WEIGHTS, WEIGHTS, OfflineOrchestraAgent
-from miner.agents.offline.features import (FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES, LEARNED,
+from m2core.actions import Action, action_from_json, equivalent
+from m2agents import offline
+from m2core.agents import Step
+from m2agents.offline import JUDGE_WEIGHTS, WEIGHTS, OfflineOrchestraAgent
+from m2agents.offline.features import (FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES, LEARNED,
                                           LinearScorer, ResidualScorer, hidden_of, residual_module)
-from miner.agents.offline.intent import norm, parse_intent
-from miner.agents.offline.screen import inside
-from miner.agents.scorer_file import load as load_scorer_file
-from miner.agents.scorer_file import save  # noqa: F401  (trainer.scorers.save: the trainer writes scorer files)
-from miner.environment import element_at
-from miner.phone import TASKS, VirtualPhone, instantiate, reference_solution
+from m2agents.offline.intent import norm, parse_intent
+from m2agents.offline.screen import inside
+from m2agents.scorer_file import load as load_scorer_file
+from m2agents.scorer_file import save  # noqa: F401  (trainer.scorers.save: the trainer writes scorer files)
+from m2core.environment import element_at
+from environments.phone import TASKS, VirtualPhone, instantiate, reference_solution
 from miner.search import Agents, SearchConfig, history
 from miner.session import UIXmlCodec
 
@@ -614,7 +614,7 @@ def warm_start(tasks: Sequence[Any], *, hyper: ScorerHyper | None = None,
 
 def save_weights(learned: dict[str, Any], path: str | Path) -> Path:
     """Write learned weights as JSON (atomically): the offline agents' defaults when it is
-    ``miner/agents/offline/weights.json``."""
+    ``m2agents/offline/weights.json``."""
     p = Path(path)
     tmp = p.with_suffix(p.suffix + ".tmp")
     tmp.write_text(json.dumps(learned, indent=1, sort_keys=True) + "\n", encoding="utf-8")

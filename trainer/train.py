@@ -25,9 +25,9 @@ from typing import Any, Sequence
 from dataset import ExportOptions
 from dataset.export import export
 from dataset.formats.prompting import IMAGE_TAG
-from m2.errors import UsageError
+from m2core.errors import UsageError
 from m2store.projections import refresh
-from miner.agents.hf_backend import chat_template, processor_class
+from m2agents.hf_backend import chat_template, processor_class
 from trainer.events import TrainingRun
 
 

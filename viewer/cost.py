@@ -45,8 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence
 
-from m2 import configfile
-from m2.errors import UsageError
+from m2core import configfile
+from m2core.errors import UsageError
 from m2store import Store
 from m2store.reducer import TreeState
 from recycler.events import RecyclingState, fold

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
-from miner.actions import action_from_json, swipe_direction
+from m2core.actions import action_from_json, swipe_direction
 from dataset.model import Trajectory
 from dataset.options import ExportOptions
 from dataset.writer import DatasetWriter, by_split

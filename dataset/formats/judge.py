@@ -14,7 +14,7 @@
 
 Record: ``id``, ``tree_id``, ``node_id``, ``label``, ``action_type``, ``kind``
 (``positive`` | ``failed`` | ``low_reward``), ``reward`` (the miner's), ``messages`` (system,
-user with ``<image>`` + the process prompt of ``miner/prompts/process.txt``, assistant =
+user with ``<image>`` + the process prompt of ``m2core/prompts/process.txt``, assistant =
 the label) and ``images`` — ms-swift's layout, the same prompt the JudgeAgent is asked.
 """
 

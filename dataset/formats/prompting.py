@@ -1,9 +1,9 @@
 """The InferAgent's prompt and answer for one step, exactly as the miner asks it.
 
 The system prompt, the user text and the coordinate space are those of
-:func:`miner.agents.qwen.infer_request` (``miner/prompts/infer_system.txt``,
+:func:`m2agents.qwen.infer_request` (``m2core/prompts/infer_system.txt``,
 ``infer_user.txt``, ``mobile_use_tool.txt``): the screen is the smart-resized image the
-model sees (:func:`miner.agents.qwen.model_size` of the device size within the model's
+model sees (:func:`m2agents.qwen.model_size` of the device size within the model's
 ``min_pixels``/``max_pixels``), the history is "Step 1: {...}; ..." in model pixels, and the
 only image is the current screenshot, placed before the text.  The answer is what the
 prompt asks for: a ``Thought:`` line (where the candidate recorded one), an ``Action:``
@@ -19,11 +19,11 @@ import functools
 import json
 from typing import Any, Sequence
 
-from miner import prompts
-from miner.actions import MAX_PIXELS, MIN_PIXELS, action_from_json, to_model
-from miner.agents import qwen
-from miner.agents.base import Step as AgentStep
-from miner.environment import Observation
+from m2core import prompts
+from m2core.actions import MAX_PIXELS, MIN_PIXELS, action_from_json, to_model
+from m2agents import qwen
+from m2core.agents import Step as AgentStep
+from m2core.environment import Observation
 
 IMAGE_TAG = "<image>"  # LLaMA-Factory's and ms-swift's image placeholder
 
@@ -48,7 +48,7 @@ def _screen_only(width: int, height: int) -> Observation:
 
 @functools.lru_cache(maxsize=65536)
 def _step_text(k: int, action: str, description: str, width: int, height: int, lo: int, hi: int) -> str:
-    """"Step k: {...}; " exactly as :func:`miner.agents.qwen.history_text` writes it."""
+    """"Step k: {...}; " exactly as :func:`m2agents.qwen.history_text` writes it."""
     screen = _screen_only(width, height)
     one = qwen.history_text([AgentStep(action=action_from_json(json.loads(action)), description=description,
                                        observation=screen)], screen, lo, hi)

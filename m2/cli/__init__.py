@@ -12,7 +12,7 @@ import click
 import recycler.events  # noqa: F401
 import trainer.events  # noqa: F401
 from m2.cli._common import UserError, run_cli
-from m2.errors import M2Error
+from m2core.errors import M2Error
 
 # name -> (module, attribute): a command's module is imported only when the command runs
 # (--help lists them from SUMMARIES), so `m2 sim ...` never loads the store or the models
@@ -61,7 +61,7 @@ SUMMARIES: dict[str, str] = {
 
 
 class M2Group(click.Group):
-    """Turns every user-facing error of the libraries (an :class:`~m2.errors.M2Error`) into
+    """Turns every user-facing error of the libraries (an :class:`~m2core.errors.M2Error`) into
     one clear line, exit status 1 (also under CliRunner); anything else is a bug and keeps
     its stack trace."""
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from m2.cli._common import UserError, echo_json, store_option
-from m2.loop import Loop, LoopConfig, plot, results_json, table
+from trainer.loop import Loop, LoopConfig, plot, results_json, table
 from m2store import Store
 
 

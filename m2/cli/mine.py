@@ -14,12 +14,12 @@ import click
 
 from m2.cli._common import UserError, echo_json, format_table, store_option
 from m2.cli._reading import open_for_reading
-from m2.errors import ConfigError, DeviceError
+from m2core.errors import ConfigError, DeviceError
 from m2store import Store
 from miner import config as mconfig
-from miner.devices import DeviceSpecError, device_specs, virtual_phones
-from miner.environment import Task
-from miner.phone import instantiate, list_templates
+from environments.devices import DeviceSpecError, device_specs, virtual_phones
+from m2core.environment import Task
+from environments.phone import instantiate, list_templates
 from miner.pool import build_pool
 from miner.ray_engine import build_ray_pool, connect
 from miner.session import MiningSession, run_to_resume

@@ -13,12 +13,12 @@ from typing import Iterator
 import click
 
 from m2.cli._common import UserError, echo_json
-from miner.actions import ActionError, parse_action
-from miner.phone import VirtualPhone, get_task, instantiate, list_templates, reference_solution
-from miner.phone.adbd import VirtualAdbDevice
-from miner.phone.adbd.faults import parse_spec
-from miner.phone.apps import APPS, app_by_name
-from miner.phone.fuzz import FuzzReport, fuzz
+from m2core.actions import ActionError, parse_action
+from environments.phone import VirtualPhone, get_task, instantiate, list_templates, reference_solution
+from environments.phone.adbd import VirtualAdbDevice
+from environments.phone.adbd.faults import parse_spec
+from environments.phone.apps import APPS, app_by_name
+from environments.phone.fuzz import FuzzReport, fuzz
 
 
 @click.group()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from m2.cli._common import UserError, echo_json, store_option
-from m2.errors import M2Error
+from m2core.errors import M2Error
 from m2store import Store
 from trainer.train import Hyper, LANGUAGE_LINEAR
 from trainer.train import train as run

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import pytest
 
-from miner.adb import AdbEnvironment
-from miner.phone.adbd import VirtualAdbDevice, virtual_packages
+from environments.adb import AdbEnvironment
+from environments.phone.adbd import VirtualAdbDevice, virtual_packages
 
 ADB = shutil.which("adb")  # .ci/install puts Debian's adb package in place
 

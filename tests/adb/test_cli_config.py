@@ -11,8 +11,8 @@ from click.testing import CliRunner
 
 from m2.cli import cli
 from miner import config as mconfig
-from miner.adb import AdbEnvironment
-from miner.phone.adbd import VirtualAdbDevice, virtual_packages
+from environments.adb import AdbEnvironment
+from environments.phone.adbd import VirtualAdbDevice, virtual_packages
 
 from .conftest import free_port
 

@@ -10,11 +10,11 @@ import socket
 import pytest
 from PIL import Image
 
-from miner.actions import Action
-from miner.adb import AdbEnvironment
-from miner.phone.adbd import VirtualAdbDevice
-from miner.environment import DeviceError
-from miner.phone import VirtualPhone, instantiate, reference_solution
+from m2core.actions import Action
+from environments.adb import AdbEnvironment
+from environments.phone.adbd import VirtualAdbDevice
+from m2core.environment import DeviceError
+from environments.phone import VirtualPhone, instantiate, reference_solution
 
 from .conftest import free_port
 

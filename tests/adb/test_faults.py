@@ -11,10 +11,10 @@ import pytest
 
 from m2store import Store
 from m2store.projections import verify
-from miner.phone.adbd.faults import FaultError, Faults, parse_spec
-from miner.environment import DeviceError
-from miner.actions import Action
-from miner.phone import instantiate
+from environments.phone.adbd.faults import FaultError, Faults, parse_spec
+from m2core.environment import DeviceError
+from m2core.actions import Action
+from environments.phone import instantiate
 from miner.search import Agents, SearchConfig
 from miner.session import MiningSession
 

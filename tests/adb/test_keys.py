@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from miner.adb import keys as K
+from environments.adb import keys as K
 
 printable = st.text(st.sampled_from(sorted(K.TYPABLE)), min_size=1, max_size=40)
 

@@ -15,7 +15,7 @@ import dataclasses
 import pytest
 
 from m2store import Store
-from miner.phone import VirtualPhone, instantiate
+from environments.phone import VirtualPhone, instantiate
 from miner.search import SearchConfig
 from miner.session import MiningSession
 
@@ -24,7 +24,7 @@ from ..miner.canon import canonical_trees
 
 def _agents():
     try:
-        from miner.agents import offline  # noqa: F401  (needs the embedding model's packages)
+        from m2agents import offline  # noqa: F401  (needs the embedding model's packages)
     except ImportError:
         offline = None
     if offline is not None:

@@ -9,8 +9,8 @@ import pytest
 from m2store import Store
 from m2store.projections import verify
 from m2store.runs import fold as fold_run
-from miner.devices import DeviceSpec
-from miner.phone import instantiate
+from environments.devices import DeviceSpec
+from environments.phone import instantiate
 from miner.pool import Device, DevicePool
 from miner.search import SearchConfig
 

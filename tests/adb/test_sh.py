@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from miner.phone.adbd.sh import Result, Shell
+from environments.phone.adbd.sh import Result, Shell
 
 
 def make_shell():

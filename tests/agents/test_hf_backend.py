@@ -9,13 +9,13 @@ import pytest
 
 from PIL import Image
 
-from miner.actions import Action
-from miner.agents import backends
-from miner.agents import hf_backend as hb
-from miner.agents import qwen
-from miner.agents.base import Candidate, Step
+from m2core.actions import Action
+from m2agents import backends
+from m2agents import hf_backend as hb
+from m2agents import qwen
+from m2core.agents import Candidate, Step
 from miner.config import ConfigError
-from miner.environment import Observation
+from m2core.environment import Observation
 from tests.optional import requires
 
 pytestmark = requires("torch", "transformers", extra="train")

@@ -15,11 +15,11 @@ pytest.importorskip("openai", reason="the openai extra is not installed (pip ins
 
 from m2store import Store
 from miner import config as mconfig
-from miner.actions import Action
-from miner.agents import qwen
-from miner.agents.base import Step
-from miner.agents.loopback import LoopbackModelServer, LoopbackProcess, SimulatedModel, _history
-from miner.phone import VirtualPhone, instantiate
+from m2core.actions import Action
+from m2agents import qwen
+from m2core.agents import Step
+from m2agents.loopback import LoopbackModelServer, LoopbackProcess, SimulatedModel, _history
+from environments.phone import VirtualPhone, instantiate
 from miner.search import SearchConfig
 from miner.session import MiningSession
 

@@ -9,11 +9,11 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from miner.actions import Action, equivalent, parse_action  # noqa: E402
-from miner.agents import offline  # noqa: E402
-from miner.agents.base import Candidate, Step  # noqa: E402
-from miner.agents.embedding import get_embedder  # noqa: E402
-from miner.environment import Observation, UIElement  # noqa: E402
+from m2core.actions import Action, equivalent, parse_action  # noqa: E402
+from m2agents import offline  # noqa: E402
+from m2core.agents import Candidate, Step  # noqa: E402
+from m2agents.embedding import get_embedder  # noqa: E402
+from m2core.environment import Observation, UIElement  # noqa: E402
 
 W, H = 1080, 2400
 
@@ -337,8 +337,8 @@ def test_process_reward_is_higher_closer_to_the_intent(embedder):
 # -- on the virtual phone ----------------------------------------------------------------------
 @pytest.mark.parametrize("template", ["settings.wifi", "settings.dnd", "launcher.open_app"])
 def test_greedy_offline_agents_solve_short_phone_tasks(embedder, template):
-    tasks = pytest.importorskip("miner.phone.solutions")
-    from miner.phone.phone import VirtualPhone
+    tasks = pytest.importorskip("environments.phone.solutions")
+    from environments.phone.phone import VirtualPhone
 
     infer, orchestra, judge = offline.offline_agents()
     task = tasks.instantiate(template, 0)

@@ -10,11 +10,11 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from miner.actions import Action  # noqa: E402
-from miner.agents.base import Step  # noqa: E402
-from miner.agents.offline import OfflineJudgeAgent, element_label  # noqa: E402
-from miner.environment import element_at  # noqa: E402
-from miner.phone import TASKS, VirtualPhone, instantiate, reference_solution  # noqa: E402
+from m2core.actions import Action  # noqa: E402
+from m2core.agents import Step  # noqa: E402
+from m2agents.offline import OfflineJudgeAgent, element_label  # noqa: E402
+from m2core.environment import element_at  # noqa: E402
+from environments.phone import TASKS, VirtualPhone, instantiate, reference_solution  # noqa: E402
 
 SEEDS = (0, 1, 2)
 
@@ -63,7 +63,7 @@ def test_judge_never_calls_an_incomplete_or_wrong_path_a_success(judge, template
 def _judged(judge, task, solve) -> tuple[str, bool]:
     """Drive ``solve`` on a fresh phone, then replay its steps to the judge: (its final status,
     whether the phone's ground truth passes)."""
-    from miner.phone.tasks.base import Driver
+    from environments.phone.tasks.base import Driver
 
     phone = VirtualPhone(seed=task.seed)
     phone.reset(task)
@@ -99,7 +99,7 @@ def _first_name_only(d, p):
 
 
 def _code_never_applied(d, p):  # the code typed into its field, its Apply never tapped
-    from miner.phone.tasks.shop import find_product
+    from environments.phone.tasks.shop import find_product
 
     d.open("Shop")
     find_product(d, p["query"], p["item"])

@@ -10,15 +10,15 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from miner.actions import Action  # noqa: E402
-from miner.agents import offline  # noqa: E402
-from miner.agents.base import Step  # noqa: E402
-from miner.agents.embedding import get_embedder  # noqa: E402
-from miner.agents.offline.context import Context  # noqa: E402
-from miner.agents.offline.intent import Value, app_hints, names_word, own_words, parse_intent  # noqa: E402
-from miner.agents.offline.options import _fit  # noqa: E402
-from miner.agents.offline.screen import value_in  # noqa: E402
-from miner.environment import Observation, UIElement  # noqa: E402
+from m2core.actions import Action  # noqa: E402
+from m2agents import offline  # noqa: E402
+from m2core.agents import Step  # noqa: E402
+from m2agents.embedding import get_embedder  # noqa: E402
+from m2agents.offline.context import Context  # noqa: E402
+from m2agents.offline.intent import Value, app_hints, names_word, own_words, parse_intent  # noqa: E402
+from m2agents.offline.options import _fit  # noqa: E402
+from m2agents.offline.screen import value_in  # noqa: E402
+from m2core.environment import Observation, UIElement  # noqa: E402
 
 W, H = 1080, 2400
 
@@ -117,7 +117,7 @@ def test_a_detail_is_carried_only_from_its_owner_s_page(embedder):
 @pytest.mark.parametrize("a, b", [("like", "liked"), ("note", "notes"), ("save", "saved"), ("message", "messages"),
                                   ("place", "places"), ("play", "playing")])
 def test_a_word_and_its_forms_meet(a, b):
-    from miner.agents.offline.intent import stem
+    from m2agents.offline.intent import stem
 
     assert stem(a) == stem(b)
 
@@ -165,7 +165,7 @@ def test_the_apps_back_is_no_match_for_the_intent_s_words():
 
 
 def test_a_route_home_must_end_at_home():
-    from miner.agents.offline.intent import kept_places
+    from m2agents.offline.intent import kept_places
 
     assert [v.text for v in kept_places("Take me home - walk route")] == ["home"]
     assert [v.text for v in kept_places("Get directions to work by bike")] == ["work"]
@@ -205,8 +205,8 @@ def form(*labels: str) -> Observation:
 
 
 def best_values(intent: str, page: Observation, embedder) -> dict[str, str]:
-    from miner.agents.offline.options import value_fits
-    from miner.agents.offline.screen import field_label
+    from m2agents.offline.options import value_fits
+    from m2agents.offline.screen import field_label
 
     scr = offline.read_screen(page)
     ctx = Context(intent=parse_intent(intent), screen=scr, history=[], path=[], embedder=embedder)

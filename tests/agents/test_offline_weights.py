@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 
-from miner.agents.offline import features as F
+from m2agents.offline import features as F
 
 
 def _write(tmp_path, names, hidden=True):

@@ -20,14 +20,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from miner import prompts
-from miner.actions import Action, smart_resize
-from miner.agents import backends
-from miner.agents import openai_backend as ob
-from miner.agents import qwen
-from miner.agents.base import Candidate, Step
+from m2core import prompts
+from m2core.actions import Action, smart_resize
+from m2agents import backends
+from m2agents import openai_backend as ob
+from m2agents import qwen
+from m2core.agents import Candidate, Step
 from miner.config import ConfigError
-from miner.environment import Observation
+from m2core.environment import Observation
 from tests.optional import requires
 
 pytestmark = requires("openai", extra="openai")
@@ -497,7 +497,7 @@ def test_parsers_never_raise(text, n):
 @given(top=st.lists(st.tuples(st.sampled_from(["valid", " valid", "invalid", "Invalid", "x", ""]),
                               st.one_of(st.floats(allow_nan=True), st.integers(-50, 0))), max_size=6))
 def test_process_logprobs_never_raise(top):
-    from miner.agents.base import process_reward
+    from m2core.agents import process_reward
 
     lv, li, _ = qwen.process_logprobs(top)
     assert math.isfinite(lv) and math.isfinite(li)

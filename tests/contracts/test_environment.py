@@ -1,4 +1,4 @@
-"""The Environment protocol's contract (miner.environment), passed by every environment the
+"""The Environment protocol's contract (m2core.environment), passed by every environment the
 search drives: the virtual phone in process, the ADB environment through the real adb server
 to a virtual ADB device, and the same with emulator snapshots (``adb emu avd snapshot``).
 
@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import pytest
 
-from miner.actions import Action
-from miner.environment import DeviceError, Environment, Observation, StepResult
-from miner.phone import VirtualPhone, instantiate, reference_solution
+from m2core.actions import Action
+from m2core.environment import DeviceError, Environment, Observation, StepResult
+from environments.phone import VirtualPhone, instantiate, reference_solution
 
 TASK = ("settings.wifi", 1)
 

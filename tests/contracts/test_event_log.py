@@ -20,7 +20,7 @@ from m2store import events as E
 from m2store.blobs import sha256
 from m2store.reducer import fold
 from m2store.synthetic import recorded, tree_batches
-from miner.writer import Writer, WriterProcess, WriterView
+from m2store.writer import Writer, WriterProcess, WriterView
 from miner.ray_engine import _ActorBlobs, _Outbox, commit_batch
 
 

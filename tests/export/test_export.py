@@ -118,9 +118,9 @@ def test_androidcontrol_episodes_have_one_action_fewer_than_screenshots(exported
 
 def test_sft_prompt_is_the_infer_agents_own(exported, reading):
     """The exported user turn and system prompt are what the InferAgent sends for that step."""
-    from miner.actions import action_from_json
-    from miner.agents import qwen
-    from miner.agents.base import Step
+    from m2core.actions import action_from_json
+    from m2agents import qwen
+    from m2core.agents import Step
     from miner.session import UIXmlCodec
 
     traj = max(records(exported["jsonl"] / "data.jsonl"), key=lambda t: t["length"])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from miner.actions import Action
+from m2core.actions import Action
 from evaluation.steps import RULES, GoldStep, levenshtein_ratio, step_matches
 
 W, H = 1000, 2000

@@ -24,7 +24,7 @@ def tiny(tiny_qwen):
 def processor(model_dir: Path):
     from transformers import AutoImageProcessor, AutoTokenizer
 
-    from miner.agents.hf_backend import chat_template, processor_class
+    from m2agents.hf_backend import chat_template, processor_class
 
     tok = AutoTokenizer.from_pretrained(model_dir)
     images = AutoImageProcessor.from_pretrained(model_dir, size={"shortest_edge": 4 * 28 * 28, "longest_edge": MAX_PIXELS})

@@ -3,8 +3,8 @@
 
 from __future__ import annotations
 
-from miner.actions import format_action, group_equivalent, parse_action, ActionError
-from miner.agents.base import Candidate, Choice, MergeResult, Outcome, ProcessJudgment
+from m2core.actions import format_action, group_equivalent, parse_action, ActionError
+from m2core.agents import Candidate, Choice, MergeResult, Outcome, ProcessJudgment
 
 
 class ScriptedInfer:

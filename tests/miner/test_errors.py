@@ -14,12 +14,12 @@ from click.testing import CliRunner
 from m2.cli import cli
 from m2store import Store
 from m2store.projections import refresh, verify
-from miner.actions import Action, format_action
-from miner.environment import Task
-from miner.phone import VirtualPhone
-from miner.phone.app import Ctx
-from miner.phone.apps import APPS
-from miner.phone.apps import settings as settings_app
+from m2core.actions import Action, format_action
+from m2core.environment import Task
+from environments.phone import VirtualPhone
+from environments.phone.app import Ctx
+from environments.phone.apps import APPS
+from environments.phone.apps import settings as settings_app
 from miner.search import Agents, SearchConfig
 from miner.session import MiningSession, run_to_resume, trees_of_run
 
@@ -37,7 +37,7 @@ class PlannedInfer:
         self.plans = plans
 
     def propose(self, intent, observation, history, previous):
-        from miner.agents.base import Candidate
+        from m2core.agents import Candidate
 
         plan = self.plans[intent]
         action = plan[len(history)] if len(history) < len(plan) else Action(action="wait", time=1.0)
@@ -100,7 +100,7 @@ def test_issue_12_reproduction_errors_one_tree_and_the_run_goes_on(tmp_path):
         assert state.finished and state.outcome == "errored"
         err = state.error
         assert (err["kind"], err["phase"], err["node_id"]) == ("AssertionError", "execute", 3)
-        assert err["where"].startswith("miner/phone/phone.py:") and err["where"].endswith("in _build")
+        assert err["where"].startswith("environments/phone/phone.py:") and err["where"].endswith("in _build")
         assert "assert frame is not None" in store.get_blob(err["traceback"]).decode()
         # the two committed iterations are kept whole; the one in flight left nothing
         assert [n.node_id for n in state.nodes.values() if n.expanded] == [0, 1, 2]

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from evaluation.ground_truth import confirmed
 from m2.cli import cli
 from m2store import Store
-from miner.environment import Task
+from m2core.environment import Task
 
 
 @pytest.mark.slow

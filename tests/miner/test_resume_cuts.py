@@ -14,7 +14,7 @@ import pytest
 from m2store import Store
 from m2store.projections import verify
 from miner import config as mconfig
-from miner.phone import instantiate
+from environments.phone import instantiate
 from miner.search import SearchConfig
 from miner.session import MiningSession, unfinished_run
 

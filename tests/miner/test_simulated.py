@@ -12,11 +12,11 @@ from m2.cli import cli
 from m2store import Store
 from m2store.projections import refresh
 from miner import config as mconfig
-from miner.actions import equivalent
-from miner.agents.base import Step
-from miner.agents.simulated import Quality, SimulatedInferAgent, SimulatedJudgeAgent, SimulatedOrchestraAgent
-from miner.phone import VirtualPhone, instantiate, reference_solution
-from miner.phone.oracle import Oracle, OracleError
+from m2core.actions import equivalent
+from m2core.agents import Step
+from m2agents.simulated import Quality, SimulatedInferAgent, SimulatedJudgeAgent, SimulatedOrchestraAgent
+from environments.phone import VirtualPhone, instantiate, reference_solution
+from environments.phone.oracle import Oracle, OracleError
 from miner.search import SearchConfig
 from miner.session import MiningSession
 from dataset import ExportOptions, read_trajectories
@@ -245,10 +245,10 @@ def test_only_the_simulated_backend_reads_the_oracle():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    users = {str(p.relative_to(root)) for pkg in ("miner", "m2", "m2store", "recycler", "dataset", "evaluation", "trainer")
+    users = {str(p.relative_to(root)) for pkg in ("m2core", "m2store", "m2agents", "miner", "m2", "recycler", "dataset", "evaluation", "trainer", "viewer")
              for p in (root / pkg).rglob("*.py") if "phone.oracle" in p.read_text(encoding="utf-8")}
-    assert users == {"miner/agents/simulated.py"}
-    for agent in (root / "miner" / "agents").glob("*.py"):
+    assert users == {"m2agents/simulated.py"}
+    for agent in (root / "m2agents").glob("*.py"):
         text = agent.read_text(encoding="utf-8")
         if agent.name == "loopback.py":
             # the loopback model server is the simulated backend behind the OpenAI protocol: it

@@ -1,4 +1,4 @@
-"""The pool's writer in a process of its own (miner.writer.WriterProcess): the store is handed
+"""The pool's writer in a process of its own (m2store.writer.WriterProcess): the store is handed
 over and taken back caught up; the store's errors cross the pipe as themselves; a writer
 process that dies is one clear error and leaves whole batches only.  (The event log's
 contract over it: tests/contracts/test_event_log.py; pooled runs: tests/miner/test_pool.py.)"""
@@ -12,11 +12,11 @@ import threading
 
 import pytest
 
-from m2.errors import StoreError
+from m2core.errors import StoreError
 from m2store import ConcurrencyConflict, InvalidEvent, Store
 from m2store.projections import verify
 from m2store.synthetic import tree_batches
-from miner.writer import WriterProcess
+from m2store.writer import WriterProcess
 
 
 def test_the_store_is_handed_over_for_the_run_and_taken_back_caught_up(store_dir):

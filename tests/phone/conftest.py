@@ -1,6 +1,6 @@
 import pytest
 
-from miner.phone import VirtualPhone
+from environments.phone import VirtualPhone
 
 
 @pytest.fixture

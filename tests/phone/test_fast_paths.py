@@ -5,11 +5,11 @@ import random
 
 from hypothesis import given, settings, strategies as st
 
-from miner.actions import Action, format_action
-from miner.environment import UIElement
-from miner.phone import VirtualPhone, instantiate, list_templates
-from miner.phone.layout import _new_element
-from miner.phone.oracle import state_key
+from m2core.actions import Action, format_action
+from m2core.environment import UIElement
+from environments.phone import VirtualPhone, instantiate, list_templates
+from environments.phone.layout import _new_element
+from environments.phone.oracle import state_key
 
 
 def _walk(seed: int, steps: int):

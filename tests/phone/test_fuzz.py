@@ -9,13 +9,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from miner.actions import Action
-from miner.phone import TASKS, VirtualPhone, instantiate, list_apps
-from miner.phone import ui
-from miner.phone.app import App, Ctx
-from miner.phone.apps import APPS, installed
-from miner.phone.apps import settings as settings_app
-from miner.phone.fuzz import fuzz, fuzz_many
+from m2core.actions import Action
+from environments.phone import TASKS, VirtualPhone, instantiate, list_apps
+from environments.phone import ui
+from environments.phone.app import App, Ctx
+from environments.phone.apps import APPS, installed
+from environments.phone.apps import settings as settings_app
+from environments.phone.fuzz import fuzz, fuzz_many
 
 
 def _tap(phone, label, how="click"):

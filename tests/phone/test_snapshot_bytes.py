@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from miner.phone import VirtualPhone, instantiate, list_templates, reference_solution
+from environments.phone import VirtualPhone, instantiate, list_templates, reference_solution
 
 TEMPLATES = sorted(t.id for t in list_templates())
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from miner.actions import Action
-from miner.phone import TASKS, VirtualPhone, get_task, instantiate, list_templates, reference_solution
-from miner.phone.tasks import UnknownTemplate
+from m2core.actions import Action
+from environments.phone import TASKS, VirtualPhone, get_task, instantiate, list_templates, reference_solution
+from environments.phone.tasks import UnknownTemplate
 
 SEEDS = (0, 1, 2)
 ALL = [(t, s) for t in TASKS for s in SEEDS]

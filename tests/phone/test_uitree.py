@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from miner.environment import UIElement
-from miner.phone import VirtualPhone, instantiate
-from miner.uitree import UITreeError, parse_uiautomator_xml, to_uiautomator_xml, xml_safe
+from m2core.environment import UIElement
+from environments.phone import VirtualPhone, instantiate
+from m2core.uitree import UITreeError, parse_uiautomator_xml, to_uiautomator_xml, xml_safe
 
 text = st.text(alphabet=st.characters(codec="utf-8"), max_size=30).map(xml_safe) | st.sampled_from(
     ['<b>&amp;"quoted"</b>', "it's", "a\nb\tc", "  spaced  ", "Ünïcødé ✓ 日本語", "&#10;", "]]>"])

@@ -10,10 +10,10 @@ import pytest
 
 pytest.importorskip("openai", reason="the openai extra is not installed (pip install -e '.[openai]')")
 
-from miner.agents import cluster_slots
-from miner.agents import openai_backend as ob
-from miner.agents.loopback import LoopbackModelServer
-from miner.phone import VirtualPhone
+from m2agents import cluster_slots
+from m2agents import openai_backend as ob
+from m2agents.loopback import LoopbackModelServer
+from environments.phone import VirtualPhone
 
 
 class Asker:

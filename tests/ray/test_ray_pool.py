@@ -18,7 +18,7 @@ from m2store import Store
 from m2store.projections import verify
 from m2store.runs import fold as fold_run
 from miner import config as mconfig
-from miner.devices import device_specs
+from environments.devices import device_specs
 
 from ..miner.canon import canonical_trees
 from ..miner.test_pool import TEMPLATES, _cfg, _tasks, sequential  # noqa: F401  (the fixture)

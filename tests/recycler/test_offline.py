@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from miner.agents.base import Step
-from miner.agents.offline import OfflineJudgeAgent, element_label
-from miner.environment import element_at
-from miner.actions import Action
-from miner.phone import VirtualPhone, instantiate, list_templates, reference_solution
+from m2core.agents import Step
+from m2agents.offline import OfflineJudgeAgent, element_label
+from m2core.environment import element_at
+from m2core.actions import Action
+from environments.phone import VirtualPhone, instantiate, list_templates, reference_solution
 from recycler.agents import OfflineDescriber, OfflineFilter, make_filter
 from evaluation.recycling import judge_intent, judge_on
 from evaluation.diversity import IntentSets, dispersion, tsne_plot

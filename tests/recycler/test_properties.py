@@ -17,11 +17,11 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from evaluation.recycling import judge_on  # noqa: E402
-from miner.actions import Action  # noqa: E402
-from miner.agents.base import Step  # noqa: E402
-from miner.agents.offline import OfflineJudgeAgent  # noqa: E402
-from miner.agents.offline.screen import is_chrome, is_key  # noqa: E402
-from miner.phone import VirtualPhone, instantiate  # noqa: E402
+from m2core.actions import Action  # noqa: E402
+from m2core.agents import Step  # noqa: E402
+from m2agents.offline import OfflineJudgeAgent  # noqa: E402
+from m2agents.offline.screen import is_chrome, is_key  # noqa: E402
+from environments.phone import VirtualPhone, instantiate  # noqa: E402
 from recycler.agents import DEFAULT_MIN_SCORE, describe_reading, filter_score  # noqa: E402
 from recycler.reading import CandidatePath, PathStep, read_path, read_screen  # noqa: E402
 

@@ -185,12 +185,12 @@ class RefusingJudge:
     name = "refusing-judge"
 
     def __init__(self):
-        from miner.agents.offline import OfflineJudgeAgent
+        from m2agents.offline import OfflineJudgeAgent
 
         self.inner = OfflineJudgeAgent()
 
     def outcome(self, intent, observation, history):
-        from miner.agents.base import Outcome
+        from m2core.agents import Outcome
 
         if "Mail" in intent:
             return Outcome(status="intermediate", rationale="not about Mail")

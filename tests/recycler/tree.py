@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from m2store import Store
 from m2store import events as E
-from miner.actions import Action
-from miner.phone import VirtualPhone, instantiate
+from m2core.actions import Action
+from environments.phone import VirtualPhone, instantiate
 from miner.session import UIXmlCodec
 
 TASK = ("settings.wifi", 3)

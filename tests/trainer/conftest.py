@@ -22,7 +22,7 @@ def tiny(tiny_qwen):
 def mined_more(mined_store, tmp_path_factory):
     """A larger store for the scorers' held-out accuracy: the shared store's trees and six more
     short tasks, mined the same way."""
-    from miner.phone import TASKS as TEMPLATES
+    from environments.phone import TASKS as TEMPLATES
 
     more = ("settings.font_size", "settings.app_notifications", "music.play_song", "contacts.favourite",
             "music.like_song", "settings.dark")

@@ -13,7 +13,7 @@ def views():
 
 
 def test_basic_and_complex_intents(views):
-    from miner.phone import list_apps
+    from environments.phone import list_apps
     from trainer.intents import basic_intents, complex_intents
 
     basic = basic_intents(views, 12, seed=0)

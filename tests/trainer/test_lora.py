@@ -57,7 +57,7 @@ def test_lora_step_and_reload(kind, mined, tiny, tmp_path):
     after = logits(reloaded, proc)
     assert not (after == before).all(), "the adapter changed nothing"
     # the same adapter loaded twice (and through the transformers backend's loader) agrees exactly
-    from miner.agents.hf_backend import QwenModel
+    from m2agents.hf_backend import QwenModel
 
     backend = QwenModel(str(tiny), adapter=str(tmp_path / "adapter"))
     assert (logits(backend.model, proc) == after).all()

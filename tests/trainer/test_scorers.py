@@ -45,7 +45,7 @@ def test_dataset_from_mined_store(data):
 def test_infer_scorer_training_improves_heldout_accuracy(data):
     import dataclasses
 
-    from miner.agents.offline import FEATURES, LinearScorer
+    from m2agents.offline import FEATURES, LinearScorer
     from trainer.scorers import ScorerHyper, decision_accuracy, pair_accuracy, train_infer
 
     train, test = _split(data.decisions, data.names)
@@ -65,7 +65,7 @@ def test_infer_scorer_training_improves_heldout_accuracy(data):
 def test_judge_scorer_training_improves_heldout_accuracy(data):
     import dataclasses
 
-    from miner.agents.offline import JUDGE_FEATURES, JUDGE_WEIGHTS, LinearScorer
+    from m2agents.offline import JUDGE_FEATURES, JUDGE_WEIGHTS, LinearScorer
     from trainer.scorers import ScorerHyper, judge_accuracy, train_judge
 
     # a start that knows nothing: every weight 0, so every step is called valid (balanced
@@ -91,8 +91,8 @@ def test_judge_scorer_training_improves_heldout_accuracy(data):
 
 def test_saved_scorer_loads_through_config(data, tmp_path):
     from miner import config as mconfig
-    from miner.agents import backends
-    from miner.agents.offline import OfflineInferAgent
+    from m2agents import backends
+    from m2agents.offline import OfflineInferAgent
     from trainer import scorers as S
 
     module, metrics = S.train_infer(data.decisions, hyper=S.ScorerHyper(epochs=20))
@@ -119,9 +119,9 @@ def test_residual_scorer_starts_as_its_linear_part_and_learns_past_it(data, tmp_
 
     import torch
 
-    from miner.agents import backends
-    from miner.agents.offline import FEATURES, WEIGHTS, LinearScorer, ResidualScorer
-    from miner.agents.offline.features import hidden_of, residual_module
+    from m2agents import backends
+    from m2agents.offline import FEATURES, WEIGHTS, LinearScorer, ResidualScorer
+    from m2agents.offline.features import hidden_of, residual_module
     from trainer import scorers as S
 
     x = np.stack([d.positive for d in data.decisions] + [n for d in data.decisions for n in d.negatives])
