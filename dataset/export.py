@@ -20,7 +20,7 @@ from typing import Any
 from m2store import Store
 from dataset import formats
 from dataset.options import ExportError, ExportOptions, Split
-from dataset.reading import read_trajectories
+from dataset.from_log import read_trajectories
 from dataset.writer import DatasetWriter
 
 FORMAT_VERSION = 1

@@ -3,7 +3,7 @@ that ask an OpenAI-compatible or transformers agent the ``recycle_filter`` /
 ``recycle_intent`` prompts through its ``ask(text, observation)``.
 
 Offline filter (:class:`OfflineFilter`)
-    Scores the :class:`~recycler.reading.PathReading` of the path, 0..1: 0.9 when the
+    Scores the :class:`~recycler.path_reading.PathReading` of the path, 0..1: 0.9 when the
     path's steps left a completed effect on screen (a switch flipped, a confirmation, a
     control that changed its label, a message shown as sent, a dialog confirmed, a value
     set, a result page) and the last screen still shows it; 0.6 for opening an app; 0.45 a
@@ -30,7 +30,7 @@ from m2core.errors import ConfigError
 from m2core import prompts
 from m2agents import backends, qwen
 from m2core.agents import Step, Usage
-from recycler.reading import PathReading, CandidatePath, norm, read_path
+from recycler.path_reading import PathReading, CandidatePath, norm, read_path
 
 DEFAULT_MIN_SCORE = 0.5
 

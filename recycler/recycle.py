@@ -37,7 +37,7 @@ from miner.session import UIXmlCodec
 from m2core.environment import Observation
 from recycler import events as recycling_events
 from recycler.agents import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
-from recycler.reading import PathStep, CandidatePath, norm, read_path, read_screen
+from recycler.path_reading import PathStep, CandidatePath, norm, read_path, read_screen
 
 SKIP_REASONS = {
     "original": "the original intent's own success path",

@@ -5,7 +5,7 @@
   paths share it);
 * **negatives** ("invalid"): the wrong branches beside those steps that were executed — a
   sibling judged ``failure`` or that the device could not carry out (the screen is then
-  unchanged), or one whose process reward was below :data:`dataset.reading.REJECT_BELOW`;
+  unchanged), or one whose process reward was below :data:`dataset.from_log.REJECT_BELOW`;
 * the **action-type distribution of the negatives is matched to the positives'**: each
   action type keeps at most as many negatives as it has positives (a deterministic choice
   by a hash of the seed and the sample id), and negatives of a type no positive has are

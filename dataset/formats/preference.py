@@ -1,7 +1,7 @@
 """Preference pairs (TRL vision DPO): the action on a success path as *chosen*, and a wrong
 branch beside it as *rejected* — a sibling the JudgeAgent judged ``failure`` (or that the
 device could not carry out), a sibling whose process reward was below
-:data:`dataset.reading.REJECT_BELOW`, or a candidate the InferAgent gave that did not parse
+:data:`dataset.from_log.REJECT_BELOW`, or a candidate the InferAgent gave that did not parse
 (its raw text).  One record per (step, wrong branch); steps without a wrong branch give none.
 
 Record: ``prompt`` (system + user turn with the image), ``chosen`` and ``rejected``

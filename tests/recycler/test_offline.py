@@ -14,7 +14,7 @@ from environments.phone import VirtualPhone, instantiate, list_templates, refere
 from recycler.agents import OfflineDescriber, OfflineFilter, make_filter
 from evaluation.recycling import judge_intent, judge_on
 from evaluation.diversity import IntentSets, dispersion, tsne_plot
-from recycler.reading import PathStep, CandidatePath
+from recycler.path_reading import PathStep, CandidatePath
 
 
 def _describe(action, obs) -> str:

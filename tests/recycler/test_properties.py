@@ -23,7 +23,7 @@ from m2agents.offline import OfflineJudgeAgent  # noqa: E402
 from m2agents.offline.screen import is_chrome, is_key  # noqa: E402
 from environments.phone import VirtualPhone, instantiate  # noqa: E402
 from recycler.agents import DEFAULT_MIN_SCORE, describe_reading, filter_score  # noqa: E402
-from recycler.reading import CandidatePath, PathStep, read_path, read_screen  # noqa: E402
+from recycler.path_reading import CandidatePath, PathStep, read_path, read_screen  # noqa: E402
 
 JUDGE = OfflineJudgeAgent()
 
