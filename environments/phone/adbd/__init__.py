@@ -4,9 +4,12 @@ real adb server and :class:`environments.adb.AdbEnvironment` drive it as they dr
     from environments.phone.adbd import VirtualAdbDevice, virtual_packages
 
 By concern: :mod:`~environments.phone.adbd.device` (lifecycle: listening, connections, the emulator
-console, provisioning), :mod:`~environments.phone.adbd.shell` (the shell commands), :mod:`~environments.phone.adbd.protocol`
-(the wire protocol: packets, streams, ``shell:`` and ``sync:``), with :mod:`~environments.phone.adbd.sh`
-(the command-line parser) and :mod:`~environments.phone.adbd.faults` (injected faults).
+console, provisioning), :mod:`~environments.phone.adbd.shell` (the shell commands),
+:mod:`~environments.phone.adbd.protocol` (the wire protocol: packets, streams, ``shell:`` and
+``sync:``), with :mod:`~environments.phone.adbd.sh` (the command-line parser) and
+:mod:`~environments.phone.adbd.faults` (injected faults).  The protocol and the shell see the
+device through :mod:`~environments.phone.adbd.interfaces` (``WireDevice``, ``ShellDevice``), so
+neither imports the device's module.
 """
 
 from __future__ import annotations

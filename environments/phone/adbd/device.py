@@ -38,13 +38,13 @@ import threading
 import time
 from typing import Callable, Iterator
 
-from m2core.actions import Action
 from environments.adb import keys
-from m2core.environment import Task
 from environments.phone import VirtualPhone
 from environments.phone.adbd import protocol, shell
 from environments.phone.adbd.faults import Faults
 from environments.phone.adbd.sh import Result, Shell
+from m2core.actions import Action
+from m2core.environment import Task
 
 
 def _loopback(host: str) -> None:
@@ -57,7 +57,10 @@ def _loopback(host: str) -> None:
 
 
 class VirtualAdbDevice:
-    """A virtual phone behind an ADB transport on ``host:port`` (port 0 picks a free one)."""
+    """A virtual phone behind an ADB transport on ``host:port`` (port 0 picks a free one).
+
+    Its connections see it as an :class:`~environments.phone.adbd.interfaces.WireDevice`, its
+    shell commands as a :class:`~environments.phone.adbd.interfaces.ShellDevice`."""
 
     def __init__(self, phone=None, *, task: Task | None = None, host: str = "127.0.0.1", port: int = 0,
                  seed: int = 0, width: int = 1080, height: int = 2400, idle_timeout: float | None = 600.0,
@@ -97,7 +100,8 @@ class VirtualAdbDevice:
         self.console_port = console_port
         self._console: socket.socket | None = None
         self.avd_snapshots: dict[str, bytes] = {}
-        self.faults = Faults()  # armed fault modes (environments.phone.adbd.faults): truncated PNG, bad XML, drops, hangs
+        # armed fault modes (environments.phone.adbd.faults): truncated PNG, bad XML, drops, hangs
+        self.faults = Faults()
         for app in phone.apps.values():
             self.packages[app.package] = app.id
         self.provision(task)
@@ -329,7 +333,8 @@ class VirtualAdbDevice:
             if words[:3] == ["avd", "snapshot", "list"]:
                 return "".join(f"{n}\r\n" for n in self.avd_snapshots) + "OK\r\n"
             if words[:1] == ["help"]:
-                return "Android console commands:\r\n    avd snapshot save|load|delete NAME\r\n    avd snapshot list\r\nOK\r\n"
+                return ("Android console commands:\r\n    avd snapshot save|load|delete NAME\r\n"
+                        "    avd snapshot list\r\nOK\r\n")
             return "KO: unknown command, try 'help'\r\n"
 
 

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 from m2core.errors import UsageError
 
-
 KINDS: dict[str, str] = {
     "truncated_png": "screencap answers only the first half of its PNG",
     "malformed_xml": "uiautomator dump writes an XML file cut short, with a byte that is not UTF-8",

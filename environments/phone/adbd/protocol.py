@@ -17,12 +17,10 @@ import socket
 import struct
 import threading
 import time
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 from environments.phone.adbd.faults import HANG_LIMIT_S
-
-if TYPE_CHECKING:
-    from environments.phone.adbd.device import VirtualAdbDevice
+from environments.phone.adbd.interfaces import WireDevice
 
 SYNC_CHUNK = 64 * 1024
 OKAY_TIMEOUT_S = 30.0
@@ -134,7 +132,7 @@ class Stream:
 class Connection:
     """One TCP connection from an adb server: reads packets, runs each stream in a thread."""
 
-    def __init__(self, device: "VirtualAdbDevice", sock: socket.socket):
+    def __init__(self, device: WireDevice, sock: socket.socket):
         self.device, self.sock = device, sock
         self.sock.settimeout(None)  # blocking reads; close() wakes them
         with contextlib.suppress(OSError):  # small packets (OKAY, headers) must not wait for Nagle

@@ -12,20 +12,18 @@ from __future__ import annotations
 
 import base64
 import binascii
-import struct
 import json
+import struct
 import time
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
-from m2core.actions import Action, ActionError
 from environments.adb import keys
 from environments.adb.keys import PROVISION_ACTION
-from m2core.environment import Task
+from environments.phone.adbd.interfaces import ShellDevice
 from environments.phone.adbd.sh import Result
+from m2core.actions import Action, ActionError
+from m2core.environment import Task
 from m2core.uitree import to_uiautomator_xml
-
-if TYPE_CHECKING:
-    from environments.phone.adbd.device import VirtualAdbDevice
 
 SOURCES = {"keyboard", "dpad", "touchscreen", "mouse", "touchpad", "stylus", "trackball", "joystick", "gamepad",
            "touchnavigation", "rotaryencoder"}
@@ -33,10 +31,12 @@ DEFAULT_DUMP = "/sdcard/window_dump.xml"
 
 
 def answer(text: str, status: int = 0) -> Result:
+    """A command's answer on stdout, with its exit status."""
     return Result(stdout=text.encode("utf-8"), status=status)
 
 
 def failure(text: str, status: int = 1) -> Result:
+    """A command's error on stderr, with its exit status."""
     return Result(stderr=text.encode("utf-8"), status=status)
 
 
@@ -52,7 +52,8 @@ def _int(v: str, what: str) -> int:
         raise Usage(f"Error: {what} {v!r} is not a number") from None
 
 
-def cmd_input(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_input(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``input [SOURCE] tap|swipe|draganddrop|text|keyevent|press ...``: a touch, a swipe or keys on the phone."""
     source = None
     if args and args[0] in SOURCES:
         source, args = args[0], args[1:]
@@ -88,7 +89,7 @@ def cmd_input(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
     return Result()
 
 
-def _keyevent(dev: "VirtualAdbDevice", code_text: str, source: str | None) -> None:
+def _keyevent(dev: ShellDevice, code_text: str, source: str | None) -> None:
     code = int(code_text) if code_text.isdigit() else keys.keycode(code_text)
     if code is None:
         raise Usage(f"Error: Unknown keycode: {code_text}")
@@ -100,7 +101,8 @@ def _keyevent(dev: "VirtualAdbDevice", code_text: str, source: str | None) -> No
         dev.act(Action(action="key", text=name))
 
 
-def cmd_screencap(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_screencap(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``screencap [-p] [FILE]``: the screen as PNG (or raw RGBA), on stdout or into a file."""
     png = "-p" in args
     paths = [a for a in args if not a.startswith("-")]
     lay = dev.phone.layout()
@@ -117,7 +119,8 @@ def cmd_screencap(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Res
     return Result(stdout=data)
 
 
-def cmd_wm(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_wm(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``wm size|density``: the display's size and density."""
     if args[:1] == ["size"]:
         return answer(f"Physical size: {dev.phone.width}x{dev.phone.height}\n")
     if args[:1] == ["density"]:
@@ -125,13 +128,14 @@ def cmd_wm(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
     raise Usage("usage: wm [size|density] ...")
 
 
-def cmd_dumpsys(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_dumpsys(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``dumpsys display|window|activity|input_method``: what Android's services report, for the phone now."""
     w, h = dev.phone.width, dev.phone.height
     what = args[0] if args else ""
     if what == "display":
         return answer(
             "DISPLAY MANAGER (dumpsys display)\n  mOnlyCode=false\n  mDefaultDisplayDefaultColorMode=0\n"
-            f"  mViewports=[DisplayViewport{{type=INTERNAL, valid=true, isActive=true, displayId=0, uniqueId='local:0', "
+            "  mViewports=[DisplayViewport{type=INTERNAL, valid=true, isActive=true, displayId=0, uniqueId='local:0', "
             f"physicalPort=0, orientation=0, logicalFrame=Rect(0, 0 - {w}, {h}), physicalFrame=Rect(0, 0 - {w}, {h}), "
             f"deviceWidth={w}, deviceHeight={h}}}]\n"
             f"  DisplayDeviceInfo{{\"Built-in Screen\": uniqueId=\"local:0\", {w} x {h}, modeId 1, density 420, "
@@ -153,7 +157,8 @@ def cmd_dumpsys(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Resul
     return answer(f"Can't find service: {what}\n")
 
 
-def cmd_uiautomator(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_uiautomator(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``uiautomator dump [FILE]``: the UI tree as uiautomator's XML, into a file (or /dev/tty)."""
     if not args or args[0] != "dump":
         raise Usage("Usage: uiautomator <subcommand> [options]\n    dump [--compressed] [file]")
     paths = [a for a in args[1:] if not a.startswith("--")]
@@ -168,7 +173,7 @@ def cmd_uiautomator(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> R
     return Result(stdout=done)
 
 
-def _open(dev: "VirtualAdbDevice", package: str) -> bool:
+def _open(dev: ShellDevice, package: str) -> bool:
     app_id = dev.app_of(package)
     if app_id is None or app_id == "launcher":
         return False
@@ -193,7 +198,8 @@ def _extras(args: list[str]) -> tuple[dict[str, str], dict[str, str]]:
     return opts, extras
 
 
-def cmd_am(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_am(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``am start|force-stop|broadcast``: open an app, stop one, or deliver a broadcast (typing, provisioning)."""
     if not args:
         raise Usage("usage: am [subcommand] [options]")
     sub, rest = args[0], args[1:]
@@ -221,12 +227,13 @@ def cmd_am(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
     return failure(f"Unknown command: {sub}\n", 1)
 
 
-def _broadcast(dev: "VirtualAdbDevice", args: list[str]) -> Result:
+def _broadcast(dev: ShellDevice, args: list[str]) -> Result:
     opts, extras = _extras(args)
     action = opts.get("-a", "")
     head = f"Broadcasting: Intent {{ act={action} flg=0x400000{' (has extras)' if extras else ''} }}\n"
     result = "Broadcast completed: result=0\n"
-    if action in (keys.INPUT_B64, "ADB_INPUT_TEXT") and keys.ADB_KEYBOARD_IME in dev.imes and dev.ime == keys.ADB_KEYBOARD_IME:
+    adb_keyboard = keys.ADB_KEYBOARD_IME in dev.imes and dev.ime == keys.ADB_KEYBOARD_IME
+    if action in (keys.INPUT_B64, "ADB_INPUT_TEXT") and adb_keyboard:
         msg = extras.get("msg", "")
         try:
             text = base64.b64decode(msg, validate=True).decode("utf-8") if action == keys.INPUT_B64 else msg
@@ -244,14 +251,15 @@ def _broadcast(dev: "VirtualAdbDevice", args: list[str]) -> Result:
     return answer(head + result)
 
 
-def _force_stop(dev: "VirtualAdbDevice", package: str) -> None:
+def _force_stop(dev: ShellDevice, package: str) -> None:
     app_id = dev.app_of(package)
     if app_id is None:
         return
     dev.phone.force_stop(app_id)
 
 
-def cmd_monkey(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_monkey(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``monkey -p PACKAGE ...``: open an app, as ``monkey -p PKG -c LAUNCHER 1`` does."""
     pkg = args[args.index("-p") + 1] if "-p" in args and args.index("-p") + 1 < len(args) else None
     if pkg is None:
         raise Usage("usage: monkey [-p ALLOWED_PACKAGE] [-c MAIN_CATEGORY] COUNT")
@@ -262,7 +270,8 @@ def cmd_monkey(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result
                 "## Network stats: elapsed time=9ms (0ms mobile, 0ms wifi, 9ms not connected)\n")
 
 
-def cmd_pm(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_pm(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``pm clear|list packages|path``: an app's data back to the task's start, or the installed packages."""
     sub, rest = (args[0], args[1:]) if args else ("", [])
     if sub == "clear" and rest:
         app_id = dev.app_of(rest[-1])
@@ -277,12 +286,14 @@ def cmd_pm(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
         words = [a for a in rest[1:] if not a.startswith("-")]
         return answer("".join(f"package:{p}\n" for p in pkgs if not words or words[0] in p))
     if sub == "path" and rest:
-        known = rest[-1] in dev.packages or (rest[-1] == keys.ADB_KEYBOARD_PACKAGE and keys.ADB_KEYBOARD_IME in dev.imes)
+        keyboard = rest[-1] == keys.ADB_KEYBOARD_PACKAGE and keys.ADB_KEYBOARD_IME in dev.imes
+        known = rest[-1] in dev.packages or keyboard
         return answer(f"package:/data/app/{rest[-1]}/base.apk\n") if known else Result(status=1)
     raise Usage(f"Unknown command: {sub}" if sub else "usage: pm [list|path|clear] ...")
 
 
-def cmd_ime(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_ime(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``ime list|enable|set``: the input methods."""
     sub = args[0] if args else ""
     if sub == "list":
         return answer("".join(f"{i}\n" for i in dev.imes))
@@ -297,7 +308,8 @@ def cmd_ime(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
     raise Usage("ime <command>:\n  list [-a] [-s]\n  enable ID\n  set ID")
 
 
-def cmd_settings(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_settings(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``settings get|put secure default_input_method``; any other setting reads as null."""
     if args[:3] == ["get", "secure", "default_input_method"]:
         return answer(dev.ime + "\n")
     if args[:3] == ["put", "secure", "default_input_method"] and len(args) == 4:
@@ -309,28 +321,31 @@ def cmd_settings(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Resu
     raise Usage("usage: settings [get|put] NAMESPACE KEY [VALUE]")
 
 
-def _props(dev: "VirtualAdbDevice") -> dict[str, str]:
+def _props(dev: ShellDevice) -> dict[str, str]:
     return {"ro.product.model": dev.model, "ro.product.name": "m2vp", "ro.product.device": "m2vp",
             "ro.product.manufacturer": "m2", "ro.product.brand": "m2", "ro.build.version.sdk": "33",
             "ro.build.version.release": "13", "ro.product.cpu.abi": "x86_64", "ro.serialno": "m2virtual",
             "ro.kernel.qemu": "0", "sys.boot_completed": "1", "ro.sf.lcd_density": "420"}
 
 
-def cmd_getprop(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_getprop(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``getprop [NAME [DEFAULT]]``: the device's properties."""
     props = _props(dev)
     if args:
         return answer(props.get(args[0], args[1] if len(args) > 1 else "") + "\n")
     return answer("".join(f"[{k}]: [{v}]\n" for k, v in sorted(props.items())))
 
 
-def cmd_echo(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_echo(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``echo [-n] WORDS``."""
     newline = True
     if args[:1] == ["-n"]:
         newline, args = False, args[1:]
     return answer(" ".join(args) + ("\n" if newline else ""))
 
 
-def cmd_cat(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_cat(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``cat [FILE...]``: files, or stdin."""
     if not args:
         return Result(stdout=stdin)
     out, err, status = bytearray(), bytearray(), 0
@@ -343,7 +358,8 @@ def cmd_cat(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
     return Result(bytes(out), bytes(err), status)
 
 
-def cmd_rm(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_rm(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``rm [-rf] PATH...``: remove files."""
     flags = "".join(a[1:] for a in args if a.startswith("-"))
     err, status = bytearray(), 0
     for p in (a for a in args if not a.startswith("-")):
@@ -358,7 +374,8 @@ def cmd_rm(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
     return Result(stderr=bytes(err), status=status)
 
 
-def cmd_ls(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_ls(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``ls [PATH...]``: files and directory entries."""
     paths = [a for a in args if not a.startswith("-")] or ["/data/local/tmp"]
     out, err = [], []
     for p in paths:
@@ -372,7 +389,8 @@ def cmd_ls(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
     return Result("".join(x + "\n" for x in out).encode(), "".join(x + "\n" for x in err).encode(), 1 if err else 0)
 
 
-def cmd_sleep(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
+def cmd_sleep(dev: ShellDevice, args: list[str], stdin: bytes) -> Result:
+    """``sleep S``: the phone's clock moves S seconds on (real time too with ``real_sleep``)."""
     try:
         seconds = float(args[0])
     except (IndexError, ValueError):
@@ -388,7 +406,7 @@ def cmd_sleep(dev: "VirtualAdbDevice", args: list[str], stdin: bytes) -> Result:
     return Result()
 
 
-COMMANDS: dict[str, Callable[["VirtualAdbDevice", list[str], bytes], Result]] = {
+COMMANDS: dict[str, Callable[[ShellDevice, list[str], bytes], Result]] = {
     "input": cmd_input, "screencap": cmd_screencap, "wm": cmd_wm, "dumpsys": cmd_dumpsys,
     "uiautomator": cmd_uiautomator, "am": cmd_am, "monkey": cmd_monkey, "pm": cmd_pm, "ime": cmd_ime,
     "settings": cmd_settings, "getprop": cmd_getprop, "echo": cmd_echo, "cat": cmd_cat, "rm": cmd_rm,
