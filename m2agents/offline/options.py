@@ -11,14 +11,37 @@ from typing import Sequence
 
 import numpy as np
 
-from m2core.actions import Action, equivalent, swipe_direction
 from m2agents.offline.context import Context, step_target
 from m2agents.offline.features import FEATURES
-from m2agents.offline.intent import (FIRST_NAME, LAST_NAME, Value, app_hints, is_recipient, names_word, norm, own_words,
-                                         overlap, stem, words_of)
-from m2agents.offline.screen import (CANCEL, CREATE, DESTROY, NAV_UP, SUBMIT, element_label, field_label, field_text, inside,
-                                         tap_point, value_in)
+from m2agents.offline.intent import (
+    FIRST_NAME,
+    LAST_NAME,
+    Value,
+    app_hints,
+    is_recipient,
+    names_word,
+    norm,
+    overlap,
+    own_words,
+    stem,
+    words_of,
+)
+from m2agents.offline.screen import (
+    CANCEL,
+    CREATE,
+    DESTROY,
+    NAV_UP,
+    SUBMIT,
+    element_label,
+    field_label,
+    field_text,
+    inside,
+    tap_point,
+    value_in,
+)
+from m2core.actions import Action, equivalent, swipe_direction
 from m2core.environment import UIElement, element_at
+
 
 @dataclass
 class Option:
@@ -33,7 +56,8 @@ class Option:
 
 
 _STEP_UP = re.compile(r"^\+$|^(increase|increment|raise|more|plus|add one)\b|\b(increase|increment|plus)\b", re.I)
-_STEP_DOWN = re.compile(r"^[-−]$|^(decrease|decrement|lower|less|fewer|minus|remove one)\b|\b(decrease|decrement|minus)\b", re.I)
+_STEP_DOWN = re.compile(r"^[-−]$|^(decrease|decrement|lower|less|fewer|minus|remove one)\b"
+                        r"|\b(decrease|decrement|minus)\b", re.I)
 
 def shorten(label: str, limit: int = 40) -> str:
     label = " ".join(label.split())
@@ -164,15 +188,17 @@ def _fit(value: Value, label: str, sim: float) -> float:
             fit += 0.7
         if set(cue[:-1]) & lab_words:
             fit += 0.15
-    if value.kind in ("quoted", "phrase") and lab_words & {"message", "text", "note", "body", "title", "subject", "compose",
-                                                           "search", "name", "content", "comment", "description"}:
+    if value.kind in ("quoted", "phrase") and lab_words & {"message", "text", "note", "body", "title", "subject",
+                                                           "compose", "search", "name", "content", "comment",
+                                                           "description"}:
         fit += 0.2
     if value.kind == "name" and lab_words & {"to", "name", "contact", "recipient", "search", "city", "place",
                                              "destination", "location", "where", "title"}:
         fit += 0.2
     if value.kind == "email" and lab_words & {"to", "recipient", "recipients", "cc", "bcc"}:
         fit += 0.6  # an e-mail address is whom an e-mail goes to
-    if value.kind == "name" and _STREET.match(value.text) and re.search(r"address|street|where|location|place", label, re.I):
+    if value.kind == "name" and _STREET.match(value.text) \
+            and re.search(r"address|street|where|location|place", label, re.I):
         fit += 0.6  # "41 Queen's Walk": a house number and a street is an address
     if is_recipient(value):
         if lab_words & _PERSON_FIELDS:
@@ -230,8 +256,8 @@ def _raw_fits(ctx: Context, el: UIElement) -> list[tuple[Value, Value, float]]:
         # "a Sunday playlist" for "Playlist name": the value right before the noun the field is
         # the name of is that name (and the others are not: "add Wild Heart" is a song)
         of = re.match(r"\s*([a-z]+)\s+(?:name|title)\s*$", label, re.I)
-        named = {(v.text, v.start) for v, _ in pairs if of and v.kind == "name" and _noun_after(ctx.intent.text, v) == stem(
-            of.group(1).casefold())}
+        named = {(v.text, v.start) for v, _ in pairs
+                 if of and v.kind == "name" and _noun_after(ctx.intent.text, v) == stem(of.group(1).casefold())}
         for (v, p), s in zip(pairs, cos):
             f = _fit(p, label, float(s))
             if named:
@@ -267,7 +293,8 @@ def value_fits(ctx: Context, el: UIElement) -> list[tuple[Value, float]]:
     own = _raw_fits(ctx, el)
     # (a search box is no slot of the form: anything may be looked for there)
     others = [] if _SEARCH_FIELD.search(field_label(el)) else [
-        e for e in ctx.screen.editables if e is not el and not norm(field_text(e)) and not _SEARCH_FIELD.search(field_label(e))]
+        e for e in ctx.screen.editables
+        if e is not el and not norm(field_text(e)) and not _SEARCH_FIELD.search(field_label(e))]
     best_else: dict[tuple[str, int], float] = {}
     for e in others:
         for v, _p, f in _raw_fits(ctx, e):
@@ -285,62 +312,105 @@ def value_fits(ctx: Context, el: UIElement) -> list[tuple[Value, float]]:
 
 def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
     """Every action this screen affords, with features, in a stable order."""
-    scr, intent = ctx.screen, ctx.intent
-    els = scr.elements
-    opts: list[Option] = []
-    acted = ctx.acted_on()
-    loop_actions = [s.action for s in ctx.loop_steps()]
-    last = ctx.last
-    nowhere = ctx.last_led_nowhere()
-    # the values on screen or typed, and the ones picked on the way (the plant, the contact tapped)
-    picked = [t for t in acted if t]
-    entered = [v for v in intent.values if value_in(v, scr.text_norm) or norm(v.text) in {norm(t) for t in ctx.typed()}
-               or (v.kind == "name" and any(value_in(v, t) for t in picked))]
-    depth = len(ctx.history) / 10.0
-    # "Wild Heart by Ruby Lane": the artist says which song; a row of hers is not that song
-    qualifiers = {v for u, v in zip(intent.values, intent.values[1:])
-                  if v.kind == "name" and u.kind == "name" and re.fullmatch(r"\s+by\s+", intent.text[u.start + len(u.text):v.start])}
-    # texts the path carried from an earlier page (a person's detail, what a note says)
-    contents = [v for v in ctx.carried() if v.kind == "phrase" and len(v.text) > 2]
+    r = _Reading(ctx)
+    opts, best_sim = _click_options(ctx, r)
+    opts += _long_press_options(ctx, r, best_sim)
+    opts += _type_options(ctx, r)
+    opts += _scroll_options(ctx, r, best_sim)
+    opts += _button_options(r, best_sim)
+    opts += _open_options(ctx, r)
+    opts += _terminate_options(r, judge_done)
+    return opts
 
-    # the last step tapped a label, and the screen it led to offers that label again: the app
-    # asks to confirm what was just asked for ("Delete" → "Delete event?  Cancel / Delete")
-    asked = norm(step_target(last)) if last is not None and last.action.action == "click" and not nowhere else ""
 
-    def path_features(action: Action, target: str) -> dict[str, float]:
-        f: dict[str, float] = {"depth": depth, "home_screen": float(scr.home)}
-        if asked and action.action == "click" and norm(target) == asked and _moved(action, last.action):
+class _Reading:
+    """What :func:`enumerate_options` reads off the screen and the path before it lists the
+    options: what the path did, the intent's values entered, the form and its choices, the
+    counts a stepper moves toward."""
+
+    def __init__(self, ctx: Context):
+        self.scr, self.intent = ctx.screen, ctx.intent
+        self.els = self.scr.elements
+        self._read_path(ctx)
+        self.hints = app_hints(self.intent.text) if self.scr.home else {}
+        self.named_words = own_words(self.intent) if self.scr.home else set()
+        self._read_form(ctx)
+        self._read_counts()
+
+    def _read_path(self, ctx: Context) -> None:
+        scr, intent = self.scr, self.intent
+        self.acted = acted = ctx.acted_on()
+        self.loop_actions = [s.action for s in ctx.loop_steps()]
+        self.last = last = ctx.last
+        self.nowhere = nowhere = ctx.last_led_nowhere()
+        # the values on screen or typed, and the ones picked on the way (the plant, the contact tapped)
+        picked = [t for t in acted if t]
+        self.entered = [v for v in intent.values
+                        if value_in(v, scr.text_norm) or norm(v.text) in {norm(t) for t in ctx.typed()}
+                        or (v.kind == "name" and any(value_in(v, t) for t in picked))]
+        self.depth = len(ctx.history) / 10.0
+        # "Wild Heart by Ruby Lane": the artist says which song; a row of hers is not that song
+        self.qualifiers = {v for u, v in zip(intent.values, intent.values[1:])
+                           if v.kind == "name" and u.kind == "name"
+                           and re.fullmatch(r"\s+by\s+", intent.text[u.start + len(u.text):v.start])}
+        # texts the path carried from an earlier page (a person's detail, what a note says)
+        self.contents = [v for v in ctx.carried() if v.kind == "phrase" and len(v.text) > 2]
+        # the last step tapped a label, and the screen it led to offers that label again: the app
+        # asks to confirm what was just asked for ("Delete" → "Delete event?  Cancel / Delete")
+        clicked = last is not None and last.action.action == "click" and not nowhere
+        self.asked = norm(step_target(last)) if clicked else ""
+
+    def _read_form(self, ctx: Context) -> None:
+        scr, intent = self.scr, self.intent
+        self.forms = [e for e in scr.editables if not _SEARCH_FIELD.search(field_label(e))]
+        self.focused_fits = focused_fits = value_fits(ctx, scr.focused) if scr.focused is not None else []
+        self.pending = float(bool(focused_fits) and focused_fits[0][1] >= 0.6 and not norm(scr.focused.text))
+        self.checks = checks = [e for e in scr.elements if e.checkable and (e.text or e.content_desc)]
+        self.choice_labels = choice_labels = {norm(e.text or e.content_desc) for e in checks
+                                              if sum(abs(o.bounds[1] - e.bounds[1]) < 40 for o in checks) > 1}  # rows
+        # what a submit would send: the intent's values entered and the choices it names selected
+        self.asked_choices = asked_choices = [e for e in checks if norm(e.text or e.content_desc) in choice_labels
+                                              and _named(e.text or e.content_desc, intent)]
+        ready = len(self.entered) + sum(e.checked for e in asked_choices)
+        self.content = [v for v in intent.values if v.kind != "name"]
+        self.frac_ready = ready / (len(intent.values) + len(asked_choices)) if (intent.values or asked_choices) else 0.0
+
+    def _read_counts(self) -> None:
+        intent, els = self.intent, self.els
+        # a count the intent asks for ("2 x Desk lamp", "add 3 of …"): the small numbers it gives
+        self.counts = counts = [int(v.text) for v in intent.values
+                                if v.kind == "number" and v.text.isdigit() and int(v.text) <= 99]
+        self.numbers = [e for e in els
+                        if not e.clickable and not e.editable and re.fullmatch(r"\d{1,3}", (e.text or "").strip())]
+        # a stepper's count that is not the intent's yet: that number is not entered, whatever else
+        # on the screen shows it ("2 days" is no quantity of 2)
+        steppers = [self.stepper(el, lab) for el, lab in self.scr.clickables if el.clickable and not el.editable]
+        if any(x > 0 for x in steppers):
+            short = [v for v in self.entered if v.kind == "number" and v.text.isdigit() and int(v.text) == counts[0]]
+            if short:
+                self.entered = [v for v in self.entered if v not in short]
+                ready = len(self.entered) + sum(e.checked for e in self.asked_choices)
+                self.frac_ready = ready / (len(intent.values) + len(self.asked_choices))
+
+    def path_features(self, action: Action, target: str) -> dict[str, float]:
+        """The features every option has: the depth, the home screen, and what the path did
+        with this target or action before (visited, a loop, led nowhere, a confirmation)."""
+        last, acted, els = self.last, self.acted, self.els
+        f: dict[str, float] = {"depth": self.depth, "home_screen": float(self.scr.home)}
+        if self.asked and action.action == "click" and norm(target) == self.asked and _moved(action, last.action):
             f["confirm"] = 1.0  # not "visited": the same word, another question
         elif target and norm(target) in acted:
             f["visited"] = float(min(acted[norm(target)], 3))
-        if any(equivalent(action, a, els) for a in loop_actions):
+        if any(equivalent(action, a, els) for a in self.loop_actions):
             f["loop"] = 1.0
-        if nowhere and last is not None and equivalent(action, last.action, els):
+        if self.nowhere and last is not None and equivalent(action, last.action, els):
             f["nowhere"] = 1.0
         return f
 
-    hints = app_hints(intent.text) if scr.home else {}
-    named_words = own_words(intent) if scr.home else set()
-    forms = [e for e in scr.editables if not _SEARCH_FIELD.search(field_label(e))]
-    focused_fits = value_fits(ctx, scr.focused) if scr.focused is not None else []
-    pending = float(bool(focused_fits) and focused_fits[0][1] >= 0.6 and not norm(scr.focused.text))
-    checks = [e for e in scr.elements if e.checkable and (e.text or e.content_desc)]
-    choice_labels = {norm(e.text or e.content_desc) for e in checks
-                     if sum(abs(o.bounds[1] - e.bounds[1]) < 40 for o in checks) > 1}  # rows of choices
-    # what a submit would send: the intent's values entered and the choices it names selected
-    asked_choices = [e for e in checks if norm(e.text or e.content_desc) in choice_labels
-                     and _named(e.text or e.content_desc, intent)]
-    ready = len(entered) + sum(e.checked for e in asked_choices)
-    content = [v for v in intent.values if v.kind != "name"]
-    frac_ready = ready / (len(intent.values) + len(asked_choices)) if (intent.values or asked_choices) else 0.0
-
-    # a count the intent asks for ("2 x Desk lamp", "add 3 of …"): the small numbers it gives
-    counts = [int(v.text) for v in intent.values if v.kind == "number" and v.text.isdigit() and int(v.text) <= 99]
-    numbers = [e for e in els if not e.clickable and not e.editable and re.fullmatch(r"\d{1,3}", (e.text or "").strip())]
-
-    def stepper(el: UIElement, label: str) -> float:
+    def stepper(self, el: UIElement, label: str) -> float:
         """+1: this stepper moves the count beside it toward the intent's count; -1: away, or the
         count is reached already; 0: no stepper, no count."""
+        counts, numbers = self.counts, self.numbers
         up, down = bool(_STEP_UP.search(label)), bool(_STEP_DOWN.search(label))
         if not counts or up == down or not numbers:
             return 0.0
@@ -351,17 +421,11 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         now, want = int(near.text.strip()), counts[0]
         return 1.0 if (up and now < want) or (down and now > want) else -1.0
 
-    # a stepper's count that is not the intent's yet: that number is not entered, whatever else
-    # on the screen shows it ("2 days" is no quantity of 2)
-    steppers = [stepper(el, lab) for el, lab in scr.clickables if el.clickable and not el.editable]
-    if any(x > 0 for x in steppers):
-        short = [v for v in entered if v.kind == "number" and v.text.isdigit() and int(v.text) == counts[0]]
-        if short:
-            entered = [v for v in entered if v not in short]
-            ready = len(entered) + sum(e.checked for e in asked_choices)
-            frac_ready = ready / (len(intent.values) + len(asked_choices))
 
-    # -- clicks (and focusing fields) -------------------------------------------------
+# -- clicks (and focusing fields) -------------------------------------------------------
+def _click_items(r: _Reading) -> list[tuple[Action, UIElement, str]]:
+    """A tap for each clickable (or editable) on screen, one per distinct point."""
+    scr, els = r.scr, r.els
     seen_points: list[Action] = []
     click_items: list[tuple[Action, UIElement, str]] = []
     for el, label in scr.clickables:
@@ -374,99 +438,137 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             continue
         seen_points.append(a)
         click_items.append((a, el, label))
+    return click_items
+
+
+def _click_options(ctx: Context, r: _Reading) -> tuple[list[Option], float]:
+    """The taps (each followed by its long press where the element takes one), and the best
+    similarity of a tap's label to the intent."""
+    intent = r.intent
+    click_items = _click_items(r)
     labels = [lab or "unlabeled" for _, _, lab in click_items]
     sims = ctx.sims(labels) if labels else []
     best_sim = max(sims, default=0.0)
+    opts: list[Option] = []
     for (a, el, label), s in zip(click_items, sims):
-        f = path_features(a, label)
+        f = r.path_features(a, label)
         f.update(is_click=1.0, sim=s if label else 0.0, sim_gap=(s - best_sim) if label else -1.0,
-                 overlap=overlap(label, intent.words), pending=0.0 if el.focused else pending)
-        # (a field's own text is what was typed into it, not what it leads to)
-        full = norm(label) if el.editable else norm(" ".join([label, element_label(el, els) if el.clickable else el.text]))
-        if any(value_in(v, full) for v in intent.values):
-            f["value"] = 1.0
-        elif any(value_in(v, full) for v in contents):
-            # what the intent points at, read on the way ("the item on my note"): it matches the
-            # intent as well as anything here does
-            f.update(value=1.0, sim=max(s, best_sim), sim_gap=0.0)
-        if el.clickable and not el.editable:
-            # a row names what it opens with the texts inside it (sender, subject, date…)
-            row = norm(" ".join(e.label for e in els if e.label and e is not el and inside(e, el)))
-            hit = [v for v in intent.values if value_in(v, row) and not value_in(v, norm(label)) and v not in qualifiers]
-            if hit:
-                f["item"] = 1.0
-        if el.clickable and not el.editable:
-            f["step"] = stepper(el, label)
-        # (not before the detail the new thing needs is read: "Book a ride to Leo's address"
-        # makes no contact in Contacts)
-        if intent.creates and not forms and CREATE.match(label) and (ctx.owner() is None or ctx.carried()):
-            f["creates"] = 1.0  # "Send an email …" on a screen with no form yet: Compose
-        if DESTROY.match(label) and not intent.destroys:
-            f["destroys"] = 1.0  # "Delete" on the event the intent asks to reschedule
-        if NAV_UP.match(label):
-            f["nav_up"] = 1.0
-            # the app's Back says where it goes, not what: its words are no match for the intent's
-            # ("Navigate up" for "Navigate home")
-            f.update(sim=0.0, sim_gap=-best_sim, overlap=0.0)
-        elif CANCEL.match(label):
-            f["dismiss"] = 1.0
-        if scr.home and label:
-            # the app it names ("in Settings"), else one it says ("to contacts", "by message")
-            named = any(norm(a) == norm(label) for a in intent.app_names) or (
-                not intent.app_names and names_word(label, named_words))
-            f["app_hint"] = 1.5 if named else hints.get(norm(label), 0.0)
-        if _CLEAR.match(label):
-            host = next((e for e in scr.editables if inside(el, e)), None)
-            # (the text in the way of a value the intent has for that field: the old number)
-            fits = value_fits(ctx, host)[:1] if host is not None else []
-            # (what holds one of the intent's values is no text in the way: a shared song's message)
-            if host is not None and norm(host.text) and not any(value_in(v, norm(host.text)) for v in intent.values) \
-                    and fits and fits[0][1] >= 0.5:
-                # (clearing it is the way to the value: as fitting as tapping the field)
-                f.update(clear=1.0 if host.focused else 0.5, field_fit=fits[0][1])
-        if re.match(r"(sponsored|ad|advertisement)\b", el.content_desc or el.text, re.I):
-            f["sponsored"] = 1.0
-        if el.editable:
-            f.pop("confirm", None)  # a field that moved (the keyboard opened) asks nothing
-            fits = value_fits(ctx, el)
-            f["field_fit"] = max(fits[0][1], 0.0) if fits else 0.0
-            held = norm(field_text(el))
-            if held and any(norm(v.text) == held or value_in(v, held) for v in intent.values):
-                f["field_done"] = 1.0  # it holds the value (whole, or in the text a share put there)
-            if el.focused:
-                f["nowhere"] = max(f.get("nowhere", 0.0), 0.5)  # already focused
-        if SUBMIT.search(label or "") and not el.editable and (intent.values or asked_choices):  # "Add title" is a field
-            f["submit"] = frac_ready
-            if content:  # sending a form the intent's texts are not all in (names are often picked, not typed)
-                f["early_submit"] = sum(v not in entered for v in content) / len(content)
-        if el.checkable and label and norm(label) in choice_labels:
-            if _named(label, intent):
-                if not el.checked:
-                    f["choice"] = 1.0  # one of a row of choices (a mode, a size) that the intent names
-                else:
-                    f["toggle_ok"] = 1.0  # chosen already: tapping it again changes nothing
-            elif any(_named(o.text or o.content_desc, intent) for o in checks
-                     if o is not el and abs(o.bounds[1] - el.bounds[1]) < 40):
-                f["off_choice"] = 1.0  # the intent names another choice of this row (Walk, not Drive)
-        if el.clickable and not el.editable and label and len(label.split()) <= 3:
-            # a control that opens a picker for a value the intent gives ("Time" for "at 10:30")
-            kinds = {v.kind for v in intent.values if not value_in(v, scr.text_norm)}
-            if not scr.home and any(re.search(_KIND_FIELDS[k], label.casefold()) for k in kinds if k in _KIND_FIELDS):
-                f["slot_fit"] = 1.0
-        # the switch the intent names: its words, or the closest label on screen (not any switch)
-        if el.checkable and intent.wants_on is not None and ((s > 0.4 and s >= best_sim - 0.05) or f["overlap"] > 0.5):
-            if el.checked != intent.wants_on:
-                f["toggle"] = 1.0
-            else:
-                f["toggle_ok"] = 1.0
+                 overlap=overlap(label, intent.words), pending=0.0 if el.focused else r.pending)
+        _label_features(ctx, r, f, el, label, s, best_sim)
+        _field_features(ctx, r, f, el)
+        _form_features(r, f, el, label, s, best_sim)
         opts.append(Option(a, describe(a, label), label, f))
         if el.long_clickable:
             lp = Action(action="long_press", coordinate=a.coordinate, time=1.0)
-            g = dict(f, is_click=0.0, is_long_press=1.0, long_press_cue=float(intent.long_press and not scr.home),
+            g = dict(f, is_click=0.0, is_long_press=1.0, long_press_cue=float(intent.long_press and not r.scr.home),
                      app_hint=0.0)
             g.pop("nowhere", None)
             opts.append(Option(lp, describe(lp, label), label, g))
-    for el in els:  # long-clickable elements that are not clickable
+    return opts, best_sim
+
+
+def _label_features(ctx: Context, r: _Reading, f: dict[str, float], el: UIElement, label: str, s: float,
+                    best_sim: float) -> None:
+    """Into ``f``, what a tap's label and the texts of its element say: an intent's value, an
+    item, a stepper, a control that creates, destroys, goes up, dismisses, opens an app, clears
+    a field, an ad."""
+    scr, intent, els = r.scr, r.intent, r.els
+    # (a field's own text is what was typed into it, not what it leads to)
+    full = norm(label) if el.editable else norm(" ".join([label, element_label(el, els) if el.clickable else el.text]))
+    if any(value_in(v, full) for v in intent.values):
+        f["value"] = 1.0
+    elif any(value_in(v, full) for v in r.contents):
+        # what the intent points at, read on the way ("the item on my note"): it matches the
+        # intent as well as anything here does
+        f.update(value=1.0, sim=max(s, best_sim), sim_gap=0.0)
+    if el.clickable and not el.editable:
+        # a row names what it opens with the texts inside it (sender, subject, date…)
+        row = norm(" ".join(e.label for e in els if e.label and e is not el and inside(e, el)))
+        hit = [v for v in intent.values if value_in(v, row) and not value_in(v, norm(label)) and v not in r.qualifiers]
+        if hit:
+            f["item"] = 1.0
+    if el.clickable and not el.editable:
+        f["step"] = r.stepper(el, label)
+    # (not before the detail the new thing needs is read: "Book a ride to Leo's address"
+    # makes no contact in Contacts)
+    if intent.creates and not r.forms and CREATE.match(label) and (ctx.owner() is None or ctx.carried()):
+        f["creates"] = 1.0  # "Send an email …" on a screen with no form yet: Compose
+    if DESTROY.match(label) and not intent.destroys:
+        f["destroys"] = 1.0  # "Delete" on the event the intent asks to reschedule
+    if NAV_UP.match(label):
+        f["nav_up"] = 1.0
+        # the app's Back says where it goes, not what: its words are no match for the intent's
+        # ("Navigate up" for "Navigate home")
+        f.update(sim=0.0, sim_gap=-best_sim, overlap=0.0)
+    elif CANCEL.match(label):
+        f["dismiss"] = 1.0
+    if scr.home and label:
+        # the app it names ("in Settings"), else one it says ("to contacts", "by message")
+        named = any(norm(a) == norm(label) for a in intent.app_names) or (
+            not intent.app_names and names_word(label, r.named_words))
+        f["app_hint"] = 1.5 if named else r.hints.get(norm(label), 0.0)
+    if _CLEAR.match(label):
+        host = next((e for e in scr.editables if inside(el, e)), None)
+        # (the text in the way of a value the intent has for that field: the old number)
+        fits = value_fits(ctx, host)[:1] if host is not None else []
+        # (what holds one of the intent's values is no text in the way: a shared song's message)
+        if host is not None and norm(host.text) and not any(value_in(v, norm(host.text)) for v in intent.values) \
+                and fits and fits[0][1] >= 0.5:
+            # (clearing it is the way to the value: as fitting as tapping the field)
+            f.update(clear=1.0 if host.focused else 0.5, field_fit=fits[0][1])
+    if re.match(r"(sponsored|ad|advertisement)\b", el.content_desc or el.text, re.I):
+        f["sponsored"] = 1.0
+
+
+def _field_features(ctx: Context, r: _Reading, f: dict[str, float], el: UIElement) -> None:
+    """Into ``f``, for a tap on a text field: how well the intent's values fit it, whether it
+    holds one already, whether it is focused already."""
+    if el.editable:
+        f.pop("confirm", None)  # a field that moved (the keyboard opened) asks nothing
+        fits = value_fits(ctx, el)
+        f["field_fit"] = max(fits[0][1], 0.0) if fits else 0.0
+        held = norm(field_text(el))
+        if held and any(norm(v.text) == held or value_in(v, held) for v in r.intent.values):
+            f["field_done"] = 1.0  # it holds the value (whole, or in the text a share put there)
+        if el.focused:
+            f["nowhere"] = max(f.get("nowhere", 0.0), 0.5)  # already focused
+
+
+def _form_features(r: _Reading, f: dict[str, float], el: UIElement, label: str, s: float, best_sim: float) -> None:
+    """Into ``f``, what a tap does to the form: submit it (and how ready it is), pick one of a
+    row of choices, open a picker for a value, flip the switch the intent names."""
+    scr, intent = r.scr, r.intent
+    if SUBMIT.search(label or "") and not el.editable and (intent.values or r.asked_choices):  # "Add title" is a field
+        f["submit"] = r.frac_ready
+        if r.content:  # sending a form the intent's texts are not all in (names are often picked, not typed)
+            f["early_submit"] = sum(v not in r.entered for v in r.content) / len(r.content)
+    if el.checkable and label and norm(label) in r.choice_labels:
+        if _named(label, intent):
+            if not el.checked:
+                f["choice"] = 1.0  # one of a row of choices (a mode, a size) that the intent names
+            else:
+                f["toggle_ok"] = 1.0  # chosen already: tapping it again changes nothing
+        elif any(_named(o.text or o.content_desc, intent) for o in r.checks
+                 if o is not el and abs(o.bounds[1] - el.bounds[1]) < 40):
+            f["off_choice"] = 1.0  # the intent names another choice of this row (Walk, not Drive)
+    if el.clickable and not el.editable and label and len(label.split()) <= 3:
+        # a control that opens a picker for a value the intent gives ("Time" for "at 10:30")
+        kinds = {v.kind for v in intent.values if not value_in(v, scr.text_norm)}
+        if not scr.home and any(re.search(_KIND_FIELDS[k], label.casefold()) for k in kinds if k in _KIND_FIELDS):
+            f["slot_fit"] = 1.0
+    # the switch the intent names: its words, or the closest label on screen (not any switch)
+    if el.checkable and intent.wants_on is not None and ((s > 0.4 and s >= best_sim - 0.05) or f["overlap"] > 0.5):
+        if el.checked != intent.wants_on:
+            f["toggle"] = 1.0
+        else:
+            f["toggle_ok"] = 1.0
+
+
+def _long_press_options(ctx: Context, r: _Reading, best_sim: float) -> list[Option]:
+    """A long press on each element that takes one and is not clickable."""
+    els, intent = r.els, r.intent
+    opts: list[Option] = []
+    for el in els:
         if el.long_clickable and not el.clickable:
             p = tap_point(el, els, "long_clickable")
             if p is None:
@@ -474,12 +576,19 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             label = element_label(el, els)
             lp = Action(action="long_press", coordinate=p, time=1.0)
             s = ctx.sims([label or "unlabeled"])[0]
-            f = path_features(lp, label)
+            f = r.path_features(lp, label)
             f.update(is_long_press=1.0, sim=s, sim_gap=s - best_sim, overlap=overlap(label, intent.words),
                      long_press_cue=float(intent.long_press))
             opts.append(Option(lp, describe(lp, label), label, f))
+    return opts
 
-    # -- typing into the focused field -----------------------------------------------
+
+# -- typing into the focused field ------------------------------------------------------
+def _type_options(ctx: Context, r: _Reading) -> list[Option]:
+    """Typing each of the best-fitting intent values into the focused field, and Enter once it
+    holds text."""
+    scr, intent = r.scr, r.intent
+    opts: list[Option] = []
     if scr.focused is not None:
         fl = field_label(scr.focused)
         held = norm(field_text(scr.focused))
@@ -488,57 +597,79 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
         # other text, with a control that clears it: typing would only append to what is in the way
         clearable = bool(held) and not any(value_in(v, held) for v in intent.values) and any(
             _CLEAR.match(lab) and inside(el, scr.focused) for el, lab in scr.clickables)
-        for v, fit in ([] if whole or clearable else focused_fits[:4]):
+        for v, fit in ([] if whole or clearable else r.focused_fits[:4]):
             a = Action(action="type", text=v.text)
-            f = path_features(a, v.text)
+            f = r.path_features(a, v.text)
             f.pop("visited", None)
             f.update(is_type=1.0, field_fit=fit, append=float(bool(held)))
-            opts.append(Option(a, describe(a, field_name=fl), v.text, f, why=f"the intent's {v.kind} {v.text!r} fits '{fl}'"))
+            opts.append(Option(a, describe(a, field_name=fl), v.text, f,
+                               why=f"the intent's {v.kind} {v.text!r} fits '{fl}'"))
         if norm(scr.focused.text):
             a = Action(action="system_button", button="Enter")
-            f = path_features(a, "Enter")
+            f = r.path_features(a, "Enter")
             filled = any(norm(v.text) == norm(scr.focused.text) for v in intent.values)
             f.update(is_enter=1.0, filled=float(filled))
             opts.append(Option(a, "press Enter", "Enter", f))
+    return opts
 
-    # -- scrolling ----------------------------------------------------------------------
+
+# -- scrolling --------------------------------------------------------------------------
+def _scroll_options(ctx: Context, r: _Reading, best_sim: float) -> list[Option]:
+    """A swipe each way along each scrollable, with how much of the intent is not on screen."""
+    scr, intent, els = r.scr, r.intent, r.els
     wanted = [v for v in intent.values if not value_in(v, scr.text_norm)]
     unseen = (len(wanted) / len(intent.values)) if intent.values else 0.0
     unseen = max(unseen, 1.0 - max(best_sim, 0.0) * 1.6)
+    opts: list[Option] = []
     for el in scr.scrollables:
-        l, t, r, b = el.bounds
-        dirs = ("up", "down") if (b - t) >= (r - l) * 0.5 else ("left", "right")
+        l, t, r_, b = el.bounds
+        dirs = ("up", "down") if (b - t) >= (r_ - l) * 0.5 else ("left", "right")
         label = element_label(el, els) if el.label else (el.resource_id.rsplit("/", 1)[-1] or "list")
         for d in dirs:
             a = swipe(el, d)
-            f = path_features(a, "")
+            f = r.path_features(a, "")
             same = sum(1 for s in ctx.history if s.action.action == "swipe" and swipe_direction(s.action) == d)
             f.update(is_scroll=1.0, unseen=max(0.0, unseen) * (1.0 if d in ("up", "left") else 0.5),
-                     scrolled=float(same), pending=pending)
+                     scrolled=float(same), pending=r.pending)
             opts.append(Option(a, describe(a, shorten(label, 20)), "", f))
+    return opts
 
-    # -- system buttons, wait, open, terminate ------------------------------------------
+
+# -- system buttons, wait, open, terminate ----------------------------------------------
+def _button_options(r: _Reading, best_sim: float) -> list[Option]:
+    """Back and Home (inside an app), and waiting."""
+    scr = r.scr
+    opts: list[Option] = []
     lost = 1.0 - max(best_sim, 0.0)
     if not scr.home:
         a = Action(action="system_button", button="Back")
-        f = path_features(a, "Back")
+        f = r.path_features(a, "Back")
         f.pop("visited", None)
-        f.update(is_back=1.0, lost=lost, pending=pending)
+        f.update(is_back=1.0, lost=lost, pending=r.pending)
         opts.append(Option(a, "press Back", "Back", f))
         a = Action(action="system_button", button="Home")
-        f = path_features(a, "Home")
+        f = r.path_features(a, "Home")
         f.pop("visited", None)
         f.update(is_home=1.0, lost=lost)
         opts.append(Option(a, "press Home", "Home", f))
     a = Action(action="wait", time=2.0)
-    f = path_features(a, "")
+    f = r.path_features(a, "")
     f.update(is_wait=1.0, loading=float(scr.loading))
     opts.append(Option(a, "wait 2 s", "", f))
+    return opts
+
+
+def _open_options(ctx: Context, r: _Reading) -> list[Option]:
+    """Opening each app the intent names, and (inside an app) the apps it points at that a home
+    screen of this path showed."""
+    scr, intent = r.scr, r.intent
+    opts: list[Option] = []
     icon_labels = norm(" | ".join(lab for _, lab in scr.clickables))
     for app in intent.app_names:
         a = Action(action="open", text=app)
-        f = path_features(a, app)
-        f.update(is_open=1.0, app_named=float(scr.home and norm(app) not in icon_labels) * (1.0 if not ctx.history else 0.6))
+        f = r.path_features(a, app)
+        f.update(is_open=1.0,
+                 app_named=float(scr.home and norm(app) not in icon_labels) * (1.0 if not ctx.history else 0.6))
         opts.append(Option(a, f"open app {app}", app, f))
     if not scr.home:
         # inside an app: the other apps the intent's kind of task belongs in, among those the
@@ -547,16 +678,20 @@ def enumerate_options(ctx: Context, judge_done: float) -> list[Option]:
             if any(norm(app) == norm(n) for n in intent.app_names):
                 continue
             a = Action(action="open", text=app)
-            f = path_features(a, app)
+            f = r.path_features(a, app)
             # (a launcher icon's hint counts in full; here, once the path holds what the intent
             # carries to the next app: Carmen's address read off her card)
             f.update(is_open=1.0, app_hint=hint if ctx.holds_detail() else 0.5 * hint)
             opts.append(Option(a, f"open app {app}", app, f))
-    a = Action(action="terminate", status="success")
-    opts.append(Option(a, "terminate: success", "", {"is_done": 1.0, "done": judge_done, "depth": depth}))
-    a = Action(action="terminate", status="failure")
-    opts.append(Option(a, "terminate: failure", "", {"is_give_up": 1.0, "depth": depth}))
     return opts
+
+
+def _terminate_options(r: _Reading, judge_done: float) -> list[Option]:
+    """Ending the episode: success (with the judge's belief that it is done), or failure."""
+    a = Action(action="terminate", status="success")
+    success = Option(a, "terminate: success", "", {"is_done": 1.0, "done": judge_done, "depth": r.depth})
+    a = Action(action="terminate", status="failure")
+    return [success, Option(a, "terminate: failure", "", {"is_give_up": 1.0, "depth": r.depth})]
 
 
 def _next_apps(ctx: Context, *, hints: dict[str, float]) -> list[tuple[str, float]]:
