@@ -36,7 +36,8 @@ _WEEKDAYS = "monday|tuesday|wednesday|thursday|friday|saturday|sunday"
 
 _VALUE_PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
     # double quotes may hold apostrophes ("I'll be there"); single quotes may not
-    ("quoted", re.compile(r"(?<![\w])\"([^\"]{1,200}?)\"|“([^”]{1,200}?)”|(?<![\w])[‘']([^‘’'\"]{1,200}?)[’'](?![\w])")),
+    ("quoted", re.compile(r"(?<![\w])\"([^\"]{1,200}?)\"|“([^”]{1,200}?)”"
+                          r"|(?<![\w])[‘']([^‘’'\"]{1,200}?)[’'](?![\w])")),
     ("email", re.compile(r"[\w.+-]+@[\w-]+(?:\.[\w-]+)+")),
     ("url", re.compile(r"\bhttps?://\S+|\bwww\.\S+")),
     ("phone", re.compile(r"(?<![\w:])\+?\d[\d ()-]{5,}\d(?!\w)(?!:\d)")),
@@ -70,13 +71,14 @@ _SAYING = re.compile(r"\b(saying|that says|and say|say|with the (?:text|message)
 _CLAUSE_END = re.compile(r"[.,;!?]|\s(?:and then|then|and|in the|on the|at|from the|using|via)\s"
                          r"|\s(?:in|on|from|with|through|by)\s(?=[A-Z])", re.I)
 # where the subject after "about" ends: punctuation, the next clause, the message's cue, the place it goes
-_SUBJECT_END = re.compile(r"[,;:!?]|\.(?:\s|$)|\s(?:and|then|saying|says|that says|with|on to|to the|to my|to (?=[A-Z]))\b", re.I)
+_SUBJECT_END = re.compile(r"[,;:!?]|\.(?:\s|$)"
+                          r"|\s(?:and|then|saying|says|that says|with|on to|to the|to my|to (?=[A-Z]))\b", re.I)
 _NAME = re.compile(r"\b[A-Z][\w'&.-]*(?:\s+(?:of\s+|de\s+|the\s+|&\s+)?[A-Z][\w'&.-]*)*")
 
 
 # an intent that makes something new (general verbs, not an app's)
-_CREATES = re.compile(r"^(?:please\s+)?(?:send|create|add|new|write|compose|make|schedule|set up|draft|post|start a|put|jot|log|record|"
-                      r"text|email|message|invite|book|plan)\b|\b(?:a|an) new\b")
+_CREATES = re.compile(r"^(?:please\s+)?(?:send|create|add|new|write|compose|make|schedule|set up|draft|post|start a|"
+                      r"put|jot|log|record|text|email|message|invite|book|plan)\b|\b(?:a|an) new\b")
 
 
 @dataclass(frozen=True)
@@ -137,181 +139,32 @@ def names_word(label: str, words: set[str]) -> bool:
 
 def parse_intent(text: str) -> Intent:
     """The values, content words, app names and switch direction of an intent."""
-    taken: list[tuple[int, int]] = []
-    values: list[Value] = []
-
-    def free(a: int, b: int) -> bool:
-        return all(b <= s or a >= e for s, e in taken)
-
-    def cue_before(i: int, kind: str = "name") -> str:
-        before = [w.casefold() for w in re.findall(r"[A-Za-z]+", text[:i])]
-        if before and before[-1] in _RECIPIENT_VERBS and kind not in ("quoted", "phrase"):
-            # "Text David", "Email Bob": a recipient (but text "See you" is the message)
-            before.append("to")
-        return " ".join(before[-3:])
-
-    def add(kind: str, a: int, b: int, value: str) -> None:
-        # a message keeps its own question or exclamation mark ("Can we move lunch to 1pm?")
-        # a quoted text keeps what is inside the quotes ("… from our trip." ends with its full stop)
-        if kind == "quoted":
-            value = value.strip()
-        elif kind == "phrase":
-            # (a full stop that ends the intent ends the message too: "saying I'll be late.")
-            value = value.strip().rstrip(",;:").strip()
-            value = value if a + len(value) >= len(text.rstrip()) - 1 and value.endswith(".") and not value.endswith("..") \
-                else value.rstrip(".").strip()
-        else:
-            value = value.strip(" .,;:!?")
-        if value and free(a, b):
-            taken.append((a, b))
-            values.append(Value(value, kind, cue_before(a, kind), a))
-
-    def patterns(kinds: tuple[str, ...]) -> None:
-        for kind, pat in _VALUE_PATTERNS:
-            if kind in kinds:
-                for m in pat.finditer(text):
-                    got = next(g for g in m.groups() if g is not None) if kind == "quoted" else m.group(0)
-                    add(kind, m.start(), m.end(), got)
-
+    found = _Values(text)
     # well-formed values first; then the free-text message, which owns the times and numbers
     # inside it ("… saying can we move lunch to 1pm?"); then the loose kinds
-    patterns(("quoted", "email", "url", "phone"))
-    # "Text David: Don't forget the tickets": after a colon comes the message
-    m = re.search(r":\s+(?=\S)", text)
-    heading = -1
-    # (unless an instruction follows: "Laura needs Sam's email: message it to them")
-    instruction = re.match(r"([a-z]+)\b", text[m.end():]) if m else None
-    if instruction and instruction.group(1) in _VERBS:
-        m = None
-    if m and not re.match(r"\d", text[m.end():]) and re.search(
-            r"\b(text|message|send|e-?mail|mail|compose|body|write|say|tell|reply|respond|note|jot|post|ask)\b", text[:m.start()],
-            re.I):
-        a = m.end()
-        end = re.search(r"[;]|\s(?:and then|then)\s", text[a:])
-        phrase = text[a: a + end.start()] if end else text[a:]
-        # "email them: Keys - I left my keys at yours": an e-mail's subject, a dash, its text
-        dash = re.match(r"(\S[^-–—:]{0,40}?)\s+[-–—]\s+(?=\S)", phrase) if re.search(
-            r"\be-?mail\b", text[:m.start()], re.I) else None
-        if dash and len(dash.group(1).split()) <= 5 and free(a, a + len(phrase)):
-            taken.append((a, a + dash.end(1)))
-            values.append(Value(dash.group(1), "name", "subject", a))
-            a, phrase = a + dash.end(), phrase[dash.end():]
-        if phrase.strip(" .") and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
-            taken.append((a, a + len(phrase)))
-            values.append(Value(phrase.strip(), "phrase", "saying", a))
-            heading = m.start()  # "a note Meeting agenda: Budget, …": what comes right before is its title
-    elif m and re.match(r"[A-Za-z]", text[m.end():]):  # "mode: walk", "class: XL": a label and its value
-        word = re.match(r"[^,;.!?]+", text[m.end():])
-        first = word.group(0).split()[0].casefold() if word else ""
-        n_words = len(word.group(0).split()) if word else 0
-        # (a clause is no label's value: "employed at Northwind Labs" says where the name is)
-        clause = word and re.search(r"\s(at|in|on|to|from|with|by|for)\s", word.group(0), re.I)
-        # (nor a date or a time: "in the calendar: Tuesday, 7 May" — the patterns take those)
-        when = word and any(k in ("date", "time") and p.match(word.group(0)) for k, p in _VALUE_PATTERNS)
-        if word and n_words <= 5 and first not in STOP and (first not in _VERBS or n_words == 1) and not clause \
-                and not when:
-            add("name", m.end(), m.end() + len(word.group(0).rstrip()), word.group(0))
-    for m in _SAYING.finditer(text):
-        a = m.end()
-        rest = text[a:]
-        end = re.search(r"[;]|\.\s|(?<=[!?])(?:\s|$)|\s(?:and then|then)\s", rest)
-        phrase = rest[: end.start()] if end else rest
-        if phrase.strip() and free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
-            add("phrase", a, a + len(phrase), phrase)
-    # "an email about Slides for Monday and copy …": what an e-mail is about is its subject, to
-    # the end of its clause (the times and days inside it are the subject's words)
-    if re.search(r"\be-?mails?\b|\bmail\b", text, re.I):
-        for m in re.finditer(r"\babout\s+(?=[A-Z\d])", text):
-            a = m.end()
-            end = _SUBJECT_END.search(text[a:])
-            b = a + (end.start() if end else len(text) - a)
-            b = min([b, *(s for s, _ in taken if s >= a)])
-            subject = text[a:b].rstrip(" :")
-            subject = subject + text[b] if text[b:b + 1] in ("?", "!") else subject  # "Dinner on Friday?"
-            if subject and len(subject.split()) <= 8 and free(a, a + len(subject)):
-                add("name", a, a + len(subject), subject)
-    patterns(("time", "date", "number"))
-    for i, v in enumerate(values):
-        if v.kind == "date" and _APP_NOUN_NEXT.match(text[v.start + len(v.text):]):
-            values[i] = Value(v.text, "name", v.cue, v.start)  # "Start a Sunday playlist": the playlist's name
-    # "2 x Desk lamp": an item with a quantity
-    for m in re.finditer(r"\b\d+\s*x\s+([A-Za-z][\w'-]*(?:\s+[A-Za-z][\w'-]*)*?)(?=\s+(?:in|to|into|from|on|at|for)\b|[,.;]|$)", text):
-        if free(m.start(1), m.end(1)):
-            add("name", m.start(1), m.end(1), m.group(1))
-    for m in _PHRASE_CUES.finditer(text):
-        a = m.end()
-        rest = text[a:]
-        end = _CLAUSE_END.search(rest)
-        phrase = rest[: end.start()] if end else rest
-        if phrase.strip() and free(a, a + len(phrase)):
-            add("phrase", a, a + len(phrase), phrase)
+    found.patterns(("quoted", "email", "url", "phone"))
+    _after_colon(found)
+    _said(found)
+    _email_subject(found)
+    found.patterns(("time", "date", "number"))
+    _dates_that_name(found)
+    _quantities(found)
+    _cued_phrases(found)
     for m in _NAME.finditer(text):
-        a, b = m.start(), m.end()
-        name = m.group(0)
-        first = name.split()[0]
-        if a == 0 or text[:a].rstrip().endswith((".", "!", "?")):
-            words = name.split()
-            # a sentence opens with its verb: "Water the Aloe", "Repot the Fern" (known or not)
-            if first.casefold() in _VERBS or first.casefold() in _RECIPIENT_VERBS or first.casefold() in STOP or (
-                    len(words) > 1 and words[1].casefold() in ("the", "of", "de", "&", "my", "a", "an")):
-                rest = name[len(first):].strip()
-                if not rest:
-                    continue
-                a, name = a + name.index(rest), rest
-        lead = re.match(r"(?i)(the|a|an|my|your|our)\s+", name)
-        if lead:  # "the Mystery novel" → "Mystery novel"
-            a, name = a + lead.end(), name[lead.end():]
-        if name.split() and name.split()[0].casefold() in _NOT_NAMES and not cue_before(a).endswith(" to"):
-            continue  # "How do I…", "I'll go…" (but "Invite Will", "Text Will": a person)
-        if (name.casefold() in STOP and not cue_before(a).endswith(" to")) or name.casefold() in ("i",) or not free(a, b):
-            continue
-        if name.endswith(("'s", "’s")):  # "Priya's chat" → Priya
-            name, b = name[:-2], b - 2
-        else:
-            # "to Work phone in About phone": a name runs on through lower-case words until a
-            # small word ("in", "as", "and"), punctuation or the end
-            more, n_more = "", 0
-            for w in re.findall(r"\s+([\w'-]+)", re.match(r"(?:\s+[\w'-]+)*", text[b:]).group(0)):
-                if (w.casefold() in STOP or w.casefold() in _VERBS or w.casefold() in _NAME_BREAK or w[0].isupper()
-                        or not re.match(r"[a-z0-9]", w)):
-                    break
-                more += " " + w
-                n_more += 1
-            named_cue = re.search(r"\b(to|named|called|titled|as|subject|about)$", cue_before(a))
-            if more and (named_cue or more.replace(" ", "").isdigit() or (n_more <= 2 and len(name.split()) == 1
-                                                                         and not re.search(r"\d", more))):
-                name, b = name + more, b + len(more)
-        # "lives at 41 Queen's Walk", "deliver to 12 High Street": a house number opens the address
-        house = next((v for v in values if v.kind == "number" and v.text.isdigit() and v.start + len(v.text) + 1 == a
-                      and text[v.start + len(v.text)] == " " and re.search(r"\b(at|to|from|address|is)$", v.cue)), None)
-        if house is not None:
-            values.remove(house)
-            taken.remove(next(t for t in taken if t[0] == house.start))
-            a, name = house.start, f"{house.text} {name}"
-        inner = [v for v in values if a <= v.start < b and v.kind == "number"]  # "Terminal 2"
-        if inner:
-            values[:] = [v for v in values if v not in inner]
-            taken[:] = [(x, y) for x, y in taken if not any(x == v.start for v in inner)]
-        add("name", a, b, name)
-    if heading >= 0:
-        values = [Value(v.text, v.kind, "titled", v.start) if v.kind == "name" and v.cue and not re.search(r"\bto$", v.cue)
+        _name(found, m)
+    values = found.values
+    if found.heading >= 0:
+        heading = found.heading
+        values = [Value(v.text, v.kind, "titled", v.start)
+                  if v.kind == "name" and v.cue and not re.search(r"\bto$", v.cue)
                   and not text[v.start + len(v.text):heading].strip() else v for v in values]
-    apps: list[str] = []
-    for m in re.finditer(r"\b(?:in|using|open|launch|via|go to|switch to|from|through)\s+(?:the\s+)?([A-Z][\w]*(?:\s+[A-Z][\w]*)?)(?:\s+app)?", text):
-        apps.append(m.group(1))
-    for m in re.finditer(r"\b(?:the\s+)?([A-Za-z]+)\s+app\b", text):
-        apps.append(m.group(1))
+    apps = _app_names(text)
     # "… in Maps": the app is where to go, not a value to enter
     app_set = {a.casefold() for a in apps}
-    values = [v for v in values if not (v.kind == "name" and v.text.casefold() in app_set
-                                        and re.search(r"\b(in|on|with|using|open|launch|start|via|the|from|through)$", v.cue))]
+    values = [v for v in values if not (v.kind == "name" and v.text.casefold() in app_set and re.search(
+        r"\b(in|on|with|using|open|launch|start|via|the|from|through)$", v.cue))]
     values.sort(key=lambda v: v.start)
     low = text.casefold()
-    wants_on: bool | None = None
-    if re.search(r"\b(enable|activate|turn on|switch on)\b|\b(turn|switch|set|put|make|have)\b.{1,30}\bon\b", low):
-        wants_on = True
-    if re.search(r"\b(disable|deactivate|turn off|switch off)\b|\b(turn|switch|set|put|make|have)\b.{1,30}\boff\b", low):
-        wants_on = False
     long_press = bool(re.search(r"\b(delete|remove|long[- ]press|pin|unpin|select multiple)\b", low))
     # ("Rick has a new number: update the contact" changes one that is there)
     creates = bool(_CREATES.search(low)) and not re.search(r"\b(update|edit|change|rename|correct|fix|replace)\b", low)
@@ -322,11 +175,256 @@ def parse_intent(text: str) -> Intent:
         values=tuple(values),
         words=frozenset(words_of(text)),
         app_names=tuple(dict.fromkeys(apps)),
-        wants_on=wants_on,
+        wants_on=_wants_on(low),
         long_press=long_press,
         creates=creates,
         destroys=destroys,
     )
+
+
+class _Values:
+    """The values of one intent as :func:`parse_intent` finds them: each claims its span of the
+    text, and what comes later takes only what is still free."""
+
+    def __init__(self, text: str):
+        self.text = text
+        self.taken: list[tuple[int, int]] = []
+        self.values: list[Value] = []
+        self.heading = -1  # where a message after a colon starts: what comes right before it is a title
+
+    def free(self, a: int, b: int) -> bool:
+        """No value found so far overlaps ``text[a:b]``."""
+        return all(b <= s or a >= e for s, e in self.taken)
+
+    def cue_before(self, i: int, kind: str = "name") -> str:
+        """The last three words before position ``i``, lower-case (with "to" after a verb whose
+        object is a recipient)."""
+        before = [w.casefold() for w in re.findall(r"[A-Za-z]+", self.text[:i])]
+        if before and before[-1] in _RECIPIENT_VERBS and kind not in ("quoted", "phrase"):
+            # "Text David", "Email Bob": a recipient (but text "See you" is the message)
+            before.append("to")
+        return " ".join(before[-3:])
+
+    def add(self, kind: str, a: int, b: int, value: str) -> None:
+        """Adds ``value`` (trimmed the way its kind is) found at ``text[a:b]``, if that span is free."""
+        text = self.text
+        # a message keeps its own question or exclamation mark ("Can we move lunch to 1pm?")
+        # a quoted text keeps what is inside the quotes ("… from our trip." ends with its full stop)
+        if kind == "quoted":
+            value = value.strip()
+        elif kind == "phrase":
+            # (a full stop that ends the intent ends the message too: "saying I'll be late.")
+            value = value.strip().rstrip(",;:").strip()
+            ends = a + len(value) >= len(text.rstrip()) - 1 and value.endswith(".") and not value.endswith("..")
+            value = value if ends else value.rstrip(".").strip()
+        else:
+            value = value.strip(" .,;:!?")
+        if value and self.free(a, b):
+            self.taken.append((a, b))
+            self.values.append(Value(value, kind, self.cue_before(a, kind), a))
+
+    def patterns(self, kinds: tuple[str, ...]) -> None:
+        """Adds every match of the value patterns of ``kinds``, in the patterns' order."""
+        for kind, pat in _VALUE_PATTERNS:
+            if kind in kinds:
+                for m in pat.finditer(self.text):
+                    got = next(g for g in m.groups() if g is not None) if kind == "quoted" else m.group(0)
+                    self.add(kind, m.start(), m.end(), got)
+
+
+def _after_colon(found: _Values) -> None:
+    """After a colon: a message ("Text David: Don't forget the tickets"), with an e-mail's
+    subject before a dash; or a label's value ("mode: walk")."""
+    text = found.text
+    m = re.search(r":\s+(?=\S)", text)
+    # (unless an instruction follows: "Laura needs Sam's email: message it to them")
+    instruction = re.match(r"([a-z]+)\b", text[m.end():]) if m else None
+    if instruction and instruction.group(1) in _VERBS:
+        m = None
+    if m and not re.match(r"\d", text[m.end():]) and re.search(
+            r"\b(text|message|send|e-?mail|mail|compose|body|write|say|tell|reply|respond|note|jot|post|ask)\b",
+            text[:m.start()], re.I):
+        _colon_message(found, m)
+    elif m and re.match(r"[A-Za-z]", text[m.end():]):  # "mode: walk", "class: XL": a label and its value
+        word = re.match(r"[^,;.!?]+", text[m.end():])
+        first = word.group(0).split()[0].casefold() if word else ""
+        n_words = len(word.group(0).split()) if word else 0
+        # (a clause is no label's value: "employed at Northwind Labs" says where the name is)
+        clause = word and re.search(r"\s(at|in|on|to|from|with|by|for)\s", word.group(0), re.I)
+        # (nor a date or a time: "in the calendar: Tuesday, 7 May" — the patterns take those)
+        when = word and any(k in ("date", "time") and p.match(word.group(0)) for k, p in _VALUE_PATTERNS)
+        if word and n_words <= 5 and first not in STOP and (first not in _VERBS or n_words == 1) and not clause \
+                and not when:
+            found.add("name", m.end(), m.end() + len(word.group(0).rstrip()), word.group(0))
+
+
+def _colon_message(found: _Values, m: re.Match[str]) -> None:
+    """The message after the colon ``m`` (to the end of its clause), and an e-mail's subject
+    before a dash in it."""
+    text, taken, values = found.text, found.taken, found.values
+    a = m.end()
+    end = re.search(r"[;]|\s(?:and then|then)\s", text[a:])
+    phrase = text[a: a + end.start()] if end else text[a:]
+    # "email them: Keys - I left my keys at yours": an e-mail's subject, a dash, its text
+    dash = re.match(r"(\S[^-–—:]{0,40}?)\s+[-–—]\s+(?=\S)", phrase) if re.search(
+        r"\be-?mail\b", text[:m.start()], re.I) else None
+    if dash and len(dash.group(1).split()) <= 5 and found.free(a, a + len(phrase)):
+        taken.append((a, a + dash.end(1)))
+        values.append(Value(dash.group(1), "name", "subject", a))
+        a, phrase = a + dash.end(), phrase[dash.end():]
+    if phrase.strip(" .") and found.free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
+        taken.append((a, a + len(phrase)))
+        values.append(Value(phrase.strip(), "phrase", "saying", a))
+        found.heading = m.start()  # "a note Meeting agenda: Budget, …": what comes right before is its title
+
+
+def _said(found: _Values) -> None:
+    """What the intent says to say: the rest of its sentence after "saying", "tell X that"…"""
+    text = found.text
+    for m in _SAYING.finditer(text):
+        a = m.end()
+        rest = text[a:]
+        end = re.search(r"[;]|\.\s|(?<=[!?])(?:\s|$)|\s(?:and then|then)\s", rest)
+        phrase = rest[: end.start()] if end else rest
+        if phrase.strip() and found.free(a, a + len(phrase)) and not re.match(r"[\"“‘']", phrase):
+            found.add("phrase", a, a + len(phrase), phrase)
+
+
+def _email_subject(found: _Values) -> None:
+    """What an e-mail is "about", to the end of its clause, as a name (its subject)."""
+    text, taken = found.text, found.taken
+    # "an email about Slides for Monday and copy …": what an e-mail is about is its subject, to
+    # the end of its clause (the times and days inside it are the subject's words)
+    if re.search(r"\be-?mails?\b|\bmail\b", text, re.I):
+        for m in re.finditer(r"\babout\s+(?=[A-Z\d])", text):
+            a = m.end()
+            end = _SUBJECT_END.search(text[a:])
+            b = a + (end.start() if end else len(text) - a)
+            b = min([b, *(s for s, _ in taken if s >= a)])
+            subject = text[a:b].rstrip(" :")
+            subject = subject + text[b] if text[b:b + 1] in ("?", "!") else subject  # "Dinner on Friday?"
+            if subject and len(subject.split()) <= 8 and found.free(a, a + len(subject)):
+                found.add("name", a, a + len(subject), subject)
+
+
+def _dates_that_name(found: _Values) -> None:
+    """A date right before an app's noun is that thing's name ("Start a Sunday playlist")."""
+    text, values = found.text, found.values
+    for i, v in enumerate(values):
+        if v.kind == "date" and _APP_NOUN_NEXT.match(text[v.start + len(v.text):]):
+            values[i] = Value(v.text, "name", v.cue, v.start)  # "Start a Sunday playlist": the playlist's name
+
+
+def _quantities(found: _Values) -> None:
+    """The item of a quantity ("2 x Desk lamp" → "Desk lamp") as a name."""
+    for m in re.finditer(r"\b\d+\s*x\s+([A-Za-z][\w'-]*(?:\s+[A-Za-z][\w'-]*)*?)"
+                         r"(?=\s+(?:in|to|into|from|on|at|for)\b|[,.;]|$)", found.text):
+        if found.free(m.start(1), m.end(1)):
+            found.add("name", m.start(1), m.end(1), m.group(1))
+
+
+def _cued_phrases(found: _Values) -> None:
+    """The free texts after a cue ("titled …", "search for …"), to the end of their clause."""
+    text = found.text
+    for m in _PHRASE_CUES.finditer(text):
+        a = m.end()
+        rest = text[a:]
+        end = _CLAUSE_END.search(rest)
+        phrase = rest[: end.start()] if end else rest
+        if phrase.strip() and found.free(a, a + len(phrase)):
+            found.add("phrase", a, a + len(phrase), phrase)
+
+
+def _name(found: _Values, m: re.Match[str]) -> None:
+    """Adds the name of the capitalised run ``m``, unless it is no name: without the verb that
+    opens a sentence and an article, run on through lower-case words, with a house number."""
+    text = found.text
+    a, b = m.start(), m.end()
+    name = m.group(0)
+    first = name.split()[0]
+    if a == 0 or text[:a].rstrip().endswith((".", "!", "?")):
+        words = name.split()
+        # a sentence opens with its verb: "Water the Aloe", "Repot the Fern" (known or not)
+        if first.casefold() in _VERBS or first.casefold() in _RECIPIENT_VERBS or first.casefold() in STOP or (
+                len(words) > 1 and words[1].casefold() in ("the", "of", "de", "&", "my", "a", "an")):
+            rest = name[len(first):].strip()
+            if not rest:
+                return
+            a, name = a + name.index(rest), rest
+    lead = re.match(r"(?i)(the|a|an|my|your|our)\s+", name)
+    if lead:  # "the Mystery novel" → "Mystery novel"
+        a, name = a + lead.end(), name[lead.end():]
+    if name.split() and name.split()[0].casefold() in _NOT_NAMES and not found.cue_before(a).endswith(" to"):
+        return  # "How do I…", "I'll go…" (but "Invite Will", "Text Will": a person)
+    if (name.casefold() in STOP and not found.cue_before(a).endswith(" to")) or name.casefold() in ("i",) \
+            or not found.free(a, b):
+        return
+    if name.endswith(("'s", "’s")):  # "Priya's chat" → Priya
+        name, b = name[:-2], b - 2
+    else:
+        name, b = _run_on(found, a, b, name)
+    a, name = _house_number(found, a, name)
+    values, taken = found.values, found.taken
+    inner = [v for v in values if a <= v.start < b and v.kind == "number"]  # "Terminal 2"
+    if inner:
+        values[:] = [v for v in values if v not in inner]
+        taken[:] = [(x, y) for x, y in taken if not any(x == v.start for v in inner)]
+    found.add("name", a, b, name)
+
+
+def _run_on(found: _Values, a: int, b: int, name: str) -> tuple[str, int]:
+    """The name at ``text[a:b]`` with the lower-case words that continue it, and where it ends."""
+    text = found.text
+    # "to Work phone in About phone": a name runs on through lower-case words until a
+    # small word ("in", "as", "and"), punctuation or the end
+    more, n_more = "", 0
+    for w in re.findall(r"\s+([\w'-]+)", re.match(r"(?:\s+[\w'-]+)*", text[b:]).group(0)):
+        if (w.casefold() in STOP or w.casefold() in _VERBS or w.casefold() in _NAME_BREAK or w[0].isupper()
+                or not re.match(r"[a-z0-9]", w)):
+            break
+        more += " " + w
+        n_more += 1
+    named_cue = re.search(r"\b(to|named|called|titled|as|subject|about)$", found.cue_before(a))
+    if more and (named_cue or more.replace(" ", "").isdigit() or (n_more <= 2 and len(name.split()) == 1
+                                                                 and not re.search(r"\d", more))):
+        name, b = name + more, b + len(more)
+    return name, b
+
+
+def _house_number(found: _Values, a: int, name: str) -> tuple[int, str]:
+    """The name at ``a`` with the house number found right before it, which it takes over
+    ("lives at 41 Queen's Walk", "deliver to 12 High Street": a house number opens the address)."""
+    text, values = found.text, found.values
+    house = next((v for v in values if v.kind == "number" and v.text.isdigit() and v.start + len(v.text) + 1 == a
+                  and text[v.start + len(v.text)] == " " and re.search(r"\b(at|to|from|address|is)$", v.cue)), None)
+    if house is not None:
+        values.remove(house)
+        found.taken.remove(next(t for t in found.taken if t[0] == house.start))
+        a, name = house.start, f"{house.text} {name}"
+    return a, name
+
+
+def _app_names(text: str) -> list[str]:
+    """The apps the intent may be naming ("in Maps", "open Calendar", "the Notes app"), in order
+    of the two patterns."""
+    apps: list[str] = []
+    for m in re.finditer(r"\b(?:in|using|open|launch|via|go to|switch to|from|through)\s+(?:the\s+)?"
+                         r"([A-Z][\w]*(?:\s+[A-Z][\w]*)?)(?:\s+app)?", text):
+        apps.append(m.group(1))
+    for m in re.finditer(r"\b(?:the\s+)?([A-Za-z]+)\s+app\b", text):
+        apps.append(m.group(1))
+    return apps
+
+
+def _wants_on(low: str) -> bool | None:
+    """The direction of the switch the (lower-case) intent asks for; "off" wins when it says both."""
+    wants_on: bool | None = None
+    if re.search(r"\b(enable|activate|turn on|switch on)\b|\b(turn|switch|set|put|make|have)\b.{1,30}\bon\b", low):
+        wants_on = True
+    if re.search(r"\b(disable|deactivate|turn off|switch off)\b"
+                 r"|\b(turn|switch|set|put|make|have)\b.{1,30}\boff\b", low):
+        wants_on = False
+    return wants_on
 
 
 _LOOKUP = re.compile(r"\b[A-Z][\w-]*(?:\s+[A-Z][\w-]*)*['’]s\s+(?:\w+\s+)?"
