@@ -49,6 +49,10 @@ takes its quality from keys of each role's table::
 ``[environment] render = false`` leaves the virtual phone's screenshots unpainted (for
 agents that read no pixels, such as the simulated ones).
 
+``m2 mine``'s options (``--seed``, ``--variant``, ``--k``, ``--iterations``, ``--max-calls``,
+``--max-depth``, ``--devices``, ``--ray``) arrive as a :class:`MineOptions`; :func:`load` applies
+each one given over the file's value, which is over the default.
+
 A pool of devices and the engine::
 
     [[devices]]             # optional: mine on a pool of devices at once (see environments.devices)
@@ -67,17 +71,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from environments.adb import AdbEnvironment
+from environments.devices import DeviceSpecError, DeviceUnreachable, device_specs, virtual_phones
+from environments.phone import VirtualPhone
+from m2agents import backends
 from m2core import configfile
 from m2core.errors import ConfigError, DeviceError
-from environments.adb import AdbEnvironment
-from m2agents import backends
-from environments.devices import DeviceSpecError, device_specs
-from environments.phone import VirtualPhone
 from miner.search import Agents, SearchConfig
 
 
 @dataclass
 class MiningConfig:
+    """What a run mines with: the search parameters, the environment, the agents, the seed, the devices."""
+
     search: SearchConfig = field(default_factory=SearchConfig)
     environment: dict[str, Any] = field(default_factory=lambda: {"kind": "virtual-phone"})
     agents: dict[str, Any] = field(default_factory=lambda: {
@@ -88,6 +94,7 @@ class MiningConfig:
     ray: str = "auto"  # the Ray cluster's address, with engine = "ray"
 
     def to_dict(self) -> dict[str, Any]:
+        """The config as plain data (what a run records in its run_started event)."""
         d = {"search": self.search.to_dict(), "environment": dict(self.environment),
              "agents": self.agents, "seed": self.seed}
         if self.devices:
@@ -98,6 +105,7 @@ class MiningConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "config") -> "MiningConfig":
+        """A config from a TOML file's tables (or a recorded config); ``where`` names it in errors."""
         # [prices] is read by m2 cost / m2 serve (viewer.cost), not by mining
         unknown = set(d) - {"search", "environment", "agents", "seed", "prices", "devices", "engine", "ray"}
         if unknown:
@@ -110,7 +118,8 @@ class MiningConfig:
         names = {f.name for f in dataclasses.fields(SearchConfig)}
         bad = set(search) - names
         if bad:
-            raise ConfigError(f"{where}: unknown key search.{sorted(bad)[0]}; expected one of {', '.join(sorted(names))}")
+            raise ConfigError(f"{where}: unknown key search.{sorted(bad)[0]}; "
+                              f"expected one of {', '.join(sorted(names))}")
         try:
             sc = SearchConfig(**search)
         except (TypeError, ValueError) as err:
@@ -135,6 +144,7 @@ class MiningConfig:
         return cfg
 
     def validate(self, where: str = "config") -> None:
+        """Raise ConfigError for an unknown environment, a bad agent spec or device, a misplaced simulated agent."""
         kind = self.environment.get("kind", "virtual-phone")
         if kind not in ENVIRONMENTS:
             raise ConfigError(f"{where}: unknown environment kind {kind!r}; expected one of {', '.join(ENVIRONMENTS)}")
@@ -158,12 +168,50 @@ class MiningConfig:
 
     @property
     def uses_simulated(self) -> bool:
+        """Whether any role's backend is the simulated one (agents that read ground truth)."""
         specs = [*self.agents["infer"], self.agents["orchestra"], self.agents["judge"]]
         return any(isinstance(s, dict) and s.get("backend") == "simulated" for s in specs)
 
 
-def load(path: str | Path) -> MiningConfig:
-    return MiningConfig.from_dict(configfile.read_toml(path), where=str(path))
+@dataclass(frozen=True)
+class MineOptions:
+    """The options of ``m2 mine`` that set the mining config, each as its click option gives it;
+    None: not given (the config file's value, else the default, stands)."""
+
+    seed: int | None = None  # --seed: MiningConfig.seed
+    variant: str | None = None  # --variant: SearchConfig.variant
+    k: int | None = None  # --k: SearchConfig.k
+    iterations: int | None = None  # --iterations: SearchConfig.iterations
+    max_calls: int | None = None  # --max-calls: SearchConfig.max_calls
+    max_depth: int | None = None  # --max-depth: SearchConfig.max_depth
+    devices: int | None = None  # --devices N: MiningConfig.devices, N virtual phones
+    ray: str | None = None  # --ray ADDRESS: MiningConfig.engine = "ray", MiningConfig.ray = ADDRESS
+
+
+def load(path: str | Path | None = None, options: MineOptions = MineOptions()) -> MiningConfig:
+    """The mining config: the defaults, then the TOML file at ``path`` (if any), then ``options``."""
+    cfg = MiningConfig.from_dict(configfile.read_toml(path), where=str(path)) if path else MiningConfig()
+    return with_options(cfg, options)
+
+
+def with_options(cfg: MiningConfig, options: MineOptions) -> MiningConfig:
+    """``cfg`` with every option that was given in place of its value."""
+    search = dataclasses.replace(
+        cfg.search,
+        variant=_given(options.variant, cfg.search.variant),
+        k=_given(options.k, cfg.search.k),
+        iterations=_given(options.iterations, cfg.search.iterations),
+        max_calls=_given(options.max_calls, cfg.search.max_calls),
+        max_depth=_given(options.max_depth, cfg.search.max_depth))
+    devices = cfg.devices if options.devices is None else virtual_phones(options.devices, cfg.environment)
+    engine, ray = (cfg.engine, cfg.ray) if options.ray is None else ("ray", options.ray)
+    return dataclasses.replace(cfg, search=search, seed=_given(options.seed, cfg.seed), devices=devices,
+                               engine=engine, ray=ray)
+
+
+def _given(option: Any, configured: Any) -> Any:
+    """An option's value where it was given, else the configured one."""
+    return configured if option is None else option
 
 
 # -- factories ---------------------------------------------------------------------
@@ -192,18 +240,22 @@ def _adb(spec: dict[str, Any], seed: int):
                               packages=packages, emulator_snapshots=bool(spec.get("emulator_snapshots", False)),
                               **{k: spec[k] for k in ("wait_scale", "settle_s", "clear_data", "retries", "timeout_s")
                                  if k in spec})
-    except (DeviceError, ValueError, TypeError) as err:
+    except DeviceError as err:
+        raise DeviceUnreachable(f"environment (adb): {err}") from None
+    except (ValueError, TypeError) as err:
         raise ConfigError(f"environment (adb): {err}") from None
 
 
 ENVIRONMENTS = {"virtual-phone": _virtual_phone, "adb": _adb}
 
 def build_environment(cfg: MiningConfig):
+    """The environment of ``[environment]``."""
     spec = cfg.environment
     return ENVIRONMENTS[spec.get("kind", "virtual-phone")](spec, cfg.seed)
 
 
 def build_agents(cfg: MiningConfig, env=None) -> Agents:
+    """The agents of ``[agents]`` (``env``: the environment the simulated backend reads)."""
     infer_specs = cfg.agents["infer"]
     pairs = []
     for spec in infer_specs:
@@ -214,4 +266,5 @@ def build_agents(cfg: MiningConfig, env=None) -> Agents:
 
 
 def describe_environment(cfg: MiningConfig) -> dict[str, Any]:
+    """The environment's spec with its kind spelt out (what a tree records)."""
     return dict(cfg.environment, kind=cfg.environment.get("kind", "virtual-phone"))

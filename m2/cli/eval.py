@@ -40,9 +40,11 @@ def steps(predictions: str, gold: str, rules: str, as_json: bool) -> None:
               help="offline: the offline InferAgent; config: the InferAgent of --config.")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None,
               help="Mining config TOML whose first [[agents.infer]] is asked.")
-@click.option("--data", "data_dir", required=True, type=click.Path(file_okay=False), help="An 'm2 export jsonl' directory.")
+@click.option("--data", "data_dir", required=True, type=click.Path(file_okay=False),
+              help="An 'm2 export jsonl' directory.")
 @click.option("--split", default=None, help="Which split file of the export [test if present, else data].")
-@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="Where to write the predictions (JSONL).")
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False),
+              help="Where to write the predictions (JSONL).")
 def run(backend: str, config_file: str | None, data_dir: str, split: str | None, out: str) -> None:
     """Predict every step of an exported split with an agent backend (its top proposal)."""
     data = Path(data_dir)
@@ -57,7 +59,7 @@ def run(backend: str, config_file: str | None, data_dir: str, split: str | None,
     if backend == "config" and not config_file:
         raise UserError("--backend config needs --config FILE")
     try:
-        cfg = mconfig.load(config_file) if config_file else mconfig.MiningConfig()
+        cfg = mconfig.load(config_file)  # no file: the defaults
         agents = mconfig.build_agents(cfg)
     except ValueError as err:  # a bad value a backend refuses (a ConfigError says the same)
         raise UserError(str(err)) from None

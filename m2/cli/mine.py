@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
 import random
 import signal
@@ -12,14 +11,14 @@ import threading
 
 import click
 
+from environments.devices import DeviceSpecError, device_specs
+from environments.phone import instantiate, list_templates
 from m2.cli._common import UserError, echo_json, format_table, store_option
 from m2.cli._reading import open_for_reading
+from m2core.environment import Task
 from m2core.errors import ConfigError, DeviceError
 from m2store import Store
 from miner import config as mconfig
-from environments.devices import DeviceSpecError, device_specs, virtual_phones
-from m2core.environment import Task
-from environments.phone import instantiate, list_templates
 from miner.pool import build_pool
 from miner.ray_engine import build_ray_pool, connect
 from miner.session import MiningSession, run_to_resume
@@ -52,7 +51,8 @@ def _choose_tasks(app: str | None, templates: tuple[str, ...], intent: str | Non
 @click.option("--app", default=None, help="Only tasks of this app.")
 @click.option("--task", "templates", multiple=True, help="A task template id (repeatable); see 'm2 sim tasks'.")
 @click.option("--intent", default=None, help="Mine a free intent (with --app): no ground truth to check it.")
-@click.option("--tasks", "n_tasks", type=click.IntRange(1), default=5, show_default=True, help="How many tasks to sample.")
+@click.option("--tasks", "n_tasks", type=click.IntRange(1), default=5, show_default=True,
+              help="How many tasks to sample.")
 @click.option("--seed", type=int, default=None, help="Seed for task sampling, parameters and agents [0].")
 @click.option("--variant", type=click.Choice(["m2", "vanilla", "orchestra", "judge"]), default=None,
               help="Search variant [m2].")
@@ -78,21 +78,13 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
     A tree whose search raises an unexpected error is recorded as errored (m2 show TREE says
     why) and the run goes on; the exit status is then 3.  SIGTERM or Ctrl-C stop the run
     after the last committed iteration; --resume continues it."""
-    try:
-        cfg = mconfig.load(config_file) if config_file else mconfig.MiningConfig()
-        overrides = {k2: v for k2, v in {"variant": variant, "k": k, "iterations": iterations,
-                                          "max_calls": max_calls, "max_depth": max_depth}.items() if v is not None}
-        if overrides:
-            cfg.search = dataclasses.replace(cfg.search, **overrides)
-        if seed is not None:
-            cfg.seed = seed
+    options = mconfig.MineOptions(seed=seed, variant=variant, k=k, iterations=iterations, max_calls=max_calls,
+                                  max_depth=max_depth, devices=n_devices, ray=ray_address)
+    try:  # the command line over the config file over the defaults; a resumed run's config is the recorded one
+        cfg = mconfig.load(config_file, mconfig.MineOptions() if resume else options)
     except ValueError as err:  # a search parameter out of range (a ConfigError says the same)
         raise UserError(str(err)) from None
 
-    if n_devices is not None and not resume:
-        cfg.devices = virtual_phones(n_devices, cfg.environment)
-    if ray_address is not None and not resume:
-        cfg.engine, cfg.ray = "ray", ray_address
     if retry_errored and not resume:
         raise UserError("--retry-errored goes with --resume: m2 mine --resume --retry-errored")
     if resume:
@@ -115,14 +107,10 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
                 what = "finished without errored trees" if retry_errored else "finished"
                 raise UserError(f"nothing to resume: every run in {store.root} has {what}")
             run_id, started = found
-            cfg = mconfig.MiningConfig.from_dict(started["config"], where="the run's recorded config")
-
+            # only --devices and --ray were given (checked above): resume on another pool or cluster
+            cfg = mconfig.with_options(
+                mconfig.MiningConfig.from_dict(started["config"], where="the run's recorded config"), options)
             tasks = [Task.from_dict(t) for t in started["tasks"]]
-            if ray_address is not None:  # resume on another cluster than the one recorded
-                cfg.engine, cfg.ray = "ray", ray_address
-            if n_devices is not None:  # resume on another pool than the one recorded
-
-                cfg.devices = virtual_phones(n_devices, cfg.environment)
             click.echo(f"resuming run {run_id}: {len(tasks)} tasks", err=True)
         else:
             tasks = _choose_tasks(app, templates, intent, n_tasks, cfg.seed)
@@ -154,7 +142,8 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
                 env.close()
     rows = [(t.tree_id, t.task.task_id, t.task.length, "yes" if t.success else "no", t.iterations,
              t.model_calls, t.env_steps, f"{t.wall_s:.1f}") for t in summary.trees]
-    click.echo(format_table(["tree", "task", "length", "success", "iterations", "model calls", "env steps", "wall s"], rows))
+    columns = ["tree", "task", "length", "success", "iterations", "model calls", "env steps", "wall s"]
+    click.echo(format_table(columns, rows))
     tot = summary.totals()
     errored = summary.errored
     click.echo(f"\n{tot['trees']} trees, {tot['successes']} successes, mining success ratio "
@@ -165,7 +154,8 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
     if errored:
         skipped = sum(t.skipped for t in errored)
         click.echo(f"m2: {len(errored)} of {len(summary.trees)} trees errored"
-                   + (f" ({skipped} left from before; m2 mine --resume --retry-errored mines them again)" if skipped else "")
+                   + (f" ({skipped} left from before; m2 mine --resume --retry-errored mines them again)"
+                      if skipped else "")
                    + "; see m2 show TREE for each:", err=True)
         for t in errored:
             click.echo(f"  m2 show {t.tree_id}    # {t.task.task_id}: {t.error}", err=True)

@@ -33,8 +33,12 @@ def recycle(tree_ids, all_trees, store_dir, min_score, config_file, plot, includ
         raise UserError("give tree ids (or unique prefixes) or --all, not both and not neither")
     if min_score is not None and not 0.0 <= min_score <= 1.0:
         raise UserError(f"--min-score must be between 0 and 1, not {min_score}")
-    cfg = RecycleConfig.load(config_file, min_score=min_score) if config_file else \
-        RecycleConfig(**({"min_score": min_score} if min_score is not None else {}))
+    if config_file:  # --min-score (None: not given) over the file's min_score over the default
+        cfg = RecycleConfig.load(config_file, min_score=min_score)
+    elif min_score is not None:
+        cfg = RecycleConfig(min_score=min_score)
+    else:
+        cfg = RecycleConfig()
     with Store.open(store_dir, create=False) as store:
         recycler = Recycler(store, cfg, include_simulated=include_simulated)
         ids = recycler.trees(None if all_trees else tree_ids)
@@ -61,7 +65,8 @@ def recycle(tree_ids, all_trees, store_dir, min_score, config_file, plot, includ
         echo_json(out)
         return
     rows = [("trees", out["trees"]), ("  not finished (skipped)", out["unfinished"]),
-            ("candidate paths considered", out["candidates"]), ("  considered by an earlier run", out["already_considered"]),
+            ("candidate paths considered", out["candidates"]),
+            ("  considered by an earlier run", out["already_considered"]),
             ("paths skipped" + (" (" + ", ".join(f"{k} {v}" for k, v in sorted(out["skipped"].items())) + ")"
                                 if out["skipped"] else ""), sum(out["skipped"].values())),
             ("filtered out", out["filtered_out"]), ("intents generated", out["generated"]),
