@@ -12,13 +12,13 @@ from typing import Iterator
 
 import click
 
-from m2.cli._common import UserError, echo_json
-from m2core.actions import ActionError, parse_action
 from environments.phone import VirtualPhone, get_task, instantiate, list_templates, reference_solution
 from environments.phone.adbd import VirtualAdbDevice
 from environments.phone.adbd.faults import parse_spec
 from environments.phone.apps import APPS, app_by_name
 from environments.phone.fuzz import FuzzReport, fuzz
+from m2.cli._common import UserError, echo_json
+from m2core.actions import ActionError, parse_action
 
 
 @click.group()
@@ -183,8 +183,8 @@ def adbd_cmd(port: int, task_id: str | None, seed: int, width: int, height: int,
     echo = (lambda line: click.echo(f"adbd: {line}", err=True)) if verbose else None
     dev = VirtualAdbDevice(phone, task=task, port=port, idle_timeout=idle_timeout, adb_keyboard=adb_keyboard,
                            console_port=console_port, on_command=echo)
-    for spec in fault_specs:
-        dev.faults.add(**spec)
+    for fault in fault_specs:
+        dev.faults.add(fault.kind, times=fault.times, after=fault.after, command=fault.command)
     try:
         dev.start()
     except OSError as err:

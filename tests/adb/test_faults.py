@@ -11,7 +11,7 @@ import pytest
 
 from m2store import Store
 from m2store.projections import verify
-from environments.phone.adbd.faults import FaultError, Faults, parse_spec
+from environments.phone.adbd.faults import Fault, FaultError, Faults, parse_spec
 from m2core.environment import DeviceError
 from m2core.actions import Action
 from environments.phone import instantiate
@@ -131,9 +131,9 @@ def test_a_lasting_fault_while_mining_fails_the_node_and_the_tree_goes_on(make_d
 
 
 def test_fault_specifications():
-    assert parse_spec("hang:command=input tap,times=always,after=2") == {
-        "kind": "hang", "command": "input tap", "times": None, "after": 2}
-    assert parse_spec("truncated_png") == {"kind": "truncated_png"}
+    assert parse_spec("hang:command=input tap,times=always,after=2") == Fault("hang", times=None, after=2,
+                                                                              command="input tap")
+    assert parse_spec("truncated_png") == Fault("truncated_png", times=1, after=0, command=None)
     for bad, why in [("fire", "unknown fault 'fire'"), ("drop:times=x", "times must be a whole number"),
                      ("drop:often", "use times=N|always")]:
         with pytest.raises(FaultError, match=why):

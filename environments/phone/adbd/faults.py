@@ -38,6 +38,8 @@ class FaultError(UsageError):
 
 @dataclass
 class Fault:
+    """One armed fault: its kind, how often it still fires, how many matching commands it lets through first."""
+
     kind: str
     times: int | None = 1  # None: every time
     after: int = 0
@@ -45,6 +47,7 @@ class Fault:
 
     @property
     def matches(self) -> str:
+        """The text a command line must contain for this fault to fire."""
         return DEFAULT_COMMAND[self.kind] if self.command is None else self.command
 
 
@@ -57,6 +60,7 @@ class Faults:
         self.fired: Counter = Counter()  # kind -> how often it fired
 
     def add(self, kind: str, *, times: int | None = 1, after: int = 0, command: str | None = None) -> Fault:
+        """Arm a fault (see the module's docstring); FaultError for an unknown kind or a bad count."""
         if kind not in KINDS:
             raise FaultError(f"unknown fault {kind!r}; choose one of: {', '.join(KINDS)}")
         if (times is not None and times < 1) or after < 0:
@@ -67,6 +71,7 @@ class Faults:
         return fault
 
     def clear(self) -> None:
+        """Disarm every fault."""
         with self._lock:
             self._armed.clear()
 
@@ -88,26 +93,31 @@ class Faults:
         return False
 
 
-def parse_spec(spec: str) -> dict:
-    """``KIND[:times=N|always,after=N,command=PREFIX]`` as keyword arguments of :meth:`Faults.add`."""
+def parse_spec(spec: str) -> Fault:
+    """``KIND[:times=N|always,after=N,command=PREFIX]`` as the :class:`Fault` it names (arm it with
+    :meth:`Faults.add`)."""
     kind, _, rest = spec.partition(":")
-    out: dict = {"kind": kind.strip()}
-    if out["kind"] not in KINDS:
-        raise FaultError(f"unknown fault {out['kind']!r} in {spec!r}; choose one of: {', '.join(KINDS)}")
+    fault = Fault(kind.strip())
+    if fault.kind not in KINDS:
+        raise FaultError(f"unknown fault {fault.kind!r} in {spec!r}; choose one of: {', '.join(KINDS)}")
     for part in filter(None, (p.strip() for p in rest.split(","))):
         key, eq, value = part.partition("=")
         if not eq or key not in ("times", "after", "command"):
             raise FaultError(f"fault option {part!r} in {spec!r}: use times=N|always, after=N or command=PREFIX")
         if key == "command":
-            out[key] = value
+            fault.command = value
         elif key == "times" and value == "always":
-            out[key] = None
+            fault.times = None
         else:
             try:
-                out[key] = int(value)
+                number = int(value)
             except ValueError:
                 raise FaultError(f"fault option {part!r} in {spec!r}: {key} must be a whole number") from None
-    return out
+            if key == "times":
+                fault.times = number
+            else:
+                fault.after = number
+    return fault
 
 
 __all__ = ["DEFAULT_COMMAND", "Fault", "FaultError", "Faults", "HANG_LIMIT_S", "KINDS", "parse_spec"]
