@@ -10,7 +10,6 @@ from typing import Any, Callable
 import click
 
 
-
 class UserError(click.ClickException):
     """A mistake the user can fix: printed as one line, exit status 1."""
 

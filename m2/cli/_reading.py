@@ -16,7 +16,8 @@ def open_for_reading(store_dir: str):
     store = Store.open(store_dir, create=False, snapshot_if_locked=True)
     if store.snapshot_dir is not None:
         holder = f"PID {store.snapshot_holder}" if store.snapshot_holder else "another process"
-        click.echo(f"m2: {store_dir} is being written by {holder}; reading a snapshot up to seq {store.last_seq}", err=True)
+        click.echo(f"m2: {store_dir} is being written by {holder}; reading a snapshot up to seq {store.last_seq}",
+                   err=True)
     try:
         refresh(store)
         store.make_read_only()

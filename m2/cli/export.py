@@ -16,7 +16,8 @@ _FORMATS = ("jsonl", "llamafactory", "swift", "trl-sft", "trl-dpo", "judge", "an
 @click.argument("fmt", metavar="FORMAT", type=click.Choice(_FORMATS))
 @click.argument("out", type=click.Path(file_okay=False))
 @store_option
-@click.option("--trees", multiple=True, help="Only these trees (ids or unique prefixes; repeatable, or comma-separated).")
+@click.option("--trees", multiple=True,
+              help="Only these trees (ids or unique prefixes; repeatable, or comma-separated).")
 @click.option("--apps", multiple=True, help="Only trees of these apps (repeatable, or comma-separated).")
 @click.option("--since", default=None, help="Only trajectories completed after this seq (an integer) or ISO timestamp.")
 @click.option("--include-recycled", is_flag=True, help="Also the recycled trajectories (source = 'recycled').")
@@ -32,8 +33,8 @@ _FORMATS = ("jsonl", "llamafactory", "swift", "trl-sft", "trl-dpo", "judge", "an
 @click.option("--max-pixels", type=click.IntRange(1), default=None, help="The model's max_pixels [Qwen2.5-VL's].")
 @click.option("--force", is_flag=True, help="Replace OUT if it exists.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
-def export(fmt, out, store_dir, trees, apps, since, include_recycled, include_simulated, split_spec, split_by, seed, link,
-           no_terminate, min_pixels, max_pixels, force, as_json) -> None:
+def export(fmt, out, store_dir, trees, apps, since, include_recycled, include_simulated, split_spec, split_by, seed,
+           link, no_terminate, min_pixels, max_pixels, force, as_json) -> None:
     """Write the success trajectories as a dataset: FORMAT is one of jsonl, llamafactory,
     swift, trl-sft, trl-dpo, judge, androidcontrol (docs/DATASETS.md describes each)."""
     def many(values: tuple[str, ...]) -> tuple[str, ...]:

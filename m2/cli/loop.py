@@ -8,8 +8,8 @@ from pathlib import Path
 import click
 
 from m2.cli._common import UserError, echo_json, store_option
-from trainer.loop import Loop, LoopConfig, plot, results_json, table
 from m2store import Store
+from trainer.loop import Loop, LoopConfig, plot, results_json, table
 
 
 @click.command("loop")
@@ -31,7 +31,8 @@ from m2store import Store
 @click.option("--heldout-seeds", type=click.IntRange(1), default=1, show_default=True,
               help="Instances (seeds) of each held-out template.")
 @click.option("--heldout-apps", default="maps", show_default=True,
-              help="Comma-separated apps whose templates the warm-up never sees; evaluated as their own group ('' for none).")
+              help="Comma-separated apps whose templates the warm-up never sees; evaluated as their own group "
+                   "('' for none).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--train-models", "base", default=None, type=click.Path(file_okay=False),
               help="Also train LoRA adapters (SFT + judge) on this base model directory each stage.")
@@ -46,7 +47,8 @@ def loop(stages, store_dir, out_dir, loop_id, tasks_per_stage, iterations, k, ma
     cfg = LoopConfig(stages=tuple(s.strip() for s in stages.split(",") if s.strip()),
                      tasks_per_stage=tasks_per_stage, iterations=iterations, k=k, max_depth=max_depth,
                      heldout=heldout, heldout_min_length=heldout_min_length, warmup_templates=warmup_templates,
-                     heldout_seeds=heldout_seeds, heldout_apps=tuple(a.strip() for a in heldout_apps.split(",") if a.strip()),
+                     heldout_seeds=heldout_seeds,
+                     heldout_apps=tuple(a.strip() for a in heldout_apps.split(",") if a.strip()),
                      seed=seed, train_models=str(Path(base).resolve()) if base else None,
                      lora_max_steps=lora_max_steps)
     with Store.open(store_dir, create=True) as store:

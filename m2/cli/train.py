@@ -7,7 +7,7 @@ import click
 from m2.cli._common import UserError, echo_json, store_option
 from m2core.errors import M2Error
 from m2store import Store
-from trainer.train import Hyper, LANGUAGE_LINEAR
+from trainer.train import LANGUAGE_LINEAR, Hyper
 from trainer.train import train as run
 
 
@@ -43,7 +43,8 @@ def train(kind, base, out, store_dir, data, resume, rank, alpha, lr, epochs, max
     if target_modules:
         targets = [t.strip() for t in target_modules.split(",")] if "," in target_modules else target_modules
     hyper = Hyper(r=rank, alpha=alpha, lr=lr, epochs=epochs, max_steps=max_steps, batch_size=batch_size,
-                  grad_accum=grad_accum, target_modules=targets, max_pixels=max_pixels, save_steps=save_steps, seed=seed)
+                  grad_accum=grad_accum, target_modules=targets, max_pixels=max_pixels, save_steps=save_steps,
+                  seed=seed)
     try:
         with Store.open(store_dir, create=True) as store:
             res = run(kind, base, out, store=store, data=data, hyper=hyper, resume=resume,
