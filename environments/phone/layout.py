@@ -13,10 +13,9 @@ from dataclasses import fields as dataclass_fields
 from functools import lru_cache
 from typing import Any
 
-from m2core.environment import UIElement
-from environments.phone import theme
-from environments.phone import ui
+from environments.phone import theme, ui
 from environments.phone.fonts import line_height, text_width
+from m2core.environment import UIElement
 
 SYSTEM_PKG = "com.android.systemui"
 KEYBOARD_PKG = "com.m2.keyboard"
@@ -420,6 +419,8 @@ def layout_screen(
     chrome: Chrome,
     home: ui.Home | None = None,
 ) -> Layout:
+    """Lays out one screen (the home screen, or an app's view scrolled by ``off``, under its
+    overlay) with the system chrome: what it draws, its UI elements and what tapping each does."""
     b = _Builder(width, height, package)
     px = b.px
     ctx = {"fields": fields, "focus": focus}
@@ -434,123 +435,183 @@ def layout_screen(
     if home is not None:
         _home(b, home, sb_h, bottom, ctx)
     elif view is not None:
-        top = sb_h
-        bar = color(view.bar_color or app_color)
-        ab_h = px(theme.APPBAR_H)
-        b.rect((0, top, width, top + ab_h), bar)
-        x = px(40)
-        if view.back:
-            bb = (px(16), top + px(24), px(136), top + ab_h - px(24))
-            b.ops.append(("arrow", (bb[0] + bb[2]) // 2, (bb[1] + bb[3]) // 2, px(34), color("white")))
-            b.element(bb, click=ui.POP, content_desc="Navigate up", resource_id="navigate_up",
-                      class_name="android.widget.ImageButton")
-            x = px(160)
-        rx = width - px(24)
-        icon_boxes = []
-        icons = list(view.actions)
-        if view.menu:
-            icons.append(ui.IconButton("More options", "@dots", ui.overlay(view.menu)))
-        for ib in reversed(icons):
-            box = (rx - px(120), top + px(24), rx, top + ab_h - px(24))
-            icon_boxes.append((box, ib))
-            rx -= px(128)
-        tb = b.text(x, top + ab_h // 2, view.title, "appbar", color("white"), max_w=rx - x - px(16))
-        b.element(tb, text=view.title, resource_id="title", class_name="android.widget.TextView")
-        for box, ib in reversed(icon_boxes):
-            cx, cy = (box[0] + box[2]) // 2, (box[1] + box[3]) // 2
-            if ib.letter == "@dots":
-                for dy in (-px(20), 0, px(20)):
-                    b.ops.append(("circle", cx, cy + dy, px(7), color("white")))
-            else:
-                b.ops.append(("circle", cx, cy, px(46), _shade(bar, 0.82)))
-                b.text(cx, cy, ib.letter, "icon", color("white"), anchor="mm")
-            b.element(box, click=ib.on, content_desc=ib.desc, resource_id=_rid(ib.desc),
-                      class_name="android.widget.ImageButton")
-        top += ab_h
+        top = _app_bar(b, view, app_color, sb_h)
         for w in (*view.header, *view.body, *view.footer):
             if isinstance(w, ui.Field):
                 all_fields[w.id] = w
         if loading:
-            cy = (top + bottom) // 2
-            b.ops.append(("ring", width // 2, cy - px(110), px(56), color(app_color), px(12)))
-            tb = b.text(width // 2, cy + px(20), "Loading…", "body", color("grey"), anchor="mm")
-            b.element(tb, text="Loading…", resource_id="loading", class_name="android.widget.TextView")
+            _loading(b, app_color, top, bottom)
         else:
-            inner = width - 2 * px(theme.MARGIN)
-            for w in view.header:
-                h = widget_height(b, w, inner)
-                draw_widget(b, w, 0, top, width, top + h, ctx)
-                top += h
-            low = bottom
-            if keyboard:
-                low -= px(theme.KEYBOARD_H)
-            elif view.tabs:
-                low -= px(theme.TABS_H)
-            for w in reversed(view.footer):
-                h = widget_height(b, w, inner)
-                draw_widget(b, w, 0, low - h, width, low, ctx)
-                low -= h
-            heights = [widget_height(b, w, inner) for w in view.body]
-            view_h = max(low - top, 0)
-            max_off = _max_off(heights, view_h)
-            off = min(max(off, 0), max_off)
-            for i, w in enumerate(view.body):
-                if isinstance(w, ui.Field):
-                    body_index[w.id] = i
-            if max_off > 0:
-                scroll = Scroll((0, top, width, low), off, max_off, sum(heights) / len(heights))
-                b.element(scroll.bounds, scrollable=True, resource_id="list",
-                          class_name="androidx.recyclerview.widget.RecyclerView")
-            y = top
-            for w, h in zip(view.body[off:], heights[off:]):
-                if y + h > low:
-                    break
-                draw_widget(b, w, 0, y, width, y + h, ctx)
-                y += h
-            if scroll is not None:  # a scrollbar thumb
-                frac = view_h / max(sum(heights), 1)
-                th = max(int(view_h * frac), px(60))
-                ty = top + int((view_h - th) * off / max_off)
-                b.rect((width - px(14), ty, width - px(4), ty + th), color("light"), radius=px(5))
-            if view.fab is not None and not keyboard:
-                fw = text_width(view.fab.text, b.font("button")) + px(120)
-                fb = (width - px(48) - fw, low - px(200), width - px(48), low - px(48))
-                b.rect(fb, color(app_color), radius=px(44))
-                b.text((fb[0] + fb[2]) // 2, (fb[1] + fb[3]) // 2, view.fab.text, "button",
-                       color("white"), anchor="mm")
-                b.element(fb, click=view.fab.on, text=view.fab.text, resource_id="fab",
-                          class_name="android.widget.Button")
-            if view.tabs and not keyboard:
-                tt = bottom - px(theme.TABS_H)
-                b.rect((0, tt, width, bottom), color("white"))
-                b.rect((0, tt, width, tt + max(1, px(2))), color("divider"))
-                n = len(view.tabs)
-                for i, tab in enumerate(view.tabs):
-                    box = (width * i // n, tt, width * (i + 1) // n, bottom)
-                    ink = color(app_color) if tab.selected else color("grey")
-                    if tab.selected:
-                        b.rect((box[0] + px(40), tt + px(20), box[2] - px(40), tt + px(110)),
-                               _tint(color(app_color)), radius=px(45))
-                    b.text((box[0] + box[2]) // 2, tt + px(65), tab.text, "sub", ink, anchor="mm",
-                           max_w=box[2] - box[0] - px(16))
-                    b.element(box, click=tab.on, text=tab.text, selected=tab.selected,
-                              resource_id="tab", class_name="android.widget.FrameLayout")
-    visible_fields = frozenset(e.resource_id.rsplit("/", 1)[-1] for e in b.elements if e.editable)
-
+            scroll = _view(b, view, app_color, top, bottom, off, keyboard, ctx, body_index)
     outside = None
     if overlay is not None:
-        b.ops.append(("dim",))
-        b.elements.clear()
-        b.acts.clear()
-        if isinstance(overlay, ui.Menu):
-            outside = ui.DISMISS
-        for w in getattr(overlay, "body", ()):
-            if isinstance(w, ui.Field):
-                all_fields[w.id] = w
-        _overlay(b, overlay, bottom - (px(theme.KEYBOARD_H) if keyboard else 0), ctx)
-        visible_fields = frozenset(e.resource_id.rsplit("/", 1)[-1] for e in b.elements if e.editable)
+        outside = _overlaid(b, overlay, bottom, keyboard, all_fields, ctx)
         scroll = None
+    visible_fields = frozenset(e.resource_id.rsplit("/", 1)[-1] for e in b.elements if e.editable)
+    _system_chrome(b, chrome, sb_h, bottom, nav_h)
+    return Layout(tuple(b.elements), tuple(b.acts), tuple(b.ops), scroll, all_fields,
+                  visible_fields, outside, body_index)
 
+
+def _app_bar(b: _Builder, view: ui.View, app_color: str, top: int) -> int:
+    """Draws the view's app bar below ``top`` (Navigate up, the title, the action icons, More
+    options); returns where the bar ends."""
+    px, width = b.px, b.w
+    bar = color(view.bar_color or app_color)
+    ab_h = px(theme.APPBAR_H)
+    b.rect((0, top, width, top + ab_h), bar)
+    x = px(40)
+    if view.back:
+        bb = (px(16), top + px(24), px(136), top + ab_h - px(24))
+        b.ops.append(("arrow", (bb[0] + bb[2]) // 2, (bb[1] + bb[3]) // 2, px(34), color("white")))
+        b.element(bb, click=ui.POP, content_desc="Navigate up", resource_id="navigate_up",
+                  class_name="android.widget.ImageButton")
+        x = px(160)
+    rx = width - px(24)
+    icon_boxes = []
+    icons = list(view.actions)
+    if view.menu:
+        icons.append(ui.IconButton("More options", "@dots", ui.overlay(view.menu)))
+    for ib in reversed(icons):
+        box = (rx - px(120), top + px(24), rx, top + ab_h - px(24))
+        icon_boxes.append((box, ib))
+        rx -= px(128)
+    tb = b.text(x, top + ab_h // 2, view.title, "appbar", color("white"), max_w=rx - x - px(16))
+    b.element(tb, text=view.title, resource_id="title", class_name="android.widget.TextView")
+    for box, ib in reversed(icon_boxes):
+        cx, cy = (box[0] + box[2]) // 2, (box[1] + box[3]) // 2
+        if ib.letter == "@dots":
+            for dy in (-px(20), 0, px(20)):
+                b.ops.append(("circle", cx, cy + dy, px(7), color("white")))
+        else:
+            b.ops.append(("circle", cx, cy, px(46), _shade(bar, 0.82)))
+            b.text(cx, cy, ib.letter, "icon", color("white"), anchor="mm")
+        b.element(box, click=ib.on, content_desc=ib.desc, resource_id=_rid(ib.desc),
+                  class_name="android.widget.ImageButton")
+    return top + ab_h
+
+
+def _loading(b: _Builder, app_color: str, top: int, bottom: int) -> None:
+    """Draws the spinner and "Loading…" between ``top`` and ``bottom``."""
+    px, width = b.px, b.w
+    cy = (top + bottom) // 2
+    b.ops.append(("ring", width // 2, cy - px(110), px(56), color(app_color), px(12)))
+    tb = b.text(width // 2, cy + px(20), "Loading…", "body", color("grey"), anchor="mm")
+    b.element(tb, text="Loading…", resource_id="loading", class_name="android.widget.TextView")
+
+
+def _view(b: _Builder, view: ui.View, app_color: str, top: int, bottom: int, off: int, keyboard: bool, ctx,
+          body_index: dict[str, int]) -> Scroll | None:
+    """Draws the view below its app bar: the header, the footer (above the keyboard or the
+    tabs), the body scrolled by ``off`` between them, the floating button, the tabs; returns the
+    body's scroll where it scrolls."""
+    px, width = b.px, b.w
+    inner = width - 2 * px(theme.MARGIN)
+    for w in view.header:
+        h = widget_height(b, w, inner)
+        draw_widget(b, w, 0, top, width, top + h, ctx)
+        top += h
+    low = bottom
+    if keyboard:
+        low -= px(theme.KEYBOARD_H)
+    elif view.tabs:
+        low -= px(theme.TABS_H)
+    for w in reversed(view.footer):
+        h = widget_height(b, w, inner)
+        draw_widget(b, w, 0, low - h, width, low, ctx)
+        low -= h
+    scroll = _body(b, view, top, low, off, inner, ctx, body_index)
+    if view.fab is not None and not keyboard:
+        _fab(b, view.fab, app_color, low)
+    if view.tabs and not keyboard:
+        _tabs(b, view.tabs, app_color, bottom)
+    return scroll
+
+
+def _body(b: _Builder, view: ui.View, top: int, low: int, off: int, inner: int, ctx,
+          body_index: dict[str, int]) -> Scroll | None:
+    """Draws the rows of the view's body that fit between ``top`` and ``low`` from row ``off``
+    (clamped), with a scrollbar; fills ``body_index`` (a field's row); returns the scroll."""
+    px, width = b.px, b.w
+    scroll: Scroll | None = None
+    heights = [widget_height(b, w, inner) for w in view.body]
+    view_h = max(low - top, 0)
+    max_off = _max_off(heights, view_h)
+    off = min(max(off, 0), max_off)
+    for i, w in enumerate(view.body):
+        if isinstance(w, ui.Field):
+            body_index[w.id] = i
+    if max_off > 0:
+        scroll = Scroll((0, top, width, low), off, max_off, sum(heights) / len(heights))
+        b.element(scroll.bounds, scrollable=True, resource_id="list",
+                  class_name="androidx.recyclerview.widget.RecyclerView")
+    y = top
+    for w, h in zip(view.body[off:], heights[off:]):
+        if y + h > low:
+            break
+        draw_widget(b, w, 0, y, width, y + h, ctx)
+        y += h
+    if scroll is not None:  # a scrollbar thumb
+        frac = view_h / max(sum(heights), 1)
+        th = max(int(view_h * frac), px(60))
+        ty = top + int((view_h - th) * off / max_off)
+        b.rect((width - px(14), ty, width - px(4), ty + th), color("light"), radius=px(5))
+    return scroll
+
+
+def _fab(b: _Builder, fab: ui.Button, app_color: str, low: int) -> None:
+    """Draws the floating action button above ``low``, at the right."""
+    px, width = b.px, b.w
+    fw = text_width(fab.text, b.font("button")) + px(120)
+    fb = (width - px(48) - fw, low - px(200), width - px(48), low - px(48))
+    b.rect(fb, color(app_color), radius=px(44))
+    b.text((fb[0] + fb[2]) // 2, (fb[1] + fb[3]) // 2, fab.text, "button",
+           color("white"), anchor="mm")
+    b.element(fb, click=fab.on, text=fab.text, resource_id="fab",
+              class_name="android.widget.Button")
+
+
+def _tabs(b: _Builder, tabs: tuple[ui.Tab, ...], app_color: str, bottom: int) -> None:
+    """Draws the tab bar above ``bottom``, the selected tab highlighted."""
+    px, width = b.px, b.w
+    tt = bottom - px(theme.TABS_H)
+    b.rect((0, tt, width, bottom), color("white"))
+    b.rect((0, tt, width, tt + max(1, px(2))), color("divider"))
+    n = len(tabs)
+    for i, tab in enumerate(tabs):
+        box = (width * i // n, tt, width * (i + 1) // n, bottom)
+        ink = color(app_color) if tab.selected else color("grey")
+        if tab.selected:
+            b.rect((box[0] + px(40), tt + px(20), box[2] - px(40), tt + px(110)),
+                   _tint(color(app_color)), radius=px(45))
+        b.text((box[0] + box[2]) // 2, tt + px(65), tab.text, "sub", ink, anchor="mm",
+               max_w=box[2] - box[0] - px(16))
+        b.element(box, click=tab.on, text=tab.text, selected=tab.selected,
+                  resource_id="tab", class_name="android.widget.FrameLayout")
+
+
+def _overlaid(b: _Builder, overlay: ui.Dialog | ui.Menu, bottom: int, keyboard: bool, all_fields: dict[str, ui.Field],
+              ctx):
+    """Dims what is drawn, drops its elements and draws ``overlay`` in their place (its fields
+    into ``all_fields``); returns what a tap outside it does (a menu's: dismiss it)."""
+    px = b.px
+    outside = None
+    b.ops.append(("dim",))
+    b.elements.clear()
+    b.acts.clear()
+    if isinstance(overlay, ui.Menu):
+        outside = ui.DISMISS
+    for w in getattr(overlay, "body", ()):
+        if isinstance(w, ui.Field):
+            all_fields[w.id] = w
+    _overlay(b, overlay, bottom - (px(theme.KEYBOARD_H) if keyboard else 0), ctx)
+    return outside
+
+
+def _system_chrome(b: _Builder, chrome: Chrome, sb_h: int, bottom: int, nav_h: int) -> None:
+    """Draws the system's parts over the app: the status bar, the keyboard, a toast, the
+    navigation bar."""
+    px, width, height, keyboard = b.px, b.w, b.h, chrome.keyboard
     b.extend(_static(_status_bar, width, height, sb_h, chrome.clock, chrome.battery, chrome.wifi))
     if keyboard:
         b.extend(_static(_keyboard, width, height, bottom))
@@ -563,8 +624,6 @@ def layout_screen(
         b.element(box, text=chrome.toast, package=SYSTEM_PKG, class_name="android.widget.Toast",
                   resource_id="android:id/message")
     b.extend(_static(_nav_bar, width, height, bottom, nav_h))
-    return Layout(tuple(b.elements), tuple(b.acts), tuple(b.ops), scroll, all_fields,
-                  visible_fields, outside, body_index)
 
 
 def _home(b: _Builder, home: ui.Home, top: int, bottom: int, ctx) -> None:
