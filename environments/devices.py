@@ -85,6 +85,51 @@ def virtual_phones(n: int, environment: dict[str, Any]) -> list[dict[str, Any]]:
     return [{"kind": "virtual-phone"} for _ in range(n)]
 
 
+class DeviceUnreachable(ConfigError):
+    """A device of the configuration that could not be reached when its environment was built
+    (offline, not connected): a pool of several devices goes on without it."""
+
+
+class UnreachableDevice:
+    """A pool's device that could not be reached when the pool was built (a phone gone
+    offline while a run was interrupted): it fails every health check with the reason, so the
+    pool quarantines it and the log says why, and it does nothing else."""
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+
+    def health_check(self) -> None:
+        """Always fails: the device was unreachable."""
+        raise DeviceError(self.reason)
+
+    def reset(self, task: Any) -> Any:
+        """Never succeeds (the device was unreachable)."""
+        raise DeviceError(self.reason)
+
+    def observe(self) -> Any:
+        """Never succeeds (the device was unreachable)."""
+        raise DeviceError(self.reason)
+
+    def execute(self, action: Any) -> Any:
+        """Never succeeds (the device was unreachable)."""
+        raise DeviceError(self.reason)
+
+    def supports_snapshot(self) -> bool:
+        """No snapshots on a device that is not there."""
+        return False
+
+    def snapshot(self) -> bytes:
+        """Never succeeds (the device was unreachable)."""
+        raise DeviceError(self.reason)
+
+    def restore(self, snapshot: bytes) -> None:
+        """Never succeeds (the device was unreachable)."""
+        raise DeviceError(self.reason)
+
+    def close(self) -> None:
+        """Nothing to close."""
+
+
 def check(env: Environment) -> None:
     """One health check; raises DeviceError (or another error) when the device is not fit."""
     own = getattr(env, "health_check", None)

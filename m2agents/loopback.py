@@ -33,9 +33,12 @@ import io
 import json
 import math
 import multiprocessing
+import random
 import re
+import sys
 import threading
 import time
+from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, Callable, Iterable
 
@@ -120,6 +123,47 @@ def _image_url(body: dict[str, Any]) -> str | None:
                 if isinstance(p, dict) and p.get("type") == "image_url":
                     return (p.get("image_url") or {}).get("url")
     return None
+
+
+@dataclass(frozen=True)
+class Faults:
+    """What a misbehaving model server does, at set rates (a soak test's faults).
+
+    Each request draws once from a generator seeded with ``seed``, in the order requests
+    arrive: with probability ``http_500`` it answers HTTP 500, with ``garbage`` a 200 whose
+    message is no answer of any role (words, then a cut-off tool call), with ``hang`` it
+    holds the request ``hang_s`` seconds (past the client's timeout) before answering 500."""
+
+    http_500: float = 0.0
+    garbage: float = 0.0
+    hang: float = 0.0
+    hang_s: float = 30.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("http_500", "garbage", "hang"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"fault rate {name} must lie in [0, 1], not {getattr(self, name)}")
+        if self.http_500 + self.garbage + self.hang > 1.0:
+            raise ValueError("the fault rates add up to more than 1")
+
+    def drawer(self) -> Callable[[], str | None]:
+        """A thread-safe draw: the fault of the next request (``http_500``, ``garbage``, ``hang``) or None."""
+        rng, lock = random.Random(self.seed), threading.Lock()
+
+        def draw() -> str | None:
+            with lock:
+                u = rng.random()
+            for kind in ("http_500", "garbage", "hang"):
+                u -= getattr(self, kind)
+                if u < 0:
+                    return kind
+            return None
+
+        return draw
+
+
+GARBAGE = 'I think the answer is <tool_call>\n{"name": "mobile_use", "arguments": {"action": "cl'
 
 
 class Unplaced(ValueError):
@@ -267,6 +311,16 @@ def _model_size(url: str) -> tuple[int, int]:
         raise Unplaced("a request without a readable screenshot") from None
 
 
+class _HTTPServer(ThreadingHTTPServer):
+    daemon_threads = True
+
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        """A client that went away (its timeout, a killed miner) is no error of the server's."""
+        if isinstance(sys.exc_info()[1], (ConnectionError, TimeoutError)):
+            return
+        super().handle_error(request, client_address)
+
+
 class LoopbackModelServer:
     """``with LoopbackModelServer(latency_s=1.0, model=SimulatedModel(tasks)) as server: ... server.url ...``
 
@@ -274,9 +328,13 @@ class LoopbackModelServer:
     ``max_in_flight``, ``placed`` (answers of the simulated agents) and ``fallbacks`` count
     what it served; ``unplaced`` keeps the last reason a request got the fallback."""
 
-    def __init__(self, latency_s: float = 1.0, lifetime_s: float = 3600.0, model: SimulatedModel | None = None) -> None:
+    def __init__(self, latency_s: float = 1.0, lifetime_s: float = 3600.0, model: SimulatedModel | None = None,
+                 faults: Faults | None = None) -> None:
         self.latency_s = latency_s
         self.model = model
+        self.faults = faults
+        self._draw = faults.drawer() if faults is not None else (lambda: None)
+        self.injected: dict[str, int] = {"http_500": 0, "garbage": 0, "hang": 0}
         self.requests = 0
         self.in_flight = 0
         self.max_in_flight = 0
@@ -299,12 +357,22 @@ class LoopbackModelServer:
                     server.requests += 1
                     server.in_flight += 1
                     server.max_in_flight = max(server.max_in_flight, server.in_flight)
+                fault = server._draw()
                 try:
-                    status, data = 200, json.dumps(server._respond(body)).encode()
+                    if fault in ("http_500", "hang"):
+                        status, data = 500, json.dumps({"error": {"message": f"injected fault: {fault}"}}).encode()
+                    elif fault == "garbage":
+                        status, data = 200, json.dumps(response(body, GARBAGE)).encode()
+                    else:
+                        status, data = 200, json.dumps(server._respond(body)).encode()
                 except Exception as err:  # noqa: BLE001 - a bug of the server's own: say it, as a server would
                     status, data = 500, json.dumps({"error": {"message": f"{type(err).__name__}: {err}"}}).encode()
+                if fault is not None:
+                    with server._lock:
+                        server.injected[fault] += 1
                 try:
-                    time.sleep(max(0.0, server.latency_s - (time.perf_counter() - t0)))
+                    hold = server.faults.hang_s if fault == "hang" else server.latency_s
+                    time.sleep(max(0.0, hold - (time.perf_counter() - t0)))
                 finally:
                     with server._lock:
                         server.in_flight -= 1
@@ -317,8 +385,7 @@ class LoopbackModelServer:
                 except (BrokenPipeError, ConnectionResetError):
                     pass
 
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.httpd.daemon_threads = True
+        self.httpd = _HTTPServer(("127.0.0.1", 0), Handler)
         self._thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
         self._thread.start()
         self._watchdog = threading.Timer(lifetime_s, self.httpd.shutdown)
@@ -349,6 +416,7 @@ class LoopbackModelServer:
     def reset_counts(self) -> None:
         with self._lock:
             self.requests = self.placed = self.fallbacks = 0
+            self.injected = dict.fromkeys(self.injected, 0)
             self.max_in_flight = self.in_flight
 
     def stop(self) -> None:
@@ -365,15 +433,18 @@ class LoopbackModelServer:
 
     def counts(self) -> dict[str, Any]:
         with self._lock:
-            return {k: getattr(self, k) for k in _COUNTS}
+            counts = {k: getattr(self, k) for k in _COUNTS}
+            counts["injected"] = dict(self.injected)
+            return counts
 
 
 _COUNTS = ("requests", "max_in_flight", "placed", "fallbacks", "unplaced")
 
 
-def _serve(conn: Any, latency_s: float, lifetime_s: float, model: Callable[[], SimulatedModel] | None) -> None:
+def _serve(conn: Any, latency_s: float, lifetime_s: float, model: Callable[[], SimulatedModel] | None,
+           faults: Faults | None = None) -> None:
     """The child process of :class:`LoopbackProcess`: a server, and its counts on request."""
-    with LoopbackModelServer(latency_s, lifetime_s, model() if model is not None else None) as server:
+    with LoopbackModelServer(latency_s, lifetime_s, model() if model is not None else None, faults) as server:
         conn.send(server.url)
         while True:
             try:
@@ -395,10 +466,10 @@ class LoopbackProcess:
     SimulatedModel there (picklable: a class and its arguments)."""
 
     def __init__(self, latency_s: float = 1.0, lifetime_s: float = 3600.0,
-                 model: Callable[[], SimulatedModel] | None = None) -> None:
+                 model: Callable[[], SimulatedModel] | None = None, faults: Faults | None = None) -> None:
         ctx = multiprocessing.get_context("spawn")  # no fork of a process that runs threads
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(child, latency_s, lifetime_s, model), daemon=True,
+        self._proc = ctx.Process(target=_serve, args=(child, latency_s, lifetime_s, model, faults), daemon=True,
                                  name="m2-loopback-model")
         self._proc.start()
         if not self._conn.poll(120):

@@ -37,7 +37,7 @@ from m2store import Store
 from m2store import events as store_events
 from m2store.reducer import TreeState, fold
 from m2store.store import AppendResult, new_tree_id
-from environments.devices import DeviceSpec, healthy
+from environments.devices import DeviceSpec, DeviceUnreachable, UnreachableDevice, healthy
 from miner import config as mconfig
 from m2core.environment import Environment, Task
 from miner.search import Agents, SearchConfig
@@ -309,11 +309,22 @@ class DevicePool:
 def build_pool(store: Store, cfg: Any, specs: Sequence[DeviceSpec], **kw: Any) -> DevicePool:
     """A pool of ``specs`` for a :class:`miner.config.MiningConfig`: an environment and a
     set of agents per device."""
-    devices = []
+    devices: list[Device] = []
+    unreachable: list[DeviceUnreachable] = []
     try:
         for spec in specs:
-            env = mconfig.ENVIRONMENTS[spec.kind](spec.environment, cfg.seed)
+            try:
+                env = mconfig.ENVIRONMENTS[spec.kind](spec.environment, cfg.seed)
+            except DeviceUnreachable as err:
+                if len(specs) == 1:
+                    raise
+                # a pool goes on without a device it cannot reach: it fails its health check,
+                # and the log says why (device_quarantined)
+                unreachable.append(err)
+                env = UnreachableDevice(str(err))
             devices.append(Device(spec, env, mconfig.build_agents(cfg, env)))
+        if len(unreachable) == len(specs):
+            raise unreachable[0]
     except BaseException:
         for d in devices:
             d.env.close()

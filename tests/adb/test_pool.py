@@ -47,3 +47,32 @@ def test_a_device_that_drops_its_connection_is_quarantined_and_its_tree_goes_on(
                           [moved[0], handoff])[1]
         assert after and after[0][0] >= 1
         assert verify(store).ok
+
+
+def test_a_pool_goes_on_without_a_device_it_cannot_reach(adb_server, tmp_path):
+    """A device that is offline when the pool is built (a phone gone while a run was
+    interrupted, then ``m2 mine --resume``) fails its health check and is quarantined with the
+    reason; the other devices mine.  Only when no device can be reached does the run stop, with
+    the device's one line."""
+    from environments.devices import DeviceUnreachable, device_specs
+    from m2store.runs import fold as fold_run
+    from miner.config import MiningConfig
+    from miner.pool import build_pool
+
+    dead = "127.0.0.1:1"  # nobody listens there: adb lists it offline, or not at all
+    cfg = MiningConfig(search=SearchConfig(k=2, iterations=2, max_depth=3, stop_on_success=False), seed=2)
+    specs = device_specs([{"kind": "virtual-phone"}, {"kind": "adb", "serial": dead, "port": adb_server.port}],
+                         cfg.environment)
+    with Store.open(tmp_path / "s", durable=False) as store:
+        pool = build_pool(store, cfg, specs, health_delay_s=0.01)
+        try:
+            summary = pool.run([instantiate("settings.wifi", seed=2)], config_record={})
+        finally:
+            pool.close()
+        assert [t.iterations for t in summary.trees] == [2] and not summary.errored, summary.trees
+        run = fold_run(store.events(f"run:{summary.run_id}"))
+        assert run.devices[dead].quarantined and "environment (adb)" in run.devices[dead].quarantined
+        assert run.devices["phone-0"].quarantined is None
+    with pytest.raises(DeviceUnreachable, match="environment \\(adb\\)"):
+        build_pool(store, cfg, device_specs([{"kind": "adb", "serial": dead, "port": adb_server.port}] * 1,
+                                            cfg.environment))
