@@ -19,8 +19,9 @@ from typing import Any, Iterable, Sequence
 import orjson
 
 import recycler.events  # noqa: F401  (the recycling catalog: recycled trajectories come from its projection)
-from m2store import Store
+from m2store import Store, queries
 from m2store.errors import UnknownTree
+from recycler.events import TrajectoryRecycled
 from m2core.environment import element_at
 from m2core.uitree import UITreeError, parse_uiautomator_xml
 from dataset.model import Branch, ScreenRecord, Trajectory, TrajectoryStep
@@ -119,12 +120,8 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
     if since is not None:
         # a mined trajectory is complete when its last node was executed; a recycled one when
         # the recycler verified it (an event that comes later, in the same stream)
-        done_types = "'node_expanded'" + (", 'trajectory_recycled'" if opts.include_recycled else "")
-        join_since = (
-            "JOIN (SELECT stream_id AS tree_id, CAST(payload ->> '$.node_id' AS INTEGER) AS node_id, "
-            "CASE type WHEN 'node_expanded' THEN 'mined' ELSE 'recycled' END AS source, "
-            f"max(seq) AS done_seq, max(recorded_at) AS done_at FROM events WHERE type IN ({done_types}) "
-            "GROUP BY ALL) x USING (tree_id, node_id, source)")
+        done = queries.completions({TrajectoryRecycled.TYPE: "recycled"} if opts.include_recycled else None)
+        join_since = f"JOIN ({done}) x USING (tree_id, node_id, source)"
         if since[0] == "seq":
             where.append("x.done_seq > ?")
         else:

@@ -20,14 +20,22 @@ A reducer dispatches on the event's class: a recorded event is parsed into its c
 alone, its nested parts read with :func:`part` as the payload holds them).  A stream's reducer ignores
 events of other catalogs that share its stream id (the tree's state never depends on
 recycling), so every process folds a stream to the same state whatever it imported.
+
+Every catalog folds with the same three calls, :meth:`Catalog.apply`, :meth:`Catalog.fold`
+and :meth:`Catalog.commit`, and every handler has one signature,
+``handler(event, state, recorded) -> tuple[int, ...] | None`` (the node ids it changed,
+kept as ``state.last_touched``).  A stream's state has ``stream_id``, ``version``,
+``last_seq`` and ``last_touched``.
 """
 
 from __future__ import annotations
 
+import gc
 import types
 import typing
-from dataclasses import dataclass
-from typing import Any, Callable
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Iterator
 
 from pydantic import BaseModel
 
@@ -37,7 +45,11 @@ from m2store.errors import InvalidEvent
 
 @dataclass(frozen=True)
 class Catalog:
-    """A stream kind: its event classes and the reducer that gives them their meaning."""
+    """A stream kind: its event classes and the reducer that gives them their meaning.
+
+    ``reducer`` is a ``functools.singledispatch`` over ``events``, each handler
+    ``handler(event, state, recorded) -> tuple[int, ...] | None``; ``state(stream_id)`` makes
+    a stream's empty state.  :meth:`apply` is the one fold step of every catalog."""
 
     name: str
     events: tuple[type[E.Event], ...]
@@ -48,10 +60,89 @@ class Catalog:
     projection: Callable[[Any], Any] | None = None
     # its part of ``m2 db verify``: ``verify(store, stream_id, events, problems)``
     verify: Callable[[Any, str, list, list[str]], None] | None = None
+    state: Callable[[str], Any] | None = None  # a stream's empty state, from its id
+    # how a recorded event becomes its class for the handlers (typed, or shallow for a fold of the log)
+    read: Callable[[Any], E.Event] | None = None
+    # ``envelope(state, recorded, own)``, before every event of the stream (``own``: one of this
+    # catalog's): checks that it can follow (raises InvalidStream) and folds what the state
+    # holds below its own (the recycling state's tree); returns the node ids an event of
+    # another catalog changed.  None: every event of the stream must be one of the catalog's.
+    envelope: Callable[[Any, Any, bool], tuple[int, ...]] | None = None
+    # ``after(event, state)``, after each of its own events' handler (the tree's counters of usage)
+    after: Callable[[E.Event, Any], None] | None = None
+    # whether apply records ``version`` and ``last_seq`` (False: the envelope's fold below does)
+    positions: bool = True
+    _handlers: dict = field(default_factory=dict, compare=False, repr=False)
+    _own: frozenset = field(default=frozenset(), init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_own", frozenset(cls.TYPE for cls in self.events))
 
     @property
     def types(self) -> frozenset[str]:
-        return frozenset(cls.TYPE for cls in self.events)
+        return self._own
+
+    def handler(self, cls: type) -> Callable[..., Any]:
+        """The reducer's handler of an event class (looked up in its registry once: a call
+        through the singledispatch wrapper cost a frame per event)."""
+        h = self._handlers.get(cls)
+        if h is None:
+            h = self._handlers[cls] = self.reducer.dispatch(cls)
+        return h
+
+    def apply(self, state: Any, recorded: Any, event: E.Event | None = None) -> Any:
+        """Fold one recorded event (anything with ``type``, ``version``, ``seq`` and a payload
+        or a typed ``event``) into ``state``, in place, and return it; ``event``: the event
+        already parsed (:func:`typed` or :func:`shallow`), for a caller that reads it too."""
+        own = recorded.type in self._own
+        envelope = self.envelope
+        touched = envelope(state, recorded, own) if envelope is not None else ()
+        if own or envelope is None:
+            if event is None:
+                event = (self.read or typed)(recorded)
+            cls = event.__class__
+            touched = (self._handlers.get(cls) or self.handler(cls))(event, state, recorded)
+            if self.after is not None:
+                self.after(event, state)
+        state.last_touched = touched or ()
+        if self.positions:
+            state.version = recorded.version
+            state.last_seq = recorded.seq
+        return state
+
+    def fold(self, events: Iterable[Any], stream_id: str | None = None, state: Any | None = None) -> Any:
+        """Fold a stream (in version order) into its state, continuing ``state`` if given."""
+        it = iter(events)
+        with without_gc():
+            if state is None:
+                first = next(it, None)
+                state = self.state(stream_id or (first.stream_id if first is not None else ""))
+                if first is None:
+                    return state
+                self.apply(state, first)
+            for ev in it:
+                self.apply(state, ev)
+        return state
+
+    def commit(self, state: Any, first_seq: int, batch: Iterable[E.Event], run_id: str | None = None) -> Any:
+        """Fold a batch just appended at ``first_seq`` (its typed events, no round trip)."""
+        for i, ev in enumerate(batch):
+            self.apply(state, E.RecordedEvent.committed(first_seq + i, state.stream_id, state.version + 1, ev, run_id),
+                       ev)
+        return state
+
+
+@contextmanager
+def without_gc() -> Iterator[None]:
+    """A fold builds many small objects and no reference cycles: the cyclic garbage
+    collector would only rescan the growing state again and again (it halved a fold's speed)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 _CATALOGS: dict[str, Catalog] = {}
@@ -227,4 +318,4 @@ def _nested(annotation: Any) -> tuple[str | None, Any]:
     return None, None
 
 
-__all__ = ["Catalog", "catalog_of", "catalogs", "part", "register", "shallow", "typed"]
+__all__ = ["Catalog", "catalog_of", "catalogs", "part", "register", "shallow", "typed", "without_gc"]

@@ -13,8 +13,8 @@ own (intent recycling's) catches up the same way.  Readers refresh before they q
 
 :func:`verify` folds each tree from the log and compares the result with the projection
 tables, the views over them, and an oracle: the same facts computed in SQL straight from
-the events' payloads (:data:`ORACLE_NODES`, :data:`ORACLE_TREES`, :data:`ORACLE_CANDIDATES`,
-:data:`ORACLE_JUDGMENTS`, the views of migration 002 kept as a test); it also checks the
+the events' payloads (:mod:`m2store.oracle`, the views of migration 002 kept as a test;
+Q is the reducer's alone, the oracle checks N and the rewards); it also checks the
 stream's invariants.
 """
 
@@ -31,6 +31,7 @@ from typing import Any, Iterable
 import pyarrow as pa
 
 from m2store.catalog import catalog_of, catalogs, shallow
+from m2store.oracle import NODE_FACTS, ORACLE_CANDIDATES, ORACLE_JUDGMENTS, ORACLE_NODES, ORACLE_TREES
 from m2store.reducer import ROW_TABLES, ROW_TYPES, InvalidStream, Node, TreeState, apply, rows, without_gc
 from m2store.replay import frames
 from m2store.store import Store
@@ -271,104 +272,6 @@ def _node_row(tree_id: str, n: Node) -> dict[str, Any]:
     return row
 
 
-# -- the oracle: the same facts computed in SQL from the payloads (migration 002's views) --
-# Only :func:`verify` runs these; users query the views over the projection tables.
-_ORACLE_EDGES = """
-SELECT e.stream_id AS tree_id,
-       CAST(e.payload ->> '$.parent_id' AS INTEGER) AS parent_id,
-       CAST(c ->> '$.node_id' AS INTEGER)          AS child_id,
-       CAST(c ->> '$.rank' AS INTEGER)             AS rank,
-       CAST(c ->> '$.prior' AS DOUBLE)             AS prior,
-       c -> '$.action'                             AS action,
-       c ->> '$.description'                       AS description,
-       e.seq                                       AS created_seq
-FROM events e, unnest(json_extract(e.payload, '$.children[*]')) AS u(c)
-WHERE e.type = 'children_created'"""
-
-ORACLE_NODES = f"""
-WITH RECURSIVE edges AS ({_ORACLE_EDGES}), created AS (
-    SELECT stream_id AS tree_id, 0 AS node_id, CAST(NULL AS INTEGER) AS parent_id,
-           CAST(NULL AS JSON) AS action, '' AS description, CAST(NULL AS INTEGER) AS rank,
-           CAST(0.0 AS DOUBLE) AS prior, payload -> '$.root' AS root_observation, seq AS created_seq
-    FROM events WHERE type = 'tree_started'
-    UNION ALL
-    SELECT tree_id, child_id, parent_id, action, description, rank, prior, NULL, created_seq FROM edges
-), depth AS (
-    SELECT tree_id, node_id, 0 AS depth FROM created WHERE node_id = 0
-    UNION ALL
-    SELECT c.tree_id, c.node_id, d.depth + 1
-    FROM created c JOIN depth d ON c.tree_id = d.tree_id AND c.parent_id = d.node_id
-), expanded AS (
-    SELECT stream_id AS tree_id, CAST(payload ->> '$.node_id' AS INTEGER) AS node_id,
-           CAST(payload ->> '$.ok' AS BOOLEAN) AS ok, payload -> '$.observation' AS observation
-    FROM events WHERE type = 'node_expanded'
-), judged AS (
-    SELECT stream_id AS tree_id, CAST(payload ->> '$.node_id' AS INTEGER) AS node_id,
-           arg_max(payload ->> '$.status', seq) AS status,
-           arg_max(CAST(payload ->> '$.reward' AS DOUBLE), seq) AS reward
-    FROM events WHERE type = 'node_judged' GROUP BY ALL
-), visits AS (
-    SELECT e.stream_id AS tree_id, CAST(p AS INTEGER) AS node_id, count(*) AS n,
-           sum(CAST(e.payload ->> '$.reward' AS DOUBLE)) AS total_reward
-    FROM events e, unnest(CAST(json_extract(e.payload, '$.path') AS INTEGER[])) AS u(p)
-    WHERE e.type = 'backpropagated' GROUP BY ALL
-)
-SELECT c.tree_id, c.node_id, c.parent_id, d.depth, c.action, c.rank, c.prior,
-       (c.node_id = 0 OR x.node_id IS NOT NULL) AS expanded,
-       coalesce(c.root_observation, x.observation) AS observation,
-       CASE WHEN x.ok = false THEN 'failure'
-            WHEN j.status IS NOT NULL THEN j.status
-            WHEN c.node_id = 0 THEN 'intermediate' END AS status,
-       j.reward,
-       CASE WHEN coalesce(v.n, 0) = 0 THEN c.prior ELSE v.total_reward / v.n END AS q,
-       coalesce(v.n, 0) AS n
-FROM created c
-JOIN depth d USING (tree_id, node_id)
-LEFT JOIN expanded x USING (tree_id, node_id)
-LEFT JOIN judged j USING (tree_id, node_id)
-LEFT JOIN visits v USING (tree_id, node_id)"""
-
-ORACLE_TREES = """
-SELECT stream_id AS tree_id,
-       max(version) AS version,
-       count(*) FILTER (WHERE type = 'node_selected') AS iterations,
-       1 + coalesce(sum(json_array_length(payload, '$.children')) FILTER (WHERE type = 'children_created'), 0)
-           AS nodes,
-       CASE WHEN bool_or(type = 'tree_errored') THEN 'errored'
-            ELSE max(payload ->> '$.outcome') FILTER (WHERE type = 'tree_finished') END AS outcome
-FROM events GROUP BY stream_id"""
-
-
-# what the ``candidates`` and ``judgments`` views said before they read proj_candidates /
-# proj_judgments (migration 002)
-ORACLE_CANDIDATES = """
-SELECT e.stream_id AS tree_id,
-       CAST(e.payload ->> '$.node_id' AS INTEGER) AS node_id,
-       CAST(c ->> '$.index' AS INTEGER)           AS candidate,
-       c ->> '$.backend'                          AS backend,
-       c ->> '$.raw'                              AS raw,
-       c -> '$.action'                            AS action,
-       (c ->> '$.action') IS NOT NULL AND json_type(c, '$.action') <> 'NULL' AS valid,
-       c ->> '$.error'                            AS error,
-       c ->> '$.description'                      AS description,
-       c ->> '$.thought'                          AS thought,
-       e.seq
-FROM events e, unnest(json_extract(e.payload, '$.candidates[*]')) AS u(c)
-WHERE e.type = 'candidates_proposed'"""
-
-ORACLE_JUDGMENTS = """
-SELECT stream_id AS tree_id,
-       CAST(payload ->> '$.node_id' AS INTEGER) AS node_id,
-       payload ->> '$.status'                   AS status,
-       CAST(payload ->> '$.reward' AS DOUBLE)   AS reward,
-       payload -> '$.outcome' ->> '$.rationale' AS rationale,
-       payload -> '$.outcome' ->> '$.backend'   AS outcome_backend,
-       TRY_CAST(payload -> '$.process' ->> '$.logit_valid' AS DOUBLE)   AS logit_valid,
-       TRY_CAST(payload -> '$.process' ->> '$.logit_invalid' AS DOUBLE) AS logit_invalid,
-       TRY_CAST(payload -> '$.process' ->> '$.reward' AS DOUBLE)        AS process_reward,
-       seq
-FROM events WHERE type = 'node_judged'"""
-
 # view -> (its oracle, its columns): the rows of both must be the same
 _ROW_ORACLES = {"candidates": (ORACLE_CANDIDATES, ROW_TABLES["proj_candidates"]),
                 "judgments": (ORACLE_JUDGMENTS, ROW_TABLES["proj_judgments"])}
@@ -438,9 +341,9 @@ def _compare(tree_id: str, where: str, fold_nodes: dict[int, dict], sql_nodes: d
                 return
 
 
-def _sql_nodes(store: Store, relation: str, tree_id: str) -> dict[int, dict]:
-    cols = ["node_id", "parent_id", "depth", "action", "rank", "prior", "expanded", "status", "reward",
-            "q", "n", "observation"]
+def _sql_nodes(store: Store, relation: str, tree_id: str, facts: tuple[str, ...] = (*NODE_FACTS, "q")
+               ) -> dict[int, dict]:
+    cols = ["node_id", *facts]
     out = {}
     for r in store.con.execute(
         f"SELECT {', '.join(cols)} FROM {relation} WHERE tree_id = ?", [tree_id]
@@ -471,7 +374,9 @@ def verify(store: Store, tree_ids: list[str] | None = None) -> VerifyReport:
         if state is None:
             continue
         facts = {i: _node_facts(n) for i, n in state.nodes.items()}
-        _compare(tid, "the payload oracle", facts, _sql_nodes(store, f"({ORACLE_NODES})", tid), report.problems)
+        # the oracle computes no Q (the reducer's alone): it checks N and the rewards Q is made of
+        _compare(tid, "the payload oracle", {i: {k: f[k] for k in NODE_FACTS} for i, f in facts.items()},
+                 _sql_nodes(store, f"({ORACLE_NODES})", tid, NODE_FACTS), report.problems)
         _compare(tid, "proj_nodes", facts, _sql_nodes(store, "proj_nodes", tid), report.problems)
         _compare(tid, "the nodes view", facts, _sql_nodes(store, "nodes", tid), report.problems)
         _compare_state(tid, state, load_state(store, tid), report.problems)

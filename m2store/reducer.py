@@ -19,17 +19,16 @@ was never visited holds its initial value by rank (``prior``) as Q with N = 0.
 from __future__ import annotations
 
 import copy
-import gc
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from functools import singledispatch
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 import orjson
 
 from m2store import events as E
-from m2store.catalog import Catalog, part, register, shallow
+from m2store import readers
+from m2store.catalog import Catalog, part, register, shallow, without_gc
 
 ROOT = 0
 
@@ -101,6 +100,10 @@ class TreeState:
     def started(self) -> bool:
         return ROOT in self.nodes
 
+    @property
+    def stream_id(self) -> str:
+        return self.tree_id
+
     def copy(self) -> "TreeState":
         return copy.deepcopy(self)
 
@@ -139,15 +142,25 @@ class TreeState:
             path.append(cur.node_id)
 
 
-def _usage(state: TreeState, usage: E.Usage | dict[str, Any] | None) -> None:
-    if usage is None:
+# each class's reader of what it spent (m2store.readers.spent), looked up once; None: it spends nothing
+_SPENDS: dict[type, Any] = {}
+_SPENDS_NOTHING = readers.spent.dispatch(E.Event)
+
+
+def _tally(event: E.Event, s: TreeState) -> None:
+    """The tree's counters (model calls, tokens, environment steps): the sums of what its
+    events spent, as :func:`m2store.readers.spent` reads them."""
+    cls = event.__class__
+    spends = _SPENDS.get(cls, _SPENDS)
+    if spends is _SPENDS:
+        spends = readers.spent.dispatch(cls)
+        spends = _SPENDS[cls] = None if spends is _SPENDS_NOTHING else spends
+    if spends is None:
         return
-    if usage.__class__ is dict:  # as the payload holds it (catalog.shallow)
-        state.model_calls += usage["calls"]
-        state.tokens += usage["prompt_tokens"] + usage["completion_tokens"]
-    else:
-        state.model_calls += usage.calls
-        state.tokens += usage.prompt_tokens + usage.completion_tokens
+    for sp in spends(event):
+        s.model_calls += sp.calls
+        s.tokens += sp.prompt_tokens + sp.completion_tokens
+        s.env_steps += sp.env_steps
 
 
 def _node(state: TreeState, node_id: int, kind: str) -> Node:
@@ -223,7 +236,6 @@ def _(event: E.CandidatesProposed, s: TreeState, rec: Any) -> tuple[int, ...]:
     node = _node(s, event.node_id, "candidates_proposed")
     node.rounds += 1
     for c in event.candidates:
-        _usage(s, part(c, "usage"))
         node.proposed += 1
         node.valid_proposed += part(c, "action") is not None
     return (node.node_id,)
@@ -231,14 +243,11 @@ def _(event: E.CandidatesProposed, s: TreeState, rec: Any) -> tuple[int, ...]:
 
 @_meaning.register
 def _(event: E.CandidatesMerged, s: TreeState, rec: Any) -> tuple[int, ...]:
-    _usage(s, event.usage)
     return (_node(s, event.node_id, "candidates_merged").node_id,)
 
 
 @_meaning.register
 def _(event: E.CandidatesRanked, s: TreeState, rec: Any) -> tuple[int, ...]:
-    for q in event.queries:
-        _usage(s, part(q, "usage"))
     return (_node(s, event.node_id, "candidates_ranked").node_id,)
 
 
@@ -274,7 +283,6 @@ def _(event: E.NodeExpanded, s: TreeState, rec: Any) -> tuple[int, ...]:
     node.snapshot = event.snapshot
     if not node.ok:
         node.status = "failure"
-    s.env_steps += part(event.cost, "steps")
     return (node.node_id,)
 
 
@@ -287,9 +295,6 @@ def _(event: E.NodeJudged, s: TreeState, rec: Any) -> tuple[int, ...]:
         s.successes.append(node.node_id)
     node.status = event.status
     node.reward = event.reward
-    for judgment in (event.outcome, event.process):
-        if judgment is not None:
-            _usage(s, part(judgment, "usage"))
     return (node.node_id,)
 
 
@@ -297,8 +302,6 @@ def _(event: E.NodeJudged, s: TreeState, rec: Any) -> tuple[int, ...]:
 def _(event: E.RolloutFinished, s: TreeState, rec: Any) -> tuple[int, ...]:
     _node(s, event.node_id, "rollout_finished")
     s.rollouts += 1
-    _usage(s, event.usage)
-    s.env_steps += part(event.cost, "steps")
     return (event.node_id,)
 
 
@@ -396,78 +399,30 @@ def _(event: E.NodeJudged, tree_id: str, seq: int) -> list[tuple[str, dict[str, 
 ROW_TYPES = frozenset(cls.TYPE for cls in rows.registry if cls is not object)
 
 
-TREE = register(Catalog("tree", E.TREE_EVENTS, _meaning, doc="a tree's search, one iteration per transaction"))
-_TREE_SEARCH_TYPES = TREE.types - {E.TreeStarted.TYPE}
-
-
-# each class's handler, looked up in ``_meaning``'s registry once (every ``register`` above
-# runs at import; calling through the singledispatch wrapper cost a frame per event)
-_MEANINGS: dict[type, Any] = {}
-
-
-def apply(state: TreeState, event: Any, typed_event: E.Event | None = None) -> TreeState:
-    """Fold one recorded event (anything with ``type``, ``version``, ``seq`` and a payload or
-    a typed ``event``) into a tree's state; ``typed_event``: the event already parsed
-    (:func:`m2store.catalog.typed` or :func:`~m2store.catalog.shallow`), for a caller that
-    reads it too.
-
-    Events of other catalogs in the tree's stream (intent recycling's, after the tree's end)
-    advance its version and mean nothing for the tree: its state is the same whether or
-    not the process that folds it knows them."""
+def _envelope(state: TreeState, event: Any, own: bool) -> tuple[int, ...]:
+    """What every event of a tree's stream must follow.  Events of other catalogs (intent
+    recycling's, after the tree's end) advance its version and mean nothing for the tree:
+    its state is the same whether or not the process that folds it knows them."""
     if event.version != state.version + 1:
         raise InvalidStream(
             f"event version {event.version} does not follow {state.version} in tree {state.tree_id}"
         )
     kind = event.type
-    if kind != "tree_started" and not state.started:
-        raise InvalidStream(f"{kind}: the tree has not started")
-    if kind in _TREE_SEARCH_TYPES or kind == "tree_started":
-        if state.finished and kind != "tree_started":
+    if kind != "tree_started":
+        if not state.started:
+            raise InvalidStream(f"{kind}: the tree has not started")
+        if own and state.finished:
             raise InvalidStream(f"{kind}: the tree has already finished")
-        ev = shallow(event) if typed_event is None else typed_event
-        cls = ev.__class__
-        meaning = _MEANINGS.get(cls) or _MEANINGS.setdefault(cls, _meaning.dispatch(cls))
-        state.last_touched = meaning(ev, state, event)
-    else:
-        state.last_touched = ()
-    state.version = event.version
-    state.last_seq = event.seq
-    return state
+    return ()
 
 
-def fold(events: Iterable[Any], tree_id: str | None = None, state: TreeState | None = None) -> TreeState:
-    """Fold a stream (in version order) into a tree state, continuing ``state`` if given."""
-    it = iter(events)
-    with without_gc():
-        if state is None:
-            first = next(it, None)
-            if first is None:
-                return TreeState(tree_id or "")
-            state = apply(TreeState(tree_id or first.stream_id), first)
-        for ev in it:
-            apply(state, ev)
-    return state
+TREE = register(Catalog("tree", E.TREE_EVENTS, _meaning, doc="a tree's search, one iteration per transaction",
+                        state=TreeState, read=shallow, envelope=_envelope, after=_tally))
 
-
-@contextmanager
-def without_gc() -> Iterator[None]:
-    """A fold builds many small objects and no reference cycles: the cyclic garbage
-    collector would only rescan the growing state again and again (it halved a fold's speed)."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
-
-
-def commit(state: TreeState, first_seq: int, batch: Iterable[E.Event], run_id: str | None = None) -> TreeState:
-    """Fold a batch just appended at ``first_seq`` (its typed events, no round trip)."""
-    for i, ev in enumerate(batch):
-        apply(state, E.RecordedEvent.committed(first_seq + i, state.tree_id, state.version + 1, ev, run_id))
-    return state
+# the one fold of a tree's stream (m2store.catalog.Catalog): apply(state, recorded, event=None),
+# fold(events, tree_id=None, state=None), commit(state, first_seq, batch, run_id=None)
+apply, fold, commit = TREE.apply, TREE.fold, TREE.commit
 
 
 __all__ = ["InvalidStream", "Node", "ROOT", "ROW_TABLES", "ROW_TYPES", "TREE", "TreeState", "apply", "child_node",
-           "commit", "fold", "rows"]
+           "commit", "fold", "rows", "without_gc"]

@@ -16,10 +16,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import singledispatch
-from typing import Any, Iterable
+from typing import Any
 
 from m2store import events as E
-from m2store.catalog import Catalog, register, typed
+from m2store.catalog import Catalog, register
 from m2store.reducer import InvalidStream
 
 PREFIX = "run:"
@@ -61,6 +61,12 @@ class RunState:
     finished_version: int = 0  # the version of the latest run_finished
     trees: list[str] = field(default_factory=list)  # the latest run_finished's trees, in task order
     totals: dict[str, float] = field(default_factory=dict)
+    last_seq: int = 0
+    last_touched: tuple = ()  # the catalogs' one fold step keeps it (a run's events touch no node)
+
+    @property
+    def stream_id(self) -> str:
+        return stream_of(self.run_id)
 
     @property
     def live(self) -> list[DeviceState]:
@@ -130,21 +136,11 @@ def _(event: E.RunFinished, s: RunState, rec: Any) -> None:
         dev.tree_id = None
 
 
-RUN = register(Catalog("run", E.RUN_EVENTS, _meaning, doc="a mining run: its configuration, pool and end"))
+RUN = register(Catalog("run", E.RUN_EVENTS, _meaning, doc="a mining run: its configuration, pool and end",
+                       state=lambda stream_id: RunState()))
 
-
-def apply(state: RunState, event: Any) -> RunState:
-    """Fold one recorded event of a run stream (``run:<id>``)."""
-    _meaning(typed(event), state, event)
-    state.version = event.version
-    return state
-
-
-def fold(events: Iterable[Any]) -> RunState:
-    state = RunState()
-    for ev in events:
-        apply(state, ev)
-    return state
+# the one fold (m2store.catalog.Catalog): apply(state, recorded), fold(events)
+apply, fold = RUN.apply, RUN.fold
 
 
 __all__ = ["DeviceState", "PREFIX", "RUN", "RunState", "apply", "fold", "stream_of"]

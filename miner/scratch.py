@@ -8,11 +8,11 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 
-from m2store import events as store_events
-from m2store.events import RecordedEvent
-from m2store.reducer import TreeState, apply
 from m2core.environment import Environment, Task
-from miner.search import Agents, SearchConfig, SearchContext, iteration
+from m2store import events as store_events
+from m2store import readers
+from m2store.reducer import TreeState, commit, rows
+from miner.search import Agents, SearchConfig, SearchContext, iteration, stop_reason
 
 
 class MemoryBlobs:
@@ -47,18 +47,9 @@ class ScratchTree:
 
 
 def agent_seconds(ev: store_events.Event) -> float:
-    """The latency the agents reported in one event (their answers carry their own cost)."""
-    if isinstance(ev, store_events.CandidatesProposed):
-        return sum(c.usage.latency_s for c in ev.candidates)
-    if isinstance(ev, store_events.CandidatesMerged):
-        return ev.usage.latency_s
-    if isinstance(ev, store_events.CandidatesRanked):
-        return sum(q.usage.latency_s for q in ev.queries)
-    if isinstance(ev, store_events.NodeJudged):
-        return (ev.outcome.usage.latency_s if ev.outcome else 0.0) + (ev.process.usage.latency_s if ev.process else 0.0)
-    if isinstance(ev, store_events.RolloutFinished):
-        return ev.usage.latency_s
-    return 0.0
+    """The latency the agents reported in one event (their answers carry their own cost:
+    :func:`m2store.readers.spent`)."""
+    return sum(sp.latency_s for sp in readers.spent(ev))
 
 
 def mine(task: Task, env: Environment, agents: Agents, config: SearchConfig, seed: int = 0) -> ScratchTree:
@@ -69,24 +60,25 @@ def mine(task: Task, env: Environment, agents: Agents, config: SearchConfig, see
     out = ScratchTree(TreeState("t-scratch"), ctx)
     tree = out.tree
 
-    def commit(batch) -> None:
-        for ev in batch:
-            if isinstance(ev, store_events.NodeJudged):
-                out.rationale[ev.node_id] = ev.outcome.rationale if ev.outcome else ""
-            apply(tree, RecordedEvent(tree.last_seq + 1, ev.event_id, tree.tree_id, tree.version + 1, ev.TYPE,
-                                      ev.payload(), None, None))
+    def fold(batch) -> None:
+        first = tree.last_seq + 1
+        for i, ev in enumerate(batch):  # the judge's rationale: the column of its judgment's row
+            for table, row in rows(ev, tree.tree_id, first + i):
+                if table == "proj_judgments":
+                    out.rationale[row["node_id"]] = row["rationale"] or ""
+        commit(tree, first, batch)
 
-    commit([store_events.TreeStarted(intent=task.intent, task=task.to_dict(), environment={"kind": "scratch"},
+    fold([store_events.TreeStarted(intent=task.intent, task=task.to_dict(), environment={"kind": "scratch"},
                           config=config.to_dict(), agents=agents.describe(), seed=seed, root=ctx.record(obs),
                           snapshot=ctx.save_snapshot(), run_id=None, run_index=None)])
     ctx.observations[0] = obs
     ctx.at_node = 0
-    while tree.iterations < config.iterations and not (tree.successes and config.stop_on_success):
+    while stop_reason(tree, config) is None:  # the one stop rule: success, iterations, max_calls
         batch = iteration(ctx, tree)
         if not batch:
             break
         out.agent_s.append(sum(agent_seconds(ev) for ev in batch))
-        commit(batch)
+        fold(batch)
     return out
 
 

@@ -20,7 +20,7 @@ from typing import Any, Callable, Sequence
 
 from m2store import Store
 from m2store import events as E
-from m2store import runs
+from m2store import queries, runs
 from m2store.reducer import TreeState, commit, fold
 from m2store.store import new_tree_id
 from m2core.environment import DeviceError, Environment, Observation, Task
@@ -298,11 +298,8 @@ def _locate(err: BaseException) -> tuple[str, str, int | None]:
 
 
 def trees_of_run(store: Store, run_id: str) -> dict[int, str]:
-    """run index -> tree id, for the trees a run has started."""
-    cols, rows = store.sql(
-        "SELECT CAST(payload ->> '$.run_index' AS INTEGER), stream_id FROM events "
-        "WHERE type = 'tree_started' AND payload ->> '$.run_id' = ? ORDER BY seq", [run_id])
-    return {i: tid for i, tid in rows if i is not None}
+    """run index -> tree id, for the trees a run has started (:func:`m2store.queries.trees_of_run`)."""
+    return queries.trees_of_run(store, run_id)
 
 
 def _runs_newest_first(store: Store):

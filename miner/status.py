@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from m2core.errors import NotFound
-from m2store import Store
+from m2store import Store, queries
 from m2store.runs import fold as fold_run
 
 
@@ -56,10 +56,10 @@ class RunStatus:
 
 
 def latest_run(store: Store) -> str:
-    rows = store.sql("SELECT payload ->> '$.run_id' FROM events WHERE type = 'run_started' ORDER BY seq DESC LIMIT 1")[1]
-    if not rows:
+    run_id = queries.latest_run(store)
+    if run_id is None:
         raise NoRun(f"no mining run in {store.root}; 'm2 mine' starts one")
-    return rows[0][0]
+    return run_id
 
 
 def run_status(store: Store, run_id: str | None = None, *, writing: bool = False, now: float | None = None) -> RunStatus:
@@ -83,27 +83,21 @@ def run_status(store: Store, run_id: str | None = None, *, writing: bool = False
     work: dict[str, dict[str, Any]] = {name: {"iterations": 0, "error": None, "error_seq": 0}
                                        for name in pool.devices}
     finished = errored = iterations = 0
-    if tree_ids:
-        marks = ",".join("?" * len(tree_ids))
-        rows = store.sql(
-            f"SELECT stream_id, seq, type, payload ->> '$.error', payload ->> '$.kind', payload ->> '$.message' "
-            f"FROM events WHERE stream_id IN ({marks}) AND type IN "
-            "('node_selected', 'environment_failed', 'tree_errored', 'tree_finished') ORDER BY seq", tree_ids)[1]
-        for tid, seq, kind, env_error, err_kind, err_message in rows:
-            owners = by_tree[tid]
-            i = bisect.bisect_left([s for s, _ in owners], seq) - 1
-            dev = owners[max(i, 0)][1]
-            w = work.setdefault(dev, {"iterations": 0, "error": None, "error_seq": 0})
-            if kind == "node_selected":
-                w["iterations"] += 1
-                iterations += 1
-            elif kind == "environment_failed":
-                w["error"], w["error_seq"] = env_error, seq
-            elif kind == "tree_errored":
-                w["error"], w["error_seq"] = f"{err_kind}: {err_message}", seq
-                errored += 1
-            else:
-                finished += 1
+    for tid, seq, kind, error in queries.work(store, tree_ids):
+        owners = by_tree[tid]
+        i = bisect.bisect_left([s for s, _ in owners], seq) - 1
+        dev = owners[max(i, 0)][1]
+        w = work.setdefault(dev, {"iterations": 0, "error": None, "error_seq": 0})
+        if kind == "iteration":
+            w["iterations"] += 1
+            iterations += 1
+        elif kind == "environment_error":
+            w["error"], w["error_seq"] = error, seq
+        elif kind == "errored":
+            w["error"], w["error_seq"] = error, seq
+            errored += 1
+        else:
+            finished += 1
     status = RunStatus(run_id, "finished" if pool.finished else ("running" if writing else "stopped"), pool.engine,
                        tasks=tasks, trees_started=len(tree_ids), trees_finished=finished, trees_errored=errored,
                        iterations=iterations, elapsed_s=round(max(end_s - start_s, 0.0), 3))

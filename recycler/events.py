@@ -26,14 +26,15 @@ import copy
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import singledispatch
-from typing import Any, ClassVar, Iterable, Literal
+from typing import Any, ClassVar, Literal
 
 from pydantic import Field
 
 from m2store import events as E
-from m2store import reducer as tree_reducer
-from m2store.catalog import Catalog, register, typed
-from m2store.reducer import InvalidStream, TreeState
+from m2store import readers
+from m2store.catalog import Catalog, part, register, typed
+from m2store.oracle import payload_rows
+from m2store.reducer import TREE, InvalidStream, TreeState
 
 STAGES = ("filtered_out", "passed", "generated", "recycled", "rejected")
 RejectReason = Literal["no_intent", "original_intent", "duplicate", "judge"]
@@ -129,6 +130,14 @@ class RecyclingState:
     def version(self) -> int:
         return self.tree.version
 
+    @property
+    def last_seq(self) -> int:
+        return self.tree.last_seq
+
+    @property
+    def stream_id(self) -> str:
+        return self.tree.tree_id
+
     def copy(self) -> "RecyclingState":
         return copy.deepcopy(self)
 
@@ -148,24 +157,24 @@ def _candidate(s: RecyclingState, node_id: int, kind: str, want: tuple[str | Non
 
 
 @singledispatch
-def _meaning(event: E.Event, s: RecyclingState, seq: int) -> tuple[int, ...]:
+def _meaning(event: E.Event, s: RecyclingState, rec: Any) -> tuple[int, ...]:
     raise InvalidStream(f"{event.TYPE}: not a recycling event")
 
 
 @_meaning.register
-def _(event: RecycleFiltered, s: RecyclingState, seq: int) -> tuple[int, ...]:
+def _(event: RecycleFiltered, s: RecyclingState, rec: Any) -> tuple[int, ...]:
     nid = _candidate(s, event.node_id, event.TYPE, (None,))
     if list(event.path) != s.tree.path_to(nid):
         raise InvalidStream(f"recycle_filtered: path {event.path} is not the path to node {nid}")
     stage = "passed" if event.passed else "filtered_out"
     s.candidates[nid] = Candidate(nid, stage, event.score, event.threshold, event.passed, event.rationale,
-                                  event.backend, seq)
+                                  event.backend, rec.seq)
     s.stage[nid] = stage
     return (nid,)
 
 
 @_meaning.register
-def _(event: RecycledIntentGenerated, s: RecyclingState, seq: int) -> tuple[int, ...]:
+def _(event: RecycledIntentGenerated, s: RecyclingState, rec: Any) -> tuple[int, ...]:
     nid = _candidate(s, event.node_id, event.TYPE, ("passed",))
     c = s.candidates[nid]
     c.stage = s.stage[nid] = "generated"
@@ -180,7 +189,7 @@ def _verdict(c: Candidate, judgment: E.OutcomeJudgment | None, detail: str | Non
 
 
 @_meaning.register
-def _(event: TrajectoryRecycled, s: RecyclingState, seq: int) -> tuple[int, ...]:
+def _(event: TrajectoryRecycled, s: RecyclingState, rec: Any) -> tuple[int, ...]:
     nid = _candidate(s, event.node_id, event.TYPE, ("generated",))
     if not event.intent.strip():
         raise InvalidStream(f"trajectory_recycled: node {nid} has an empty intent")
@@ -192,7 +201,7 @@ def _(event: TrajectoryRecycled, s: RecyclingState, seq: int) -> tuple[int, ...]
 
 
 @_meaning.register
-def _(event: RecycleRejected, s: RecyclingState, seq: int) -> tuple[int, ...]:
+def _(event: RecycleRejected, s: RecyclingState, rec: Any) -> tuple[int, ...]:
     nid = _candidate(s, event.node_id, event.TYPE, ("generated",))
     c = s.candidates[nid]
     c.stage = s.stage[nid] = "rejected"
@@ -271,9 +280,7 @@ def verify(store: Any, tree_id: str, events: list, problems: list[str]) -> None:
                                    [tree_id]).fetchall(), key=lambda r: r[1])
     if [r[:4] for r in got] != [r[:4] for r in want]:
         problems.append(f"{tree_id}: the recycling view has {[r[1:4] for r in got]}, the fold {[r[1:4] for r in want]}")
-    oracle = dict(store.con.execute(
-        "SELECT CAST(payload ->> '$.node_id' AS INTEGER), payload ->> '$.intent' FROM events "
-        "WHERE stream_id = ? AND type = 'trajectory_recycled'", [tree_id]).fetchall())
+    oracle = dict(payload_rows(store, tree_id, TrajectoryRecycled.TYPE, ("node_id", "intent")))
     if oracle != state.recycled:
         problems.append(f"{tree_id}: the payloads recycle {oracle}, the fold {state.recycled}")
     traj = store.con.execute("SELECT node_id, intent, path FROM trajectories WHERE tree_id = ? AND source = 'recycled'",
@@ -288,41 +295,47 @@ def verify(store: Any, tree_id: str, events: list, problems: list[str]) -> None:
             break
 
 
+def _envelope(state: RecyclingState, event: Any, own: bool) -> tuple[int, ...]:
+    """Every event of the tree's stream is folded into the tree first (which checks that it
+    can follow; recycling's mean nothing to the tree); a tree event changes the tree's nodes."""
+    TREE.apply(state.tree, event)
+    return state.tree.last_touched
+
+
 RECYCLING = register(Catalog("recycling", EVENTS, _meaning, doc="intent recycling of a finished tree's paths",
-                             projection=project, verify=verify))
+                             projection=project, verify=verify, read=typed, envelope=_envelope, positions=False,
+                             state=lambda tree_id: RecyclingState(TreeState(tree_id))))
+
+# the one fold of a tree's stream with its recycling (m2store.catalog.Catalog): apply(state, recorded),
+# fold(events, tree_id=None, state=None), commit(state, first_seq, batch, run_id=None)
+apply, fold, commit = RECYCLING.apply, RECYCLING.fold, RECYCLING.commit
 
 
-def apply(state: RecyclingState, event: Any) -> RecyclingState:
-    """Fold one event of a tree's stream: the tree's own into the tree, recycling's here."""
-    tree_reducer.apply(state.tree, event)
-    if event.type in RECYCLING.types:
-        state.last_touched = _meaning(typed(event), state, event.seq)
-    else:
-        state.last_touched = state.tree.last_touched
-    return state
+# -- what recycling's events say to the readers beside the reducer (m2store.readers) --------
+@readers.spent.register
+def _(ev: RecycleFiltered) -> tuple[readers.Spent, ...]:
+    return (readers.model_answer(ev.node_id, ev.TYPE, ev.backend or None, ev.usage),)
 
 
-def fold(events: Iterable[Any], tree_id: str | None = None, state: RecyclingState | None = None) -> RecyclingState:
-    """Fold a tree's stream (in version order), continuing ``state`` if given."""
-    it = iter(events)
-    if state is None:
-        first = next(it, None)
-        state = RecyclingState(TreeState(tree_id or (first.stream_id if first is not None else "")))
-        if first is not None:
-            apply(state, first)
-    for ev in it:
-        apply(state, ev)
-    return state
+@readers.spent.register
+def _(ev: RecycledIntentGenerated) -> tuple[readers.Spent, ...]:
+    return (readers.model_answer(ev.node_id, ev.TYPE, ev.backend or None, ev.usage),)
 
 
-def commit(state: RecyclingState, first_seq: int, batch: Iterable[E.Event], run_id: str | None = None
-           ) -> RecyclingState:
-    """Fold a batch just appended at ``first_seq`` (its typed events, no round trip)."""
-    for i, ev in enumerate(batch):
-        apply(state, E.RecordedEvent.committed(first_seq + i, state.tree.tree_id, state.version + 1, ev, run_id))
-    return state
+@readers.spent.register
+def _(ev: TrajectoryRecycled) -> tuple[readers.Spent, ...]:
+    return (readers.model_answer(ev.node_id, ev.TYPE, part(ev.judgment, "backend") or None,
+                                 part(ev.judgment, "usage")),)
 
 
+@readers.spent.register
+def _(ev: RecycleRejected) -> tuple[readers.Spent, ...]:
+    j = ev.judgment
+    return () if j is None else (readers.model_answer(ev.node_id, ev.TYPE, part(j, "backend") or None,
+                                                      part(j, "usage")),)
+
+
+readers.marks_move(TrajectoryRecycled)  # a recycled path is marked
 
 
 __all__ = ["Candidate", "EVENTS", "RECYCLING", "RecycleFiltered", "RecycleRejected", "RecycledIntentGenerated",

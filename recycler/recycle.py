@@ -25,7 +25,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 from m2core import configfile
 from m2core.errors import UsageError
-from m2store import Store
+from m2store import Store, queries
 from m2store import events as store_events
 from m2store.errors import ConcurrencyConflict
 from m2store.reducer import ROOT, TreeState
@@ -229,9 +229,7 @@ class Recycler:
         found = self.store.tree_ids() if ids is None else [self.store.resolve_tree(t) for t in ids]
         if self.include_simulated:
             return found
-        simulated = {r[0] for r in self.store.sql(
-            "SELECT stream_id FROM events WHERE type = 'tree_started' "
-            "AND coalesce(TRY_CAST(payload -> '$.agents' ->> '$.simulated' AS BOOLEAN), false)")[1]}
+        simulated = queries.simulated_trees(self.store)
         return [t for t in found if t not in simulated]
 
     def run(self, tree_ids: Iterable[str] | None = None, *,

@@ -19,11 +19,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import singledispatch
-from typing import Any, ClassVar, Iterable
+from typing import Any, ClassVar
 
 from pydantic import Field
 
-from m2store.catalog import Catalog, register, typed
+from m2store.catalog import Catalog, register
 from m2store.events import Event
 from m2store.reducer import InvalidStream
 
@@ -88,50 +88,47 @@ class LoopState:
     finished: dict[str, StageFinished] = field(default_factory=dict)  # stage -> its StageFinished
     # (kind, stage) -> the latest training run of that kind in that stage
     training: dict[tuple[str, str | None], TrainingRun] = field(default_factory=dict)
+    last_seq: int = 0
+    last_touched: tuple = ()  # the catalogs' one fold step keeps it (a loop's events touch no node)
+
+    @property
+    def stream_id(self) -> str:
+        return stream_of(self.loop_id)
 
 
 @singledispatch
-def _meaning(event: Event, s: LoopState) -> None:
+def _meaning(event: Event, s: LoopState, rec: Any) -> None:
     raise InvalidStream(f"{event.TYPE}: not an event of a loop's stream")
 
 
 @_meaning.register
-def _(event: LoopStarted, s: LoopState) -> None:
+def _(event: LoopStarted, s: LoopState, rec: Any) -> None:
     if s.start is not None:
         raise InvalidStream(f"loop_started: loop {s.loop_id!r} has already started")
     s.loop_id, s.start = event.loop_id, event
 
 
 @_meaning.register
-def _(event: StageStarted, s: LoopState) -> None:
+def _(event: StageStarted, s: LoopState, rec: Any) -> None:
     # a rerun never starts a stage twice; the first record is the stage's
     s.started.setdefault(event.stage, event)
 
 
 @_meaning.register
-def _(event: StageFinished, s: LoopState) -> None:
+def _(event: StageFinished, s: LoopState, rec: Any) -> None:
     s.finished.setdefault(event.stage, event)
 
 
 @_meaning.register
-def _(event: TrainingRun, s: LoopState) -> None:
+def _(event: TrainingRun, s: LoopState, rec: Any) -> None:
     s.training[(event.kind, event.stage)] = event
 
 
-LOOP = register(Catalog("loop", LOOP_EVENTS, _meaning, doc="the model-in-the-loop's stages and training runs"))
+LOOP = register(Catalog("loop", LOOP_EVENTS, _meaning, doc="the model-in-the-loop's stages and training runs",
+                        state=lambda stream_id: LoopState()))
 
-
-def apply(state: LoopState, event: Any) -> LoopState:
-    _meaning(typed(event), state)
-    state.version = event.version
-    return state
-
-
-def fold(events: Iterable[Any]) -> LoopState:
-    state = LoopState()
-    for ev in events:
-        apply(state, ev)
-    return state
+# the one fold (m2store.catalog.Catalog): apply(state, recorded), fold(events)
+apply, fold = LOOP.apply, LOOP.fold
 
 
 __all__ = ["LOOP", "LOOP_EVENTS", "LoopStarted", "LoopState", "StageFinished", "StageStarted", "TrainingRun",

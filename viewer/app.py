@@ -187,7 +187,7 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
         # on a large tree need not wait for all of them)
         d = dict((tc.details if tc.has("details") else node_details(tc.events, only=node_id)).get(node_id) or {})
         spent = tree_cost(tc).by_node.get(node_id) if tc.has("cost") else \
-            costs.node_tally(tc.events, node_id, prices)
+            costs.node_tally(tc.events, node_id, prices, tc.state.tree.agents)
         d["cost"] = spent.to_dict() if spent else None
         return _json(d)
 

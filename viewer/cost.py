@@ -47,7 +47,8 @@ from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 from m2core import configfile
 from m2core.errors import UsageError
-from m2store import Store
+from m2store import Store, readers
+from m2store.catalog import catalog_of, shallow
 from m2store.reducer import TreeState
 from recycler.events import RecyclingState, fold
 
@@ -161,67 +162,34 @@ class Charge:
     tally: Tally
 
 
-def _model(node_id: int, role: str, backend: str, usage: Mapping[str, Any] | None, prices: PriceTable) -> Charge:
-    u = usage or {}
-    price = prices.price(backend)
-    calls = int(u.get("calls", 0))
-    t = Tally(calls=calls, prompt_tokens=int(u.get("prompt_tokens", 0)),
-              completion_tokens=int(u.get("completion_tokens", 0)), latency_s=float(u.get("latency_s", 0.0)),
-              money=price.of(u) if price else 0.0, unpriced_calls=0 if price else calls)
-    return Charge(node_id, role, backend, t)
+def _charge(sp: readers.Spent, agents: Mapping[str, Any], prices: PriceTable) -> Charge:
+    """A :class:`m2store.readers.Spent` priced: a model answer at its backend's price, an
+    environment cost at the device's."""
+    if sp.role == "device":
+        return Charge(sp.node_id, "device", "device", Tally(device_s=sp.device_s, env_steps=sp.env_steps,
+                                                             money=sp.device_s * prices.device_per_hour / 3600.0))
+    name = readers.backend(sp, agents)
+    price = prices.price(name)
+    t = Tally(calls=sp.calls, prompt_tokens=sp.prompt_tokens, completion_tokens=sp.completion_tokens,
+              latency_s=sp.latency_s, money=price.of(sp._asdict()) if price else 0.0,
+              unpriced_calls=0 if price else sp.calls)
+    return Charge(sp.node_id, sp.role, name, t)
 
 
-def _device(node_id: int, cost: Mapping[str, Any] | None, prices: PriceTable) -> Charge:
-    c = cost or {}
-    secs = float(c.get("device_s", 0.0))
-    return Charge(node_id, "device", "device", Tally(device_s=secs, env_steps=int(c.get("steps", 0)),
-                                                      money=secs * prices.device_per_hour / 3600.0))
-
-
-def charges(events: Iterable[Any], prices: PriceTable) -> Iterator[Charge]:
-    """Every cost the tree's events record, attributed to a node, a role and a backend."""
-    agents: dict[str, Any] = {}
+def charges(events: Iterable[Any], prices: PriceTable, agents: Mapping[str, Any]) -> Iterator[Charge]:
+    """Every cost the tree's events record (:func:`m2store.readers.spent`), attributed to a
+    node, a role and a backend (``agents``: the tree's, ``TreeState.agents``, for the answers
+    whose event names no backend)."""
     for ev in events:
-        p, t = ev.payload, ev.type
-        if t == "tree_started":
-            agents = p.get("agents") or {}
-        elif t == "candidates_proposed":
-            for c in p["candidates"]:
-                yield _model(p["node_id"], "infer", c.get("backend") or "?", c.get("usage"), prices)
-        elif t == "candidates_merged":
-            yield _model(p["node_id"], "orchestra", agents.get("orchestra") or "?", p.get("usage"), prices)
-        elif t == "candidates_ranked":
-            for q in p.get("queries", ()):
-                yield _model(p["node_id"], "orchestra", agents.get("orchestra") or "?", q.get("usage"), prices)
-        elif t == "node_judged":
-            for part in ("outcome", "process"):
-                j = p.get(part)
-                if j:
-                    yield _model(p["node_id"], "judge", j.get("backend") or agents.get("judge") or "?",
-                                 j.get("usage"), prices)
-        elif t == "node_expanded":
-            yield _device(p["node_id"], p.get("cost"), prices)
-        elif t == "rollout_finished":
-            infer = agents.get("infer") or [{}]
-            yield _model(p["node_id"], "rollout", infer[0].get("backend") or "?", p.get("usage"), prices)
-            yield _device(p["node_id"], p.get("cost"), prices)
-        else:  # another package's events (intent recycling): any usage they carry, by event type
-            for u, backend in _usages(p):
-                yield _model(p.get("node_id", 0), t, backend, u, prices)
+        if catalog_of(ev.type) is not None:
+            for sp in readers.spent(shallow(ev)):
+                yield _charge(sp, agents, prices)
 
 
-def _usages(payload: Mapping[str, Any]) -> Iterator[tuple[Mapping[str, Any], str]]:
-    if isinstance(payload.get("usage"), dict):
-        yield payload["usage"], payload.get("backend") or "?"
-    for v in payload.values():
-        if isinstance(v, dict) and isinstance(v.get("usage"), dict):
-            yield v["usage"], v.get("backend") or payload.get("backend") or "?"
-
-
-def node_tally(events: Iterable[Any], node_id: int, prices: PriceTable) -> Tally:
+def node_tally(events: Iterable[Any], node_id: int, prices: PriceTable, agents: Mapping[str, Any]) -> Tally:
     """What was spent at one node (the tree's own charges, filtered)."""
     t = Tally()
-    for ch in charges(events, prices):
+    for ch in charges(events, prices, agents):
         if ch.node_id == node_id:
             t.add(ch.tally)
     return t
@@ -280,7 +248,7 @@ def tree_cost(tree_id: str, events: Sequence[Any], prices: PriceTable,
     state = state if state is not None else fold(events, tree_id)
     recycled, state = (state.recycled, state.tree) if isinstance(state, RecyclingState) else ({}, state)
     total, by_backend, by_role, by_node = Tally(), {}, {}, {}
-    for ch in charges(events, prices):
+    for ch in charges(events, prices, state.agents):
         total.add(ch.tally)
         by_backend.setdefault(ch.backend, Tally()).add(ch.tally)
         by_role.setdefault(ch.role, Tally()).add(ch.tally)

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from m2store import Store
+from m2store import Store, queries
 
 # filter name -> column of a tree row
 FILTERS = {"task": "template", "app": "app", "variant": "variant", "outcome": "outcome",
@@ -67,21 +67,7 @@ def _sort_key(v: str) -> tuple:
 
 def runs(store: Store) -> list[dict[str, Any]]:
     """Each mining run: when it started, its trees, how many finished and succeeded."""
-    cols, rows = store.sql("""
-        WITH started AS (
-            SELECT payload ->> '$.run_id' AS run_id, recorded_at AS started_at,
-                   json_array_length(payload, '$.tasks') AS tasks
-            FROM events WHERE type = 'run_started'),
-        finished AS (SELECT payload ->> '$.run_id' AS run_id, recorded_at AS finished_at
-                     FROM events WHERE type = 'run_finished'),
-        trees_of AS (SELECT run_id, count(*) AS trees, count(finished_at) AS finished,
-                            count(*) FILTER (WHERE success) AS successes
-                     FROM trees WHERE run_id IS NOT NULL GROUP BY run_id)
-        SELECT s.run_id, s.started_at, f.finished_at, s.tasks, coalesce(t.trees, 0) AS trees,
-               coalesce(t.finished, 0) AS finished, coalesce(t.successes, 0) AS successes
-        FROM started s LEFT JOIN finished f USING (run_id) LEFT JOIN trees_of t USING (run_id)
-        ORDER BY s.started_at""")
-    return [dict(zip(cols, r)) for r in rows]
+    return queries.runs(store)
 
 
 __all__ = ["FILTERS", "Listing", "RUNNING", "listing", "runs", "tree_rows"]

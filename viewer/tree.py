@@ -19,8 +19,8 @@ from __future__ import annotations
 
 from typing import Any, Iterable, Sequence
 
-from m2store.replay import summarize
-from m2store.reducer import ROOT, TreeState
+from m2store import readers
+from m2store.reducer import TreeState
 from recycler.events import RecyclingState, apply, fold
 
 # the tree-level fields the page shows (counters of the reducer's state)
@@ -28,16 +28,8 @@ _COUNTERS = ("iterations", "model_calls", "tokens", "env_steps", "env_failures",
 
 
 def describe(ev: Any) -> str:
-    """One line for the replay's label: the store's summary, or for an event another package
-    defines, its node and its short facts."""
-    text = summarize(ev)
-    if text != ev.type:
-        return text
-    p = ev.payload
-    facts = [f"{k} {v}" for k, v in p.items()
-             if k != "node_id" and isinstance(v, (bool, int, float, str)) and len(str(v)) <= 60][:4]
-    where = f"node {p['node_id']}: " if isinstance(p.get("node_id"), int) else ""
-    return where + ev.type.replace("_", " ") + (" — " + ", ".join(facts) if facts else "")
+    """One line for the replay's label: the event's summary (:func:`m2store.readers.summary`)."""
+    return readers.line(ev)
 
 
 def viewed(state: RecyclingState | TreeState) -> RecyclingState:
@@ -136,11 +128,6 @@ def tree_payload(state: RecyclingState | TreeState, event: Any | None = None, *,
     return out
 
 
-# events after which the marks can differ (statuses, successes, recycled intents, the final word)
-_MOVES_MARKS = frozenset({"tree_started", "node_expanded", "node_judged", "backpropagated", "tree_finished",
-                          "trajectory_recycled"})
-
-
 def frames(tree_id: str, events: Sequence[Any]) -> list[dict[str, Any]]:
     """One frame per event: what the reducer changed, for replaying without a server."""
     state = fold((), tree_id)
@@ -154,7 +141,7 @@ def frames(tree_id: str, events: Sequence[Any]) -> list[dict[str, Any]]:
             "nodes": [node_record(state, i) for i in state.last_touched],
             "tree": tree_progress(state),
         }
-        if ev.type in _MOVES_MARKS or not current_marks:
+        if readers.moves_marks(ev.type) or not current_marks:
             current_marks = marks(state)
             frame["marks"] = current_marks
         out.append(frame)
@@ -185,64 +172,31 @@ def state_at(tree_id: str, events: Sequence[Any], version: int, *, columnar: boo
 
 # -- node details: what the agents said at each node ----------------------------------------
 def _blank(node_id: int) -> dict[str, Any]:
-    return {"node": node_id, "created": None, "selected": [], "proposed": None, "merged": None,
-            "ranked": None, "children": [], "expanded": None, "env_failures": [], "judged": [],
-            "rollouts": [], "backpropagated": 0, "other": []}
+    out: dict[str, Any] = {"node": node_id}
+    for section, kept in readers.SECTIONS.items():
+        out[section] = [] if kept == "each" else 0 if kept == "count" else None
+    return out
 
 
-class _Discard(dict):
-    """The facts of a node nobody asked about: written and forgotten."""
-
-    def __getitem__(self, key: str) -> Any:
-        return 0 if key == "backpropagated" else []
-
-    def __setitem__(self, key: str, value: Any) -> None:
-        pass
+_ADD = {"one": lambda d, k, v: d.__setitem__(k, v), "each": lambda d, k, v: d[k].append(v),
+        "count": lambda d, k, v: d.__setitem__(k, d[k] + v)}
 
 
 def node_details(events: Iterable[Any], only: int | None = None) -> dict[int, dict[str, Any]]:
-    """Per node (or for node ``only``): the events that concern it, as facts (raw outputs
-    included, never parsed here)."""
+    """Per node (or for node ``only``): the facts its events tell, as the readers beside the
+    reducer prepare them (:func:`m2store.readers.details`; raw outputs included, never
+    parsed here), each section kept as :data:`m2store.readers.SECTIONS` says."""
     out: dict[int, dict[str, Any]] = {}
-    discard = _Discard()
-
-    def at(nid: int) -> dict[str, Any]:
-        if only is not None and nid != only:
-            return discard
-        d = out.get(nid)
-        if d is None:
-            d = out[nid] = _blank(nid)
-        return d
-
     for ev in events:
-        p, t = ev.payload, ev.type
-        if t == "tree_started":
-            at(ROOT)
-        elif t == "node_selected":
-            at(p["node_id"])["selected"].append({"seq": ev.seq, "path": p["path"], "uct": p.get("uct", [])})
-        elif t == "candidates_proposed":
-            at(p["node_id"])["proposed"] = p["candidates"]
-        elif t == "candidates_merged":
-            at(p["node_id"])["merged"] = {"groups": p["groups"], "raw": p.get("raw", ""), "usage": p.get("usage")}
-        elif t == "candidates_ranked":
-            at(p["node_id"])["ranked"] = {"order": p["order"], "queries": p.get("queries", [])}
-        elif t == "children_created":
-            parent = at(p["parent_id"])
-            for c in p["children"]:
-                parent["children"].append(c)
-                at(c["node_id"])["created"] = {**c, "parent": p["parent_id"], "seq": ev.seq}
-        elif t == "environment_failed":
-            at(p["node_id"])["env_failures"].append(p)
-        elif t == "node_expanded":
-            at(p["node_id"])["expanded"] = {k: p.get(k) for k in ("action", "ok", "error", "cost", "observation")}
-        elif t == "node_judged":
-            at(p["node_id"])["judged"].append(p)
-        elif t == "rollout_finished":
-            at(p["node_id"])["rollouts"].append(p)
-        elif t == "backpropagated":
-            at(p["node_id"])["backpropagated"] += 1
-        elif isinstance(p.get("node_id"), int):  # events of other packages (intent recycling, …)
-            at(p["node_id"])["other"].append({"type": t, "seq": ev.seq, **p})
+        for fact in readers.facts(ev):
+            nid = fact.node_id
+            if only is not None and nid != only:
+                continue
+            d = out.get(nid)
+            if d is None:
+                d = out[nid] = _blank(nid)
+            if fact.section is not None:
+                _ADD[readers.SECTIONS[fact.section]](d, fact.section, fact.value)
     return out
 
 

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from m2store import Store
 from m2store import events as E
 from m2store import runs
-from m2store import replay
+from m2store import readers
 from m2store.catalog import Catalog, catalog_of, catalogs, register, shallow, typed
 from m2store.events import RecordedEvent
 from m2store.projections import ORACLE_CANDIDATES, ORACLE_JUDGMENTS, verify
@@ -51,8 +51,11 @@ def test_a_shallow_event_reads_as_the_typed_one(seed, iterations):
         flat = shallow(rec)
         assert type(flat) is type(ev)
         assert getattr(flat, "node_id", None) == getattr(ev, "node_id", None)
-        assert summarize(RecordedEvent(*rec[:8], event=flat)) == summarize(rec) == replay._summary(ev)
+        assert summarize(RecordedEvent(*rec[:8], event=flat)) == summarize(rec) == readers.summary(ev)
         assert rows(flat, "t", rec.seq) == rows(typed(rec), "t", rec.seq) == rows(ev, "t", rec.seq)
+        # the readers beside the reducer say the same of both: node details, what was spent
+        assert readers.details(flat, rec) == readers.details(ev, rec) == readers.facts(rec)
+        assert readers.spent(flat) == readers.spent(ev)
 
 
 def test_a_payload_written_before_a_field_existed_gets_its_default():

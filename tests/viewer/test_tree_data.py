@@ -57,8 +57,15 @@ def test_node_details_hold_each_nodes_facts():
             for c in p["children"]:
                 assert details[c["node_id"]]["created"]["parent"] == p["parent_id"]
                 assert details[c["node_id"]]["created"]["candidate"] == c["candidate"]
-        if ev.type == "node_judged":
-            assert p in details[p["node_id"]]["judged"]
+        if ev.type == "node_judged":  # every fact of the judgment, prepared beside the reducer
+            assert {k: v for k, v in p.items() if k != "node_id"} in details[p["node_id"]]["judged"]
+        if ev.type == "node_expanded":
+            assert details[p["node_id"]]["expanded"]["cost"] == p["cost"]
+    backprops = {}
+    for ev in events:
+        if ev.type == "backpropagated":
+            backprops[ev.payload["node_id"]] = backprops.get(ev.payload["node_id"], 0) + 1
+    assert {nid: d["backpropagated"] for nid, d in details.items() if d["backpropagated"]} == backprops
     for nid, node in state.nodes.items():
         assert len(details[nid]["children"]) == len(node.children)
         assert node_details(events, only=nid) == {nid: details[nid]}  # one node's facts alone

@@ -545,11 +545,7 @@
         ["cost", `${c.steps || 0} steps, ${c.restores || 0} restores, ${c.replayed_steps || 0} replayed, ${fmt(c.device_s, 2)} device s`]]));
     }
     for (const f of d.env_failures) parts.push(h("div", {class: "env-failure", text: `environment error (attempt ${f.attempt}${f.will_retry ? ", retried" : ""}): ${f.error}`}));
-    for (const o of d.other) {
-      const rows = Object.entries(o).filter(([k]) => !["type", "seq", "node_id", "path"].includes(k))
-        .map(([k, v]) => [k, typeof v === "string" ? v : json(v)]);
-      parts.push(h("h4", {text: o.type.replace(/_/g, " ")}), kv(rows));
-    }
+    for (const o of d.other) parts.push(h("h4", {text: o.title}), kv(o.rows));  // prepared by the server
     if (d.cost) {
       parts.push(h("h4", {text: "cost at this node"}), kv([["model calls", d.cost.calls],
         ["tokens", `${d.cost.prompt_tokens} + ${d.cost.completion_tokens}`], ["model latency s", fmt(d.cost.latency_s, 3)],
