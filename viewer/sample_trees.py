@@ -41,15 +41,15 @@ def screens(store: Store, n: int = 8, width: int = 1080, height: int = 2400) -> 
 
 
 def with_screens(batches: list[list[store_events.Event]], refs: list[store_events.ObservationRef], rng: random.Random) -> list[list[store_events.Event]]:
-    """The same batches with every observation replaced by one of ``refs``."""
+    """The same batches with every observation an event holds (the root's, an executed
+    node's) replaced by one of ``refs``, whatever the event."""
     out = []
     for batch in batches:
         new = []
         for ev in batch:
-            if isinstance(ev, store_events.TreeStarted):
-                ev = ev.model_copy(update={"root": rng.choice(refs)})
-            elif isinstance(ev, store_events.NodeExpanded) and ev.observation is not None:
-                ev = ev.model_copy(update={"observation": rng.choice(refs)})
+            shown = [name for name, value in ev if isinstance(value, store_events.ObservationRef)]
+            if shown:
+                ev = ev.model_copy(update={name: rng.choice(refs) for name in shown})
             new.append(ev)
         out.append(new)
     return out
