@@ -1,13 +1,17 @@
 """The tree stream's reducer: ``apply(state, event)`` is the single definition of what a
 tree's events mean.
 
-It is a ``functools.singledispatch`` over the event classes of the tree catalog
-(:data:`TREE`, registered in :mod:`m2store.catalog`): a recorded event is parsed into its
-class once and dispatched on it (read back from the log, the event object alone: its nested
+Its handlers are a ``functools.singledispatch`` over the event classes of the tree catalog
+(:data:`TREE`, registered in :mod:`m2store.catalog`), folded by the catalogs' one
+``apply`` / ``fold`` / ``commit``: a recorded event is parsed into its class once and
+dispatched on it (read back from the log, the event object alone: its nested
 parts are read with :func:`m2store.catalog.part`, as the payload holds them).  The live
 miner folds each batch as it commits it (the typed events it just wrote, no round trip),
 ``m2 replay`` folds event by event, the projection tables are written from the fold's state
-(and from :func:`rows`, what each event adds beside it) and the SQL views read them.  For
+(and from :func:`rows`, what each event adds beside it) and the SQL views read them.  What
+the events say to their other readers (replay's line, the viewer's node facts, the usage
+they record, whether the marks move) is :mod:`m2store.readers`, beside this module; the
+counters of calls, tokens and environment steps are sums of ``readers.spent``.  For
 speed the state is mutated in place and returned (a fold owns its state);
 :meth:`TreeState.copy` gives an independent snapshot where one is needed.
 

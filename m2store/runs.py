@@ -4,8 +4,9 @@ A run records what it was asked to do (``run_started``: the configuration and th
 list, what ``m2 mine --resume`` rebuilds from), who worked on what when it mines on a pool
 of devices (``pool_started``, ``tree_assigned``, ``device_quarantined``) and its end
 (``run_finished``: the trees in task order and the totals; written again when a resume
-changes them).  ``apply(state, event)`` is a ``functools.singledispatch`` over those
-classes, like the tree's (:mod:`m2store.reducer`).
+changes them).  Their handlers are a ``functools.singledispatch`` over those classes,
+folded by the catalogs' one ``apply`` / ``fold`` (:class:`m2store.catalog.Catalog`), like
+the tree's (:mod:`m2store.reducer`).
 
 A tree belongs to the device of its latest assignment, and the tree's own events after it
 are that device's work; a ``pool_started`` (a resumed run) begins a new pool: devices it
