@@ -184,6 +184,9 @@ def _(ev: E.TreeStarted, rec: Any) -> tuple[Fact, ...]:
     return (Fact(ROOT, None, None),)
 
 
+marks_move(E.TreeStarted)
+
+
 # -- node_selected -------------------------------------------------------------------------
 @summary.register
 def _(ev: E.NodeSelected) -> str:
@@ -299,6 +302,9 @@ def _(ev: E.NodeExpanded) -> tuple[Spent, ...]:
     return (_device(ev.node_id, ev.cost),)
 
 
+marks_move(E.NodeExpanded)  # a failed action ends its node
+
+
 # -- node_judged ---------------------------------------------------------------------------
 @summary.register
 def _(ev: E.NodeJudged) -> str:
@@ -323,6 +329,9 @@ def _(ev: E.NodeJudged, rec: Any) -> tuple[Fact, ...]:
 def _(ev: E.NodeJudged) -> tuple[Spent, ...]:
     return tuple(model_answer(ev.node_id, "judge", part(j, "backend") or None, part(j, "usage"))
                  for j in (ev.outcome, ev.process) if j is not None)
+
+
+marks_move(E.NodeJudged)  # a success, and the statuses
 
 
 # -- rollout_finished ----------------------------------------------------------------------
@@ -353,13 +362,16 @@ def _(ev: E.Backpropagated, rec: Any) -> tuple[Fact, ...]:
     return (Fact(ev.node_id, "backpropagated", 1),)
 
 
+marks_move(E.Backpropagated)  # Q, along the path: the best path before the end
+
+
 # -- tree_finished (tree_errored: the default, a fact of the node it names) ---------------
 @summary.register
 def _(ev: E.TreeFinished) -> str:
     return f"finished: {ev.outcome}, successes {ev.success_nodes}"
 
 
-marks_move(E.TreeStarted, E.NodeExpanded, E.NodeJudged, E.Backpropagated, E.TreeFinished)
+marks_move(E.TreeFinished)  # the recorded best path
 
 
 __all__ = ["Fact", "SECTIONS", "Spent", "backend", "details", "facts", "line", "marks_move", "model_answer",
