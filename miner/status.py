@@ -70,8 +70,7 @@ def run_status(store: Store, run_id: str | None = None, *, writing: bool = False
     if not events:
         raise NoRun(f"no run {run_id!r} in {store.root}; m2 status without --run shows the latest")
     pool = fold_run(events)
-    started = {e.type: e for e in events}.get("run_started")
-    tasks = len(started.payload.get("tasks", [])) if started else 0
+    tasks = len(pool.tasks)  # the run_started record's task list
     start_s = events[0].recorded_at.timestamp()
     end_s = events[-1].recorded_at.timestamp() if pool.finished else (now if now is not None else time.time())
     assigned_at = {seq: e.recorded_at.timestamp() for e in events if e.type == "tree_assigned" for seq in [e.seq]}

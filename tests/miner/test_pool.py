@@ -299,5 +299,6 @@ def test_an_error_in_one_tree_errors_that_tree_only_and_its_device_goes_on(tmp_p
         assert "RuntimeError: the model server sent nonsense (propose" in summary.errored[0].error
         st = run_status(store)
         assert not any(d.quarantined for d in st.devices) and st.trees_errored == 1
+        assert st.tasks == len(TASKS) and st.trees_finished == len(TASKS) - 1  # the task list of run_started
         assert [d.last_error for d in st.devices if d.last_error] == ["RuntimeError: the model server sent nonsense"]
         assert verify(store).ok
