@@ -14,7 +14,7 @@ import threading
 import time
 from pathlib import Path
 
-from m2store.errors import BlobCorrupt, BlobMissing
+from m2store.errors import BlobCorrupt, BlobMissing, StoreFull, is_disk_full
 
 
 def sha256(data: bytes) -> str:
@@ -41,13 +41,20 @@ class BlobStore:
             return digest
         target = self.path(digest)
         if not target.exists():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            tmp = target.with_name(f".{digest}.{os.getpid()}.{threading.get_ident()}.tmp")  # threads of one pool may write one blob at once
-            with open(tmp, "wb") as f:
-                f.write(data)
-                if self.durable:
-                    f.flush()
-                    os.fsync(f.fileno())
+            # threads of one pool may write one blob at once: each its own temporary name
+            tmp = target.with_name(f".{digest}.{os.getpid()}.{threading.get_ident()}.tmp")
+            try:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                with open(tmp, "wb") as f:
+                    f.write(data)
+                    if self.durable:
+                        f.flush()
+                        os.fsync(f.fileno())
+            except OSError as err:
+                tmp.unlink(missing_ok=True)  # nothing half-written stays
+                if is_disk_full(err):
+                    raise StoreFull(self.root, len(data), "a blob") from None
+                raise
             os.replace(tmp, target)
             if self.durable:  # make the new name itself durable
                 fd = os.open(target.parent, os.O_RDONLY)

@@ -48,9 +48,11 @@ from m2store.errors import (
     SchemaTooNew,
     StoreCorrupt,
     StoreError,
+    StoreFull,
     StoreLocked,
     StoreNotFound,
     UnknownTree,
+    is_disk_full,
 )
 from m2store.events import Event, RecordedEvent
 from m2store.reducer import TreeState, fold
@@ -212,12 +214,19 @@ class Store:
         for _attempt in range(5):
             tmp = Path(tempfile.mkdtemp(prefix="m2-snapshot-"))
             before = _file_id(db)
-            shutil.copyfile(db, tmp / DB_FILE)
-            if wal.exists():
-                try:
-                    shutil.copyfile(wal, tmp / (DB_FILE + ".wal"))
-                except FileNotFoundError:  # checkpointed away meanwhile
-                    pass
+            try:
+                shutil.copyfile(db, tmp / DB_FILE)
+                if wal.exists():
+                    try:
+                        shutil.copyfile(wal, tmp / (DB_FILE + ".wal"))
+                    except FileNotFoundError:  # checkpointed away meanwhile
+                        pass
+            except OSError as err:
+                shutil.rmtree(tmp, ignore_errors=True)  # no half-copied snapshot left behind
+                if is_disk_full(err):
+                    raise StoreFull(tmp.parent, db.stat().st_size,
+                                    "a snapshot of the store (set TMPDIR elsewhere)") from None
+                raise
             if _file_id(db) != before:  # the writer checkpointed during the copy: again
                 shutil.rmtree(tmp, ignore_errors=True)
                 continue
@@ -362,6 +371,14 @@ class Store:
             except duckdb.Error as err:
                 _rollback(con)
                 self._versions.pop(stream_id, None)
+                if is_disk_full(err):
+                    # the batch is in the log whole or not at all; a checkpoint that failed may
+                    # have invalidated the connection: reopen the store once space is freed
+                    try:
+                        self._next_seq = self._query_next_seq()
+                    except duckdb.Error:
+                        pass
+                    raise StoreFull(self.root, sum(len(r.payload) for r in rows), "this iteration's events") from None
                 self._next_seq = self._query_next_seq()
                 if isinstance(err, duckdb.ConstraintException):
                     raise InvalidEvent(

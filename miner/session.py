@@ -21,6 +21,7 @@ from typing import Any, Callable, Sequence
 from m2store import Store
 from m2store import events as E
 from m2store import queries, runs
+from m2store.errors import StoreFull
 from m2store.reducer import TreeState, commit, fold
 from m2store.store import new_tree_id
 from m2core.environment import DeviceError, Environment, Observation, Task
@@ -133,6 +134,8 @@ class MiningSession:
                        run_id=run_id, run_index=run_index)
         try:
             obs, root, snap = self._reset(ctx, task)
+        except StoreFull:
+            raise  # the store cannot take the tree's error either: the run stops, --resume continues
         except Exception as err:
             self.commit(tree, [E.TreeStarted(root=None, **started)], run_id)
             self._record_error(tree, err, phase="start")
@@ -180,6 +183,8 @@ class MiningSession:
                 self.commit(tree, batch, tree.run_id)
                 if self.on_iteration:
                     self.on_iteration(tree)
+            except StoreFull:
+                raise  # no tree's fault, and nothing can be recorded: the run stops, --resume continues
             except Exception as err:
                 self._record_error(tree, err)
         return self._result(tree, ctx.task, time.perf_counter() - started, self.store.store_seconds - store_before)

@@ -3,9 +3,12 @@ store, such as ``m2 sim``, do not load the database)."""
 
 from __future__ import annotations
 
+import tempfile
+
 import click
 
 from m2store import Store
+from m2store.errors import StoreFull, is_disk_full
 from m2store.projections import refresh
 
 
@@ -21,8 +24,31 @@ def open_for_reading(store_dir: str):
     try:
         refresh(store)
         store.make_read_only()
-    except BaseException:
+    except BaseException as err:
         store.close()
+        if store.snapshot_dir is None and is_disk_full(err):
+            return _read_a_snapshot(store_dir)
+        raise
+    return store
+
+
+def _read_a_snapshot(store_dir: str):
+    """The store's disk is full, so its projections cannot be brought up to date in place:
+    read a private snapshot (copied to the temporary directory, TMPDIR) and refresh that."""
+    try:
+        store = Store.open(store_dir, create=False, snapshot=True)
+    except OSError as err:
+        if is_disk_full(err):
+            raise StoreFull(tempfile.gettempdir(), None, "a snapshot to read the full store from") from None
+        raise
+    click.echo(f"m2: {store_dir} is on a full disk; reading a snapshot of it up to seq {store.last_seq}", err=True)
+    try:
+        refresh(store)
+        store.make_read_only()
+    except BaseException as err:
+        store.close()
+        if is_disk_full(err):
+            raise StoreFull(tempfile.gettempdir(), None, "a snapshot to read the full store from") from None
         raise
     return store
 
