@@ -36,7 +36,6 @@ from _report import DOC, command_line, write_section  # noqa: E402
 from m2store import Store  # noqa: E402
 from m2store.blobs import sha256  # noqa: E402
 from miner import config as mconfig  # noqa: E402
-from m2core.actions import action_from_json  # noqa: E402
 from m2agents.simulated import Quality  # noqa: E402
 from environments.phone import SolutionError, instantiate, list_templates  # noqa: E402
 from miner.search import SearchConfig  # noqa: E402
@@ -122,7 +121,7 @@ def run_trees(tasks, search: SearchConfig, quality: Quality, seed: int = 0, stor
         result = session.search(tree, ctx)
         wall = time.perf_counter() - t0
         claimed = result.successes
-        mined = any(oracle.at([action_from_json(tree.nodes[n].action) for n in tree.path_to(nid)[1:]]).success
+        mined = any(oracle.at([tree.nodes[n].action for n in tree.path_to(nid)[1:]]).success
                     for nid in claimed)
         rows.append({"task": task.task_id, "length": task.length, "variant": search.variant, "mined": mined,
                      "claimed": bool(claimed), "calls": result.model_calls, "steps": result.env_steps,

@@ -7,7 +7,6 @@ fresh phone, leave the phone in a state that the task's ground-truth check accep
 from __future__ import annotations
 
 from m2store.reducer import TreeState
-from m2core.actions import action_from_json
 from m2core.environment import Task
 from environments.phone import VirtualPhone
 
@@ -19,7 +18,7 @@ def replay_path(state: TreeState, node_id: int, task: Task, width: int = 1080, h
     phone = VirtualPhone(width=width, height=height, seed=state.seed)
     phone.reset_state(task)
     for nid in state.path_to(node_id)[1:]:
-        phone.execute(action_from_json(state.nodes[nid].action))
+        phone.execute(state.nodes[nid].action)
     return phone
 
 

@@ -30,6 +30,7 @@ from typing import Any, Iterable
 
 import pyarrow as pa
 
+from m2core.actions import action_from_json
 from m2store.catalog import catalog_of, catalogs, shallow
 from m2store.oracle import NODE_FACTS, ORACLE_CANDIDATES, ORACLE_JUDGMENTS, ORACLE_NODES, ORACLE_TREES
 from m2store.reducer import ROW_TABLES, ROW_TYPES, InvalidStream, Node, TreeState, apply, rows, without_gc
@@ -114,6 +115,8 @@ def load_state(store: Store, tree_id: str) -> TreeState | None:
         v = dict(zip(_NODE_COLS, r))
         for k in _JSON_NODE:
             v[k] = json.loads(v[k]) if v[k] is not None else None
+        if v["action"] is not None:
+            v["action"] = action_from_json(v["action"])
         v["children"] = list(v["children"] or [])
         state.nodes[v["node_id"]] = Node(**v)
     state.successes = [i for i, n in state.nodes.items() if n.status == "success"]
@@ -267,6 +270,8 @@ def _tree_row(s: TreeState) -> dict[str, Any]:
 def _node_row(tree_id: str, n: Node) -> dict[str, Any]:
     row = {c: getattr(n, c) for c in _NODE_COLS}
     row["tree_id"] = tree_id
+    if n.action is not None:
+        row["action"] = n.action.to_args()  # the JSON the event's payload holds
     for k in _JSON_NODE:
         row[k] = None if row[k] is None else json.dumps(row[k])
     return row
@@ -321,7 +326,8 @@ def _close(a: Any, b: Any) -> bool:
 
 def _node_facts(n: Node) -> dict[str, Any]:
     return {
-        "parent_id": n.parent_id, "depth": n.depth, "action": n.action, "rank": n.rank,
+        "parent_id": n.parent_id, "depth": n.depth, "action": None if n.action is None else n.action.to_args(),
+        "rank": n.rank,
         "prior": n.prior, "expanded": n.expanded, "status": n.status, "reward": n.reward,
         "q": n.q, "n": n.n, "observation": n.observation,
     }

@@ -30,6 +30,7 @@ from typing import Any
 
 import orjson
 
+from m2core.actions import Action, ActionError, action_from_json
 from m2store import events as E
 from m2store import readers
 from m2store.catalog import Catalog, part, register, shallow, without_gc
@@ -46,7 +47,7 @@ class Node:
     node_id: int
     parent_id: int | None
     depth: int
-    action: dict[str, Any] | None = None  # the action that led here (None at the root)
+    action: Action | None = None  # the action that led here (None at the root)
     description: str = ""
     rank: int | None = None
     prior: float = 0.0
@@ -195,10 +196,16 @@ def _ref(obs: E.ObservationRef | dict[str, Any] | None) -> dict[str, Any] | None
 
 def child_node(parent: Node, child: E.NewChild | dict[str, Any], seq: int = 0) -> Node:
     """The node a ``children_created`` entry makes under ``parent`` (a :class:`E.NewChild`,
-    or as the payload holds it): unvisited, its initial value by rank as Q."""
+    or as the payload holds it): unvisited, its initial value by rank as Q, its action the
+    :class:`~m2core.actions.Action` the entry's JSON arguments hold (decoded here, once: the
+    one place a stored action becomes typed)."""
     c = child if child.__class__ is dict else child.__dict__  # a model's fields are its __dict__
+    try:
+        action = action_from_json(c["action"])
+    except ActionError as err:
+        raise InvalidStream(f"children_created: node {c['node_id']}: {err}") from None
     prior = c["prior"]
-    return Node(c["node_id"], parent.node_id, parent.depth + 1, action=c["action"],
+    return Node(c["node_id"], parent.node_id, parent.depth + 1, action=action,
                 description=c["description"], rank=c["rank"], prior=prior,
                 candidate=c["candidate"], q=prior, created_seq=seq)
 

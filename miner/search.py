@@ -44,7 +44,7 @@ from typing import Any, Protocol, Sequence
 
 from m2store import events as E
 from m2store.reducer import ROOT, Node, TreeState, child_node
-from m2core.actions import ActionError, action_from_json, format_action
+from m2core.actions import ActionError, format_action
 from m2core.agents import Candidate, InferAgent, JudgeAgent, OrchestraAgent, Step, Usage
 from m2core.environment import DeviceError, DivergenceError, Environment, Observation, Task
 
@@ -219,7 +219,7 @@ class SearchContext:
             raise DivergenceError("after reset the start screen differs from the one the log recorded")
         for nid in tree.path_to(node_id)[1:]:
             n = tree.nodes[nid]
-            step = self.env.execute(action_from_json(n.action))
+            step = self.env.execute(n.action)
             cost["steps"] += 1
             cost["replayed_steps"] += 1
             cost["device_s"] += step.cost_s
@@ -241,7 +241,7 @@ def history(ctx: SearchContext, tree: TreeState, node_id: int) -> list[Step]:
     steps = []
     for parent, nid in zip(path, path[1:]):
         n = tree.nodes[nid]
-        steps.append(Step(action=action_from_json(n.action), description=n.description,
+        steps.append(Step(action=n.action, description=n.description,
                           observation=ctx.observation(tree, parent)))
     return steps
 
@@ -353,9 +353,9 @@ def earlier_candidates(tree: TreeState, node_id: int) -> list[tuple[int, Candida
     out = []
     for cid in tree.nodes[node_id].children:
         ch = tree.nodes[cid]
-        action = action_from_json(ch.action)
         out.append((ch.candidate if ch.candidate is not None else -1,
-                    Candidate(raw=format_action(action), action=action, backend="earlier", description=ch.description)))
+                    Candidate(raw=format_action(ch.action), action=ch.action, backend="earlier",
+                              description=ch.description)))
     return out
 
 
@@ -500,9 +500,8 @@ def priors(config: SearchConfig, n: int) -> list[float]:
 def step_into(ctx: SearchContext, tree: TreeState, node: Node) -> list[Step]:
     """The history an agent is shown at ``node``: the executed steps from the root to it, the
     last one into ``node`` itself (which need not be in ``tree`` yet)."""
-    action = action_from_json(node.action)
     return history(ctx, tree, node.parent_id) + [
-        Step(action=action, description=node.description, observation=ctx.observation(tree, node.parent_id))]
+        Step(action=node.action, description=node.description, observation=ctx.observation(tree, node.parent_id))]
 
 
 def execute(ctx: SearchContext, tree: TreeState, node: Node) -> tuple[list[E.Event], Observation | None]:
@@ -510,7 +509,8 @@ def execute(ctx: SearchContext, tree: TreeState, node: Node) -> tuple[list[E.Eve
     Environment errors become events and retries; after the last retry the node fails
     (ok=False)."""
     node_id = node.node_id
-    action = action_from_json(node.action)
+    action = node.action
+    args = action.to_args()  # the JSON form the events hold
     events: list[E.Event] = []
     cost = {"steps": 0, "restores": 0, "replayed_steps": 0, "device_s": 0.0}
     for attempt in range(1, ctx.config.retries + 2):
@@ -521,7 +521,7 @@ def execute(ctx: SearchContext, tree: TreeState, node: Node) -> tuple[list[E.Eve
             cost["steps"] += 1
             cost["device_s"] += step.cost_s
             if not step.ok:
-                events.append(E.NodeExpanded(node_id=node_id, action=node.action, ok=False, error=step.error,
+                events.append(E.NodeExpanded(node_id=node_id, action=args, ok=False, error=step.error,
                                              cost=_cost(cost)))
                 return events, None
             obs = ctx.env.observe()
@@ -529,7 +529,7 @@ def execute(ctx: SearchContext, tree: TreeState, node: Node) -> tuple[list[E.Eve
             snap = ctx.save_snapshot()
             ctx.at_node = node_id
             ctx.observations[node_id] = obs
-            events.append(E.NodeExpanded(node_id=node_id, action=node.action, observation=ref, snapshot=snap,
+            events.append(E.NodeExpanded(node_id=node_id, action=args, observation=ref, snapshot=snap,
                                          cost=_cost(cost)))
             return events, obs
         except DeviceError as err:
@@ -537,7 +537,7 @@ def execute(ctx: SearchContext, tree: TreeState, node: Node) -> tuple[list[E.Eve
             retry = attempt <= ctx.config.retries
             events.append(E.EnvironmentFailed(node_id=node_id, error=str(err), attempt=attempt, will_retry=retry))
             if not retry:
-                events.append(E.NodeExpanded(node_id=node_id, action=node.action, ok=False,
+                events.append(E.NodeExpanded(node_id=node_id, action=args, ok=False,
                                              error=f"environment error: {err}", cost=_cost(cost)))
                 return events, None
     raise AssertionError("unreachable")
@@ -684,7 +684,7 @@ def evaluate(ctx: SearchContext, tree: TreeState, node: Node, path: list[int], s
     events, obs = execute(ctx, tree, node)
     if obs is None:  # the device could not do it: a failed node, reward 0
         return events + [E.Backpropagated(node_id=target, reward=0.0, path=path)]
-    if (node.action or {}).get("action") == "terminate":
+    if node.action.action == "terminate":
         judged = judge(ctx, tree, node, obs, process=False, forced_terminal=True)
         scored, reward = [judged], judged.reward
     else:

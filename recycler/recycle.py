@@ -29,7 +29,7 @@ from m2store import Store, queries
 from m2store import events as store_events
 from m2store.errors import ConcurrencyConflict
 from m2store.reducer import ROOT, TreeState
-from m2core.actions import action_from_json
+from m2core.actions import Action
 from m2agents import backends
 from miner import search
 from m2core.agents import Step
@@ -111,14 +111,15 @@ class Summary:
 
 
 # -- which paths --------------------------------------------------------------------------
-def _is_undo(action: dict[str, Any] | None, description: str) -> bool:
-    a = action or {}
-    if a.get("action") == "system_button" and a.get("button") in ("Back", "Home"):
+def _is_undo(action: Action | None, description: str) -> bool:
+    if action is None:
+        return False
+    if action.action == "system_button" and action.button in ("Back", "Home"):
         return True
-    if a.get("action") == "key" and str(a.get("text", "")).casefold() in ("back", "home"):
+    if action.action == "key" and (action.text or "").casefold() in ("back", "home"):
         return True
     m = re.search(r"'(.+)'", description or "")
-    return a.get("action") == "click" and bool(m and re.fullmatch(r"(?i)navigate up|back", m.group(1)))
+    return action.action == "click" and bool(m and re.fullmatch(r"(?i)navigate up|back", m.group(1)))
 
 
 def candidates(state: TreeState, loading: Callable[[int], bool] | None = None) -> list[tuple[int, str | None]]:
@@ -141,7 +142,7 @@ def candidates(state: TreeState, loading: Callable[[int], bool] | None = None) -
             reason = "failed"
         elif (node.observation or {}).get("ui_hash") == (parent.observation or {}).get("ui_hash"):
             reason = "unchanged"
-        elif (node.action or {}).get("action") == "terminate":
+        elif node.action is not None and node.action.action == "terminate":
             reason = "unchanged"
         elif _is_undo(node.action, node.description):
             reason = "undo"
@@ -197,7 +198,7 @@ class TreeReader:
 
     def trajectory(self, node_id: int) -> CandidatePath:
         path = self.state.path_to(node_id)
-        steps = tuple(PathStep(action_from_json(self.state.nodes[n].action), self.state.nodes[n].description)
+        steps = tuple(PathStep(self.state.nodes[n].action, self.state.nodes[n].description)
                       for n in path[1:])
         return CandidatePath(steps=steps, observations=tuple(self.observation(self.state, n) for n in path))
 

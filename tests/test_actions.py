@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from m2core.actions import (ACTION_TYPES, Action, ActionError, equivalent, format_action, parse_action,
-                           smart_resize, swipe_direction, to_device, to_model)
+from m2core.actions import (ACTION_TYPES, Action, ActionError, _checked, _stored, action_from_json, equivalent,
+                           format_action, parse_action, smart_resize, swipe_direction, to_device, to_model)
 from m2core.environment import UIElement
 
 coord = st.tuples(st.integers(0, 5000), st.integers(0, 5000))
@@ -159,3 +159,26 @@ def test_equivalence_on_constructed_screens():
     assert equivalent(Action(action="wait", time=1), Action(action="wait", time=5))
     assert not equivalent(click(1, 1), Action(action="wait", time=1))
     assert not equivalent(Action(action="terminate", status="success"), Action(action="terminate", status="failure"))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.one_of(actions.map(lambda a: a.to_args()), argument_like,
+                 st.builds(lambda a: {"name": "mobile_use", "arguments": a}, argument_like)))
+def test_the_logs_form_is_decoded_as_the_full_checks_decode_it(obj):
+    """action_from_json reads the form to_args writes without the full checks (the fold
+    decodes every node's action): same action, same field types, or the same error."""
+    def outcome(decode):
+        try:
+            a = decode(obj)
+        except ActionError as err:
+            return "error", str(err)
+        return "action", a, {k: type(v) for k, v in a.__dict__.items()}
+
+    assert outcome(action_from_json) == outcome(_checked)
+
+
+@settings(max_examples=300, deadline=None)
+@given(actions)
+def test_every_action_in_the_logs_form_takes_the_fast_path(a):
+    assert _stored(a.to_args()) == a
+    assert _stored(json.loads(json.dumps(a.to_args()))) == a

@@ -41,7 +41,7 @@ import numpy as np
 
 from m2core.errors import UsageError
 from miner import scratch
-from m2core.actions import Action, action_from_json, equivalent
+from m2core.actions import Action, equivalent
 from m2agents import offline
 from m2core.agents import Step
 from m2agents.offline import JUDGE_WEIGHTS, WEIGHTS, OfflineOrchestraAgent
@@ -208,7 +208,7 @@ def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = Tr
 
         def hist(nid: int) -> list[Step]:
             path = state.path_to(nid)
-            return [Step(action=action_from_json(state.nodes[c].action), description=state.nodes[c].description,
+            return [Step(action=state.nodes[c].action, description=state.nodes[c].description,
                          observation=obs(p)) for p, c in zip(path, path[1:])]
 
         for pid in sorted(on, key=lambda n: state.nodes[n].depth):  # root first: the agent's memory fills in order
@@ -221,12 +221,12 @@ def from_store(store, tree_ids: Iterable[str] | None = None, *, judge: bool = Tr
             h = hist(pid)
             options = reader.options(state.intent, o, h)
             els = o.elements
-            pi = None if pid in loops else _match(action_from_json(pos[0].action), options, els)
+            pi = None if pid in loops else _match(pos[0].action, options, els)
             negs = []
             for k in kids:
                 if k.node_id in on:
                     continue
-                ni = _match(action_from_json(k.action), options, els)
+                ni = _match(k.action, options, els)
                 if ni is not None and ni != pi and ni not in negs:
                     negs.append(ni)
             if pi is not None and negs:
@@ -268,7 +268,7 @@ def from_recycled(store, records: Iterable[dict[str, Any]], *, reader: FeatureRe
             if state.nodes[p].observation is None:
                 break
             o = obs(p)
-            action = action_from_json(state.nodes[c].action)
+            action = state.nodes[c].action
             options = reader.options(intent, o, steps)
             pi = None if p in loops else _match(action, options, o.elements)
             if pi is not None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from typing import Any, Iterable, Sequence
 
+from m2core.actions import Action
 from m2store import readers
 from m2store.reducer import TreeState
 from recycler.events import RecyclingState, apply, fold
@@ -37,13 +38,18 @@ def viewed(state: RecyclingState | TreeState) -> RecyclingState:
     return state if isinstance(state, RecyclingState) else RecyclingState(state)
 
 
+def _args(action: Action | None) -> dict[str, Any] | None:
+    """An action as the page reads it: its ``mobile_use`` arguments (the JSON the log holds)."""
+    return None if action is None else action.to_args()
+
+
 def node_record(state: RecyclingState | TreeState, node_id: int) -> dict[str, Any]:
     state = viewed(state)
     n = state.tree.nodes[node_id]
     obs = n.observation or {}
     return {
         "id": n.node_id, "parent": n.parent_id, "depth": n.depth, "children": list(n.children),
-        "action": n.action, "description": n.description, "rank": n.rank, "prior": n.prior,
+        "action": _args(n.action), "description": n.description, "rank": n.rank, "prior": n.prior,
         "candidate": n.candidate, "expanded": n.expanded, "ok": n.ok, "status": n.status,
         "reward": n.reward, "q": n.q, "n": n.n, "proposed": n.proposed, "valid_proposed": n.valid_proposed,
         "shot": obs.get("screenshot"), "width": obs.get("width"), "height": obs.get("height"),
@@ -102,8 +108,8 @@ def node_columns(state: RecyclingState | TreeState) -> dict[str, list[Any]]:
     for i in sorted(nodes):
         n = nodes[i]
         obs = n.observation or {}
-        for f, v in zip(add, (n.node_id, n.parent_id, n.depth, n.children, n.action, n.description, n.rank, n.prior,
-                              n.candidate, n.expanded, n.ok, n.status, n.reward, n.q, n.n, n.proposed,
+        for f, v in zip(add, (n.node_id, n.parent_id, n.depth, n.children, _args(n.action), n.description, n.rank,
+                              n.prior, n.candidate, n.expanded, n.ok, n.status, n.reward, n.q, n.n, n.proposed,
                               n.valid_proposed, obs.get("screenshot"), obs.get("width"), obs.get("height"),
                               obs.get("foreground_app"), stage.get(i), recycled.get(i))):
             f(v)

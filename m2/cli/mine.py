@@ -254,7 +254,8 @@ def show(tree_id: str, store_dir: str, as_json: bool, with_traceback: bool) -> N
         echo_json({
             "tree_id": state.tree_id, "intent": state.intent, "task": state.task, "outcome": state.outcome,
             "success_nodes": state.success_nodes(), "best_path": state.best_path(), "error": err,
-            "nodes": [{"node_id": n.node_id, "parent_id": n.parent_id, "depth": n.depth, "action": n.action,
+            "nodes": [{"node_id": n.node_id, "parent_id": n.parent_id, "depth": n.depth,
+                       "action": None if n.action is None else n.action.to_args(),
                        "description": n.description, "rank": n.rank, "prior": n.prior, "executed": n.expanded,
                        "status": n.status, "reward": n.reward, "q": n.q, "n": n.n, "children": n.children,
                        "on_success_path": n.node_id in best, "on_recycled_path": n.node_id in recycled_on,
@@ -275,7 +276,7 @@ def show(tree_id: str, store_dir: str, as_json: bool, with_traceback: bool) -> N
     def line(nid: int, prefix: str, last: bool) -> None:
         n = state.nodes[nid]
         mark = "*" if nid in best else ("+" if nid in recycled_on else " ")
-        what = "root" if nid == 0 else (n.description or str(n.action))
+        what = "root" if nid == 0 else (n.description or str(n.action.to_args()))
         status = n.status or ("not executed" if not n.expanded else "-")
         reward = "" if n.reward is None else f" r={n.reward:.2f}"
         branch = "" if nid == 0 else ("└─ " if last else "├─ ")

@@ -61,12 +61,12 @@ def _screens(store, state):
     out = set()
     for n in state.nodes.values():
         if n.observation:
-            acts = tuple(repr(action_from_json(state.nodes[p].action).to_args()) for p in state.path_to(n.node_id)[1:])
+            acts = tuple(repr(state.nodes[p].action.to_args()) for p in state.path_to(n.node_id)[1:])
             out.add((acts, n.observation["ui_hash"]))
     for ev in store.events(state.tree_id):
         if ev.type == "rollout_finished":
             node = ev.payload["node_id"]
-            acts = tuple(repr(action_from_json(state.nodes[p].action).to_args()) for p in state.path_to(node)[1:])
+            acts = tuple(repr(state.nodes[p].action.to_args()) for p in state.path_to(node)[1:])
             for st in ev.payload["steps"]:
                 if st.get("observation"):
                     acts = acts + (repr(action_from_json(st["action"]).to_args()),)
