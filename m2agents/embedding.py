@@ -111,7 +111,9 @@ class Embedder:
         if not texts:
             return np.zeros(0, dtype=np.float32)
         vecs = self.encode([query, *texts])
-        return vecs[1:] @ vecs[0]
+        # each text's cosine summed on its own (not BLAS, which rounds a row by where it falls in
+        # the batch): a text scores the same whatever other texts are asked with it, as its vector is
+        return (vecs[1:] * vecs[0]).sum(axis=1)
 
     def cache_info(self) -> dict[str, int]:
         return {"size": len(self._cache), "max_size": self._cache_size}

@@ -235,6 +235,17 @@ JUDGE_HIDDEN: dict[str, list] | None = _learned_hidden("judge", JUDGE_FEATURES)
 Scorer = Callable[[np.ndarray], np.ndarray]
 
 
+def row_sums(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``x @ w`` (w a vector or, broadcast, a matrix), each product summed on its own.
+
+    Not BLAS: a BLAS product rounds a row by where it falls in the batch (its kernels take rows
+    in blocks, the last ones apart), and each CPU blocks them its own way, so two options with
+    the same features scored ~1e-7 apart on one processor and alike on another — and a tie
+    that the agent's rule breaks (a seeded jitter, the earliest option) was broken by the CPU
+    instead.  Summed on its own, a row scores the same in any batch, alone or not."""
+    return (x * w).sum(axis=-1)
+
+
 class LinearScorer:
     """``features @ weights``: the default, hand-tuned scorer."""
 
@@ -247,7 +258,7 @@ class LinearScorer:
         self.weights = np.array([weights.get(n, 0.0) for n in self.names], dtype=np.float32)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        return np.asarray(x, dtype=np.float32) @ self.weights
+        return row_sums(np.asarray(x, dtype=np.float32), self.weights)
 
     def to_torch(self):
         """An ``nn.Linear(len(FEATURES), 1)`` initialised with these weights (for fine-tuning)."""
@@ -280,9 +291,9 @@ class ResidualScorer(LinearScorer):
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float32)
-        out = x @ self.weights
+        out = row_sums(x, self.weights)
         if self.hidden is not None:
-            h = np.maximum(x @ self.w1.T + self.b1, 0.0) @ self.w2 + self.b2
+            h = row_sums(np.maximum(row_sums(x[..., None, :], self.w1) + self.b1, 0.0), self.w2) + self.b2
             out = out + self.bound * np.tanh(h / self.bound)
         return out
 

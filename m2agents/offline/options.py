@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from m2agents.offline.context import Context, step_target
-from m2agents.offline.features import FEATURES
+from m2agents.offline.features import FEATURES, row_sums
 from m2agents.offline.intent import (
     FIRST_NAME,
     LAST_NAME,
@@ -250,7 +250,7 @@ def _raw_fits(ctx: Context, el: UIElement) -> list[tuple[Value, Value, float]]:
     out: list[tuple[Value, Value, float]] = []
     if pairs:
         sims = ctx.embedder.encode([label, *(f"{p.cue} {p.text}" for _, p in pairs)])
-        cos = sims[1:] @ sims[0]
+        cos = row_sums(sims[1:], sims[0])  # each pair on its own, as in any batch
         carried = set(ctx.carried())
         possessed = ctx.possessed()
         # "a Sunday playlist" for "Playlist name": the value right before the noun the field is
