@@ -16,7 +16,7 @@ from m2.cli import cli
 from m2store import Store
 from m2store.projections import refresh, verify
 
-from .canon import canonical_trees
+from .canon import canonical_trees, tree_differences
 
 GOLDEN = Path(__file__).with_name("golden")
 MINE = ["--task", "settings.wifi", "--task", "messages.send_message", "--seed", "3",
@@ -56,7 +56,19 @@ def test_every_mined_tree_folds_to_its_projections(mined):
 
 
 def test_golden_trees(mined):
-    """A seeded search on fixed tasks reproduces the stored trees (M2_REGEN_GOLDEN=1 rewrites them)."""
+    """A seeded search on fixed tasks reproduces the stored trees (M2_REGEN_GOLDEN=1 rewrites them).
+
+    Every decision exactly: the events and their order, the node each iteration selects, the
+    candidates, actions, merges, children, statuses and texts.  Floats (rewards, logits, UCT
+    values) to ``canon.FLOAT_REL``/``FLOAT_ABS`` (1e-5): another CPU's kernels move them by up to
+    2e-6 (see canon.py).  Such a difference flips a decision only at a near tie, and the golden
+    tasks have none (measured): the smallest gap between the UCT values of the chosen child and
+    the next is 0.022, between the InferAgent's or the OrchestraAgent's best option and the next
+    0.025; the ties there are exact ones between options with the same features (two taps on
+    'Wi-Fi'), which score the same on any CPU (``ResidualScorer`` scores each row on its own);
+    the process judgment's logits are at least 0.054 from the sign that names it valid.  Every
+    decision stays the same with every embedding perturbed by 1e-2 relative, 10^5 times what a
+    kernel changes (test_golden_trees_under_other_cpu_kernels runs it under other kernels)."""
     store_dir, _ = mined
     with Store.open(store_dir) as store:
         got = canonical_trees(store)
@@ -65,10 +77,8 @@ def test_golden_trees(mined):
         GOLDEN.mkdir(exist_ok=True)
         path.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
     expected = json.loads(path.read_text())
-    assert len(got) == len(expected)
-    for g, e in zip(got, expected):
-        assert [t for t, _ in g] == [t for t, _ in e]
-        assert json.loads(json.dumps(g)) == e
+    problems = tree_differences(json.loads(json.dumps(got)), expected)
+    assert not problems, "\n".join(problems[:20])
 
 
 SURE_WIN = ('[search]\nk = 3\niterations = 20\n[environment]\nrender = false\n'
@@ -135,6 +145,33 @@ def test_bad_config_file(tmp_path):
 
 def _cli(store_dir, *args):
     return [sys.executable, "-m", "m2", "mine", "--store", str(store_dir), *args]
+
+
+def _other_cpu_kernels() -> dict[str, str]:
+    """Settings that make this CPU compute as another x86-64 one would: torch's kernels without
+    SIMD, MKL's and OpenBLAS's most portable code paths, numpy without its dispatched SIMD loops."""
+    try:
+        from numpy._core import _multiarray_umath as umath
+    except ImportError:  # numpy < 2
+        from numpy.core import _multiarray_umath as umath
+    return {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "COMPATIBLE", "OPENBLAS_CORETYPE": "Prescott",
+            "NPY_DISABLE_CPU_FEATURES": " ".join(umath.__cpu_dispatch__)}
+
+
+@pytest.mark.slow
+def test_golden_trees_under_other_cpu_kernels(tmp_path):
+    """Mined with another CPU's kernels, the golden tasks give the golden trees: every decision
+    the same, the floats within the tolerance (they do differ: the test says so if they do not)."""
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", **_other_cpu_kernels()}
+    done = subprocess.run(_cli(tmp_path / "s", *MINE), env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    with Store.open(tmp_path / "s") as store:
+        got = json.loads(json.dumps(canonical_trees(store)))
+    expected = json.loads((GOLDEN / "settings_wifi_messages_send.json").read_text())
+    problems = tree_differences(got, expected)
+    assert not problems, "\n".join(problems[:20])
+    if got == expected:
+        pytest.skip("these kernel settings give this CPU's floats bit for bit: the tolerance was not exercised")
 
 
 @pytest.mark.slow
