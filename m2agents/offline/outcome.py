@@ -16,27 +16,42 @@ from typing import Sequence
 
 import numpy as np
 
-from m2core.agents import Step
 from m2agents.offline.context import Context, step_target
-from m2agents.offline.intent import (FIRST_NAME, LAST_NAME, STOP, _APP_WORDS, Intent, Value, _VALUE_PATTERNS, app_hints,
-                                         kept_places, norm, overlap, own_words, stem, words_of)
+from m2agents.offline.intent import (
+    _APP_WORDS,
+    _VALUE_PATTERNS,
+    FIRST_NAME,
+    LAST_NAME,
+    STOP,
+    Intent,
+    Value,
+    app_hints,
+    kept_places,
+    norm,
+    overlap,
+    own_words,
+    stem,
+    words_of,
+)
 from m2agents.offline.options import _FREE_TEXT, _KIND_FIELDS, _fit, value_fits
+from m2agents.offline.screen import ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside, value_in
 from m2agents.offline.screen import read_screen as read_screen_of
-from m2agents.offline.screen import (ERROR, SUBMIT, SUCCESS, Screen, field_label, field_text, in_text, inside,
-                                         value_in)
+from m2core.agents import Step
 from m2core.environment import element_at
 
 # confirmation word → the intent words it confirms (a confirmation not listed confirms anything)
 _CONFIRMS: tuple[tuple[str, str], ...] = (
     (r"thank you|all set|completed|success\w*", r"buy|order|purchase|pay|check ?out|get me|book|reserve|rent"),
-    (r"sent|forwarded", r"send|sent|text|message|e-?mail|mail|compose|reply|respond|forward|tell|share|recommend|say|chat|ask"),
+    (r"sent|forwarded", r"send|sent|text|message|e-?mail|mail|compose|reply|respond|forward|tell|share|recommend|"
+                        r"say|chat|ask"),
     (r"saved", r"save|add|create|new|jot|write|note|store|keep|update|edit|change|set|schedule|reschedule|invite|"
                r"plan|remind|move|rename|put"),
     (r"added", r"add|put|save|create|new|include|invite"),
     (r"calling", r"call|ring|phone|dial"),
     (r"muted|unmuted", r"mute|unmute|silence|notification"),
     (r"booked|reserved|confirmed", r"book|reserve|ride|order|table"),
-    (r"deleted|removed|cancell?ed|canceled", r"delete|remove|cancel|get rid|throw|discard|clear|take\b.{1,40}?\b(?:out of|off)\b"),
+    (r"deleted|removed|cancell?ed|canceled", r"delete|remove|cancel|get rid|throw|discard|clear|"
+                                             r"take\b.{1,40}?\b(?:out of|off)\b"),
     (r"renamed", r"rename|name"),
     (r"ordered|placed|paid|purchased", r"buy|order|purchase|pay|check ?out|get me"),
     (r"copied", r"copy"),
@@ -67,6 +82,8 @@ class Assessment:
 
 
 def assess(ctx: Context) -> Assessment:
+    """The outcome model's reading of the path so far (success, failure or intermediate, with
+    the confidence it is done and why) and the process model's features."""
     intent, screen, history, embedder = ctx.intent, ctx.screen, ctx.history, ctx.embedder
     text_norm = screen.text_norm
     typed = ctx.typed()
@@ -92,20 +109,7 @@ def assess(ctx: Context) -> Assessment:
         descs = " ; ".join(s.description for s in history if s.description)
         if descs:
             progress = float(embedder.similarity(intent.text, [descs])[0])
-
-    # what the last step made appear: new lines (when the parent screen is remembered) and toasts
-    # (a whole new page is mostly "new": only its toasts and dialog titles count then)
-    notes = [e.label for e in screen.elements if e.label and (
-        "toast" in e.class_name.casefold() or e.resource_id.endswith(("alertTitle", "id/message")))]
-    new = ctx.new_lines()
-    lines = [x for x in screen.text.splitlines() if x]
-    if new is None:  # parent unknown: only toasts and dialogs
-        changed: list[str] = []
-    else:
-        changed = new if len(new) <= max(3, len(lines) // 4) else []
-    fresh = "\n".join(x for x in dict.fromkeys(changed + notes)
-                      if not re.search(r"\?|\b(will|would|can|may|if)\b", x, re.I))
-    error_cue = ERROR.search(fresh)
+    error_cue = ERROR.search(_fresh_text(ctx))
     path_screens = ctx.path_screens
     loop = any(h == screen.hash for h in path_screens)
     nowhere = ctx.last_led_nowhere()
@@ -126,12 +130,36 @@ def assess(ctx: Context) -> Assessment:
     if any(s.action.action == "type" for s in history):
         seen_text = norm("\n".join(x for p in ctx.path if p is not None for x in p.static))
         feats["misfit"] = float(bool(_form_misfit(ctx, seen_text)))  # a field holds what no form asks
+    status, done, why = _outcome(ctx, _opened(ctx), error_cue)
+    return Assessment(status, done, coverage, why, feats)
 
-    # "Open Music" / "Go to the Music app" / "I want to use Mail, open it": done when that app is in front
+
+def _fresh_text(ctx: Context) -> str:
+    """What the last step made appear, one line each: new lines (when the parent screen is
+    remembered) and toasts, without questions and promises."""
+    screen = ctx.screen
+    # (a whole new page is mostly "new": only its toasts and dialog titles count then)
+    notes = [e.label for e in screen.elements if e.label and (
+        "toast" in e.class_name.casefold() or e.resource_id.endswith(("alertTitle", "id/message")))]
+    new = ctx.new_lines()
+    lines = [x for x in screen.text.splitlines() if x]
+    if new is None:  # parent unknown: only toasts and dialogs
+        changed: list[str] = []
+    else:
+        changed = new if len(new) <= max(3, len(lines) // 4) else []
+    return "\n".join(x for x in dict.fromkeys(changed + notes)
+                     if not re.search(r"\?|\b(will|would|can|may|if)\b", x, re.I))
+
+
+def _opened(ctx: Context) -> str:
+    """The app an intent that asks only to open it names, when that app is in front ("" otherwise):
+    "Open Music" / "Go to the Music app" / "I want to use Mail, open it"."""
+    intent, screen, history = ctx.intent, ctx.screen, ctx.history
     opened = ""
     if history and not screen.home and re.search(r"\b(open|launch|go to|switch to|use|start)\b", intent.text, re.I):
         app = norm(screen.app.rsplit(".", 1)[-1])
-        rest = set(intent.words) - {"want", "open", "use", "launch", "go", "switch", "start", "please", "app", "it", "i"}
+        rest = set(intent.words) - {"want", "open", "use", "launch", "go", "switch", "start", "please", "app", "it",
+                                    "i"}
         names = [n for n in intent.app_names + tuple(v.text for v in intent.values) if norm(n).replace(" ", "") == app]
         if names and rest <= set(words_of(names[0])):
             opened = names[0]
@@ -142,7 +170,13 @@ def assess(ctx: Context) -> Assessment:
         app = norm(screen.app.rsplit(".", 1)[-1])
         if name == app or name.replace(" ", "") == app:
             opened = m.group(1)
+    return opened
 
+
+def _outcome(ctx: Context, opened: str, error_cue: re.Match[str] | None) -> tuple[str, float, str]:
+    """(status, done, why): the path's effect judged, else the app asked for opened, the page
+    asked for in front, an error with nothing left to do, or still on the way."""
+    screen, history = ctx.screen, ctx.history
     status, done, why = "intermediate", 0.0, "the screen does not show the intent achieved yet"
     judged = _judge_outcome(ctx)
     viewed = _viewed(ctx) if judged is None and not opened else ""
@@ -156,8 +190,9 @@ def assess(ctx: Context) -> Assessment:
     elif viewed:
         status, done, why = "success", 0.85, f"the intent asks to see {viewed}, and the page in front is {viewed}"
     elif history and error_cue and not screen.editables and not screen.clickables:
-        status, done, why = "failure", 0.0, f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do"
-    return Assessment(status, done, coverage, why, feats)
+        status, done, why = "failure", 0.0, (
+            f"the screen shows an error ({error_cue.group(0)!r}) and offers nothing to do")
+    return status, done, why
 
 
 # "Open Display in Settings", "Show the Cookbook in Shop", "Search for yoga mat in Shop": an intent
@@ -287,7 +322,8 @@ def _progress_features(ctx: Context) -> dict[str, float]:
         out["read"] = 1.0
     last = ctx.history[-1] if ctx.history else None
     obs = getattr(last, "observation", None) if last is not None else None
-    if last is not None and obs is not None and last.action.action in ("click", "long_press") and last.action.coordinate:
+    if last is not None and obs is not None and last.action.action in ("click", "long_press") \
+            and last.action.coordinate:
         el = element_at(obs.elements, *last.action.coordinate, want="clickable")
         if el is not None and re.match(r"(sponsored|ad|advertisement)\b", el.content_desc or el.text, re.I):
             out["ad"] = 1.0
@@ -297,7 +333,8 @@ def _progress_features(ctx: Context) -> dict[str, float]:
 # state / confirmation words a result screen shows, and the intent words each one confirms
 _RESULT_CUES: tuple[tuple[str, str], ...] = (
     (r"now playing|playing", r"\bplay\b|\blisten|\bput on\b|\bhear\b"),
-    (r"navigating|navigation started|head (?:north|south|east|west)", r"navigat|direction|route|take me|\bgo\b|\bget to\b|\bstart\b"),
+    (r"navigating|navigation started|head (?:north|south|east|west)",
+     r"navigat|direction|route|take me|\bgo\b|\bget to\b|\bstart\b"),
     (r"thank you|order (?:#?\s?\d+ )?placed|order confirmed|payment (?:complete|successful)",
      r"\bbuy|order|purchase|\bpay|check ?out|get me"),
     (r"liked", r"\blike"),
@@ -313,10 +350,13 @@ _DELETE_INTENT = re.compile(r"\b(delete|remove|get rid|throw (?:away|out)|trash|
                             r"|take\b.{1,40}?\b(?:out of|off))\b", re.I)
 _DELETE_CONTROL = re.compile(r"^(delete|remove|discard|trash|erase|clear|yes|ok|confirm|cancel \w+)", re.I)
 _DELETED = re.compile(r"delet|remov|cancel|discard|clear|trash|eras|archiv", re.I)
-_UPDATE_INTENT = re.compile(r"\b(update|edit|change|modify|reschedule|rename|move|correct|new (?:number|address|email))\b", re.I)
-_NOT_DONE_ERROR = re.compile(r"\b(error|failed|failure|invalid|unable to|can't|cannot|went wrong|declined|try again)\b", re.I)
+_UPDATE_INTENT = re.compile(r"\b(update|edit|change|modify|reschedule|rename|move|correct"
+                            r"|new (?:number|address|email))\b", re.I)
+_NOT_DONE_ERROR = re.compile(r"\b(error|failed|failure|invalid|unable to|can't|cannot|went wrong|declined"
+                             r"|try again)\b", re.I)
 # intents that ask a switch to go off without saying "off"
-_WANTS_OFF = re.compile(r"\b(stop|block|silence|mute)\b.*\bnotif|\bno more\b|\bdon'?t\b.*\bnotif|\bunmark\b|\bunfavou?rite\b", re.I)
+_WANTS_OFF = re.compile(r"\b(stop|block|silence|mute)\b.*\bnotif|\bno more\b|\bdon'?t\b.*\bnotif"
+                        r"|\bunmark\b|\bunfavou?rite\b", re.I)
 
 
 def _wanted_state(intent: Intent) -> bool | None:
@@ -518,8 +558,8 @@ def _unapplied(ctx: Context) -> set[str]:
             continue
         later = {norm(step_target(s)) for s in hist[i + 1:] if s.action.action == "click"}
         if not any(norm(lab) in later for lab in inline) and not any(
-                s.action.action in ("key", "system_button") and (s.action.button or s.action.text or "").casefold() == "enter"
-                for s in hist[i + 1:]):
+                s.action.action in ("key", "system_button")
+                and (s.action.button or s.action.text or "").casefold() == "enter" for s in hist[i + 1:]):
             out.add(norm(field_text(el) + (step.action.text or "")))
             out.add(norm(step.action.text or ""))
     return out
@@ -527,18 +567,27 @@ def _unapplied(ctx: Context) -> set[str]:
 
 def _effects(ctx: Context, facts: dict) -> list[_Effect]:
     """Every sign on this screen that the path just achieved (part of) the intent."""
+    if not ctx.history:
+        return []
+    last_target = step_target(ctx.history[-1])
+    asked = asked_of(ctx.intent)
+    signs = (
+        _confirmed(ctx, facts, asked),
+        _switched(ctx, facts),
+        _changed(ctx, facts),
+        _flipped(ctx, facts, last_target),
+        _deleted(ctx, facts, asked),
+        _delivered(ctx, facts, asked, last_target),
+    )
+    return [e for e in signs if e is not None]
+
+
+def _confirmed(ctx: Context, facts: dict, asked: str) -> _Effect | None:
+    """1. A confirmation or result text that the last step made appear, confirming what the intent asks."""
     intent, history = ctx.intent, ctx.history
     now, parent, root = facts["now"], facts["parent"], facts["root"]
-    if not history:
-        return []
-    out: list[_Effect] = []
-    last = history[-1]
-    last_target = step_target(last)
-    asked = asked_of(intent)
     before = set(parent.static) | set(parent.toasts) if parent is not None else set()
     at_root = set(root.static) | set(root.toasts) if root is not None else set()
-
-    # 1. a confirmation / result text that the last step made appear
     info = [t for _, t in now.slots]
     same_app = {x for p in facts["pages"] if p.app == now.app for x in p.static + p.toasts}
     fresh_lines = [x for x in now.toasts + tuple(info) if x not in before and x not in at_root
@@ -554,30 +603,40 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
         bare = x
         for v in intent.values:  # "Ordered by mistake" is the intent's own text, not a confirmation
             bare = bare.replace(norm(v.text), " ")
-        m = next((m for m in SUCCESS.finditer(bare) if _confirms(m.group(0), asked)), None)
-        cue = m.group(0) if m else ""
-        if not cue and (x in now.toasts or x in now.dialog):
-            # a toast saying the intent's own verb is done ("Aloe watered" for "Water the Aloe")
-            done = [w for w in re.findall(r"[a-z]+", asked.casefold()) if len(w) >= 3 and w not in STOP]
-            cue = next((p for w in done for p in _past(w) if re.search(rf"\b{p}\b", bare)), "")
-        if not m:
-            for pat, wanted in _RESULT_CUES:
-                mm = re.search(rf"\b({pat})\b", bare)
-                if mm and re.search(wanted, asked, re.I):
-                    if pat.startswith("now playing") and _NEGATED_PLAY.search(asked):
-                        continue
-                    cue = mm.group(0)
-                    break
+        cue = _confirmation_cue(x, bare, now, asked)
         picked = [norm(step_target(s)) for s in history[-2:] if s.action.action in ("click", "long_press")]
         if cue and any(t and t in bare and not set(words_of(t)) <= intent.words for t in picked):
             cue = ""  # "Added to Chill": the confirmation names what the path picked, not what was asked
         if cue and _DELETE_INTENT.search(asked) and not _DELETED.search(cue):
             cue = ""  # "Driver on the way" confirms a booking, not the cancellation asked for
         if cue and not _NOT_DONE_ERROR.search(x):
-            out.append(_Effect("confirmed", f"the screen now shows {x!r}"))
-            break
+            return _Effect("confirmed", f"the screen now shows {x!r}")
+    return None
 
-    # 2. a switch the intent names, flipped along the path into the asked state
+
+def _confirmation_cue(x: str, bare: str, now: Screen, asked: str) -> str:
+    """The words of the line ``x`` (``bare``: without the intent's values) that confirm what the
+    intent asks: a success word, its own verb done ("Aloe watered"), a result ("Now playing")."""
+    m = next((m for m in SUCCESS.finditer(bare) if _confirms(m.group(0), asked)), None)
+    cue = m.group(0) if m else ""
+    if not cue and (x in now.toasts or x in now.dialog):
+        # a toast saying the intent's own verb is done ("Aloe watered" for "Water the Aloe")
+        done = [w for w in re.findall(r"[a-z]+", asked.casefold()) if len(w) >= 3 and w not in STOP]
+        cue = next((p for w in done for p in _past(w) if re.search(rf"\b{p}\b", bare)), "")
+    if not m:
+        for pat, wanted in _RESULT_CUES:
+            mm = re.search(rf"\b({pat})\b", bare)
+            if mm and re.search(wanted, asked, re.I):
+                if pat.startswith("now playing") and _NEGATED_PLAY.search(asked):
+                    continue
+                cue = mm.group(0)
+                break
+    return cue
+
+
+def _switched(ctx: Context, facts: dict) -> _Effect | None:
+    """2. A switch the intent names, flipped along the path into the asked state."""
+    intent, now = ctx.intent, facts["now"]
     want = _wanted_state(intent)
     for lab, checked in now.switches:
         # the switch the intent names: all its words in the intent, or close in meaning
@@ -589,38 +648,46 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
             continue
         was = [dict(p.switches).get(lab) for p in facts["pages"] if p.app == now.app]
         if any(w is not None and w != checked for w in was):
-            out.append(_Effect("switched", f"the switch {lab!r} is now {'on' if checked else 'off'}", 0.95))
-            break
+            return _Effect("switched", f"the switch {lab!r} is now {'on' if checked else 'off'}", 0.95)
+    return None
 
-    # 3. a value shown on the page changed into the intent's value (a setting picked, a stepper moved)
-    if last.action.action == "click" and intent.values:
-        submit_left = any(SUBMIT.search(lab) for _, lab in now.buttons)
-        # the same page (same title) before the change, not another item's page of the same layout
-        same = [p for p in facts["pages"] if p.app == now.app and p.similar(now) >= 0.5 and p.title == now.title]
-        if same and not submit_left and not now.fields:
-            ref = dict(same[-1].slots)
-            for where, text in now.slots:
-                old = ref.get(where)
-                if old is None or old == text:
-                    continue
-                new_vals = [v for v in intent.values if in_text(v, text) and not in_text(v, old)]
-                # the setting that changed must be the one the intent names ("Ring volume", not "Media volume")
-                y = int(where.rsplit(",", 1)[-1])
-                above = sorted(((y - int(w.rsplit(",", 1)[-1]), t) for w, t in now.slots + now.buttons
-                                if 0 <= y - int(w.rsplit(",", 1)[-1]) <= 8 and (w, t) != (where, text)),
-                               key=lambda p: p[0])
-                own = text
-                for v in new_vals:
-                    own = own.replace(norm(v.text), " ")
-                named = overlap(own, intent.words) > 0 or (above and overlap(above[0][1], intent.words) > 0)
-                if new_vals and named and all(in_text(v, now.shown) for v in intent.values):
-                    out.append(_Effect("changed", f"{old!r} became {text!r}", 0.9))
-                    break
 
-    # 4. the control the intent names was used and flipped (Like → Liked, Pin → Unpin, Pause → Play)
+def _changed(ctx: Context, facts: dict) -> _Effect | None:
+    """3. A value shown on the page changed into the intent's value (a setting picked, a stepper moved)."""
+    intent, now = ctx.intent, facts["now"]
+    if not (ctx.history[-1].action.action == "click" and intent.values):
+        return None
+    submit_left = any(SUBMIT.search(lab) for _, lab in now.buttons)
+    # the same page (same title) before the change, not another item's page of the same layout
+    same = [p for p in facts["pages"] if p.app == now.app and p.similar(now) >= 0.5 and p.title == now.title]
+    if not (same and not submit_left and not now.fields):
+        return None
+    ref = dict(same[-1].slots)
+    for where, text in now.slots:
+        old = ref.get(where)
+        if old is None or old == text:
+            continue
+        new_vals = [v for v in intent.values if in_text(v, text) and not in_text(v, old)]
+        # the setting that changed must be the one the intent names ("Ring volume", not "Media volume")
+        y = int(where.rsplit(",", 1)[-1])
+        above = sorted(((y - int(w.rsplit(",", 1)[-1]), t) for w, t in now.slots + now.buttons
+                        if 0 <= y - int(w.rsplit(",", 1)[-1]) <= 8 and (w, t) != (where, text)),
+                       key=lambda p: p[0])
+        own = text
+        for v in new_vals:
+            own = own.replace(norm(v.text), " ")
+        named = overlap(own, intent.words) > 0 or (above and overlap(above[0][1], intent.words) > 0)
+        if new_vals and named and all(in_text(v, now.shown) for v in intent.values):
+            return _Effect("changed", f"{old!r} became {text!r}", 0.9)
+    return None
+
+
+def _flipped(ctx: Context, facts: dict, last_target: str) -> _Effect | None:
+    """4. The control the intent names was used and flipped (Like → Liked, Pin → Unpin, Pause → Play)."""
+    intent, now, parent = ctx.intent, facts["now"], facts["parent"]
     tw = words_of(last_target)
     iws = set(intent.words) | {_SYNONYMS[w] for w in intent.words if w in _SYNONYMS}
-    if last.action.action == "click" and parent is not None and tw and parent.similar(now) >= 0.5 and \
+    if ctx.history[-1].action.action == "click" and parent is not None and tw and parent.similar(now) >= 0.5 and \
             all(any(w == iw or (len(w) >= 4 and (iw.startswith(w) or w.startswith(iw))) for iw in iws) for w in tw):
         was = dict(parent.buttons)
         tgt = norm(last_target)
@@ -628,30 +695,40 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
         for where in spots:
             lab = dict(now.buttons).get(where)
             if lab is not None and lab != tgt:
-                out.append(_Effect("flipped", f"'{last_target}' became {lab!r}", 0.9))
-                break
+                return _Effect("flipped", f"'{last_target}' became {lab!r}", 0.9)
+    return None
 
-    # 5. something the intent asks to delete is gone from the page it was on
-    # (seen in the app itself: leaving the app, or the home screen, hides everything)
-    if _DELETE_INTENT.search(asked) and not now.dialog and parent is not None and parent.app == now.app:
-        steps = list(history[-2:])
-        if any(s.action.action == "click" and _DELETE_CONTROL.search(step_target(s)) for s in steps):
-            objs = [v for v in intent.values if v.kind in ("name", "quoted", "phrase", "number")]
-            gone = []
-            for v in objs:
-                if in_text(v, now.shown):
-                    continue
-                in_dialog = parent is not None and in_text(v, parent.dialog)
-                # shown on the page as an item (not a field's content cleared)
-                on_page = any(in_text(v, "\n".join(p.static)) and p.similar(now) >= 0.35 for p in facts["pages"]
-                              if p.app == now.app and not p.dialog)
-                if in_dialog or on_page:
-                    gone.append(v)
-            rest = [v for v in intent.values if v not in gone and not in_text(v, now.shown)]
-            if gone and not rest:
-                out.append(_Effect("deleted", f"{gone[0].text!r} is gone after '{step_target(steps[-1])}'", 0.95))
 
-    # 6. what was in a field is now shown as content after a submit (a message sent, a note saved)
+def _deleted(ctx: Context, facts: dict, asked: str) -> _Effect | None:
+    """5. Something the intent asks to delete is gone from the page it was on (seen in the app
+    itself: leaving the app, or the home screen, hides everything)."""
+    intent, now, parent = ctx.intent, facts["now"], facts["parent"]
+    if not (_DELETE_INTENT.search(asked) and not now.dialog and parent is not None and parent.app == now.app):
+        return None
+    steps = list(ctx.history[-2:])
+    if not any(s.action.action == "click" and _DELETE_CONTROL.search(step_target(s)) for s in steps):
+        return None
+    objs = [v for v in intent.values if v.kind in ("name", "quoted", "phrase", "number")]
+    gone = []
+    for v in objs:
+        if in_text(v, now.shown):
+            continue
+        in_dialog = parent is not None and in_text(v, parent.dialog)
+        # shown on the page as an item (not a field's content cleared)
+        on_page = any(in_text(v, "\n".join(p.static)) and p.similar(now) >= 0.35 for p in facts["pages"]
+                      if p.app == now.app and not p.dialog)
+        if in_dialog or on_page:
+            gone.append(v)
+    rest = [v for v in intent.values if v not in gone and not in_text(v, now.shown)]
+    if gone and not rest:
+        return _Effect("deleted", f"{gone[0].text!r} is gone after '{step_target(steps[-1])}'", 0.95)
+    return None
+
+
+def _delivered(ctx: Context, facts: dict, asked: str, last_target: str) -> _Effect | None:
+    """6. What was in a field is now shown as content after a submit (a message sent, a note saved)."""
+    now, parent = facts["now"], facts["parent"]
+    last = ctx.history[-1]
     submitted = (last.action.action == "click" and bool(SUBMIT.search(last_target))) or \
         (last.action.action == "system_button" and last.action.button == "Enter") or last.action.action == "key"
     # the control says what was done with it ("Send" → sent): that must be what the intent asks
@@ -663,9 +740,8 @@ def _effects(ctx: Context, facts: dict) -> list[_Effect]:
         earlier = {x for p in facts["pages"] if p.app == now.app for x in p.static}
         for f in parent.fields:
             if len(f) >= 3 and f in now.static and f not in earlier:
-                out.append(_Effect("delivered", f"{f!r} now shows on the page"))
-                break
-    return out
+                return _Effect("delivered", f"{f!r} now shows on the page")
+    return None
 
 
 # what kinds of value a field takes, by its label (general form knowledge, first match wins;
@@ -717,70 +793,88 @@ def _form_misfit(ctx: Context, seen_text: str, *, submitted: bool = False) -> st
     vals = ctx.intent.values
     has_message = any(v.kind in ("quoted", "phrase") for v in vals)
     placed: dict[str, str] = {}
-
-    def fit_of(v: Value, label: str) -> float:
-        return _fit(v, label, ctx.sims_between(label, f"{v.cue} {v.text}"))
-
     for label, content, fields in _entries(ctx):
-        c = norm(content).rstrip(".!?;, ")
-        if not c:
-            continue
-        role, takes = _field_takes(label)
-        v = next((v for v in vals if norm(v.text).rstrip(".!?;, ") == c), None)
-        if v is None:
-            # adjacent values the intent writes as one ("41" and "Queen's Walk" in "lives at 41 Queen's Walk")
-            span = [u for u in vals if re.search(rf"(?<![\w]){re.escape(norm(u.text))}(?![\w])", c)]
-            if len(span) >= 2 and re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", norm(ctx.intent.text)):
-                v = Value(text=content.strip(), kind="phrase", cue=span[0].cue, start=span[0].start)
-        part = v is None and next((v for v in vals if re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", norm(v.text))), None)
-        if v is None and part:
-            v = part
-        if v is None:
-            if len(c) >= 3 and c in seen_text:  # copied from a screen on the path
-                kind = _kind_of(content)
-            else:
-                if role == "search" and any(w in ctx.intent.words for w in words_of(c)):
-                    continue
-                return f"the field '{label}' holds {content!r}, which is not one of the intent's values"
+        why = _entry_misfit(ctx, seen_text, label, content, fields, has_message, placed)
+        if why:
+            return why
+    return _split_name_misfit(ctx, submitted)
+
+
+def _entry_misfit(ctx: Context, seen_text: str, label: str, content: str, fields: tuple[str, ...], has_message: bool,
+                  placed: dict[str, str]) -> str:
+    """Why the field ``label`` holding ``content`` (on a form of ``fields``) cannot be what the
+    intent asks for ("" when it can); records in ``placed`` the field each value went into."""
+    vals = ctx.intent.values
+    c = norm(content).rstrip(".!?;, ")
+    if not c:
+        return ""
+    role, takes = _field_takes(label)
+    v = next((v for v in vals if norm(v.text).rstrip(".!?;, ") == c), None)
+    if v is None:
+        # adjacent values the intent writes as one ("41" and "Queen's Walk" in "lives at 41 Queen's Walk")
+        span = [u for u in vals if re.search(rf"(?<![\w]){re.escape(norm(u.text))}(?![\w])", c)]
+        if len(span) >= 2 and re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", norm(ctx.intent.text)):
+            v = Value(text=content.strip(), kind="phrase", cue=span[0].cue, start=span[0].start)
+    part = v is None and next((v for v in vals if re.search(rf"(?<![\w]){re.escape(c)}(?![\w])", norm(v.text))), None)
+    if v is None and part:
+        v = part
+    if v is None:
+        if len(c) >= 3 and c in seen_text:  # copied from a screen on the path
+            kind = _kind_of(content)
         else:
-            kind = v.kind
-        if role == "search":
-            continue
-        if part and v.kind in ("quoted", "phrase"):
-            return f"the field '{label}' holds only part of the message {v.text!r}"
-        if kind == "number" and role != "free" and not re.search(_KIND_FIELDS["number"], label.casefold()):
-            return f"the number {content!r} went into '{label}', which is not a field for a number"
-        if takes is not None and kind not in takes:
-            return f"the field '{label}' got {content!r}, a {kind} it does not take"
-        if v is not None and v.kind == "name" and len(v.text.split()) >= 2 and not part and (
-                FIRST_NAME.search(label) or LAST_NAME.search(label)):
-            return f"the whole name {v.text!r} went into '{label}'"
-        if role == "recipient" and kind == "name" and any(re.search(r"e-?mail", f, re.I) for f in fields) \
-                and not re.search(r"e-?mail", label, re.I) and re.search(r"^(to|cc|bcc)\b", label, re.I):
-            # an e-mail form's To / Cc takes an address: a bare name is nobody's ("Julia", not julia@…)
-            return f"the name {content!r} went into '{label}' of an e-mail, which takes an address"
-        # the one it goes to: "to Alice", "text Bob", "share … with Quentin"
-        recipient = v is not None and v.kind in ("name", "email", "phone") and (
-            v.cue.endswith(" to") or (v.cue.endswith(" with") and re.search(r"\b(share|send|forward)\b", ctx.intent.text, re.I)))
-        if role == "free" and (has_message or recipient) and v is not None and v.kind in ("name", "email", "phone") \
-                and not any(norm(v.text) in norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
-            return f"{v.text!r} went into the message field '{label}' instead of the message"
-        if v is not None and not part and len(fields) > 1 and not (role == "recipient" and kind in takes) \
-                and not (role == "free" and kind in ("quoted", "phrase")):
-            # another field of the same form fits the value far better ("Trip ideas", titled, in the body)
-            here = fit_of(v, label)
-            better = [f for f in fields if f != label and fit_of(v, f) > here + 0.3]
-            if better:
-                return f"{v.text!r} went into '{label}', though '{better[0]}' is the field for it"
-        if v is not None and not part:
-            key = norm(v.text)
-            if placed.get(key, label) != label:
-                return f"{v.text!r} went into both '{placed[key]}' and '{label}'"
-            placed[key] = label
-    # a person's name split over a form's first- and last-name fields goes there whole: the rest
-    # in the last-name field, and nowhere else in full ("Lena" as first name, "Lena Vogel" as address)
+            if role == "search" and any(w in ctx.intent.words for w in words_of(c)):
+                return ""
+            return f"the field '{label}' holds {content!r}, which is not one of the intent's values"
+    else:
+        kind = v.kind
+    if role == "search":
+        return ""
+    if part and v.kind in ("quoted", "phrase"):
+        return f"the field '{label}' holds only part of the message {v.text!r}"
+    if kind == "number" and role != "free" and not re.search(_KIND_FIELDS["number"], label.casefold()):
+        return f"the number {content!r} went into '{label}', which is not a field for a number"
+    if takes is not None and kind not in takes:
+        return f"the field '{label}' got {content!r}, a {kind} it does not take"
+    if v is not None and v.kind == "name" and len(v.text.split()) >= 2 and not part and (
+            FIRST_NAME.search(label) or LAST_NAME.search(label)):
+        return f"the whole name {v.text!r} went into '{label}'"
+    if role == "recipient" and kind == "name" and any(re.search(r"e-?mail", f, re.I) for f in fields) \
+            and not re.search(r"e-?mail", label, re.I) and re.search(r"^(to|cc|bcc)\b", label, re.I):
+        # an e-mail form's To / Cc takes an address: a bare name is nobody's ("Julia", not julia@…)
+        return f"the name {content!r} went into '{label}' of an e-mail, which takes an address"
+    # the one it goes to: "to Alice", "text Bob", "share … with Quentin"
+    recipient = v is not None and v.kind in ("name", "email", "phone") and (
+        v.cue.endswith(" to")
+        or (v.cue.endswith(" with") and re.search(r"\b(share|send|forward)\b", ctx.intent.text, re.I)))
+    if role == "free" and (has_message or recipient) and v is not None and v.kind in ("name", "email", "phone") \
+            and not any(norm(v.text) in norm(u.text) for u in vals if u.kind in ("quoted", "phrase")):
+        return f"{v.text!r} went into the message field '{label}' instead of the message"
+    if v is not None and not part and len(fields) > 1 and not (role == "recipient" and kind in takes) \
+            and not (role == "free" and kind in ("quoted", "phrase")):
+        # another field of the same form fits the value far better ("Trip ideas", titled, in the body)
+        here = _fit_of(ctx, v, label)
+        better = [f for f in fields if f != label and _fit_of(ctx, v, f) > here + 0.3]
+        if better:
+            return f"{v.text!r} went into '{label}', though '{better[0]}' is the field for it"
+    if v is not None and not part:
+        key = norm(v.text)
+        if placed.get(key, label) != label:
+            return f"{v.text!r} went into both '{placed[key]}' and '{label}'"
+        placed[key] = label
+    return ""
+
+
+def _fit_of(ctx: Context, v: Value, label: str) -> float:
+    """How well ``v`` fits the field ``label`` (:func:`~m2agents.offline.options._fit`)."""
+    return _fit(v, label, ctx.sims_between(label, f"{v.cue} {v.text}"))
+
+
+def _split_name_misfit(ctx: Context, submitted: bool) -> str:
+    """Why a person's name split over a form's first- and last-name fields is misplaced ("" when
+    it is not): it goes there whole, the rest in the last-name field, and nowhere else in full
+    ("Lena" as first name, "Lena Vogel" as address)."""
     entries = _entries(ctx)
-    for v in vals:
+    for v in ctx.intent.values:
         parts = v.text.split()
         if v.kind != "name" or len(parts) < 2:
             continue
@@ -789,7 +883,8 @@ def _form_misfit(ctx: Context, seen_text: str, *, submitted: bool = False) -> st
         has_last = any(LAST_NAME.search(lab) and norm(c) == rest for lab, c, _ in entries)
         if not (has_first or has_last):
             continue
-        elsewhere = [lab for lab, c, _ in entries if norm(c) == norm(v.text) and not (FIRST_NAME.search(lab) or LAST_NAME.search(lab))]
+        elsewhere = [lab for lab, c, _ in entries
+                     if norm(c) == norm(v.text) and not (FIRST_NAME.search(lab) or LAST_NAME.search(lab))]
         if elsewhere:
             return f"the name {v.text!r} went into '{elsewhere[0]}' beside its name fields"
         forms = {f for _, _, fs in entries for f in fs}
@@ -799,7 +894,8 @@ def _form_misfit(ctx: Context, seen_text: str, *, submitted: bool = False) -> st
     return ""
 
 
-_CREATES = re.compile(r"\b(add|create|write|make|compose|start|jot(?: down)?|new)\s+(?:a|an|the)\s+\w+\s*[\"“‘']?$", re.I)
+_CREATES = re.compile(r"\b(add|create|write|make|compose|start|jot(?: down)?|new)\s+(?:a|an|the)\s+\w+\s*[\"“‘']?$",
+                      re.I)
 _THE_ITEM = re.compile(r"\bthe\s+[a-z]+(?:\s+(?:titled|named|called|about|with|from))?\s*[\"“‘']?$", re.I)
 
 
@@ -898,43 +994,8 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
             re.match(r"share\b", step_target(s), re.I) for s in ctx.history):
         return None
     vals = ctx.intent.values
-    # "update the contact", "reschedule the event": the thing to change exists already; typing its
-    # name means a new one was made instead
-    if _UPDATE_INTENT.search(ctx.intent.text):
-        typed = {norm(t) for t in ctx.typed()}
-        typed_words = {w for t in typed for w in t.split()}
-        # typed whole, or in parts (first and last name into their fields)
-        if any(v.kind == "name" and (norm(v.text) in typed or (len(norm(v.text).split()) >= 2 and set(norm(v.text).split()) <= typed_words))
-               and not re.search(r"\b(to|as|named|called|titled)$", v.cue) for v in vals):
-            return None
-    # "the email 'Rent reminder'", "the contact Laura Bennett": an item that exists already; the
-    # path must have picked it (tapped it, opened its page), not typed it or merely passed it
-    picked = _picked_text(ctx)
-    for v in vals:
-        if _refers(ctx.intent.text, v):
-            # typed: a new item was made instead, unless the field is named like what the intent
-            # calls the value ("apply the code WELCOME5" into "Promo code")
-            m = _THE_ITEM.search(ctx.intent.text[: v.start])
-            noun = m.group(0).split()[1] if m else ""
-            if any(norm(v.text) == norm(c) and (stem(noun) not in words_of(label) or _FREE_TEXT.search(label))
-                   for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
-                return None
-            if any(norm(v.text) == norm(c) for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
-                continue
-            if not in_text(v, picked):
-                return None
-            # picked in another app than the one the effect shows in: the path must have carried
-            # something from there (typed what it read there), or it left the item behind
-            if not in_text(v, _picked_text(ctx, app=now.app)):
-                elsewhere = {x for p in facts["pages"] if p.app != now.app for x in p.static}
-                carried = [t for t in ctx.typed() if norm(t) and norm(t) not in intent_norm
-                           and any(norm(t) in x for x in elsewhere)]
-                # or the app it went to received it (a share fills the message with the song)
-                typed = {norm(t) for t in ctx.typed()}
-                arrived = any(in_text(v, f) and f not in typed for p in facts["pages"] if p.app == now.app
-                              for f in p.fields)
-                if not carried and not arrived:
-                    return None
+    if _made_anew(ctx) or not _items_picked(ctx, facts, intent_norm):
+        return None
     if eff.kind == "deleted":
         return "success", eff.done, f"{eff.why}"
     if eff.kind in ("flipped", "switched"):  # on the page of the very item the intent names
@@ -946,18 +1007,70 @@ def _judge_outcome(ctx: Context) -> tuple[str, float, str] | None:
     chain_ok = parent is None or not parent.fields
     # (and the place a route must end at that the intent names by a common word: home, work)
     ok, missing = _values_accounted(ctx, facts, (*vals, *kept_places(ctx.intent.text)), chain_ok=chain_ok)
-    if not ok:
+    if not ok or not _choices_named(ctx, facts):
         return None
-    # a choice the intent names (walk, XL, transit) must be the one selected when it was submitted
-    # (named by the intent's own words, or as one of its values: "XL"; not a word inside a name —
-    # the Hotels chip is no choice of "Pine Hotel")
+    return "success", eff.done, f"{eff.why}, and the intent's values are accounted for"
+
+
+def _made_anew(ctx: Context) -> bool:
+    """The intent changes a thing that exists already ("update the contact", "reschedule the
+    event"), and the path typed its name: a new one was made instead."""
+    if _UPDATE_INTENT.search(ctx.intent.text):
+        typed = {norm(t) for t in ctx.typed()}
+        typed_words = {w for t in typed for w in t.split()}
+        # typed whole, or in parts (first and last name into their fields)
+        if any(v.kind == "name" and (norm(v.text) in typed
+                                     or (len(norm(v.text).split()) >= 2 and set(norm(v.text).split()) <= typed_words))
+               and not re.search(r"\b(to|as|named|called|titled)$", v.cue) for v in ctx.intent.values):
+            return True
+    return False
+
+
+def _items_picked(ctx: Context, facts: dict, intent_norm: str) -> bool:
+    """Every item the intent names as existing ("the email 'Rent reminder'", "the contact Laura
+    Bennett") was picked by the path (tapped, its page opened), not typed or merely passed; and
+    one picked in another app than the effect's was carried over."""
+    now = facts["now"]
+    picked = _picked_text(ctx)
+    for v in ctx.intent.values:
+        if _refers(ctx.intent.text, v):
+            # typed: a new item was made instead, unless the field is named like what the intent
+            # calls the value ("apply the code WELCOME5" into "Promo code")
+            m = _THE_ITEM.search(ctx.intent.text[: v.start])
+            noun = m.group(0).split()[1] if m else ""
+            if any(norm(v.text) == norm(c) and (stem(noun) not in words_of(label) or _FREE_TEXT.search(label))
+                   for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
+                return False
+            if any(norm(v.text) == norm(c) for label, c, _ in _entries(ctx) if _field_takes(label)[0] != "search"):
+                continue
+            if not in_text(v, picked):
+                return False
+            # picked in another app than the one the effect shows in: the path must have carried
+            # something from there (typed what it read there), or it left the item behind
+            if not in_text(v, _picked_text(ctx, app=now.app)):
+                elsewhere = {x for p in facts["pages"] if p.app != now.app for x in p.static}
+                carried = [t for t in ctx.typed() if norm(t) and norm(t) not in intent_norm
+                           and any(norm(t) in x for x in elsewhere)]
+                # or the app it went to received it (a share fills the message with the song)
+                typed = {norm(t) for t in ctx.typed()}
+                arrived = any(in_text(v, f) and f not in typed for p in facts["pages"] if p.app == now.app
+                              for f in p.fields)
+                if not carried and not arrived:
+                    return False
+    return True
+
+
+def _choices_named(ctx: Context, facts: dict) -> bool:
+    """A choice the intent names (walk, XL, transit) is the one selected on the last page that
+    offers choices (named by the intent's own words, or as one of its values: "XL"; not a word
+    inside a name — the Hotels chip is no choice of "Pine Hotel")."""
     own = set(words_of(" ".join(own_words(ctx.intent))))
-    given = {norm(v.text) for v in vals}
-    for p in [now] + facts["chain"]:
+    given = {norm(v.text) for v in ctx.intent.values}
+    for p in [facts["now"]] + facts["chain"]:
         named = [(lab, on) for lab, on in p.choices
                  if set(words_of(lab)) and (set(words_of(lab)) <= own or norm(lab) in given)]
         if p.choices:
             if any(not on for _, on in named):
-                return None
+                return False
             break
-    return "success", eff.done, f"{eff.why}, and the intent's values are accounted for"
+    return True
