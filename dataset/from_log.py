@@ -22,6 +22,7 @@ import recycler.events  # noqa: F401  (the recycling catalog: recycled trajector
 from m2store import Store, queries
 from m2store.errors import UnknownTree
 from recycler.events import TrajectoryRecycled
+from m2core.actions import Action, action_from_json
 from m2core.environment import element_at
 from m2core.uitree import UITreeError, parse_uiautomator_xml
 from dataset.model import Branch, ScreenRecord, Trajectory, TrajectoryStep
@@ -29,6 +30,7 @@ from dataset.options import DEFAULT_SPLIT_NAME, ExportError, ExportOptions, pars
 
 
 REJECT_BELOW = 0.5
+_CLOSING = Action(action="terminate", status="success")  # the step added on the screen judged a success
 
 
 def _json(v: Any) -> Any:
@@ -58,15 +60,15 @@ class _UICache:
         return hit
 
 
-def element_hit(action: dict[str, Any], elements: Sequence[Any] | None) -> dict[str, Any] | None:
+def element_hit(action: Action, elements: Sequence[Any] | None) -> dict[str, Any] | None:
     """The element an action acts on: the smallest clickable (long-clickable, scrollable)
     element under its point, or the focused field for ``type``; None where unknown."""
     if not elements:
         return None
-    kind = action.get("action")
+    kind = action.action
     el = None
-    if kind in ("click", "long_press", "swipe") and action.get("coordinate"):
-        x, y = (int(v) for v in action["coordinate"])
+    if kind in ("click", "long_press", "swipe") and action.coordinate:
+        x, y = action.coordinate
         wants = {"click": ("clickable",), "long_press": ("long_clickable", "clickable"),
                  "swipe": ("scrollable",)}[kind]
         for want in wants:
@@ -144,7 +146,7 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
     for (tree_id, node_id, source, intent, path, actions, descriptions, observations,
          app, task_id, template, task_length) in rows:
         path = [int(p) for p in path]
-        acts = [_json(a) for a in actions]
+        acts = [action_from_json(_json(a)) for a in actions]  # the views' JSON, typed once
         obs = [ScreenRecord.from_ref(_json(o)) for o in observations]
         if source == "mined":
             tid = f"{tree_id}:{node_id}"
@@ -171,7 +173,7 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
         final = obs[len(acts)] if len(obs) > len(acts) else obs[-1]
         if opts.terminate:
             steps.append(TrajectoryStep(index=len(acts), node_id=None, screen=final,
-                              action={"action": "terminate", "status": "success"},
+                              action=_CLOSING,
                               description="the task is complete", thought="", element=None, closing=True))
         split_key = tree_id if opts.split_by == "tree" else tid
         split = opts.split.assign(split_key, opts.seed) if opts.split else DEFAULT_SPLIT_NAME
@@ -239,7 +241,8 @@ def _wrong_branches(nodes, invalid, tree_id: str, parent: int, chosen: int | Non
             else:
                 continue
             result = ScreenRecord.from_ref(_json(s["observation"])) if s["observation"] else None
-            out.append(Branch(kind=kind, node_id=sib, action=_json(s["action"]), description=s["description"],
+            out.append(Branch(kind=kind, node_id=sib, action=action_from_json(_json(s["action"])),
+                              description=s["description"],
                               thought=s["thought"] or "", raw=s["raw"], status=s["status"] if s["ok"] is not False else "failure",
                               reward=s["reward"], result=result))
     for c in invalid.get((tree_id, parent), []):

@@ -7,6 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from m2core.actions import Action
+
 
 @dataclass(frozen=True)
 class ScreenRecord:
@@ -33,7 +35,7 @@ class Branch:
 
     kind: str  # "failed" (judged failure / could not execute), "low_reward", "invalid_candidate"
     node_id: int | None
-    action: dict[str, Any] | None
+    action: Action | None
     description: str
     thought: str
     raw: str
@@ -47,7 +49,7 @@ class TrajectoryStep:
     index: int
     node_id: int | None  # the node the action led to (None for the closing terminate)
     screen: ScreenRecord  # the screen the action was taken on
-    action: dict[str, Any]  # mobile_use arguments, device pixels
+    action: Action  # device pixels (the formats write its mobile_use arguments, to_args)
     description: str
     thought: str
     element: dict[str, Any] | None  # the UI element hit, where known

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
-from m2core.actions import action_from_json, swipe_direction
+from m2core.actions import Action, swipe_direction
 from dataset.model import Trajectory
 from dataset.options import ExportOptions
 from dataset.writer import DatasetWriter, by_split
@@ -32,8 +32,7 @@ _BUTTONS = {"Back": "navigate_back", "Home": "navigate_home", "Enter": "keyboard
 BUTTON_OF = {v: k for k, v in _BUTTONS.items()}
 
 
-def to_androidcontrol(action: dict[str, Any]) -> dict[str, Any]:
-    a = action_from_json(action)
+def to_androidcontrol(a: Action) -> dict[str, Any]:
     kind = a.action
     if kind in ("click", "long_press"):
         return {"action_type": kind, "x": a.coordinate[0], "y": a.coordinate[1]}

@@ -37,7 +37,7 @@ def _sample(t: Trajectory, sid: str, node_id: int | None, steps: Sequence[Trajec
             kind: str, reward: float | None, writer: DatasetWriter, opts: ExportOptions) -> dict[str, Any]:
     system, user = prompting.process_prompt(t.intent, steps, opts)
     return {"id": sid, "tree_id": t.tree_id, "node_id": node_id, "label": label,
-            "action_type": steps[-1].action["action"], "kind": kind, "reward": reward,
+            "action_type": steps[-1].action.action, "kind": kind, "reward": reward,
             "messages": [{"role": "system", "content": system},
                          {"role": "user", "content": IMAGE_TAG + user},
                          {"role": "assistant", "content": label}],

@@ -36,7 +36,7 @@ def screen(s: ScreenRecord, writer: DatasetWriter) -> dict[str, Any]:
 def record(t: Trajectory, writer: DatasetWriter) -> dict[str, Any]:
     steps = []
     for st in t.steps:
-        d = {"step": st.index, "node_id": st.node_id, **screen(st.screen, writer), "action": st.action,
+        d = {"step": st.index, "node_id": st.node_id, **screen(st.screen, writer), "action": st.action.to_args(),
              "description": st.description, "thought": st.thought, "element": st.element}
         if st.closing:
             d["closing"] = True

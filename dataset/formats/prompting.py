@@ -16,11 +16,10 @@ Train with the same image limits you export with (``--max-pixels``; LLaMA-Factor
 from __future__ import annotations
 
 import functools
-import json
 from typing import Any, Sequence
 
 from m2core import prompts
-from m2core.actions import MAX_PIXELS, MIN_PIXELS, action_from_json, to_model
+from m2core.actions import MAX_PIXELS, MIN_PIXELS, Action, to_model
 from m2agents import qwen
 from m2core.agents import Step as AgentStep
 from m2core.environment import Observation
@@ -47,11 +46,11 @@ def _screen_only(width: int, height: int) -> Observation:
 
 
 @functools.lru_cache(maxsize=65536)
-def _step_text(k: int, action: str, description: str, width: int, height: int, lo: int, hi: int) -> str:
-    """"Step k: {...}; " exactly as :func:`m2agents.qwen.history_text` writes it."""
+def _step_text(k: int, action: Action, time: str, description: str, width: int, height: int, lo: int, hi: int) -> str:
+    """"Step k: {...}; " exactly as :func:`m2agents.qwen.history_text` writes it (``time``: the
+    action's time as text, in the key: 0.0 and -0.0 make equal actions but not the same JSON)."""
     screen = _screen_only(width, height)
-    one = qwen.history_text([AgentStep(action=action_from_json(json.loads(action)), description=description,
-                                       observation=screen)], screen, lo, hi)
+    one = qwen.history_text([AgentStep(action=action, description=description, observation=screen)], screen, lo, hi)
     assert one.startswith("Step 1: ")
     return f"Step {k}: " + one[len("Step 1: "):]
 
@@ -59,25 +58,25 @@ def _step_text(k: int, action: str, description: str, width: int, height: int, l
 def history(steps: Sequence[Any], opts: Any) -> str:
     """The "Task progress" text for the steps before the current one (model pixels)."""
     lo, hi = _pixels(opts)
-    return "".join(_step_text(k, json.dumps(s.action, sort_keys=True), s.description, s.screen.width,
-                              s.screen.height, lo, hi) for k, s in enumerate(steps, 1))
+    return "".join(_step_text(k, s.action, repr(s.action.time), s.description, s.screen.width, s.screen.height,
+                              lo, hi) for k, s in enumerate(steps, 1))
 
 
 def user_text(intent: str, steps_before: Sequence[Any], opts: Any) -> str:
     return prompts.load("infer_user").render(intent=intent, history=history(steps_before, opts), previous="")
 
 
-def tool_call(action: dict[str, Any], width: int, height: int, opts: Any) -> str:
+def tool_call(action: Action, width: int, height: int, opts: Any) -> str:
     lo, hi = _pixels(opts)
-    a = to_model(action_from_json(action), (width, height), model_size(width, height, lo, hi))
+    a = to_model(action, (width, height), model_size(width, height, lo, hi))
     return a.to_tool_call()
 
 
-def answer(action: dict[str, Any], description: str, thought: str, width: int, height: int, opts: Any) -> str:
+def answer(action: Action, description: str, thought: str, width: int, height: int, opts: Any) -> str:
     lines = []
     if thought.strip():
         lines.append("Thought: " + " ".join(thought.split()))
-    desc = description.strip() or action_from_json(action).describe()
+    desc = description.strip() or action.describe()
     lines.append("Action: " + " ".join(desc.split()))
     lines.append(tool_call(action, width, height, opts))
     return "\n".join(lines)

@@ -36,7 +36,7 @@ def samples(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOpti
             seen.add(key)
             system, user, answer = prompting.step_prompt(t, i, opts)
             yield {"id": step_id(t, i), "trajectory": t.id, "step": i, "image": writer.screenshot(step.screen),
-                   "system": system, "user": user, "answer": answer, "action_type": step.action["action"]}
+                   "system": system, "user": user, "answer": answer, "action_type": step.action.action}
 
 
 def step_key(t: Trajectory, i: int) -> tuple:
