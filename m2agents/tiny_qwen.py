@@ -74,7 +74,8 @@ You are a helpful assistant.<|im_end|>
 {% if message['tool_calls'] %}{% for tool_call in message['tool_calls'] %}\
 {% if tool_call['function'] is defined %}{% set tool_call = tool_call['function'] %}{% endif %}{{ '\\n' }}<tool_call>
 {"name": "{{ tool_call['name'] }}", "arguments": \
-{% if tool_call['arguments'] is string %}{{ tool_call['arguments'] }}{% else %}{{ tool_call['arguments'] | tojson }}{% endif %}}
+{% if tool_call['arguments'] is string %}{{ tool_call['arguments'] }}\
+{% else %}{{ tool_call['arguments'] | tojson }}{% endif %}}
 </tool_call>{% endfor %}{% endif %}<|im_end|>
 {% endif %}\
 {% endfor %}\
@@ -128,15 +129,37 @@ def build_tiny_qwen25vl(out_dir: str | Path, seed: int = 0, *, vocab_size: int =
     """Write a tiny random Qwen2.5-VL checkpoint (model, tokenizer, image processor, chat
     template) to ``out_dir`` and return its path."""
     import torch
-    from transformers import (
-        PreTrainedTokenizerFast,
-        Qwen2_5_VLConfig,
-        Qwen2_5_VLForConditionalGeneration,
-        Qwen2VLImageProcessorPil,
-    )
+    from transformers import Qwen2_5_VLForConditionalGeneration, Qwen2VLImageProcessorPil
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+
+    tokenizer = _hf_tokenizer(vocab_size)
+    ids = {t: tokenizer.convert_tokens_to_ids(t) for t in SPECIAL_TOKENS}
+    first = {w: tokenizer.encode(w, add_special_tokens=False)[0] for w in ("valid", "invalid")}
+    if first["valid"] == first["invalid"]:  # pragma: no cover - guarded by the corpus
+        raise RuntimeError("tiny tokenizer: 'valid' and 'invalid' share their first token")
+
+    config = _tiny_config(len(tokenizer), ids)
+    torch.manual_seed(seed)
+    model = Qwen2_5_VLForConditionalGeneration(config)
+    model.generation_config.eos_token_id = [ids["<|im_end|>"], ids["<|endoftext|>"]]
+    model.generation_config.pad_token_id = ids["<|endoftext|>"]
+    model.save_pretrained(out)
+    tokenizer.save_pretrained(out)
+    (out / "chat_template.json").write_text(json.dumps({"chat_template": CHAT_TEMPLATE}), encoding="utf-8")
+    image_processor = Qwen2VLImageProcessorPil(
+        patch_size=14, merge_size=2, temporal_patch_size=2,
+        min_pixels=4 * 28 * 28, max_pixels=16384 * 28 * 28,
+    )
+    image_processor.save_pretrained(out)
+    return out
+
+
+def _hf_tokenizer(vocab_size: int):
+    """The tiny BPE tokenizer as a ``transformers`` fast tokenizer with Qwen's special tokens
+    and the chat template."""
+    from transformers import PreTrainedTokenizerFast
 
     raw = _tokenizer(vocab_size)
     tokenizer = PreTrainedTokenizerFast(
@@ -153,15 +176,18 @@ def build_tiny_qwen25vl(out_dir: str | Path, seed: int = 0, *, vocab_size: int =
                               "vision_bos_token": "<|vision_start|>", "vision_eos_token": "<|vision_end|>"},
     )
     tokenizer.chat_template = CHAT_TEMPLATE
-    ids = {t: tokenizer.convert_tokens_to_ids(t) for t in SPECIAL_TOKENS}
-    first = {w: tokenizer.encode(w, add_special_tokens=False)[0] for w in ("valid", "invalid")}
-    if first["valid"] == first["invalid"]:  # pragma: no cover - guarded by the corpus
-        raise RuntimeError("tiny tokenizer: 'valid' and 'invalid' share their first token")
+    return tokenizer
+
+
+def _tiny_config(vocab_size: int, ids: dict[str, int]):
+    """A Qwen2.5-VL configuration two layers deep (64 wide; a 32-wide vision tower) over
+    ``vocab_size`` tokens, its special token ids from ``ids``."""
+    from transformers import Qwen2_5_VLConfig
 
     head_dim = 16
-    config = Qwen2_5_VLConfig(
+    return Qwen2_5_VLConfig(
         text_config=dict(
-            vocab_size=len(tokenizer),
+            vocab_size=vocab_size,
             hidden_size=64,
             intermediate_size=128,
             num_hidden_layers=2,
@@ -196,19 +222,6 @@ def build_tiny_qwen25vl(out_dir: str | Path, seed: int = 0, *, vocab_size: int =
         vision_end_token_id=ids["<|vision_end|>"],
         tie_word_embeddings=False,
     )
-    torch.manual_seed(seed)
-    model = Qwen2_5_VLForConditionalGeneration(config)
-    model.generation_config.eos_token_id = [ids["<|im_end|>"], ids["<|endoftext|>"]]
-    model.generation_config.pad_token_id = ids["<|endoftext|>"]
-    model.save_pretrained(out)
-    tokenizer.save_pretrained(out)
-    (out / "chat_template.json").write_text(json.dumps({"chat_template": CHAT_TEMPLATE}), encoding="utf-8")
-    image_processor = Qwen2VLImageProcessorPil(
-        patch_size=14, merge_size=2, temporal_patch_size=2,
-        min_pixels=4 * 28 * 28, max_pixels=16384 * 28 * 28,
-    )
-    image_processor.save_pretrained(out)
-    return out
 
 
 __all__ = ["CHAT_TEMPLATE", "SPECIAL_TOKENS", "build_tiny_qwen25vl"]
