@@ -25,7 +25,6 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from m2core.errors import UsageError
 
-
 ACTION_TYPES: tuple[str, ...] = (
     "click",
     "long_press",
@@ -121,6 +120,7 @@ class Action:
         return args
 
     def to_tool_call(self) -> str:
+        """The action as the model writes it: a ``<tool_call>`` block (:func:`format_action`)."""
         return format_action(self)
 
     def describe(self) -> str:
@@ -197,6 +197,7 @@ _FORMATTED_MAX = 65_536
 
 
 def format_action(action: Action) -> str:
+    """The ``<tool_call>`` block of ``action``'s ``mobile_use`` call as JSON (cached per action)."""
     # equal actions format alike (coordinates are ints and time a float after __post_init__),
     # except time -0.0 == 0.0, which JSON tells apart: a zero time is never cached
     cached = _FORMATTED.get(action) if not action.time == 0.0 else None
@@ -383,6 +384,7 @@ def to_device(action: Action, model_size: tuple[int, int], device_size: tuple[in
 
 
 def to_model(action: Action, device_size: tuple[int, int], model_size: tuple[int, int]) -> Action:
+    """Map an action from device pixels (width, height) to model image space (width, height)."""
     (dw, dh), (mw, mh) = device_size, model_size
     return action.scaled(mw / dw, mh / dh)
 

@@ -36,6 +36,7 @@ class Usage:
     latency_s: float = 0.0
 
     def to_dict(self) -> dict:
+        """The usage as a plain dict (calls, tokens, latency), as the log stores it."""
         return dict(self.__dict__)
 
 
@@ -65,6 +66,7 @@ class Candidate:
 
     @property
     def valid(self) -> bool:
+        """Whether the model's output parsed into an action."""
         return self.action is not None
 
 
@@ -104,6 +106,7 @@ class ProcessJudgment:
 
     @property
     def reward(self) -> float:
+        """The process reward: the softmax probability of "valid" over the two logits."""
         return process_reward(self.logit_valid, self.logit_invalid)
 
 
@@ -125,7 +128,8 @@ class InferAgent(Protocol):
         observation: Observation,
         history: Sequence[Step],
         previous: Sequence[Candidate],
-    ) -> Candidate: ...
+    ) -> Candidate:
+        """Propose one next action for ``intent`` on this screen, given the candidates ``previous`` to it."""
 
 
 class OrchestraAgent(Protocol):
@@ -133,7 +137,8 @@ class OrchestraAgent(Protocol):
 
     def merge(
         self, intent: str, observation: Observation, candidates: Sequence[Candidate]
-    ) -> MergeResult: ...
+    ) -> MergeResult:
+        """Group the candidates that do the same thing on this screen."""
 
     def choose(
         self,
@@ -141,17 +146,20 @@ class OrchestraAgent(Protocol):
         observation: Observation,
         history: Sequence[Step],
         options: Sequence[Candidate],
-    ) -> Choice: ...
+    ) -> Choice:
+        """Pick the option that best advances ``intent`` (an index into ``options``)."""
 
 
 class JudgeAgent(Protocol):
     name: str
 
-    def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome: ...
+    def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome:
+        """Judge whether the path so far achieved ``intent``: success, failure or intermediate."""
 
     def process(
         self, intent: str, observation: Observation, history: Sequence[Step]
-    ) -> ProcessJudgment: ...
+    ) -> ProcessJudgment:
+        """Score the path's last step: the logits of "valid" and "invalid"."""
 
 
 __all__ = [

@@ -13,8 +13,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
 
-from m2core.errors import DeviceError
 from m2core.actions import Action
+from m2core.errors import DeviceError
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,7 @@ class UIElement:
 
     @property
     def center(self) -> tuple[int, int]:
+        """The centre of the element's bounds, in pixels."""
         l, t, r, b = self.bounds
         return ((l + r) // 2, (t + b) // 2)
 
@@ -48,16 +49,19 @@ class UIElement:
         return self.text or self.content_desc or self.resource_id.rsplit("/", 1)[-1]
 
     def contains(self, x: int, y: int) -> bool:
+        """Whether the point (x, y) lies inside the bounds (right and bottom edges excluded)."""
         l, t, r, b = self.bounds
         return l <= x < r and t <= y < b
 
     def to_dict(self) -> dict[str, Any]:
+        """The element as a JSON-ready dict (its bounds a list)."""
         d = dict(self.__dict__)
         d["bounds"] = list(self.bounds)
         return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "UIElement":
+        """The element :meth:`to_dict` wrote."""
         return cls(**{**d, "bounds": tuple(d["bounds"])})
 
 
@@ -91,6 +95,7 @@ class Observation:
 
     @property
     def image_mime(self) -> str:
+        """The screenshot's MIME type (``image/png``, ``image/jpeg``…)."""
         return f"image/{self.image_format}"
 
     def ui_hash(self) -> str:
@@ -103,6 +108,7 @@ class Observation:
 
 
 def ui_hash(elements: Sequence[UIElement], foreground_app: str) -> str:
+    """A digest of the screen's elements and the foreground app: equal screens hash alike."""
     if isinstance(elements, tuple):  # an observation's: hashable, and a search sees the same screens often
         return _ui_hash_cached(elements, foreground_app)
     return _ui_hash(elements, foreground_app)
@@ -137,6 +143,7 @@ class Task:
     length: int | None = None  # reference-solution length, when known
 
     def to_dict(self) -> dict[str, Any]:
+        """The task as a JSON-ready dict."""
         return {
             "task_id": self.task_id,
             "intent": self.intent,
@@ -149,6 +156,7 @@ class Task:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "Task":
+        """The task :meth:`to_dict` wrote (missing fields default to None, params to empty)."""
         return cls(**{k: d.get(k) for k in ("task_id", "intent", "app", "template", "seed", "length")}
                    | {"params": dict(d.get("params") or {})})
 
@@ -192,7 +200,8 @@ class Environment(Protocol):
     def restore(self, snapshot: bytes) -> None:
         """Return exactly to a state :meth:`snapshot` produced."""
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Release the environment (its device, connection or process)."""
 
 
 __all__ = [

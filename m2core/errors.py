@@ -30,6 +30,7 @@ class M2Error(Exception):
     """A failure the user can fix; ``user_message()`` is the one line the CLI prints."""
 
     def user_message(self) -> str:
+        """The one line the CLI shows for this error (by default its message)."""
         return str(self)
 
 

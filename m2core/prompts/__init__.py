@@ -63,10 +63,12 @@ class Prompt:
 
     @property
     def variables(self) -> frozenset[str]:
+        """The names of the ``$variables`` the prompt's text uses."""
         t = string.Template(self.text)
         return frozenset(t.get_identifiers())
 
     def render(self, **variables: Any) -> str:
+        """The prompt's text with every variable substituted; PromptError on a missing or unexpected one."""
         want = self.variables
         missing = sorted(want - set(variables))
         if missing:
@@ -83,6 +85,7 @@ class Prompt:
 
 @functools.cache
 def load(name: str) -> Prompt:
+    """The packaged prompt ``name`` (its text and sha256); PromptError for an unknown name."""
     if name not in NAMES:
         raise PromptError(f"unknown prompt {name!r}; expected one of {', '.join(NAMES)}")
     data = resources.files(__name__).joinpath(f"{name}.txt").read_bytes()
