@@ -110,15 +110,19 @@ class SplitJudgeAgent:
 
     @property
     def prompts(self) -> dict[str, str]:
+        """The prompts (name → sha256) of both agents, the process agent's winning a clash."""
         return {**getattr(self.outcome_agent, "prompts", {}), **getattr(self.process_agent, "prompts", {})}
 
     def outcome(self, intent: str, observation: Observation, history: Sequence[Step]):
+        """The outcome agent's judgment of the path."""
         return self.outcome_agent.outcome(intent, observation, history)
 
     def process(self, intent: str, observation: Observation, history: Sequence[Step]):
+        """The process agent's judgment of the path's last step."""
         return self.process_agent.process(intent, observation, history)
 
     def process_batch(self, intent: str, observations: Sequence[Observation], histories: Sequence[Sequence[Step]]):
+        """The process agent's judgments of several paths (one call each when it has no batch call)."""
         batch = getattr(self.process_agent, "process_batch", None)
         if batch is not None:
             return batch(intent, observations, histories)

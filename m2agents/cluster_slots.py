@@ -50,6 +50,7 @@ def in_ray_actor() -> bool:
 
 
 def actor_name(base_url: str, limit: int) -> str:
+    """The Ray actor's name for a server URL and a limit (one actor per pair, in every process)."""
     url = base_url.rstrip("/")
     return f"m2-slots-{hashlib.sha256(url.encode()).hexdigest()[:16]}-{limit}"
 
@@ -102,6 +103,7 @@ class ServerSlots:
             return lease
 
     async def release(self, lease: str) -> None:
+        """Give back ``lease`` (unknown or expired leases are ignored) and wake one waiter."""
         cond = self._condition()
         async with cond:
             self._last_call = time.monotonic()
@@ -120,6 +122,7 @@ class ServerSlots:
         return lost
 
     async def stats(self) -> dict[str, Any]:
+        """The slots' counters after expiring stale leases: held, granted, expired, the most held."""
         self._expire()
         return {"base_url": self.base_url, "limit": self.limit, "held": len(self.leases), "granted": self.granted,
                 "expired": self.expired, "max_held": self.max_held}
@@ -151,6 +154,7 @@ class ClusterSlots:
         self._held = threading.local()  # this thread's leases, innermost last
 
     def handle(self) -> Any:
+        """The Ray actor holding this server's slots, created (detached) or found on first use."""
         import ray
 
         with self._lock:

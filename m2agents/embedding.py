@@ -66,6 +66,7 @@ class Embedder:
 
     @property
     def loaded(self) -> bool:
+        """Whether the embedding model has been loaded yet."""
         return self._model is not None
 
     # -- encoding ----------------------------------------------------------------
@@ -103,6 +104,7 @@ class Embedder:
         return out
 
     def vector(self, text: str) -> np.ndarray:
+        """The unit vector of one text."""
         return self.encode([text])[0]
 
     def similarity(self, query: str, texts: Iterable[str]) -> np.ndarray:
@@ -116,6 +118,7 @@ class Embedder:
         return (vecs[1:] * vecs[0]).sum(axis=1)
 
     def cache_info(self) -> dict[str, int]:
+        """The vector cache's size and its maximum size."""
         return {"size": len(self._cache), "max_size": self._cache_size}
 
 

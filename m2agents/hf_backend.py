@@ -74,6 +74,7 @@ class ModelConfig:
 
     @property
     def agent_name(self) -> str:
+        """The agent's name: ``name``, else ``transformers:`` and the model's (and adapter's) directory."""
         return self.name or f"transformers:{Path(self.model_dir).name}" + (
             f"+{Path(self.adapter).name}" if self.adapter else "")
 
@@ -165,6 +166,7 @@ class QwenModel:
 
     @classmethod
     def get(cls, cfg: ModelConfig) -> "QwenModel":
+        """The loaded model of ``cfg``, shared by the agents with its model, adapter, device, dtype and attention."""
         key = (str(Path(cfg.model_dir).resolve()), str(Path(cfg.adapter).resolve()) if cfg.adapter else None,
                cfg.device, cfg.dtype, cfg.attn_implementation)
         with cls._lock:
@@ -175,6 +177,7 @@ class QwenModel:
 
     # -- encoding ---------------------------------------------------------------------
     def encode(self, requests: Sequence[qwen.Request]):
+        """The requests as one padded batch on the model's device; RuntimeError if an image was resized."""
         texts = [self.processor.apply_chat_template(r.hf_messages(), add_generation_prompt=True, tokenize=False)
                  for r in requests]
         images = [r.image.image for r in requests if r.image is not None]
@@ -253,6 +256,7 @@ class _Agent:
 class HFInferAgent(_Agent):
     def propose(self, intent: str, observation: Observation, history: Sequence[Step],
                 previous: Sequence[Candidate]) -> Candidate:
+        """Generate one candidate action with the local model (the infer prompt with the screenshot)."""
         req = qwen.infer_request(intent, observation, history, previous, self.pixels)
         raw, usage = self._generate(req)
         return qwen.parse_candidate(raw, req.image, self.name, usage=usage)
@@ -260,6 +264,7 @@ class HFInferAgent(_Agent):
 
 class HFOrchestraAgent(_Agent):
     def merge(self, intent: str, observation: Observation, candidates: Sequence[Candidate]) -> MergeResult:
+        """Ask the local model which candidates are equivalent (no call for one candidate or none)."""
         n = len(candidates)
         if n <= 1:
             return MergeResult(groups=tuple((i,) for i in range(n)), usage=Usage(calls=0))
@@ -269,6 +274,7 @@ class HFOrchestraAgent(_Agent):
 
     def choose(self, intent: str, observation: Observation, history: Sequence[Step],
                options: Sequence[Candidate]) -> Choice:
+        """Ask the local model for the letter of the best option (no call for a single option)."""
         n = len(options)
         if n <= 1:
             return Choice(index=0, usage=Usage(calls=0))
@@ -280,11 +286,13 @@ class HFOrchestraAgent(_Agent):
 
 class HFJudgeAgent(_Agent):
     def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome:
+        """Ask the local model for the path's status and its reason."""
         raw, usage = self._generate(qwen.judge_request("outcome", intent, observation, history, self.pixels))
         status, rationale, _problem = qwen.parse_status(raw)
         return Outcome(status=status, rationale=rationale, raw=raw, usage=usage)
 
     def process(self, intent: str, observation: Observation, history: Sequence[Step]) -> ProcessJudgment:
+        """The process judgment of one path (a batch of one)."""
         return self.process_batch(intent, [observation], [history])[0]
 
     def process_batch(self, intent: str, observations: Sequence[Observation],
@@ -313,6 +321,7 @@ _CLASSES = {"infer": HFInferAgent, "orchestra": HFOrchestraAgent, "judge": HFJud
 
 
 def config_from_spec(spec: Mapping[str, Any], where: str = "backend transformers") -> ModelConfig:
+    """The ModelConfig of a ``transformers`` backend spec; ConfigError on an unknown key or no model_dir."""
     opts = {k: v for k, v in spec.items() if k not in ("backend", "count")}
     bad = sorted(set(opts) - set(KEYS))
     if bad:

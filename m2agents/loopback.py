@@ -394,6 +394,7 @@ class LoopbackModelServer:
 
     @property
     def url(self) -> str:
+        """The server's OpenAI-compatible base URL (``http://127.0.0.1:PORT/v1``)."""
         return f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
 
     def _respond(self, body: dict[str, Any]) -> dict[str, Any]:
@@ -414,12 +415,14 @@ class LoopbackModelServer:
         return answer(body)
 
     def reset_counts(self) -> None:
+        """Zero the request, placement, fallback and injected-fault counters; the peak in flight restarts."""
         with self._lock:
             self.requests = self.placed = self.fallbacks = 0
             self.injected = dict.fromkeys(self.injected, 0)
             self.max_in_flight = self.in_flight
 
     def stop(self) -> None:
+        """Shut the HTTP server down and wait for its thread."""
         self._watchdog.cancel()
         self.httpd.shutdown()
         self.httpd.server_close()
@@ -432,6 +435,7 @@ class LoopbackModelServer:
         self.stop()
 
     def counts(self) -> dict[str, Any]:
+        """A snapshot of the counters (requests, placed, fallbacks, in flight, injected faults)."""
         with self._lock:
             counts = {k: getattr(self, k) for k in _COUNTS}
             counts["injected"] = dict(self.injected)
@@ -484,9 +488,11 @@ class LoopbackProcess:
             return self._conn.recv()
 
     def counts(self) -> dict[str, Any]:
+        """The server process's counters (:meth:`LoopbackModelServer.counts`)."""
         return self._ask("counts")
 
     def reset_counts(self) -> None:
+        """Zero the server process's counters."""
         self._ask("reset")
 
     def __getattr__(self, name: str) -> Any:  # requests, max_in_flight, placed, fallbacks, unplaced
@@ -495,6 +501,7 @@ class LoopbackProcess:
         raise AttributeError(name)
 
     def stop(self) -> None:
+        """Stop the server process: ask it to stop, then kill it if it has not exited in 10 s."""
         if self._proc.is_alive():
             try:
                 self._ask("stop")

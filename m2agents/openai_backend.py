@@ -140,10 +140,12 @@ class ClientConfig:
 
     @property
     def pixels(self) -> qwen.Pixels:
+        """The screenshot's pixel bounds for the model (min_pixels, max_pixels)."""
         return qwen.Pixels(self.min_pixels, self.max_pixels)
 
     @property
     def agent_name(self) -> str:
+        """The agent's name: ``name``, else ``openai:`` and the model."""
         return self.name or f"openai:{self.model}"
 
 
@@ -262,6 +264,7 @@ class _Agent:
 class OpenAIInferAgent(_Agent):
     def propose(self, intent: str, observation: Observation, history: Sequence[Step],
                 previous: Sequence[Candidate]) -> Candidate:
+        """Ask the server for one candidate action (its text and tool call) with the screenshot."""
         req = qwen.infer_request(intent, observation, history, previous, self.config.pixels)
         self._remember(req)
         resp, usage = self.client.chat(req)
@@ -273,6 +276,7 @@ class OpenAIInferAgent(_Agent):
 
 class OpenAIOrchestraAgent(_Agent):
     def merge(self, intent: str, observation: Observation, candidates: Sequence[Candidate]) -> MergeResult:
+        """Ask the server which candidates are equivalent, as JSON groups (no call for one or none)."""
         n = len(candidates)
         if n <= 1:  # nothing to merge: no call
             return MergeResult(groups=tuple((i,) for i in range(n)), usage=Usage(calls=0))
@@ -285,6 +289,7 @@ class OpenAIOrchestraAgent(_Agent):
 
     def choose(self, intent: str, observation: Observation, history: Sequence[Step],
                options: Sequence[Candidate]) -> Choice:
+        """Ask the server for the best option's letter, constrained to the letters (no call for one)."""
         n = len(options)
         if n <= 1:
             return Choice(index=0, usage=Usage(calls=0))
@@ -299,6 +304,7 @@ class OpenAIOrchestraAgent(_Agent):
 
 class OpenAIJudgeAgent(_Agent):
     def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome:
+        """Ask the server for the path's status and its reason."""
         req = qwen.judge_request("outcome", intent, observation, history, self.config.pixels)
         self._remember(req)
         resp, usage = self.client.chat(req)
@@ -307,6 +313,7 @@ class OpenAIJudgeAgent(_Agent):
         return Outcome(status=status, rationale=rationale, raw=raw, usage=usage)
 
     def process(self, intent: str, observation: Observation, history: Sequence[Step]) -> ProcessJudgment:
+        """The logits of "valid" and "invalid" from the server's top logprobs of a one-token answer."""
         req = qwen.judge_request("process", intent, observation, history, self.config.pixels)
         self._remember(req)
         resp, usage = self.client.chat(req, logprobs=True, top_logprobs=self.config.top_logprobs, max_tokens=1,
@@ -342,6 +349,7 @@ _CLASSES = {"infer": OpenAIInferAgent, "orchestra": OpenAIOrchestraAgent, "judge
 
 
 def config_from_spec(spec: Mapping[str, Any], where: str = "backend openai") -> ClientConfig:
+    """The ClientConfig of an ``openai`` backend spec; ConfigError on an unknown or missing key."""
     opts = {k: v for k, v in spec.items() if k not in ("backend", "count")}
     bad = sorted(set(opts) - set(KEYS))
     if bad:

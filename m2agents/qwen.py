@@ -88,9 +88,11 @@ class ModelImage:
 
     @property
     def model_size(self) -> tuple[int, int]:
+        """The size (width, height) of the image the model sees."""
         return self.image.size
 
     def encode(self, fmt: str = "png") -> bytes:
+        """The image encoded as PNG or JPEG (quality 90), once per format."""
         if fmt not in self._encoded:  # one encoding per image and format, however many questions
             buf = io.BytesIO()
             if fmt == "jpeg":
@@ -101,6 +103,7 @@ class ModelImage:
         return self._encoded[fmt]
 
     def data_url(self, fmt: str = "png") -> str:
+        """The encoded image as a base64 ``data:`` URL."""
         return f"data:image/{fmt};base64," + base64.b64encode(self.encode(fmt)).decode("ascii")
 
     def to_device(self, action: Action) -> Action:
@@ -169,6 +172,7 @@ class Request:
     prompts: tuple[tuple[str, str], ...] = ()  # (name, sha256) of each prompt file used
 
     def openai_messages(self, image_format: str = "png") -> list[dict[str, Any]]:
+        """The request as OpenAI chat messages: the system prompt, then the image (a data URL) and text."""
         content: list[dict[str, Any]] = []
         if self.image is not None:
             content.append({"type": "image_url", "image_url": {"url": self.image.data_url(image_format)}})
@@ -176,6 +180,7 @@ class Request:
         return [{"role": "system", "content": self.system}, {"role": "user", "content": content}]
 
     def hf_messages(self) -> list[dict[str, Any]]:
+        """The request as chat-template messages for a local processor (an image placeholder, the text)."""
         content: list[dict[str, Any]] = []
         if self.image is not None:
             content.append({"type": "image"})
@@ -236,6 +241,7 @@ class Pixels:
 
 def infer_request(intent: str, obs: Observation, history: Sequence[Step], previous: Sequence[Candidate],
                   px: Pixels = Pixels()) -> Request:
+    """The InferAgent's request: the screenshot, the intent, the history and the earlier candidates."""
     img = prepare_image(obs, px.min_pixels, px.max_pixels)
     used = [prompts.load(n) for n in ("mobile_use_tool", "infer_system", "infer_user")]
     prev = ""
@@ -252,6 +258,7 @@ def infer_request(intent: str, obs: Observation, history: Sequence[Step], previo
 
 
 def merge_request(intent: str, obs: Observation, candidates: Sequence[Candidate], px: Pixels = Pixels()) -> Request:
+    """The OrchestraAgent's merge request: the screenshot, the intent and the numbered candidates."""
     img = prepare_image(obs, px.min_pixels, px.max_pixels)
     p = prompts.load("merge")
     w, h = img.model_size
@@ -266,6 +273,7 @@ def merge_request(intent: str, obs: Observation, candidates: Sequence[Candidate]
 
 def rank_request(intent: str, obs: Observation, history: Sequence[Step], options: Sequence[Candidate],
                  px: Pixels = Pixels()) -> Request:
+    """The OrchestraAgent's ranking request: the options lettered (as many as there are letters)."""
     img = prepare_image(obs, px.min_pixels, px.max_pixels)
     p = prompts.load("rank")
     w, h = img.model_size
@@ -293,6 +301,7 @@ def judge_request(kind: str, intent: str, obs: Observation, history: Sequence[St
 # Structured output schemas (vLLM ``extra_body={"structured_outputs": ...}``)
 # =============================================================================
 def merge_schema(n: int) -> dict[str, Any]:
+    """The structured-output schema of a merge answer: groups of indices in 0..n-1."""
     return {"json": {
         "type": "object",
         "properties": {"groups": {"type": "array", "items": {
@@ -302,6 +311,7 @@ def merge_schema(n: int) -> dict[str, Any]:
 
 
 def rank_schema(n: int) -> dict[str, Any]:
+    """The structured-output choice of a ranking answer: one of the first ``n`` letters."""
     return {"choice": list(LETTERS[: min(n, len(LETTERS))])}
 
 

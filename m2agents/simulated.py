@@ -81,6 +81,7 @@ class Quality:
         return min(1.0, self.outcome_recall * (1.0 - self.outcome_precision) / self.outcome_precision)
 
     def to_dict(self) -> dict[str, float]:
+        """The quality's rates as a dict."""
         return asdict(self)
 
 
@@ -130,6 +131,7 @@ class SimulatedInferAgent(_Simulated):
 
     def propose(self, intent: str, observation: Observation, history: Sequence[Step],
                 previous: Sequence[Candidate]) -> Candidate:
+        """A seeded candidate: a duplicate, the oracle's correct step, or a wrong one, at the quality's rates."""
         path = _path(history)
         sit = self._at(observation, path)
         q = self.quality
@@ -180,11 +182,13 @@ class SimulatedOrchestraAgent(_Simulated):
     role = "orchestra"
 
     def merge(self, intent: str, observation: Observation, candidates: Sequence[Candidate]) -> MergeResult:
+        """Group the candidates whose actions are equivalent on this screen."""
         groups = group_equivalent([c.action for c in candidates], observation.elements)
         return MergeResult(groups=groups, raw=str([list(g) for g in groups]), usage=Usage(calls=1))
 
     def choose(self, intent: str, observation: Observation, history: Sequence[Step],
                options: Sequence[Candidate]) -> Choice:
+        """A correct option at the quality's ranking accuracy, else a wrong one (seeded)."""
         path = _path(history)
         sit = self._at(observation, path)
         right = [i for i, o in enumerate(options) if self.oracle.is_correct(sit, o.action)]
@@ -201,6 +205,7 @@ class SimulatedJudgeAgent(_Simulated):
     role = "judge"
 
     def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome:
+        """Success at the quality's recall on a solved task (its false-success rate otherwise), seeded."""
         path = _path(history)
         sit = self._at(observation, path)
         q = self.quality
@@ -210,6 +215,7 @@ class SimulatedJudgeAgent(_Simulated):
                        usage=Usage(calls=1))
 
     def process(self, intent: str, observation: Observation, history: Sequence[Step]) -> ProcessJudgment:
+        """A noisy reward around the quality's mean for a correct or wrong last step, as a logit."""
         path = _path(history)
         self._at(observation, path)
         q = self.quality

@@ -137,6 +137,7 @@ class OfflineInferAgent(_OfflineBase):
         history: Sequence[Step],
         previous: Sequence[Candidate],
     ) -> Candidate:
+        """The best-scoring (or, with the random policy, a random) option not equivalent to ``previous``."""
         t0 = time.perf_counter()
         reading = self._reading(intent, observation, history)
         ctx = reading.ctx
@@ -279,6 +280,7 @@ class OfflineOrchestraAgent(_OfflineBase):
         self.scorer: Scorer = scorer if scorer is not None else default_scorer()
 
     def merge(self, intent: str, observation: Observation, candidates: Sequence[Candidate]) -> MergeResult:
+        """Group the candidates whose actions are equivalent on this screen (no model involved)."""
         t0 = time.perf_counter()
         groups = group_equivalent([c.action for c in candidates], observation.elements)
         raw = "\n".join(
@@ -290,6 +292,7 @@ class OfflineOrchestraAgent(_OfflineBase):
 
     def choose(self, intent: str, observation: Observation, history: Sequence[Step],
                options: Sequence[Candidate]) -> Choice:
+        """The option the scorer rates highest (the earliest on ties), as a letter answer."""
         t0 = time.perf_counter()
         if not options:
             raise ValueError("choose needs at least one option")
@@ -346,6 +349,7 @@ class OfflineJudgeAgent(_OfflineBase):
         self.process_model = ResidualScorer(self.weights, hidden, JUDGE_FEATURES)
 
     def outcome(self, intent: str, observation: Observation, history: Sequence[Step]) -> Outcome:
+        """The outcome model's status of the path (:func:`~m2agents.offline.outcome.assess`)."""
         t0 = time.perf_counter()
         a = self._assessed(self._reading(intent, observation, history))
         raw = f"Status: {a.status}\nReason: {a.rationale}"
@@ -393,6 +397,7 @@ class OfflineJudgeAgent(_OfflineBase):
         return np.array([f.get(n, 0.0) for n in JUDGE_FEATURES], dtype=np.float32)
 
     def process(self, intent: str, observation: Observation, history: Sequence[Step]) -> ProcessJudgment:
+        """The process model's logit for the last step, with the three features that weigh most."""
         t0 = time.perf_counter()
         f = self._features(intent, observation, history)
         lv = float(self.process_model(np.array([[f.get(n, 0.0) for n in JUDGE_FEATURES]], dtype=np.float32))[0])

@@ -55,6 +55,7 @@ class Context:
     _field_fits: dict = field(default_factory=dict)  # options.value_fits' per-field fits
 
     def sims(self, texts: Iterable[str]) -> list[float]:
+        """The intent's similarity to each text, cached on the context per text."""
         texts = list(texts)
         missing = [t for t in dict.fromkeys(texts) if t not in self._sims]
         if missing:
@@ -70,14 +71,17 @@ class Context:
     # -- the path ----------------------------------------------------------------
     @property
     def last(self) -> Step | None:
+        """The path's last step (None at the root)."""
         return self.history[-1] if self.history else None
 
     @property
     def path_screens(self) -> list[str | None]:
+        """The hash of the screen before each step (None where not remembered)."""
         return [p.hash if p else None for p in self.path]
 
     @property
     def parent(self) -> Screen | None:
+        """The screen before the last step (None at the root or when not remembered)."""
         return self.path[-1] if self.path else None
 
     def new_lines(self) -> list[str] | None:
@@ -87,6 +91,7 @@ class Context:
         return [x for x in self.screen.text.splitlines() if x and norm(x) not in self.parent.lines]
 
     def last_led_nowhere(self) -> bool:
+        """Whether the last step left the screen as it was."""
         return bool(self.history) and self.path_screens[-1] == self.screen.hash
 
     def loop_steps(self) -> list[Step]:
@@ -230,6 +235,7 @@ class Context:
         return out | {v for v, _ in self.opened_pages()}
 
     def typed(self) -> list[str]:
+        """The texts the path's type steps typed, in order."""
         return [s.action.text or "" for s in self.history if s.action.action == "type"]
 
 

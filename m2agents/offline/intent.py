@@ -105,10 +105,12 @@ class Intent:
 
 
 def norm(s: str) -> str:
+    """``s`` with its whitespace collapsed and case folded."""
     return " ".join(s.split()).casefold()
 
 
 def stem(w: str) -> str:
+    """A crude stem of ``w``: one suffix (-ing, -ies, -es, -ed, -s) and a silent e removed."""
     for suf in ("ing", "ies", "es", "ed", "s"):
         if len(w) > len(suf) + 2 and w.endswith(suf):
             w = w[: -len(suf)] + ("y" if suf == "ies" else "")
@@ -118,6 +120,7 @@ def stem(w: str) -> str:
 
 
 def words_of(text: str) -> list[str]:
+    """The stems of ``text``'s lower-case words, without stop words."""
     return [stem(w) for w in re.findall(r"[a-z0-9]+", text.casefold()) if w not in STOP]
 
 
@@ -507,6 +510,7 @@ LAST_NAME = re.compile(r"\b(last|family|sur)\s*name\b", re.I)
 
 
 def overlap(target: str, intent_words: frozenset[str]) -> float:
+    """The share of ``target``'s content words that are among ``intent_words`` (0 when it has none)."""
     ws = words_of(target)
     if not ws:
         return 0.0

@@ -52,6 +52,7 @@ class Option:
     why: str = ""
 
     def vector(self) -> np.ndarray:
+        """The option's features as a float32 vector in the order of FEATURES (absent ones 0)."""
         return np.array([self.features.get(n, 0.0) for n in FEATURES], dtype=np.float32)
 
 
@@ -60,11 +61,13 @@ _STEP_DOWN = re.compile(r"^[-−]$|^(decrease|decrement|lower|less|fewer|minus|r
                         r"|\b(decrease|decrement|minus)\b", re.I)
 
 def shorten(label: str, limit: int = 40) -> str:
+    """``label`` with its whitespace collapsed, cut to ``limit`` characters with an ellipsis."""
     label = " ".join(label.split())
     return label if len(label) <= limit else label[: limit - 1] + "…"
 
 
 def describe(action: Action, target: str = "", field_name: str = "") -> str:
+    """The action described with what it acts on ("click 'Wi-Fi'", "type 'x' into 'To'", "swipe up …")."""
     a = action.action
     if a == "click":
         return f"click '{shorten(target)}'" if target else action.describe()
@@ -81,6 +84,7 @@ def describe(action: Action, target: str = "", field_name: str = "") -> str:
 
 
 def swipe(el: UIElement, direction: str) -> Action:
+    """A swipe across the middle 60% of ``el`` with the finger moving ``direction``."""
     l, t, r, b = el.bounds
     cx, cy = el.center
     dx, dy = (r - l) * 0.3, (b - t) * 0.3

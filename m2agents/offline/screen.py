@@ -81,10 +81,12 @@ class Screen:
 
     @property
     def shown(self) -> str:
+        """The screen's static texts, field contents and toasts, one per line."""
         return "\n".join(self.static + self.fields + self.toasts)
 
     @property
     def static_text(self) -> str:
+        """The screen's static texts and toasts, one per line."""
         return "\n".join(self.static + self.toasts)
 
     def similar(self, other: "Screen") -> float:
@@ -93,6 +95,7 @@ class Screen:
         return len(a & b) / max(len(a | b), 1)
 
     def shows(self, text: str) -> bool:
+        """Whether ``text`` (normalised) is one of the screen's lines."""
         t = norm(text)
         return bool(t) and t in self.lines
 
@@ -139,6 +142,7 @@ def is_chrome(el: UIElement) -> bool:
 
 
 def is_toast(el: UIElement) -> bool:
+    """Whether the element is a toast (by its class name)."""
     return "toast" in el.class_name.casefold()
 
 
@@ -259,4 +263,5 @@ def value_in(value: Value, text_norm: str) -> bool:
 
 
 def in_text(v: Value, text: str) -> bool:
+    """Whether the value appears in ``text`` (normalised first; :func:`value_in`)."""
     return value_in(v, norm(text))
