@@ -36,6 +36,7 @@ def intent_sets(store: Store, tree_ids: Sequence[str] | None = None) -> IntentSe
 
 
 def embed(texts: Sequence[str]) -> np.ndarray:
+    """The unit embedding (384-d) of each text; an empty (0, 384) array for none."""
     if not texts:
         return np.zeros((0, 384), dtype=np.float32)
     return get_embedder().encode(list(texts))
@@ -62,10 +63,12 @@ class Diversity:
     dispersion_all: float
 
     def to_dict(self) -> dict[str, float]:
+        """The counts and dispersions as a dict."""
         return dict(self.__dict__)
 
 
 def measure(sets: IntentSets) -> tuple[Diversity, np.ndarray, np.ndarray]:
+    """The diversity of the original and the original-plus-recycled intents, and their embeddings."""
     vo, vr = embed(sets.original), embed(sets.recycled)
     both = np.concatenate([vo, vr]) if len(vr) else vo
     d = Diversity(len(sets.original), len(sets.recycled), len({s.casefold() for s in sets.original}),

@@ -37,10 +37,12 @@ class Group:
     reproduced: int = 0
 
     def add(self, other: "Group") -> None:
+        """Add ``other``'s counts (trees, successes, trajectories, checked, confirmed, reproduced) to this group's."""
         for k in ("trees", "success_trees", "trajectories", "checked", "confirmed", "reproduced"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
 
     def to_dict(self) -> dict[str, Any]:
+        """The group's counts with its three ratios: mining success, data quality, reproducibility."""
         return {"app": self.app, "task_length": self.task_length, "trees": self.trees,
                 "success_trees": self.success_trees, "mining_success_ratio": _ratio(self.success_trees, self.trees),
                 "trajectories": self.trajectories, "checked": self.checked, "confirmed": self.confirmed,
@@ -59,6 +61,7 @@ class QualityReport:
     failures: list[dict[str, Any]] = field(default_factory=list)  # trajectories not confirmed / not reproduced
 
     def to_dict(self) -> dict[str, Any]:
+        """The report as a dict: the groups, the overall group and the failed trajectories."""
         return {"groups": [g.to_dict() for g in self.groups], "overall": self.overall.to_dict(),
                 "failures": self.failures}
 
@@ -77,6 +80,7 @@ def check_trajectory(state: Any, node_id: int) -> tuple[bool, bool] | None:
 
 
 def measure(store: Store, tree_ids: list[str] | None = None) -> QualityReport:
+    """Check every success trajectory of the trees against the ground truth, counted by app and task length."""
     ids = tree_ids if tree_ids is not None else store.tree_ids()
     groups: dict[tuple[str | None, int | None], Group] = {}
     report = QualityReport()
@@ -107,6 +111,7 @@ def measure(store: Store, tree_ids: list[str] | None = None) -> QualityReport:
 
 
 def format_report(r: QualityReport) -> str:
+    """The report as a text table: one row per app and length, then the overall row."""
     def pct(v: float | None) -> str:
         return "-" if v is None else f"{100 * v:.1f}"
 

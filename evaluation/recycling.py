@@ -158,6 +158,7 @@ class Verdict:
 
 
 def names_effect(intent: str, effect: dict, *, last: bool) -> tuple[bool, str]:
+    """(whether ``intent`` names the ground-truth ``effect``, why not); ``last``: the path's last effect."""
     kind = effect["kind"]
     i = _norm(intent)
     if kind == "setting_changed":

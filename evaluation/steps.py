@@ -109,6 +109,7 @@ def in_box(point: tuple[float, float], box: Sequence[float], scale: float) -> bo
 
 
 def l2_normalised(a: Sequence[float], b: Sequence[float], width: int, height: int) -> float:
+    """The distance between two points with x divided by ``width`` and y by ``height``."""
     return math.hypot((a[0] - b[0]) / width, (a[1] - b[1]) / height)
 
 
@@ -130,6 +131,7 @@ def _norm(s: str | None) -> str:
 
 
 def text_matches(gold: str | None, pred: str | None, rules: RuleSet) -> bool:
+    """Whether a predicted text matches the gold one under ``rules`` (substring, equal or Levenshtein)."""
     if rules.text == "type_only":
         return True
     g, p = _norm(gold), _norm(pred)
@@ -141,6 +143,7 @@ def text_matches(gold: str | None, pred: str | None, rules: RuleSet) -> bool:
 
 
 def point_matches(gold: GoldStep, point: tuple[int, int], rules: RuleSet) -> bool:
+    """Whether a tap point hits the gold element's box (scaled) or lies near enough the gold point."""
     assert gold.coordinate is not None
     if gold.box is not None:
         if in_box(point, gold.box, rules.box_scale):
@@ -259,6 +262,7 @@ def _why(err: Exception) -> str:
 
 # -- predictions ----------------------------------------------------------------------
 def load_predictions(path: str | Path, gold: Mapping[str, Sequence[GoldStep]]) -> dict[tuple[str, int], Prediction]:
+    """The predictions of a JSON-lines file by (trajectory id, step); EvalError on a bad line."""
     p = Path(path)
     if not p.is_file():
         raise EvalError(f"predictions file {p} does not exist")
@@ -349,11 +353,13 @@ class Report:
     per_type: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
+        """The report's fields as a dict."""
         return dict(self.__dict__)
 
 
 def score(gold: Mapping[str, Sequence[GoldStep]], preds: Mapping[tuple[str, int], Prediction],
           rules: str | RuleSet = "androidcontrol") -> Report:
+    """Score the predictions against the gold steps: type accuracy, step success, episode success."""
     rs = RULES[rules] if isinstance(rules, str) else rules
     total, per = _Tally(), {}
     episodes_right = missing = invalid = 0
@@ -378,6 +384,7 @@ def score(gold: Mapping[str, Sequence[GoldStep]], preds: Mapping[tuple[str, int]
 
 
 def evaluate(predictions: str | Path, gold: str | Path, rules: str = "androidcontrol") -> Report:
+    """Score a predictions file against a gold export file under the named rule set."""
     if rules not in RULES:
         raise EvalError(f"unknown rule set {rules!r}; choose one of {', '.join(RULES)}")
     g = load_gold(gold)
@@ -424,6 +431,7 @@ def predict(agent: Any, data_file: str | Path, out: str | Path) -> int:
 
 
 def format_report(r: Report) -> str:
+    """The report as text: the counts, a row per action type, the overall row, episode success."""
     def pct(v: float | None) -> str:
         return "-" if v is None else f"{100 * v:.1f}"
 
