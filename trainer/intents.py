@@ -36,6 +36,7 @@ class IntentError(UsageError):
 
 class Describer(Protocol):
     def ask(self, text: str, observation: Observation | None = None, *, max_tokens: int | None = None) -> tuple[str, Any]:
+        """The model's answer to ``text`` (with the screenshot of ``observation`` if given) and its usage."""
         ...
 
 
@@ -216,12 +217,14 @@ def _json_list(raw: str, what: str) -> list[str]:
 
 
 def ask_basic(describer: Describer, view: AppView, count: int) -> list[str]:
+    """Up to ``count`` basic intents for the app of ``view``, asked with its home screen."""
     text = load("intent_basic").render(app=view.app, count=count)
     raw, _usage = describer.ask(text, view.home)
     return _json_list(raw, "intent_basic")[:count]
 
 
 def ask_complex(describer: Describer, intents: Sequence[str], count: int) -> list[str]:
+    """Up to ``count`` complex intents composed from the basic ``intents``."""
     text = load("intent_complex").render(intents="\n".join(f"- {i}" for i in intents), count=count)
     raw, _usage = describer.ask(text, None)
     return _json_list(raw, "intent_complex")[:count]

@@ -107,6 +107,7 @@ class LoopConfig:
                 raise LoopError(f"{name.replace('_', '-')} must be at least 1")
 
     def to_dict(self) -> dict[str, Any]:
+        """The configuration as a JSON-ready dict (stages and held-out apps as lists)."""
         d = dataclasses.asdict(self)
         d["stages"] = list(self.stages)
         d["heldout_apps"] = list(self.heldout_apps)
@@ -192,6 +193,7 @@ class Loop:
 
     @property
     def reader(self):
+        """The FeatureReader the scorers' data is read with, made on first use."""
         if self._reader is None:
             self._reader = FeatureReader()
         return self._reader
@@ -233,6 +235,7 @@ class Loop:
 
     # -- agents ------------------------------------------------------------------------------
     def mining_config(self, models: dict[str, str]):
+        """The mining configuration of one round: offline agents with the ``models``' scorer files."""
         infer = {"backend": "offline"}
         judge = {"backend": "offline"}
         if models.get("infer"):
@@ -258,6 +261,7 @@ class Loop:
 
     # -- stages ------------------------------------------------------------------------------
     def run(self) -> list[StageResult]:
+        """Run the stages not finished yet (resuming a recorded loop) and return every stage's result."""
         heldout = heldout_tasks(self.cfg)
         start = self._state().start
         if start is None:
@@ -407,6 +411,7 @@ class Loop:
 
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, stage: str, models: dict[str, str], heldout: Sequence[Task]) -> dict[str, Any]:
+        """Mine the held-out tasks with ``models`` and measure MSR, DQA and the scorers' accuracies."""
         summary = self._mine(f"{self.loop_id}-{stage}-eval", heldout, models)
         good = mined = confirmed_trees = 0
         per_task = []
@@ -440,6 +445,7 @@ class Loop:
 
 # -- reporting ----------------------------------------------------------------------------------
 def table(results: Sequence[StageResult]) -> str:
+    """The stages' results as a Markdown table (MSR, DQA, judge and step accuracies per stage)."""
     def pct(v):
         return "-" if v is None else f"{100 * v:.1f}"
 
@@ -458,6 +464,7 @@ def table(results: Sequence[StageResult]) -> str:
 
 
 def plot(results: Sequence[StageResult], path: str | Path) -> Path:
+    """Plot held-out MSR and DQA per stage to a PNG at ``path``; return the path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -482,6 +489,7 @@ def plot(results: Sequence[StageResult], path: str | Path) -> Path:
 
 
 def results_json(results: Sequence[StageResult]) -> str:
+    """The stages' results as indented JSON."""
     return json.dumps([dataclasses.asdict(r) for r in results], indent=2, default=str)
 
 

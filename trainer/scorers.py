@@ -86,11 +86,13 @@ class Dataset:
     judge: list[JudgeSample] = field(default_factory=list)
 
     def extend(self, other: "Dataset") -> "Dataset":
+        """Append ``other``'s decisions and judge samples to this dataset; return it."""
         self.decisions += other.decisions
         self.judge += other.judge
         return self
 
     def fingerprint(self) -> str:
+        """A sha256 over every sample's key and feature bytes (equal data, equal fingerprint)."""
         h = hashlib.sha256()
         for d in self.decisions:
             h.update(d.key.encode())
@@ -103,12 +105,14 @@ class Dataset:
         return h.hexdigest()
 
     def sizes(self) -> dict[str, int]:
+        """How many decisions, negatives, and valid and invalid judge samples the dataset holds."""
         return {"decisions": len(self.decisions), "negatives": int(sum(len(d.negatives) for d in self.decisions)),
                 "judge_valid": sum(s.label == 1 for s in self.judge),
                 "judge_invalid": sum(s.label == 0 for s in self.judge)}
 
 
 def split_of(group: str, seed: int = 0, test: float = 0.2) -> str:
+    """"test" for a ``test`` share of groups (by a seeded hash of ``group``), else "train"."""
     u = int(hashlib.sha256(f"{seed}\x00{group}".encode()).hexdigest()[:12], 16) / float(1 << 48)
     return "test" if u < test else "train"
 
@@ -122,9 +126,11 @@ class FeatureReader:
         self.judge = offline.OfflineJudgeAgent(embedder=self.infer.embedder)
 
     def options(self, intent: str, obs, history: Sequence[Step]):
+        """The offline InferAgent's options for this screen with their scores, best first."""
         return self.infer.rank(intent, obs, history)
 
     def judge_features(self, intent: str, obs, history: Sequence[Step]) -> np.ndarray:
+        """The offline JudgeAgent's process features of the path's last step."""
         return self.judge.features(intent, obs, history)
 
 
@@ -450,6 +456,7 @@ class ScorerHyper:
     residual_penalty: float = 0.05  # L2 on the hidden layer's output (it stays a correction)
 
     def to_dict(self) -> dict[str, Any]:
+        """The hyperparameters as a dict."""
         return dict(self.__dict__)
 
 

@@ -57,6 +57,7 @@ class Hyper:
     beta: float = 0.1  # DPO
 
     def to_dict(self) -> dict[str, Any]:
+        """The hyperparameters as a dict."""
         return asdict(self)
 
 
@@ -75,6 +76,7 @@ def fingerprint(export_dir: Path) -> dict[str, Any]:
 
 def export_for(kind: str, store, out: Path, *, trees: Sequence[str] = (), hyper: Hyper = Hyper(),
                include_simulated: bool = False) -> Path:
+    """Export the store's trajectories in the format ``kind`` trains on into ``out``; return it."""
     refresh(store)  # the trajectories view reads the projection tables
     opts = ExportOptions(trees=tuple(trees), min_pixels=hyper.min_pixels, max_pixels=hyper.max_pixels, force=True,
                          include_simulated=include_simulated)
@@ -108,6 +110,7 @@ def _records(kind: str, export_dir: Path) -> Path:
 
 
 def load_dataset_of(kind: str, export_dir: Path):
+    """The exported ``kind`` records as a Hugging Face dataset with their images loaded."""
     from datasets import Image, List, load_dataset
 
     f = _records(kind, export_dir)
@@ -119,6 +122,7 @@ def load_dataset_of(kind: str, export_dir: Path):
 
 
 def processor_for(base: Path, hyper: Hyper):
+    """The processor of the model at ``base`` (its tokenizer, images sized by ``hyper``'s pixels)."""
     from transformers import AutoImageProcessor, AutoTokenizer
 
 
@@ -142,6 +146,7 @@ def processor_for(base: Path, hyper: Hyper):
 
 
 def lora_config(hyper: Hyper):
+    """The LoRA configuration of ``hyper`` (rank, alpha, dropout, target modules) for a causal LM."""
     from peft import LoraConfig
 
     return LoraConfig(r=hyper.r, lora_alpha=hyper.alpha, lora_dropout=hyper.dropout,
