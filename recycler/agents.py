@@ -55,13 +55,15 @@ class Description:
 class Filter(Protocol):
     name: str
 
-    def score(self, traj: CandidatePath) -> FilterVerdict: ...
+    def score(self, traj: CandidatePath) -> FilterVerdict:
+        """How well the path makes a task worth an intent (0..1), with the reason."""
 
 
 class Describer(Protocol):
     name: str
 
-    def describe(self, traj: CandidatePath) -> Description: ...
+    def describe(self, traj: CandidatePath) -> Description:
+        """The intent the path achieves, in words."""
 
 
 _READINGS: dict[int, tuple[CandidatePath, PathReading]] = {}
@@ -83,6 +85,7 @@ class OfflineFilter:
     name = "offline-recycle-filter"
 
     def score(self, traj: CandidatePath) -> FilterVerdict:
+        """Score the path's reading with :func:`filter_score` (no model)."""
         t0 = time.perf_counter()
         score, why = filter_score(reading_of(traj))
         raw = f"Rationale: {why}\nScore: {score * 10:.1f}"
@@ -91,6 +94,7 @@ class OfflineFilter:
 
 
 def filter_score(r: PathReading) -> tuple[float, str]:
+    """(score 0..1, why) of a path's reading: low for dead ends, highest for effects, less per wasted step."""
     final = r.final
     effects = r.effects
     if final.home:
@@ -141,6 +145,7 @@ class OfflineDescriber:
     name = "offline-recycle-describer"
 
     def describe(self, traj: CandidatePath) -> Description:
+        """The intent of the path's reading (:func:`describe_reading`; no model)."""
         t0 = time.perf_counter()
         intent = describe_reading(reading_of(traj))
         return Description(intent=intent, raw=f"Intent: {intent}",
@@ -148,6 +153,7 @@ class OfflineDescriber:
 
 
 def describe_reading(r: PathReading) -> str:
+    """The intent a path's reading says it achieved: its effects joined by "then" (else its last sign)."""
     effects = r.effects
     if effects:
         kept = []
@@ -181,6 +187,7 @@ class ModelFilter:
         self.name = f"{getattr(agent, 'name', type(agent).__name__)}:recycle_filter"
 
     def score(self, traj: CandidatePath) -> FilterVerdict:
+        """Ask the model to score the path's steps out of 10 (0 when the answer has no score)."""
         p = prompts.load("recycle_filter")
         final = traj.observations[-1]
         text = p.render(steps=qwen.history_text(_history(traj), final))
@@ -201,6 +208,7 @@ class ModelDescriber:
         self.name = f"{getattr(agent, 'name', type(agent).__name__)}:recycle_intent"
 
     def describe(self, traj: CandidatePath) -> Description:
+        """Ask the model for the intent the path's steps achieve."""
         p = prompts.load("recycle_intent")
         final = traj.observations[-1]
         raw, usage = self.agent.ask(p.render(steps=qwen.history_text(_history(traj), final)), final)
@@ -213,6 +221,7 @@ def _model_agent(spec: Mapping[str, Any], seed: int, role: str):
 
 
 def make_filter(spec: Mapping[str, Any] | None = None, seed: int = 0) -> Filter:
+    """The filter of ``spec`` (the offline one by default)."""
     spec = dict(spec or {"backend": "offline"})
     if spec.get("backend", "offline") == "offline":
         _no_options(spec, "filter")
@@ -221,6 +230,7 @@ def make_filter(spec: Mapping[str, Any] | None = None, seed: int = 0) -> Filter:
 
 
 def make_describer(spec: Mapping[str, Any] | None = None, seed: int = 0) -> Describer:
+    """The describer of ``spec`` (the offline one by default)."""
     spec = dict(spec or {"backend": "offline"})
     if spec.get("backend", "offline") == "offline":
         _no_options(spec, "describer")

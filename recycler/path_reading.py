@@ -51,6 +51,7 @@ class ScreenReading:
     loading: bool
 
     def shows(self, text: str) -> bool:
+        """Whether ``text`` (normalised) is one of the screen's texts."""
         t = norm(text)
         return bool(t) and any(t == norm(x) for x in self.texts)
 
@@ -67,6 +68,7 @@ class ScreenReading:
 
 
 def norm(text: str) -> str:
+    """``text`` lower-case, with runs of other characters than word ones and @.+'#&$- as one space."""
     return " ".join(re.sub(r"[^\w@.+'#&$-]+", " ", str(text).casefold()).split())
 
 
@@ -174,10 +176,12 @@ class PathReading:
 
     @property
     def final(self) -> ScreenReading:
+        """The reading of the path's last screen."""
         return self.screens[-1]
 
     @property
     def effects(self) -> list[Sign]:
+        """The signs that changed the phone's state (not only what is shown)."""
         return [s for s in self.signs if s.effect]
 
 
@@ -654,10 +658,12 @@ def _shown_subject(screen: ScreenReading, obj: str) -> str:
 
 
 def app_like(text: str) -> bool:
+    """Whether ``text`` looks like an app's name: capitalised, 2–21 characters, no digits."""
     return bool(re.fullmatch(r"[A-Z][\w+ ]{1,20}", text or "")) and not re.search(r"\d", text)
 
 
 def read_path(traj: CandidatePath) -> PathReading:
+    """Read a candidate path: its screens, the signs its steps left, what was wasted."""
     return _PathReader(traj).run()
 
 

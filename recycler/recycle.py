@@ -103,6 +103,7 @@ class Summary:
     wall_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
+        """The counts as a dict (skipped and rejected by reason too)."""
         return {"trees": self.trees, "unfinished": self.unfinished, "candidates": self.candidates,
                 "already_considered": self.already, "skipped": dict(self.skipped), "filtered_out": self.filtered_out,
                 "generated": self.generated, "verified": self.recycled, "recycled": self.recycled,
@@ -177,6 +178,7 @@ class TreeReader:
         self._obs: dict[int, Observation] = {}
 
     def observation(self, tree: TreeState, node_id: int) -> Observation:
+        """The observation of ``node_id`` in ``tree``, decoded from the store once."""
         obs = self._obs.get(node_id)
         if obs is None:
             ref = tree.nodes[node_id].observation
@@ -187,6 +189,7 @@ class TreeReader:
         return obs
 
     def loading(self, node_id: int) -> bool:
+        """Whether the screen at ``node_id`` is still loading."""
         return read_screen(self.observation(self.state, node_id)).loading
 
     def opening(self, node_id: int) -> bool:
@@ -197,6 +200,7 @@ class TreeReader:
         return len(signs) == 1 and signs[0].kind == "opened"
 
     def trajectory(self, node_id: int) -> CandidatePath:
+        """The candidate path from the root to ``node_id``: its steps and the screen before and after each."""
         path = self.state.path_to(node_id)
         steps = tuple(PathStep(self.state.nodes[n].action, self.state.nodes[n].description)
                       for n in path[1:])
@@ -235,6 +239,7 @@ class Recycler:
 
     def run(self, tree_ids: Iterable[str] | None = None, *,
             progress: Callable[[str, Summary], None] | None = None) -> Summary:
+        """Recycle every tree (all by default), calling ``progress`` after each; return the totals."""
         t0 = time.perf_counter()
         summary = Summary()
         for tid in self.trees(tree_ids):
@@ -245,6 +250,7 @@ class Recycler:
         return summary
 
     def recycle_tree(self, tree_id: str, summary: Summary | None = None) -> Summary:
+        """Consider each candidate path of a finished tree not considered yet and log what was decided."""
         summary = summary if summary is not None else Summary()
         summary.trees += 1
         state = recycling_events.fold(self.store.events(tree_id), tree_id)
