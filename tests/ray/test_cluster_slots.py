@@ -5,15 +5,16 @@ there; a killed actor's slots come back when their leases expire."""
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
 pytest.importorskip("openai", reason="the openai extra is not installed (pip install -e '.[openai]')")
 
+from environments.phone import VirtualPhone
 from m2agents import cluster_slots
 from m2agents import openai_backend as ob
 from m2agents.loopback import LoopbackModelServer
-from environments.phone import VirtualPhone
 
 
 class Asker:
@@ -58,7 +59,23 @@ def _actors(n: int, *args):
 def _slots_stats(url: str, limit: int) -> dict:
     import ray
 
-    return ray.get(ray.get_actor(cluster_slots.actor_name(url, limit), namespace=cluster_slots.NAMESPACE).stats.remote())
+    actor = ray.get_actor(cluster_slots.actor_name(url, limit), namespace=cluster_slots.NAMESPACE)
+    return ray.get(actor.stats.remote(), timeout=60)
+
+
+def _stats_once_released(url: str, limit: int) -> dict:
+    """The slots actor's stats once it holds no lease.  A request's release is sent without
+    waiting for it (``ClusterSlots.__exit__``) and from the asking actor, so it may reach the
+    slots actor after the request has returned and after a stats call from here: poll (the
+    askers still alive, so that nothing they sent is lost).  Until a deadline past the lease
+    time, so that even a lost release would end it, as an expired lease: the tests then see
+    ``expired`` and fail on that rather than on how busy the machine was."""
+    deadline = time.monotonic() + cluster_slots.LEASE_S + 60
+    while True:
+        stats = _slots_stats(url, limit)
+        if stats["held"] == 0 or time.monotonic() > deadline:
+            return stats
+        time.sleep(0.1)
 
 
 @pytest.mark.slow
@@ -75,6 +92,7 @@ def test_max_concurrency_holds_per_server_across_the_cluster(ray_cluster):
             answers = ray.get([a.ask.remote(threads) for a in actors], timeout=180)
             nodes = set(ray.get([a.__ray_call__.remote(lambda self: ray.get_runtime_context().get_node_id())
                                  for a in actors]))
+            stats = _stats_once_released(server.url, limit)
         finally:
             for a in actors:
                 ray.kill(a)
@@ -82,8 +100,8 @@ def test_max_concurrency_holds_per_server_across_the_cluster(ray_cluster):
         assert server.requests == n_actors * threads
         assert server.max_in_flight == limit  # at once up to the limit, never more, over every actor
         assert len(nodes) == 2  # the actors were on both nodes of the cluster
-        stats = _slots_stats(server.url, limit)
-        assert stats["granted"] == n_actors * threads and stats["max_held"] == limit and stats["held"] == 0
+        assert stats["granted"] == n_actors * threads and stats["max_held"] == limit
+        assert stats["held"] == 0 and stats["expired"] == 0  # every slot released, none lost to an expiry
 
 
 @pytest.mark.slow
@@ -93,20 +111,23 @@ def test_a_killed_actors_slots_come_back_when_their_leases_expire(ray_cluster):
     from miner.ray_engine import connect
 
     connect(ray_cluster.address)
-    limit = 2
+    limit, lease_s = 2, 6.0  # the holder's leases: no finally, no renewal once it is killed
     with LoopbackModelServer(latency_s=0.2, lifetime_s=300) as server:
-        [holder] = _actors(1, server.url, limit, 6.0)  # leases of 6 s: no finally, no renewal once killed
+        [holder] = _actors(1, server.url, limit, lease_s)
         [asker] = _actors(1, server.url, limit)
         try:
             assert ray.get(holder.hold.remote(limit), timeout=60) == limit
             assert _slots_stats(server.url, limit)["held"] == limit
             ray.kill(holder)
-            answers = ray.get(asker.ask.remote(3), timeout=120)  # waits for the leases, then gets them
+            # waits for the leases to expire, then gets them: the lease time and generous slack
+            answers = ray.get(asker.ask.remote(3), timeout=lease_s + 120)
+            stats = _stats_once_released(server.url, limit)
         finally:
             ray.kill(asker)
         assert answers == ["intermediate"] * 3
-        stats = _slots_stats(server.url, limit)
+        # the holder's two slots came back by expiring, the asker's three by their releases
         assert stats["expired"] == limit and stats["held"] == 0 and stats["max_held"] == limit
+        assert stats["granted"] == limit + 3
         assert server.max_in_flight <= limit
 
 
@@ -121,10 +142,13 @@ def test_an_idle_slots_actor_ends_and_the_next_request_makes_it_again(ray_cluste
     slots = cluster_slots.ClusterSlots("http://127.0.0.1:9/v1", 1)  # no request is sent: only slots
     with slots:
         first = slots.handle()
-    with pytest.raises(ray.exceptions.RayActorError):  # idle: it ends itself, freeing its name
-        for _ in range(30):
-            ray.get(first.stats.remote(), timeout=10)
-            threading.Event().wait(0.5)
+    # idle: it ends itself, freeing its name, IDLE_EXIT_S after the release (its sweep runs each
+    # second); polled until a deadline with generous slack for a busy machine
+    deadline = time.monotonic() + 60
+    with pytest.raises(ray.exceptions.RayActorError):
+        while time.monotonic() < deadline:
+            ray.get(first.stats.remote(), timeout=60)
+            time.sleep(0.5)
     with slots:  # the cached handle is stale: a new actor of the same name takes over
         assert slots.handle() is not first
     assert _slots_stats("http://127.0.0.1:9/v1", 1)["granted"] == 1

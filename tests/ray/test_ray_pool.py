@@ -13,12 +13,11 @@ import time
 import pytest
 from click.testing import CliRunner
 
+from environments.devices import device_specs
 from m2.cli import cli
 from m2store import Store
 from m2store.projections import verify
 from m2store.runs import fold as fold_run
-from miner import config as mconfig
-from environments.devices import device_specs
 
 from ..miner.canon import canonical_trees
 from ..miner.test_pool import TEMPLATES, _cfg, _tasks, sequential  # noqa: F401  (the fixture)
@@ -86,7 +85,6 @@ def test_killing_an_actor_mid_tree_continues_its_tree_elsewhere(ray_cluster, tmp
         killed = False
         while time.monotonic() < deadline and t.is_alive():
             time.sleep(0.1)
-            tree = victim.device.tree_id if hasattr(victim.device, "tree_id") else None
             n = pool.writer.sql(
                 "SELECT count(*) FROM events e JOIN events a ON a.type = 'tree_assigned' "
                 "AND a.payload ->> '$.device' = ? AND e.stream_id = a.payload ->> '$.tree_id' "
