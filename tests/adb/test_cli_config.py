@@ -19,9 +19,12 @@ from .conftest import free_port
 
 @pytest.mark.slow  # fast siblings stay in the fast tier
 def test_sim_adbd_serves_until_idle(adb_server):
+    # idle: no traffic for this long, counted from the start and from each command; long enough that
+    # a busy machine's slow adb calls below are not mistaken for an idle device
+    idle = 8
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-c", "from m2.cli import main; main()", "sim", "adbd", "--port",
-                             str(port), "--task", "settings.wifi", "--seed", "1", "--idle-timeout", "3", "-v"],
+                             str(port), "--task", "settings.wifi", "--seed", "1", "--idle-timeout", str(idle), "-v"],
                             stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stderr.readline()
@@ -36,7 +39,7 @@ def test_sim_adbd_serves_until_idle(adb_server):
         assert adb_server.adb("-s", serial, "shell", "wm", "size").strip() == "Physical size: 1080x2400"
         _, err = proc.communicate(timeout=30)  # stops by itself once idle
         assert proc.returncode == 0
-        assert "adbd: wm size" in err and "stopped (idle for 3 s" in err
+        assert "adbd: wm size" in err and f"stopped (idle for {idle} s" in err
     finally:
         if proc.poll() is None:
             proc.kill()
