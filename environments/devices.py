@@ -42,6 +42,7 @@ class DeviceSpec:
 
     @property
     def kind(self) -> str:
+        """The environment's kind ("virtual-phone" unless the spec says otherwise)."""
         return self.environment.get("kind", "virtual-phone")
 
 

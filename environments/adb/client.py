@@ -15,11 +15,13 @@ class AdbClient(adbutils.AdbClient):
     _version: int | None = None
 
     def server_version(self) -> int:
+        """The ADB server's version, asked once and remembered."""
         if self._version is None:
             self._version = super().server_version()
         return self._version
 
     def forget_version(self) -> None:
+        """Forget the remembered server version (the server may have restarted)."""
         self._version = None
 
 

@@ -198,6 +198,7 @@ class AdbEnvironment:
 
     # -- Environment ---------------------------------------------------------------------
     def reset(self, task: Task) -> Observation:
+        """Stop (and clear) the task's app, go home, provision or launch the task, and observe."""
         packages = []
         if task.app:
             pkg = self._package(task.app)
@@ -232,6 +233,7 @@ class AdbEnvironment:
         self.observe()
 
     def observe(self) -> Observation:
+        """A screenshot and the UI dump of the device, with the foreground app."""
         png, size = self._call("screencap", self._screencap)
         elements = self._call("uiautomator dump", self._ui_tree)
         fg = self.foreground_app(elements)
@@ -241,6 +243,7 @@ class AdbEnvironment:
         return obs
 
     def execute(self, action: Action) -> StepResult:
+        """Perform ``action`` on the device (checked against the last screen's size) and let it settle."""
         if not isinstance(action, Action):
             return StepResult(ok=False, error=f"not an Action: {type(action).__name__}")
         if self._size is None:
@@ -261,9 +264,11 @@ class AdbEnvironment:
 
     @property
     def supports_snapshot(self) -> bool:
+        """Whether snapshots work here (an emulator with emulator_snapshots = true)."""
         return self.emulator_snapshots
 
     def snapshot(self) -> bytes:
+        """Save an emulator snapshot under a fresh name; the name is the snapshot."""
         if not self.emulator_snapshots:
             raise DeviceError("snapshots need an emulator and emulator_snapshots = true")
         name = f"m2-{uuid.uuid4().hex[:12]}"
@@ -271,6 +276,7 @@ class AdbEnvironment:
         return name.encode()
 
     def restore(self, snapshot: bytes) -> None:
+        """Load the emulator snapshot :meth:`snapshot` named and wait for the device."""
         if not self.emulator_snapshots:
             raise DeviceError("snapshots need an emulator and emulator_snapshots = true")
         name = bytes(snapshot).decode("ascii", "replace")
@@ -281,6 +287,7 @@ class AdbEnvironment:
         self._call("waiting for the emulator after loading a snapshot", lambda d: d.shell("echo ready"))
 
     def close(self) -> None:
+        """Drop the last observation (the device itself stays as it is)."""
         self._last = None
 
     # -- what the device says ------------------------------------------------------------
@@ -290,6 +297,7 @@ class AdbEnvironment:
         return (h, w) if self.rotation() % 2 else (w, h)
 
     def rotation(self) -> int:
+        """The display's orientation (0–3) from ``dumpsys display``."""
         out = self.shell("dumpsys display", "dumpsys display")
         m = _ORIENTATION.search(out)
         if m is None:
@@ -309,6 +317,7 @@ class AdbEnvironment:
         return max(counts, key=counts.get) if counts else ""
 
     def adb_keyboard_installed(self) -> bool:
+        """Whether the ADB keyboard IME is installed (asked once)."""
         if self._adb_keyboard is None:
             self._adb_keyboard = keys.ADB_KEYBOARD_IME in self.shell("ime list -a -s", "ime list").split()
         return self._adb_keyboard

@@ -117,12 +117,15 @@ MESSAGE_LINES: tuple[str, ...] = (
 
 
 def person_phone(i: int) -> str:
+    """The phone number of catalog person ``i`` (``+1 555-01ii``)."""
     return f"+1 555-01{i:02d}"
 
 
 def person_email(first: str, last: str) -> str:
+    """The e-mail address ``first.last@example.com``, lower-case."""
     return f"{first.lower()}.{last.lower()}@example.com"
 
 
 def price_text(cents: int) -> str:
+    """A price in cents as dollars (``$12.05``)."""
     return f"${cents // 100}.{cents % 100:02d}"

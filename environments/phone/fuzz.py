@@ -92,9 +92,11 @@ class FuzzReport:
 
     @property
     def ok(self) -> bool:
+        """Whether the fuzzing found no failure."""
         return not self.failures
 
     def merge(self, other: "FuzzReport") -> None:
+        """Add ``other``'s steps, seeds, apps, failures, actions and screens reached to this report."""
         self.steps += other.steps
         self.seeds += other.seeds
         self.apps = sorted(set(self.apps) | set(other.apps))
@@ -107,6 +109,7 @@ class FuzzReport:
         self.wall_s += other.wall_s
 
     def summary(self) -> str:
+        """One line: steps, apps, seeds, failures, refused actions, screens and dialogs reached, time."""
         return (f"{self.steps} steps over {len(self.apps)} apps, seeds {self.seeds}: "
                 f"{len(self.failures)} failure(s), {self.refused} refused actions, "
                 f"{len(self.screens)} screens and {len(self.overlays)} dialogs/menus reached, "

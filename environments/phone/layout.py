@@ -54,6 +54,7 @@ class Layout:
 
 
 def color(name: str) -> tuple[int, int, int]:
+    """The RGB of a theme colour name (blue for an unknown one)."""
     return _COLORS(name) or theme.COLORS["blue"]
 
 
@@ -164,6 +165,7 @@ def _fit(s: str, size: int, max_w: int) -> str:
 
 @lru_cache(maxsize=4096)
 def wrap(s: str, size: int, max_w: int) -> tuple[str, ...]:
+    """``s`` in lines (broken at spaces and newlines) no wider than ``max_w`` px at font ``size``, each cut to fit."""
     lines: list[str] = []
     for para in s.split("\n"):
         cur = ""
@@ -180,6 +182,7 @@ def wrap(s: str, size: int, max_w: int) -> tuple[str, ...]:
 
 # -- widget heights (design units -> px) -------------------------------------------
 def widget_height(b: _Builder, w: Any, inner_w: int) -> int:
+    """The height in pixels a widget takes at inner width ``inner_w``."""
     if isinstance(w, ui.Row):
         return b.px(theme.ROW_SUB_H if w.sub else theme.ROW_H)
     if isinstance(w, (ui.Button, ui.Buttons)):
@@ -207,6 +210,7 @@ def widget_height(b: _Builder, w: Any, inner_w: int) -> int:
 
 # -- widget drawing -------------------------------------------------------------------
 def draw_widget(b: _Builder, w: Any, l: int, t: int, r: int, bt: int, ctx: dict) -> None:
+    """Draw widget ``w`` into the box (l, t, r, bt), with its UI elements and their actions."""
     m = b.px(theme.MARGIN)
     if isinstance(w, ui.Row):
         _row(b, w, l, t, r, bt)

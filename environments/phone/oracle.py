@@ -121,12 +121,14 @@ class PhoneState:
 
     @property
     def layout(self):
+        """The state's layout, laid out on first use."""
         if self._layout is None:
             self._layout = self.load(self)
         return self._layout
 
     @property
     def elements(self) -> tuple:
+        """The UI elements of the state's layout."""
         return self.layout.elements
 
 
@@ -146,6 +148,7 @@ class Situation:
 
     @property
     def on_path(self) -> bool:
+        """Whether this state is one of the reference solution's states (an anchor)."""
         return self.state.anchor is not None
 
 
@@ -198,16 +201,19 @@ class Oracle:
 
     @property
     def task(self) -> Task:
+        """The task the oracle answers for (synchronised with the phone)."""
         self._sync()
         return self._task
 
     @property
     def reference(self) -> tuple[Action, ...]:
+        """The reference solution's actions (synchronised with the phone)."""
         self._sync()
         return self._reference
 
     @property
     def length(self) -> int:
+        """The number of steps of the reference solution."""
         return len(self.reference)
 
     # -- states and situations ----------------------------------------------------------
@@ -329,6 +335,7 @@ class Oracle:
         return found
 
     def correct_step(self, where: "Sequence[Action] | Situation") -> Action | None:
+        """The first correct next action from ``where`` (None when nothing leads on)."""
         steps = self.correct_steps(where)
         return steps[0] if steps else None
 

@@ -43,16 +43,20 @@ class GroundTruth:
 
     @property
     def effects(self) -> tuple[dict, ...]:
+        """A copy of every ground-truth effect the apps recorded, in order."""
         return tuple(copy.deepcopy(self._phone._state["effects"]))
 
     @property
     def log(self) -> tuple[str, ...]:
+        """The effects' summary lines, in order."""
         return tuple(e["summary"] for e in self._phone._state["effects"])
 
     def data(self, app_id: str) -> dict:
+        """A copy of app ``app_id``'s data."""
         return copy.deepcopy(self._phone._state["data"][app_id])
 
     def state(self) -> dict:
+        """A deep copy of the phone's whole state."""
         # the state is plain data (snapshots pickle it): a pickle round trip is a deep copy
         # at C speed, several times faster than copy.deepcopy on a state this size
         return pickle.loads(pickle.dumps(self._phone._state, protocol=5))
@@ -101,6 +105,7 @@ class VirtualPhone:
 
     # -- Environment -------------------------------------------------------------------
     def reset(self, task: Task | None = None) -> Observation:
+        """Start ``task`` afresh (its world, the home screen) and observe."""
         self.reset_state(task)
         return self.observe()
 
@@ -112,6 +117,7 @@ class VirtualPhone:
         self._settle()
 
     def observe(self) -> Observation:
+        """The screen as an observation: its elements, the foreground package and the screenshot."""
         lay = self.layout()
         shot = self.renderer.encode(lay.ops) if self.render else self.renderer.encode(())
         return Observation(width=self.width, height=self.height, elements=lay.elements,
@@ -119,6 +125,7 @@ class VirtualPhone:
                            image_format=self.renderer.image_format)
 
     def execute(self, action: Action) -> StepResult:
+        """Perform ``action`` on the phone (checked to be on screen); the result says what failed."""
         if not isinstance(action, Action):
             return StepResult(ok=False, error=f"not an Action: {type(action).__name__}")
         try:
@@ -139,6 +146,7 @@ class VirtualPhone:
         return StepResult(ok=True, cost_s=cost)
 
     def snapshot(self) -> bytes:
+        """The phone's state as bytes for :meth:`restore` (its layout kept for a quick restore)."""
         data = SNAPSHOT_MAGIC + canonical_pickle(self._state)
         # a search restores the same few snapshots again and again: keep their layouts (a
         # layout is a function of the state) so a restore does not lay the screen out anew;
@@ -151,6 +159,7 @@ class VirtualPhone:
         return data
 
     def restore(self, snapshot: bytes) -> None:
+        """Put the phone back into the state :meth:`snapshot` took; DeviceError on foreign bytes."""
         if not isinstance(snapshot, (bytes, bytearray)) or not snapshot.startswith(SNAPSHOT_MAGIC):
             raise DeviceError("not a virtual-phone snapshot (take one with VirtualPhone.snapshot())")
         try:
@@ -165,6 +174,7 @@ class VirtualPhone:
         self._layout = self._layouts.get(snapshot)
 
     def close(self) -> None:
+        """Drop the cached layout (nothing else is held)."""
         self._layout = None
 
     # -- measuring (never given to agents) ---------------------------------------------
@@ -209,20 +219,25 @@ class VirtualPhone:
     # -- introspection --------------------------------------------------------------
     @property
     def foreground(self) -> str:
+        """The id of the app in front."""
         return self._state["fg"]
 
     @property
     def foreground_package(self) -> str:
+        """The package of the app in front."""
         return self.apps[self._state["fg"]].package
 
     @property
     def clock(self) -> float:
+        """The phone's clock in seconds since the task started."""
         return self._state["clock"]
 
     def elements(self):
+        """The UI elements of the current screen."""
         return self.layout().elements
 
     def layout(self) -> screen_layout.Layout:
+        """The current screen's layout, laid out once per state."""
         if self._layout is None:
             self._layout = self._build()
         return self._layout

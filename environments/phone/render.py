@@ -61,6 +61,7 @@ class Renderer:
         return data
 
     def to_bytes(self, im: Image.Image) -> bytes:
+        """The image encoded in the renderer's format (JPEG, or PNG at compression level 1)."""
         buf = io.BytesIO()
         if self.image_format == "jpeg":
             im.save(buf, "JPEG", quality=JPEG_QUALITY)
@@ -69,6 +70,7 @@ class Renderer:
         return buf.getvalue()
 
     def paint(self, ops: tuple, size: tuple[int, int] | None = None) -> Image.Image:
+        """A new RGB image of ``size`` (the screen's by default) with the drawing ``ops`` painted."""
         im = Image.new("RGB", size or (self.width, self.height))
         self._paint_into(im, ops, (0, 0))
         return im

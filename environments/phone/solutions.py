@@ -29,6 +29,7 @@ def _params(template: TaskTemplate, seed: int) -> tuple[dict, str]:
 
 
 def instantiate(template_id: str, seed: int = 0) -> Task:
+    """The task of ``template_id`` for ``seed``: its parameters, intent and reference length."""
     t = get_task(template_id)
     params, intent = _params(t, seed)
     task = Task(task_id=f"{t.id}#s{seed}", intent=intent, app=t.app, template=t.id, params=params, seed=seed)

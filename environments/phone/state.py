@@ -24,22 +24,26 @@ MAX_STACK = 16
 
 def new_frame(screen: str, args: Mapping[str, Any] | None = None, until: float = 0.0,
               fields: Mapping[str, str] | None = None) -> dict:
+    """A new back-stack frame for ``screen`` (unscrolled, nothing focused, no overlay)."""
     return {"screen": screen, "args": dict(args or {}), "off": 0, "focus": None,
             "fields": dict(fields or {}), "overlay": None, "until": until}
 
 
 def new_state(data: dict) -> dict:
+    """A fresh phone state over the apps' ``data``: clock 0, the launcher's home in front."""
     return {"v": VERSION, "clock": 0.0, "fg": LAUNCHER, "stacks": {LAUNCHER: [new_frame("home")]},
             "toast": None, "data": data, "effects": []}
 
 
 def top(state: dict) -> dict | None:
+    """The frame on top of the foreground app's back stack (None if it has none)."""
     stack = state["stacks"].get(state["fg"])
     return stack[-1] if stack else None
 
 
 def push_frame(state: dict, app_id: str, screen: str, args: Mapping[str, Any], loading_s: float,
                fields: Mapping[str, str] | None = None) -> None:
+    """Push ``screen`` on ``app_id``'s stack (the same screen and args replace it), capped at MAX_STACK."""
     stack = state["stacks"].setdefault(app_id, [])
     if stack:
         stack[-1]["focus"] = None
@@ -55,6 +59,7 @@ def push_frame(state: dict, app_id: str, screen: str, args: Mapping[str, Any], l
 
 
 def pop_frame(state: dict, app_id: str) -> bool:
+    """Pop the frame on top of ``app_id``'s stack unless it is the last; whether one was popped."""
     stack = state["stacks"].get(app_id, [])
     if len(stack) > 1:
         stack.pop()
@@ -63,6 +68,7 @@ def pop_frame(state: dict, app_id: str) -> bool:
 
 
 def pop_to(state: dict, app_id: str, screen: str) -> None:
+    """Pop ``app_id``'s stack until ``screen`` is on top (or one frame is left)."""
     stack = state["stacks"].get(app_id, [])
     while len(stack) > 1 and stack[-1]["screen"] != screen:
         stack.pop()

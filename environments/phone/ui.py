@@ -162,18 +162,22 @@ class Menu:
 
 # -- acts -------------------------------------------------------------------------
 def push(screen: str, /, **args: Any) -> Act:
+    """The act of opening ``screen`` with ``args`` on top of the app's stack."""
     return ("push", screen, args)
 
 
 def replace(screen: str, /, **args: Any) -> Act:
+    """The act of replacing the screen on top with ``screen``."""
     return ("replace", screen, args)
 
 
 def call(handler: str, /, **args: Any) -> Act:
+    """The act of calling the app's handler ``handler`` with ``args``."""
     return ("call", handler, args)
 
 
 def overlay(name: str, /, **args: Any) -> Act:
+    """The act of opening the dialog or menu ``name``."""
     return ("overlay", name, args)
 
 
@@ -187,10 +191,12 @@ DISMISS: Act = ("dismiss",)
 
 
 def focus(field_id: str) -> Act:
+    """The act of focusing the field ``field_id``."""
     return ("focus", field_id)
 
 
 def clear(field_id: str) -> Act:
+    """The act of clearing the field ``field_id``."""
     return ("clear", field_id)
 
 

@@ -33,6 +33,7 @@ class UnknownTemplate(NotFound, KeyError):
 
 
 def get_task(template_id: str) -> TaskTemplate:
+    """The task template ``template_id``; UnknownTemplate (naming the choices) otherwise."""
     try:
         return TASKS[template_id]
     except KeyError:
@@ -40,6 +41,7 @@ def get_task(template_id: str) -> TaskTemplate:
 
 
 def list_templates(app: str | None = None) -> list[TaskTemplate]:
+    """The task templates of ``app`` (those that touch it too), or all."""
     return [t for t in TASKS.values() if app is None or t.app == app or app in t.apps]
 
 
@@ -72,6 +74,7 @@ def _start_in(state: dict, app: App) -> None:
 
 
 def check(task: Task, state: dict) -> bool:
+    """Whether ``state`` passes the ground-truth check of ``task``'s template."""
     if task.template is None:
         raise ValueError(f"task {task.task_id!r} has no template, so no ground-truth check")
     return bool(get_task(task.template).check(state, dict(task.params)))

@@ -41,6 +41,7 @@ class TaskTemplate:
         return frozenset({self.app, *self.apps})
 
     def intent(self, params: dict, rng: random.Random) -> str:
+        """One of the template's phrasings, picked by ``rng``, filled with ``params``."""
         return rng.choice(self.phrasings).format(**params)
 
 
@@ -49,6 +50,7 @@ class SolutionError(RuntimeError):
 
 
 def norm(s: str | None) -> str:
+    """``s`` with its whitespace collapsed and case folded ("" for None)."""
     return " ".join((s or "").split()).casefold()
 
 
@@ -63,9 +65,11 @@ class Driver:
 
     # -- looking -----------------------------------------------------------------------
     def elements(self) -> tuple[UIElement, ...]:
+        """The UI elements of the phone's current screen."""
         return self.phone.elements()
 
     def find(self, label: str, want: str = "clickable", *, prefix: bool = False) -> UIElement | None:
+        """The first ``want`` element (not a field) whose text or description is ``label`` (or starts with it)."""
         key = norm(label)
         for el in self.elements():
             if want and not getattr(el, want):
@@ -79,6 +83,7 @@ class Driver:
         return None
 
     def visible(self, label: str, **kw: Any) -> bool:
+        """Whether any element shows ``label``."""
         return self.find(label, want="", **kw) is not None
 
     def _need(self, label: str, want: str = "clickable", **kw: Any) -> UIElement:
@@ -89,18 +94,22 @@ class Driver:
 
     # -- acting ------------------------------------------------------------------------
     def do(self, action: Action) -> None:
+        """Execute ``action`` and record it as a step of the solution; SolutionError if it fails."""
         result = self.phone.execute(action)
         if not result.ok:
             raise SolutionError(f"step {len(self.actions) + 1} ({action.describe()}) failed: {result.error}")
         self.actions.append(action)
 
     def tap(self, label: str, **kw: Any) -> None:
+        """Tap the centre of the element labelled ``label``."""
         self.do(Action(action="click", coordinate=self._need(label, **kw).center))
 
     def long_press(self, label: str, **kw: Any) -> None:
+        """Long-press (1 s) the centre of the long-clickable element labelled ``label``."""
         self.do(Action(action="long_press", coordinate=self._need(label, "long_clickable", **kw).center, time=1.0))
 
     def type(self, text: str) -> None:
+        """Type ``text`` into the focused field."""
         self.do(Action(action="type", text=text))
 
     def fill(self, hint: str, text: str) -> None:
@@ -110,15 +119,19 @@ class Driver:
         self.type(text)
 
     def enter(self) -> None:
+        """Press the Enter key."""
         self.do(Action(action="key", text="enter"))
 
     def back(self) -> None:
+        """Press Back."""
         self.do(Action(action="system_button", button="Back"))
 
     def wait(self, seconds: float = 3.0) -> None:
+        """Wait ``seconds`` (3 by default)."""
         self.do(Action(action="wait", time=seconds))
 
     def wait_loaded(self) -> None:
+        """Wait once if the screen shows "Loading…"."""
         if self.visible("Loading…"):
             self.wait()
 
@@ -131,6 +144,7 @@ class Driver:
             self.do(Action(action="open", text=app_name))
 
     def scroll_to(self, label: str, want: str = "clickable", **kw: Any) -> UIElement:
+        """Scroll the list down until ``label`` shows and return its element; SolutionError if it never does."""
         for _ in range(self.MAX_SCROLLS):
             lay = self.phone.layout()
             if lay.scroll is None or lay.scroll.off >= lay.scroll.max_off:
@@ -164,8 +178,10 @@ def tap_text(driver: Driver, text: str) -> None:
 
 
 def effects(state: dict, kind: str) -> list[dict]:
+    """The ground-truth effects of ``kind`` in ``state``."""
     return [e for e in state["effects"] if e["kind"] == kind]
 
 
 def digits(s: str) -> str:
+    """The digits of ``s``, in order."""
     return "".join(c for c in s if c.isdigit())

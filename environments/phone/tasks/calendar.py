@@ -10,6 +10,7 @@ TITLES = ("Dentist", "Team sync", "Gym session", "Call with Mum", "Haircut", "Pi
 
 
 def events(state) -> list[dict]:
+    """The calendar's events in ``state``."""
     return state["data"]["calendar"]["events"]
 
 

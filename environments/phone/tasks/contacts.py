@@ -11,14 +11,17 @@ STREETS = ("Linden Road", "Bay Street", "Queen's Walk", "Orchard Way")
 
 
 def people(state) -> list[dict]:
+    """The contacts in ``state``."""
     return state["data"]["contacts"]["people"]
 
 
 def by_name(state, first: str, last: str) -> dict | None:
+    """The contact with this first and last name (case and spacing aside), or None."""
     return next((p for p in people(state) if norm(p["first"]) == norm(first) and norm(p["last"]) == norm(last)), None)
 
 
 def pick_person(rng, world, **where) -> dict:
+    """A random contact of ``world`` whose fields equal ``where``."""
     ps = [p for p in world["contacts"]["people"] if all(p[k] == v for k, v in where.items())]
     return rng.choice(ps)
 

@@ -12,6 +12,7 @@ REPLIES = ("Thanks, sounds good!", "I'll get back to you tomorrow.", "Yes, that 
 
 
 def mail(state) -> dict:
+    """The mail app's data in ``state``."""
     return state["data"]["mail"]
 
 

@@ -9,6 +9,7 @@ MODES = ("Transit", "Walk", "Bike")
 
 
 def maps(state) -> dict:
+    """The maps app's data in ``state``."""
     return state["data"]["maps"]
 
 

@@ -9,10 +9,12 @@ TEXTS = ("I'll be there in 10 minutes", "Can we move lunch to 1pm?", "Happy birt
 
 
 def threads(state) -> dict:
+    """The message threads in ``state``, by contact."""
     return state["data"]["messages"]["threads"]
 
 
 def sent(state, to: str, text: str) -> bool:
+    """Whether a message with ``text`` was sent to ``to``."""
     return any(m["out"] and norm(m["text"]) == norm(text) for m in threads(state).get(to, []))
 
 

@@ -9,6 +9,7 @@ PLAYLIST_NAMES = ("Road trip", "Focus", "Party mix", "Sunday", "Running", "Dinne
 
 
 def music(state) -> dict:
+    """The music app's data in ``state``."""
     return state["data"]["music"]
 
 
@@ -20,6 +21,7 @@ def _song_sample(rng, world):
 
 
 def search_song(d, p) -> None:
+    """Search for ``p["query"]`` and open ``p["song"]`` among the results."""
     d.tap("Search")
     d.fill("Search songs or artists", p["query"])
     d.tap(p["song"])

@@ -10,6 +10,7 @@ NEW = (("Call plumber", "Ask about the kitchen sink on Monday"), ("Trip ideas", 
 
 
 def notes(state) -> list[dict]:
+    """The notes in ``state``."""
     return state["data"]["notes"]["notes"]
 
 

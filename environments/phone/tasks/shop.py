@@ -9,14 +9,17 @@ NAMES = [p[0] for p in catalog.PRODUCTS]
 
 
 def shop(state) -> dict:
+    """The shop app's data in ``state``."""
     return state["data"]["shop"]
 
 
 def qty_in_cart(state, item: str) -> int:
+    """How many of ``item`` the cart holds."""
     return sum(i["qty"] for i in shop(state)["cart"] if i["item"] == item)
 
 
 def find_product(d, query: str, item: str) -> None:
+    """Search the shop for ``query`` and open ``item`` among the results."""
     d.fill("Search products", query)
     d.enter()
     d.wait_loaded()
