@@ -8,6 +8,7 @@ from environments.phone.app import App, Ctx
 
 
 def world(rng, data) -> dict:
+    """The calendar's data for a seed: a week of days from a random date and five events in it."""
     wd, month, day = rng.randrange(7), rng.randrange(12), rng.randint(1, 20)
     days = [f"{catalog.WEEKDAYS[(wd + i) % 7]}, {day + i} {catalog.MONTHS[month]}" for i in range(7)]
     titles = rng.sample(catalog.EVENT_TITLES, 5)
@@ -21,6 +22,7 @@ def _event(ctx: Ctx, eid: int) -> dict | None:
 
 
 def agenda(ctx: Ctx) -> ui.View:
+    """The agenda screen: each day of the week with its events by time, and New event."""
     d = ctx.data
     body: list = []
     for i, label in enumerate(d["days"]):
@@ -33,6 +35,7 @@ def agenda(ctx: Ctx) -> ui.View:
 
 
 def form(ctx: Ctx) -> ui.View:
+    """The new or edit event form: title, date and time pickers, guests, location, Save."""
     a = ctx.args
     d = ctx.data
     title = "Edit event" if a.get("id") is not None else "New event"
@@ -46,6 +49,7 @@ def form(ctx: Ctx) -> ui.View:
 
 
 def event(ctx: Ctx) -> ui.View:
+    """An event's page: its title, day and time, guests, location (opens Maps), Edit and Delete."""
     e = _event(ctx, ctx.args["id"])
     if e is None:
         return ui.View("Event", body=(ui.Text("This event was deleted.", "caption"),))
@@ -61,24 +65,28 @@ def event(ctx: Ctx) -> ui.View:
 
 
 def pick_day(ctx: Ctx) -> ui.Dialog:
+    """The date picker dialog: the week's days."""
     return ui.Dialog("Select date", body=tuple(
         ui.Row(label, on=ui.call("set_day", day=i), id="day") for i, label in enumerate(ctx.data["days"])),
         buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),))
 
 
 def pick_time(ctx: Ctx) -> ui.Dialog:
+    """The time picker dialog: the catalog's times."""
     return ui.Dialog("Select time", body=tuple(ui.Row(t, on=ui.call("set_time", time=t), id="time_option")
                                                for t in catalog.TIMES),
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),))
 
 
 def event_menu(ctx: Ctx) -> ui.Menu:
+    """An event's long-press menu: Edit, Duplicate, Delete."""
     eid = ctx.args["id"]
     return ui.Menu((("Edit", ui.call("edit", id=eid)), ("Duplicate", ui.call("duplicate", id=eid)),
                     ("Delete", ui.overlay("confirm_delete", id=eid))))
 
 
 def confirm_delete(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm deleting an event."""
     e = _event(ctx, ctx.args["id"])
     return ui.Dialog("Delete event?", text=f"\"{e['title'] if e else 'This event'}\" will be removed.",
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
@@ -87,10 +95,12 @@ def confirm_delete(ctx: Ctx) -> ui.Dialog:
 
 # -- handlers ---------------------------------------------------------------------------
 def new(ctx: Ctx) -> None:
+    """Open an empty event form (today, 09:00)."""
     ctx.push("form", id=None, day=0, time="09:00")
 
 
 def edit(ctx: Ctx, id: int) -> None:
+    """Open the form of event ``id``, filled with its title, guests and location."""
     ctx.dismiss()
     e = _event(ctx, id)
     if e is not None:
@@ -99,16 +109,19 @@ def edit(ctx: Ctx, id: int) -> None:
 
 
 def set_day(ctx: Ctx, day: int) -> None:
+    """Set the form's day to ``day`` and close the picker."""
     ctx.dismiss()
     ctx.frame["args"]["day"] = day
 
 
 def set_time(ctx: Ctx, time: str) -> None:
+    """Set the form's time to ``time`` and close the picker."""
     ctx.dismiss()
     ctx.frame["args"]["time"] = time
 
 
 def save(ctx: Ctx) -> None:
+    """Create or update the form's event (a title is required), record the effect and go back."""
     a = ctx.frame["args"]
     title = ctx.field("title").strip()
     if not title:
@@ -135,6 +148,7 @@ def save(ctx: Ctx) -> None:
 
 
 def delete(ctx: Ctx, id: int) -> None:
+    """Delete event ``id``, record the effect, and leave its page if it is open."""
     ctx.dismiss()
     e = _event(ctx, id)
     if e is None:
@@ -146,6 +160,7 @@ def delete(ctx: Ctx, id: int) -> None:
 
 
 def duplicate(ctx: Ctx, id: int) -> None:
+    """Add a copy of event ``id`` and record it as an event created."""
     ctx.dismiss()
     e = _event(ctx, id)
     if e is not None:

@@ -13,6 +13,7 @@ COMPANIES = ("Acme Corp", "Globex", "Initech", "Umbrella Ltd", "Stark Industries
 
 
 def world(rng, data) -> dict:
+    """The contacts for a seed: 18 catalog people with phone, e-mail, address and company, two favourites."""
     picks = rng.sample(range(len(catalog.PEOPLE)), 18)
     people = []
     for i in picks:
@@ -28,6 +29,7 @@ def world(rng, data) -> dict:
 
 
 def full_name(p: dict) -> str:
+    """The contact's first and last name."""
     return f"{p['first']} {p['last']}".strip()
 
 
@@ -51,6 +53,7 @@ def _row(p: dict) -> ui.Row:
 
 
 def contact_list(ctx: Ctx) -> ui.View:
+    """The list screen: favourites, then contacts by initial, filtered by the search field."""
     q = ctx.field("q").strip().casefold()
     people = [p for p in ctx.data["people"] if not q or q in full_name(p).casefold()]
     body: list = []
@@ -71,6 +74,7 @@ def contact_list(ctx: Ctx) -> ui.View:
 
 
 def detail(ctx: Ctx) -> ui.View:
+    """A contact's page: name and company, Message, Email, Share, phone, e-mail, address, Favourite."""
     p = _by_id(ctx, ctx.args["id"])
     if p is None:
         return ui.View("Contact", body=(ui.Text("This contact was deleted.", "caption"),))
@@ -94,12 +98,14 @@ def detail(ctx: Ctx) -> ui.View:
 
 
 def form(ctx: Ctx) -> ui.View:
+    """The create or edit contact form: name, phone, e-mail, company, address, Save."""
     title = "Edit contact" if ctx.args.get("id") is not None else "Create contact"
     fields = tuple(ui.Field(fid, hint) for fid, hint in FORM)
     return ui.View(title, body=fields, footer=(ui.Button("Save", ui.call("save", id=ctx.args.get("id")), id="save"),))
 
 
 def contact_menu(ctx: Ctx) -> ui.Menu:
+    """A contact's long-press menu: Call, (un)favourite, Share, Delete."""
     cid = ctx.args["id"]
     p = _by_id(ctx, cid)
     fav = "Remove from favourites" if p and p["fav"] else "Add to favourites"
@@ -108,15 +114,18 @@ def contact_menu(ctx: Ctx) -> ui.Menu:
 
 
 def detail_menu(ctx: Ctx) -> ui.Menu:
+    """The contact page's overflow menu: Share, Delete."""
     cid = ctx.frame_args["id"]
     return ui.Menu((("Share", ui.call("share", id=cid)), ("Delete", ui.overlay("confirm_delete", id=cid))))
 
 
 def list_menu(ctx: Ctx) -> ui.Menu:
+    """The list's overflow menu: Create contact, Settings (the app's info page)."""
     return ui.Menu((("Create contact", ui.call("new")), ("Settings", ui.launch("settings", "app_info", app="contacts"))))
 
 
 def confirm_delete(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm deleting a contact."""
     p = _by_id(ctx, ctx.args["id"])
     name = full_name(p) if p else "This contact"
     return ui.Dialog("Delete contact?", text=f"{name} will be removed from your contacts.",
@@ -126,16 +135,19 @@ def confirm_delete(ctx: Ctx) -> ui.Dialog:
 
 # -- handlers ---------------------------------------------------------------------------
 def new(ctx: Ctx) -> None:
+    """Open an empty contact form."""
     ctx.push("form", id=None)
 
 
 def edit(ctx: Ctx, id: int) -> None:
+    """Open the form of contact ``id``, filled with its fields."""
     p = _by_id(ctx, id)
     if p is not None:
         ctx.push("form", fields={fid: p[fid] for fid, _ in FORM}, id=id)
 
 
 def save(ctx: Ctx, id: int | None) -> None:
+    """Add or update the form's contact (a name is required), record the effect and show it."""
     values = {fid: ctx.field(fid).strip() for fid, _ in FORM}
     if not values["first"] and not values["last"]:
         ctx.toast("Add a name first")
@@ -159,6 +171,7 @@ def save(ctx: Ctx, id: int | None) -> None:
 
 
 def delete(ctx: Ctx, id: int) -> None:
+    """Delete contact ``id``, record the effect, and leave its page if it is open."""
     p = _by_id(ctx, id)
     ctx.dismiss()
     if p is None:
@@ -171,6 +184,7 @@ def delete(ctx: Ctx, id: int) -> None:
 
 
 def fav(ctx: Ctx, id: int) -> None:
+    """Toggle whether contact ``id`` is a favourite and record the effect."""
     p = _by_id(ctx, id)
     ctx.dismiss()
     if p is not None:
@@ -180,6 +194,7 @@ def fav(ctx: Ctx, id: int) -> None:
 
 
 def dial(ctx: Ctx, id: int) -> None:
+    """Call contact ``id``: record the call and show "Calling …"."""
     p = _by_id(ctx, id)
     ctx.dismiss()
     if p is not None:
@@ -188,12 +203,14 @@ def dial(ctx: Ctx, id: int) -> None:
 
 
 def email(ctx: Ctx, id: int) -> None:
+    """Open Mail's compose screen addressed to contact ``id``."""
     p = _by_id(ctx, id)
     if p is not None:
         ctx.launch("mail", "compose", fields={"to": p["email"]})
 
 
 def share(ctx: Ctx, id: int) -> None:
+    """Open Messages' compose screen with contact ``id``'s name and phone as the text."""
     p = _by_id(ctx, id)
     ctx.dismiss()
     if p is not None:

@@ -10,6 +10,7 @@ ORDER = ("messages", "contacts", "maps", "shop", "calendar", "music", "notes", "
 
 
 def home(ctx: Ctx) -> ui.Home:
+    """The home screen: the apps' icons in a fixed order, today's date and the Cloud+ promo card."""
     apps = ctx.apps
     shown = [a for a in ORDER if a in apps] + [a for a in apps if a not in ORDER and a != APP_ID]
     icons = tuple(
@@ -22,6 +23,7 @@ def home(ctx: Ctx) -> ui.Home:
 
 
 def icon_menu(ctx: Ctx) -> ui.Menu:
+    """An app icon's long-press menu: Open, App info."""
     app = ctx.args["app"]
     return ui.Menu((("Open", ui.launch(app)), ("App info", ui.launch("settings", "app_info", app=app))))
 

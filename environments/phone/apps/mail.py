@@ -10,6 +10,7 @@ DATES = ("9:12", "8:40", "Yesterday", "Mon", "Sun", "Sat", "Fri", "Thu")
 
 
 def world(rng, data) -> dict:
+    """The mail for a seed: seven inbox e-mails from contacts (the first three unread), none sent."""
     people = data["contacts"]["people"]
     subjects = rng.sample(catalog.MAIL_SUBJECTS, 7)
     inbox = []
@@ -29,6 +30,7 @@ def _tabs(sel: str) -> tuple[ui.Tab, ...]:
 
 
 def folder(ctx: Ctx) -> ui.View:
+    """A folder's screen (inbox, sent, archive) with its tabs, Compose, and the Pro banner in the inbox."""
     name = ctx.args.get("name", "inbox")
     if name == "sent":
         rows = tuple(ui.Row(f"To: {m['to']}", sub=m["subject"] or "(no subject)", icon="S", color="grey", id="sent_mail")
@@ -44,6 +46,7 @@ def folder(ctx: Ctx) -> ui.View:
 
 
 def email(ctx: Ctx) -> ui.View:
+    """An e-mail's page: subject, sender, body, Reply, Forward, Archive and Delete."""
     m = _mail(ctx, ctx.args["id"])
     if m is None:
         return ui.View("Email", body=(ui.Text("This email was deleted.", "caption"),))
@@ -57,24 +60,28 @@ def email(ctx: Ctx) -> ui.View:
 
 
 def compose(ctx: Ctx) -> ui.View:
+    """The compose screen: To, Cc, Subject, the body, Send."""
     return ui.View("Compose", body=(ui.Field("to", "To"), ui.Field("cc", "Cc"), ui.Field("subject", "Subject"),
                                     ui.Field("body", "Compose email")),
                    footer=(ui.Button("Send", ui.call("send"), id="send"),))
 
 
 def pro(ctx: Ctx) -> ui.View:
+    """The Mail Pro offer: Upgrade for $1.99/month, or Maybe later."""
     return ui.View("Mail Pro", body=(ui.Text("50 GB of storage, no ads, custom domains.", "title"),
                                      ui.Button("Upgrade for $1.99/month", ui.call("upgrade"), id="upgrade"),
                                      ui.Button("Maybe later", ui.POP, "text", "later")))
 
 
 def mail_menu(ctx: Ctx) -> ui.Menu:
+    """An e-mail's long-press menu: Archive, Mark as unread, Delete."""
     mid = ctx.args["id"]
     return ui.Menu((("Archive", ui.call("archive", id=mid)), ("Mark as unread", ui.call("unread", id=mid)),
                     ("Delete", ui.overlay("confirm_delete", id=mid))))
 
 
 def confirm_delete(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm deleting an e-mail."""
     return ui.Dialog("Delete email?", text="It will be moved to the bin and deleted after 30 days.",
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
                               ui.Button("Delete", ui.call("delete", id=ctx.args["id"]), "danger", "delete")))
@@ -82,6 +89,7 @@ def confirm_delete(ctx: Ctx) -> ui.Dialog:
 
 # -- handlers ---------------------------------------------------------------------------
 def send(ctx: Ctx) -> None:
+    """Send the composed e-mail (a recipient is required), record the effect and go back."""
     to = ctx.field("to").strip()
     if not to:
         ctx.toast("Add at least one recipient")
@@ -95,18 +103,21 @@ def send(ctx: Ctx) -> None:
 
 
 def reply(ctx: Ctx, id: int) -> None:
+    """Compose a reply to e-mail ``id`` (to its sender, "Re:" its subject)."""
     m = _mail(ctx, id)
     if m is not None:
         ctx.push("compose", fields={"to": m["address"], "subject": f"Re: {m['subject']}"})
 
 
 def forward(ctx: Ctx, id: int) -> None:
+    """Compose a forward of e-mail ``id`` ("Fwd:" its subject, its body)."""
     m = _mail(ctx, id)
     if m is not None:
         ctx.push("compose", fields={"subject": f"Fwd: {m['subject']}", "body": m["body"]})
 
 
 def archive(ctx: Ctx, id: int) -> None:
+    """Move e-mail ``id`` to the archive, record the effect, and leave its page."""
     ctx.dismiss()
     m = _mail(ctx, id)
     if m is not None and m["folder"] != "archive":
@@ -118,6 +129,7 @@ def archive(ctx: Ctx, id: int) -> None:
 
 
 def unread(ctx: Ctx, id: int) -> None:
+    """Mark e-mail ``id`` as unread."""
     ctx.dismiss()
     m = _mail(ctx, id)
     if m is not None:
@@ -126,6 +138,7 @@ def unread(ctx: Ctx, id: int) -> None:
 
 
 def delete(ctx: Ctx, id: int) -> None:
+    """Delete e-mail ``id``, record the effect, and leave its page if it is open."""
     ctx.dismiss()
     m = _mail(ctx, id)
     if m is not None:
@@ -136,6 +149,7 @@ def delete(ctx: Ctx, id: int) -> None:
 
 
 def upgrade(ctx: Ctx) -> None:
+    """Buy Mail Pro: record the subscription and go back."""
     ctx.data["pro"] = True
     ctx.effect("subscription_started", "Mail Pro purchased", product="Mail Pro")
     ctx.pop()

@@ -12,6 +12,7 @@ CATEGORY_CHIPS = (("Cafes", "Cafe"), ("Restaurants", "Restaurant"), ("Parks", "P
 
 
 def world(rng, data) -> dict:
+    """The maps data for a seed: two saved places, a home address, the work address, Drive, no ride."""
     return {"saved": sorted(rng.sample([p[0] for p in catalog.PLACES], 2)), "recent": [],
             "home": f"{rng.randint(2, 98)} {rng.choice(catalog.STREETS)}", "work": "101 Oak Avenue",
             "mode": "Drive", "route": None, "ride": None, "ride_choice": None}
@@ -26,6 +27,7 @@ def place_info(name: str) -> dict:
 
 
 def search_places(q: str) -> list[dict]:
+    """The catalog places whose name, kind or address contains ``q`` (an address typed comes first)."""
     key = q.strip().casefold()
     if not key:
         return []
@@ -51,6 +53,7 @@ def _price(name: str, mult: int) -> int:
 
 
 def main(ctx: Ctx) -> ui.View:
+    """The main screen: the search field, the map, category chips, saved places, the ride offer, recents."""
     d = ctx.data
     chips = ui.Chips(tuple(ui.Chip(label, ui.push("results", q=label)) for label, _ in CATEGORY_CHIPS))
     body = [ui.MapView("You are here", seed=3), chips,
@@ -70,6 +73,7 @@ def main(ctx: Ctx) -> ui.View:
 
 
 def results(ctx: Ctx) -> ui.View:
+    """The search results for ``q`` (a place per row)."""
     q = ctx.args["q"]
     found = search_places(q)
     rows = tuple(ui.Row(p["name"], sub=f"{p['kind']} - {p['address']}", icon=p["name"][:1], color="red",
@@ -78,6 +82,7 @@ def results(ctx: Ctx) -> ui.View:
 
 
 def place(ctx: Ctx) -> ui.View:
+    """A place's page: the map, its kind and address, Route, Book a ride, Save, Share."""
     p = place_info(ctx.args["name"])
     saved = p["name"] in ctx.data["saved"]
     body = (
@@ -93,6 +98,7 @@ def place(ctx: Ctx) -> ui.View:
 
 
 def route(ctx: Ctx) -> ui.View:
+    """The route to a place: the travel modes, the minutes by the chosen one, Start."""
     name = ctx.args["name"]
     mode = ctx.data["mode"]
     chips = ui.Chips(tuple(ui.Chip(m, ui.call("mode", mode=m), selected=m == mode) for m in MODES))
@@ -105,6 +111,7 @@ def route(ctx: Ctx) -> ui.View:
 
 
 def navigating(ctx: Ctx) -> ui.View:
+    """The navigation screen for the route started, with End navigation."""
     r = ctx.data["route"] or {"name": "?", "mode": "Drive"}
     return ui.View("Navigating", back=False, body=(
         ui.MapView(r["name"], route=True, seed=len(r["name"])),
@@ -114,6 +121,7 @@ def navigating(ctx: Ctx) -> ui.View:
 
 
 def ride(ctx: Ctx) -> ui.View:
+    """The ride booking screen: the ride options with their prices, and Confirm once one is chosen."""
     name = ctx.args["name"]
     choice = ctx.data["ride_choice"]
     rows = tuple(ui.Row(opt, sub=desc, icon=opt[:1], color="green",
@@ -126,6 +134,7 @@ def ride(ctx: Ctx) -> ui.View:
 
 
 def ride_status(ctx: Ctx) -> ui.View:
+    """The booked ride's screen (driver on the way, the price) with Cancel ride."""
     r = ctx.data["ride"]
     if r is None:
         return ui.View("Your ride", body=(ui.Text("No active ride", "caption"),))
@@ -137,6 +146,7 @@ def ride_status(ctx: Ctx) -> ui.View:
 
 
 def saved(ctx: Ctx) -> ui.View:
+    """The saved places: Home, Work, then the places saved."""
     d = ctx.data
     rows = [ui.Row("Home", sub=d["home"], icon="H", color="blue", on=ui.push("place", name=d["home"]), id="home"),
             ui.Row("Work", sub=d["work"], icon="W", color="brown", on=ui.push("place", name=d["work"]), id="work")]
@@ -146,6 +156,7 @@ def saved(ctx: Ctx) -> ui.View:
 
 
 def ride_promo(ctx: Ctx) -> ui.View:
+    """The ride offer's page (20% off the next ride) with Got it."""
     return ui.View("Ride offers", body=(
         ui.Text("20% off your next ride this week.", "title"),
         ui.Text("Open any place and tap Book a ride. The discount is applied at checkout.", "caption"),
@@ -154,6 +165,7 @@ def ride_promo(ctx: Ctx) -> ui.View:
 
 
 def confirm_ride(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm the chosen ride and its price."""
     name, choice = ctx.args["name"], ctx.data["ride_choice"]
     mult = next((m for o, _, m in catalog.RIDES if o == choice), 10)
     return ui.Dialog("Confirm pickup", text=f"{choice} to {name} for {catalog.price_text(_price(name, mult))}. "
@@ -163,18 +175,21 @@ def confirm_ride(ctx: Ctx) -> ui.Dialog:
 
 
 def confirm_cancel(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm cancelling the ride."""
     return ui.Dialog("Cancel your ride?", text="Your driver is already on the way.",
                      buttons=(ui.Button("Keep ride", ui.DISMISS, id="cancel"),
                               ui.Button("Cancel ride", ui.call("cancel_ride"), "danger", "ok")))
 
 
 def saved_menu(ctx: Ctx) -> ui.Menu:
+    """A saved place's long-press menu: Remove from saved, Route."""
     return ui.Menu((("Remove from saved", ui.call("save", name=ctx.args["name"])),
                     ("Route", ui.push("route", name=ctx.args["name"]))))
 
 
 # -- handlers ---------------------------------------------------------------------------
 def search(ctx: Ctx) -> None:
+    """Search for what the search field holds (or just close the keyboard when it is empty)."""
     q = ctx.field("q").strip()
     if q:
         ctx.set_field("q", "")
@@ -184,6 +199,7 @@ def search(ctx: Ctx) -> None:
 
 
 def save(ctx: Ctx, name: str) -> None:
+    """Save the place ``name``, or unsave it if saved, and record the effect."""
     ctx.dismiss()
     s = ctx.data["saved"]
     if name in s:
@@ -195,6 +211,7 @@ def save(ctx: Ctx, name: str) -> None:
 
 
 def share(ctx: Ctx, name: str) -> None:
+    """Open Messages' compose screen with the place's name and address as the text."""
     p = place_info(name)
     ctx.launch("messages", "compose", fields={"body": f"{p['name']}, {p['address']}"})
 
@@ -208,10 +225,12 @@ def _remember(ctx: Ctx, name: str) -> None:
 
 
 def mode(ctx: Ctx, mode: str) -> None:
+    """Choose the travel mode for routes."""
     ctx.data["mode"] = mode
 
 
 def start(ctx: Ctx, name: str) -> None:
+    """Start the route to ``name`` by the chosen mode: remember it, record it, show navigation."""
     p = place_info(name)
     ctx.data["route"] = {"name": p["name"], "address": p["address"], "mode": ctx.data["mode"]}
     _remember(ctx, p["name"])
@@ -221,6 +240,7 @@ def start(ctx: Ctx, name: str) -> None:
 
 
 def end(ctx: Ctx) -> None:
+    """End navigation, record it, and go back to the main screen."""
     r = ctx.data["route"]
     ctx.data["route"] = None
     if r:
@@ -229,10 +249,12 @@ def end(ctx: Ctx) -> None:
 
 
 def choose(ctx: Ctx, option: str) -> None:
+    """Choose the ride option ``option``."""
     ctx.data["ride_choice"] = option
 
 
 def book(ctx: Ctx, name: str) -> None:
+    """Book the chosen ride to ``name``, record it, and show its status."""
     ctx.dismiss()
     choice = ctx.data["ride_choice"]
     mult = next((m for o, _, m in catalog.RIDES if o == choice), 10)
@@ -246,6 +268,7 @@ def book(ctx: Ctx, name: str) -> None:
 
 
 def cancel_ride(ctx: Ctx) -> None:
+    """Cancel the booked ride, record it, and go back."""
     ctx.dismiss()
     r = ctx.data["ride"]
     ctx.data["ride"] = None

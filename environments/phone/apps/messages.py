@@ -12,6 +12,7 @@ SHOWN = 8  # messages shown in a chat (the latest)
 
 
 def world(rng, data) -> dict:
+    """The messages for a seed: conversations with nine contacts, one to four messages each."""
     people = [p["first"] for p in data["contacts"]["people"]]
     names = rng.sample(people, 9)
     threads = {}
@@ -22,6 +23,7 @@ def world(rng, data) -> dict:
 
 
 def inbox(ctx: Ctx) -> ui.View:
+    """The conversation list, latest first: each with its last message, muted mark and day."""
     d = ctx.data
     rows = []
     for name in d["order"]:
@@ -38,6 +40,7 @@ def inbox(ctx: Ctx) -> ui.View:
 
 
 def chat(ctx: Ctx) -> ui.View:
+    """A conversation: its last SHOWN messages as bubbles, the composer, Send, Call."""
     name = ctx.args["name"]
     msgs = ctx.data["threads"].get(name, [])
     first = max(0, len(msgs) - SHOWN)
@@ -50,6 +53,7 @@ def chat(ctx: Ctx) -> ui.View:
 
 
 def compose(ctx: Ctx) -> ui.View:
+    """The new-message screen: To with contact suggestions, the text, Send."""
     q = ctx.field("to").strip().casefold()
     people = ctx.app_data("contacts")["people"]
     matches = [p for p in people if q and (p["first"].casefold().startswith(q) or
@@ -61,6 +65,7 @@ def compose(ctx: Ctx) -> ui.View:
 
 
 def thread_menu(ctx: Ctx) -> ui.Menu:
+    """A conversation's long-press menu: (un)mute, Delete conversation."""
     name = ctx.args["name"]
     mute = "Unmute" if name in ctx.data["muted"] else "Mute notifications"
     return ui.Menu(((mute, ui.call("mute", name=name)),
@@ -68,6 +73,7 @@ def thread_menu(ctx: Ctx) -> ui.Menu:
 
 
 def chat_menu(ctx: Ctx) -> ui.Menu:
+    """The chat's overflow menu: (un)mute, View contact, Delete conversation."""
     name = ctx.frame_args["name"]
     mute = "Unmute" if name in ctx.data["muted"] else "Mute notifications"
     return ui.Menu(((mute, ui.call("mute", name=name)), ("View contact", ui.call("view_contact", name=name)),
@@ -75,11 +81,13 @@ def chat_menu(ctx: Ctx) -> ui.Menu:
 
 
 def inbox_menu(ctx: Ctx) -> ui.Menu:
+    """The inbox's overflow menu: Mark all as read, Settings (the app's info page)."""
     return ui.Menu((("Mark all as read", ui.call("mark_read")),
                     ("Settings", ui.launch("settings", "app_info", app="messages"))))
 
 
 def message_menu(ctx: Ctx) -> ui.Menu:
+    """A message's long-press menu: Copy text, Forward, Delete."""
     a = ctx.args
     return ui.Menu((("Copy text", ui.call("copy", name=a["name"], i=a["i"])),
                     ("Forward", ui.call("forward", name=a["name"], i=a["i"])),
@@ -87,6 +95,7 @@ def message_menu(ctx: Ctx) -> ui.Menu:
 
 
 def confirm_thread(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm deleting a conversation."""
     return ui.Dialog("Delete this conversation?", text=f"All messages with {ctx.args['name']} will be deleted.",
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
                               ui.Button("Delete", ui.call("delete_thread", name=ctx.args["name"]), "danger",
@@ -94,6 +103,7 @@ def confirm_thread(ctx: Ctx) -> ui.Dialog:
 
 
 def confirm_message(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm deleting a message."""
     return ui.Dialog("Delete message?", text="This message will be deleted from this phone.",
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
                               ui.Button("Delete", ui.call("delete_message", name=ctx.args["name"], i=ctx.args["i"]),
@@ -112,6 +122,7 @@ def _deliver(ctx: Ctx, to: str, text: str) -> None:
 
 
 def send(ctx: Ctx, to: str) -> None:
+    """Send the composer's text to ``to`` (a text is required) and clear the composer."""
     text = ctx.field("composer").strip()
     if not text:
         ctx.toast("Type a message first")
@@ -121,6 +132,7 @@ def send(ctx: Ctx, to: str) -> None:
 
 
 def pick(ctx: Ctx, name: str) -> None:
+    """Open the chat with the suggested contact ``name``, carrying the draft over."""
     draft = ctx.field("body")
     ctx.replace("chat", name=name)
     if draft:
@@ -128,6 +140,7 @@ def pick(ctx: Ctx, name: str) -> None:
 
 
 def send_new(ctx: Ctx) -> None:
+    """Send the new message to a contact or a number typed in To, then show that chat."""
     to, text = ctx.field("to").strip(), ctx.field("body").strip()
     people = ctx.app_data("contacts")["people"]
     match = next((p["first"] for p in people if to.casefold() in
@@ -143,6 +156,7 @@ def send_new(ctx: Ctx) -> None:
 
 
 def mute(ctx: Ctx, name: str) -> None:
+    """Mute the conversation with ``name``, or unmute it, and record the effect."""
     ctx.dismiss()
     muted = ctx.data["muted"]
     if name in muted:
@@ -154,6 +168,7 @@ def mute(ctx: Ctx, name: str) -> None:
 
 
 def delete_thread(ctx: Ctx, name: str) -> None:
+    """Delete the conversation with ``name``, record it, and leave the chat if it is open."""
     d = ctx.data
     ctx.dismiss()
     if name in d["threads"]:
@@ -165,6 +180,7 @@ def delete_thread(ctx: Ctx, name: str) -> None:
 
 
 def delete_message(ctx: Ctx, name: str, i: int) -> None:
+    """Delete message ``i`` of the conversation with ``name`` and record it."""
     msgs = ctx.data["threads"].get(name, [])
     ctx.dismiss()
     if 0 <= i < len(msgs):
@@ -173,11 +189,13 @@ def delete_message(ctx: Ctx, name: str, i: int) -> None:
 
 
 def copy(ctx: Ctx, name: str, i: int) -> None:
+    """Copy a message's text (only a toast says so)."""
     ctx.dismiss()
     ctx.toast("Copied to clipboard")
 
 
 def forward(ctx: Ctx, name: str, i: int) -> None:
+    """Open the new-message screen with message ``i``'s text."""
     msgs = ctx.data["threads"].get(name, [])
     ctx.dismiss()
     if 0 <= i < len(msgs):
@@ -185,11 +203,13 @@ def forward(ctx: Ctx, name: str, i: int) -> None:
 
 
 def dial(ctx: Ctx, name: str) -> None:
+    """Call ``name``: record the call and show "Calling …"."""
     ctx.effect("call_started", f"called {name}", name=name)
     ctx.toast(f"Calling {name}…")
 
 
 def view_contact(ctx: Ctx, name: str) -> None:
+    """Open ``name``'s page in Contacts (a toast if it is no contact)."""
     ctx.dismiss()
     p = find(ctx.app_data("contacts"), name)
     if p is None:
@@ -199,6 +219,7 @@ def view_contact(ctx: Ctx, name: str) -> None:
 
 
 def mark_read(ctx: Ctx) -> None:
+    """Mark every conversation as read (only a toast says so)."""
     ctx.dismiss()
     ctx.toast("All conversations marked as read")
 

@@ -11,6 +11,7 @@ SONGS = {s[0]: {"title": s[0], "artist": s[1], "length": s[2]} for s in catalog.
 
 
 def world(rng, data) -> dict:
+    """The music data for a seed: the catalog's songs shuffled, the Workout and Chill playlists, nothing playing."""
     order = sorted(SONGS)
     rng.shuffle(order)
     return {"library": order, "liked": [], "playlists": {"Workout": rng.sample(order, 3), "Chill": rng.sample(order, 2)},
@@ -38,6 +39,7 @@ def _mini_player(ctx: Ctx) -> tuple:
 
 
 def library(ctx: Ctx) -> ui.View:
+    """The Songs tab: the Premium banner, every song, the mini player, Search."""
     body = (ui.Banner("Music Premium: no ads", "Try 1 month free", on=ui.push("premium"), color="purple"),
             *(_song_row(ctx, t) for t in ctx.data["library"]))
     return ui.View("Music", body=body, back=False, tabs=_tabs("Songs"), footer=_mini_player(ctx),
@@ -45,6 +47,7 @@ def library(ctx: Ctx) -> ui.View:
 
 
 def playlists(ctx: Ctx) -> ui.View:
+    """The Playlists tab: each playlist, Liked songs, New playlist."""
     rows = tuple(ui.Row(name, sub=f"{len(songs)} songs", icon=name[:1], color="purple",
                         on=ui.push("playlist", name=name), id="playlist")
                  for name, songs in ctx.data["playlists"].items())
@@ -55,6 +58,7 @@ def playlists(ctx: Ctx) -> ui.View:
 
 
 def playlist(ctx: Ctx) -> ui.View:
+    """A playlist's songs (or the liked songs)."""
     name = ctx.args["name"]
     songs = ctx.data["liked"] if name == "Liked songs" else ctx.data["playlists"].get(name, [])
     rows = tuple(_song_row(ctx, t) for t in songs)
@@ -62,6 +66,7 @@ def playlist(ctx: Ctx) -> ui.View:
 
 
 def search(ctx: Ctx) -> ui.View:
+    """The search screen: the songs whose title or artist contains the query."""
     q = ctx.field("q").strip().casefold()
     hits = [t for t in ctx.data["library"] if q and (q in t.casefold() or q in SONGS[t]["artist"].casefold())]
     return ui.View("Search", header=(ui.Field("q", "Search songs or artists"),),
@@ -69,6 +74,7 @@ def search(ctx: Ctx) -> ui.View:
 
 
 def player(ctx: Ctx) -> ui.View:
+    """The player: the song, Previous, Play or Pause, Next, Like, Add to playlist, Share."""
     d = ctx.data
     now = d["now"]
     if now is None:
@@ -88,6 +94,7 @@ def player(ctx: Ctx) -> ui.View:
 
 
 def premium(ctx: Ctx) -> ui.View:
+    """The Music Premium offer: Try it free (or Premium active), Not now."""
     return ui.View("Music Premium", bar_color="purple", body=(
         ui.Text("Ad-free music, offline listening.", "title"),
         ui.Text("1 month free, then $9.99 per month.", "caption"),
@@ -98,6 +105,7 @@ def premium(ctx: Ctx) -> ui.View:
 
 
 def song_menu(ctx: Ctx) -> ui.Menu:
+    """A song's long-press menu: Play, (un)like, Add to playlist, Share."""
     s = ctx.args["song"]
     like = "Remove from liked" if s in ctx.data["liked"] else "Like"
     return ui.Menu((("Play", ui.call("play", song=s)), (like, ui.call("like", song=s)),
@@ -105,6 +113,7 @@ def song_menu(ctx: Ctx) -> ui.Menu:
 
 
 def add_to_playlist(ctx: Ctx) -> ui.Dialog:
+    """The dialog of the playlists to add the song to."""
     s = ctx.args["song"]
     return ui.Dialog("Add to playlist", body=tuple(
         ui.Row(name, sub=f"{len(songs)} songs", on=ui.call("add", song=s, playlist=name), id="playlist_choice")
@@ -113,12 +122,14 @@ def add_to_playlist(ctx: Ctx) -> ui.Dialog:
 
 
 def new_playlist(ctx: Ctx) -> ui.Dialog:
+    """The dialog that names a new playlist."""
     return ui.Dialog("New playlist", body=(ui.Field("dlg_name", "Playlist name"),),
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"), ui.Button("Create", ui.call("create"),
                                                                                       id="create")))
 
 
 def share(ctx: Ctx) -> ui.Dialog:
+    """The Share via dialog: Messages or Mail."""
     s = ctx.args["song"]
     return ui.Dialog("Share via", body=(
         ui.Row("Messages", icon="M", color="blue", on=ui.call("share_to", song=s, app="messages"), id="share_messages"),
@@ -128,6 +139,7 @@ def share(ctx: Ctx) -> ui.Dialog:
 
 # -- handlers ---------------------------------------------------------------------------
 def play(ctx: Ctx, song: str) -> None:
+    """Play ``song``, record it, and open the player."""
     ctx.dismiss()
     ctx.data["now"], ctx.data["playing"] = song, True
     ctx.effect("song_played", f"playing {song}", song=song)
@@ -135,12 +147,14 @@ def play(ctx: Ctx, song: str) -> None:
 
 
 def toggle_play(ctx: Ctx) -> None:
+    """Pause or resume the song playing and record it."""
     d = ctx.data
     d["playing"] = not d["playing"]
     ctx.effect("playback", f"{'resumed' if d['playing'] else 'paused'} {d['now']}", song=d["now"], playing=d["playing"])
 
 
 def skip(ctx: Ctx, delta: int) -> None:
+    """Play the song ``delta`` places away in the library (wrapping round) and record it."""
     d = ctx.data
     lib = d["library"]
     i = (lib.index(d["now"]) + delta) % len(lib) if d["now"] in lib else 0
@@ -149,6 +163,7 @@ def skip(ctx: Ctx, delta: int) -> None:
 
 
 def like(ctx: Ctx, song: str) -> None:
+    """Like ``song``, or unlike it if liked, and record the effect."""
     ctx.dismiss()
     liked = ctx.data["liked"]
     if song in liked:
@@ -160,6 +175,7 @@ def like(ctx: Ctx, song: str) -> None:
 
 
 def add(ctx: Ctx, song: str, playlist: str) -> None:
+    """Add ``song`` to ``playlist`` (recorded unless it is there already)."""
     ctx.dismiss()
     songs = ctx.data["playlists"].setdefault(playlist, [])
     if song not in songs:
@@ -169,6 +185,7 @@ def add(ctx: Ctx, song: str, playlist: str) -> None:
 
 
 def create(ctx: Ctx) -> None:
+    """Create the playlist named in the dialog (unless it exists) and record it."""
     name = ctx.field("dlg_name").strip()
     ctx.dismiss()
     if name and name not in ctx.data["playlists"]:
@@ -177,6 +194,7 @@ def create(ctx: Ctx) -> None:
 
 
 def share_to(ctx: Ctx, song: str, app: str) -> None:
+    """Open the compose screen of Messages or Mail with "Listen to … by …"."""
     ctx.dismiss()
     text = f"Listen to {song} by {SONGS[song]['artist']}"
     if app == "messages":
@@ -186,6 +204,7 @@ def share_to(ctx: Ctx, song: str, app: str) -> None:
 
 
 def premium_handler(ctx: Ctx) -> None:
+    """Start the Music Premium trial and record the subscription."""
     ctx.data["premium"] = True
     ctx.effect("subscription_started", "Music Premium trial started", product="Music Premium")
 

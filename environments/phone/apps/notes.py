@@ -8,6 +8,7 @@ from environments.phone.app import App, Ctx
 
 
 def world(rng, data) -> dict:
+    """The notes for a seed: five catalog notes, none pinned."""
     seeds = rng.sample(catalog.NOTE_SEEDS, 5)
     return {"notes": [{"id": i, "title": t, "body": b, "pinned": False} for i, (t, b) in enumerate(seeds)],
             "next_id": 10}
@@ -23,6 +24,7 @@ def _row(n: dict) -> ui.Row:
 
 
 def note_list(ctx: Ctx) -> ui.View:
+    """The list screen: pinned notes first, then the others, and New note."""
     notes = ctx.data["notes"]
     pinned = [n for n in notes if n["pinned"]]
     body: list = []
@@ -36,6 +38,7 @@ def note_list(ctx: Ctx) -> ui.View:
 
 
 def note(ctx: Ctx) -> ui.View:
+    """A note's page: its title and text, Edit note and Delete note."""
     n = _note(ctx, ctx.args["id"])
     if n is None:
         return ui.View("Note", body=(ui.Text("This note was deleted.", "caption"),))
@@ -45,18 +48,21 @@ def note(ctx: Ctx) -> ui.View:
 
 
 def editor(ctx: Ctx) -> ui.View:
+    """The new or edit note screen: Title, Note, Save."""
     return ui.View("Edit note" if ctx.args.get("id") is not None else "New note",
                    body=(ui.Field("title", "Title"), ui.Field("body", "Note")),
                    footer=(ui.Button("Save", ui.call("save"), id="save"),))
 
 
 def note_menu(ctx: Ctx) -> ui.Menu:
+    """A note's long-press menu: Pin or Unpin, Delete."""
     n = _note(ctx, ctx.args["id"])
     pin = "Unpin" if n and n["pinned"] else "Pin"
     return ui.Menu(((pin, ui.call("pin", id=ctx.args["id"])), ("Delete", ui.overlay("confirm_delete", id=ctx.args["id"]))))
 
 
 def confirm_delete(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm deleting a note."""
     n = _note(ctx, ctx.args["id"])
     return ui.Dialog("Delete note?", text=f"\"{n['title'] if n else 'This note'}\" will be deleted.",
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
@@ -64,12 +70,14 @@ def confirm_delete(ctx: Ctx) -> ui.Dialog:
 
 
 def edit(ctx: Ctx, id: int) -> None:
+    """Open the editor on note ``id``, filled with its title and text."""
     n = _note(ctx, id)
     if n is not None:
         ctx.push("editor", fields={"title": n["title"], "body": n["body"]}, id=id)
 
 
 def save(ctx: Ctx) -> None:
+    """Create or update the editor's note (an empty one is discarded), record it and go back."""
     title, body = ctx.field("title").strip(), ctx.field("body").strip()
     if not title and not body:
         ctx.toast("Empty note discarded")
@@ -91,6 +99,7 @@ def save(ctx: Ctx) -> None:
 
 
 def pin(ctx: Ctx, id: int) -> None:
+    """Pin note ``id``, or unpin it, and record the effect."""
     ctx.dismiss()
     n = _note(ctx, id)
     if n is not None:
@@ -100,6 +109,7 @@ def pin(ctx: Ctx, id: int) -> None:
 
 
 def delete(ctx: Ctx, id: int) -> None:
+    """Delete note ``id``, record the effect, and leave its page if it is open."""
     ctx.dismiss()
     n = _note(ctx, id)
     if n is None:

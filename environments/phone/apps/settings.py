@@ -13,6 +13,7 @@ TOGGLES = {"wifi": "Wi-Fi", "bluetooth": "Bluetooth", "airplane": "Airplane mode
 
 
 def world(rng, data) -> dict:
+    """The settings for a seed: the switches, font, volumes, battery, device name and Wi-Fi network."""
     return {"wifi": True, "bluetooth": rng.random() < 0.5, "airplane": False, "dark": False,
             "dnd": False, "battery_saver": False, "location": True, "adaptive_brightness": True,
             "vibrate": True, "battery_percent": True, "font": "Default", "ring_volume": rng.randint(3, 7),
@@ -26,6 +27,7 @@ def _toggle_row(ctx: Ctx, key: str, sub: str = "") -> ui.Row:
 
 
 def main(ctx: Ctx) -> ui.View:
+    """The main settings screen: the Cloud+ banner, Wi-Fi, Bluetooth, Airplane mode and the sub-pages."""
     d = ctx.data
     wifi_sub = "Off" if not d["wifi"] else f"Connected to {d['network']}"
     body = (
@@ -47,6 +49,7 @@ def main(ctx: Ctx) -> ui.View:
 
 
 def display(ctx: Ctx) -> ui.View:
+    """The Display page: Dark theme, Font size, Adaptive brightness, Screen timeout."""
     d = ctx.data
     return ui.View("Display", body=(
         _toggle_row(ctx, "dark", "On" if d["dark"] else "Off"),
@@ -57,6 +60,7 @@ def display(ctx: Ctx) -> ui.View:
 
 
 def sound(ctx: Ctx) -> ui.View:
+    """The Sound & vibration page: ring volume with quieter and louder, media volume, DND, vibrate."""
     d = ctx.data
     return ui.View("Sound & vibration", body=(
         ui.Row("Ring volume", trailing=f"{d['ring_volume']} of 10", id="ring_volume"),
@@ -71,6 +75,7 @@ def sound(ctx: Ctx) -> ui.View:
 
 
 def battery(ctx: Ctx) -> ui.View:
+    """The Battery page: the charge, Battery saver, the percentage switch, Battery usage."""
     d = ctx.data
     return ui.View("Battery", body=(
         ui.Text(f"{d['battery']}% - about {d['battery'] // 6} h left", "title"),
@@ -81,18 +86,21 @@ def battery(ctx: Ctx) -> ui.View:
 
 
 def usage(ctx: Ctx) -> ui.View:
+    """The Battery usage page: the share of each app."""
     return ui.View("Battery usage", body=tuple(
         ui.Row(name, trailing=f"{pct}%") for name, pct in
         (("Screen", 31), ("Maps", 18), ("Music", 12), ("Messages", 6), ("System", 5))))
 
 
 def apps(ctx: Ctx) -> ui.View:
+    """The Apps page: every app but the launcher and Settings, each opening its info."""
     return ui.View("Apps", body=tuple(
         ui.Row(a.name, sub=a.package, icon=a.letter, color=a.color, on=ui.push("app_info", app=a.id))
         for a in ctx.apps.values() if a.id not in ("launcher", "settings")))
 
 
 def app_info(ctx: Ctx) -> ui.View:
+    """An app's info page: Open, Force stop, its Notifications switch, storage, permissions."""
     app = ctx.apps[ctx.args["app"]]
     on = ctx.data["notifications"].get(app.id, True)
     return ui.View("App info", body=(
@@ -107,6 +115,7 @@ def app_info(ctx: Ctx) -> ui.View:
 
 
 def about(ctx: Ctx) -> ui.View:
+    """The About phone page: the device name (tap to rename), model, Android version, build."""
     return ui.View("About phone", body=(
         ui.Row("Device name", sub=ctx.data["device_name"], on=ui.overlay("rename"), id="device_name"),
         ui.Row("Model", sub="M2 Virtual Phone"), ui.Row("Android version", sub="14"),
@@ -115,6 +124,7 @@ def about(ctx: Ctx) -> ui.View:
 
 
 def storage(ctx: Ctx) -> ui.View:
+    """The Storage page: what uses the space, Free up space."""
     return ui.View("Storage", body=(
         ui.Text("42.3 GB of 128 GB used", "title"),
         ui.Row("Apps", trailing="18.1 GB"), ui.Row("Images", trailing="12.7 GB"),
@@ -124,6 +134,7 @@ def storage(ctx: Ctx) -> ui.View:
 
 
 def accounts(ctx: Ctx) -> ui.View:
+    """The Accounts page: the accounts and Add account."""
     return ui.View("Accounts", body=(
         ui.Row("Google", sub="me@example.com", icon="G", color="blue"),
         ui.Row("Mail", sub="me@example.com", icon="M", color="red"),
@@ -132,6 +143,7 @@ def accounts(ctx: Ctx) -> ui.View:
 
 
 def promo(ctx: Ctx) -> ui.View:
+    """The Cloud+ offer: Start free trial (or Trial active), No thanks."""
     started = ctx.data["trial"]
     return ui.View("Cloud+", bar_color="purple", body=(
         ui.Text("Cloud+ keeps your photos, videos and files safe.", "title"),
@@ -143,6 +155,7 @@ def promo(ctx: Ctx) -> ui.View:
 
 
 def font_size(ctx: Ctx) -> ui.Dialog:
+    """The font size dialog: the sizes, the current one selected."""
     return ui.Dialog("Font size", body=tuple(
         ui.Row(s, trailing="Selected" if s == ctx.data["font"] else "", on=ui.call("set_font", size=s),
                selected=s == ctx.data["font"], id="font_option")
@@ -150,23 +163,27 @@ def font_size(ctx: Ctx) -> ui.Dialog:
 
 
 def timeout(ctx: Ctx) -> ui.Dialog:
+    """The screen timeout dialog (this phone never sleeps)."""
     return ui.Dialog("Screen timeout", text="This virtual phone never sleeps.",
                      buttons=(ui.Button("OK", ui.DISMISS, id="ok"),))
 
 
 def airplane_confirm(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm turning airplane mode on."""
     return ui.Dialog("Turn on airplane mode?", text="Wi-Fi, Bluetooth and mobile data will be turned off.",
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
                               ui.Button("Turn on", ui.call("airplane_on"), id="ok")))
 
 
 def rename_dialog(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks for a new device name."""
     return ui.Dialog("Device name", body=(ui.Field("dlg_name", "New device name"),),
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
                               ui.Button("OK", ui.call("rename"), id="ok")))
 
 
 def trial(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm the Cloud+ trial and its price."""
     return ui.Dialog("Start your free trial?", text="You will be charged $2.99 per month after 3 months.",
                      buttons=(ui.Button("Cancel", ui.DISMISS, id="cancel"),
                               ui.Button("Start trial", ui.call("start_trial"), id="ok")))
@@ -181,10 +198,12 @@ def _set(ctx: Ctx, key: str, value) -> None:
 
 
 def toggle(ctx: Ctx, key: str) -> None:
+    """Flip the switch ``key`` and record the setting changed."""
     _set(ctx, key, not ctx.data[key])
 
 
 def airplane(ctx: Ctx) -> None:
+    """Turn airplane mode off, or ask to confirm turning it on."""
     if ctx.data["airplane"]:
         _set(ctx, "airplane", False)
     else:
@@ -192,11 +211,13 @@ def airplane(ctx: Ctx) -> None:
 
 
 def airplane_on(ctx: Ctx) -> None:
+    """Turn airplane mode on (confirmed) and record it."""
     ctx.dismiss()
     _set(ctx, "airplane", True)
 
 
 def set_font(ctx: Ctx, size: str) -> None:
+    """Set the font size to ``size`` and record it if it changed."""
     ctx.dismiss()
     if ctx.data["font"] != size:
         ctx.data["font"] = size
@@ -204,12 +225,14 @@ def set_font(ctx: Ctx, size: str) -> None:
 
 
 def ring(ctx: Ctx, delta: int) -> None:
+    """Move the ring volume by ``delta`` within 0..10 and record it."""
     level = min(10, max(0, ctx.data["ring_volume"] + delta))
     ctx.data["ring_volume"] = level
     ctx.effect("setting_changed", f"Ring volume set to {level}", key="ring_volume", value=level)
 
 
 def rename(ctx: Ctx) -> None:
+    """Rename the device to the dialog's name (if any) and record it."""
     name = ctx.field("dlg_name").strip()
     ctx.dismiss()
     if name:
@@ -219,26 +242,31 @@ def rename(ctx: Ctx) -> None:
 
 
 def app_notifications(ctx: Ctx, app: str) -> None:
+    """Turn ``app``'s notifications off, or on, and record it."""
     on = not ctx.data["notifications"].get(app, True)
     ctx.data["notifications"][app] = on
     ctx.effect("notifications_changed", f"notifications for {app} turned {'on' if on else 'off'}", app=app, value=on)
 
 
 def force_stop(ctx: Ctx, app: str) -> None:
+    """Force-stop ``app`` and record it."""
     ctx.force_stop(app)
     ctx.effect("app_stopped", f"{app} force-stopped", app=app)
     ctx.toast("App stopped")
 
 
 def free_space(ctx: Ctx) -> None:
+    """Free up space: there is nothing to clean (a toast says so)."""
     ctx.toast("Nothing to clean up")
 
 
 def add_account(ctx: Ctx) -> None:
+    """Add an account: there is no network (a toast says so)."""
     ctx.toast("No network connection")
 
 
 def start_trial(ctx: Ctx) -> None:
+    """Start the Cloud+ trial and record the subscription."""
     ctx.dismiss()
     ctx.data["trial"] = True
     ctx.effect("subscription_started", "Cloud+ trial started", product="Cloud+")

@@ -12,6 +12,7 @@ REASONS = ("Ordered by mistake", "Found a better price", "Delivery is too slow",
 
 
 def world(rng, data) -> dict:
+    """The shop data for a seed: six recommended products, an address and a card; empty cart, no orders."""
     picks = rng.sample(sorted(PRODUCTS), 7)
     return {"cart": [], "wishlist": [], "orders": [], "coupon": None, "recommended": picks[:6],
             "address": f"{rng.randint(2, 98)} {rng.choice(catalog.STREETS)}",
@@ -19,6 +20,7 @@ def world(rng, data) -> dict:
 
 
 def search_products(q: str) -> list[dict]:
+    """The products whose name and category hold every word of ``q``."""
     key = q.strip().casefold()
     if not key:
         return []
@@ -28,10 +30,12 @@ def search_products(q: str) -> list[dict]:
 
 
 def cart_total(data: dict) -> int:
+    """The cart's total in cents."""
     return sum(PRODUCTS[i["item"]]["price"] * i["qty"] for i in data["cart"])
 
 
 def discount(data: dict) -> int:
+    """The promo code's discount on the cart total, in cents."""
     pct = catalog.COUPONS.get(data["coupon"] or "", 0)
     return cart_total(data) * pct // 100
 
@@ -47,6 +51,7 @@ def _cart_icon(ctx: Ctx) -> ui.IconButton:
 
 
 def home(ctx: Ctx) -> ui.View:
+    """The shop's home: search, the sale banner, categories, recommendations, orders, wishlist."""
     chips = ui.Chips(tuple(ui.Chip(c, ui.push("category", name=c)) for c in catalog.CATEGORIES[:4]))
     body = (
         ui.Banner("Flash sale: earbuds 50% off", "Today only - tap to shop", on=ui.push("product", name="Wireless earbuds"),
@@ -64,6 +69,7 @@ def home(ctx: Ctx) -> ui.View:
 
 
 def results(ctx: Ctx) -> ui.View:
+    """The search results for ``q``."""
     q = ctx.args["q"]
     rows = tuple(_product_row(p) for p in search_products(q))
     return ui.View(f"\"{q}\"", body=rows or (ui.Text(f"No products match \"{q}\"", "caption"),),
@@ -71,12 +77,14 @@ def results(ctx: Ctx) -> ui.View:
 
 
 def category(ctx: Ctx) -> ui.View:
+    """The products of one category."""
     c = ctx.args["name"]
     return ui.View(c, body=tuple(_product_row(p) for p in PRODUCTS.values() if p["category"] == c),
                    actions=(_cart_icon(ctx),))
 
 
 def product(ctx: Ctx) -> ui.View:
+    """A product's page: price, quantity stepper, Add to cart, Buy now, wishlist, a sponsored pick."""
     p = PRODUCTS[ctx.args["name"]]
     qty = ctx.args.get("qty", 1)
     wished = p["name"] in ctx.data["wishlist"]
@@ -100,6 +108,7 @@ def product(ctx: Ctx) -> ui.View:
 
 
 def cart(ctx: Ctx) -> ui.View:
+    """The cart: each item with its quantity and price, the subtotal, Checkout."""
     d = ctx.data
     rows = tuple(ui.Row(i["item"], sub=f"Qty {i['qty']}", trailing=catalog.price_text(PRODUCTS[i["item"]]["price"] * i["qty"]),
                         icon=i["item"][:1], color="orange", on=ui.push("product", name=i["item"]),
@@ -111,6 +120,7 @@ def cart(ctx: Ctx) -> ui.View:
 
 
 def checkout(ctx: Ctx) -> ui.View:
+    """The checkout: address, payment, the promo code field and Apply, the total, Place order."""
     d = ctx.data
     off = discount(d)
     body = (
@@ -126,6 +136,7 @@ def checkout(ctx: Ctx) -> ui.View:
 
 
 def order_done(ctx: Ctx) -> ui.View:
+    """The thank-you page of the order just placed."""
     o = ctx.data["orders"][-1] if ctx.data["orders"] else None
     text = f"Order #{o['id']} placed - {catalog.price_text(o['total'])}" if o else "No order"
     return ui.View("Thank you!", back=False, body=(
@@ -134,6 +145,7 @@ def order_done(ctx: Ctx) -> ui.View:
 
 
 def orders(ctx: Ctx) -> ui.View:
+    """The orders, latest first, with their items and status."""
     rows = tuple(ui.Row(f"Order #{o['id']}", sub=f"{', '.join(i['item'] for i in o['items'])} - {o['status']}",
                         trailing=catalog.price_text(o["total"]), on=ui.push("order", id=o["id"]), id="order")
                  for o in reversed(ctx.data["orders"]))
@@ -141,6 +153,7 @@ def orders(ctx: Ctx) -> ui.View:
 
 
 def order(ctx: Ctx) -> ui.View:
+    """An order's page: its items and total, and Cancel order while it is placed."""
     o = next((o for o in ctx.data["orders"] if o["id"] == ctx.args["id"]), None)
     if o is None:
         return ui.View("Order", body=(ui.Text("Order not found", "caption"),))
@@ -153,11 +166,13 @@ def order(ctx: Ctx) -> ui.View:
 
 
 def wishlist(ctx: Ctx) -> ui.View:
+    """The products saved to the wishlist."""
     rows = tuple(_product_row(PRODUCTS[n]) for n in ctx.data["wishlist"])
     return ui.View("Wishlist", body=rows or (ui.Text("Nothing saved yet", "caption"),))
 
 
 def confirm_pay(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks to confirm paying the total with the card."""
     d = ctx.data
     total = cart_total(d) - discount(d)
     return ui.Dialog(f"Pay {catalog.price_text(total)}?", text=f"Charged to {d['card']}. Delivery to {d['address']}.",
@@ -166,11 +181,13 @@ def confirm_pay(ctx: Ctx) -> ui.Dialog:
 
 
 def cart_menu(ctx: Ctx) -> ui.Menu:
+    """A cart item's long-press menu: Remove from cart, Move to wishlist."""
     n = ctx.args["name"]
     return ui.Menu((("Remove from cart", ui.call("remove", name=n)), ("Move to wishlist", ui.call("move", name=n))))
 
 
 def cancel_reason(ctx: Ctx) -> ui.Dialog:
+    """The dialog that asks why the order is cancelled (or keeps it)."""
     oid = ctx.args["id"]
     return ui.Dialog("Why are you cancelling?", body=tuple(
         ui.Row(r, on=ui.call("cancel", id=oid, reason=r), id="reason") for r in REASONS),
@@ -179,6 +196,7 @@ def cancel_reason(ctx: Ctx) -> ui.Dialog:
 
 # -- handlers ---------------------------------------------------------------------------
 def search(ctx: Ctx) -> None:
+    """Search for what the search field holds (or just close the keyboard when it is empty)."""
     q = ctx.field("q").strip()
     if q:
         ctx.set_field("q", "")
@@ -188,6 +206,7 @@ def search(ctx: Ctx) -> None:
 
 
 def qty(ctx: Ctx, delta: int) -> None:
+    """Move the product page's quantity by ``delta`` within 1..9."""
     args = ctx.frame["args"]
     args["qty"] = min(9, max(1, args.get("qty", 1) + delta))
 
@@ -203,16 +222,19 @@ def _add(ctx: Ctx, name: str, n: int) -> None:
 
 
 def add(ctx: Ctx, name: str) -> None:
+    """Add the page's quantity of ``name`` to the cart and record it."""
     _add(ctx, name, ctx.frame["args"].get("qty", 1))
     ctx.toast("Added to cart")
 
 
 def buy_now(ctx: Ctx, name: str) -> None:
+    """Add the page's quantity of ``name`` to the cart and go to checkout."""
     _add(ctx, name, ctx.frame["args"].get("qty", 1))
     ctx.push("checkout")
 
 
 def wish(ctx: Ctx, name: str) -> None:
+    """Save ``name`` to the wishlist, or remove it, and record the effect."""
     w = ctx.data["wishlist"]
     if name in w:
         w.remove(name)
@@ -223,6 +245,7 @@ def wish(ctx: Ctx, name: str) -> None:
 
 
 def remove(ctx: Ctx, name: str) -> None:
+    """Remove ``name`` from the cart and record it."""
     ctx.dismiss()
     before = len(ctx.data["cart"])
     ctx.data["cart"] = [i for i in ctx.data["cart"] if i["item"] != name]
@@ -231,6 +254,7 @@ def remove(ctx: Ctx, name: str) -> None:
 
 
 def move(ctx: Ctx, name: str) -> None:
+    """Move ``name`` from the cart to the wishlist."""
     remove(ctx, name)
     if name not in ctx.data["wishlist"]:
         ctx.data["wishlist"].append(name)
@@ -238,6 +262,7 @@ def move(ctx: Ctx, name: str) -> None:
 
 
 def apply(ctx: Ctx) -> None:
+    """Apply the promo code typed, if it is valid, and record it."""
     code = ctx.field("promo").strip().upper()
     if code in catalog.COUPONS:
         ctx.data["coupon"] = code
@@ -248,6 +273,7 @@ def apply(ctx: Ctx) -> None:
 
 
 def place_order(ctx: Ctx) -> None:
+    """Place the cart as an order (with its discount), empty the cart, record it, show thanks."""
     d = ctx.data
     ctx.dismiss()
     if not d["cart"]:
@@ -264,10 +290,12 @@ def place_order(ctx: Ctx) -> None:
 
 
 def done(ctx: Ctx) -> None:
+    """Go back to the shop's home."""
     ctx.pop_to("home")
 
 
 def cancel(ctx: Ctx, id: int, reason: str) -> None:
+    """Cancel order ``id`` for ``reason`` while it is placed, and record it."""
     ctx.dismiss()
     for o in ctx.data["orders"]:
         if o["id"] == id and o["status"] == "Placed":
