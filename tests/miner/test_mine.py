@@ -65,10 +65,13 @@ def test_golden_trees(mined):
     tasks have none (measured): the smallest gap between the UCT values of the chosen child and
     the next is 0.022, between the InferAgent's or the OrchestraAgent's best option and the next
     0.025; the ties there are exact ones between options with the same features (two taps on
-    'Wi-Fi'), which score the same on any CPU (``ResidualScorer`` scores each row on its own);
-    the process judgment's logits are at least 0.054 from the sign that names it valid.  Every
-    decision stays the same with every embedding perturbed by 1e-2 relative, 10^5 times what a
-    kernel changes (test_golden_trees_under_other_cpu_kernels runs it under other kernels)."""
+    'Wi-Fi'), which score the same on any CPU (``features.row_sums``: each row on its own, so
+    also the JudgeAgent's "was it the best option" compares a score with itself); the process
+    judgment's logits are at least 0.054 from the sign that names it valid, and the three terms
+    its rationale names are at least 3.5e-3 apart, and from the fourth (their printed digits are
+    6e-5 or more from a rounding boundary, and compared to one unit of the last digit anyway).
+    Every decision stays the same with every embedding perturbed by 1e-2 relative, 10^5 times
+    what a kernel changes; test_golden_trees_under_other_cpu_kernels mines under other kernels."""
     store_dir, _ = mined
     with Store.open(store_dir) as store:
         got = canonical_trees(store)
