@@ -54,6 +54,7 @@ class Split:
         return cls(tuple(names), tuple(fracs))
 
     def assign(self, key: str, seed: int) -> str:
+        """The split of ``key``: a seeded hash of it, placed along the cumulative fractions."""
         u = int(hashlib.sha256(f"{seed}\x00{key}".encode()).hexdigest()[:16], 16) / float(1 << 64)
         acc = 0.0
         for name, f in zip(self.names, self.fractions):
@@ -63,6 +64,7 @@ class Split:
         return self.names[-1]
 
     def spec(self) -> str:
+        """The split as its command-line spec ("train=0.9,test=0.1")."""
         return ",".join(f"{n}={f:g}" for n, f in zip(self.names, self.fractions))
 
 
