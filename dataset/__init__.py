@@ -6,9 +6,9 @@ files atomically (:mod:`~dataset.writer`), the formats (:mod:`~dataset.formats`)
 
 from __future__ import annotations
 
+from dataset.from_log import REJECT_BELOW, element_hit, read_trajectories
 from dataset.model import Branch, ScreenRecord, Trajectory, TrajectoryStep
 from dataset.options import ExportError, ExportOptions, Split
-from dataset.from_log import REJECT_BELOW, element_hit, read_trajectories
 
 __all__ = ["Branch", "ExportError", "ExportOptions", "REJECT_BELOW", "ScreenRecord", "Split",
            "Trajectory", "TrajectoryStep", "element_hit", "read_trajectories"]

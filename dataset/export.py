@@ -15,13 +15,14 @@ import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
-from m2store import Store
-from dataset import formats
-from dataset.options import ExportError, ExportOptions, Split
+from dataset import card, formats
 from dataset.from_log import read_trajectories
+from dataset.model import Trajectory
+from dataset.options import ExportError, ExportOptions, Split
 from dataset.writer import DatasetWriter
+from m2store import Store
 
 FORMAT_VERSION = 1
 
@@ -40,8 +41,13 @@ class ExportReport:
         return dict(self.__dict__)
 
 
-def export(store: Store, fmt: str, out: str | os.PathLike[str], opts: ExportOptions = ExportOptions()) -> ExportReport:
-    """Write the selected trajectories of ``store`` as ``fmt`` into the directory ``out``."""
+def export(store: Store, fmt: str, out: str | os.PathLike[str], opts: ExportOptions = ExportOptions(), *,
+           quality: Callable[[list[Trajectory]], card.Quality | None] | None = None,
+           cost: Callable[[list[str]], tuple[float, str] | None] | None = None) -> ExportReport:
+    """Write the selected trajectories of ``store`` as ``fmt`` into the directory ``out``, with
+    ``manifest.json`` and the dataset card ``README.md`` (:mod:`dataset.card`).  ``quality``
+    measures the trajectories against ground truth and ``cost`` prices the trees they come
+    from (amount, currency), for the card (the layers above this one know how; None: the card says so)."""
     if fmt not in formats.FORMATS:
         raise ExportError(f"unknown format {fmt!r}; choose one of {', '.join(formats.FORMATS)}")
     spec = formats.FORMATS[fmt]
@@ -53,6 +59,11 @@ def export(store: Store, fmt: str, out: str | os.PathLike[str], opts: ExportOpti
     writer = DatasetWriter(store, Path(out), link=opts.link, force=opts.force)
     try:
         records = {name: n for name, n in spec.write(trajs, writer, opts).items() if n}
+        tree_ids = sorted({t.tree_id for t in trajs})
+        writer.text("README.md", card.render(fmt, trajs, records, writer.images(), store, opts,
+                                             quality(trajs) if quality is not None and trajs else None,
+                                             cost(tree_ids) if cost is not None and trajs else None,
+                                             writer.notes))
         report = ExportReport(format=fmt, out=str(out), trajectories=len(trajs), records=records,
                               files=sorted(writer.files + ["manifest.json"]), last_seq=store.last_seq,
                               empty=sorted(writer.empty))
@@ -62,7 +73,7 @@ def export(store: Store, fmt: str, out: str | os.PathLike[str], opts: ExportOpti
             "store_last_seq": store.last_seq, "split": opts.split.spec() if opts.split else None,
             "split_by": opts.split_by, "seed": opts.seed, "include_recycled": opts.include_recycled,
             "trees": list(opts.trees), "apps": list(opts.apps), "since": opts.since, "terminate": opts.terminate,
-            "min_pixels": opts.min_pixels, "max_pixels": opts.max_pixels,
+            "min_pixels": opts.min_pixels, "max_pixels": opts.max_pixels, **writer.notes,
         })
         writer.commit()
     except BaseException:

@@ -132,7 +132,7 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
     query = f"""
         SELECT t.tree_id, t.node_id, t.source, t.intent, t.path, t.actions, t.descriptions, t.observations,
                p.task ->> '$.app', p.task ->> '$.task_id', p.task ->> '$.template',
-               TRY_CAST(p.task ->> '$.length' AS INTEGER)
+               TRY_CAST(p.task ->> '$.length' AS INTEGER), p.intent
         FROM trajectories t LEFT JOIN proj_trees p USING (tree_id) {join_since}
         WHERE {' AND '.join(where)}
         ORDER BY t.tree_id, t.node_id, t.source, t.intent"""
@@ -144,7 +144,7 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
     recycled_seen: dict[tuple[str, int], int] = {}
     out = []
     for (tree_id, node_id, source, intent, path, actions, descriptions, observations,
-         app, task_id, template, task_length) in rows:
+         app, task_id, template, task_length, tree_intent) in rows:
         path = [int(p) for p in path]
         acts = [action_from_json(_json(a)) for a in actions]  # the views' JSON, typed once
         obs = [ScreenRecord.from_ref(_json(o)) for o in observations]
@@ -177,9 +177,15 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
                               description="the task is complete", thought="", element=None, closing=True))
         split_key = tree_id if opts.split_by == "tree" else tid
         split = opts.split.assign(split_key, opts.seed) if opts.split else DEFAULT_SPLIT_NAME
+        recycled_from = None
+        if source != "mined":  # another task than the tree's: its template and reference length are not this one's
+            recycled_from = {"tree_id": tree_id, "node_id": int(node_id), "tree_intent": tree_intent,
+                             "task_id": task_id, "template": template, "task_length": task_length}
+            task_id = template = task_length = None
         out.append(Trajectory(id=tid, tree_id=tree_id, node_id=int(node_id), source=source, intent=intent or "",
                               app=app, task_id=task_id, template=template, task_length=task_length,
-                              path=tuple(path), steps=tuple(steps), final=final, split=split))
+                              path=tuple(path), steps=tuple(steps), final=final, split=split,
+                              recycled_from=recycled_from))
     return out
 
 

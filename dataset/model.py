@@ -72,6 +72,12 @@ class Trajectory:
     steps: tuple[TrajectoryStep, ...]
     final: ScreenRecord
     split: str
+    # a recycled trajectory's origin: the tree and node its path comes from, the intent the tree
+    # was mined for, its task and template (its own task_id, template and task_length are None:
+    # it is another task than the tree's)
+    recycled_from: dict[str, Any] | None = None
+    success: bool = True  # the JudgeAgent judged its last screen a success (mined) or the recycler verified it
+
 
     @property
     def width(self) -> int:

@@ -15,7 +15,6 @@ from typing import Any
 
 from m2core.errors import UsageError
 
-
 _SPLIT_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 
 

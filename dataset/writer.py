@@ -13,9 +13,9 @@ from typing import Any, Iterable, Sequence
 
 import orjson
 
-from m2store import Store
 from dataset.model import ScreenRecord, Trajectory
 from dataset.options import DEFAULT_SPLIT_NAME, ExportError, ExportOptions
+from m2store import Store
 
 
 class DatasetWriter:
@@ -26,12 +26,14 @@ class DatasetWriter:
         if self.out.exists() and not self.out.is_dir():
             raise ExportError(f"{self.out} is a file; give a directory to export into")
         if self.out.exists() and any(self.out.iterdir()) and not force:
-            raise ExportError(f"{self.out} already exists and is not empty; choose a new directory or pass --force to replace it")
+            raise ExportError(f"{self.out} already exists and is not empty; choose a new directory or pass --force "
+                              "to replace it")
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=self.out.parent))
         self._written: dict[str, str] = {}
         self.files: list[str] = []
         self.empty: list[str] = []  # files of empty splits, not written
+        self.notes: dict[str, Any] = {}  # what a format says of its export (the manifest and the card show it)
 
     # blobs under their sha256 names: identical across exports, shared by steps
     def blob(self, digest: str, folder: str, ext: str) -> str:
@@ -76,6 +78,15 @@ class DatasetWriter:
             return 0
         self.files.append(name)
         return n
+
+    def images(self) -> int:
+        """How many screenshots the export holds so far."""
+        return sum(1 for rel in self._written if rel.startswith("images/"))
+
+    def text(self, name: str, text: str) -> None:
+        """A text file (the dataset card)."""
+        (self.tmp / name).write_text(text, encoding="utf-8", newline="\n")
+        self.files.append(name)
 
     def json(self, name: str, obj: Any) -> None:
         path = self.tmp / name

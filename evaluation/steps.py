@@ -184,13 +184,19 @@ def _gold_native(rec: dict[str, Any]) -> list[GoldStep]:
     return out
 
 
+def _episode_key(rec: dict[str, Any]) -> str:
+    """The id predictions name an episode by: m2's trajectory id where the export kept it
+    (``m2_id``; AndroidControl's own ``episode_id`` is a number), else the episode id."""
+    return str(rec.get("m2_id") or rec["episode_id"])
+
+
 def _gold_androidcontrol(rec: dict[str, Any], base: Path) -> list[GoldStep]:
     out = []
     trees = rec.get("accessibility_trees") or []
     for i, a in enumerate(rec["actions"]):
         kind = a.get("action_type")
         w, h = int(rec["screenshot_widths"][i]), int(rec["screenshot_heights"][i])
-        common = dict(episode=str(rec["episode_id"]), step=i, width=w, height=h)
+        common = dict(episode=_episode_key(rec), step=i, width=w, height=h)
         if kind in ("click", "long_press"):
             pt = (int(a["x"]), int(a["y"]))
             box = None
@@ -248,7 +254,7 @@ def load_gold(path: str | Path) -> dict[str, list[GoldStep]]:
             if steps:
                 out[steps[0].episode] = steps
             else:
-                out[str(rec.get("id", rec.get("episode_id")))] = []
+                out[str(rec["id"]) if "id" in rec else _episode_key(rec)] = []
     return out
 
 

@@ -12,8 +12,8 @@
   dropped, so a judge cannot learn "a swipe is invalid" from the mix;
 * split 9:1 into ``train.jsonl`` / ``test.jsonl`` by tree unless ``--split`` says otherwise.
 
-Record: ``id``, ``tree_id``, ``node_id``, ``label``, ``action_type``, ``kind``
-(``positive`` | ``failed`` | ``low_reward``), ``reward`` (the miner's), ``messages`` (system,
+Record: ``id``, ``tree_id``, ``node_id``, ``source``, ``success`` (a positive), ``label``,
+``action_type``, ``kind`` (``positive`` | ``failed`` | ``low_reward``), ``reward`` (the miner's), ``messages`` (system,
 user with ``<image>`` + the process prompt of ``m2core/prompts/process.txt``, assistant =
 the label) and ``images`` — ms-swift's layout, the same prompt the JudgeAgent is asked.
 """
@@ -24,11 +24,11 @@ import hashlib
 from dataclasses import replace
 from typing import Any, Sequence
 
+from dataset.formats import prompting
+from dataset.formats.prompting import IMAGE_TAG
 from dataset.model import Trajectory, TrajectoryStep
 from dataset.options import ExportOptions
 from dataset.writer import DatasetWriter, by_split
-from dataset.formats import prompting
-from dataset.formats.prompting import IMAGE_TAG
 
 LABELS = ("valid", "invalid")
 
@@ -36,7 +36,8 @@ LABELS = ("valid", "invalid")
 def _sample(t: Trajectory, sid: str, node_id: int | None, steps: Sequence[TrajectoryStep], screen: Any, label: str,
             kind: str, reward: float | None, writer: DatasetWriter, opts: ExportOptions) -> dict[str, Any]:
     system, user = prompting.process_prompt(t.intent, steps, opts)
-    return {"id": sid, "tree_id": t.tree_id, "node_id": node_id, "label": label,
+    return {"id": sid, "tree_id": t.tree_id, "node_id": node_id, "source": t.source, "success": label == "valid",
+            "label": label,
             "action_type": steps[-1].action.action, "kind": kind, "reward": reward,
             "messages": [{"role": "system", "content": system},
                          {"role": "user", "content": IMAGE_TAG + user},

@@ -2,9 +2,9 @@
 
 ``<split>.jsonl`` (``data.jsonl`` without ``--split``), records ordered by tree and node id::
 
-    {"id": "t-…:7", "source": "mined", "tree_id": "t-…", "node_id": 7, "path": [0, 1, 4, 7],
+    {"id": "t-…:7", "source": "mined", "success": true, "tree_id": "t-…", "node_id": 7, "path": [0, 1, 4, 7],
      "intent": "...", "app": "notes", "task_id": "notes.pin_note#s2", "template": "notes.pin_note",
-     "task_length": 3, "width": 1080, "height": 2400, "length": 3,
+     "task_length": 3, "recycled_from": null, "width": 1080, "height": 2400, "length": 3,
      "steps": [{"step": 0, "node_id": 1, "screenshot": "images/<sha256>.jpg", "ui": "ui/<sha256>.xml",
                 "ui_hash": "...", "foreground_app": "...", "width": 1080, "height": 2400,
                 "action": {"action": "click", "coordinate": [405, 1035]},   # mobile_use, device pixels
@@ -16,7 +16,10 @@
 
 ``length`` counts the executed actions; the closing ``terminate`` (on the screen the judge
 found successful; ``--no-terminate`` leaves it out) is marked ``"closing": true``.
-This is also the gold format of ``m2 eval steps``.
+A recycled row (``source = "recycled"``) has null ``task_id``, ``template`` and
+``task_length`` (it is another task than its tree's) and says where it comes from in
+``recycled_from`` (``tree_id``, ``node_id``, ``tree_intent``, ``task_id``, ``template``,
+``task_length`` of the tree).  This is also the gold format of ``m2 eval steps``.
 """
 
 from __future__ import annotations
@@ -41,10 +44,10 @@ def record(t: Trajectory, writer: DatasetWriter) -> dict[str, Any]:
         if st.closing:
             d["closing"] = True
         steps.append(d)
-    return {"id": t.id, "source": t.source, "tree_id": t.tree_id, "node_id": t.node_id, "path": list(t.path),
-            "intent": t.intent, "app": t.app, "task_id": t.task_id, "template": t.template,
-            "task_length": t.task_length, "width": t.width, "height": t.height, "length": len(t.actions),
-            "steps": steps, "final": screen(t.final, writer)}
+    return {"id": t.id, "source": t.source, "success": t.success, "tree_id": t.tree_id, "node_id": t.node_id,
+            "path": list(t.path), "intent": t.intent, "app": t.app, "task_id": t.task_id, "template": t.template,
+            "task_length": t.task_length, "recycled_from": t.recycled_from, "width": t.width, "height": t.height,
+            "length": len(t.actions), "steps": steps, "final": screen(t.final, writer)}
 
 
 def write(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> dict[str, int]:

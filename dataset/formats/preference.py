@@ -13,11 +13,11 @@ from __future__ import annotations
 
 from typing import Any, Iterator, Sequence
 
+from dataset.formats import prompting
+from dataset.formats.sft import step_id, step_key, trl_answer, trl_prompt
 from dataset.model import Trajectory
 from dataset.options import ExportOptions
 from dataset.writer import DatasetWriter, by_split
-from dataset.formats import prompting
-from dataset.formats.sft import step_id, step_key, trl_answer, trl_prompt
 
 
 def pairs(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> Iterator[dict[str, Any]]:
@@ -31,10 +31,11 @@ def pairs(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOption
             system, user, chosen = prompting.step_prompt(t, i, opts)
             image = writer.screenshot(step.screen)
             for j, b in enumerate(step.wrong):
-                rejected = prompting.branch_answer(b, step.screen, opts)
+                rejected = prompting.branch_answer(b, step.screen, opts, t.intent)
                 if not rejected.strip() or rejected == chosen:
                     continue
-                yield {"id": f"{step_id(t, i)}:{j}", "system": system, "user": user, "chosen": chosen,
+                yield {"id": f"{step_id(t, i)}:{j}", "source": t.source, "system": system, "user": user,
+                       "chosen": chosen,
                        "rejected": rejected, "image": image, "kind": b.kind}
 
 
@@ -43,7 +44,8 @@ def write_trl_dpo(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: Expo
     for split, ts in by_split(trajs, opts).items():
         name = f"{split}.jsonl"
         records[name] = writer.jsonl(name, (
-            {"id": p["id"], "prompt": trl_prompt(p["system"], p["user"]), "chosen": trl_answer(p["chosen"]),
+            {"id": p["id"], "source": p["source"], "success": True,  # the chosen answer is a success path's step
+             "prompt": trl_prompt(p["system"], p["user"]), "chosen": trl_answer(p["chosen"]),
              "rejected": trl_answer(p["rejected"]), "images": [p["image"]], "rejected_kind": p["kind"]}
             for p in pairs(ts, writer, opts)))
     return records

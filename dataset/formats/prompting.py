@@ -6,8 +6,9 @@ The system prompt, the user text and the coordinate space are those of
 model sees (:func:`m2agents.qwen.model_size` of the device size within the model's
 ``min_pixels``/``max_pixels``), the history is "Step 1: {...}; ..." in model pixels, and the
 only image is the current screenshot, placed before the text.  The answer is what the
-prompt asks for: a ``Thought:`` line (where the candidate recorded one), an ``Action:``
-line (the action's description) and one ``<tool_call>`` in model pixels.
+prompt asks for: a ``Thought:`` line (the candidate's; where it recorded none, one written
+from the intent and the step, so that every target answers as the prompt asks), an
+``Action:`` line (the action's description) and one ``<tool_call>`` in model pixels.
 
 Train with the same image limits you export with (``--max-pixels``; LLaMA-Factory's
 ``image_max_pixels``, ms-swift's ``MAX_PIXELS``, the processor's ``max_pixels`` in TRL).
@@ -72,14 +73,24 @@ def tool_call(action: Action, width: int, height: int, opts: Any) -> str:
     return a.to_tool_call()
 
 
-def answer(action: Action, description: str, thought: str, width: int, height: int, opts: Any) -> str:
-    lines = []
-    if thought.strip():
-        lines.append("Thought: " + " ".join(thought.split()))
-    desc = description.strip() or action.describe()
-    lines.append("Action: " + " ".join(desc.split()))
-    lines.append(tool_call(action, width, height, opts))
-    return "\n".join(lines)
+def written_thought(intent: str, description: str, closing: bool = False) -> str:
+    """The Thought line of a step whose candidate recorded none (a recycled step, the closing
+    terminate, a backend that gives no reasoning): the intent and the step, in words, so that
+    every target answers the prompt's "Thought: ..." as the prompt asks."""
+    goal = " ".join(intent.split()).rstrip(".")
+    if closing:
+        return f'The screen shows that "{goal}" is done, so the task is complete.'
+    step = " ".join(description.split()).rstrip(".")
+    return f'To get on with "{goal}", the next step is to {step}.'
+
+
+def answer(action: Action, description: str, thought: str, width: int, height: int, opts: Any,
+           intent: str = "", closing: bool = False) -> str:
+    """The InferAgent's answer: ``Thought:`` (the candidate's, or one written from the intent and
+    the step: :func:`written_thought`), ``Action:`` (the description) and the tool call."""
+    desc = " ".join((description.strip() or action.describe()).split())
+    said = " ".join(thought.split()) or written_thought(intent, desc, closing)
+    return "\n".join(["Thought: " + said, "Action: " + desc, tool_call(action, width, height, opts)])
 
 
 def step_prompt(traj: Any, i: int, opts: Any) -> tuple[str, str, str]:
@@ -89,14 +100,15 @@ def step_prompt(traj: Any, i: int, opts: Any) -> tuple[str, str, str]:
     mw, mh = model_size(step.screen.width, step.screen.height, lo, hi)
     system = system_prompt(mw, mh)
     user = user_text(traj.intent, traj.steps[:i], opts)
-    return system, user, answer(step.action, step.description, step.thought, step.screen.width, step.screen.height, opts)
+    return system, user, answer(step.action, step.description, step.thought, step.screen.width, step.screen.height,
+                                opts, traj.intent, step.closing)
 
 
-def branch_answer(branch: Any, screen: Any, opts: Any) -> str:
+def branch_answer(branch: Any, screen: Any, opts: Any, intent: str = "") -> str:
     """A wrong branch as the InferAgent would have answered it (its raw text if it did not parse)."""
     if branch.action is None:
         return branch.raw
-    return answer(branch.action, branch.description, branch.thought, screen.width, screen.height, opts)
+    return answer(branch.action, branch.description, branch.thought, screen.width, screen.height, opts, intent)
 
 
 def process_prompt(intent: str, steps: Sequence[Any], opts: Any) -> tuple[str, str]:
@@ -105,4 +117,4 @@ def process_prompt(intent: str, steps: Sequence[Any], opts: Any) -> tuple[str, s
 
 
 __all__ = ["IMAGE_TAG", "answer", "branch_answer", "history", "model_size", "process_prompt", "step_prompt",
-           "system_prompt", "tool_call", "user_text"]
+           "system_prompt", "tool_call", "user_text", "written_thought"]

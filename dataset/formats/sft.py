@@ -35,7 +35,8 @@ def samples(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOpti
                 continue
             seen.add(key)
             system, user, answer = prompting.step_prompt(t, i, opts)
-            yield {"id": step_id(t, i), "trajectory": t.id, "step": i, "image": writer.screenshot(step.screen),
+            yield {"id": step_id(t, i), "trajectory": t.id, "source": t.source, "success": t.success, "step": i,
+                   "image": writer.screenshot(step.screen),
                    "system": system, "user": user, "answer": answer, "action_type": step.action.action}
 
 
@@ -56,7 +57,7 @@ def write_llamafactory(trajs: Sequence[Trajectory], writer: DatasetWriter, opts:
     records: dict[str, int] = {}
     info: dict[str, Any] = {}
     for split, ts in by_split(trajs, opts).items():
-        rows = [{"id": s["id"], "system": s["system"],
+        rows = [{"id": s["id"], "source": s["source"], "success": s["success"], "system": s["system"],
                  "conversations": [{"from": "human", "value": IMAGE_TAG + s["user"]},
                                    {"from": "gpt", "value": s["answer"]}],
                  "images": [s["image"]]} for s in samples(ts, writer, opts)]
@@ -81,7 +82,7 @@ def write_swift(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: Export
     for split, ts in by_split(trajs, opts).items():
         name = f"{split}.jsonl"
         records[name] = writer.jsonl(name, (
-            {"id": s["id"],
+            {"id": s["id"], "source": s["source"], "success": s["success"],
              "messages": [{"role": "system", "content": s["system"]},
                           {"role": "user", "content": IMAGE_TAG + s["user"]},
                           {"role": "assistant", "content": s["answer"]}],
@@ -103,7 +104,8 @@ def write_trl(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOp
     for split, ts in by_split(trajs, opts).items():
         name = f"{split}.jsonl"
         records[name] = writer.jsonl(name, (
-            {"id": s["id"], "messages": trl_prompt(s["system"], s["user"]) + trl_answer(s["answer"]),
+            {"id": s["id"], "source": s["source"], "success": s["success"],
+             "messages": trl_prompt(s["system"], s["user"]) + trl_answer(s["answer"]),
              "images": [s["image"]]} for s in samples(ts, writer, opts)))
     return records
 

@@ -12,6 +12,9 @@ from click.testing import CliRunner
 from m2.cli import cli
 
 FORMATS = ("jsonl", "llamafactory", "swift", "trl-sft", "trl-dpo", "judge", "androidcontrol")
+# AndroidControl's action types, and nothing else
+ANDROIDCONTROL_TYPES = ("click", "long_press", "scroll", "input_text", "open_app", "navigate_back", "navigate_home",
+                        "wait")
 
 
 def run(*args):
@@ -112,8 +115,7 @@ def test_androidcontrol_episodes_have_one_action_fewer_than_screenshots(exported
         n = len(e["screenshots"])
         assert len(e["actions"]) == n - 1 == len(e["step_instructions"])
         assert len(e["accessibility_trees"]) == len(e["screenshot_widths"]) == len(e["screenshot_heights"]) == n
-        assert all(a["action_type"] in ("click", "long_press", "scroll", "input_text", "open_app", "navigate_back",
-                                        "navigate_home", "wait", "keyboard_enter") for a in e["actions"])
+        assert all(a["action_type"] in ANDROIDCONTROL_TYPES for a in e["actions"]), e["actions"]
 
 
 def test_sft_prompt_is_the_infer_agents_own(exported, reading):
@@ -325,3 +327,113 @@ def test_include_recycled(mined, tmp_path):
         # --since after the mining: only the recycled trajectory is new
         newer = read_trajectories(store, ExportOptions(include_recycled=True, since=str(last_mined)))
         assert [t.id for t in newer] == [r.id]
+        # its own task: no template or reference length of the tree's task; where it comes from, said
+        source = next(t for t in both if t.tree_id == tid and t.source == "mined") if any(
+            t.tree_id == tid and t.source == "mined" for t in both) else None
+        assert r.template is None and r.task_length is None and r.task_id is None
+        assert r.recycled_from["tree_id"] == tid and r.recycled_from["node_id"] == nid
+        tree = store.con.execute("SELECT intent, task ->> '$.template' FROM proj_trees WHERE tree_id = ?",
+                                 [tid]).fetchall()[0]
+        assert (r.recycled_from["tree_intent"], r.recycled_from["template"]) == tree
+        assert source is None or source.recycled_from is None
+    out = tmp_path / "native"
+    assert run("export", "jsonl", out, "--store", store_dir, "--include-recycled", "--no-quality").exit_code == 0
+    row = next(x for x in records(out / "data.jsonl") if x["source"] == "recycled")
+    assert row["length"] == len(path) - 1 and row["template"] is None and row["task_length"] is None
+    assert row["recycled_from"]["tree_id"] == tid and row["success"] is True
+    sft = tmp_path / "swift"
+    assert run("export", "swift", sft, "--store", store_dir, "--include-recycled", "--no-quality").exit_code == 0
+    rows = [x for x in records(sft / "data.jsonl") if x["source"] == "recycled"]
+    assert rows and all(x["messages"][2]["content"].startswith("Thought: ") for x in rows)
+    assert 'Open the second screen' in rows[0]["messages"][2]["content"].splitlines()[0]
+
+
+def _targets(fmt: str, rec: dict) -> list[str]:
+    """The assistant answers a record trains on."""
+    if fmt == "llamafactory":
+        return [m["value"] for m in rec["conversations"] if m["from"] == "gpt"]
+    if fmt == "trl-dpo":
+        return [part["text"] for side in ("chosen", "rejected") for m in rec[side] for part in m["content"]]
+    if fmt == "trl-sft":
+        return [part["text"] for m in rec["messages"] if m["role"] == "assistant" for part in m["content"]]
+    return [m["content"] for m in rec["messages"] if m["role"] == "assistant"]
+
+
+@pytest.mark.parametrize("fmt", ["llamafactory", "swift", "trl-sft", "trl-dpo"])
+def test_every_target_has_the_thought_the_prompt_asks_for(exported, fmt):
+    targets = [a for f in split_files(exported[fmt]) for r in records(f) for a in _targets(fmt, r)]
+    assert targets
+    # an invalid candidate's raw answer (a rejected DPO answer) is what the model said, as it said it
+    said = [a for a in targets if "<tool_call>" in a]
+    assert said and all(a.startswith("Thought: ") and "\nAction: " in a for a in said), \
+        next(a for a in said if not a.startswith("Thought: "))
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_every_row_says_its_source_and_success(exported, fmt):
+    rows = [r for f in split_files(exported[fmt]) for r in records(f)]
+    assert rows and all(r["source"] in ("mined", "recycled") and isinstance(r["success"], bool) for r in rows)
+    if fmt == "judge":
+        assert all(r["success"] == (r["label"] == "valid") for r in rows)
+    else:
+        assert all(r["success"] for r in rows)
+
+
+def test_androidcontrol_is_androidcontrol(exported, reading):
+    """Integer episode ids, AndroidControl's action types only (a trajectory with another is
+    counted, not exported), step instructions in words."""
+    from dataset import read_trajectories
+    from dataset.formats.androidcontrol import NoSuchType, to_androidcontrol
+
+    out = exported["androidcontrol"]
+    eps = records(out / "data.jsonl")
+    assert [e["episode_id"] for e in eps] == list(range(1, len(eps) + 1))
+    trajs = {t.id: t for t in read_trajectories(reading)}
+    assert {e["m2_id"] for e in eps} <= set(trajs)
+
+    def expressible(t):
+        try:
+            for s in t.actions:
+                to_androidcontrol(s.action)
+            return True
+        except NoSuchType:
+            return False
+
+    left = sum(not expressible(t) for t in trajs.values())
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert len(eps) + left == len(trajs) and manifest.get("left_out", {}).get("trajectories", 0) == left
+    for e in eps:
+        t = trajs[e["m2_id"]]
+        assert e["goal"] == t.intent
+        for words, step in zip(e["step_instructions"], t.actions):
+            assert words != step.description and words[0].isupper(), (words, step.description)
+
+
+def test_each_export_has_a_card_whose_command_rebuilds_it(exported, mined, tmp_path):
+    import shlex
+
+    for fmt, out in exported.items():
+        card = (out / "README.md").read_text()
+        manifest = json.loads((out / "manifest.json").read_text())
+        assert f"# m2 dataset ({fmt})" in card and "| trajectories | steps | apps |" in card
+        assert f"| {manifest['trajectories']} |" in card
+        assert "## How it was mined" in card and "variant: m2" in card and "## Data quality" in card
+        assert "data quality (a success trajectory replayed on a fresh phone passes the task's check)" in card
+    card = (exported["swift"] / "README.md").read_text()
+    command = card.split("```sh\n", 1)[1].split("\n```", 1)[0]
+    args = shlex.split(command)
+    assert args[:3] == ["m2", "export", "swift"] and args[3] == "OUT"
+    again = tmp_path / "again"
+    assert run(*args[1:3], again, *args[4:]).exit_code == 0
+    assert all_files(again) == all_files(exported["swift"])
+
+
+def test_a_price_table_prices_an_image_on_the_card(mined, tmp_path):
+    prices = tmp_path / "prices.toml"
+    prices.write_text('[prices]\n[prices."offline-infer"]\nper_call = 0.01\n[prices."offline-orchestra"]\n'
+                      'per_call = 0.01\n[prices."offline-judge"]\nper_call = 0.01\n')
+    out = tmp_path / "priced"
+    r = run("export", "swift", out, "--store", mined, "--config", prices, "--no-quality")
+    assert r.exit_code == 0, r.output
+    card = (out / "README.md").read_text()
+    assert " USD (" in card and "no price table given" not in card and "Not measured for this export" in card
