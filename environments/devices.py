@@ -26,8 +26,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from m2core.errors import ConfigError
 from m2core.environment import DeviceError, Environment
+from m2core.errors import ConfigError
 
 
 class DeviceSpecError(ConfigError):

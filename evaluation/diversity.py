@@ -11,8 +11,8 @@ from typing import Sequence
 
 import numpy as np
 
-from m2store import Store
 from m2agents.embedding import get_embedder
+from m2store import Store
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from evaluation import ground_truth
-from m2store import Store
 from m2core.environment import Task, ui_hash
+from m2store import Store
 
 
 @dataclass

@@ -25,10 +25,10 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from evaluation.ground_truth import replay_path
-from m2store.reducer import TreeState
-from m2core.environment import Task
 from environments.phone.apps import APPS
+from evaluation.ground_truth import replay_path
+from m2core.environment import Task
+from m2store.reducer import TreeState
 
 KIND_WORDS: dict[str, tuple[str, ...]] = {
     "setting_changed": ("turn", "set", "switch", "enable", "disable", "change", "make", "rename", "increase",

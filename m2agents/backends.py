@@ -17,11 +17,11 @@ from __future__ import annotations
 
 from typing import Any, Callable, Mapping, Sequence
 
-from m2core.errors import ConfigError
 from m2agents import hf_backend, offline, openai_backend, scorer_file, simulated
-from m2core.agents import Step
 from m2agents.embedding import get_embedder
+from m2core.agents import Step
 from m2core.environment import Observation
+from m2core.errors import ConfigError
 
 ROLES = ("infer", "orchestra", "judge")
 # model backends: they answer free-form prompts (``ask``) and can judge the process separately

@@ -29,10 +29,10 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from m2core.errors import ConfigError
 from m2agents import qwen
 from m2core.agents import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from m2core.environment import Observation
+from m2core.errors import ConfigError
 
 ROLES = ("infer", "orchestra", "judge")
 DTYPES = ("auto", "float32", "bfloat16", "float16")

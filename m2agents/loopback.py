@@ -42,11 +42,11 @@ from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, Callable, Iterable
 
-from m2core import actions as acts
+from environments.phone import VirtualPhone
 from m2agents import qwen, simulated
+from m2core import actions as acts
 from m2core.agents import Candidate, Step
 from m2core.environment import Observation, Task
-from environments.phone import VirtualPhone
 
 _MERGE = "Candidate actions proposed for this screen"
 _RANK = "which one of the following actions"

@@ -35,15 +35,14 @@ import json
 import os
 import threading
 import time
-from dataclasses import dataclass, fields
 import typing
+from dataclasses import dataclass, fields
 from typing import Any, Mapping, Sequence
 
-from m2core.errors import BackendError, ConfigError
 from m2agents import cluster_slots, qwen
 from m2core.agents import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from m2core.environment import Observation
-
+from m2core.errors import BackendError, ConfigError
 
 _SLOTS: dict[tuple[str, int], threading.BoundedSemaphore] = {}
 _SLOTS_LOCK = threading.Lock()

@@ -40,11 +40,11 @@ import random
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Sequence
 
-from m2core.errors import ConfigError
+from environments.phone.oracle import Oracle, OracleError, Situation
 from m2core.actions import Action, equivalent, format_action, group_equivalent
 from m2core.agents import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from m2core.environment import Observation, element_at
-from environments.phone.oracle import Oracle, OracleError, Situation
+from m2core.errors import ConfigError
 
 NAME = "simulated"
 

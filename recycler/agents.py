@@ -26,11 +26,11 @@ import time
 from dataclasses import dataclass
 from typing import Any, Mapping, Protocol
 
-from m2core.errors import ConfigError
-from m2core import prompts
 from m2agents import backends, qwen
+from m2core import prompts
 from m2core.agents import Step, Usage
-from recycler.path_reading import PathReading, CandidatePath, norm, read_path
+from m2core.errors import ConfigError
+from recycler.path_reading import CandidatePath, PathReading, norm, read_path
 
 DEFAULT_MIN_SCORE = 0.5
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
-from m2core.actions import Action
 from m2agents.offline import screen as screen_words
 from m2agents.offline.screen import app_name_of, is_chrome, is_key
+from m2core.actions import Action
 from m2core.environment import Observation, UIElement, element_at
 
 _SWITCH = re.compile(r"switch|checkbox|toggle", re.I)

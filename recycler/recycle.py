@@ -23,21 +23,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
+from m2agents import backends
 from m2core import configfile
+from m2core.actions import Action
+from m2core.agents import Step
+from m2core.environment import Observation
 from m2core.errors import UsageError
 from m2store import Store, queries
 from m2store import events as store_events
 from m2store.errors import ConcurrencyConflict
 from m2store.reducer import ROOT, TreeState
-from m2core.actions import Action
-from m2agents import backends
 from miner import search
-from m2core.agents import Step
 from miner.session import UIXmlCodec
-from m2core.environment import Observation
 from recycler import events as recycling_events
 from recycler.agents import DEFAULT_MIN_SCORE, Describer, Filter, make_describer, make_filter
-from recycler.path_reading import PathStep, CandidatePath, norm, read_path, read_screen
+from recycler.path_reading import CandidatePath, PathStep, norm, read_path, read_screen
 
 SKIP_REASONS = {
     "original": "the original intent's own success path",

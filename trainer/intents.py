@@ -23,10 +23,10 @@ import re
 from dataclasses import dataclass
 from typing import Any, Protocol, Sequence
 
-from m2core.errors import UsageError
+from environments.phone import VirtualPhone, list_apps
 from m2agents.offline.screen import is_chrome, is_key, read_screen
 from m2core.environment import Observation, Task
-from environments.phone import VirtualPhone, list_apps
+from m2core.errors import UsageError
 from m2core.prompts import load
 
 

@@ -47,15 +47,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from environments.phone import TASKS, instantiate, list_apps, list_templates
+from environments.phone.apps import APPS
 from evaluation.ground_truth import confirmed
+from m2agents.offline.features import HAND_JUDGE_WEIGHTS, HAND_WEIGHTS
+from m2agents.scorer_file import load as load_scorer_file
+from m2core.environment import Task
 from m2core.errors import UsageError
 from m2store import Store
 from miner import config as mconfig
-from m2agents.scorer_file import load as load_scorer_file
-from m2core.environment import Task
-from m2agents.offline.features import HAND_JUDGE_WEIGHTS, HAND_WEIGHTS
-from environments.phone import TASKS, instantiate, list_apps, list_templates
-from environments.phone.apps import APPS
 from miner.search import SearchConfig
 from miner.session import MiningSession, trees_of_run
 from recycler.recycle import recycled_intents

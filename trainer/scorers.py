@@ -39,20 +39,29 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from m2core.errors import UsageError
-from miner import scratch
-from m2core.actions import Action, equivalent
+from environments.phone import TASKS, VirtualPhone, instantiate, reference_solution
 from m2agents import offline
-from m2core.agents import Step
 from m2agents.offline import JUDGE_WEIGHTS, WEIGHTS, OfflineOrchestraAgent
-from m2agents.offline.features import (FEATURES, HAND_JUDGE_WEIGHTS, HAND_WEIGHTS, JUDGE_FEATURES, LEARNED,
-                                          LinearScorer, ResidualScorer, hidden_of, residual_module)
+from m2agents.offline.features import (
+    FEATURES,
+    HAND_JUDGE_WEIGHTS,
+    HAND_WEIGHTS,
+    JUDGE_FEATURES,
+    LEARNED,
+    LinearScorer,
+    ResidualScorer,
+    hidden_of,
+    residual_module,
+)
 from m2agents.offline.intent import norm, parse_intent
 from m2agents.offline.screen import inside
 from m2agents.scorer_file import load as load_scorer_file
 from m2agents.scorer_file import save  # noqa: F401  (trainer.scorers.save: the trainer writes scorer files)
+from m2core.actions import Action, equivalent
+from m2core.agents import Step
 from m2core.environment import element_at
-from environments.phone import TASKS, VirtualPhone, instantiate, reference_solution
+from m2core.errors import UsageError
+from miner import scratch
 from miner.search import Agents, SearchConfig, history
 from miner.session import UIXmlCodec
 

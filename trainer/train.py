@@ -25,11 +25,10 @@ from typing import Any, Sequence
 from dataset import ExportOptions
 from dataset.export import export
 from dataset.formats.prompting import IMAGE_TAG
+from m2agents.hf_backend import chat_template, processor_class
 from m2core.errors import UsageError
 from m2store.projections import refresh
-from m2agents.hf_backend import chat_template, processor_class
 from trainer.events import TrainingRun
-
 
 KINDS = {"sft": "trl-sft", "dpo": "trl-dpo", "judge": "judge"}
 LANGUAGE_LINEAR = r".*language_model\.layers\.\d+\.(self_attn\.(q_proj|k_proj|v_proj|o_proj)|mlp\.(gate_proj|up_proj|down_proj))"

@@ -51,9 +51,9 @@ import time
 import uuid
 from typing import Any, Callable, Mapping, TypeVar
 
-from m2core.actions import Action, ActionError
 from environments.adb import keys
 from environments.adb.keys import PROVISION_ACTION
+from m2core.actions import Action, ActionError
 from m2core.environment import DeviceError, Observation, StepResult, Task, UIElement
 from m2core.uitree import UITreeError, parse_uiautomator_xml
 

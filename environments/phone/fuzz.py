@@ -36,12 +36,12 @@ from typing import Sequence
 
 from PIL import Image
 
-from m2core.actions import Action, ActionError, action_from_json
-from m2core.environment import StepResult, Task, ui_hash
 from environments.phone import instantiate
 from environments.phone.app import App
 from environments.phone.phone import KEY_NAMES, SNAPSHOT_MAGIC, VirtualPhone
 from environments.phone.tasks import TASKS
+from m2core.actions import Action, ActionError, action_from_json
+from m2core.environment import StepResult, Task, ui_hash
 from m2core.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
 # how often each kind of step is drawn: mostly taps on what can be tapped, since that is

@@ -46,10 +46,10 @@ import pickle
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
-from m2core.actions import Action
-from m2core.environment import Task, element_at
 from environments.phone.phone import VirtualPhone
 from environments.phone.solutions import reference_solution
+from m2core.actions import Action
+from m2core.environment import Task, element_at
 
 TERMINATE_SUCCESS = Action(action="terminate", status="success")
 BACK = Action(action="system_button", button="Back")

@@ -13,17 +13,15 @@ import io
 import pickle
 from typing import Any, Mapping, Sequence
 
-from m2core.errors import UsageError
-from m2core.actions import Action, ActionError
-from m2core.environment import DeviceError, Observation, StepResult, Task
 from environments.phone import layout as screen_layout
 from environments.phone import state as phone_state
-from environments.phone import tasks
-from environments.phone import ui
-from environments.phone.app import Ctx
-from environments.phone.app import App
+from environments.phone import tasks, ui
+from environments.phone.app import App, Ctx
 from environments.phone.apps import APPS, app_by_name, build_world, installed
 from environments.phone.render import Renderer
+from m2core.actions import Action, ActionError
+from m2core.environment import DeviceError, Observation, StepResult, Task
+from m2core.errors import UsageError
 
 SNAPSHOT_MAGIC = b"M2VP1\n"
 KEY_NAMES = ("enter", "back", "home", "menu", "del", "backspace", "delete", "space", "tab",

@@ -10,12 +10,12 @@ import json
 import random
 from functools import lru_cache
 
-from m2core.actions import Action
-from m2core.environment import Task
-from environments.phone.phone import VirtualPhone
 from environments.phone.apps import build_world
+from environments.phone.phone import VirtualPhone
 from environments.phone.tasks import get_task
 from environments.phone.tasks.base import Driver, SolutionError, TaskTemplate
+from m2core.actions import Action
+from m2core.environment import Task
 
 
 def _key(params) -> str:

@@ -16,17 +16,25 @@ from typing import Literal, Sequence
 
 import numpy as np
 
-from m2core.actions import Action, equivalent, format_action, group_equivalent
-from m2core.agents import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from m2agents.embedding import Embedder, get_embedder
 from m2agents.offline.context import Context
-from m2agents.offline.features import (FEATURES, JUDGE_FEATURES, JUDGE_HIDDEN, JUDGE_WEIGHTS, ResidualScorer, Scorer,
-                                           default_scorer)
+from m2agents.offline.features import (
+    FEATURES,
+    JUDGE_FEATURES,
+    JUDGE_HIDDEN,
+    JUDGE_WEIGHTS,
+    ResidualScorer,
+    Scorer,
+    default_scorer,
+)
 from m2agents.offline.intent import STOP, norm, parse_intent
 from m2agents.offline.options import Option, describe, enumerate_options, option_for_action, shorten, swipe
 from m2agents.offline.outcome import Assessment, assess
 from m2agents.offline.screen import element_label, field_label, read_screen, tap_point
+from m2core.actions import Action, equivalent, format_action, group_equivalent
+from m2core.agents import Candidate, Choice, MergeResult, Outcome, ProcessJudgment, Step, Usage
 from m2core.environment import Observation
+
 
 def _stable_seed(*parts: object) -> int:
     h = hashlib.sha256("\x1f".join(map(str, parts)).encode()).digest()

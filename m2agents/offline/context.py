@@ -9,11 +9,12 @@ import re
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
-from m2core.agents import Step
 from m2agents.embedding import Embedder
 from m2agents.offline.intent import _VALUE_PATTERNS, Intent, Value, norm, words_of
 from m2agents.offline.screen import Screen, inside, value_in
+from m2core.agents import Step
 from m2core.environment import UIElement
+
 
 def step_target(step: Step) -> str:
     """The label a step acted on, from its description ("click 'Route'" → "Route")."""

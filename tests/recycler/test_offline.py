@@ -6,15 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from m2core.agents import Step
-from m2agents.offline import OfflineJudgeAgent, element_label
-from m2core.environment import element_at
-from m2core.actions import Action
 from environments.phone import VirtualPhone, instantiate, list_templates, reference_solution
-from recycler.agents import OfflineDescriber, OfflineFilter, make_filter
-from evaluation.recycling import judge_intent, judge_on
 from evaluation.diversity import IntentSets, dispersion, tsne_plot
-from recycler.path_reading import PathStep, CandidatePath
+from evaluation.recycling import judge_intent, judge_on
+from m2agents.offline import OfflineJudgeAgent, element_label
+from m2core.actions import Action
+from m2core.agents import Step
+from m2core.environment import element_at
+from recycler.agents import OfflineDescriber, OfflineFilter, make_filter
+from recycler.path_reading import CandidatePath, PathStep
 
 
 def _describe(action, obs) -> str:

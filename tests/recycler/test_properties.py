@@ -12,16 +12,17 @@ from __future__ import annotations
 import os
 
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+from environments.phone import VirtualPhone, instantiate  # noqa: E402
 from evaluation.recycling import judge_on  # noqa: E402
-from m2core.actions import Action  # noqa: E402
-from m2core.agents import Step  # noqa: E402
 from m2agents.offline import OfflineJudgeAgent  # noqa: E402
 from m2agents.offline.screen import is_chrome, is_key  # noqa: E402
-from environments.phone import VirtualPhone, instantiate  # noqa: E402
+from m2core.actions import Action  # noqa: E402
+from m2core.agents import Step  # noqa: E402
 from recycler.agents import DEFAULT_MIN_SCORE, describe_reading, filter_score  # noqa: E402
 from recycler.path_reading import CandidatePath, PathStep, read_path, read_screen  # noqa: E402
 

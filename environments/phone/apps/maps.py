@@ -3,8 +3,7 @@ route modes and navigation, ride booking with a confirmation dialog, saved place
 
 from __future__ import annotations
 
-from environments.phone import catalog
-from environments.phone import ui
+from environments.phone import catalog, ui
 from environments.phone.app import App, Ctx
 
 MODES = ("Drive", "Transit", "Walk", "Bike")

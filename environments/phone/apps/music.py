@@ -3,8 +3,7 @@ sharing a song to Messages or Mail, and a premium upsell."""
 
 from __future__ import annotations
 
-from environments.phone import catalog
-from environments.phone import ui
+from environments.phone import catalog, ui
 from environments.phone.app import App, Ctx
 
 SONGS = {s[0]: {"title": s[0], "artist": s[1], "length": s[2]} for s in catalog.SONGS}

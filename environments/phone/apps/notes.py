@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from environments.phone import catalog
-from environments.phone import ui
+from environments.phone import catalog, ui
 from environments.phone.app import App, Ctx
 
 

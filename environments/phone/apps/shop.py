@@ -3,8 +3,7 @@ codes and a payment confirmation, orders that can be cancelled, sponsored distra
 
 from __future__ import annotations
 
-from environments.phone import catalog
-from environments.phone import ui
+from environments.phone import catalog, ui
 from environments.phone.app import App, Ctx
 
 PRODUCTS = {p[0]: {"name": p[0], "category": p[1], "price": p[2], "desc": p[3]} for p in catalog.PRODUCTS}

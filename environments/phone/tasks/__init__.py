@@ -10,14 +10,25 @@ from __future__ import annotations
 
 from typing import Mapping
 
-from m2core.errors import NotFound
-from m2core.environment import Task
 from environments.phone import state as phone_state
 from environments.phone.app import App
 from environments.phone.apps import APPS, app_by_name, build_world
-from environments.phone.tasks import (calendar, contacts, cross_app, launcher, mail, maps, messages, music, notes,
-                               settings, shop)
+from environments.phone.tasks import (
+    calendar,
+    contacts,
+    cross_app,
+    launcher,
+    mail,
+    maps,
+    messages,
+    music,
+    notes,
+    settings,
+    shop,
+)
 from environments.phone.tasks.base import Driver, SolutionError, TaskTemplate
+from m2core.environment import Task
+from m2core.errors import NotFound
 
 _MODULES = (launcher, settings, contacts, messages, maps, shop, calendar, music, notes, mail, cross_app)
 TASKS: dict[str, TaskTemplate] = {}
