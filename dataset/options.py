@@ -97,7 +97,8 @@ def parse_since(value: str | None) -> tuple[str, Any] | None:
     try:
         t = datetime.fromisoformat(v.replace("Z", "+00:00"))
     except ValueError:
-        raise ExportError(f"--since {v!r} is neither a seq (an integer) nor an ISO timestamp such as 2026-01-31T12:00:00Z") from None
+        raise ExportError(f"--since {v!r} is neither a seq (an integer) nor an ISO timestamp "
+                          "such as 2026-01-31T12:00:00Z") from None
     if t.tzinfo is None:
         t = t.replace(tzinfo=timezone.utc)
     return ("time", t)

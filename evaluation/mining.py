@@ -115,7 +115,8 @@ def format_report(r: QualityReport) -> str:
     def pct(v: float | None) -> str:
         return "-" if v is None else f"{100 * v:.1f}"
 
-    head = f"{'app':<10} {'length':>6} {'trees':>6} {'success %':>9} {'trajectories':>12} {'quality %':>9} {'reproducible %':>14}"
+    head = (f"{'app':<10} {'length':>6} {'trees':>6} {'success %':>9} {'trajectories':>12} {'quality %':>9} "
+            f"{'reproducible %':>14}")
     lines = [head, "-" * len(head)]
     for g in [*r.groups, r.overall]:
         d = g.to_dict()

@@ -37,7 +37,8 @@ def check_spec(spec: Any, role: str, where: str) -> None:
     if not isinstance(spec, dict) or "backend" not in spec:
         raise ConfigError(f"{where}: agents.{role} needs a backend, e.g. backend = \"offline\"")
     if spec["backend"] not in BACKENDS:
-        raise ConfigError(f"{where}: agents.{role}: unknown backend {spec['backend']!r}; expected one of {', '.join(BACKENDS)}")
+        raise ConfigError(f"{where}: agents.{role}: unknown backend {spec['backend']!r}; "
+                          f"expected one of {', '.join(BACKENDS)}")
     if spec["backend"] == "random" and role != "infer":
         raise ConfigError(f"{where}: the random backend is only an InferAgent (the vanilla baseline's)")
     if spec["backend"] == "simulated":

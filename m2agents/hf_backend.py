@@ -63,7 +63,8 @@ class ModelConfig:
             raise ConfigError(f"backend transformers: {self.adapter} is not a LoRA adapter (no adapter_config.json)")
         if self.dtype not in DTYPES:
             raise ConfigError(f"backend transformers: dtype must be one of {', '.join(DTYPES)}, not {self.dtype!r}")
-        if not isinstance(self.device, str) or not (self.device in ("cpu", "cuda", "auto") or self.device.startswith("cuda:")):
+        if not isinstance(self.device, str) \
+                or not (self.device in ("cpu", "cuda", "auto") or self.device.startswith("cuda:")):
             raise ConfigError(f"backend transformers: device must be cpu, cuda, cuda:N or auto, not {self.device!r}")
         for key in ("max_new_tokens", "batch_size"):
             v = getattr(self, key)
@@ -144,8 +145,10 @@ class QwenModel:
         self.patch = int(getattr(image_processor, "patch_size", 14))
         self.merge = int(getattr(image_processor, "merge_size", 2))
         size = getattr(image_processor, "size", None) or {}
-        self.min_pixels = int(getattr(image_processor, "min_pixels", None) or size.get("shortest_edge") or qwen.MIN_PIXELS)
-        self.max_pixels = int(getattr(image_processor, "max_pixels", None) or size.get("longest_edge") or qwen.MAX_PIXELS)
+        self.min_pixels = int(getattr(image_processor, "min_pixels", None) or size.get("shortest_edge")
+                              or qwen.MIN_PIXELS)
+        self.max_pixels = int(getattr(image_processor, "max_pixels", None) or size.get("longest_edge")
+                              or qwen.MAX_PIXELS)
         ids = [self.tokenizer.encode(w, add_special_tokens=False) for w in qwen.PROCESS_WORDS]
         if not all(ids) or ids[0][0] == ids[1][0]:
             raise ValueError(f"the tokenizer of {model_dir} gives 'valid' and 'invalid' the same first token; "
@@ -237,7 +240,8 @@ class _Agent:
         self.seed = seed
         self.name = config.agent_name
         self.prompts: dict[str, str] = {}  # prompt name -> sha256 of the prompts this agent used
-        self.pixels = qwen.Pixels(config.min_pixels or self.model.min_pixels, config.max_pixels or self.model.max_pixels)
+        self.pixels = qwen.Pixels(config.min_pixels or self.model.min_pixels,
+                                  config.max_pixels or self.model.max_pixels)
 
     def _generate(self, req: qwen.Request, max_new_tokens: int | None = None) -> tuple[str, Usage]:
         self.prompts.update(req.prompts)
@@ -246,7 +250,8 @@ class _Agent:
                                             self.config.temperature, self.seed)
         return text, Usage(calls=1, prompt_tokens=p, completion_tokens=c, latency_s=time.perf_counter() - start)
 
-    def ask(self, text: str, observation: Observation | None = None, *, max_tokens: int | None = None) -> tuple[str, Usage]:
+    def ask(self, text: str, observation: Observation | None = None, *,
+            max_tokens: int | None = None) -> tuple[str, Usage]:
         """A free-form question (recycling filter, intent generation) with an optional screenshot."""
         img = qwen.prepare_image(observation, self.pixels.min_pixels, self.pixels.max_pixels) \
             if observation is not None else None

@@ -228,7 +228,8 @@ class SimulatedModel:
             history = [Step(action=a, description="") for a in path]
             if body.get("logprobs"):
                 j = self._agent("judge", oracle).process(intent, obs, history)
-                return "valid" if j.raw == "valid" else "invalid", -math.log1p(math.exp(j.logit_invalid - j.logit_valid))
+                return ("valid" if j.raw == "valid" else "invalid",
+                        -math.log1p(math.exp(j.logit_invalid - j.logit_valid)))
             if _MERGE in text:
                 cands = self._listed(text.split(_MERGE, 1)[1], r"(\d+):", model)
                 groups = self._agent("orchestra", oracle).merge(intent, obs, cands).groups
@@ -244,7 +245,8 @@ class SimulatedModel:
                 return f"Rationale: the simulated judge's verdict.\nStatus: {status}", None
             previous = self._listed(text.split(_PREVIOUS, 1)[1], r"(\d+)\.", model) if _PREVIOUS in text else []
             proposal = self._agent("infer", oracle).propose(intent, obs, history, previous)
-            return _tool_call(acts.to_model(proposal.action, self.device_size, model), "the simulated agent's step"), None
+            return _tool_call(acts.to_model(proposal.action, self.device_size, model),
+                              "the simulated agent's step"), None
 
     def _device(self, args: dict[str, Any], model: tuple[int, int]) -> acts.Action:
         try:

@@ -251,7 +251,8 @@ class _Agent:
     def _structured(self, spec: dict[str, Any]) -> dict[str, Any]:
         return {"extra_body": {"structured_outputs": spec}} if self.config.structured_output else {}
 
-    def ask(self, text: str, observation: Observation | None = None, *, max_tokens: int | None = None) -> tuple[str, Usage]:
+    def ask(self, text: str, observation: Observation | None = None, *,
+            max_tokens: int | None = None) -> tuple[str, Usage]:
         """A free-form question (recycling filter, intent generation) with an optional screenshot."""
         cfg = self.config
         img = qwen.prepare_image(observation, cfg.min_pixels, cfg.max_pixels) if observation is not None else None

@@ -227,7 +227,8 @@ def _candidate_lines(cands: Sequence[Candidate], img: ModelImage, labels: Sequen
     for label, c in zip(labels, cands):
         if c.action is None:
             continue
-        lines.append(f"{label}{sep} {_args(c.action, img.device_size, img.model_size)}{_label(c.action, c.description)}")
+        lines.append(f"{label}{sep} {_args(c.action, img.device_size, img.model_size)}"
+                     f"{_label(c.action, c.description)}")
     return "\n".join(lines)
 
 
@@ -251,7 +252,8 @@ def infer_request(intent: str, obs: Observation, history: Sequence[Step], previo
         n = len([c for c in previous if c.action is not None])
         prev = p.render(actions=_candidate_lines([c for c in previous if c.action is not None], img,
                                                  [str(i) for i in range(1, n + 1)], ".")) + "\n"
-    text = prompts.load("infer_user").render(intent=intent, history=history_text(history, obs, px.min_pixels, px.max_pixels),
+    text = prompts.load("infer_user").render(intent=intent,
+                                             history=history_text(history, obs, px.min_pixels, px.max_pixels),
                                              previous=prev)
     return Request(system=system_prompt(*img.model_size), text=text, image=img,
                    prompts=tuple((p.name, p.sha256) for p in used))
@@ -510,7 +512,8 @@ def process_logprobs(top: Sequence[tuple[str, float]]) -> tuple[float, float, st
     lv = _logsumexp(pooled["valid"]) if pooled["valid"] else LOGPROB_FLOOR
     li = _logsumexp(pooled["invalid"]) if pooled["invalid"] else LOGPROB_FLOOR
     missing = [w for w in PROCESS_WORDS if not pooled[w]]
-    return lv, li, (f"{' and '.join(repr(w) for w in missing)} not among the top log-probabilities" if missing else None)
+    return lv, li, (f"{' and '.join(repr(w) for w in missing)} not among the top log-probabilities"
+                    if missing else None)
 
 
 __all__ = [

@@ -246,7 +246,8 @@ _ORACLES: dict[int, Oracle] = {}  # one oracle per environment, shared by its si
 def agent_on(role: str, spec: dict[str, Any], seed: int, env) -> Any:
     """The simulated agent for ``role`` reading ``env``'s ground truth (a virtual phone's)."""
     if env is None:
-        raise ConfigError(f"agents.{role}: the simulated backend needs the environment it reads (build_agents(cfg, env))")
+        raise ConfigError(f"agents.{role}: the simulated backend needs the environment it reads "
+                          "(build_agents(cfg, env))")
     try:
         oracle = _ORACLES.get(id(env))
         if oracle is None or oracle.phone is not env:
@@ -265,5 +266,6 @@ def is_simulated(agents: dict[str, Any] | None) -> bool:
 
 
 # the loopback model server stands in for a model with these agents, through this one door
-__all__ = ["KEYS", "NAME", "Oracle", "OracleError", "Quality", "SimulatedInferAgent", "SimulatedJudgeAgent", "SimulatedOrchestraAgent",
+__all__ = ["KEYS", "NAME", "Oracle", "OracleError", "Quality", "SimulatedInferAgent", "SimulatedJudgeAgent",
+           "SimulatedOrchestraAgent",
            "agent_on", "is_simulated", "make_agent"]

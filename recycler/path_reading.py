@@ -25,7 +25,8 @@ _SUBMIT, _CANCEL, _ERROR, _LOADING, _NAV_UP, _CREATE = screen_words.SUBMIT, scre
     screen_words.LOADING, screen_words.NAV_UP, screen_words.CREATE
 # a control that names a price commits to paying it ("Upgrade for $1.99/month"), whatever its verb
 _PRICE = re.compile(r"[$€£¥]\s?\d|\b\d+(?:[.,]\d{2})?\s?(?:usd|eur|gbp)\b", re.I)
-_GENERIC_OBJECT = re.compile(r"^(list|map|artwork|text|title|summary|more options|navigate up|search|clear text)$", re.I)
+_GENERIC_OBJECT = re.compile(r"^(list|map|artwork|text|title|summary|more options|navigate up|search|clear text)$",
+                             re.I)
 
 
 # -- one screen -------------------------------------------------------------------------
@@ -322,7 +323,8 @@ class _PathReader:
         # the page the last step left: the one before the loading screens it waited through
         before = next((s for s in reversed(self.screens[:-1]) if not s.loading), self.screens[0])
         r.moved = len(self.screens) > 1 and (final.app != before.app or norm(final.title) != norm(before.title))
-        r.returned = r.moved and any((s.app, norm(s.title)) == (final.app, norm(final.title)) for s in self.screens[:-2])
+        r.returned = r.moved and any((s.app, norm(s.title)) == (final.app, norm(final.title))
+                                     for s in self.screens[:-2])
         return r
 
     # -- what step i did --------------------------------------------------------------------
@@ -344,7 +346,8 @@ class _PathReader:
         """An app brought to the front: on the page it shows ("Open Cloud+ in Settings" from a
         banner that leads into an app; "Open Inbox in Mail"), else by its name."""
         title = after.title
-        if title and norm(title) != norm(after.app_name) and not after.dialog_title and not _GENERIC_OBJECT.match(title):
+        if title and norm(title) != norm(after.app_name) and not after.dialog_title \
+                and not _GENERIC_OBJECT.match(title):
             return Sign("opened", i, f"Open {title} in {after.app_name}", False, (title, after.app_name))
         return Sign("opened", i, f"Open {after.app_name}", False, (after.app_name,))
 
@@ -586,7 +589,8 @@ class _PathReader:
     def _changed(self, i, st, before, after, target) -> Sign | None:
         if st.action.action != "click" or after.app != before.app or before.title != after.title or before.dialog_title:
             return None
-        changed = [(k, before.slots[k], v) for k, v in after.slots.items() if k in before.slots and before.slots[k] != v]
+        changed = [(k, before.slots[k], v) for k, v in after.slots.items()
+                   if k in before.slots and before.slots[k] != v]
         if len(changed) != 1 or after.fields or any(_SUBMIT.match(b) for b in after.buttons.values()):
             return None
         key, old, new = changed[0]

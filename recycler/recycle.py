@@ -297,7 +297,8 @@ class Recycler:
             elif isinstance(ev, recycling_events.RecycleRejected):
                 summary.rejected[ev.reason] += 1
 
-    def consider(self, state: recycling_events.RecyclingState, reader: TreeReader, node_id: int) -> list[store_events.Event]:
+    def consider(self, state: recycling_events.RecyclingState, reader: TreeReader,
+                 node_id: int) -> list[store_events.Event]:
         """The events of one candidate: filter, then (if it passes) intent and verification."""
         traj = reader.trajectory(node_id)
         threshold = self.config.min_score
@@ -306,15 +307,18 @@ class Recycler:
         passed = score >= threshold
         batch: list[store_events.Event] = [recycling_events.RecycleFiltered(
             node_id=node_id, path=state.tree.path_to(node_id), score=score, threshold=threshold, passed=passed,
-            rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt, usage=store_events.Usage.of(v.usage))]
+            rationale=v.rationale, raw=v.raw, backend=self.filter.name, prompt=v.prompt,
+            usage=store_events.Usage.of(v.usage))]
         if not passed:
             return batch
         d = self.describer.describe(traj)
         intent = " ".join(d.intent.split())
-        batch.append(recycling_events.RecycledIntentGenerated(node_id=node_id, intent=intent, raw=d.raw, backend=self.describer.name,
+        batch.append(recycling_events.RecycledIntentGenerated(node_id=node_id, intent=intent, raw=d.raw,
+                                                              backend=self.describer.name,
                                                 prompt=d.prompt, usage=store_events.Usage.of(d.usage)))
         if not intent:
-            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="no_intent", detail="the describer wrote no intent"))
+            batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="no_intent",
+                                                          detail="the describer wrote no intent"))
             return batch
         if norm(intent) == norm(state.tree.intent):
             batch.append(recycling_events.RecycleRejected(node_id=node_id, reason="original_intent",

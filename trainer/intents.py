@@ -35,7 +35,8 @@ class IntentError(UsageError):
 
 
 class Describer(Protocol):
-    def ask(self, text: str, observation: Observation | None = None, *, max_tokens: int | None = None) -> tuple[str, Any]:
+    def ask(self, text: str, observation: Observation | None = None, *,
+            max_tokens: int | None = None) -> tuple[str, Any]:
         """The model's answer to ``text`` (with the screenshot of ``observation`` if given) and its usage."""
         ...
 
@@ -54,7 +55,8 @@ def _task_id(stage: str, intent: str, app: str | None) -> str:
     return f"gen-{stage}-" + hashlib.sha256(f"{app}\x00{intent}".encode()).hexdigest()[:10]
 
 
-def app_views(apps: Sequence[str] | None = None, *, width: int = 1080, height: int = 2400, seed: int = 0) -> list[AppView]:
+def app_views(apps: Sequence[str] | None = None, *, width: int = 1080, height: int = 2400,
+              seed: int = 0) -> list[AppView]:
     """The home screen of each app on a fresh virtual phone (observations only)."""
     phone = VirtualPhone(width=width, height=height, seed=seed)
     out = []
@@ -142,7 +144,6 @@ def basic_intents(views: Sequence[AppView], count: int, *, seed: int = 0, stage:
     if count <= 0:
         return []
     rng = random.Random(seed)
-    values = _values(views)
     per_app: list[list[str]] = []
     for view in views:
         if describer is not None:

@@ -255,7 +255,8 @@ class Loop:
         try:
             return session.run(list(tasks), config_record=cfg.to_dict(), run_id=run_id,
                                progress=lambda i, r: self.log(f"  {run_id} [{i + 1}/{len(tasks)}] "
-                                                              f"{'success' if r.success else r.outcome:<9} {r.task.intent[:60]}"))
+                                                              f"{'success' if r.success else r.outcome:<9} "
+                                                              f"{r.task.intent[:60]}"))
         finally:
             env.close()
 
@@ -265,7 +266,8 @@ class Loop:
         heldout = heldout_tasks(self.cfg)
         start = self._state().start
         if start is None:
-            self._append(loop_events.LoopStarted(loop_id=self.loop_id, stages=list(self.cfg.stages), config=self.cfg.to_dict(),
+            self._append(loop_events.LoopStarted(loop_id=self.loop_id, stages=list(self.cfg.stages),
+                                                 config=self.cfg.to_dict(),
                                      heldout=[t.to_dict() for t in heldout]))
         else:
             recorded = start.config
@@ -313,7 +315,8 @@ class Loop:
             stage_failed = [t.task.to_dict() for t in summary.trees if not t.success]
         new_models = self._train(stage, index, models)
         evaluation = self.evaluate(stage, new_models, heldout)
-        self._append(loop_events.StageFinished(loop_id=self.loop_id, stage=stage, index=index, mined=mined, models=new_models,
+        self._append(loop_events.StageFinished(loop_id=self.loop_id, stage=stage, index=index, mined=mined,
+                                               models=new_models,
                                    evaluation=evaluation, failed_intents=stage_failed, notes=notes))
         failed += stage_failed
         self.log(f"stage {stage} finished: held-out MSR {evaluation['msr']:.2f}")
@@ -390,7 +393,8 @@ class Loop:
     def _hyper(self, hidden: int) -> S.ScorerHyper:
         # all the data trains (test_fraction 0): the held-out tasks measure the models, and a split by
         # tree id (random) would make two runs of one loop train on different data
-        return S.ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, hidden=hidden, seed=self.cfg.seed, test_fraction=0.0)
+        return S.ScorerHyper(epochs=400, lr=0.05, l2_to_init=0.001, hidden=hidden, seed=self.cfg.seed,
+                             test_fraction=0.0)
 
     def _train_lora(self, stage: str, index: int, trees: list[str]) -> dict[str, str]:
         out = {}
@@ -449,15 +453,16 @@ def table(results: Sequence[StageResult]) -> str:
     def pct(v):
         return "-" if v is None else f"{100 * v:.1f}"
 
-    head = ("| stage | intents mined | mined MSR % | held-out MSR % | templates MSR % | app MSR % | confirmed % | DQA % | "
-            "judge acc + % | judge acc − % | step acc % |\n|---|---|---|---|---|---|---|---|---|---|---|")
+    head = ("| stage | intents mined | mined MSR % | held-out MSR % | templates MSR % | app MSR % | confirmed % "
+            "| DQA % | judge acc + % | judge acc − % | step acc % |\n|---|---|---|---|---|---|---|---|---|---|---|")
     rows = [head]
     for r in results:
         e = r.evaluation
         ja = e.get("judge_accuracy", {})
         g = e.get("groups", {})
         rows.append(f"| {r.stage} | {r.mined.get('intents', 0)} | {pct(r.mined.get('mining_success_ratio'))} | "
-                    f"{pct(e.get('msr'))} | {pct(g.get('templates', {}).get('msr'))} | {pct(g.get('app', {}).get('msr'))} | "
+                    f"{pct(e.get('msr'))} | {pct(g.get('templates', {}).get('msr'))} | "
+                    f"{pct(g.get('app', {}).get('msr'))} | "
                     f"{pct(e.get('confirmed_sr'))} | {pct(e.get('dqa'))} | "
                     f"{pct(ja.get('positive'))} | {pct(ja.get('negative'))} | {pct(e.get('step_accuracy'))} |")
     return "\n".join(rows)
@@ -493,4 +498,5 @@ def results_json(results: Sequence[StageResult]) -> str:
     return json.dumps([dataclasses.asdict(r) for r in results], indent=2, default=str)
 
 
-__all__ = ["Loop", "LoopConfig", "LoopError", "STAGES", "StageResult", "group_of", "heldout_tasks", "plot", "table", "warmup_tasks"]
+__all__ = ["Loop", "LoopConfig", "LoopError", "STAGES", "StageResult", "group_of", "heldout_tasks", "plot", "table",
+           "warmup_tasks"]

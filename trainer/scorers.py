@@ -48,7 +48,6 @@ from m2agents.offline.features import (
     HAND_WEIGHTS,
     JUDGE_FEATURES,
     LEARNED,
-    LinearScorer,
     ResidualScorer,
     hidden_of,
     residual_module,
@@ -327,7 +326,8 @@ def from_reference(tasks: Sequence[Any], *, reader: FeatureReader | None = None,
                     wobs = phone.observe()
                     whist = history + [Step(wrong.action, wrong.description, obs)]
                     # a wrong step that changed nothing, or that the outcome model ends, is no process sample
-                    if wobs.elements != obs.elements and reader.judge.outcome(task.intent, wobs, whist).status == "intermediate":
+                    if wobs.elements != obs.elements \
+                            and reader.judge.outcome(task.intent, wobs, whist).status == "intermediate":
                         out.judge.append(JudgeSample(f"{task.task_id}/{i}/wrong{j}", task.task_id,
                                                      reader.judge_features(task.intent, wobs, whist), 0))
                     phone.restore(snap)
@@ -548,7 +548,8 @@ def train_judge(samples: Sequence[JudgeSample], init: dict[str, float] | None = 
 
     labels = {s.label for s in samples}
     if labels != {0, 1}:
-        raise ScorerError("the judge needs both valid and invalid samples; mine with stop_on_success off or more iterations")
+        raise ScorerError("the judge needs both valid and invalid samples; "
+                          "mine with stop_on_success off or more iterations")
     train = [s for s in samples if split_of(s.group, hyper.seed, hyper.test_fraction) == "train"] or list(samples)
     test = [s for s in samples if split_of(s.group, hyper.seed, hyper.test_fraction) == "test"]
     torch.manual_seed(hyper.seed)
@@ -675,7 +676,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["Dataset", "Decision", "FeatureReader", "JudgeSample", "ScorerError", "ScorerHyper", "decision_accuracy", "pair_accuracy",
+__all__ = ["Dataset", "Decision", "FeatureReader", "JudgeSample", "ScorerError", "ScorerHyper", "decision_accuracy",
+           "pair_accuracy",
            "from_reference", "from_store", "judge_accuracy", "load_weights", "save", "split_of", "train_infer",
            "train_judge", "weights_of", "warm_start", "save_weights", "reference_tasks"]
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -31,7 +30,8 @@ from m2store.projections import refresh
 from trainer.events import TrainingRun
 
 KINDS = {"sft": "trl-sft", "dpo": "trl-dpo", "judge": "judge"}
-LANGUAGE_LINEAR = r".*language_model\.layers\.\d+\.(self_attn\.(q_proj|k_proj|v_proj|o_proj)|mlp\.(gate_proj|up_proj|down_proj))"
+LANGUAGE_LINEAR = (r".*language_model\.layers\.\d+\."
+                   r"(self_attn\.(q_proj|k_proj|v_proj|o_proj)|mlp\.(gate_proj|up_proj|down_proj))")
 
 
 class TrainError(UsageError):
@@ -180,7 +180,8 @@ def train(kind: str, base: str | Path, out: str | Path, *, store=None, data: str
     if data is None and store is None:
         raise TrainError("give the data: --store (exported here) or --data EXPORT_DIR")
     out.mkdir(parents=True, exist_ok=True)
-    export_dir = Path(data) if data is not None else export_for(kind, store, out / f"data-{kind}", trees=trees, hyper=hyper,
+    export_dir = Path(data) if data is not None else export_for(kind, store, out / f"data-{kind}", trees=trees,
+                                                                hyper=hyper,
                                                                     include_simulated=include_simulated)
     if not export_dir.is_dir():
         raise TrainError(f"--data {export_dir} is not a directory")

@@ -204,7 +204,8 @@ class AdbEnvironment:
             pkg = self._package(task.app)
             if pkg is None and task.template is None:
                 raise DeviceError(f"task {task.task_id}: no package for app {task.app!r}; add it to "
-                                  "[environment] packages, e.g. packages = {\"Clock\" = \"com.google.android.deskclock\"}")
+                                  "[environment] packages, e.g. "
+                                  "packages = {\"Clock\" = \"com.google.android.deskclock\"}")
             if pkg is not None:
                 packages.append(pkg)
         for pkg in packages:

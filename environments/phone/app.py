@@ -76,7 +76,8 @@ class Ctx:
     # -- doing (handlers only) ----------------------------------------------------
     def push(self, screen: str, /, fields: Mapping[str, str] | None = None, **args: Any) -> None:
         """Open ``screen`` of this app on top of its back stack, with ``args`` and prefilled ``fields``."""
-        phone_state.push_frame(self.state, self.app_id, screen, args, self._phone._loading_s(self.app_id, screen), fields)
+        phone_state.push_frame(self.state, self.app_id, screen, args, self._phone._loading_s(self.app_id, screen),
+                               fields)
 
     def replace(self, screen: str, /, **args: Any) -> None:
         """Replace the frame on top with ``screen``."""

@@ -287,7 +287,8 @@ class VirtualPhone:
         if st["toast"] and st["toast"]["until"] <= st["clock"]:
             st["toast"] = None
         frame = phone_state.top(st)
-        if frame is not None and frame["focus"] is None and (frame["off"] == 0 or frame["overlay"] is not None or frame["until"] > st["clock"]):
+        if frame is not None and frame["focus"] is None and (
+                frame["off"] == 0 or frame["overlay"] is not None or frame["until"] > st["clock"]):
             return  # no field to keep on screen, no scroll offset to clamp: no layout needed yet
         lay = self.layout()
         if frame["focus"] is not None and frame["focus"] not in lay.fields:
@@ -450,7 +451,8 @@ class VirtualPhone:
         stack = st["stacks"].get(app_id)
         if not stack:
             st["stacks"][app_id] = []
-            phone_state.push_frame(st, app_id, self.apps[app_id].start, {}, self._loading_s(app_id, self.apps[app_id].start))
+            phone_state.push_frame(st, app_id, self.apps[app_id].start, {},
+                                   self._loading_s(app_id, self.apps[app_id].start))
         st["fg"] = app_id
         if screen is not None:
             phone_state.push_frame(st, app_id, screen, args, self._loading_s(app_id, screen), fields)

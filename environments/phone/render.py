@@ -3,8 +3,8 @@
 Three caches keep a 1080x2400 frame cheap: encoded screens by their draw operations (two
 states that look alike share one image; shared by every phone of the process, so that a
 pool's devices, or the phones of one search after another, paint a screen once), text masks
-by (text, size), and static groups (the keyboard) as ready tiles.  The observation's screenshot is JPEG at a fixed quality:
-measured in ``bench/bench_phone.py``, it is ~10x cheaper than Pillow's default PNG at this
+by (text, size), and static groups (the keyboard) as ready tiles.  The observation's screenshot
+is JPEG at a fixed quality: measured in ``bench/bench_phone.py``, it is ~10x cheaper than Pillow's default PNG at this
 size and keeps text legible; :data:`IMAGE_FORMAT` says which.
 """
 

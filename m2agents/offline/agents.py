@@ -237,7 +237,8 @@ def _plain_options(ctx: Context, rng: random.Random) -> list[Option]:
             a = swipe(el, d)
             out.append(Option(a, describe(a, element_label(el, els) or "list"), "", {}))
     if scr.focused is not None:
-        pool = [v.text for v in ctx.intent.values] or [w for w in re.findall(r"[A-Za-z0-9]+", ctx.intent.text) if w.casefold() not in STOP]
+        pool = [v.text for v in ctx.intent.values] or [
+            w for w in re.findall(r"[A-Za-z0-9]+", ctx.intent.text) if w.casefold() not in STOP]
         pool = [t for t in pool if norm(t) != norm(scr.focused.text)]
         if pool:
             a = Action(action="type", text=rng.choice(pool))
@@ -256,7 +257,8 @@ def _thought(o: Option, ctx: Context) -> str:
     if f.get("loading"):
         return "The screen is still loading; I should wait."
     if a == "terminate":
-        return "The screen shows the task is done." if o.action.status == "success" else "Nothing here can achieve the task."
+        return ("The screen shows the task is done." if o.action.status == "success"
+                else "Nothing here can achieve the task.")
     if a == "open":
         return f"The task needs the {o.target} app, and no icon for it is on this screen."
     if a == "swipe":
@@ -417,7 +419,8 @@ class OfflineJudgeAgent(_OfflineBase):
                                usage=Usage(calls=1, latency_s=time.perf_counter() - t0))
 
 
-def offline_agents(seed: int = 0, *, policy: Policy = "scored") -> tuple[OfflineInferAgent, OfflineOrchestraAgent, OfflineJudgeAgent]:
+def offline_agents(seed: int = 0, *,
+                   policy: Policy = "scored") -> tuple[OfflineInferAgent, OfflineOrchestraAgent, OfflineJudgeAgent]:
     """The three offline agents sharing one embedder."""
     embedder = get_embedder()
     return (

@@ -190,7 +190,8 @@ class Context:
                     continue
                 head, sep, tail = x.partition(": ")
                 # (a caption's line is its value: "Buy: Running socks" says what to buy)
-                out.append(Value(tail.strip() if sep and tail.strip() and len(head.split()) <= 3 else x, "phrase", v.cue))
+                out.append(Value(tail.strip() if sep and tail.strip() and len(head.split()) <= 3 else x, "phrase",
+                                 v.cue))
         return out
 
     def _owner(self, attribute: set[str]) -> Value | None:

@@ -41,11 +41,13 @@ SUBMIT = re.compile(
     re.I,
 )
 # a control that destroys something (not "Clear text", which empties a field)
-DESTROY = re.compile(r"^(delete|remove|discard|erase|uninstall|reset|wipe|empty trash|clear (?:all|history|data))\b", re.I)
+DESTROY = re.compile(r"^(delete|remove|discard|erase|uninstall|reset|wipe|empty trash|clear (?:all|history|data))\b",
+                     re.I)
 CANCEL = re.compile(r"^(cancel|no|not now|dismiss|close|keep\b.*)$", re.I)
 NAV_UP = re.compile(r"^(navigate up|back)$", re.I)
 # a control that starts something new (a floating action button, a "New …" entry)
-CREATE = re.compile(r"^(compose|new\b|create|add\b|\+|start (?:a |new )?(?:chat|conversation|message)|write|draft)", re.I)
+CREATE = re.compile(r"^(compose|new\b|create|add\b|\+|start (?:a |new )?(?:chat|conversation|message)|write|draft)",
+                    re.I)
 _LAUNCHER = re.compile(r"launcher|home", re.I)
 _KEYBOARD = re.compile(r"keyboard|inputmethod", re.I)
 _SYSTEM_UI = "com.android.systemui"
@@ -116,7 +118,8 @@ def element_label(el: UIElement, elements: Sequence[UIElement]) -> str:
 
 def inside(a: UIElement, b: UIElement) -> bool:
     """Whether ``a``'s box lies within ``b``'s."""
-    return b.bounds[0] <= a.bounds[0] and b.bounds[1] <= a.bounds[1] and a.bounds[2] <= b.bounds[2] and a.bounds[3] <= b.bounds[3]
+    return (b.bounds[0] <= a.bounds[0] and b.bounds[1] <= a.bounds[1]
+            and a.bounds[2] <= b.bounds[2] and a.bounds[3] <= b.bounds[3])
 
 
 def field_label(el: UIElement) -> str:
@@ -258,7 +261,8 @@ def value_in(value: Value, text_norm: str) -> bool:
     if value.kind == "number":  # "1,000" for "1000": the same number, not a digit inside another ("1" in "$17.99")
         digits = re.sub(r"\D", "", v)
         return bool(digits) and any(re.sub(r"\D", "", t) == digits
-                                    for t in re.findall(r"(?<![\w.,])\d[\d,.]*\d(?![\w])|(?<![\w.,])\d(?![\w])", text_norm))
+                                    for t in re.findall(r"(?<![\w.,])\d[\d,.]*\d(?![\w])|(?<![\w.,])\d(?![\w])",
+                                                        text_norm))
     return False
 
 

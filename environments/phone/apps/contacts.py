@@ -120,7 +120,8 @@ def detail_menu(ctx: Ctx) -> ui.Menu:
 
 def list_menu(ctx: Ctx) -> ui.Menu:
     """The list's overflow menu: Create contact, Settings (the app's info page)."""
-    return ui.Menu((("Create contact", ui.call("new")), ("Settings", ui.launch("settings", "app_info", app="contacts"))))
+    return ui.Menu((("Create contact", ui.call("new")),
+                    ("Settings", ui.launch("settings", "app_info", app="contacts"))))
 
 
 def confirm_delete(ctx: Ctx) -> ui.Dialog:

@@ -25,14 +25,16 @@ def _mail(ctx: Ctx, mid: int) -> dict | None:
 
 
 def _tabs(sel: str) -> tuple[ui.Tab, ...]:
-    return tuple(ui.Tab(t, ui.replace("folder", name=t.lower()), t.lower() == sel) for t in ("Inbox", "Sent", "Archive"))
+    return tuple(ui.Tab(t, ui.replace("folder", name=t.lower()), t.lower() == sel)
+                 for t in ("Inbox", "Sent", "Archive"))
 
 
 def folder(ctx: Ctx) -> ui.View:
     """A folder's screen (inbox, sent, archive) with its tabs, Compose, and the Pro banner in the inbox."""
     name = ctx.args.get("name", "inbox")
     if name == "sent":
-        rows = tuple(ui.Row(f"To: {m['to']}", sub=m["subject"] or "(no subject)", icon="S", color="grey", id="sent_mail")
+        rows = tuple(ui.Row(f"To: {m['to']}", sub=m["subject"] or "(no subject)", icon="S", color="grey",
+                            id="sent_mail")
                      for m in reversed(ctx.data["sent"]))
     else:
         rows = tuple(ui.Row(m["from"], sub=m["subject"], trailing=m["date"], icon=m["from"][:1], color="red",
@@ -41,7 +43,8 @@ def folder(ctx: Ctx) -> ui.View:
     body = rows or (ui.Text("Nothing here", "caption"),)
     if name == "inbox" and not ctx.data["pro"]:
         body = (ui.Banner("Mail Pro: 50 GB and no ads", "Upgrade today", on=ui.push("pro"), color="red"), *body)
-    return ui.View(name.capitalize(), body=body, back=False, tabs=_tabs(name), fab=ui.Button("Compose", ui.push("compose")))
+    return ui.View(name.capitalize(), body=body, back=False, tabs=_tabs(name),
+                   fab=ui.Button("Compose", ui.push("compose")))
 
 
 def email(ctx: Ctx) -> ui.View:

@@ -125,7 +125,8 @@ def ride(ctx: Ctx) -> ui.View:
     choice = ctx.data["ride_choice"]
     rows = tuple(ui.Row(opt, sub=desc, icon=opt[:1], color="green",
                         trailing=("Selected - " if opt == choice else "") + catalog.price_text(_price(name, mult)),
-                        on=ui.call("choose", option=opt), id="ride_option", selected=opt == choice) for opt, desc, mult in catalog.RIDES)
+                        on=ui.call("choose", option=opt), id="ride_option", selected=opt == choice)
+                 for opt, desc, mult in catalog.RIDES)
     label = f"Confirm {choice}" if choice else "Choose a ride"
     return ui.View("Book a ride", body=(ui.Text(f"Pickup: your location - Drop-off: {name}", "caption"), *rows),
                    footer=(ui.Button(label, ui.overlay("confirm_ride", name=name), id="confirm",

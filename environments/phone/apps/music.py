@@ -13,7 +13,8 @@ def world(rng, data) -> dict:
     """The music data for a seed: the catalog's songs shuffled, the Workout and Chill playlists, nothing playing."""
     order = sorted(SONGS)
     rng.shuffle(order)
-    return {"library": order, "liked": [], "playlists": {"Workout": rng.sample(order, 3), "Chill": rng.sample(order, 2)},
+    return {"library": order, "liked": [],
+            "playlists": {"Workout": rng.sample(order, 3), "Chill": rng.sample(order, 2)},
             "now": None, "playing": False, "premium": False}
 
 
@@ -87,7 +88,8 @@ def player(ctx: Ctx) -> ui.View:
                     ui.Button("Pause" if d["playing"] else "Play", ui.call("toggle_play"), id="play_pause"),
                     ui.Button("Next", ui.call("skip", delta=1), "outlined", "next"))),
         ui.Buttons((ui.Button("Liked" if liked else "Like", ui.call("like", song=now), "outlined", "like"),
-                    ui.Button("Add to playlist", ui.overlay("add_to_playlist", song=now), "outlined", "add_to_playlist"),
+                    ui.Button("Add to playlist", ui.overlay("add_to_playlist", song=now), "outlined",
+                              "add_to_playlist"),
                     ui.Button("Share", ui.overlay("share", song=now), "outlined", "share"))),
     ))
 

@@ -57,7 +57,8 @@ def note_menu(ctx: Ctx) -> ui.Menu:
     """A note's long-press menu: Pin or Unpin, Delete."""
     n = _note(ctx, ctx.args["id"])
     pin = "Unpin" if n and n["pinned"] else "Pin"
-    return ui.Menu(((pin, ui.call("pin", id=ctx.args["id"])), ("Delete", ui.overlay("confirm_delete", id=ctx.args["id"]))))
+    return ui.Menu(((pin, ui.call("pin", id=ctx.args["id"])),
+                    ("Delete", ui.overlay("confirm_delete", id=ctx.args["id"]))))
 
 
 def confirm_delete(ctx: Ctx) -> ui.Dialog:

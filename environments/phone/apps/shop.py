@@ -53,7 +53,8 @@ def home(ctx: Ctx) -> ui.View:
     """The shop's home: search, the sale banner, categories, recommendations, orders, wishlist."""
     chips = ui.Chips(tuple(ui.Chip(c, ui.push("category", name=c)) for c in catalog.CATEGORIES[:4]))
     body = (
-        ui.Banner("Flash sale: earbuds 50% off", "Today only - tap to shop", on=ui.push("product", name="Wireless earbuds"),
+        ui.Banner("Flash sale: earbuds 50% off", "Today only - tap to shop",
+                  on=ui.push("product", name="Wireless earbuds"),
                   color="red", id="sale_banner"),
         chips,
         ui.Section("Recommended for you"),
@@ -109,7 +110,8 @@ def product(ctx: Ctx) -> ui.View:
 def cart(ctx: Ctx) -> ui.View:
     """The cart: each item with its quantity and price, the subtotal, Checkout."""
     d = ctx.data
-    rows = tuple(ui.Row(i["item"], sub=f"Qty {i['qty']}", trailing=catalog.price_text(PRODUCTS[i["item"]]["price"] * i["qty"]),
+    rows = tuple(ui.Row(i["item"], sub=f"Qty {i['qty']}",
+                        trailing=catalog.price_text(PRODUCTS[i["item"]]["price"] * i["qty"]),
                         icon=i["item"][:1], color="orange", on=ui.push("product", name=i["item"]),
                         long=ui.overlay("cart_menu", name=i["item"]), id="cart_item") for i in d["cart"])
     body = rows + (ui.Text(f"Subtotal {catalog.price_text(cart_total(d))}", "title"),) if rows else \
@@ -127,7 +129,8 @@ def checkout(ctx: Ctx) -> ui.View:
         ui.Row("Payment", sub=d["card"], id="payment"),
         ui.Field("promo", "Promo code", submit=ui.call("apply")),
         ui.Button("Apply", ui.call("apply"), "outlined", "apply"),
-        ui.Text(f"Promo {d['coupon']}: -{catalog.price_text(off)}" if d["coupon"] else "No promo code applied", "caption"),
+        ui.Text(f"Promo {d['coupon']}: -{catalog.price_text(off)}" if d["coupon"] else "No promo code applied",
+                "caption"),
         ui.Text(f"Total {catalog.price_text(cart_total(d) - off)}", "title"),
     )
     return ui.View("Checkout", body=body, footer=(ui.Button("Place order", ui.overlay("confirm_pay"), id="place_order",

@@ -107,7 +107,8 @@ TEMPLATES = [
         solve=lambda d, p: _new_solve(d, p, True)),
     TaskTemplate(
         id="contacts.favourite", app="contacts",
-        phrasings=("Add {name} to my favourite contacts", "Mark {name} as a favourite", "Make {first} a favourite contact"),
+        phrasings=("Add {name} to my favourite contacts", "Mark {name} as a favourite",
+                   "Make {first} a favourite contact"),
         sample=_fav_sample, check=lambda s, p: bool((by_name(s, p["first"], p["last"]) or {}).get("fav")),
         solve=_fav_solve),
     TaskTemplate(
