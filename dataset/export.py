@@ -38,6 +38,7 @@ class ExportReport:
     empty: list[str] = field(default_factory=list)  # files of empty splits (not written)
 
     def to_dict(self) -> dict[str, Any]:
+        """The report's fields as a dict."""
         return dict(self.__dict__)
 
 

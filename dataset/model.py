@@ -24,6 +24,7 @@ class ScreenRecord:
 
     @classmethod
     def from_ref(cls, ref: dict[str, Any]) -> "ScreenRecord":
+        """The screen of an observation reference as the log stores it (PNG unless it says)."""
         return cls(screenshot=ref["screenshot"], ui=ref.get("ui"), ui_hash=ref.get("ui_hash"),
                    width=int(ref["width"]), height=int(ref["height"]),
                    foreground_app=ref.get("foreground_app") or "", image_format=ref.get("image_format") or "png")
@@ -81,10 +82,12 @@ class Trajectory:
 
     @property
     def width(self) -> int:
+        """The screen width of the trajectory (its first step's, else its final screen's)."""
         return self.steps[0].screen.width if self.steps else self.final.width
 
     @property
     def height(self) -> int:
+        """The screen height of the trajectory (its first step's, else its final screen's)."""
         return self.steps[0].screen.height if self.steps else self.final.height
 
     @property

@@ -37,6 +37,7 @@ class DatasetWriter:
 
     # blobs under their sha256 names: identical across exports, shared by steps
     def blob(self, digest: str, folder: str, ext: str) -> str:
+        """Copy (or hard-link) blob ``digest`` into ``folder`` once; its path relative to the export."""
         rel = f"{folder}/{digest}.{ext}"
         if rel in self._written:
             return rel
@@ -54,10 +55,12 @@ class DatasetWriter:
         return rel
 
     def screenshot(self, screen: ScreenRecord) -> str:
+        """The export path of a screen's screenshot (written once)."""
         ext = "jpg" if screen.image_format in ("jpeg", "jpg") else screen.image_format
         return self.blob(screen.screenshot, "images", ext)
 
     def ui(self, screen: ScreenRecord) -> str | None:
+        """The export path of a screen's UI dump (None without one)."""
         return self.blob(screen.ui, "ui", "xml") if screen.ui else None
 
     def abspath(self, rel: str) -> Path:
@@ -65,6 +68,7 @@ class DatasetWriter:
         return self.tmp / rel
 
     def jsonl(self, name: str, records: Iterable[dict[str, Any]]) -> int:
+        """Write ``records`` as JSON lines to ``name`` (left out when there are none); how many were written."""
         n = 0
         path = self.tmp / name
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -89,11 +93,13 @@ class DatasetWriter:
         self.files.append(name)
 
     def json(self, name: str, obj: Any) -> None:
+        """Write ``obj`` as indented JSON to ``name`` in the export."""
         path = self.tmp / name
         path.write_text(json.dumps(obj, ensure_ascii=False, indent=2, sort_keys=False) + "\n", encoding="utf-8")
         self.files.append(name)
 
     def commit(self) -> None:
+        """Sync every file, then swap the finished export into place (the old one removed)."""
         for f in self.tmp.rglob("*"):
             if f.is_file():
                 with open(f, "rb") as fh:
@@ -107,6 +113,7 @@ class DatasetWriter:
             shutil.rmtree(old, ignore_errors=True)
 
     def abort(self) -> None:
+        """Remove the unfinished export."""
         shutil.rmtree(self.tmp, ignore_errors=True)
 
 

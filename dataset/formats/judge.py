@@ -85,6 +85,7 @@ def match_action_types(pos: Sequence[dict], neg: Sequence[dict], seed: int) -> l
 
 
 def write(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> dict[str, int]:
+    """Write the judge samples per split: every positive, the negatives thinned to match action types."""
     pos, neg = samples(trajs, writer, opts)
     chosen = pos + match_action_types(pos, neg, opts.seed)
     chosen.sort(key=lambda s: (s["tree_id"], s["node_id"]))

@@ -32,11 +32,13 @@ from dataset.writer import DatasetWriter, by_split
 
 
 def screen(s: ScreenRecord, writer: DatasetWriter) -> dict[str, Any]:
+    """A screen as the native format writes it: its screenshot and UI files, hash, app and size."""
     return {"screenshot": writer.screenshot(s), "ui": writer.ui(s), "ui_hash": s.ui_hash,
             "foreground_app": s.foreground_app, "width": s.width, "height": s.height}
 
 
 def record(t: Trajectory, writer: DatasetWriter) -> dict[str, Any]:
+    """A trajectory as one native record: its facts and each step with its screen and action."""
     steps = []
     for st in t.steps:
         d = {"step": st.index, "node_id": st.node_id, **screen(st.screen, writer), "action": st.action.to_args(),
@@ -51,6 +53,7 @@ def record(t: Trajectory, writer: DatasetWriter) -> dict[str, Any]:
 
 
 def write(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> dict[str, int]:
+    """Write the trajectories as native records, one JSON-lines file per split."""
     records: dict[str, int] = {}
     for split, ts in by_split(trajs, opts).items():
         name = f"{split}.jsonl"

@@ -21,6 +21,7 @@ from dataset.writer import DatasetWriter, by_split
 
 
 def pairs(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> Iterator[dict[str, Any]]:
+    """One preference pair per wrong branch of each step: the same prompt, the step chosen, the branch rejected."""
     seen: set[tuple] = set()
     for t in trajs:
         for i, step in enumerate(t.steps):
@@ -40,6 +41,7 @@ def pairs(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOption
 
 
 def write_trl_dpo(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> dict[str, int]:
+    """Write the preference pairs in TRL's DPO layout, one JSON-lines file per split."""
     records: dict[str, int] = {}
     for split, ts in by_split(trajs, opts).items():
         name = f"{split}.jsonl"

@@ -19,9 +19,9 @@ from __future__ import annotations
 import functools
 from typing import Any, Sequence
 
+from m2agents import qwen
 from m2core import prompts
 from m2core.actions import MAX_PIXELS, MIN_PIXELS, Action, to_model
-from m2agents import qwen
 from m2core.agents import Step as AgentStep
 from m2core.environment import Observation
 
@@ -30,11 +30,13 @@ IMAGE_TAG = "<image>"  # LLaMA-Factory's and ms-swift's image placeholder
 
 @functools.lru_cache(maxsize=64)
 def system_prompt(model_w: int, model_h: int) -> str:
+    """The InferAgent's system prompt for a model image of ``model_w`` × ``model_h``."""
     return qwen.system_prompt(model_w, model_h)
 
 
 @functools.lru_cache(maxsize=64)
 def model_size(width: int, height: int, min_pixels: int, max_pixels: int) -> tuple[int, int]:
+    """The size the model sees a ``width`` × ``height`` screen at within the pixel bounds."""
     return qwen.model_size(width, height, min_pixels, max_pixels)
 
 
@@ -64,10 +66,12 @@ def history(steps: Sequence[Any], opts: Any) -> str:
 
 
 def user_text(intent: str, steps_before: Sequence[Any], opts: Any) -> str:
+    """The InferAgent's user prompt: the intent and the steps before, without earlier candidates."""
     return prompts.load("infer_user").render(intent=intent, history=history(steps_before, opts), previous="")
 
 
 def tool_call(action: Action, width: int, height: int, opts: Any) -> str:
+    """The action as the model writes it, its coordinates mapped into the model's image."""
     lo, hi = _pixels(opts)
     a = to_model(action, (width, height), model_size(width, height, lo, hi))
     return a.to_tool_call()

@@ -17,11 +17,11 @@ from __future__ import annotations
 
 from typing import Any, Iterator, Sequence
 
+from dataset.formats import prompting
+from dataset.formats.prompting import IMAGE_TAG
 from dataset.model import Trajectory
 from dataset.options import ExportOptions
 from dataset.writer import DatasetWriter, by_split
-from dataset.formats import prompting
-from dataset.formats.prompting import IMAGE_TAG
 
 
 def samples(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> Iterator[dict[str, Any]]:
@@ -54,6 +54,7 @@ def step_id(t: Trajectory, i: int) -> str:
 
 
 def write_llamafactory(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> dict[str, int]:
+    """Write the SFT samples in LLaMA-Factory's ShareGPT layout, one JSON file per split, and its dataset_info."""
     records: dict[str, int] = {}
     info: dict[str, Any] = {}
     for split, ts in by_split(trajs, opts).items():
@@ -78,6 +79,7 @@ def write_llamafactory(trajs: Sequence[Trajectory], writer: DatasetWriter, opts:
 
 
 def write_swift(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> dict[str, int]:
+    """Write the SFT samples in ms-swift's messages layout, one JSON-lines file per split."""
     records: dict[str, int] = {}
     for split, ts in by_split(trajs, opts).items():
         name = f"{split}.jsonl"
@@ -91,15 +93,18 @@ def write_swift(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: Export
 
 
 def trl_prompt(system: str, user: str) -> list[dict[str, Any]]:
+    """The system and user turns (an image, then the text) as TRL conversational messages."""
     return [{"role": "system", "content": [{"type": "text", "text": system}]},
             {"role": "user", "content": [{"type": "image"}, {"type": "text", "text": user}]}]
 
 
 def trl_answer(text: str) -> list[dict[str, Any]]:
+    """The assistant turn ``text`` as TRL conversational messages."""
     return [{"role": "assistant", "content": [{"type": "text", "text": text}]}]
 
 
 def write_trl(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOptions) -> dict[str, int]:
+    """Write the SFT samples in TRL's conversational layout, one JSON-lines file per split."""
     records: dict[str, int] = {}
     for split, ts in by_split(trajs, opts).items():
         name = f"{split}.jsonl"
@@ -110,4 +115,5 @@ def write_trl(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOp
     return records
 
 
-__all__ = ["samples", "step_id", "step_key", "trl_answer", "trl_prompt", "write_llamafactory", "write_swift", "write_trl"]
+__all__ = ["samples", "step_id", "step_key", "trl_answer", "trl_prompt", "write_llamafactory", "write_swift",
+           "write_trl"]
