@@ -18,6 +18,7 @@ from m2store.errors import BlobCorrupt, BlobMissing, StoreFull, is_disk_full
 
 
 def sha256(data: bytes) -> str:
+    """The sha256 hex digest of bytes: a blob's name."""
     return hashlib.sha256(data).hexdigest()
 
 
@@ -29,11 +30,13 @@ class BlobStore:
         self.seconds = 0.0  # time spent writing blobs (the miner's store-time accounting)
 
     def path(self, digest: str) -> Path:
+        """A blob's file, ``<root>/<first 2 hex digits>/<digest>``; BlobMissing for a name not a sha256."""
         if len(digest) != 64 or any(c not in "0123456789abcdef" for c in digest):
             raise BlobMissing(f"{digest!r} is not a sha256 blob name")
         return self.root / digest[:2] / digest
 
     def put(self, data: bytes) -> str:
+        """Write bytes under their sha256 (atomically; fsynced when durable); the digest; StoreFull if the disk is."""
         started = time.perf_counter()
         digest = sha256(data)
         if digest in self._known:
@@ -67,6 +70,7 @@ class BlobStore:
         return digest
 
     def get(self, digest: str) -> bytes:
+        """A blob's bytes, checked against its name; raises BlobMissing or BlobCorrupt."""
         target = self.path(digest)
         try:
             data = target.read_bytes()
@@ -83,4 +87,5 @@ class BlobStore:
         return data
 
     def exists(self, digest: str) -> bool:
+        """Whether the blob's file is there (its content is not checked)."""
         return self.path(digest).exists()

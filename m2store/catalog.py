@@ -80,6 +80,7 @@ class Catalog:
 
     @property
     def types(self) -> frozenset[str]:
+        """The type names of the catalog's own events."""
         return self._own
 
     def handler(self, cls: type) -> Callable[..., Any]:
@@ -171,6 +172,7 @@ def register(catalog: Catalog) -> Catalog:
 
 
 def catalogs() -> dict[str, Catalog]:
+    """Every registered catalog by name (a copy of the registry)."""
     return dict(_CATALOGS)
 
 

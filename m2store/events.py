@@ -72,9 +72,11 @@ class Event(_Model):
     event_id: uuid.UUID = Field(default_factory=uuid.uuid4, exclude=True)
 
     def payload(self) -> dict[str, Any]:
+        """The event's fields as a JSON-ready dict (``event_id`` left out)."""
         return self.model_dump(mode="json")
 
     def payload_json(self) -> str:
+        """The event's fields as a JSON string (``event_id`` left out)."""
         return self.model_dump_json()
 
 

@@ -89,6 +89,7 @@ assert all(tuple(_ROW_SCHEMAS[t].names) == cols for t, cols in ROW_TABLES.items(
 
 
 def checkpoint(store: Store) -> int:
+    """The seq of the last event the projection tables include (0: never built)."""
     row = store.con.execute(
         "SELECT last_seq FROM projection_checkpoints WHERE name = ?", [CHECKPOINT]
     ).fetchall()
@@ -291,6 +292,7 @@ class VerifyReport:
 
     @property
     def ok(self) -> bool:
+        """True when the verification found no problem."""
         return not self.problems
 
 

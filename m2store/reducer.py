@@ -69,6 +69,7 @@ class Node:
 
     @property
     def terminal(self) -> bool:
+        """Judged success or failure, or its action could not be carried out: the search goes no deeper."""
         return self.status in ("success", "failure") or self.ok is False
 
 
@@ -103,16 +104,20 @@ class TreeState:
 
     @property
     def started(self) -> bool:
+        """The root exists: the tree's ``tree_started`` was folded."""
         return ROOT in self.nodes
 
     @property
     def stream_id(self) -> str:
+        """The tree's stream id (the tree id itself)."""
         return self.tree_id
 
     def copy(self) -> "TreeState":
+        """A deep copy that shares nothing with this state."""
         return copy.deepcopy(self)
 
     def path_to(self, node_id: int) -> list[int]:
+        """The node ids from the root to ``node_id``, both included; KeyError for an unknown node."""
         path = []
         cur: int | None = node_id
         while cur is not None:
@@ -121,6 +126,7 @@ class TreeState:
         return path[::-1]
 
     def success_nodes(self) -> list[int]:
+        """The nodes judged success, in the order they were judged (a new list)."""
         return list(self.successes)
 
     def best_path(self) -> list[int]:

@@ -28,6 +28,7 @@ class Frame(NamedTuple):
     best_path: tuple[int, ...]
 
     def to_dict(self) -> dict[str, Any]:
+        """The frame as a JSON-ready dict (its tuples as lists)."""
         return {
             "seq": self.seq, "version": self.version, "type": self.type, "summary": self.summary,
             "touched": list(self.touched), "nodes": self.nodes, "best_path": list(self.best_path),
@@ -43,6 +44,7 @@ _BLOCK = 50_000  # frames made at a time, the garbage collector paused
 
 
 def frames(store: Store, tree_id: str, until_seq: int | None = None) -> Iterator[Frame]:
+    """One Frame per event of a tree (id or unique prefix), in order, up to and including ``until_seq``."""
     tree_id = store.resolve_tree(tree_id)
     state = TreeState(tree_id)
     best: tuple[int, ...] = ()

@@ -27,6 +27,7 @@ PREFIX = "run:"
 
 
 def stream_of(run_id: str) -> str:
+    """The id of a run's stream: ``run:<run_id>``."""
     return PREFIX + run_id
 
 
@@ -67,10 +68,12 @@ class RunState:
 
     @property
     def stream_id(self) -> str:
+        """This run's stream id: ``run:<run_id>``."""
         return stream_of(self.run_id)
 
     @property
     def live(self) -> list[DeviceState]:
+        """The run's devices still in the pool (not quarantined)."""
         return [d for d in self.devices.values() if d.quarantined is None]
 
     @property

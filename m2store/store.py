@@ -79,6 +79,7 @@ class Migration:
 
     @property
     def checksum(self) -> str:
+        """The sha256 hex digest of the migration's SQL, recorded when it is applied."""
         return hashlib.sha256(self.sql.encode()).hexdigest()
 
 
@@ -105,6 +106,7 @@ class AppendResult:
 
 
 def resolve_store_dir(path: str | os.PathLike[str] | None) -> Path:
+    """The store's directory: ``path``, else ``$M2_STORE``, else ``m2data``."""
     return Path(path or os.environ.get("M2_STORE") or DEFAULT_STORE)
 
 
@@ -279,6 +281,7 @@ class Store:
                 self.projected_seq = -1
 
     def close(self) -> None:
+        """Close the database and delete the snapshot's copy, if this is one; a second call does nothing."""
         with self._lock:
             if self.con is not None:
                 self.con.close()
@@ -295,16 +298,19 @@ class Store:
 
     # -- schema --------------------------------------------------------------
     def applied_migrations(self) -> list[tuple[int, str, str, datetime]]:
+        """(version, name, checksum, applied_at) of every applied migration, by version."""
         return self.con.execute(
             "SELECT version, name, checksum, applied_at FROM m2_migrations ORDER BY version"
         ).fetchall()
 
     @property
     def schema_version(self) -> int:
+        """The highest migration version applied (0: none)."""
         return self.con.execute("SELECT coalesce(max(version), 0) FROM m2_migrations").fetchall()[0][0]
 
     # -- appending -------------------------------------------------------------
     def stream_version(self, stream_id: str) -> int:
+        """A stream's latest version (0: no events), cached per stream once read."""
         with self._lock:
             v = self._versions.get(stream_id)
             if v is None:
@@ -438,9 +444,11 @@ class Store:
 
     @property
     def last_seq(self) -> int:
+        """The seq of the store's latest event (0: none)."""
         return self._next_seq - 1
 
     def tree_ids(self) -> list[str]:
+        """Every tree's id, in the order the trees started."""
         return [r[0] for r in self.con.execute(
             "SELECT stream_id FROM events WHERE type = 'tree_started' ORDER BY seq").fetchall()]
 
@@ -457,6 +465,7 @@ class Store:
         return rows[0][0]
 
     def fold(self, tree_id: str, until_seq: int | None = None) -> TreeState:
+        """A tree's state (id or unique prefix) after its events up to and including ``until_seq``."""
         tree_id = self.resolve_tree(tree_id)
         return fold(self.events(tree_id, until_seq), tree_id)
 
@@ -480,9 +489,11 @@ class Store:
         return [d[0] for d in cur.description], cur.fetchall()
 
     def put_blob(self, data: bytes) -> str:
+        """Write bytes to the blob directory; returns their sha256 hex digest (the blob's name)."""
         return self.blobs.put(data)
 
     def get_blob(self, digest: str) -> bytes:
+        """A blob's bytes; raises BlobMissing or BlobCorrupt."""
         return self.blobs.get(digest)
 
 
@@ -728,6 +739,7 @@ _tuple_new = tuple.__new__
 
 
 def new_tree_id() -> str:
+    """A new random tree id: ``t-`` and 16 hex digits."""
     return "t-" + uuid.uuid4().hex[:16]
 
 

@@ -13,6 +13,7 @@ from m2store import events as E
 
 
 def fake_observation(rng: random.Random) -> E.ObservationRef:
+    """An observation naming random 64-hex blobs (none stored): 1080×2400, app ``com.example``."""
     h = "%064x" % rng.getrandbits(256)
     return E.ObservationRef(screenshot=h, ui=h[::-1], ui_hash=h[:16], width=1080, height=2400,
                             foreground_app="com.example")

@@ -86,15 +86,19 @@ class Writer(_Counters):
         return self._call(_append_at_current, self.store, stream, batch, run_id)
 
     def events(self, stream_id: str) -> list[store_events.RecordedEvent]:
+        """A stream's events in version order, read in the writer's thread."""
         return self._call(self.store.events, stream_id)
 
     def stream_version(self, stream_id: str) -> int:
+        """A stream's latest version (0: no events), read in the writer's thread."""
         return self._call(self.store.stream_version, stream_id)
 
     def sql(self, query: str, params: Sequence[Any] | None = None) -> tuple[list[str], list[tuple]]:
+        """Run DuckDB SQL on the store in the writer's thread; (column names, rows)."""
         return self._call(self.store.sql, query, params)
 
     def close(self) -> None:
+        """Stop the writer's thread once the calls already submitted are done."""
         self._thread.shutdown(wait=True)
 
 
@@ -220,6 +224,7 @@ class WriterProcess(_Counters):
 
     # -- the interface -----------------------------------------------------------------
     def append(self, stream: str, expected: int, batch: Sequence[store_events.Event], run_id: str | None) -> tuple[AppendResult, float]:
+        """Append one batch in its own transaction in the writer process; (result, seconds it took in the store)."""
         # serialised here, in the device's thread: the writer process only inserts the rows
         t0 = time.perf_counter()
         result, dt = self._request("append", stream, expected, Store.prepare(batch), run_id)
@@ -227,6 +232,7 @@ class WriterProcess(_Counters):
         return result, dt
 
     def append_run(self, stream: str, batch: Sequence[store_events.Event], run_id: str) -> AppendResult:
+        """Append to a run stream at its current version, in the writer process."""
         return self._request("append_run", stream, Store.prepare(batch), run_id)
 
     def read(self, name: str, *args: Any, **kw: Any) -> Any:
@@ -236,12 +242,15 @@ class WriterProcess(_Counters):
         return self._request("read", name, args, kw)
 
     def events(self, stream_id: str) -> list[store_events.RecordedEvent]:
+        """A stream's events in version order, read in the writer process."""
         return self.read("events", stream_id)
 
     def stream_version(self, stream_id: str) -> int:
+        """A stream's latest version (0: no events), read in the writer process."""
         return self.read("stream_version", stream_id)
 
     def sql(self, query: str, params: Sequence[Any] | None = None) -> tuple[list[str], list[tuple]]:
+        """Run DuckDB SQL on the store in the writer process; (column names, rows)."""
         return self.read("sql", query, list(params or []))
 
     def close(self) -> None:
@@ -399,6 +408,7 @@ class WriterView:
 
     def append(self, stream_id: str, expected_version: int, events: Sequence[store_events.Event], *,
                run_id: str | None = None) -> AppendResult:
+        """Append a batch through the writer, adding its seconds in the store to ``store_seconds``."""
         result, dt = self.writer.append(stream_id, expected_version, events, run_id)
         self.store_seconds += dt
         return result
