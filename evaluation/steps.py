@@ -47,10 +47,10 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from dataset.formats.androidcontrol import BUTTON_OF, SCROLL_TO_FINGER
-from m2core.errors import UsageError
 from m2core.actions import Action, ActionError, action_from_json, parse_action, swipe_direction
 from m2core.agents import Step as AgentStep
 from m2core.environment import Observation, element_at
+from m2core.errors import UsageError
 from m2core.uitree import UITreeError, parse_uiautomator_xml
 
 TYPES = ("click", "long_press", "swipe", "type", "system_button", "wait", "terminate", "open", "key")
@@ -148,7 +148,8 @@ def point_matches(gold: GoldStep, point: tuple[int, int], rules: RuleSet) -> boo
     if gold.box is not None:
         if in_box(point, gold.box, rules.box_scale):
             return True
-        return rules.l2 is not None and l2_normalised(point, gold.coordinate, gold.width, gold.height) <= rules.l2 + _EPS
+        return rules.l2 is not None \
+            and l2_normalised(point, gold.coordinate, gold.width, gold.height) <= rules.l2 + _EPS
     return l2_normalised(point, gold.coordinate, gold.width, gold.height) <= rules.l2_without_box + _EPS
 
 
@@ -225,7 +226,8 @@ def _gold_androidcontrol(rec: dict[str, Any], base: Path) -> list[GoldStep]:
         elif kind == "wait":
             out.append(GoldStep(action="wait", **common))
         elif kind == "status":
-            out.append(GoldStep(action="terminate", status="success" if a.get("goal_status") == "successful" else "failure", **common))
+            out.append(GoldStep(action="terminate",
+                                status="success" if a.get("goal_status") == "successful" else "failure", **common))
         else:
             raise ValueError(f"unknown AndroidControl action_type {kind!r}")
     return out
@@ -248,7 +250,8 @@ def load_gold(path: str | Path) -> dict[str, list[GoldStep]]:
                 elif "episode_id" in rec and "actions" in rec:
                     steps = _gold_androidcontrol(rec, p.parent)
                 else:
-                    raise ValueError("neither a native trajectory (steps) nor an AndroidControl episode (episode_id, actions)")
+                    raise ValueError("neither a native trajectory (steps) "
+                                     "nor an AndroidControl episode (episode_id, actions)")
             except (json.JSONDecodeError, KeyError, TypeError, ValueError, ActionError) as err:
                 raise EvalError(f"{p} line {n}: not a gold trajectory: {_why(err)}") from None
             if steps:
@@ -281,9 +284,11 @@ def load_predictions(path: str | Path, gold: Mapping[str, Sequence[GoldStep]]) -
             try:
                 rec = json.loads(line)
             except json.JSONDecodeError as err:
-                raise EvalError(f"{where}: not valid JSON ({err.msg} at column {err.colno}); one JSON object per line") from None
+                raise EvalError(f"{where}: not valid JSON ({err.msg} at column {err.colno}); "
+                                "one JSON object per line") from None
             if not isinstance(rec, dict):
-                raise EvalError(f"{where}: expected a JSON object with id, step and action (or output), got {type(rec).__name__}")
+                raise EvalError(f"{where}: expected a JSON object with id, step and action (or output), "
+                                f"got {type(rec).__name__}")
             for key in ("id", "step"):
                 if key not in rec:
                     raise EvalError(f"{where}: missing {key!r}; each line needs id, step and action (or output)")
@@ -299,7 +304,8 @@ def load_predictions(path: str | Path, gold: Mapping[str, Sequence[GoldStep]]) -
             if (tid, step) in out:
                 raise EvalError(f"{where}: a second prediction for {tid!r} step {step}")
             if "action" not in rec and "output" not in rec:
-                raise EvalError(f"{where}: needs 'action' (mobile_use arguments or null) or 'output' (the model's answer)")
+                raise EvalError(f"{where}: needs 'action' (mobile_use arguments or null) "
+                                "or 'output' (the model's answer)")
             action = rec.get("action")
             if action is not None and not isinstance(action, dict):
                 raise EvalError(f"{where}: 'action' must be a JSON object of mobile_use arguments, or null")
@@ -384,7 +390,8 @@ def score(gold: Mapping[str, Sequence[GoldStep]], preds: Mapping[tuple[str, int]
         episodes_right += ok_all
     order = {k: i for i, k in enumerate(TYPES)}
     return Report(rules=rs.name, steps=total.steps, episodes=len(gold),
-                  type_accuracy=_ratio(total.type_right, total.steps), step_success=_ratio(total.step_right, total.steps),
+                  type_accuracy=_ratio(total.type_right, total.steps),
+                  step_success=_ratio(total.step_right, total.steps),
                   episode_success=_ratio(episodes_right, len(gold)), missing=missing, invalid=invalid,
                   per_type={k: per[k].to_dict() for k in sorted(per, key=lambda k: order.get(k, 99))})
 
@@ -408,7 +415,8 @@ def predict(agent: Any, data_file: str | Path, out: str | Path) -> int:
         ui = parse_uiautomator_xml((base / s["ui"]).read_bytes()) if s.get("ui") else ()
         fmt = "jpeg" if s["screenshot"].endswith((".jpg", ".jpeg")) else "png"
         return Observation(width=int(s["width"]), height=int(s["height"]), elements=ui,
-                           foreground_app=s.get("foreground_app") or "", screenshot=(base / s["screenshot"]).read_bytes(),
+                           foreground_app=s.get("foreground_app") or "",
+                           screenshot=(base / s["screenshot"]).read_bytes(),
                            image_format=fmt)
 
     n = 0
@@ -421,7 +429,8 @@ def predict(agent: Any, data_file: str | Path, out: str | Path) -> int:
                 rec = json.loads(line)
                 steps = rec["steps"]
             except (json.JSONDecodeError, KeyError, TypeError):
-                raise EvalError(f"{data} line {lineno}: not a native trajectory (m2 export jsonl writes them)") from None
+                raise EvalError(f"{data} line {lineno}: not a native trajectory "
+                                "(m2 export jsonl writes them)") from None
             history: list[AgentStep] = []
             for i, s in enumerate(steps):
                 obs = observation(s)
