@@ -80,6 +80,7 @@ class Device:
 
     @property
     def name(self) -> str:
+        """The device's name, from its spec."""
         return self.spec.name
 
 
@@ -93,6 +94,7 @@ class PooledSession(MiningSession):
         self.device = device
 
     def commit(self, tree: TreeState, batch: Sequence[store_events.Event], run_id: str | None) -> None:
+        """Commit a batch; RunStopped if the run stops, DeviceLost if a device that may be at fault fails its check."""
         if self.pool.stopping.is_set():
             raise RunStopped()
         if _suspicious(batch):
@@ -146,6 +148,7 @@ class DevicePool:
     # -- a run ----------------------------------------------------------------------
     def run(self, tasks: Sequence[Task], *, config_record: dict[str, Any], run_id: str | None = None,
             progress: Callable[[int, TreeResult], None] | None = None) -> RunSummary:
+        """Mine the tasks on the pool's devices as a run (a new ``r-`` id unless given); closes the writer."""
         run_id = run_id or "r-" + uuid.uuid4().hex[:12]
         stream = f"run:{run_id}"
         if self.writer.stream_version(stream) == 0:
@@ -154,6 +157,7 @@ class DevicePool:
         return self._run_tasks(run_id, tasks, progress)
 
     def resume(self, run_id: str, tasks: Sequence[Task], progress=None, *, retry_errored: bool = False) -> RunSummary:
+        """Go on with a run: finished trees kept, unfinished continued, errored ones mined anew if ``retry_errored``."""
         return self._run_tasks(run_id, tasks, progress, retry_errored)
 
     def _run_tasks(self, run_id: str, tasks: Sequence[Task], progress, retry_errored: bool = False) -> RunSummary:
@@ -299,6 +303,7 @@ class DevicePool:
                                                                      checks=checks, tree_id=tree_id)], run_id)
 
     def close(self) -> None:
+        """Close every device's environment, ignoring the errors of devices that are gone."""
         for d in self.devices:
             try:
                 d.env.close()

@@ -144,6 +144,7 @@ class DeviceActor:
                                      seed=cfg.seed, environment_info=environment_info)
 
     def health(self) -> tuple[bool, str, int]:
+        """(fit, last failure, checks tried) of up to 3 health checks of the actor's device."""
         return healthy(self.env, 3, 0.2)
 
     def mine(self, task: dict[str, Any], run_id: str, run_index: int, tree_id: str, events: list):
@@ -175,6 +176,7 @@ class DeviceActor:
                 return
 
     def close(self) -> None:
+        """Close the actor's environment."""
         self.env.close()
 
 
@@ -236,6 +238,7 @@ class RayDevicePool(DevicePool):
         raise DeviceLost("the actor's stream ended without a result", 1)
 
     def close(self) -> None:
+        """Kill every device's actor (one already dead is passed over)."""
         import ray
 
         for w in self._workers:
@@ -264,6 +267,7 @@ def _first_line(err: BaseException) -> str:
 
 
 def build_ray_pool(store: Store, cfg: Any, specs: Sequence[DeviceSpec], address: str, **kw: Any) -> RayDevicePool:
+    """A pool whose devices live in actors of the Ray cluster at ``address`` (connected here)."""
     connect(address)
     devices = [Device(spec, None, None) for spec in specs]  # type: ignore[arg-type]  (they live in actors)
 

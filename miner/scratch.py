@@ -20,11 +20,13 @@ class MemoryBlobs:
         self.data: dict[str, bytes] = {}
 
     def put(self, data: bytes) -> str:
+        """Keep bytes in memory; returns their sha256 hex digest."""
         h = hashlib.sha256(data).hexdigest()
         self.data[h] = data
         return h
 
     def get(self, digest: str) -> bytes:
+        """The bytes kept under a digest; KeyError if none are."""
         return self.data[digest]
 
 
@@ -32,9 +34,11 @@ class KeptObservations:
     """A codec for a search that keeps every node's observation (it never decodes one)."""
 
     def encode_ui(self, obs) -> bytes:
+        """The UI tree's hash as bytes: distinct screens get distinct blobs, and nothing reads them back."""
         return obs.ui_hash().encode()
 
     def decode(self, ref, screenshot, ui):
+        """Never needed; raises RuntimeError."""
         raise RuntimeError("a scratch search keeps its observations; nothing to decode")
 
 

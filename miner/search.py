@@ -90,13 +90,16 @@ class SearchConfig:
 
     @property
     def expansion(self) -> Expansion:
+        """The variant's expansion (random or orchestrated)."""
         return VARIANTS[self.variant][0]
 
     @property
     def simulation(self) -> Simulation:
+        """The variant's simulation (a rollout or the judge's process reward)."""
         return VARIANTS[self.variant][1]
 
     def to_dict(self) -> dict[str, Any]:
+        """The configuration's fields as a dict (a copy)."""
         return dict(self.__dict__)
 
 
@@ -110,6 +113,7 @@ class Agents:
     orchestra: OrchestraAgent | None = None
 
     def proposers(self, k: int) -> list[InferAgent]:
+        """The agent of each of ``k`` proposals, in ``infer``'s order; the last one fills what the counts leave."""
         out: list[InferAgent] = []
         for agent, count in self.infer:
             out.extend([agent] * count)
@@ -118,6 +122,7 @@ class Agents:
         return out[:k]
 
     def all(self) -> list[Any]:
+        """Every agent of the search: the InferAgents, the judge, then the orchestra if there is one."""
         return [a for a, _ in self.infer] + [self.judge] + ([self.orchestra] if self.orchestra else [])
 
     def describe(self) -> dict[str, Any]:
@@ -137,17 +142,25 @@ class Agents:
 
 
 class Blobs(Protocol):
-    def put(self, data: bytes) -> str: ...
+    def put(self, data: bytes) -> str:
+        """Keep bytes; returns their name (a sha256 hex digest)."""
+        ...
 
-    def get(self, digest: str) -> bytes: ...
+    def get(self, digest: str) -> bytes:
+        """The bytes kept under a name."""
+        ...
 
 
 class ObservationCodec(Protocol):
     """How observations become blobs and back (UI tree as uiautomator XML)."""
 
-    def encode_ui(self, obs: Observation) -> bytes: ...
+    def encode_ui(self, obs: Observation) -> bytes:
+        """The observation's UI tree as the bytes of its blob."""
+        ...
 
-    def decode(self, ref: dict[str, Any], screenshot: bytes, ui: bytes) -> Observation: ...
+    def decode(self, ref: dict[str, Any], screenshot: bytes, ui: bytes) -> Observation:
+        """The observation an ObservationRef and its two blobs record."""
+        ...
 
 
 @dataclass
@@ -167,6 +180,7 @@ class SearchContext:
 
     # -- observations as blobs ---------------------------------------------
     def record(self, obs: Observation) -> E.ObservationRef:
+        """Store the observation's screenshot and UI tree as blobs; the reference an event carries."""
         shot = self.blobs.put(obs.screenshot)
         ui = self.blobs.put(self.codec.encode_ui(obs))
         return E.ObservationRef(screenshot=shot, ui=ui, ui_hash=obs.ui_hash(), width=obs.width,
@@ -174,6 +188,7 @@ class SearchContext:
                                 image_format=obs.image_format)
 
     def observation(self, tree: TreeState, node_id: int) -> Observation:
+        """What ``node_id`` showed: from memory, else decoded from its blobs (and kept)."""
         obs = self.observations.get(node_id)
         if obs is None:
             ref = tree.nodes[node_id].observation
@@ -183,6 +198,7 @@ class SearchContext:
         return obs
 
     def save_snapshot(self) -> str | None:
+        """Store the environment's exact state as a blob; its digest (None: the environment has no snapshots)."""
         if not self.env.supports_snapshot:
             return None
         data = self.env.snapshot()
@@ -231,6 +247,7 @@ class SearchContext:
                                       "differs from the one the log recorded")
 
     def forget_position(self) -> None:
+        """Mark the environment's node unknown, so the next restore replays (or restores) it."""
         self.at_node = None
 
 
@@ -399,12 +416,14 @@ class RandomExpansion:
 
     def order_candidates(self, ctx: SearchContext, tree: TreeState, node_id: int, cands: list[Candidate],
                          earlier: Sequence[tuple[int, Candidate]], offset: int) -> tuple[list[int], list[E.Event]]:
+        """The valid candidates' indices shuffled by the node's seed, and no events."""
         rng = random.Random(node_seed(ctx.seed, ctx.task.task_id, node_id, f"expansion{offset or ''}"))
         order = [i for i, c in enumerate(cands) if c.valid]
         rng.shuffle(order)
         return order, []
 
     def priors(self, config: SearchConfig, n: int) -> list[float]:
+        """``config.random_prior`` for each of the ``n`` children."""
         return [config.random_prior] * n
 
 
@@ -418,6 +437,7 @@ class OrchestratedExpansion:
 
     def order_candidates(self, ctx: SearchContext, tree: TreeState, node_id: int, cands: list[Candidate],
                          earlier: Sequence[tuple[int, Candidate]], offset: int) -> tuple[list[int], list[E.Event]]:
+        """The kept candidates in the orchestra's rank order, and the merge and rank events that record it."""
         orchestra = ctx.agents.orchestra
         if orchestra is None:
             return RANDOM.order_candidates(ctx, tree, node_id, cands, earlier, offset)
@@ -445,6 +465,7 @@ class OrchestratedExpansion:
         return order, events
 
     def priors(self, config: SearchConfig, n: int) -> list[float]:
+        """``n`` values falling evenly from ``prior_top`` to ``prior_bottom`` (rounded to 9 places)."""
         if n == 1:
             return [config.prior_top]
         step = (config.prior_top - config.prior_bottom) / (n - 1)
@@ -459,6 +480,7 @@ class JudgedSimulation:
 
     def simulate(self, ctx: SearchContext, tree: TreeState, node: Node, obs: Observation,
                  ) -> tuple[list[E.Event], float]:
+        """The judgment of ``node`` with its process reward, and that reward."""
         judged = judge(ctx, tree, node, obs, process=True)
         return [judged], judged.reward
 
@@ -471,6 +493,7 @@ class RolloutSimulation:
 
     def simulate(self, ctx: SearchContext, tree: TreeState, node: Node, obs: Observation,
                  ) -> tuple[list[E.Event], float]:
+        """The outcome judgment (and, for an intermediate node, the rollout whose reward it takes), and the reward."""
         judged = judge(ctx, tree, node, obs, process=False)
         if judged.status != "intermediate":
             return [judged], judged.reward

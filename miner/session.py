@@ -37,9 +37,11 @@ class UIXmlCodec:
     """Observations stored as a screenshot blob plus a uiautomator XML blob."""
 
     def encode_ui(self, obs: Observation) -> bytes:
+        """The observation's UI elements as uiautomator XML, UTF-8."""
         return to_uiautomator_xml(obs.elements).encode("utf-8")
 
     def decode(self, ref: dict[str, Any], screenshot: bytes, ui: bytes) -> Observation:
+        """The observation from its reference's size, app and image format, its screenshot and its XML."""
         return Observation(width=ref["width"], height=ref["height"], elements=parse_uiautomator_xml(ui),
                            foreground_app=ref.get("foreground_app", ""), screenshot=screenshot,
                            image_format=ref.get("image_format", "png"))
@@ -61,10 +63,12 @@ class TreeResult:
 
     @property
     def success(self) -> bool:
+        """The tree holds a node judged success and did not end in an error."""
         return bool(self.successes) and not self.errored
 
     @property
     def errored(self) -> bool:
+        """The search ended in an error (outcome ``errored``)."""
         return self.outcome == "errored"
 
 
@@ -76,17 +80,21 @@ class RunSummary:
 
     @property
     def successes(self) -> int:
+        """How many of the run's trees succeeded."""
         return sum(t.success for t in self.trees)
 
     @property
     def success_ratio(self) -> float:
+        """Successful trees over all trees (0.0 for a run without trees): the mining success ratio."""
         return self.successes / len(self.trees) if self.trees else 0.0
 
     @property
     def errored(self) -> list[TreeResult]:
+        """The trees that ended in an error."""
         return [t for t in self.trees if t.errored]
 
     def totals(self) -> dict[str, float]:
+        """The run's counts and sums (trees, successes, calls, steps, iterations; seconds to 3 places)."""
         return {
             "trees": len(self.trees),
             "successes": self.successes,
@@ -224,6 +232,7 @@ class MiningSession:
                                       "wall_s": round(time.perf_counter() - started, 3)})
 
     def mine(self, task: Task, **kw: Any) -> TreeResult:
+        """Start a tree for the task (``kw`` as :meth:`start` takes) and search it to its end."""
         tree, ctx = self.start(task, **kw)
         return self.search(tree, ctx)
 
@@ -236,6 +245,7 @@ class MiningSession:
     # -- runs -------------------------------------------------------------------------
     def run(self, tasks: Sequence[Task], *, config_record: dict[str, Any], run_id: str | None = None,
             progress: Callable[[int, TreeResult], None] | None = None) -> RunSummary:
+        """Mine the tasks one after another as a run (a new ``r-`` id unless given), recorded in its stream."""
         run_id = run_id or "r-" + uuid.uuid4().hex[:12]
         stream = runs.stream_of(run_id)
         if self.store.stream_version(stream) == 0:

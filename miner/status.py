@@ -52,10 +52,12 @@ class RunStatus:
     elapsed_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
+        """The status as a JSON-ready dict, its devices included."""
         return asdict(self)
 
 
 def latest_run(store: Store) -> str:
+    """The id of the run started last; raises NoRun when the store has none."""
     run_id = queries.latest_run(store)
     if run_id is None:
         raise NoRun(f"no mining run in {store.root}; 'm2 mine' starts one")
