@@ -66,14 +66,17 @@ class M2Group(click.Group):
     its stack trace."""
 
     def list_commands(self, ctx: click.Context) -> list[str]:
+        """Every command's name, sorted (none of their modules imported)."""
         return sorted(COMMANDS)
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        """The help's command list from the stored summaries, without importing any command."""
         rows = [(name, SUMMARIES.get(name, "")) for name in self.list_commands(ctx)]
         with formatter.section("Commands"):
             formatter.write_dl(rows)
 
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        """The command, its module imported now; None for an unknown name or a part of m2 not built yet."""
         if name not in COMMANDS:
             return None
         module, attr = COMMANDS[name]
@@ -85,6 +88,7 @@ class M2Group(click.Group):
             raise
 
     def invoke(self, ctx: click.Context):  # type: ignore[override]
+        """Run the command; an M2Error or a DuckDB error becomes a one-line UserError."""
         try:
             return super().invoke(ctx)
         except M2Error as err:
@@ -108,6 +112,7 @@ def cli() -> None:
 
 
 def main() -> None:
+    """The ``m2`` console script: run the CLI with one-line errors and their exit statuses."""
     run_cli(cli)
 
 

@@ -14,10 +14,12 @@ class UserError(click.ClickException):
     """A mistake the user can fix: printed as one line, exit status 1."""
 
     def show(self, file: Any = None) -> None:  # one clear line, no "Error:" noise
+        """Print ``m2: <message>`` to stderr."""
         click.echo(f"m2: {self.format_message()}", err=True)
 
 
 def store_option(f: Callable) -> Callable:
+    """Add ``--store`` (passed as ``store_dir``; default ``m2data``, env ``M2_STORE``) to a command."""
     return click.option(
         "--store",
         "store_dir",
@@ -49,6 +51,7 @@ def run_cli(group: click.Group) -> None:
 
 
 def echo_json(obj: Any) -> None:
+    """Print ``obj`` as JSON indented by 2, non-ASCII kept, anything else as its ``str``."""
     click.echo(json.dumps(obj, indent=2, default=str, ensure_ascii=False))
 
 
@@ -73,4 +76,5 @@ def format_table(columns: list[str], rows: list[tuple], max_width: int = 60) -> 
 
 
 def rows_as_dicts(columns: list[str], rows: list[tuple]) -> list[dict[str, Any]]:
+    """Each row as a dict from column name to value."""
     return [dict(zip(columns, r)) for r in rows]
