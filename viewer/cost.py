@@ -67,6 +67,7 @@ class Price:
     per_hour: float = 0.0  # of model latency (a self-hosted GPU's price)
 
     def of(self, usage: Mapping[str, Any]) -> float:
+        """The money for a usage: tokens per million, calls, and model latency per hour."""
         return (usage.get("prompt_tokens", 0) * self.prompt_per_mtok / 1e6
                 + usage.get("completion_tokens", 0) * self.completion_per_mtok / 1e6
                 + usage.get("calls", 0) * self.per_call
@@ -94,6 +95,7 @@ class PriceTable:
 
     @classmethod
     def from_config(cls, section: Mapping[str, Any] | None, where: str = "prices") -> "PriceTable":
+        """The table of a ``[prices]`` section (per backend kind and ``kind:model``); PriceError names a bad entry."""
         section = dict(section or {})
         currency = section.pop("currency", "USD")
         if not isinstance(currency, str) or not currency:
@@ -127,6 +129,7 @@ class PriceTable:
             raise PriceError(f"{p}: {err}") from None
 
     def price(self, backend: str) -> Price | None:
+        """The backend's price (``kind:model``, else its kind's); None: unpriced."""
         kind = backend.partition(":")[0]
         return self.prices.get(backend) or (self.prices.get(kind) if ":" in backend else None)
 
@@ -144,11 +147,13 @@ class Tally:
     unpriced_calls: int = 0
 
     def add(self, other: "Tally") -> "Tally":
+        """Add another tally's counts into this one, in place; returns this one."""
         for f in dataclasses.fields(self):
             setattr(self, f.name, getattr(self, f.name) + getattr(other, f.name))
         return self
 
     def to_dict(self) -> dict[str, Any]:
+        """The tally's fields as a dict."""
         return dataclasses.asdict(self)
 
 
@@ -206,6 +211,7 @@ class TrajectoryCost:
     share: float  # the tree's money / the tree's trajectories
 
     def to_dict(self) -> dict[str, Any]:
+        """The trajectory's cost as a JSON-ready dict."""
         return {"tree_id": self.tree_id, "node_id": self.node_id, "source": self.source, "length": self.length,
                 "path": self.path.to_dict(), "share": self.share}
 
@@ -226,6 +232,7 @@ class TreeCost:
 
     @property
     def images(self) -> int:
+        """Screenshots in the tree's trajectories: the sum of their steps."""
         return sum(t.length for t in self.trajectories)
 
     def summary(self) -> dict[str, Any]:
@@ -234,6 +241,7 @@ class TreeCost:
                 "by_role": {k: v.to_dict() for k, v in sorted(self.by_role.items())}}
 
     def to_dict(self) -> dict[str, Any]:
+        """The tree's cost as a JSON-ready dict: total, counts, and splits by backend and role."""
         return {"tree_id": self.tree_id, "run_id": self.run_id, "task_id": self.task_id, "variant": self.variant,
                 "task_length": self.task_length, "success": self.success, "total": self.total.to_dict(),
                 "trajectories": len(self.trajectories), "images": self.images,
@@ -277,12 +285,14 @@ class CostReport:
 
     @property
     def total(self) -> Tally:
+        """The sum over every tree (a new tally)."""
         t = Tally()
         for tree in self.trees:
             t.add(tree.total)
         return t
 
     def runs(self) -> dict[str, dict[str, Any]]:
+        """Per run id (``-``: none): trees, successes, trajectories, images and the total tally."""
         out: dict[str, dict[str, Any]] = {}
         for tree in self.trees:
             r = out.setdefault(tree.run_id or "-", {"trees": 0, "successes": 0, "trajectories": 0, "images": 0,
@@ -295,6 +305,7 @@ class CostReport:
         return out
 
     def by_backend(self) -> dict[str, Tally]:
+        """Per backend, sorted by name: its tally over every tree."""
         out: dict[str, Tally] = {}
         for tree in self.trees:
             for k, v in tree.by_backend.items():
@@ -302,9 +313,11 @@ class CostReport:
         return dict(sorted(out.items()))
 
     def unpriced(self) -> list[str]:
+        """The backends with calls the price table has no price for."""
         return [k for k, v in self.by_backend().items() if v.unpriced_calls]
 
     def summary(self) -> dict[str, Any]:
+        """The totals, money and calls per trajectory, money per image (None when there are none)."""
         total = self.total
         trajectories = sum(len(t.trajectories) for t in self.trees)
         images = sum(t.images for t in self.trees)
@@ -316,6 +329,7 @@ class CostReport:
                 "unpriced_backends": self.unpriced()}
 
     def to_dict(self) -> dict[str, Any]:
+        """What ``m2 cost --json`` prints: the summary, runs, backends, trees and trajectories."""
         return {"summary": self.summary(),
                 "runs": {k: {**{kk: vv for kk, vv in v.items() if kk != "total"}, **v["total"].to_dict()}
                          for k, v in self.runs().items()},
@@ -325,6 +339,7 @@ class CostReport:
 
 
 def store_cost(store: Store, prices: PriceTable, tree_ids: Sequence[str] | None = None) -> CostReport:
+    """The cost of the given trees (ids or unique prefixes; None: every tree) at these prices."""
     ids = store.tree_ids() if tree_ids is None else [store.resolve_tree(t) for t in tree_ids]
     return CostReport(prices.currency, [tree_cost(tid, store.events(tid), prices) for tid in ids])
 

@@ -19,6 +19,7 @@ _TREES = ("SELECT tree_id, task_id, template, app, task_length, variant, run_id,
 
 
 def tree_rows(store: Store) -> list[dict[str, Any]]:
+    """Every tree's row of the ``trees`` view, oldest first; no outcome reads ``running``, no app/variant/run ``-``."""
     cols, rows = store.sql(_TREES)
     out = []
     for r in rows:
@@ -45,6 +46,7 @@ class Listing:
 
 
 def listing(store: Store, params: Mapping[str, str]) -> Listing:
+    """The trees passing the filters in ``params``, and per filter each value's count under the others."""
     chosen = {k: params[k] for k in FILTERS if params.get(k)}
     rows = tree_rows(store)
 

@@ -49,6 +49,7 @@ def tree_rows(store: Store) -> list[dict[str, Any]]:
 
 
 def success_by_length(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (variant, task length) of the finished trees that have one: trees, successes, success ratio."""
     groups: dict[tuple[str, int], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         if r["finished"] and r["length"] is not None:
@@ -58,6 +59,7 @@ def success_by_length(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def calls_per_success(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (variant, task length or None) of the finished trees: model calls per success (None: no success)."""
     groups: dict[tuple[str, int | None], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         if r["finished"]:
@@ -111,6 +113,7 @@ def _color(variant: str) -> str | None:
 
 
 def plot_success(data: list[dict[str, Any]]) -> bytes:
+    """PNG: success ratio (%) by task length, a line per variant; NoData for no rows."""
     if not data:
         raise NoData("no finished trees with a task length yet; mine some with 'm2 mine'")
     fig, ax = _figure()
@@ -133,6 +136,7 @@ def plot_success(data: list[dict[str, Any]]) -> bytes:
 
 
 def plot_calls(data: list[dict[str, Any]]) -> bytes:
+    """PNG: model calls per success, bars by task length and variant; NoData when nothing succeeded."""
     data = [d for d in data if d["calls_per_success"] is not None]
     if not data:
         raise NoData("no successfully mined tree yet; mine some with 'm2 mine'")
@@ -159,6 +163,7 @@ def plot_calls(data: list[dict[str, Any]]) -> bytes:
 
 
 def plot_stages(data: list[dict[str, Any]]) -> bytes:
+    """PNG: the latest loop's measures (%) by stage; NoData when no stage has finished."""
     if not data:
         raise NoData("no finished stage of the model-in-the-loop yet; run 'm2 loop'")
     fig, ax = _figure(7.0, 4.0)
@@ -180,6 +185,7 @@ def plot_stages(data: list[dict[str, Any]]) -> bytes:
 
 
 def plot_tsne(sets) -> bytes:
+    """PNG: the intent sets' t-SNE layout (one drawing at a time); NoData for fewer than 3 intents."""
     with _TSNE_LOCK, tempfile.TemporaryDirectory(prefix="m2-tsne-") as tmp:
         path = Path(tmp) / "tsne.png"
         try:

@@ -68,6 +68,7 @@ class TreeCache:
             earlier._earlier = None  # no chain of snapshots kept alive
 
     def memo(self, key: str, make: Callable[[], Any]) -> Any:
+        """The value kept under ``key``, made by ``make`` once (other requests for it wait)."""
         if key in self._memo:
             return self._memo[key]
         with self._guard:
@@ -83,6 +84,7 @@ class TreeCache:
 
     @property
     def events(self) -> list[Any]:
+        """The tree's events in this snapshot (the previous snapshot's reused, only the new ones read)."""
         def read() -> list[Any]:
             earlier = self._earlier
             before = earlier.events if earlier is not None and earlier.has("events") else []
@@ -94,6 +96,7 @@ class TreeCache:
 
     @property
     def state(self) -> RecyclingState:
+        """The tree's fold with its recycling: the previous snapshot's extended, the projection's, or a new fold."""
         def make() -> RecyclingState:
             earlier = self._earlier
             if earlier is not None and earlier.has("state"):
@@ -118,6 +121,7 @@ class TreeCache:
 
     @property
     def details(self) -> dict[int, dict[str, Any]]:
+        """Per node id, its details for the side panel (:func:`viewer.tree.node_details`), made once."""
         return self.memo("details", lambda: node_details(self.events))
 
 
@@ -177,6 +181,7 @@ class LiveStore:
             yield self._store
 
     def resolve(self, prefix: str) -> str:
+        """The tree id of a unique prefix in the current snapshot; raises UnknownTree."""
         with self.read() as store:
             return store.resolve_tree(prefix)
 
@@ -204,6 +209,7 @@ class LiveStore:
         threading.Thread(target=work, name=f"prefetch-{tree_id}", daemon=True).start()
 
     def close(self) -> None:
+        """Close the current snapshot, deleting its copy of the store."""
         with self._lock:
             self._store.close()
 

@@ -44,6 +44,7 @@ def _args(action: Action | None) -> dict[str, Any] | None:
 
 
 def node_record(state: RecyclingState | TreeState, node_id: int) -> dict[str, Any]:
+    """A node as the page reads it: place, action, search values, screenshot, recycling."""
     state = viewed(state)
     n = state.tree.nodes[node_id]
     obs = n.observation or {}
@@ -84,6 +85,7 @@ def tree_progress(state: RecyclingState | TreeState) -> dict[str, Any]:
 
 
 def tree_fields(state: RecyclingState | TreeState) -> dict[str, Any]:
+    """A tree's facts for the page: id, intent, task, config, agents, environment, seed, run, and its progress."""
     state = viewed(state)
     t = state.tree
     return {
