@@ -6,9 +6,9 @@ fresh phone, leave the phone in a state that the task's ground-truth check accep
 
 from __future__ import annotations
 
-from m2store.reducer import TreeState
-from m2core.environment import Task
 from environments.phone import VirtualPhone
+from m2core.environment import Task
+from m2store.reducer import TreeState
 
 
 def replay_path(state: TreeState, node_id: int, task: Task, width: int = 1080, height: int = 2400):

@@ -13,8 +13,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from m2core.errors import ConfigError, UsageError
 from m2agents import offline
+from m2core.errors import ConfigError, UsageError
 
 KINDS = ("infer", "judge")  # infer: the action scorer (also the OrchestraAgent's); judge: the process scorer
 

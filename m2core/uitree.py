@@ -13,7 +13,6 @@ cannot carry at all (these are dropped, as uiautomator itself does).
 from __future__ import annotations
 
 import functools
-
 import re
 import xml.etree.ElementTree as ET
 from typing import Iterable

@@ -32,8 +32,17 @@ The path
 """
 
 from m2agents.offline.agents import OfflineInferAgent, OfflineJudgeAgent, OfflineOrchestraAgent, offline_agents
-from m2agents.offline.features import (FEATURES, JUDGE_FEATURES, JUDGE_WEIGHTS, WEIGHTS, LinearScorer,
-                                           ResidualScorer, Scorer, TorchScorer, default_scorer)
+from m2agents.offline.features import (
+    FEATURES,
+    JUDGE_FEATURES,
+    JUDGE_WEIGHTS,
+    WEIGHTS,
+    LinearScorer,
+    ResidualScorer,
+    Scorer,
+    TorchScorer,
+    default_scorer,
+)
 from m2agents.offline.intent import Intent, Value, parse_intent
 from m2agents.offline.options import Option
 from m2agents.offline.screen import Screen, element_label, read_screen

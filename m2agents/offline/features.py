@@ -51,9 +51,11 @@ FEATURES: tuple[str, ...] = (
     "off_choice",  # an option of a row of choices the intent names another one of (Drive, when it says walk)
     "slot_fit",  # a control named like the kind of an intent value not shown yet ("Time" for 10:30)
     "append",  # type into a field that holds text already (typing appends to it)
-    "creates",  # a control that starts something new (Compose, New event), for an intent that makes something, no form open yet
+    # a control that starts something new (Compose, New event), for an intent that makes something, no form open yet
+    "creates",
     "confirm",  # the label the last step tapped, offered again on the screen it led to (a confirmation)
-    "step",  # a stepper (Increase / Decrease) next to a count: +1 toward the intent's number, -1 away from it or past it
+    # a stepper (Increase / Decrease) next to a count: +1 toward the intent's number, -1 away from it or past it
+    "step",
     "destroys",  # a control that deletes or removes something, for an intent that asks to delete nothing
     # what the path did
     "visited",  # this target was acted on earlier in the path
@@ -151,10 +153,13 @@ JUDGE_FEATURES: tuple[str, ...] = (
     "lookahead",  # tanh of the action scorer's best option here minus its best where the step was taken
     "ahead",  # tanh of the action scorer's best option on this screen (a screen that affords a fitting next step)
     "back_step",  # the last step went back (Back, Navigate up)
-    "premature",  # the last step submitted (Send, Save, Enter) while some of the intent's texts (not names) were not entered
+    # the last step submitted (Send, Save, Enter) while some of the intent's texts (not names) were not entered
+    "premature",
     "loading",  # the screen shows a loading indicator (the last step started something)
-    "off_item",  # the last step tapped a list row that shows none of the intent's values, for an intent that names a name
-    "read",  # the last step opened the page of a thing the intent names and asks for what it says ("the item on my note")
+    # the last step tapped a list row that shows none of the intent's values, for an intent that names a name
+    "off_item",
+    # the last step opened the page of a thing the intent names and asks for what it says ("the item on my note")
+    "read",
 )
 HAND_JUDGE_WEIGHTS: dict[str, float] = {
     "bias": -2.2,
@@ -272,9 +277,10 @@ class LinearScorer:
 
 class ResidualScorer(LinearScorer):
     """``features @ weights + bound · tanh((w2 · relu(W1 @ features + b1) + b2) / bound)``: the
-    linear scorer plus one small hidden layer, its share bounded, that learns what the features mean together (a value shown *and* a
-    field focused; a submit *while* the form is incomplete).  Without a hidden layer it is the
-    linear scorer.  Pure numpy at inference: no torch in the search's inner loop."""
+    linear scorer plus one small hidden layer, its share bounded, that learns what the features
+    mean together (a value shown *and* a field focused; a submit *while* the form is incomplete).
+    Without a hidden layer it is the linear scorer.  Pure numpy at inference: no torch in the
+    search's inner loop."""
 
     def __init__(self, weights: dict[str, float] | None = None, hidden: dict[str, list] | None = None,
                  names: Sequence[str] = FEATURES):

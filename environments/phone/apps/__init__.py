@@ -6,8 +6,7 @@ import random
 from typing import Iterable, Mapping
 
 from environments.phone.app import App
-from environments.phone.apps import (calendar, contacts, launcher, mail, maps, messages, music, notes,
-                              settings, shop)
+from environments.phone.apps import calendar, contacts, launcher, mail, maps, messages, music, notes, settings, shop
 
 # contacts first: other apps' worlds draw on the people it picked
 _ORDER = (contacts, settings, messages, maps, shop, calendar, music, notes, mail)

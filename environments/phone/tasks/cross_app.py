@@ -122,7 +122,6 @@ def _email_contact_solve(d, p):
 
 def _share_place_sample(rng, world):
     name, _, addr = rng.choice(catalog.PLACES)
-    threads = sorted(world["messages"]["threads"])
     to = rng.choice([x["first"] for x in world["contacts"]["people"]])
     last = next(x["last"] for x in world["contacts"]["people"] if x["first"] == to)
     return {"place": name, "address": addr, "to": to, "full": f"{to} {last}"}
@@ -180,7 +179,8 @@ TEMPLATES = [
         sample=_share_email_sample, check=lambda s, p: sent(s, p["to"], p["email"]), solve=_share_email_solve),
     TaskTemplate(
         id="cross.note_to_cart", app="shop", apps=("notes", "shop"),
-        phrasings=("Add the item on my Shopping note to the cart", "Check my Shopping note and put that item in the cart",
+        phrasings=("Add the item on my Shopping note to the cart",
+                   "Check my Shopping note and put that item in the cart",
                    "Buy list: open the Shopping note and add what it says to my Shop cart"),
         sample=_note_sample, setup=_note_setup,
         check=lambda s, p: shop_tasks.qty_in_cart(s, p["item"]) >= 1, solve=_note_solve),
