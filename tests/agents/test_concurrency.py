@@ -36,9 +36,12 @@ def _ask_from_threads(url: str, limit: int, threads: int) -> list[str]:
     return answers
 
 
-@pytest.mark.parametrize("limit", [3, 8])
-def test_requests_overlap_up_to_max_concurrency(limit):
-    with LoopbackModelServer(latency_s=0.4, lifetime_s=60) as server:
+# each request is held latency_s at the server; with a limit of all 8 threads their requests
+# must all arrive within that window, and on a busy machine building and sending 8 of them takes
+# up to ~0.2 s (0.1 s held: 6 or 7 of 8 overlapped), so that case holds them 1.5 s
+@pytest.mark.parametrize("limit,latency_s", [(3, 0.4), (8, 1.5)])
+def test_requests_overlap_up_to_max_concurrency(limit, latency_s):
+    with LoopbackModelServer(latency_s=latency_s, lifetime_s=60) as server:
         answers = _ask_from_threads(server.url, limit, threads=8)
         assert answers == ["intermediate"] * 8
         assert server.requests == 8

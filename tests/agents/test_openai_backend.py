@@ -257,8 +257,10 @@ def test_timeouts_are_retried_then_raise_backend_error(server):
 
 
 def test_a_timeout_then_an_answer_succeeds(server):
-    server.script += [Reply("", delay=1.0), Reply(tool({"action": "system_button", "button": "Home"}))]
-    cand = ob.make_agent("infer", spec(server, timeout=0.2), 0).propose("x", OBS, [], [])
+    # the answer must come within the timeout: 1 s, so that a busy machine's slow reply is not a
+    # second timeout (with 0.2 s it could be, and the third attempt found the script exhausted)
+    server.script += [Reply("", delay=3.0), Reply(tool({"action": "system_button", "button": "Home"}))]
+    cand = ob.make_agent("infer", spec(server, timeout=1.0), 0).propose("x", OBS, [], [])
     assert cand.action == Action(action="system_button", button="Home")
 
 
