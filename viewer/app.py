@@ -57,35 +57,53 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
     app = Flask(__name__)
     app.config["TRUSTED_HOSTS"] = hosts
     app.json.sort_keys = False  # type: ignore[attr-defined]
-    live = LiveStore(store_dir, min_interval=refresh_s)
-    prices = prices or costs.PriceTable()
-    thumbs: OrderedDict[str, bytes] = OrderedDict()
-    thumbs_lock = threading.Lock()
-    memo: dict[tuple, Any] = {}
-    memo_lock = threading.Lock()
-    app.extensions["m2_live"] = live
+    shared = _Shared(LiveStore(store_dir, min_interval=refresh_s), prices or costs.PriceTable())
+    app.extensions["m2_live"] = shared.live
+    _add_headers_and_errors(app)
+    _add_pages(app, shared)
+    _add_api(app, shared)
+    _add_images(app, shared)
+    _add_plots(app, shared)
+    return app
 
-    def memoized(key: tuple, make):
+
+class _Shared:
+    """What the routes of one app share: the store's snapshots, the prices, and the values
+    kept per snapshot generation."""
+
+    def __init__(self, live: LiveStore, prices: costs.PriceTable) -> None:
+        self.live = live
+        self.prices = prices
+        self.memo: dict[tuple, Any] = {}
+        self.memo_lock = threading.Lock()
+
+    def memoized(self, key: tuple, make):
         """Per snapshot generation: plots, costs and listings are recomputed when the log grew."""
-        key = (live.generation, *key)
-        with memo_lock:
-            if key in memo:
-                return memo[key]
+        key = (self.live.generation, *key)
+        with self.memo_lock:
+            if key in self.memo:
+                return self.memo[key]
         value = make()
-        with memo_lock:
-            for k in [k for k in memo if k[0] != live.generation]:
-                del memo[k]
-            memo[key] = value
+        with self.memo_lock:
+            for k in [k for k in self.memo if k[0] != self.live.generation]:
+                del self.memo[k]
+            self.memo[key] = value
         return value
 
-    def tree_or_404(tree_id: str) -> TreeCache:
+    def tree_or_404(self, tree_id: str) -> TreeCache:
+        """A tree of the current snapshot; a 404 for an unknown or ambiguous id."""
         try:
-            return live.tree(tree_id)
+            return self.live.tree(tree_id)
         except UnknownTree:
             abort(404, description=f"no tree {tree_id!r} in this store")
 
-    def tree_cost(tc: TreeCache) -> costs.TreeCost:
-        return tc.memo("cost", lambda: costs.tree_cost(tc.tree_id, tc.events, prices, tc.state))
+    def tree_cost(self, tc: TreeCache) -> costs.TreeCost:
+        """A tree's cost at the app's prices, computed once per snapshot of it."""
+        return tc.memo("cost", lambda: costs.tree_cost(tc.tree_id, tc.events, self.prices, tc.state))
+
+
+def _add_headers_and_errors(app: Flask) -> None:
+    """The security headers of every response, and the 404/500/503 pages (JSON under ``/api/``)."""
 
     @app.after_request
     def headers(resp: Response) -> Response:
@@ -117,17 +135,21 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
             message, code = f"internal error ({type(err).__name__}); the server's log has the details", 500
         return error_page(code, message)
 
+
+def _add_pages(app: Flask, shared: _Shared) -> None:
+    """The HTML pages: the trees (``/``), a tree, the cost, the plots; and what every template is given."""
+    live = shared.live
+
     @app.context_processor
     def common() -> dict[str, Any]:
         return {"store_path": str(live.root), "standalone": False}
 
-    # -- pages ---------------------------------------------------------------------------
     @app.get("/")
     def index():
         params = {k: request.args.get(k, "") for k in lst.FILTERS}
         with live.read() as store:
-            listing = memoized(("listing", tuple(sorted(params.items()))), lambda: lst.listing(store, params))
-            runs = memoized(("runs",), lambda: lst.runs(store))
+            listing = shared.memoized(("listing", tuple(sorted(params.items()))), lambda: lst.listing(store, params))
+            runs = shared.memoized(("runs",), lambda: lst.runs(store))
             last_seq = store.last_seq
         return render_template("index.html", listing=listing, runs=runs, filters=lst.FILTERS, last_seq=last_seq)
 
@@ -143,7 +165,7 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
     @app.get("/cost")
     def cost_page():
         with live.read() as store:
-            report = memoized(("cost-report",), lambda: costs.store_cost(store, prices))
+            report = shared.memoized(("cost-report",), lambda: costs.store_cost(store, shared.prices))
         return render_template("cost.html", report=report, summary=report.summary(), runs=report.runs(),
                                backends=report.by_backend())
 
@@ -151,7 +173,11 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
     def plots_page():
         return render_template("plots.html", names=plots.NAMES)
 
-    # -- data ----------------------------------------------------------------------------
+
+def _add_api(app: Flask, shared: _Shared) -> None:
+    """The JSON the pages read: the store's version, a tree, its version, its state at a version, a node, its cost."""
+    live, prices = shared.live, shared.prices
+
     @app.get("/api/version")
     def version():
         with live.read() as store:
@@ -159,20 +185,20 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
 
     @app.get("/api/trees/<tree_id>")
     def tree_data(tree_id: str):
-        tc = tree_or_404(tree_id)
+        tc = shared.tree_or_404(tree_id)
         out = Response(tc.payload, mimetype="application/json")
         # the node panel, the replay and the cost come next: read them while the page draws
-        threading.Thread(target=lambda: (tc.details, tree_cost(tc)), daemon=True).start()
+        threading.Thread(target=lambda: (tc.details, shared.tree_cost(tc)), daemon=True).start()
         return out
 
     @app.get("/api/trees/<tree_id>/version")
     def tree_version(tree_id: str):
-        tc = tree_or_404(tree_id)
+        tc = shared.tree_or_404(tree_id)
         return _json({"version": len(tc.events), "generation": live.generation})
 
     @app.get("/api/trees/<tree_id>/state")
     def tree_state(tree_id: str):
-        tc = tree_or_404(tree_id)
+        tc = shared.tree_or_404(tree_id)
         v = request.args.get("version", type=int)
         if v is None or not 1 <= v <= len(tc.events):
             abort(404, description=f"version must be between 1 and {len(tc.events)}")
@@ -180,25 +206,31 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
 
     @app.get("/api/trees/<tree_id>/nodes/<int:node_id>")
     def node(tree_id: str, node_id: int):
-        tc = tree_or_404(tree_id)
+        tc = shared.tree_or_404(tree_id)
         if node_id not in tc.state.tree.nodes:
             abort(404, description=f"tree {tc.tree_id} has no node {node_id}")
         # the whole tree's index when it is there, else this node's own facts (a first click
         # on a large tree need not wait for all of them)
         d = dict((tc.details if tc.has("details") else node_details(tc.events, only=node_id)).get(node_id) or {})
-        spent = tree_cost(tc).by_node.get(node_id) if tc.has("cost") else \
+        spent = shared.tree_cost(tc).by_node.get(node_id) if tc.has("cost") else \
             costs.node_tally(tc.events, node_id, prices, tc.state.tree.agents)
         d["cost"] = spent.to_dict() if spent else None
         return _json(d)
 
     @app.get("/api/trees/<tree_id>/cost")
     def tree_cost_data(tree_id: str):
-        tc = tree_or_404(tree_id)
-        c = tree_cost(tc)
+        tc = shared.tree_or_404(tree_id)
+        c = shared.tree_cost(tc)
         return _json({**c.to_dict(), **c.summary(), "currency": prices.currency,
                       "by_trajectory": [t.to_dict() for t in c.trajectories]})
 
-    # -- images --------------------------------------------------------------------------
+
+def _add_images(app: Flask, shared: _Shared) -> None:
+    """Screenshots by sha256 (``/blobs/``) and their thumbnails (``/thumbs/``, the latest few thousand kept)."""
+    live = shared.live
+    thumbs: OrderedDict[str, bytes] = OrderedDict()
+    thumbs_lock = threading.Lock()
+
     def blob_image(digest: str) -> tuple[bytes, str]:
         with live.read() as store:
             try:
@@ -228,6 +260,11 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
                     thumbs.popitem(last=False)
         return Response(small, mimetype="image/jpeg", headers={"Cache-Control": "max-age=31536000, immutable"})
 
+
+def _add_plots(app: Flask, shared: _Shared) -> None:
+    """The plots as PNG, drawn once per snapshot generation, and a JSON check that one can be drawn."""
+    live = shared.live
+
     def plot_or_404(name: str) -> bytes:
         if name not in plots.NAMES:
             abort(404, description=f"no plot {name!r}; there are: {', '.join(plots.NAMES)}")
@@ -240,7 +277,7 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
             except plots.NoData as err:
                 return str(err)
 
-        out = memoized(("plot", name), draw)
+        out = shared.memoized(("plot", name), draw)
         if isinstance(out, str):
             abort(404, description=out)
         return out
@@ -253,8 +290,6 @@ def create_app(store_dir: str, *, prices: costs.PriceTable | None = None, hosts:
     def plot_check(name: str):
         plot_or_404(name)
         return _json({"plot": name, "ok": True})
-
-    return app
 
 
 def serve(app: Flask, host: str, port: int, *, ready=None) -> None:
