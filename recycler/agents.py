@@ -56,7 +56,7 @@ class Filter(Protocol):
     name: str
 
     def score(self, traj: CandidatePath) -> FilterVerdict:
-        """How well the path makes a task worth an intent (0..1), with the reason."""
+        """Score the path 0..1 by how clearly it achieves something worth an intent, with the reason."""
 
 
 class Describer(Protocol):

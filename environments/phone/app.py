@@ -89,7 +89,7 @@ class Ctx:
         self._phone._back_in_app()
 
     def pop_to(self, screen: str) -> None:
-        """Pop this app's back stack down to its topmost ``screen``."""
+        """Pop this app's back stack until ``screen`` is on top (or one frame is left)."""
         phone_state.pop_to(self.state, self.app_id, screen)
 
     def launch(self, app_id: str, screen: str | None = None, /, fields: Mapping[str, str] | None = None,

@@ -145,7 +145,7 @@ class OfflineInferAgent(_OfflineBase):
         history: Sequence[Step],
         previous: Sequence[Candidate],
     ) -> Candidate:
-        """The best-scoring (or, with the random policy, a random) option not equivalent to ``previous``."""
+        """The best-scoring option not equivalent to ``previous`` (sampled at a temperature; random by policy)."""
         t0 = time.perf_counter()
         reading = self._reading(intent, observation, history)
         ctx = reading.ctx

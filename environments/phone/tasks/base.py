@@ -69,7 +69,7 @@ class Driver:
         return self.phone.elements()
 
     def find(self, label: str, want: str = "clickable", *, prefix: bool = False) -> UIElement | None:
-        """The first ``want`` element (not a field) whose text or description is ``label`` (or starts with it)."""
+        """The first ``want`` element whose text or description is ``label`` (or, with ``prefix``, starts so)."""
         key = norm(label)
         for el in self.elements():
             if want and not getattr(el, want):
