@@ -303,7 +303,8 @@ def soak(a: argparse.Namespace, work: Path) -> dict:
             windows.append({"end_min": now / 60, "iterations": its - last_its, "rate": (its - last_its) / (now - last_t),
                             "live_devices": live, "store_mb": store_bytes(store) / 2**20,
                             "injected": {k: inj[k] - injected_before[k] for k in inj},
-                            "killed_in_window": killed and last_t <= kill_at < now})
+                            "killed_in_window": killed and last_t <= kill_at < now,
+                            "load": os.getloadavg()[0]})
             windows[-1]["rate_per_device"] = windows[-1]["rate"] / live
             injected_before, last_its, last_t = inj, its, now
             next_window += window_s
@@ -375,13 +376,15 @@ def report(r: dict, a: argparse.Namespace) -> str:
              f"{', one virtual ADB device through the adb server' if a.adb else ''}), the OpenAI backend on a loopback "
              f"server ({a.latency:.2f} s a request) injecting HTTP 500 on {a.http_500:.0%}, garbage on {a.garbage:.0%}, "
              f"a hang past the {a.timeout:.0f} s timeout on {a.hang:.0%} of requests; {a.minutes:g} minutes.", "",
-             "| window ends (min) | iterations/s | per live device | live devices | store (MB) | HTTP 500 | garbage | hang |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| window ends (min) | iterations/s | per live device | live devices | store (MB) | HTTP 500 | garbage | hang "
+             "| load (1 min) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for w in r["windows"]:
         inj = w["injected"]
         mark = " (kill)" if w["killed_in_window"] else ""
         lines.append(f"| {w['end_min']:.1f}{mark} | {w['rate']:.2f} | {w['rate_per_device']:.3f} | {w['live_devices']} "
-                     f"| {w['store_mb']:.1f} | {inj['http_500']} | {inj['garbage']} | {inj['hang']} |")
+                     f"| {w['store_mb']:.1f} | {inj['http_500']} | {inj['garbage']} | {inj['hang']} "
+                     f"| {w.get('load', 0):.1f} |")
     lines += ["", "RSS (MB) by process, first sample / last sample:", ""]
     for role, series in sorted(r["rss"].items()):
         lines.append(f"- {role}: {series[0][1] / 2**20:.0f} / {series[-1][1] / 2**20:.0f}")
