@@ -14,6 +14,7 @@ reward below :data:`REJECT_BELOW`, and candidates that did not parse.
 from __future__ import annotations
 
 import hashlib
+from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
 import orjson
@@ -99,6 +100,29 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
 
     ``branches``: also read each step's wrong branches (preference and judge formats).
     The store's projections must be current (``m2store.projections.refresh``)."""
+    rows = _selected_rows(store, opts)
+    tree_ids = sorted({r[0] for r in rows})
+    facts = _Facts(opts, branches, _node_facts(store, tree_ids, branches),
+                   _invalid_candidates(store, tree_ids) if branches else {}, _UICache(store))
+    return [_trajectory(row, facts) for row in rows]
+
+
+@dataclass
+class _Facts:
+    """What one reading gathers once for all its trajectories: the options, the trees' node facts and
+    invalid candidates (for branches), the parsed UI dumps, and how often each recycled end was seen."""
+
+    opts: ExportOptions
+    branches: bool
+    nodes: dict[tuple[str, int], dict[str, Any]]
+    invalid: dict[tuple[str, int], list[dict[str, Any]]]
+    ui: _UICache
+    recycled_seen: dict[tuple[str, int], int] = field(default_factory=dict)
+
+
+def _selected_rows(store: Store, opts: ExportOptions) -> list[tuple]:
+    """The rows of the ``trajectories`` view the options select, with their tree's task and intent,
+    ordered by (tree id, node id, source, intent); ExportError for an unknown tree or app."""
     where = ["(t.status = 'success'" + (" OR t.source = 'recycled')" if opts.include_recycled else ")")]
     params: list[Any] = []
     if not opts.include_recycled:
@@ -136,57 +160,70 @@ def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, br
         FROM trajectories t LEFT JOIN proj_trees p USING (tree_id) {join_since}
         WHERE {' AND '.join(where)}
         ORDER BY t.tree_id, t.node_id, t.source, t.intent"""
-    rows = store.con.execute(query, params).fetchall()
-    tree_ids = sorted({r[0] for r in rows})
-    nodes = _node_facts(store, tree_ids, branches)
-    invalid = _invalid_candidates(store, tree_ids) if branches else {}
-    ui = _UICache(store)
-    recycled_seen: dict[tuple[str, int], int] = {}
-    out = []
-    for (tree_id, node_id, source, intent, path, actions, descriptions, observations,
-         app, task_id, template, task_length, tree_intent) in rows:
-        path = [int(p) for p in path]
-        acts = [action_from_json(_json(a)) for a in actions]  # the views' JSON, typed once
-        obs = [ScreenRecord.from_ref(_json(o)) for o in observations]
-        if source == "mined":
-            tid = f"{tree_id}:{node_id}"
-        else:
-            k = recycled_seen.get((tree_id, node_id), 0)
-            recycled_seen[(tree_id, node_id)] = k + 1
-            tid = f"{tree_id}:{node_id}:{source}:{hashlib.sha256((intent or '').encode()).hexdigest()[:8]}"
-            if k:
-                tid += f":{k}"
-        steps = []
-        for i, a in enumerate(acts):
-            child = path[i + 1] if i + 1 < len(path) else None
-            facts = nodes.get((tree_id, child), {}) if child is not None else {}
-            wrong: tuple[Branch, ...] = ()
-            # the candidates' thoughts and the judge's verdicts on siblings were about the
-            # mined intent: a recycled trajectory (another intent) keeps neither
-            mined = source == "mined"
-            if branches and mined:
-                wrong = _wrong_branches(nodes, invalid, tree_id, path[i], child, obs[i])
-            steps.append(TrajectoryStep(index=i, node_id=child, screen=obs[i], action=a,
-                              description=(descriptions[i] if i < len(descriptions) else "") or "",
-                              thought=(facts.get("thought") or "") if mined else "",
-                              element=element_hit(a, ui.elements(obs[i].ui)), wrong=wrong))
-        final = obs[len(acts)] if len(obs) > len(acts) else obs[-1]
-        if opts.terminate:
-            steps.append(TrajectoryStep(index=len(acts), node_id=None, screen=final,
-                              action=_CLOSING,
-                              description="the task is complete", thought="", element=None, closing=True))
-        split_key = tree_id if opts.split_by == "tree" else tid
-        split = opts.split.assign(split_key, opts.seed) if opts.split else DEFAULT_SPLIT_NAME
-        recycled_from = None
-        if source != "mined":  # another task than the tree's: its template and reference length are not this one's
-            recycled_from = {"tree_id": tree_id, "node_id": int(node_id), "tree_intent": tree_intent,
-                             "task_id": task_id, "template": template, "task_length": task_length}
-            task_id = template = task_length = None
-        out.append(Trajectory(id=tid, tree_id=tree_id, node_id=int(node_id), source=source, intent=intent or "",
-                              app=app, task_id=task_id, template=template, task_length=task_length,
-                              path=tuple(path), steps=tuple(steps), final=final, split=split,
-                              recycled_from=recycled_from))
-    return out
+    return store.con.execute(query, params).fetchall()
+
+
+def _trajectory(row: tuple, facts: _Facts) -> Trajectory:
+    """One selected row as a Trajectory: typed actions and screens, its id, steps and split; a recycled
+    one without its tree's task (``recycled_from`` says where it comes from)."""
+    opts = facts.opts
+    (tree_id, node_id, source, intent, path, actions, descriptions, observations,
+     app, task_id, template, task_length, tree_intent) = row
+    path = [int(p) for p in path]
+    acts = [action_from_json(_json(a)) for a in actions]  # the views' JSON, typed once
+    obs = [ScreenRecord.from_ref(_json(o)) for o in observations]
+    tid = _trajectory_id(tree_id, node_id, source, intent, facts.recycled_seen)
+    steps = _steps(facts, tree_id, source == "mined", path, acts, descriptions, obs)
+    final = obs[len(acts)] if len(obs) > len(acts) else obs[-1]
+    if opts.terminate:
+        steps.append(TrajectoryStep(index=len(acts), node_id=None, screen=final,
+                          action=_CLOSING,
+                          description="the task is complete", thought="", element=None, closing=True))
+    split_key = tree_id if opts.split_by == "tree" else tid
+    split = opts.split.assign(split_key, opts.seed) if opts.split else DEFAULT_SPLIT_NAME
+    recycled_from = None
+    if source != "mined":  # another task than the tree's: its template and reference length are not this one's
+        recycled_from = {"tree_id": tree_id, "node_id": int(node_id), "tree_intent": tree_intent,
+                         "task_id": task_id, "template": template, "task_length": task_length}
+        task_id = template = task_length = None
+    return Trajectory(id=tid, tree_id=tree_id, node_id=int(node_id), source=source, intent=intent or "",
+                      app=app, task_id=task_id, template=template, task_length=task_length,
+                      path=tuple(path), steps=tuple(steps), final=final, split=split,
+                      recycled_from=recycled_from)
+
+
+def _trajectory_id(tree_id: str, node_id: int, source: str, intent: str | None,
+                   recycled_seen: dict[tuple[str, int], int]) -> str:
+    """``tree:node`` for a mined trajectory; a recycled one adds its source and its intent's hash, and a
+    count from the second one that ends at the same node (``recycled_seen`` counts them)."""
+    if source == "mined":
+        return f"{tree_id}:{node_id}"
+    k = recycled_seen.get((tree_id, node_id), 0)
+    recycled_seen[(tree_id, node_id)] = k + 1
+    tid = f"{tree_id}:{node_id}:{source}:{hashlib.sha256((intent or '').encode()).hexdigest()[:8]}"
+    if k:
+        tid += f":{k}"
+    return tid
+
+
+def _steps(facts: _Facts, tree_id: str, mined: bool, path: list[int], acts: list[Action],
+           descriptions: Sequence[str], obs: list[ScreenRecord]) -> list[TrajectoryStep]:
+    """Each action on its screen with its description and the element it hit; a mined trajectory's also
+    with its candidate's thought and (with branches) the wrong branches beside it."""
+    steps = []
+    for i, a in enumerate(acts):
+        child = path[i + 1] if i + 1 < len(path) else None
+        node = facts.nodes.get((tree_id, child), {}) if child is not None else {}
+        wrong: tuple[Branch, ...] = ()
+        # the candidates' thoughts and the judge's verdicts on siblings were about the
+        # mined intent: a recycled trajectory (another intent) keeps neither
+        if facts.branches and mined:
+            wrong = _wrong_branches(facts.nodes, facts.invalid, tree_id, path[i], child, obs[i])
+        steps.append(TrajectoryStep(index=i, node_id=child, screen=obs[i], action=a,
+                          description=(descriptions[i] if i < len(descriptions) else "") or "",
+                          thought=(node.get("thought") or "") if mined else "",
+                          element=element_hit(a, facts.ui.elements(obs[i].ui)), wrong=wrong))
+    return steps
 
 
 def _node_facts(store: Store, tree_ids: list[str], branches: bool) -> dict[tuple[str, int], dict[str, Any]]:
