@@ -84,62 +84,91 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
         cfg = mconfig.load(config_file, mconfig.MineOptions() if resume else options)
     except ValueError as err:  # a search parameter out of range (a ConfigError says the same)
         raise UserError(str(err)) from None
-
-    if retry_errored and not resume:
-        raise UserError("--retry-errored goes with --resume: m2 mine --resume --retry-errored")
-    if resume:
-        given = [name for name, v in (("--app", app), ("--task", templates), ("--intent", intent),
-                                      ("--seed", seed), ("--variant", variant), ("--k", k),
-                                      ("--iterations", iterations), ("--max-calls", max_calls),
-                                      ("--max-depth", max_depth),
-                                      ("--config", config_file)) if v not in (None, ())]
-        if given:
-            raise UserError(f"--resume continues the run as it was recorded; drop {', '.join(given)}")
+    _check_resume_options(resume, retry_errored, (
+        ("--app", app), ("--task", templates), ("--intent", intent), ("--seed", seed), ("--variant", variant),
+        ("--k", k), ("--iterations", iterations), ("--max-calls", max_calls), ("--max-depth", max_depth),
+        ("--config", config_file)))
     if cfg.engine == "ray" and not resume:
         connect(cfg.ray)  # before the store is created: an unreachable cluster leaves nothing behind
     with _exit_at_once_after_sigterm(), Store.open(store_dir, create=True) as store:
         if resume:
-            found = run_to_resume(store, retry_errored)
-            if found is None:
-                if not retry_errored and run_to_resume(store, retry_errored=True) is not None:
-                    raise UserError(f"nothing to resume: every run in {store.root} has finished, some with errored "
-                                    "trees; m2 mine --resume --retry-errored mines them again")
-                what = "finished without errored trees" if retry_errored else "finished"
-                raise UserError(f"nothing to resume: every run in {store.root} has {what}")
-            run_id, started = found
-            # only --devices and --ray were given (checked above): resume on another pool or cluster
-            cfg = mconfig.with_options(
-                mconfig.MiningConfig.from_dict(started["config"], where="the run's recorded config"), options)
-            tasks = [Task.from_dict(t) for t in started["tasks"]]
-            click.echo(f"resuming run {run_id}: {len(tasks)} tasks", err=True)
+            cfg, run_id, tasks = _run_to_resume(store, retry_errored, options)
         else:
             tasks = _choose_tasks(app, templates, intent, n_tasks, cfg.seed)
             run_id = None
-        if cfg.devices or cfg.engine == "ray":
-            session = env = _pool(store, cfg)  # the pool closes its devices' environments
-        else:
-            env = mconfig.build_environment(cfg)
-            agents = mconfig.build_agents(cfg, env)
-            session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed,
-                                    environment_info=mconfig.describe_environment(cfg))
-        with _sigterm_stops_the_run(), click.progressbar(length=len(tasks), label="mining", file=sys.stderr,
-                                                         item_show_func=lambda s: s) as bar:
-            lock = threading.Lock()  # a pool reports from several threads
+        session, env = _session(store, cfg)
+        summary = _mine_tasks(session, env, tasks, cfg, run_id, retry_errored)
+    _report(store_dir, summary)
 
-            def progress(i, result):
-                with lock:
-                    bar.update(1, f"{result.task.task_id}: {'success' if result.success else result.outcome}")
 
-            try:
-                if resume:
-                    summary = session.resume(run_id, tasks, progress=progress, retry_errored=retry_errored)
-                else:
-                    summary = session.run(tasks, config_record=cfg.to_dict(), progress=progress)
-            except KeyboardInterrupt:  # Ctrl-C: stopped between iterations, like SIGTERM
-                click.echo(f"\nm2: interrupted (Ctrl-C); {_KEPT}", err=True)
-                raise _Terminated(INTERRUPTED_EXIT) from None
-            finally:
-                env.close()
+def _check_resume_options(resume: bool, retry_errored: bool, run_options: tuple[tuple[str, object], ...]) -> None:
+    """UserError for --retry-errored without --resume, and for --resume with any of ``run_options`` given
+    (option name, value; None or () when not given): a resumed run keeps its recorded ones."""
+    if retry_errored and not resume:
+        raise UserError("--retry-errored goes with --resume: m2 mine --resume --retry-errored")
+    if resume:
+        given = [name for name, v in run_options if v not in (None, ())]
+        if given:
+            raise UserError(f"--resume continues the run as it was recorded; drop {', '.join(given)}")
+
+
+def _run_to_resume(store: Store, retry_errored: bool, options: mconfig.MineOptions):
+    """(config, run id, tasks) of the run to resume, its recorded config under ``options`` (only
+    --devices and --ray can be given); UserError when every run has finished."""
+    found = run_to_resume(store, retry_errored)
+    if found is None:
+        if not retry_errored and run_to_resume(store, retry_errored=True) is not None:
+            raise UserError(f"nothing to resume: every run in {store.root} has finished, some with errored "
+                            "trees; m2 mine --resume --retry-errored mines them again")
+        what = "finished without errored trees" if retry_errored else "finished"
+        raise UserError(f"nothing to resume: every run in {store.root} has {what}")
+    run_id, started = found
+    # only --devices and --ray were given (checked above): resume on another pool or cluster
+    cfg = mconfig.with_options(
+        mconfig.MiningConfig.from_dict(started["config"], where="the run's recorded config"), options)
+    tasks = [Task.from_dict(t) for t in started["tasks"]]
+    click.echo(f"resuming run {run_id}: {len(tasks)} tasks", err=True)
+    return cfg, run_id, tasks
+
+
+def _session(store: Store, cfg: mconfig.MiningConfig):
+    """(what mines, what to close after): a device pool for --devices or Ray (it closes its devices'
+    environments), else one session on one environment."""
+    if cfg.devices or cfg.engine == "ray":
+        pool = _pool(store, cfg)
+        return pool, pool
+    env = mconfig.build_environment(cfg)
+    agents = mconfig.build_agents(cfg, env)
+    return MiningSession(store, env, agents, cfg.search, seed=cfg.seed,
+                         environment_info=mconfig.describe_environment(cfg)), env
+
+
+def _mine_tasks(session, env, tasks: list[Task], cfg: mconfig.MiningConfig, run_id: str | None,
+                retry_errored: bool):
+    """Mine the tasks as a new run (``run_id`` None) or resume ``run_id``, a progress bar on stderr;
+    the run's summary.  SIGTERM and Ctrl-C stop it between iterations; ``env`` is closed in any case."""
+    with _sigterm_stops_the_run(), click.progressbar(length=len(tasks), label="mining", file=sys.stderr,
+                                                     item_show_func=lambda s: s) as bar:
+        lock = threading.Lock()  # a pool reports from several threads
+
+        def progress(i, result):
+            with lock:
+                bar.update(1, f"{result.task.task_id}: {'success' if result.success else result.outcome}")
+
+        try:
+            if run_id is not None:
+                return session.resume(run_id, tasks, progress=progress, retry_errored=retry_errored)
+            return session.run(tasks, config_record=cfg.to_dict(), progress=progress)
+        except KeyboardInterrupt:  # Ctrl-C: stopped between iterations, like SIGTERM
+            click.echo(f"\nm2: interrupted (Ctrl-C); {_KEPT}", err=True)
+            raise _Terminated(INTERRUPTED_EXIT) from None
+        finally:
+            env.close()
+
+
+def _report(store_dir, summary) -> None:
+    """Print the run's trees and totals and what to run next; a run with errored trees lists them
+    on stderr and exits with status 3."""
     rows = [(t.tree_id, t.task.task_id, t.task.length, "yes" if t.success else "no", t.iterations,
              t.model_calls, t.env_steps, f"{t.wall_s:.1f}") for t in summary.trees]
     columns = ["tree", "task", "length", "success", "iterations", "model calls", "env steps", "wall s"]
