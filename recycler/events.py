@@ -128,17 +128,21 @@ class RecyclingState:
 
     @property
     def version(self) -> int:
+        """The tree stream's version this state has folded up to."""
         return self.tree.version
 
     @property
     def last_seq(self) -> int:
+        """The global seq of the last event folded in."""
         return self.tree.last_seq
 
     @property
     def stream_id(self) -> str:
+        """The tree's stream id (its tree id)."""
         return self.tree.tree_id
 
     def copy(self) -> "RecyclingState":
+        """A copy whose later folds leave this state as it is."""
         return copy.deepcopy(self)
 
 

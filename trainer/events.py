@@ -74,6 +74,7 @@ LOOP_EVENTS = (LoopStarted, StageStarted, TrainingRun, StageFinished)
 
 
 def stream_of(loop_id: str | None) -> str:
+    """The stream of a loop's events: ``loop:<id>`` (``loop`` for training outside a loop)."""
     return f"loop:{loop_id}" if loop_id else "loop"
 
 
@@ -93,6 +94,7 @@ class LoopState:
 
     @property
     def stream_id(self) -> str:
+        """The loop's stream id."""
         return stream_of(self.loop_id)
 
 

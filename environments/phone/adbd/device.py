@@ -108,6 +108,7 @@ class VirtualAdbDevice:
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> "VirtualAdbDevice":
+        """Listen on HOST:PORT (a free port for 0) and serve connections from threads; returns the device."""
         if self._sock is not None:
             return self
         sock = socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET, socket.SOCK_STREAM)
@@ -131,6 +132,7 @@ class VirtualAdbDevice:
 
     @property
     def port(self) -> int:
+        """The TCP port the device listens on (after start())."""
         assert self._sock is not None, "start() the device first"
         return self._port
 
@@ -164,10 +166,12 @@ class VirtualAdbDevice:
             c.close()
 
     def wait_stopped(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` seconds for the device to stop; whether it did."""
         return self._stopped.wait(timeout)
 
     @property
     def stopped(self) -> bool:
+        """Whether the device was told to stop (or stopped itself when idle)."""
         return self.stopping.is_set()
 
     def __enter__(self) -> "VirtualAdbDevice":
@@ -191,9 +195,11 @@ class VirtualAdbDevice:
 
     # -- the server ------------------------------------------------------------------
     def touch(self) -> None:
+        """Note ADB traffic now (the idle timeout counts from the last one)."""
         self._last_activity = time.monotonic()
 
     def busy_delta(self, d: int) -> None:
+        """Count a stream in progress (+1) or ended (-1): an idle device is one with none."""
         with self._busy_lock:
             self._busy += d
 
@@ -218,6 +224,7 @@ class VirtualAdbDevice:
             t.start()
 
     def banner(self) -> bytes:
+        """The CNXN banner adbd sends: the device's properties and the features it offers."""
         props = f"ro.product.name=m2vp;ro.product.model={self.model};ro.product.device=m2vp;"
         return f"device::{props}features=fixed_push_mkdir".encode()
 
@@ -241,18 +248,22 @@ class VirtualAdbDevice:
             return shell.failure(f"{err}\n", 1)
 
     def act(self, action: Action) -> str | None:
+        """Execute an action on the phone for the shell (input, am, monkey); the phone's error, or None."""
         self.actions.append(action)
         return self.phone.execute(action).error
 
     def app_of(self, package: str) -> str | None:
+        """The virtual phone's app id for an Android package name (None: not installed)."""
         return self.packages.get(package)
 
     def activity_of(self, app_id: str) -> str:
+        """The component name (package/activity) Android shows for an app's main activity."""
         pkg = self.phone.apps[app_id].package
         return f"{pkg}/.Launcher" if app_id == "launcher" else f"{pkg}/{pkg}.MainActivity"
 
     # -- sync ------------------------------------------------------------------------
     def stat(self, path: str) -> tuple[int, int, int]:
+        """(mode, size, mtime) of a path for sync STAT: a pushed file, a directory, or zeros where nothing is."""
         with self.lock:
             if path in self.files:
                 return statmod.S_IFREG | 0o644, len(self.files[path]), int(time.time())

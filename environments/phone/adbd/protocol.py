@@ -46,14 +46,17 @@ class ProtocolError(ConnectionError):
 
 
 def checksum(data: bytes) -> int:
+    """The ADB packet checksum: the sum of the payload's bytes, modulo 2**32."""
     return sum(data) & 0xFFFFFFFF
 
 
 def pack(command: int, arg0: int, arg1: int, data: bytes = b"") -> bytes:
+    """One ADB packet: the 24-byte header (command, args, length, checksum, magic) and the payload."""
     return HEADER.pack(command, arg0, arg1, len(data), checksum(data), command ^ 0xFFFFFFFF) + data
 
 
 def recv_exact(sock: socket.socket, n: int) -> bytes:
+    """Exactly ``n`` bytes from the socket; ConnectionError when the peer closes first."""
     buf = bytearray()
     while len(buf) < n:
         chunk = sock.recv(n - len(buf))
@@ -90,6 +93,8 @@ class Stream:
         self._buf = bytearray()
 
     def write(self, data: bytes) -> None:
+        """Send data to the host in WRTE packets of at most max_payload, each once the host's OKAY
+        came for the one before (a ``drop`` fault cuts it short and closes the connection)."""
         step = self.conn.max_payload
         if self.drop:
             data = data[: len(data) // 2]
@@ -113,6 +118,7 @@ class Stream:
             time.sleep(0.05)
 
     def read_exact(self, n: int) -> bytes:
+        """Exactly ``n`` bytes the host wrote to this stream; ConnectionError when it closes first."""
         while len(self._buf) < n:
             chunk = self.inbox.get(timeout=OKAY_TIMEOUT_S)
             if chunk is None:
@@ -123,6 +129,7 @@ class Stream:
         return out
 
     def close(self) -> None:
+        """Close this stream (CLSE to the host, once) and forget it."""
         if not self.closed:
             self.closed = True
             self.conn.send(A_CLSE, self.local_id, self.remote_id)
@@ -144,12 +151,14 @@ class Connection:
         self._closed = False
 
     def send(self, command: int, arg0: int, arg1: int, data: bytes = b"") -> None:
+        """Send one packet on the transport (thread-safe); ConnectionError once it is closed."""
         with self._send_lock:
             if self._closed:
                 raise ConnectionError("transport closed")
             self.sock.sendall(pack(command, arg0, arg1, data))
 
     def close(self) -> None:
+        """Close the transport: every stream ends, the socket is shut."""
         self._closed = True
         for s in list(self.streams.values()):
             s.closed = True
@@ -161,6 +170,7 @@ class Connection:
             self.sock.close()
 
     def run(self) -> None:
+        """Serve the transport until the host or the device closes it: CNXN, OPEN, WRTE, OKAY, CLSE."""
         dev = self.device
         try:
             while not dev.stopping.is_set() and not self._closed:
