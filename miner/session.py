@@ -94,7 +94,7 @@ class RunSummary:
         return [t for t in self.trees if t.errored]
 
     def totals(self) -> dict[str, float]:
-        """The run's counts and sums (trees, successes, calls, steps, iterations; seconds to 3 places)."""
+        """The run's totals: trees, successes, errored, success ratio, model calls, env steps, iterations, seconds."""
         return {
             "trees": len(self.trees),
             "successes": self.successes,

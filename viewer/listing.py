@@ -19,7 +19,7 @@ _TREES = ("SELECT tree_id, task_id, template, app, task_length, variant, run_id,
 
 
 def tree_rows(store: Store) -> list[dict[str, Any]]:
-    """Every tree's row of the ``trees`` view, oldest first; no outcome reads ``running``, no app/variant/run ``-``."""
+    """Every tree's row of the ``trees`` view, oldest first, gaps filled (outcome ``running``, the rest ``-``)."""
     cols, rows = store.sql(_TREES)
     out = []
     for r in rows:
