@@ -116,6 +116,18 @@ MESSAGE_LINES: tuple[str, ...] = (
 )
 
 
+PLACE_ADDRESSES = frozenset(p[2] for p in PLACES)
+
+
+def street_address(number: int, street: str) -> str:
+    """``NUMBER STREET``, the number moved up past any place's address: a person's or a home's
+    address is nobody's business (searching it in Maps finds it, not a cinema there), and no
+    extra random draw is taken, so the rest of the world is what the seed made it."""
+    while f"{number} {street}" in PLACE_ADDRESSES:
+        number += 1
+    return f"{number} {street}"
+
+
 def person_phone(i: int) -> str:
     """The phone number of catalog person ``i`` (``+1 555-01ii``)."""
     return f"+1 555-01{i:02d}"

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from m2core.actions import Action
 from environments.phone import TASKS, VirtualPhone, get_task, instantiate, list_templates, reference_solution
 from environments.phone.tasks import UnknownTemplate
+from m2core.actions import Action
 
 SEEDS = (0, 1, 2)
 ALL = [(t, s) for t in TASKS for s in SEEDS]
@@ -115,3 +115,25 @@ def test_unknown_template_lists_choices():
     with pytest.raises(UnknownTemplate, match="choose one of: launcher.open_app"):
         get_task("nope")
     assert all(t.app == "mail" or "mail" in t.apps for t in list_templates("mail"))
+
+
+def test_nobodys_address_is_a_places_and_every_task_has_a_solution():
+    """A person's, a home's or the shop's address is never a place's (searching it in Maps
+    found the place at it instead, and ride_to_contact#s60, route_to_contact#s18 and seven more
+    of seeds 0-399 had no reference solution); the rest of a world is what its seed made it."""
+    from environments.phone import catalog
+    from environments.phone.apps import APPS, build_world
+
+    for seed in range(120):
+        world = build_world(seed, APPS)
+        addresses = [p["address"] for p in world["contacts"]["people"]]
+        addresses += [world["maps"]["home"], world["shop"]["address"]]
+        assert not set(addresses) & catalog.PLACE_ADDRESSES, seed
+    for template, seed in (("cross.ride_to_contact", 60), ("cross.ride_to_contact", 61),
+                           ("cross.route_to_contact", 18), ("cross.route_to_contact", 117)):
+        task = instantiate(template, seed=seed)
+        phone = VirtualPhone(seed=seed)
+        phone.reset(task)
+        for action in reference_solution(task, phone):
+            phone.execute(action)
+        assert phone.check(task), task.task_id

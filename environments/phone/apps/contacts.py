@@ -19,7 +19,7 @@ def world(rng, data) -> dict:
         first, last = catalog.PEOPLE[i]
         people.append({"id": i, "first": first, "last": last, "phone": catalog.person_phone(i),
                        "email": catalog.person_email(first, last),
-                       "address": f"{rng.randint(2, 98)} {rng.choice(catalog.STREETS)}",
+                       "address": catalog.street_address(rng.randint(2, 98), rng.choice(catalog.STREETS)),
                        "company": rng.choice(COMPANIES), "fav": False})
     for p in rng.sample(people, 2):
         p["fav"] = True

@@ -13,7 +13,7 @@ CATEGORY_CHIPS = (("Cafes", "Cafe"), ("Restaurants", "Restaurant"), ("Parks", "P
 def world(rng, data) -> dict:
     """The maps data for a seed: two saved places, a home address, the work address, Drive, no ride."""
     return {"saved": sorted(rng.sample([p[0] for p in catalog.PLACES], 2)), "recent": [],
-            "home": f"{rng.randint(2, 98)} {rng.choice(catalog.STREETS)}", "work": "101 Oak Avenue",
+            "home": catalog.street_address(rng.randint(2, 98), rng.choice(catalog.STREETS)), "work": "101 Oak Avenue",
             "mode": "Drive", "route": None, "ride": None, "ride_choice": None}
 
 

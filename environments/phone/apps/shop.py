@@ -14,7 +14,7 @@ def world(rng, data) -> dict:
     """The shop data for a seed: six recommended products, an address and a card; empty cart, no orders."""
     picks = rng.sample(sorted(PRODUCTS), 7)
     return {"cart": [], "wishlist": [], "orders": [], "coupon": None, "recommended": picks[:6],
-            "address": f"{rng.randint(2, 98)} {rng.choice(catalog.STREETS)}",
+            "address": catalog.street_address(rng.randint(2, 98), rng.choice(catalog.STREETS)),
             "card": f"Visa ending {rng.randint(1000, 9999)}", "next_order": 1000 + rng.randint(0, 8000)}
 
 
