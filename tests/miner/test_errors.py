@@ -325,7 +325,9 @@ def test_sigterm_stops_the_run_cleanly_and_resume_finishes_it(tmp_path, sig, sai
             assert time.monotonic() < deadline, "no iteration was committed in time"
             if (store_dir / "m2.duckdb").exists():
                 try:
-                    with Store.open(store_dir, create=False, snapshot_if_locked=True) as s:
+                    # a private snapshot, never the file itself: between creating the store and opening
+                    # it the miner does not hold it yet, and a reader that opened it then held its lock
+                    with Store.open(store_dir, create=False, snapshot=True) as s:
                         done = s.sql("SELECT count(*) FROM events WHERE type = 'backpropagated'")[1][0][0]
                 except Exception:  # caught between the file's creation and its schema
                     done = 0

@@ -197,10 +197,12 @@ def _start_and_stop(d, sig) -> subprocess.Popen:
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.1)
-        if not (d / "m2.duckdb").exists():  # opening it first would take the miner's lock
+        if not (d / "m2.duckdb").exists():
             continue
         try:
-            with Store.open(d, create=False, snapshot_if_locked=True) as store:
+            # a private snapshot: the file itself, opened between its creation and the miner's open,
+            # would be this reader's, and the miner would stop on "in use by another m2 process"
+            with Store.open(d, create=False, snapshot=True) as store:
                 n = store.sql("SELECT count(*) FROM events WHERE type = 'node_selected'")[1][0][0]
         except Exception:  # noqa: BLE001 - not created yet
             continue
