@@ -69,7 +69,8 @@ def _same_text(a: str, b: str) -> bool:
 
 
 def _differences(got, expected, where: str, out: list[str]) -> None:
-    if type(got) is not type(expected):  # an int is not a float, nor a bool an int
+    sequences = isinstance(got, (list, tuple)) and isinstance(expected, (list, tuple))  # JSON reads tuples as lists
+    if type(got) is not type(expected) and not sequences:  # an int is not a float, nor a bool an int
         out.append(f"{where}: {got!r} is not {expected!r}")
     elif isinstance(got, dict):
         if got.keys() != expected.keys():
@@ -94,7 +95,7 @@ def _differences(got, expected, where: str, out: list[str]) -> None:
 
 
 def tree_differences(got: list, expected: list) -> list[str]:
-    """Where canonical trees (as JSON reads them back) differ beyond what another CPU may
+    """Where canonical trees differ beyond what another CPU may
     change: any difference in an event's type or order, a key, an id, a count, an action, a
     status or a text is one; a float is one only outside the tolerance above."""
     out: list[str] = []
