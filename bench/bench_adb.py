@@ -22,8 +22,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench._report import command_line, write_section  # noqa: E402
 from environments.adb import AdbEnvironment  # noqa: E402
-from environments.phone.adbd import VirtualAdbDevice, virtual_packages  # noqa: E402
 from environments.phone import VirtualPhone, instantiate, reference_solution  # noqa: E402
+from environments.phone.adbd import VirtualAdbDevice, virtual_packages  # noqa: E402
 
 TEMPLATES = ["settings.wifi", "notes.create_note", "maps.route", "shop.add_to_cart", "messages.send_message",
              "calendar.create_event"]

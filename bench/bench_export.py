@@ -30,9 +30,9 @@ TASKS = ("settings.wifi", "notes.pin_note", "settings.bluetooth")
 
 
 def mine(store_dir: Path) -> None:
+    from environments.phone import instantiate
     from m2store import Store
     from miner import config as mconfig
-    from environments.phone import instantiate
     from miner.search import SearchConfig
     from miner.session import MiningSession
 
@@ -49,11 +49,11 @@ def main() -> None:
     ap.add_argument("--no-write", action="store_true", help="print, do not update docs/BENCHMARKS.md")
     args = ap.parse_args()
 
-    from m2store import Store
-    from m2store.projections import refresh
     from dataset import ExportOptions
     from dataset.export import export
     from dataset.replicate import replicate_store
+    from m2store import Store
+    from m2store.projections import refresh
 
     tmp = Path(tempfile.mkdtemp(prefix="m2-bench-export-"))
     try:

@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import command_line, write_section  # noqa: E402
+
 from m2store import Store  # noqa: E402
 from trainer.loop import Loop, LoopConfig, plot, table  # noqa: E402
 

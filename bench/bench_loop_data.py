@@ -35,12 +35,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import command_line, write_section  # noqa: E402
-from evaluation.ground_truth import confirmed  # noqa: E402
-from trainer.loop import Loop, LoopConfig, group_of, heldout_tasks, warmup_tasks  # noqa: E402
-from m2store import Store  # noqa: E402
-from m2agents.offline.features import HAND_JUDGE_WEIGHTS, HAND_WEIGHTS  # noqa: E402
+
 from environments.phone import instantiate  # noqa: E402
+from evaluation.ground_truth import confirmed  # noqa: E402
+from m2agents.offline.features import HAND_JUDGE_WEIGHTS, HAND_WEIGHTS  # noqa: E402
+from m2store import Store  # noqa: E402
 from trainer import scorers as S  # noqa: E402
+from trainer.loop import Loop, LoopConfig, group_of, heldout_tasks, warmup_tasks  # noqa: E402
 
 
 def main() -> None:

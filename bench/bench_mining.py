@@ -38,8 +38,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import command_line, write_section  # noqa: E402
-from miner import scratch  # noqa: E402
+
 from evaluation.ground_truth import confirmed  # noqa: E402
+from miner import scratch  # noqa: E402
 from miner.search import Agents, SearchConfig  # noqa: E402
 
 BANDS = ((1, 3), (4, 6), (7, 9), (10, 12), (13, 15))
@@ -179,9 +180,9 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
+    from environments.phone import TASKS, instantiate
     from m2agents import offline
     from m2agents.embedding import get_embedder
-    from environments.phone import TASKS, instantiate
 
     emb = get_embedder()
     emb.similarity("warm up", ["the model", "loads once, before any timing"])

@@ -21,9 +21,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+import PIL  # noqa: E402
 from PIL import Image  # noqa: E402
 
-import PIL  # noqa: E402
 from environments.phone import TASKS, VirtualPhone, instantiate, reference_solution  # noqa: E402
 from environments.phone.render import Renderer  # noqa: E402
 

@@ -29,11 +29,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _report import command_line, write_section  # noqa: E402
 
-from m2store import Store  # noqa: E402
-from miner import config as mconfig  # noqa: E402
-from m2agents.loopback import LoopbackProcess, SimulatedModel  # noqa: E402
 from environments.devices import DeviceSpec  # noqa: E402
 from environments.phone import VirtualPhone, instantiate, list_templates  # noqa: E402
+from m2agents.loopback import LoopbackProcess, SimulatedModel  # noqa: E402
+from m2store import Store  # noqa: E402
+from miner import config as mconfig  # noqa: E402
 from miner.pool import Device, DevicePool  # noqa: E402
 from miner.search import SearchConfig  # noqa: E402
 

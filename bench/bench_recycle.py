@@ -35,13 +35,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import command_line, write_section  # noqa: E402
+
+from environments.phone import instantiate  # noqa: E402
+from evaluation.diversity import IntentSets, intent_sets, measure, tsne_plot  # noqa: E402
+from evaluation.recycling import check  # noqa: E402
 from m2store import Store  # noqa: E402
 from m2store.projections import refresh, verify  # noqa: E402
 from miner import config as mconfig  # noqa: E402
-from environments.phone import instantiate  # noqa: E402
 from miner.session import MiningSession  # noqa: E402
-from evaluation.recycling import check  # noqa: E402
-from evaluation.diversity import IntentSets, intent_sets, measure, tsne_plot  # noqa: E402
 from recycler import events as recycling_events  # noqa: E402
 from recycler.recycle import RecycleConfig, Recycler  # noqa: E402
 
@@ -202,7 +203,7 @@ def main() -> None:
         f"| recycled trajectories of >= 2 steps per finished tree | "
         f"{sum(r[2] >= 2 for r in rows) / max(len(finished), 1):.2f} ({sum(r[2] >= 2 for r in rows)}; trees with one: "
         f"{sum(any(r[2] >= 2 for r in by_tree[s.tree_id]) for s in finished)}/{len(finished)}) | 0 | {prev[1]} | >= 1 |",
-        f"| recycled trajectories by length (steps) | "
+        "| recycled trajectories by length (steps) | "
         + ", ".join(f"{n}: {c}" for n, c in sorted(Counter(r[2] for r in rows).items())) + " | | "
         + ", ".join(f"{n}: {c}" for n, c in sorted(Counter(r[2] for r in prev_rows).items())) + " | |",
         f"| one-step app openings among the recycled | {sum(_opening(r) for r in rows)}/{n_rec} = "

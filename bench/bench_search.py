@@ -33,11 +33,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import DOC, command_line, write_section  # noqa: E402
+
+from environments.phone import SolutionError, instantiate, list_templates  # noqa: E402
+from m2agents.simulated import Quality  # noqa: E402
 from m2store import Store  # noqa: E402
 from m2store.blobs import sha256  # noqa: E402
 from miner import config as mconfig  # noqa: E402
-from m2agents.simulated import Quality  # noqa: E402
-from environments.phone import SolutionError, instantiate, list_templates  # noqa: E402
 from miner.search import SearchConfig  # noqa: E402
 from miner.session import MiningSession  # noqa: E402
 

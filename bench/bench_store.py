@@ -24,13 +24,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import duckdb  # noqa: E402
-
 from _report import command_line, write_section  # noqa: E402
+
 from m2store import Store  # noqa: E402
 from m2store.projections import refresh  # noqa: E402
 from m2store.reducer import fold  # noqa: E402
 from m2store.replay import frames  # noqa: E402
-from m2store.store import Store as _Store, _arrow_batch, known_migrations  # noqa: E402
+from m2store.store import Store as _Store  # noqa: E402
+from m2store.store import _arrow_batch, known_migrations
 from m2store.synthetic import tree_batches  # noqa: E402
 
 

@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from _report import command_line, write_section  # noqa: E402
+
 from m2store import Store  # noqa: E402
 from m2store.projections import refresh  # noqa: E402
 from viewer.sample_trees import append_tree  # noqa: E402

@@ -23,8 +23,8 @@ from pathlib import Path
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from miner import scratch  # noqa: E402
 from evaluation.ground_truth import confirmed  # noqa: E402
+from miner import scratch  # noqa: E402
 from miner.search import Agents, SearchConfig  # noqa: E402
 
 BANDS = ((1, 3), (4, 6), (7, 9), (10, 12), (13, 15))
@@ -92,10 +92,9 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
+    from environments.phone import TASKS, VirtualPhone, instantiate
     from m2agents.embedding import get_embedder
     from m2agents.offline import offline_agents
-    from environments.phone import VirtualPhone
-    from environments.phone import TASKS, instantiate
 
     get_embedder()
     infer, orchestra, judge = offline_agents()

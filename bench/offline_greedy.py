@@ -19,9 +19,9 @@ from collections import defaultdict
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+from environments.phone import TASKS, VirtualPhone, instantiate  # noqa: E402
 from evaluation.greedy import run_episode  # noqa: E402
 from m2agents.offline import offline_agents  # noqa: E402
-from environments.phone import TASKS, VirtualPhone, instantiate  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,15 +20,14 @@ from typing import Any, Iterable, Sequence
 import orjson
 
 import recycler.events  # noqa: F401  (the recycling catalog: recycled trajectories come from its projection)
-from m2store import Store, queries
-from m2store.errors import UnknownTree
-from recycler.events import TrajectoryRecycled
+from dataset.model import Branch, ScreenRecord, Trajectory, TrajectoryStep
+from dataset.options import DEFAULT_SPLIT_NAME, ExportError, ExportOptions, parse_since
 from m2core.actions import Action, action_from_json
 from m2core.environment import element_at
 from m2core.uitree import UITreeError, parse_uiautomator_xml
-from dataset.model import Branch, ScreenRecord, Trajectory, TrajectoryStep
-from dataset.options import DEFAULT_SPLIT_NAME, ExportError, ExportOptions, parse_since
-
+from m2store import Store, queries
+from m2store.errors import UnknownTree
+from recycler.events import TrajectoryRecycled
 
 REJECT_BELOW = 0.5
 _CLOSING = Action(action="terminate", status="success")  # the step added on the screen judged a success

@@ -10,6 +10,7 @@ registered here; the recycling and loop catalogs by the packages that own them
     from m2store.events import TreeStarted, NodeSelected, ...
 """
 
+from m2store import projections  # noqa: E402,F401  (installs Store.catch_up: the views stay current)
 from m2store.errors import (
     BlobCorrupt,
     BlobMissing,
@@ -26,7 +27,6 @@ from m2store.errors import (
 from m2store.events import CATALOG, Event, RecordedEvent
 from m2store.reducer import InvalidStream, Node, TreeState, apply, fold
 from m2store.runs import RunState
-from m2store import projections  # noqa: E402,F401  (installs Store.catch_up: the views stay current)
 from m2store.store import AppendResult, Store, new_tree_id
 
 __all__ = [

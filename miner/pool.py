@@ -32,18 +32,17 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from environments.devices import DeviceSpec, DeviceUnreachable, UnreachableDevice, healthy
+from m2core.environment import Environment, Task
 from m2core.errors import PoolError
 from m2store import Store
 from m2store import events as store_events
-from m2store.reducer import TreeState, fold
-from m2store.store import AppendResult, new_tree_id
-from environments.devices import DeviceSpec, DeviceUnreachable, UnreachableDevice, healthy
+from m2store.reducer import TreeState
+from m2store.store import new_tree_id
+from m2store.writer import Writer, WriterProcess, WriterView
 from miner import config as mconfig
-from m2core.environment import Environment, Task
 from miner.search import Agents, SearchConfig
 from miner.session import MiningSession, RunSummary, TreeResult, trees_of_run
-from m2store.writer import Writer, WriterProcess, WriterView
-
 
 SWITCH_INTERVAL_S = 0.0001
 

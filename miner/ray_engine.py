@@ -24,17 +24,17 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+from environments.devices import DeviceSpec, healthy
+from m2core.environment import Task
 from m2core.errors import PoolError
 from m2store import Store
 from m2store import events as store_events
 from m2store.blobs import BlobStore, sha256
 from m2store.reducer import TreeState, fold
 from m2store.store import AppendResult, new_tree_id
-from environments.devices import DeviceSpec, healthy
-from miner import config as mconfig
-from m2core.environment import Task
-from miner.pool import Device, DeviceLost, DevicePool, RunStopped, _suspicious, _Work
 from m2store.writer import Writer, WriterProcess
+from miner import config as mconfig
+from miner.pool import Device, DeviceLost, DevicePool, RunStopped, _suspicious, _Work
 from miner.session import MiningSession, TreeResult
 
 ACTOR_CPUS = 0.25  # an actor waits on models and devices: four share a CPU of the cluster

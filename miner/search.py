@@ -42,11 +42,12 @@ import random
 from dataclasses import dataclass, field
 from typing import Any, Protocol, Sequence
 
-from m2store import events as E
-from m2store.reducer import ROOT, Node, TreeState, child_node
 from m2core.actions import ActionError, format_action
 from m2core.agents import Candidate, InferAgent, JudgeAgent, OrchestraAgent, Step, Usage
 from m2core.environment import DeviceError, DivergenceError, Environment, Observation, Task
+from m2store import events as E
+from m2store.reducer import ROOT, Node, TreeState, child_node
+
 
 @dataclass(frozen=True)
 class SearchConfig:

@@ -18,15 +18,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from m2store import Store
+from m2core.environment import DeviceError, Environment, Observation, Task
+from m2core.uitree import parse_uiautomator_xml, to_uiautomator_xml
+from m2store import Store, queries, runs
 from m2store import events as E
-from m2store import queries, runs
 from m2store.errors import StoreFull
 from m2store.reducer import TreeState, commit, fold
 from m2store.store import new_tree_id
-from m2core.environment import DeviceError, Environment, Observation, Task
 from miner.search import Agents, SearchConfig, SearchContext, iteration, stop_reason
-from m2core.uitree import parse_uiautomator_xml, to_uiautomator_xml
 
 # where m2's own modules live: tracebacks name frames relative to it
 _ROOT = Path(__file__).resolve().parents[1]

@@ -35,9 +35,9 @@ class UnsureInfer:
 def mine_store(store_dir, tasks=TASKS, iterations=10, first=0):
     """Mine ``tasks`` (the i-th with seed ``1 + first + i``) into the store at ``store_dir``
     (created, or added to: ``first`` continues a list mined before)."""
+    from environments.phone import instantiate
     from m2store import Store
     from miner import config as mconfig
-    from environments.phone import instantiate
     from miner.search import SearchConfig
     from miner.session import MiningSession
 

@@ -8,8 +8,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from m2core.actions import (ACTION_TYPES, Action, ActionError, _checked, _stored, action_from_json, equivalent,
-                           format_action, parse_action, smart_resize, swipe_direction, to_device, to_model)
+from m2core.actions import (
+    ACTION_TYPES,
+    Action,
+    ActionError,
+    _checked,
+    _stored,
+    action_from_json,
+    equivalent,
+    format_action,
+    parse_action,
+    smart_resize,
+    swipe_direction,
+    to_device,
+    to_model,
+)
 from m2core.environment import UIElement
 
 coord = st.tuples(st.integers(0, 5000), st.integers(0, 5000))

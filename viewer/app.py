@@ -32,7 +32,6 @@ from werkzeug.exceptions import HTTPException
 from werkzeug.serving import get_sockaddr, make_server, select_address_family
 
 from m2store.errors import BlobCorrupt, BlobMissing, StoreError, UnknownTree
-
 from viewer import cost as costs
 from viewer import listing as lst
 from viewer import plots

@@ -22,10 +22,9 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any, Callable
 
+from evaluation.diversity import intent_sets, tsne_plot
 from m2store import Store
 from recycler import events as recycling
-from evaluation.diversity import intent_sets, tsne_plot
-
 from viewer.tree import tree_progress
 
 NAMES = ("success", "calls", "stages", "tsne")

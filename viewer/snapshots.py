@@ -27,10 +27,9 @@ import orjson
 
 from m2store import Store
 from m2store.projections import load_state, refresh
+from m2store.store import DB_FILE, resolve_store_dir
 from recycler import events as recycling
 from recycler.events import RecyclingState
-from m2store.store import DB_FILE, resolve_store_dir
-
 from viewer.tree import node_details, tree_payload
 
 _TREES_KEPT = 8

@@ -21,7 +21,6 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 from m2store import Store
 from m2store.errors import BlobCorrupt, BlobMissing
 from recycler import events as recycling
-
 from viewer import cost as costs
 from viewer.images import image_type, thumbnail
 from viewer.tree import frames, node_details, tree_payload

@@ -9,10 +9,10 @@ import time
 import pytest
 from click.testing import CliRunner
 
-from m2.cli import cli
-from miner import config as mconfig
 from environments.adb import AdbEnvironment
 from environments.phone.adbd import VirtualAdbDevice, virtual_packages
+from m2.cli import cli
+from miner import config as mconfig
 
 from .conftest import free_port
 

@@ -10,11 +10,11 @@ import socket
 import pytest
 from PIL import Image
 
-from m2core.actions import Action
 from environments.adb import AdbEnvironment
-from environments.phone.adbd import VirtualAdbDevice
-from m2core.environment import DeviceError
 from environments.phone import VirtualPhone, instantiate, reference_solution
+from environments.phone.adbd import VirtualAdbDevice
+from m2core.actions import Action
+from m2core.environment import DeviceError
 
 from .conftest import free_port
 

@@ -13,12 +13,13 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from m2core.actions import Action
-from environments.adb import AdbEnvironment, keys as K
-from environments.phone.adbd import VirtualAdbDevice, virtual_packages
-from m2core.environment import DeviceError
+from environments.adb import AdbEnvironment
+from environments.adb import keys as K
 from environments.phone import VirtualPhone, instantiate, reference_solution
 from environments.phone import state as S
+from environments.phone.adbd import VirtualAdbDevice, virtual_packages
+from m2core.actions import Action
+from m2core.environment import DeviceError
 
 TASK = instantiate("notes.create_note", seed=1)
 NASTY = ["a; reboot", "$(touch /pwned)", "`id`", "x && y || z", "it's", '"q"', "back\\slash", "a|b > out",

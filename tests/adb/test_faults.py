@@ -9,12 +9,12 @@ import threading
 
 import pytest
 
+from environments.phone import instantiate
+from environments.phone.adbd.faults import Fault, FaultError, Faults, parse_spec
+from m2core.actions import Action
+from m2core.environment import DeviceError
 from m2store import Store
 from m2store.projections import verify
-from environments.phone.adbd.faults import Fault, FaultError, Faults, parse_spec
-from m2core.environment import DeviceError
-from m2core.actions import Action
-from environments.phone import instantiate
 from miner.search import Agents, SearchConfig
 from miner.session import MiningSession
 

@@ -14,8 +14,8 @@ import dataclasses
 
 import pytest
 
-from m2store import Store
 from environments.phone import VirtualPhone, instantiate
+from m2store import Store
 from miner.search import SearchConfig
 from miner.session import MiningSession
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import pytest
 
+from environments.devices import DeviceSpec
+from environments.phone import instantiate
 from m2store import Store
 from m2store.projections import verify
 from m2store.runs import fold as fold_run
-from environments.devices import DeviceSpec
-from environments.phone import instantiate
 from miner.pool import Device, DevicePool
 from miner.search import SearchConfig
 

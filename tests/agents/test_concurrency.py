@@ -7,10 +7,10 @@ import threading
 
 import pytest
 
+from environments.phone import VirtualPhone
 from m2agents import openai_backend as ob
 from m2agents.loopback import LoopbackModelServer
 from miner.config import ConfigError
-from environments.phone import VirtualPhone
 from tests.optional import requires
 
 pytestmark = requires("openai", extra="openai")

@@ -6,16 +6,14 @@ from __future__ import annotations
 import io
 
 import pytest
-
 from PIL import Image
 
-from m2core.actions import Action
-from m2agents import backends
+from m2agents import backends, qwen
 from m2agents import hf_backend as hb
-from m2agents import qwen
+from m2core.actions import Action
 from m2core.agents import Candidate, Step
-from miner.config import ConfigError
 from m2core.environment import Observation
+from miner.config import ConfigError
 from tests.optional import requires
 
 pytestmark = requires("torch", "transformers", extra="train")

@@ -9,17 +9,18 @@ import functools
 import json
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pytest.importorskip("openai", reason="the openai extra is not installed (pip install -e '.[openai]')")
 
+from environments.phone import VirtualPhone, instantiate
+from m2agents import qwen
+from m2agents.loopback import LoopbackModelServer, LoopbackProcess, SimulatedModel, _history
+from m2core.actions import Action
+from m2core.agents import Step
 from m2store import Store
 from miner import config as mconfig
-from m2core.actions import Action
-from m2agents import qwen
-from m2core.agents import Step
-from m2agents.loopback import LoopbackModelServer, LoopbackProcess, SimulatedModel, _history
-from environments.phone import VirtualPhone, instantiate
 from miner.search import SearchConfig
 from miner.session import MiningSession
 

@@ -9,10 +9,10 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from m2core.actions import Action, equivalent, parse_action  # noqa: E402
 from m2agents import offline  # noqa: E402
-from m2core.agents import Candidate, Step  # noqa: E402
 from m2agents.embedding import get_embedder  # noqa: E402
+from m2core.actions import Action, equivalent, parse_action  # noqa: E402
+from m2core.agents import Candidate, Step  # noqa: E402
 from m2core.environment import Observation, UIElement  # noqa: E402
 
 W, H = 1080, 2400
@@ -460,7 +460,7 @@ def test_judge_wants_the_named_choice_selected(embedder):
                       *(el((40 + 250 * i, 400, 260 + 250 * i, 500), m, clickable=True, checkable=True, checked=m == mode)
                         for i, m in enumerate(("Drive", "Transit", "Walk", "Bike"))), app="com.m2.maps")
 
-    nav = screen(el((0, 100, 1080, 200), "Navigating"), el((0, 300, 1080, 400), f"Head north to Lakeside Gym"),
+    nav = screen(el((0, 100, 1080, 200), "Navigating"), el((0, 300, 1080, 400), "Head north to Lakeside Gym"),
                  el((40, 2130, 1040, 2250), "End navigation", clickable=True), app="com.m2.maps")
     intent = "Start bike directions to Lakeside Gym"
     for mode, want in (("Bike", "success"), ("Drive", "intermediate")):

@@ -10,11 +10,11 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+from environments.phone import TASKS, VirtualPhone, instantiate, reference_solution  # noqa: E402
+from m2agents.offline import OfflineJudgeAgent, element_label  # noqa: E402
 from m2core.actions import Action  # noqa: E402
 from m2core.agents import Step  # noqa: E402
-from m2agents.offline import OfflineJudgeAgent, element_label  # noqa: E402
 from m2core.environment import element_at  # noqa: E402
-from environments.phone import TASKS, VirtualPhone, instantiate, reference_solution  # noqa: E402
 
 SEEDS = (0, 1, 2)
 

@@ -16,9 +16,9 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from m2core.agents import process_reward  # noqa: E402
-from m2agents.offline import JUDGE_FEATURES, JUDGE_WEIGHTS  # noqa: E402
 from environments.phone import TASKS, instantiate  # noqa: E402
+from m2agents.offline import JUDGE_FEATURES, JUDGE_WEIGHTS  # noqa: E402
+from m2core.agents import process_reward  # noqa: E402
 from miner.search import SearchConfig, priors  # noqa: E402
 from trainer.scorers import from_reference  # noqa: E402
 

@@ -10,14 +10,14 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from m2core.actions import Action  # noqa: E402
 from m2agents import offline  # noqa: E402
-from m2core.agents import Step  # noqa: E402
 from m2agents.embedding import get_embedder  # noqa: E402
 from m2agents.offline.context import Context  # noqa: E402
 from m2agents.offline.intent import Value, app_hints, names_word, own_words, parse_intent  # noqa: E402
 from m2agents.offline.options import _fit  # noqa: E402
 from m2agents.offline.screen import value_in  # noqa: E402
+from m2core.actions import Action  # noqa: E402
+from m2core.agents import Step  # noqa: E402
 from m2core.environment import Observation, UIElement  # noqa: E402
 
 W, H = 1080, 2400

@@ -20,14 +20,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
+from m2agents import backends, qwen
+from m2agents import openai_backend as ob
 from m2core import prompts
 from m2core.actions import Action, smart_resize
-from m2agents import backends
-from m2agents import openai_backend as ob
-from m2agents import qwen
 from m2core.agents import Candidate, Step
-from miner.config import ConfigError
 from m2core.environment import Observation
+from miner.config import ConfigError
 from tests.optional import requires
 
 pytestmark = requires("openai", extra="openai")

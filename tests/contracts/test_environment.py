@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import pytest
 
+from environments.phone import VirtualPhone, instantiate, reference_solution
 from m2core.actions import Action
 from m2core.environment import DeviceError, Environment, Observation, StepResult
-from environments.phone import VirtualPhone, instantiate, reference_solution
 
 TASK = ("settings.wifi", 1)
 

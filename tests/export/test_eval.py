@@ -116,10 +116,10 @@ def test_eval_run_offline_then_steps(mined, tmp_path):
 
 
 def test_quality_agrees_with_a_direct_computation(mined):
-    from m2store import Store
+    from environments.phone import VirtualPhone
     from m2core.actions import action_from_json
     from m2core.environment import Task
-    from environments.phone import VirtualPhone
+    from m2store import Store
 
     r = run("eval", "quality", "--store", mined, "--json")
     assert r.exit_code == 0, r.output

@@ -120,8 +120,8 @@ def test_androidcontrol_episodes_have_one_action_fewer_than_screenshots(exported
 
 def test_sft_prompt_is_the_infer_agents_own(exported, reading):
     """The exported user turn and system prompt are what the InferAgent sends for that step."""
-    from m2core.actions import action_from_json
     from m2agents import qwen
+    from m2core.actions import action_from_json
     from m2core.agents import Step
     from miner.session import UIXmlCodec
 
@@ -258,10 +258,10 @@ def test_links_instead_of_copies(mined, tmp_path):
 
 @pytest.mark.slow  # fast siblings stay in the fast tier
 def test_split_proportions_by_tree_and_by_trajectory(mined, tmp_path):
-    from m2store import Store
-    from m2store.projections import refresh
     from dataset import ExportOptions, Split, read_trajectories
     from dataset.replicate import replicate_trees
+    from m2store import Store
+    from m2store.projections import refresh
 
     big = tmp_path / "big"
     shutil.copytree(mined, big)
@@ -296,10 +296,10 @@ def test_include_recycled(mined, tmp_path):
     """Recycled trajectories (source = 'recycled') come only with include_recycled, with their
     own intent, without the mined intent's thoughts and wrong branches."""
     ev = pytest.importorskip("recycler.events")
+    from dataset import ExportOptions, read_trajectories
     from m2store import Store
     from m2store import events as E
     from m2store.projections import refresh
-    from dataset import ExportOptions, read_trajectories
 
     store_dir = tmp_path / "store"
     shutil.copytree(mined, store_dir)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from m2core.actions import Action
 from evaluation.steps import RULES, GoldStep, levenshtein_ratio, step_matches
+from m2core.actions import Action
 
 W, H = 1000, 2000
 BOX = (100, 100, 200, 200)  # centre (150, 150), 100 x 100

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from m2core.actions import format_action, group_equivalent, parse_action, ActionError
+from m2core.actions import ActionError, group_equivalent, parse_action
 from m2core.agents import Candidate, Choice, MergeResult, Outcome, ProcessJudgment
 
 

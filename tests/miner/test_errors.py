@@ -11,15 +11,15 @@ import signal
 import pytest
 from click.testing import CliRunner
 
-from m2.cli import cli
-from m2store import Store
-from m2store.projections import refresh, verify
-from m2core.actions import Action, format_action
-from m2core.environment import Task
 from environments.phone import VirtualPhone
 from environments.phone.app import Ctx
 from environments.phone.apps import APPS
 from environments.phone.apps import settings as settings_app
+from m2.cli import cli
+from m2core.actions import Action, format_action
+from m2core.environment import Task
+from m2store import Store
+from m2store.projections import refresh, verify
 from miner.search import Agents, SearchConfig
 from miner.session import MiningSession, run_to_resume, trees_of_run
 

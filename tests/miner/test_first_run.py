@@ -9,8 +9,8 @@ from click.testing import CliRunner
 
 from evaluation.ground_truth import confirmed
 from m2.cli import cli
-from m2store import Store
 from m2core.environment import Task
+from m2store import Store
 
 
 @pytest.mark.slow

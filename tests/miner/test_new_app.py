@@ -13,14 +13,18 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from m2store import Store  # noqa: E402
-from miner import config as mconfig  # noqa: E402
-from environments.phone import ui  # noqa: E402
+from environments.phone import (  # noqa: E402
+    TASKS,
+    instantiate,
+    reference_solution,
+    ui,  # noqa: E402
+)
 from environments.phone.app import App, Ctx  # noqa: E402
 from environments.phone.apps import APPS  # noqa: E402
-from environments.phone import TASKS, instantiate, reference_solution  # noqa: E402
 from environments.phone.tasks.base import TaskTemplate, norm  # noqa: E402
 from evaluation.ground_truth import confirmed  # noqa: E402
+from m2store import Store  # noqa: E402
+from miner import config as mconfig  # noqa: E402
 from miner.search import SearchConfig  # noqa: E402
 from miner.session import MiningSession  # noqa: E402
 

@@ -15,14 +15,14 @@ import time
 import pytest
 from click.testing import CliRunner
 
+from environments.devices import DeviceSpec, DeviceSpecError, device_specs, virtual_phones
+from environments.phone import VirtualPhone, instantiate
 from m2.cli import cli
+from m2core.environment import DeviceError
 from m2store import Store
 from m2store.projections import verify
 from m2store.runs import fold as fold_run
 from miner import config as mconfig
-from environments.devices import DeviceSpec, DeviceSpecError, device_specs, virtual_phones
-from m2core.environment import DeviceError
-from environments.phone import VirtualPhone, instantiate
 from miner.pool import Device, DevicePool, PoolExhausted
 from miner.search import SearchConfig
 from miner.session import MiningSession, unfinished_run

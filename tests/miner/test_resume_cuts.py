@@ -11,10 +11,10 @@ import shutil
 
 import pytest
 
+from environments.phone import instantiate
 from m2store import Store
 from m2store.projections import verify
 from miner import config as mconfig
-from environments.phone import instantiate
 from miner.search import SearchConfig
 from miner.session import MiningSession, unfinished_run
 

@@ -5,13 +5,13 @@ import random
 
 import pytest
 
+from environments.phone import VirtualPhone, instantiate
+from m2core.actions import Action, format_action
+from m2core.environment import DeviceError
 from m2store import Store
 from m2store import events as E
 from m2store.reducer import fold
 from m2store.synthetic import fake_observation, recorded
-from m2core.actions import Action, format_action
-from m2core.environment import DeviceError
-from environments.phone import VirtualPhone, instantiate
 from miner.search import Agents, SearchConfig, dead_nodes, priors, select, uct
 from miner.session import MiningSession
 

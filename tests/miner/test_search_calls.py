@@ -2,11 +2,11 @@
 
 import pytest
 
-from m2store import Store
-from miner import config as mconfig
+from environments.phone import instantiate
 from m2agents import backends
 from m2core.actions import action_from_json
-from environments.phone import instantiate
+from m2store import Store
+from miner import config as mconfig
 from miner.search import SearchConfig
 from miner.session import MiningSession
 
@@ -147,8 +147,8 @@ class RecordingInfer(ScriptedInfer):
 
 
 def test_widening_asks_for_k_more_showing_every_earlier_candidate(tmp_path):
-    from m2core.actions import Action, format_action
     from environments.phone import VirtualPhone
+    from m2core.actions import Action, format_action
     from miner.search import Agents
 
     from .scripted import ScriptedOrchestra
@@ -174,8 +174,8 @@ def test_widening_asks_for_k_more_showing_every_earlier_candidate(tmp_path):
 
 
 def test_no_widening_without_the_option_or_past_its_rounds(tmp_path):
-    from m2core.actions import Action, format_action
     from environments.phone import VirtualPhone
+    from m2core.actions import Action, format_action
     from miner.search import Agents
 
     from .scripted import ScriptedOrchestra
@@ -209,8 +209,8 @@ def test_the_recyclers_judge_sees_each_step_of_the_path_once(tmp_path):
 
 
 def _phone_for(state):
-    from m2core.environment import Task
     from environments.phone import VirtualPhone
+    from m2core.environment import Task
 
     phone = VirtualPhone(render=False)
     phone.reset(Task.from_dict(state.task))

@@ -2,24 +2,24 @@
 parameters, read ground truth only through the phone's oracle, and stay out of datasets."""
 
 import math
-import re
 import random
+import re
 
 import pytest
 from click.testing import CliRunner
 
+from dataset import ExportOptions, read_trajectories
+from environments.phone import VirtualPhone, instantiate, reference_solution
+from environments.phone.oracle import Oracle, OracleError
 from m2.cli import cli
+from m2agents.simulated import Quality, SimulatedInferAgent, SimulatedJudgeAgent, SimulatedOrchestraAgent
+from m2core.actions import equivalent
+from m2core.agents import Step
 from m2store import Store
 from m2store.projections import refresh
 from miner import config as mconfig
-from m2core.actions import equivalent
-from m2core.agents import Step
-from m2agents.simulated import Quality, SimulatedInferAgent, SimulatedJudgeAgent, SimulatedOrchestraAgent
-from environments.phone import VirtualPhone, instantiate, reference_solution
-from environments.phone.oracle import Oracle, OracleError
 from miner.search import SearchConfig
 from miner.session import MiningSession
-from dataset import ExportOptions, read_trajectories
 
 TASKS = ("maps.route", "calendar.create_event", "settings.dark", "messages.send_message", "contacts.add_contact")
 

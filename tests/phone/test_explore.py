@@ -8,10 +8,10 @@ from collections import deque
 import numpy as np
 import pytest
 
-from m2core.actions import Action
-from m2core.environment import ui_hash
 from environments.phone import VirtualPhone, list_apps
 from environments.phone.layout import KEYBOARD_PKG
+from m2core.actions import Action
+from m2core.environment import ui_hash
 
 MAX_SCREENS = 28
 

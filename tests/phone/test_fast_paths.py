@@ -3,13 +3,14 @@
 import json
 import random
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from m2core.actions import Action, format_action
-from m2core.environment import UIElement
 from environments.phone import VirtualPhone, instantiate, list_templates
 from environments.phone.layout import _new_element
 from environments.phone.oracle import state_key
+from m2core.actions import Action, format_action
+from m2core.environment import UIElement
 
 
 def _walk(seed: int, steps: int):

@@ -1,8 +1,8 @@
 """Settings force-stopping itself from its own App info page (found by the simulated agents'
 random detours): the phone falls back to the home screen instead of losing its foreground."""
 
-from m2core.actions import Action
 from environments.phone import VirtualPhone, instantiate
+from m2core.actions import Action
 
 
 def _tap(phone, label, want="clickable"):

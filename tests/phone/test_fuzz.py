@@ -9,13 +9,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from m2core.actions import Action
-from environments.phone import TASKS, VirtualPhone, instantiate, list_apps
-from environments.phone import ui
+from environments.phone import TASKS, VirtualPhone, instantiate, list_apps, ui
 from environments.phone.app import App, Ctx
 from environments.phone.apps import APPS, installed
 from environments.phone.apps import settings as settings_app
 from environments.phone.fuzz import fuzz, fuzz_many
+from m2core.actions import Action
 
 
 def _tap(phone, label, how="click"):

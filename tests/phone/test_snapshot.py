@@ -7,9 +7,9 @@ import pickle
 
 import pytest
 
+from environments.phone import VirtualPhone, instantiate, reference_solution
 from m2core.actions import Action
 from m2core.environment import DeviceError, Environment
-from environments.phone import VirtualPhone, instantiate, reference_solution
 
 
 def test_is_an_environment(phone):

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from m2core.environment import UIElement
 from environments.phone import VirtualPhone, instantiate
+from m2core.environment import UIElement
 from m2core.uitree import UITreeError, parse_uiautomator_xml, to_uiautomator_xml, xml_safe
 
 text = st.text(alphabet=st.characters(codec="utf-8"), max_size=30).map(xml_safe) | st.sampled_from(

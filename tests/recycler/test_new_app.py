@@ -15,15 +15,15 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from m2store import Store  # noqa: E402
-from miner import config as mconfig  # noqa: E402
 from environments.phone import TASKS, instantiate, reference_solution, ui  # noqa: E402
 from environments.phone.app import App, Ctx  # noqa: E402
 from environments.phone.apps import APPS  # noqa: E402
 from environments.phone.tasks.base import TaskTemplate  # noqa: E402
+from evaluation.recycling import check  # noqa: E402
+from m2store import Store  # noqa: E402
+from miner import config as mconfig  # noqa: E402
 from miner.search import SearchConfig  # noqa: E402
 from miner.session import MiningSession  # noqa: E402
-from evaluation.recycling import check  # noqa: E402
 from recycler import events as recycling  # noqa: E402
 from recycler.recycle import Recycler, TreeReader  # noqa: E402
 

@@ -4,10 +4,10 @@ after mining."""
 
 from __future__ import annotations
 
+from environments.phone import VirtualPhone, instantiate
+from m2core.actions import Action
 from m2store import Store
 from m2store import events as E
-from m2core.actions import Action
-from environments.phone import VirtualPhone, instantiate
 from miner.session import UIXmlCodec
 
 TASK = ("settings.wifi", 3)

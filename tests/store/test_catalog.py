@@ -11,10 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from m2store import Store
+from m2store import Store, readers, runs
 from m2store import events as E
-from m2store import runs
-from m2store import readers
 from m2store.catalog import Catalog, catalog_of, catalogs, register, shallow, typed
 from m2store.events import RecordedEvent
 from m2store.projections import ORACLE_CANDIDATES, ORACLE_JUDGMENTS, verify

@@ -4,7 +4,6 @@ import csv
 import io
 import json
 
-import pytest
 from click.testing import CliRunner
 
 from m2.cli import cli

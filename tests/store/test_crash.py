@@ -1,6 +1,5 @@
 """SIGKILL a writer at random moments: every acknowledged batch survives, no partial one does."""
 
-import os
 import random
 import signal
 import subprocess

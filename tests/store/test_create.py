@@ -9,8 +9,8 @@ from datetime import datetime, timezone
 import duckdb
 
 from m2store import Store
-from m2store.synthetic import tree_batches
 from m2store.store import DB_FILE, _prepare, known_migrations
+from m2store.synthetic import tree_batches
 
 _SCHEMA = ("SELECT 'table', table_name, sql FROM duckdb_tables() UNION ALL "
            "SELECT 'view', view_name, sql FROM duckdb_views() WHERE NOT internal UNION ALL "

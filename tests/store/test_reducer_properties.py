@@ -5,7 +5,8 @@ import random
 from collections import defaultdict
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from m2store import events as E
 from m2store.reducer import InvalidStream, TreeState, apply, fold

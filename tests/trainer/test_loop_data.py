@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from trainer.loop import LoopConfig, LoopError, group_of, heldout_tasks, warmup_tasks
 from environments.phone import TASKS
+from trainer.loop import LoopConfig, LoopError, group_of, heldout_tasks, warmup_tasks
 
 
 def _apps(task) -> frozenset[str]:
@@ -82,10 +82,10 @@ def test_loop_erasure_keeps_a_loop_free_path_from_the_first_screen(screens):
 @pytest.mark.slow
 def test_two_runs_of_one_loop_mine_and_train_the_same(tmp_path):
     """Tree ids are random; nothing the loop mines or trains may depend on them."""
-    from trainer.loop import Loop
-    from m2store import Store
     from m2agents.scorer_file import load as load_scorer_file
+    from m2store import Store
     from trainer import events  # noqa: F401
+    from trainer.loop import Loop
 
     cfg = LoopConfig(stages=("basic", "recycled"), tasks_per_stage=3, iterations=4, max_depth=6, heldout=1,
                      heldout_min_length=3, warmup_templates=2)

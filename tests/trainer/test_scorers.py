@@ -90,9 +90,9 @@ def test_judge_scorer_training_improves_heldout_accuracy(data):
 
 
 def test_saved_scorer_loads_through_config(data, tmp_path):
-    from miner import config as mconfig
     from m2agents import backends
     from m2agents.offline import OfflineInferAgent
+    from miner import config as mconfig
     from trainer import scorers as S
 
     module, metrics = S.train_infer(data.decisions, hyper=S.ScorerHyper(epochs=20))

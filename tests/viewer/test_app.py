@@ -12,10 +12,9 @@ from pathlib import Path
 import pytest
 
 from m2store import Store
+from tests.viewer.conftest import REPO
 from viewer.app import create_app
 from viewer.tree import records
-
-from tests.viewer.conftest import REPO
 
 
 def _fingerprint(store_dir: Path) -> dict[str, tuple]:
@@ -56,7 +55,7 @@ def test_pages_and_data(client):
     c, _, ids = client
     index = c.get("/")
     assert index.status_code == 200 and ids[0].encode() in index.data
-    assert c.get(f"/?variant=m2&length=2").status_code == 200
+    assert c.get("/?variant=m2&length=2").status_code == 200
     assert c.get("/trees/t-synth000").status_code == 404  # a prefix of two trees names neither
     page = c.get(f"/trees/{ids[0]}")
     assert page.status_code == 200 and ids[0].encode() in page.data
