@@ -405,9 +405,9 @@ def _hit(elements: Sequence[Any], point: tuple[int, int], want: str) -> int | No
     best: tuple[int, int] | None = None
     x, y = point
     for i, el in enumerate(elements):
-        l, t, r, b = el.bounds
-        if l <= x < r and t <= y < b and getattr(el, want, False):
-            area = (r - l) * (b - t)
+        left, t, r, b = el.bounds
+        if left <= x < r and t <= y < b and getattr(el, want, False):
+            area = (r - left) * (b - t)
             if best is None or area < best[0]:
                 best = (area, i)
     return None if best is None else best[1]

@@ -40,8 +40,8 @@ class UIElement:
     @property
     def center(self) -> tuple[int, int]:
         """The centre of the element's bounds, in pixels."""
-        l, t, r, b = self.bounds
-        return ((l + r) // 2, (t + b) // 2)
+        left, t, r, b = self.bounds
+        return ((left + r) // 2, (t + b) // 2)
 
     @property
     def label(self) -> str:
@@ -50,8 +50,8 @@ class UIElement:
 
     def contains(self, x: int, y: int) -> bool:
         """Whether the point (x, y) lies inside the bounds (right and bottom edges excluded)."""
-        l, t, r, b = self.bounds
-        return l <= x < r and t <= y < b
+        left, t, r, b = self.bounds
+        return left <= x < r and t <= y < b
 
     def to_dict(self) -> dict[str, Any]:
         """The element as a JSON-ready dict (its bounds a list)."""
@@ -78,8 +78,8 @@ def element_at(
 
 
 def _area(el: UIElement) -> int:
-    l, t, r, b = el.bounds
-    return (r - l) * (b - t)
+    left, t, r, b = el.bounds
+    return (r - left) * (b - t)
 
 
 @dataclass(frozen=True)

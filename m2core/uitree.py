@@ -59,7 +59,7 @@ def _cached_xml(elements: tuple[UIElement, ...], rotation: int) -> str:
 def _xml(elements: Iterable[UIElement], rotation: int) -> str:
     parts = [XML_HEADER, f'<hierarchy rotation="{int(rotation)}">']
     for i, e in enumerate(elements):
-        l, t, r, b = e.bounds
+        left, t, r, b = e.bounds
         parts.append(
             f'<node index="{i}" text="{_attr(e.text)}" resource-id="{_attr(e.resource_id)}" '
             f'class="{_attr(e.class_name)}" package="{_attr(e.package)}" content-desc="{_attr(e.content_desc)}" '
@@ -67,7 +67,7 @@ def _xml(elements: Iterable[UIElement], rotation: int) -> str:
             f'enabled="{_bool(e.enabled)}" focusable="{_bool(e.clickable or e.editable)}" '
             f'focused="{_bool(e.focused)}" scrollable="{_bool(e.scrollable)}" '
             f'long-clickable="{_bool(e.long_clickable)}" password="false" selected="{_bool(e.selected)}" '
-            f'bounds="[{l},{t}][{r},{b}]" />'
+            f'bounds="[{left},{t}][{r},{b}]" />'
         )
     parts.append("</hierarchy>")
     return "".join(parts)
@@ -101,11 +101,11 @@ def parse_uiautomator_xml(xml: str | bytes) -> tuple[UIElement, ...]:
         m = _BOUNDS.match(a.get("bounds", ""))
         if m is None:
             raise UITreeError(f"node has bad bounds {a.get('bounds')!r}; expected [l,t][r,b]")
-        l, t, r, b = (int(v) for v in m.groups())
+        left, t, r, b = (int(v) for v in m.groups())
         cls = a.get("class", "")
         flag = lambda k: a.get(k, "false") == "true"  # noqa: E731
         out.append(UIElement(
-            bounds=(l, t, r, b), text=a.get("text", ""), content_desc=a.get("content-desc", ""),
+            bounds=(left, t, r, b), text=a.get("text", ""), content_desc=a.get("content-desc", ""),
             resource_id=a.get("resource-id", ""), class_name=cls, package=a.get("package", ""),
             clickable=flag("clickable"), long_clickable=flag("long-clickable"),
             editable=cls.endswith(_EDITABLE_CLASSES) or flag("editable"),
