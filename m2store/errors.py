@@ -1,5 +1,6 @@
 """The store's errors.  Every one a user can cause is a :class:`StoreError` whose message is
-one line that says what is wrong and what to do (an :class:`m2core.errors.M2Error`); the CLI prints it and exits non-zero.
+one line that says what is wrong and what to do (an :class:`m2core.errors.M2Error`); the CLI
+prints it and exits non-zero.
 
     StoreError
     ├── StoreNotFound        no store at the path

@@ -241,7 +241,8 @@ class TreeFinished(Event):
     outcome: Literal["success", "exhausted", "budget", "failed", "cancelled"]
     success_nodes: list[int] = Field(default_factory=list)
     best_path: list[int] = Field(default_factory=list)
-    totals: dict[str, float] = Field(default_factory=dict, description="iterations, model calls, env steps, tokens, wall s")
+    totals: dict[str, float] = Field(default_factory=dict,
+                                     description="iterations, model calls, env steps, tokens, wall s")
 
 
 class TreeErrored(Event):

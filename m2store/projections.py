@@ -67,7 +67,8 @@ _NODE_SCHEMA = pa.schema([
     ("tree_id", pa.string()), ("node_id", pa.int32()), ("parent_id", pa.int32()), ("depth", pa.int32()),
     ("action", pa.string()), ("description", pa.string()), ("rank", pa.int32()), ("prior", pa.float64()),
     ("candidate", pa.int32()), ("children", pa.list_(pa.int32())), ("expanded", pa.bool_()), ("ok", pa.bool_()),
-    ("observation", pa.string()), ("snapshot", pa.string()), ("status", pa.string()), ("reward", pa.float64()), ("q", pa.float64()),
+    ("observation", pa.string()), ("snapshot", pa.string()), ("status", pa.string()), ("reward", pa.float64()),
+    ("q", pa.float64()),
     ("n", pa.int32()), ("proposed", pa.int32()), ("valid_proposed", pa.int32()), ("error", pa.string()),
     ("created_seq", pa.int64()), ("rounds", pa.int32()),
 ])
@@ -498,4 +499,5 @@ def _reachable(state: TreeState, node: Node) -> bool:
 
 Store.catch_up = refresh
 
-__all__ = ["ORACLE_CANDIDATES", "ORACLE_JUDGMENTS", "ORACLE_NODES", "ORACLE_TREES", "RefreshResult", "VerifyReport", "checkpoint", "fold_checked", "load_state", "refresh", "verify"]
+__all__ = ["ORACLE_CANDIDATES", "ORACLE_JUDGMENTS", "ORACLE_NODES", "ORACLE_TREES", "RefreshResult", "VerifyReport",
+           "checkpoint", "fold_checked", "load_state", "refresh", "verify"]

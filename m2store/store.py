@@ -197,9 +197,11 @@ class Store:
                     "or read it with a read-only command (m2 trees, m2 sql, m2 replay), which reads a snapshot",
                     pid,
                 ) from None
-            raise StoreCorrupt(f"cannot open {db}: {_first_line(msg)}; the file is damaged or not an m2 store") from None
+            raise StoreCorrupt(
+                f"cannot open {db}: {_first_line(msg)}; the file is damaged or not an m2 store") from None
         except duckdb.Error as err:
-            raise StoreCorrupt(f"cannot open {db}: {_first_line(str(err))}; the file is damaged or not an m2 store") from None
+            raise StoreCorrupt(
+                f"cannot open {db}: {_first_line(str(err))}; the file is damaged or not an m2 store") from None
         try:
             _prepare(con, root, read_only=read_only, migrate=migrate)
             if created:  # the copy's migrations are applied now, to this store
@@ -358,7 +360,8 @@ class Store:
                     # one statement, its own transaction: the whole append is a single call
                     # into DuckDB (a pool's writer thread competes for the interpreter with
                     # every device thread; each call back into Python is a wait for it)
-                    con.execute(_values_insert(len(rows)), _values_params(stream_id, expected_version, first, rows, run_id))
+                    con.execute(_values_insert(len(rows)),
+                                _values_params(stream_id, expected_version, first, rows, run_id))
                 else:  # a bulk batch: one Arrow scan in one transaction
                     table = _arrow_batch(stream_id, expected_version, first, rows, run_id)
                     con.execute("BEGIN TRANSACTION")
@@ -621,7 +624,8 @@ def _prepare(con: duckdb.DuckDBPyConnection, root: Path, *, read_only: bool, mig
         if not has_table:
             other = con.execute("SELECT count(*) FROM information_schema.tables").fetchall()[0][0]
             if other:
-                raise StoreCorrupt(f"{root / DB_FILE} is a DuckDB database but not an m2 store (no m2_migrations table)")
+                raise StoreCorrupt(
+                    f"{root / DB_FILE} is a DuckDB database but not an m2 store (no m2_migrations table)")
             if read_only or not migrate:
                 raise SchemaOutdated(f"store {root} is not initialised; run 'm2 db migrate --store {root}'")
             con.execute(

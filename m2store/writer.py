@@ -74,7 +74,8 @@ class Writer(_Counters):
     def _call(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
         return self._thread.submit(fn, *args, **kw).result()
 
-    def append(self, stream: str, expected: int, batch: Sequence[store_events.Event], run_id: str | None) -> tuple[AppendResult, float]:
+    def append(self, stream: str, expected: int, batch: Sequence[store_events.Event],
+               run_id: str | None) -> tuple[AppendResult, float]:
         """Append one batch in its own transaction; (result, seconds it took in the store)."""
         t0 = time.perf_counter()
         result, dt = self._call(_timed_append, self.store, stream, expected, batch, run_id)
@@ -135,7 +136,8 @@ class WriterProcess(_Counters):
             conn = Connection(ours.detach())
             try:
                 proc = subprocess.Popen(
-                    [sys.executable, "-c", "import sys; from m2store.writer import _child_main; _child_main(*sys.argv[1:])",
+                    [sys.executable, "-c",
+                     "import sys; from m2store.writer import _child_main; _child_main(*sys.argv[1:])",
                      str(theirs.fileno()), str(self.store.root), "1" if self.store.durable else "0"],
                     pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env)
                 theirs.close()
@@ -218,12 +220,14 @@ class WriterProcess(_Counters):
             code = self._proc.wait(2.0)  # its pipe closes as it dies: wait for its exit status
         except subprocess.TimeoutExpired:
             code = None
-        how = f"exit status {code}" if code is not None and code >= 0 else f"signal {-code}" if code else "its pipe closed"
+        how = (f"exit status {code}" if code is not None and code >= 0
+               else f"signal {-code}" if code else "its pipe closed")
         return StoreError(f"the store's writer process is gone ({how}); every committed iteration is kept: "
                           "m2 mine --resume continues")
 
     # -- the interface -----------------------------------------------------------------
-    def append(self, stream: str, expected: int, batch: Sequence[store_events.Event], run_id: str | None) -> tuple[AppendResult, float]:
+    def append(self, stream: str, expected: int, batch: Sequence[store_events.Event],
+               run_id: str | None) -> tuple[AppendResult, float]:
         """Append one batch in its own transaction in the writer process; (result, seconds it took in the store)."""
         # serialised here, in the device's thread: the writer process only inserts the rows
         t0 = time.perf_counter()
@@ -287,7 +291,8 @@ def _stop(proc: subprocess.Popen | None, conn: Connection, wait_s: float = 60.0)
 
 
 # -- the writer process ---------------------------------------------------------------
-def _timed_append(store: Store, stream: str, expected: int, batch: Any, run_id: str | None) -> tuple[AppendResult, float]:
+def _timed_append(store: Store, stream: str, expected: int, batch: Any,
+                  run_id: str | None) -> tuple[AppendResult, float]:
     t0 = time.perf_counter()
     result = store.append(stream, expected, batch, run_id=run_id)
     return result, time.perf_counter() - t0
