@@ -227,8 +227,8 @@ class _Walk:
         els = phone.elements()
 
         def inside(el) -> tuple[int, int]:
-            l, t, r, b = el.bounds
-            return rng.randrange(l, r), rng.randrange(t, b)
+            left, t, r, b = el.bounds
+            return rng.randrange(left, r), rng.randrange(t, b)
 
         def anywhere() -> tuple[int, int]:
             return rng.randrange(w), rng.randrange(h)

@@ -134,14 +134,14 @@ class _Builder:
         self.acts.extend(acts)
 
     def element(self, bounds, click=None, long=None, **kw) -> None:
-        l, t, r, b = bounds
-        l, t = (l if l > 0 else 0), (t if t > 0 else 0)
-        r, b = min(self.w, max(r, l + 1)), min(self.h, max(b, t + 1))
+        left, t, r, b = bounds
+        left, t = (left if left > 0 else 0), (t if t > 0 else 0)
+        r, b = min(self.w, max(r, left + 1)), min(self.h, max(b, t + 1))
         kw.setdefault("package", self.package)
         rid = kw.get("resource_id", "")
         if rid and "/" not in rid:
             kw["resource_id"] = f"{kw['package']}:id/{rid}"
-        kw["bounds"], kw["clickable"], kw["long_clickable"] = (l, t, r, b), click is not None, long is not None
+        kw["bounds"], kw["clickable"], kw["long_clickable"] = (left, t, r, b), click is not None, long is not None
         self.elements.append(_new_element(kw))
         self.acts.append((click, long))
 
@@ -209,40 +209,40 @@ def widget_height(b: _Builder, w: Any, inner_w: int) -> int:
 
 
 # -- widget drawing -------------------------------------------------------------------
-def draw_widget(b: _Builder, w: Any, l: int, t: int, r: int, bt: int, ctx: dict) -> None:
-    """Draw widget ``w`` into the box (l, t, r, bt), with its UI elements and their actions."""
+def draw_widget(b: _Builder, w: Any, left: int, t: int, r: int, bt: int, ctx: dict) -> None:
+    """Draw widget ``w`` into the box (left, t, r, bt), with its UI elements and their actions."""
     m = b.px(theme.MARGIN)
     if isinstance(w, ui.Row):
-        _row(b, w, l, t, r, bt)
+        _row(b, w, left, t, r, bt)
     elif isinstance(w, ui.Button):
-        _button(b, w, l + m, t + b.px(14), r - m, bt - b.px(14))
+        _button(b, w, left + m, t + b.px(14), r - m, bt - b.px(14))
     elif isinstance(w, ui.Buttons):
         n = len(w.items)
         gap = b.px(24)
-        span = (r - l - 2 * m - gap * (n - 1)) / max(n, 1)
+        span = (r - left - 2 * m - gap * (n - 1)) / max(n, 1)
         for i, item in enumerate(w.items):
-            x0 = int(l + m + i * (span + gap))
+            x0 = int(left + m + i * (span + gap))
             _button(b, item, x0, t + b.px(14), int(x0 + span), bt - b.px(14))
     elif isinstance(w, ui.Field):
-        _field(b, w, l + m, t, r - m, bt, ctx)
+        _field(b, w, left + m, t, r - m, bt, ctx)
     elif isinstance(w, ui.Text):
         style = w.style if w.style in theme.FONT else "body"
         size = b.font(style)
-        lines = wrap(w.text, size, r - l - 2 * m)
+        lines = wrap(w.text, size, r - left - 2 * m)
         lh = int(line_height(size) * 1.25)
         fill = color("grey") if style == "caption" else color("ink")
         y = t + b.px(14) + lh // 2
-        x1 = l + m
+        x1 = left + m
         boxes = [b.text(x1, y + i * lh, s, style, fill) for i, s in enumerate(lines)]
         b.element((x1, boxes[0][1], max(bx[2] for bx in boxes), boxes[-1][3]), text=w.text,
                   class_name="android.widget.TextView", resource_id="text")
     elif isinstance(w, ui.Section):
-        box = b.text(l + m, (t + bt) // 2 + b.px(8), w.text, "caption", color("accent"))
+        box = b.text(left + m, (t + bt) // 2 + b.px(8), w.text, "caption", color("accent"))
         b.element(box, text=w.text, class_name="android.widget.TextView", resource_id="section")
     elif isinstance(w, ui.Banner):
-        _banner(b, w, l + m, t + b.px(16), r - m, bt - b.px(16))
+        _banner(b, w, left + m, t + b.px(16), r - m, bt - b.px(16))
     elif isinstance(w, ui.Chips):
-        x = l + m
+        x = left + m
         for chip in w.items:
             cw = text_width(chip.text, b.font("sub")) + b.px(72)
             box = (x, t + b.px(18), min(x + cw, r - m), bt - b.px(18))
@@ -256,16 +256,16 @@ def draw_widget(b: _Builder, w: Any, l: int, t: int, r: int, bt: int, ctx: dict)
                       resource_id="chip")
             x += cw + b.px(24)
     elif isinstance(w, ui.Bubble):
-        _bubble(b, w, l + m, t, r - m, bt)
+        _bubble(b, w, left + m, t, r - m, bt)
     elif isinstance(w, ui.MapView):
-        _map(b, w, l, t, r, bt)
+        _map(b, w, left, t, r, bt)
     else:
         raise TypeError(f"not a widget: {w!r}")
 
 
-def _row(b: _Builder, w: ui.Row, l, t, r, bt) -> None:
+def _row(b: _Builder, w: ui.Row, left, t, r, bt) -> None:
     m = b.px(theme.MARGIN)
-    x = l + m
+    x = left + m
     cy = (t + bt) // 2
     if w.icon:
         rad = b.px(48)
@@ -278,11 +278,11 @@ def _row(b: _Builder, w: ui.Row, l, t, r, bt) -> None:
         sbox = (right - sw, cy - sh // 2, right, cy + sh // 2)
         right = sbox[0] - b.px(24)
     elif w.trailing:
-        tw = min(text_width(w.trailing, b.font("sub")), (r - l) // 3)
+        tw = min(text_width(w.trailing, b.font("sub")), (r - left) // 3)
         tbox = b.text(r - m, cy, w.trailing, "sub", color("grey"), anchor="rm", max_w=tw)
         right = tbox[0] - b.px(24)
     # the row itself first (the parent), then its parts
-    b.element((l, t, r, bt), click=w.on, long=w.long, text=w.text, resource_id=w.id,
+    b.element((left, t, r, bt), click=w.on, long=w.long, text=w.text, resource_id=w.id,
               class_name="android.widget.LinearLayout" if w.sub else "android.widget.TextView",
               checkable=w.checked is not None, checked=bool(w.checked), selected=w.selected)
     if w.sub:
@@ -302,10 +302,10 @@ def _row(b: _Builder, w: ui.Row, l, t, r, bt) -> None:
                   resource_id="switch_widget", content_desc=w.text)
     elif w.trailing:
         b.element(tbox, text=w.trailing, class_name="android.widget.TextView", resource_id="trailing")
-    b.rect((l + m, bt - max(1, b.px(2)), r, bt), color("divider"))
+    b.rect((left + m, bt - max(1, b.px(2)), r, bt), color("divider"))
 
 
-def _button(b: _Builder, w: ui.Button, l, t, r, bt) -> None:
+def _button(b: _Builder, w: ui.Button, left, t, r, bt) -> None:
     style = w.style
     fill, ink, outline = {
         "filled": (color("accent"), color("white"), None),
@@ -315,20 +315,20 @@ def _button(b: _Builder, w: ui.Button, l, t, r, bt) -> None:
     }.get(style, (color("accent"), color("white"), None))
     if not w.enabled:
         fill, ink = color("light"), color("grey")
-    b.rect((l, t, r, bt), fill, radius=(bt - t) // 2, outline=outline, width=max(1, b.px(3)))
-    b.text((l + r) // 2, (t + bt) // 2, w.text, "button", ink, anchor="mm", max_w=r - l - b.px(30))
-    b.element((l, t, r, bt), click=w.on if w.enabled else None, text=w.text, resource_id=w.id,
+    b.rect((left, t, r, bt), fill, radius=(bt - t) // 2, outline=outline, width=max(1, b.px(3)))
+    b.text((left + r) // 2, (t + bt) // 2, w.text, "button", ink, anchor="mm", max_w=r - left - b.px(30))
+    b.element((left, t, r, bt), click=w.on if w.enabled else None, text=w.text, resource_id=w.id,
               class_name="android.widget.Button", enabled=w.enabled)
 
 
-def _field(b: _Builder, w: ui.Field, l, t, r, bt, ctx) -> None:
+def _field(b: _Builder, w: ui.Field, left, t, r, bt, ctx) -> None:
     value = ctx["fields"].get(w.id, "")
     focused = ctx["focus"] == w.id
     top = t + b.px(18)
     if w.label:
-        b.text(l, top + b.px(22), w.label, "caption", color("grey"))
+        b.text(left, top + b.px(22), w.label, "caption", color("grey"))
         top += b.px(56)
-    box = (l, top, r, bt - b.px(18))
+    box = (left, top, r, bt - b.px(18))
     b.rect(box, color("white"), radius=b.px(24), outline=color("accent") if focused else color("divider"),
            width=b.px(5) if focused else max(1, b.px(3)))
     cy = (box[1] + box[3]) // 2
@@ -360,23 +360,23 @@ def _tail(s: str, size: int, max_w: int) -> str:
     return s
 
 
-def _banner(b: _Builder, w: ui.Banner, l, t, r, bt) -> None:
-    b.rect((l, t, r, bt), color(w.color), radius=b.px(36))
+def _banner(b: _Builder, w: ui.Banner, left, t, r, bt) -> None:
+    b.rect((left, t, r, bt), color(w.color), radius=b.px(36))
     pad = b.px(44)
-    b.text(l + pad, t + b.px(48), "Sponsored", "caption", color("white"))
-    b.text(l + pad, t + b.px(112), w.title, "title", color("white"), max_w=r - l - 2 * pad)
+    b.text(left + pad, t + b.px(48), "Sponsored", "caption", color("white"))
+    b.text(left + pad, t + b.px(112), w.title, "title", color("white"), max_w=r - left - 2 * pad)
     if w.sub:
-        b.text(l + pad, t + b.px(176), w.sub, "sub", color("white"), max_w=r - l - 2 * pad)
-    b.element((l, t, r, bt), click=w.on, text=w.title, content_desc=f"Sponsored: {w.title}",
+        b.text(left + pad, t + b.px(176), w.sub, "sub", color("white"), max_w=r - left - 2 * pad)
+    b.element((left, t, r, bt), click=w.on, text=w.title, content_desc=f"Sponsored: {w.title}",
               resource_id=w.id, class_name="android.widget.FrameLayout")
 
 
-def _bubble(b: _Builder, w: ui.Bubble, l, t, r, bt) -> None:
+def _bubble(b: _Builder, w: ui.Bubble, left, t, r, bt) -> None:
     size = b.font("body")
-    lines = wrap(w.text, size, int((r - l) * 0.7))
+    lines = wrap(w.text, size, int((r - left) * 0.7))
     lh = int(line_height(size) * 1.2)
     bw = max(text_width(s, size) for s in lines) + b.px(72)
-    box = (r - bw, t + b.px(12), r, bt - b.px(12)) if w.out else (l, t + b.px(12), l + bw, bt - b.px(12))
+    box = (r - bw, t + b.px(12), r, bt - b.px(12)) if w.out else (left, t + b.px(12), left + bw, bt - b.px(12))
     b.rect(box, color("bubble_out") if w.out else color("bubble_in"), radius=b.px(40))
     ink = color("white") if w.out else color("ink")
     y = box[1] + b.px(24) + lh // 2
@@ -386,25 +386,25 @@ def _bubble(b: _Builder, w: ui.Bubble, l, t, r, bt) -> None:
               class_name="android.widget.TextView")
 
 
-def _map(b: _Builder, w: ui.MapView, l, t, r, bt) -> None:
-    b.rect((l, t, r, bt), color("map"))
+def _map(b: _Builder, w: ui.MapView, left, t, r, bt) -> None:
+    b.rect((left, t, r, bt), color("map"))
     s = w.seed
-    b.rect((l, t + (bt - t) * (3 + s % 3) // 10, r, t + (bt - t) * (4 + s % 3) // 10), color("water"))
+    b.rect((left, t + (bt - t) * (3 + s % 3) // 10, r, t + (bt - t) * (4 + s % 3) // 10), color("water"))
     for i in range(5):
-        x = l + (r - l) * (1 + 2 * i + s % 2) // 11
+        x = left + (r - left) * (1 + 2 * i + s % 2) // 11
         b.ops.append(("line", x, t, x + b.px(60), bt, color("road"), b.px(22)))
         y = t + (bt - t) * (1 + 2 * i) // 10
-        b.ops.append(("line", l, y, r, y - b.px(40), color("road"), b.px(18)))
-    px_, py_ = l + (r - l) * (5 + s % 3) // 10, t + (bt - t) * (4 + s % 4) // 10
+        b.ops.append(("line", left, y, r, y - b.px(40), color("road"), b.px(18)))
+    px_, py_ = left + (r - left) * (5 + s % 3) // 10, t + (bt - t) * (4 + s % 4) // 10
     if w.route:
-        sx, sy = l + (r - l) // 6, bt - (bt - t) // 8
+        sx, sy = left + (r - left) // 6, bt - (bt - t) // 8
         b.ops.append(("line", sx, sy, sx, py_, color("accent"), b.px(16)))
         b.ops.append(("line", sx, py_, px_, py_, color("accent"), b.px(16)))
         b.ops.append(("circle", sx, sy, b.px(24), color("accent")))
     b.ops.append(("circle", px_, py_ - b.px(40), b.px(36), color("red")))
     b.ops.append(("circle", px_, py_ - b.px(40), b.px(12), color("white")))
     desc = f"Map: route to {w.label}" if w.route else f"Map: {w.label}" if w.label else "Map"
-    b.element((l, t, r, bt), content_desc=desc, resource_id="map", class_name="android.view.View")
+    b.element((left, t, r, bt), content_desc=desc, resource_id="map", class_name="android.view.View")
 
 
 # -- screen ----------------------------------------------------------------------------
@@ -677,41 +677,41 @@ def _tint(c):
 
 def _overlay(b: _Builder, ov, low: int, ctx) -> None:
     px, w = b.px, b.w
-    l, r = px(72), w - px(72)
-    inner = r - l - 2 * px(theme.MARGIN)
+    left, r = px(72), w - px(72)
+    inner = r - left - 2 * px(theme.MARGIN)
     if isinstance(ov, ui.Menu):
         ih = px(140)
         h = ih * len(ov.items) + px(32)
         t = max(px(theme.STATUS_H) + px(40), (low - h) // 2)
-        l = px(180)
+        left = px(180)
         r = w - px(180)
-        b.rect((l, t, r, t + h), color("white"), radius=px(24))
+        b.rect((left, t, r, t + h), color("white"), radius=px(24))
         y = t + px(16)
         for label, act in ov.items:
-            b.text(l + px(56), y + ih // 2, label, "body", color("ink"), max_w=r - l - px(80))
-            b.element((l, y, r, y + ih), click=act, text=label, resource_id="menu_item",
+            b.text(left + px(56), y + ih // 2, label, "body", color("ink"), max_w=r - left - px(80))
+            b.element((left, y, r, y + ih), click=act, text=label, resource_id="menu_item",
                       class_name="android.widget.TextView")
             y += ih
         return
     heights = [widget_height(b, x, inner) for x in ov.body]
     title_size = b.font("title")
-    text_lines = wrap(ov.text, b.font("body"), r - l - px(112)) if ov.text else ()
+    text_lines = wrap(ov.text, b.font("body"), r - left - px(112)) if ov.text else ()
     tlh = int(line_height(b.font("body")) * 1.25)
     h = px(150) + len(text_lines) * tlh + sum(heights) + (px(170) if ov.buttons else px(40))
     t = max(px(theme.STATUS_H) + px(20), (low - h) // 2)
-    b.rect((l, t, r, t + h), color("white"), radius=px(40))
-    tb = b.text(l + px(56), t + px(90), ov.title, "title", color("ink"), max_w=r - l - px(112))
+    b.rect((left, t, r, t + h), color("white"), radius=px(40))
+    tb = b.text(left + px(56), t + px(90), ov.title, "title", color("ink"), max_w=r - left - px(112))
     b.element(tb, text=ov.title, resource_id="alertTitle", class_name="android.widget.TextView")
     del title_size
     y = t + px(150)
     if text_lines:
-        boxes = [b.text(l + px(56), y + i * tlh + tlh // 2, s, "body", color("grey"))
+        boxes = [b.text(left + px(56), y + i * tlh + tlh // 2, s, "body", color("grey"))
                  for i, s in enumerate(text_lines)]
-        b.element((l + px(56), boxes[0][1], max(x[2] for x in boxes), boxes[-1][3]), text=ov.text,
+        b.element((left + px(56), boxes[0][1], max(x[2] for x in boxes), boxes[-1][3]), text=ov.text,
                   resource_id="message", class_name="android.widget.TextView")
         y += len(text_lines) * tlh
     for x, hh in zip(ov.body, heights):
-        draw_widget(b, x, l, y, r, y + hh, ctx)
+        draw_widget(b, x, left, y, r, y + hh, ctx)
         y += hh
     if ov.buttons:
         bx = r - px(40)

@@ -305,8 +305,8 @@ class Oracle:
                 scroll = el
             focused = focused or el.focused
         if scroll is not None:
-            l, t, r, b = scroll.bounds
-            x, h = (l + r) // 2, b - t
+            left, t, r, b = scroll.bounds
+            x, h = (left + r) // 2, b - t
             out.append(Action(action="swipe", coordinate=(x, t + h * 4 // 5), coordinate2=(x, t + h // 4)))
             out.append(Action(action="swipe", coordinate=(x, t + h // 4), coordinate2=(x, t + h * 4 // 5)))
         out.append(BACK)

@@ -203,10 +203,10 @@ class VirtualPhone:
         if lay.scroll is None and frame["overlay"] is None and frame["until"] <= st["clock"] and frame["off"]:
             problems.append(f"scroll offset {frame['off']} on a screen that does not scroll")
         for el in lay.elements:
-            l, t, r, b = el.bounds
+            left, t, r, b = el.bounds
             if not all(type(v) is int for v in el.bounds):
                 problems.append(f"element {el.label!r} bounds {el.bounds} are not integers")
-            elif not (0 <= l < r <= self.width and 0 <= t < b <= self.height):
+            elif not (0 <= left < r <= self.width and 0 <= t < b <= self.height):
                 problems.append(f"element {el.label!r} bounds {el.bounds} outside the screen")
         if st["toast"] is not None and st["toast"]["until"] <= st["clock"]:
             problems.append("an expired toast is still shown")
@@ -320,8 +320,8 @@ class VirtualPhone:
         best = None
         for i, el in enumerate(self.layout().elements):
             if el.contains(x, y) and getattr(el, want):
-                l, t, r, b = el.bounds
-                area = (r - l) * (b - t)
+                left, t, r, b = el.bounds
+                area = (r - left) * (b - t)
                 if best is None or area < best[0]:
                     best = (area, i)
         return None if best is None else best[1]
@@ -345,8 +345,8 @@ class VirtualPhone:
         (x1, y1), (x2, y2) = a.coordinate, a.coordinate2
         if sc is None or abs(y2 - y1) <= abs(x2 - x1):
             return None
-        l, t, r, b = sc.bounds
-        if not (l <= x1 < r and t <= y1 < b):
+        left, t, r, b = sc.bounds
+        if not (left <= x1 < r and t <= y1 < b):
             return None
         n = max(1, round(abs(y2 - y1) / max(sc.mean_h, 1.0)))
         frame = phone_state.top(self._state)

@@ -81,8 +81,8 @@ class Renderer:
         for op in ops:
             kind = op[0]
             if kind == "rect":
-                _, (l, t, r, b), fill, radius, outline, width = op
-                box = (l - ox, t - oy, r - ox - 1, b - oy - 1)
+                _, (left, t, r, b), fill, radius, outline, width = op
+                box = (left - ox, t - oy, r - ox - 1, b - oy - 1)
                 if box[2] < box[0] or box[3] < box[1]:
                     continue
                 if radius:
@@ -123,13 +123,13 @@ class Renderer:
             elif kind == "dim":  # the scrim behind a dialog or menu
                 im.paste(im.point(_DIM))
             elif kind == "group":
-                _, key, (l, t, r, b), sub = op
+                _, key, (left, t, r, b), sub = op
                 tile = self._groups.get(key)
                 if tile is None:
-                    tile = Image.new("RGB", (r - l, b - t))
-                    self._paint_into(tile, sub, (l, t))
+                    tile = Image.new("RGB", (r - left, b - t))
+                    self._paint_into(tile, sub, (left, t))
                     self._groups[key] = tile
-                im.paste(tile, (l - ox, t - oy))
+                im.paste(tile, (left - ox, t - oy))
             else:  # pragma: no cover - a layout bug
                 raise ValueError(f"unknown draw operation {kind!r}")
 

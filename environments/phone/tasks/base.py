@@ -149,9 +149,9 @@ class Driver:
             lay = self.phone.layout()
             if lay.scroll is None or lay.scroll.off >= lay.scroll.max_off:
                 break
-            l, t, r, b = lay.scroll.bounds
+            left, t, r, b = lay.scroll.bounds
             h = b - t
-            x = (l + r) // 2
+            x = (left + r) // 2
             self.do(Action(action="swipe", coordinate=(x, t + h * 4 // 5), coordinate2=(x, t + h // 4)))
             el = self.find(label, want, **kw)
             if el is not None:
