@@ -102,9 +102,9 @@ class Prediction:
 # -- matching -------------------------------------------------------------------------
 def in_box(point: tuple[float, float], box: Sequence[float], scale: float) -> bool:
     """Whether ``point`` lies in ``box`` (l, t, r, b) enlarged ``scale`` times about its centre (edges count)."""
-    l, t, r, b = box
-    cx, cy = (l + r) / 2, (t + b) / 2
-    hw, hh = (r - l) * scale / 2, (b - t) * scale / 2
+    left, t, r, b = box
+    cx, cy = (left + r) / 2, (t + b) / 2
+    hw, hh = (r - left) * scale / 2, (b - t) * scale / 2
     return abs(point[0] - cx) <= hw + _EPS and abs(point[1] - cy) <= hh + _EPS
 
 

@@ -169,9 +169,9 @@ class SimulatedInferAgent(_Simulated):
         el = element_at(sit.elements, *action.coordinate, want=want)
         if el is None:
             return action
-        l, t, r, b = el.bounds
+        left, t, r, b = el.bounds
         for _ in range(12):
-            x = rng.randint(l + (r - l) // 5, r - 1 - (r - l) // 5)
+            x = rng.randint(left + (r - left) // 5, r - 1 - (r - left) // 5)
             y = rng.randint(t + (b - t) // 5, b - 1 - (b - t) // 5)
             if (x, y) != tuple(action.coordinate) and self.oracle.same_element(sit, action, (x, y)):
                 return Action(action=action.action, coordinate=(x, y), time=action.time)

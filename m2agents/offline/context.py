@@ -37,8 +37,8 @@ _UNNAMED = re.compile(r"\b(?:the|that|this)\s+(?:item|thing|product|one|text|con
 
 
 def _area(e: UIElement) -> int:
-    l, t, r, b = e.bounds
-    return (r - l) * (b - t)
+    left, t, r, b = e.bounds
+    return (r - left) * (b - t)
 
 
 @dataclass

@@ -85,9 +85,9 @@ def describe(action: Action, target: str = "", field_name: str = "") -> str:
 
 def swipe(el: UIElement, direction: str) -> Action:
     """A swipe across the middle 60% of ``el`` with the finger moving ``direction``."""
-    l, t, r, b = el.bounds
+    left, t, r, b = el.bounds
     cx, cy = el.center
-    dx, dy = (r - l) * 0.3, (b - t) * 0.3
+    dx, dy = (r - left) * 0.3, (b - t) * 0.3
     a, z = {
         "up": ((cx, cy + dy), (cx, cy - dy)),
         "down": ((cx, cy - dy), (cx, cy + dy)),
@@ -626,8 +626,8 @@ def _scroll_options(ctx: Context, r: _Reading, best_sim: float) -> list[Option]:
     unseen = max(unseen, 1.0 - max(best_sim, 0.0) * 1.6)
     opts: list[Option] = []
     for el in scr.scrollables:
-        l, t, r_, b = el.bounds
-        dirs = ("up", "down") if (b - t) >= (r_ - l) * 0.5 else ("left", "right")
+        left, t, r_, b = el.bounds
+        dirs = ("up", "down") if (b - t) >= (r_ - left) * 0.5 else ("left", "right")
         label = element_label(el, els) if el.label else (el.resource_id.rsplit("/", 1)[-1] or "list")
         for d in dirs:
             a = swipe(el, d)

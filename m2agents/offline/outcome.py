@@ -549,11 +549,11 @@ def _unapplied(ctx: Context) -> set[str]:
     out: set[str] = set()
     hist = list(ctx.history)
     for i, step, obs, el in _typed_fields(hist):
-        l, t, r, b = el.bounds
+        left, t, r, b = el.bounds
         # beside it, or right under it with nothing between ("Promo code" over "Apply")
         inline = [lab for e, lab in read_screen_of(obs).clickables if not e.editable and SUBMIT.search(lab) and (
-                  (e.bounds[1] < b and e.bounds[3] > t and e.bounds[0] >= (l + r) // 2)
-                  or (0 <= e.bounds[1] - b <= (b - t) and e.bounds[0] < r and e.bounds[2] > l))]
+                  (e.bounds[1] < b and e.bounds[3] > t and e.bounds[0] >= (left + r) // 2)
+                  or (0 <= e.bounds[1] - b <= (b - t) and e.bounds[0] < r and e.bounds[2] > left))]
         if not inline:
             continue
         later = {norm(step_target(s)) for s in hist[i + 1:] if s.action.action == "click"}

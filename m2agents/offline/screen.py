@@ -106,12 +106,12 @@ def element_label(el: UIElement, elements: Sequence[UIElement]) -> str:
     """The element's own label, else the texts of the non-clickable elements inside it."""
     if el.label:
         return el.label
-    l, t, r, b = el.bounds
+    left, t, r, b = el.bounds
     inner = [
         e.label
         for e in elements
         if e is not el and e.label and not e.clickable
-        and l <= e.bounds[0] and t <= e.bounds[1] and e.bounds[2] <= r and e.bounds[3] <= b
+        and left <= e.bounds[0] and t <= e.bounds[1] and e.bounds[2] <= r and e.bounds[3] <= b
     ]
     return " ".join(dict.fromkeys(inner))
 
@@ -158,8 +158,8 @@ def app_name_of(package: str) -> str:
 
 
 def _where(el: UIElement) -> str:
-    l, t, r, b = el.bounds
-    return f"{el.resource_id.rsplit('/', 1)[-1]}@{l // 24},{t // 24}"
+    left, t, r, b = el.bounds
+    return f"{el.resource_id.rsplit('/', 1)[-1]}@{left // 24},{t // 24}"
 
 
 # one digest per observation object, dropped with it (observations are immutable)
@@ -232,13 +232,13 @@ def _read(obs: Observation) -> Screen:
 
 def tap_point(el: UIElement, elements: Sequence[UIElement], want: str = "clickable") -> tuple[int, int] | None:
     """A point inside ``el`` that hits ``el`` itself (not a smaller clickable inside it)."""
-    l, t, r, b = el.bounds
-    if r - l < 1 or b - t < 1:
+    left, t, r, b = el.bounds
+    if r - left < 1 or b - t < 1:
         return None
     cx, cy = el.center
     for fx, fy in ((0.5, 0.5), (0.15, 0.5), (0.85, 0.5), (0.5, 0.2), (0.5, 0.8), (0.1, 0.15), (0.9, 0.85)):
-        x, y = int(l + (r - l) * fx), int(t + (b - t) * fy)
-        x, y = min(max(x, l), r - 1), min(max(y, t), b - 1)
+        x, y = int(left + (r - left) * fx), int(t + (b - t) * fy)
+        x, y = min(max(x, left), r - 1), min(max(y, t), b - 1)
         if element_at(elements, x, y, want) is el:
             return (x, y)
     return None if element_at(elements, cx, cy, want) is not el else (cx, cy)
