@@ -63,7 +63,8 @@ class PoolExhausted(PoolError):
 
 def _suspicious(batch: Sequence[store_events.Event]) -> bool:
     """A batch that may show a failing device rather than a failing action."""
-    return any(isinstance(ev, (store_events.EnvironmentFailed, store_events.TreeErrored)) or (isinstance(ev, store_events.TreeStarted) and ev.root is None)
+    return any(isinstance(ev, (store_events.EnvironmentFailed, store_events.TreeErrored))
+               or (isinstance(ev, store_events.TreeStarted) and ev.root is None)
                for ev in batch)
 
 
@@ -181,8 +182,8 @@ class DevicePool:
             trees = [t.tree_id for t in summary.trees]
             last = self.writer.events(stream)[-1]
             if last.type != "run_finished" or last.payload.get("trees") != trees:
-                self.writer.append_run(stream, [store_events.RunFinished(run_id=run_id, trees=trees, totals=summary.totals())],
-                                       run_id)
+                self.writer.append_run(
+                    stream, [store_events.RunFinished(run_id=run_id, trees=trees, totals=summary.totals())], run_id)
             return summary
         finally:
             self.writer.close()  # after every queued append: nothing committed is left behind

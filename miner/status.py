@@ -64,7 +64,8 @@ def latest_run(store: Store) -> str:
     return run_id
 
 
-def run_status(store: Store, run_id: str | None = None, *, writing: bool = False, now: float | None = None) -> RunStatus:
+def run_status(store: Store, run_id: str | None = None, *, writing: bool = False,
+               now: float | None = None) -> RunStatus:
     """The status of ``run_id`` (default: the latest run).  ``writing``: a miner holds the
     store now (the caller read a snapshot), so an unfinished run is running, not stopped."""
     run_id = run_id or latest_run(store)
