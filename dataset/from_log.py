@@ -94,7 +94,8 @@ def _resolve_trees(store: Store, prefixes: Iterable[str]) -> list[str]:
     return out
 
 
-def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *, branches: bool = False) -> list[Trajectory]:
+def read_trajectories(store: Store, opts: ExportOptions = ExportOptions(), *,
+                      branches: bool = False) -> list[Trajectory]:
     """The selected success trajectories, ordered by (tree id, node id, source, intent).
 
     ``branches``: also read each step's wrong branches (preference and judge formats).
@@ -235,7 +236,8 @@ def _node_facts(store: Store, tree_ids: list[str], branches: bool) -> dict[tuple
             FROM candidates WHERE tree_id IN (SELECT unnest(?)) GROUP BY ALL)
         SELECT n.tree_id, n.node_id, n.parent_id, n.action, n.description, n.expanded, n.ok, n.status,
                n.reward, n.observation, c.thought, c.raw
-        FROM proj_nodes n LEFT JOIN c ON c.tree_id = n.tree_id AND c.parent_id = n.parent_id AND c.candidate = n.candidate
+        FROM proj_nodes n
+            LEFT JOIN c ON c.tree_id = n.tree_id AND c.parent_id = n.parent_id AND c.candidate = n.candidate
         WHERE n.tree_id IN (SELECT unnest(?))
         ORDER BY n.tree_id, n.node_id""", [tree_ids, tree_ids]).fetchall()
     out: dict[tuple[str, int], dict[str, Any]] = {}
@@ -262,11 +264,13 @@ def _invalid_candidates(store: Store, tree_ids: list[str]) -> dict[tuple[str, in
                              [tree_ids]).fetchall()
     out: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for tree_id, node_id, cand, raw, error, thought in rows:
-        out.setdefault((tree_id, node_id), []).append({"raw": raw or "", "error": error or "", "thought": thought or ""})
+        out.setdefault((tree_id, node_id), []).append(
+            {"raw": raw or "", "error": error or "", "thought": thought or ""})
     return out
 
 
-def _wrong_branches(nodes, invalid, tree_id: str, parent: int, chosen: int | None, screen: ScreenRecord) -> tuple[Branch, ...]:
+def _wrong_branches(nodes, invalid, tree_id: str, parent: int, chosen: int | None,
+                    screen: ScreenRecord) -> tuple[Branch, ...]:
     p = nodes.get((tree_id, parent))
     out: list[Branch] = []
     if p is not None:
@@ -285,7 +289,8 @@ def _wrong_branches(nodes, invalid, tree_id: str, parent: int, chosen: int | Non
             result = ScreenRecord.from_ref(_json(s["observation"])) if s["observation"] else None
             out.append(Branch(kind=kind, node_id=sib, action=action_from_json(_json(s["action"])),
                               description=s["description"],
-                              thought=s["thought"] or "", raw=s["raw"], status=s["status"] if s["ok"] is not False else "failure",
+                              thought=s["thought"] or "", raw=s["raw"],
+                              status=s["status"] if s["ok"] is not False else "failure",
                               reward=s["reward"], result=result))
     for c in invalid.get((tree_id, parent), []):
         out.append(Branch(kind="invalid_candidate", node_id=None, action=None, description="", thought=c["thought"],
