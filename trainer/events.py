@@ -32,7 +32,8 @@ class LoopStarted(Event):
     TYPE: ClassVar[str] = "loop_started"
     loop_id: str
     stages: list[str] = Field(description="stage names, in order (warmup, basic, complex, recycled)")
-    config: dict[str, Any] = Field(default_factory=dict, description="the loop's settings (tasks per stage, budgets, seeds)")
+    config: dict[str, Any] = Field(default_factory=dict,
+                                   description="the loop's settings (tasks per stage, budgets, seeds)")
     heldout: list[dict[str, Any]] = Field(default_factory=list, description="the held-out template tasks")
 
 
@@ -64,7 +65,8 @@ class StageFinished(Event):
     stage: str
     index: int
     mined: dict[str, Any] = Field(default_factory=dict, description="the stage's mining totals")
-    models: dict[str, str] = Field(default_factory=dict, description="the agents after the stage (scorer files / adapters)")
+    models: dict[str, str] = Field(default_factory=dict,
+                                   description="the agents after the stage (scorer files / adapters)")
     evaluation: dict[str, Any] = Field(default_factory=dict, description="held-out figures (MSR, DQA, judge accuracy)")
     failed_intents: list[dict[str, Any]] = Field(default_factory=list, description="mined intents that did not succeed")
     notes: list[str] = Field(default_factory=list)

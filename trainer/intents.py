@@ -63,7 +63,7 @@ def app_views(apps: Sequence[str] | None = None, *, width: int = 1080, height: i
     for app in apps or list_apps():
         obs = phone.reset(Task(task_id=f"home-{app}", intent="", app=app))
         scr = read_screen(obs)
-        labels = tuple(dict.fromkeys(l.strip() for _, l in scr.clickables if l and l.strip()))
+        labels = tuple(dict.fromkeys(label.strip() for _, label in scr.clickables if label and label.strip()))
         texts = tuple(dict.fromkeys(e.label.strip() for e in scr.elements  # not the status bar, not the keyboard
                                     if e.label and not e.clickable and len(e.label.strip()) > 1
                                     and not is_chrome(e) and not is_key(e)))
@@ -108,7 +108,7 @@ def _values(views: Sequence[AppView]) -> dict[str, list[str]]:
 def _basic_for(view: AppView, rng: random.Random, values: dict[str, list[str]]) -> list[str]:
     app = view.app
     out: list[str] = []
-    labels = [l for l in view.labels if not _AD.search(l) and not _CHROME.match(l) and l != app]
+    labels = [lab for lab in view.labels if not _AD.search(lab) and not _CHROME.match(lab) and lab != app]
     for label in labels:
         if _CREATE.match(label):
             noun = _CREATE.sub("", label).strip() or "item"
@@ -119,7 +119,7 @@ def _basic_for(view: AppView, rng: random.Random, values: dict[str, list[str]]) 
         else:
             verb = rng.choice(("Open", "Show me", "Go to"))
             out.append(f"{verb} {label} in {app}")
-    if any(re.search(r"search", l, re.I) for l in view.labels):
+    if any(re.search(r"search", lab, re.I) for lab in view.labels):
         pool = values["item"] or labels
         if pool:
             out.append(f"Search for {rng.choice(pool)} in {app}")
