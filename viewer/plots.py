@@ -171,7 +171,8 @@ def plot_stages(data: list[dict[str, Any]]) -> bytes:
     xs = [d["stage"] for d in ds]
     for key, label, marker in (("msr", "held-out MSR", "o"), ("confirmed_sr", "confirmed success", "s"),
                                ("dqa", "data quality (DQA)", "^"), ("judge_positive", "judge acc. (success)", "v"),
-                               ("judge_negative", "judge acc. (failure)", "<"), ("step_accuracy", "step accuracy", "D")):
+                               ("judge_negative", "judge acc. (failure)", "<"),
+                               ("step_accuracy", "step accuracy", "D")):
         ys = [None if d[key] is None else 100 * d[key] for d in ds]
         if any(y is not None for y in ys):
             ax.plot(xs, [float("nan") if y is None else y for y in ys], marker=marker, label=label)

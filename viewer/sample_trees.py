@@ -35,12 +35,13 @@ def screens(store: Store, n: int = 8, width: int = 1080, height: int = 2400) -> 
         im.save(buf, format="PNG")
         shot = store.put_blob(buf.getvalue())
         ui = store.put_blob(f"<hierarchy screen='{i}'/>".encode())
-        out.append(store_events.ObservationRef(screenshot=shot, ui=ui, ui_hash=f"screen-{i}", width=width, height=height,
-                                    foreground_app="com.example.synthetic"))
+        out.append(store_events.ObservationRef(screenshot=shot, ui=ui, ui_hash=f"screen-{i}", width=width,
+                                               height=height, foreground_app="com.example.synthetic"))
     return out
 
 
-def with_screens(batches: list[list[store_events.Event]], refs: list[store_events.ObservationRef], rng: random.Random) -> list[list[store_events.Event]]:
+def with_screens(batches: list[list[store_events.Event]], refs: list[store_events.ObservationRef],
+                 rng: random.Random) -> list[list[store_events.Event]]:
     """The same batches with every observation an event holds (the root's, an executed
     node's) replaced by one of ``refs``, whatever the event."""
     out = []
@@ -56,7 +57,8 @@ def with_screens(batches: list[list[store_events.Event]], refs: list[store_event
 
 
 def append_tree(store: Store, tree_id: str, iterations: int, *, seed: int = 0, k: int = 3,
-                refs: list[store_events.ObservationRef] | None = None, finish: bool = True, per_iteration: bool = True) -> int:
+                refs: list[store_events.ObservationRef] | None = None, finish: bool = True,
+                per_iteration: bool = True) -> int:
     """Append a synthetic tree with real screenshots, one transaction per iteration as the
     miner does (or all of it in one, ``per_iteration=False``, for a large tree); returns its version."""
     rng = random.Random(seed)

@@ -124,7 +124,8 @@ def records(columns: dict[str, list[Any]]) -> list[dict[str, Any]]:
     return [dict(zip(keys, row)) for row in zip(*(columns[k] for k in keys))]
 
 
-def tree_payload(state: RecyclingState | TreeState, event: Any | None = None, *, columnar: bool = False) -> dict[str, Any]:
+def tree_payload(state: RecyclingState | TreeState, event: Any | None = None, *,
+                 columnar: bool = False) -> dict[str, Any]:
     """The whole folded tree as the page draws it (``event``: the last one folded, if known;
     ``columnar``: nodes as :func:`node_columns`)."""
     state = viewed(state)
@@ -208,5 +209,5 @@ def node_details(events: Iterable[Any], only: int | None = None) -> dict[int, di
     return out
 
 
-__all__ = ["viewed", "describe", "frames", "marks", "node_columns", "node_details", "node_record", "records", "replay_frames", "state_at", "tree_fields",
-           "tree_payload", "tree_progress"]
+__all__ = ["viewed", "describe", "frames", "marks", "node_columns", "node_details", "node_record", "records",
+           "replay_frames", "state_at", "tree_fields", "tree_payload", "tree_progress"]
