@@ -75,7 +75,8 @@ def main() -> None:
     body = f"""`{command_line()}` — {wall / 60:.1f} min; held-out template tasks of
 {lengths} steps, {cfg.tasks_per_stage} generated intents per mining stage, {cfg.iterations} MCTS
 iterations per tree, K = {cfg.k}, CPU scorers (warm-up = the hand-set weights trained on the
-reference solutions of {cfg.warmup_templates} disjoint templates, none touching {', '.join(cfg.heldout_apps) or 'a held-out app'}).
+reference solutions of {cfg.warmup_templates} disjoint templates, none touching \
+{', '.join(cfg.heldout_apps) or 'a held-out app'}).
 
 {tab}
 

@@ -101,10 +101,12 @@ def main() -> None:
              "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         (sa, oa, na), (sb, ob, nb) = r["templates"], r["app"]
-        lines.append(f"| {r['variant']} | {r['decisions']:,} | {100 * sa:.1f}% | {oa}/{na} | {100 * sb:.1f}% | {ob}/{nb} |")
+        lines.append(f"| {r['variant']} | {r['decisions']:,} | {100 * sa:.1f}% | {oa}/{na} | "
+                     f"{100 * sb:.1f}% | {ob}/{nb} |")
     body = f"""`{command_line()}` — {wall / 60:.1f} min; the loop mined {mined_n} trees
 ({cfg.tasks_per_stage} intents per stage, {cfg.iterations} iterations); held-out: {cfg.heldout} templates
-× {args.seeds} seeds and the templates of {', '.join(cfg.heldout_apps)} × {args.seeds} seeds (>= {cfg.heldout_min_length} steps),
+× {args.seeds} seeds and the templates of {', '.join(cfg.heldout_apps)} × {args.seeds} seeds \
+(>= {cfg.heldout_min_length} steps),
 mined at {cfg.iterations} iterations, K = {cfg.k}; warm-up = reference solutions of
 {n_warm} disjoint templates; the same learner (from the hand-set weights,
 64 hidden units) in every row.

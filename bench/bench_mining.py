@@ -75,8 +75,9 @@ def baseline_module(rev: str):
             (pkg / name).write_bytes(data)
         path = pkg / "__init__.py"
     sys.path.insert(0, str(tmp))
-    spec = importlib.util.spec_from_file_location("offline_baseline", path,
-                                                  submodule_search_locations=None if single.returncode == 0 else [str(path.parent)])
+    spec = importlib.util.spec_from_file_location(
+        "offline_baseline", path,
+        submodule_search_locations=None if single.returncode == 0 else [str(path.parent)])
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # dataclasses look their module up while it is being defined
     spec.loader.exec_module(mod)
@@ -96,7 +97,8 @@ def agents_of(module, k: int, *, learned: dict | None = None) -> Agents:
         emb = get_embedder()
         infer = module.OfflineInferAgent(0, scorer=scorer, embedder=emb)
         orchestra = module.OfflineOrchestraAgent(scorer=scorer, embedder=emb)
-        judge = module.OfflineJudgeAgent(embedder=emb, scorer=scorer, weights=dict(zip(jud["features"], jud["weights"])),
+        judge = module.OfflineJudgeAgent(embedder=emb, scorer=scorer,
+                                         weights=dict(zip(jud["features"], jud["weights"])),
                                          hidden=jud.get("hidden"))
     return Agents(infer=[(infer, k)], orchestra=orchestra, judge=judge)
 
@@ -133,7 +135,8 @@ def band_table(rows_by_set: dict[str, list[dict]]) -> list[str]:
             out.append(f"| {lo}-{hi} | {name} | {len(rs)} | {wins / len(rs):.0%} ({wins}) | "
                        f"{f'{conf / mined:.0%} ({conf}/{mined})' if mined else 'n/a'} | "
                        f"{f'{good / wins:.0%}' if wins else 'n/a'} | "
-                       f"{per(sum(r['model_calls'] for r in rs), good)} | {per(sum(r['env_steps'] for r in rs), good)} |")
+                       f"{per(sum(r['model_calls'] for r in rs), good)} | "
+                       f"{per(sum(r['env_steps'] for r in rs), good)} |")
     return out
 
 
@@ -145,7 +148,8 @@ def summary_line(name: str, rows: list[dict]) -> str:
     cost = [s for r in rows for s in r["agent_s"]]
     return (f"{name}: mining success {sum(r['success'] for r in short)}/{len(short)} "
             f"({sum(r['success'] for r in short) / max(len(short), 1):.0%}) on <= 9 steps, "
-            f"{sum(r['success'] for r in long)}/{len(long)} ({sum(r['success'] for r in long) / max(len(long), 1):.0%}) "
+            f"{sum(r['success'] for r in long)}/{len(long)} "
+            f"({sum(r['success'] for r in long) / max(len(long), 1):.0%}) "
             f"on >= 10 steps; data quality {conf}/{mined} ({conf / max(mined, 1):.0%}); agents' cost per iteration "
             f"median {statistics.median(cost) * 1000:.0f} ms (mean {statistics.fmean(cost) * 1000:.0f} ms, "
             f"{len(cost)} iterations)")
@@ -230,7 +234,8 @@ def main(argv=None) -> int:
             long = [r for r in rs if r["length"] >= 10]
             mined, conf = sum(r["mined"] for r in rs), sum(r["confirmed"] for r in rs)
             lines.append(f"| {', '.join(args.leave_out)} | {name} | {len(rs)} | "
-                         f"{sum(r['success'] for r in short)}/{len(short)} | {sum(r['success'] for r in long)}/{len(long)} | "
+                         f"{sum(r['success'] for r in short)}/{len(short)} | "
+                         f"{sum(r['success'] for r in long)}/{len(long)} | "
                          f"{f'{conf}/{mined}' if mined else 'n/a'} |")
         body += ("\n\nLeave-apps-out: the action scorer and the process model warm-started on the reference "
                  "solutions (seeds 3-5; the process model also on search trees of seed 3) of the "

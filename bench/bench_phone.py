@@ -173,14 +173,15 @@ def main() -> None:
 
     cmd = "python bench/bench_phone.py" + (" --quick" if args.quick else "")
     rows = [
-        ("state transitions / s (no rendering)", f"{tr:,.0f}", f"{tr_deep:,.0f} with a copy.deepcopy of the state per step",
-         ">= 2,000"),
+        ("state transitions / s (no rendering)", f"{tr:,.0f}",
+         f"{tr_deep:,.0f} with a copy.deepcopy of the state per step", ">= 2,000"),
         ("transitions / s with snapshot+restore per step", f"{tr_snap:,.0f}", "(the miner's pattern)", ""),
         ("observed steps / s, 1080x2400, JPEG q88 + sha256, screen cache", f"{ob:,.0f}",
          f"{ob_naive:,.1f} painting from scratch + Pillow default PNG", ">= 50"),
         ("observed steps / s, no screen cache (JPEG)", f"{ob_nocache:,.0f}", "", ""),
         ("observed steps / s, no screen cache, PNG compress_level=1", f"{ob_png:,.0f}", "", ""),
-        ("snapshot (µs)", f"{us_snap:,.1f}", f"pickle.dumps of the state {us_pickle:,.1f}; deepcopy {us_deep:,.0f}", ""),
+        ("snapshot (µs)", f"{us_snap:,.1f}",
+         f"pickle.dumps of the state {us_pickle:,.1f}; deepcopy {us_deep:,.0f}", ""),
         ("restore (µs)", f"{us_restore:,.1f}", f"pickle.loads {us_unpickle:,.1f}", ""),
     ]
     lines = ["## Virtual phone", "",
@@ -197,7 +198,8 @@ def main() -> None:
               "LRU cache keyed by its draw operations (identical screens share one image); text masks and the "
               "keyboard tile are cached, so a new frame is a few pastes. Screenshots are **JPEG, quality 88** "
               f"(`Observation.image_format == \"jpeg\"`, ~{sizes['jpeg'] // 1024} KB for the home screen vs "
-              f"~{sizes['png'] // 1024} KB as PNG level 1): encoding a 1080x2400 frame measured {ms_encode['jpeg']:.1f} ms "
+              f"~{sizes['png'] // 1024} KB as PNG level 1): encoding a 1080x2400 frame measured "
+              f"{ms_encode['jpeg']:.1f} ms "
               f"as JPEG, {ms_encode['png1']:.1f} ms as PNG level 1 and {ms_encode['png']:.1f} ms with Pillow's PNG "
               "defaults. `VirtualPhone(image_format=\"png\")` gives lossless "
               "frames when they matter more than speed. Snapshots are `pickle` (protocol 5) of a plain-data state "

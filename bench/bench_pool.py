@@ -3,8 +3,9 @@
 Every agent is the OpenAI-compatible backend talking to a loopback model server
 (:mod:`m2agents.loopback`) whose answers take ``--latency`` seconds, as a served model's
 do, and are the simulated agents' answers for the request's intent, history and screen
-(read from the real protocol: text and screenshot); the devices are virtual phones.  For N = 1, 2, 4, 8, 16 devices the pool mines N trees
-(one per device) for ``--iterations`` iterations each; iterations/s is the committed
+(read from the real protocol: text and screenshot); the devices are virtual phones.  For
+N = 1, 2, 4, 8, 16 devices the pool mines N trees (one per device) for ``--iterations``
+iterations each; iterations/s is the committed
 iterations over the run's wall time.  The baseline is N = 1, measured first and last in the
 same run (after a warm-up) and averaged.  Target: >= 0.8 x N times the N = 1 rate up to
 N = 8; the store's share of wall time (the writer's time in appends) <= 5%.
@@ -74,7 +75,8 @@ def measure(cfg: mconfig.MiningConfig, n: int, tasks, engine: str = "threads", d
                 pool.close()
             its = sum(t.iterations for t in summary.trees)
             by_task = {t.task.task_id: (t.iterations, t.wall_s) for t in summary.trees}
-            return {"n": n, "engine": engine, "trees": [by_task[t.task_id] for t in tasks[:n]], "iterations": its, "wall_s": wall, "rate": its / wall,
+            return {"n": n, "engine": engine, "trees": [by_task[t.task_id] for t in tasks[:n]], "iterations": its,
+                    "wall_s": wall, "rate": its / wall,
                     "store_s": pool.writer.seconds, "appends": pool.writer.appends,
                     "store_share": pool.writer.seconds / wall, "wait_share": pool.writer.waited / (n * wall),
                     "load": os.getloadavg()[0]}
@@ -106,7 +108,8 @@ def main() -> None:
                                            "OMP_NUM_THREADS": "1"}})
     runs: dict[str, list[dict[str, float]]] = {e: [] for e in engines}
     # the model server in a process of its own, as a served model is: its work is not the miner's
-    with LoopbackProcess(args.latency, model=functools.partial(SimulatedModel, tasks, seed=SEED, agent_seed=SEED)) as server:
+    with LoopbackProcess(args.latency,
+                         model=functools.partial(SimulatedModel, tasks, seed=SEED, agent_seed=SEED)) as server:
         cfg = _config(server.url, args.k, args.iterations, args.concurrency)
         warm = dataclasses.replace(cfg, search=dataclasses.replace(cfg.search, iterations=1))
         for e in engines:
@@ -130,8 +133,9 @@ def main() -> None:
     if args.ray:
         ray.shutdown()
     base = {e: (r[0]["rate"] + r[-1]["rate"]) / 2 for e, r in runs.items()}
-    lines = ["| engine | devices N | iterations | wall s | iterations/s | x N=1 (threads, tree 0) | one device, same N trees: "
-             "it/s | x that | target (0.8 x N, up to 8) | store share | devices' wait for the store | load average |",
+    lines = ["| engine | devices N | iterations | wall s | iterations/s | x N=1 (threads, tree 0) | "
+             "one device, same N trees: it/s | x that | target (0.8 x N, up to 8) | store share | "
+             "devices' wait for the store | load average |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     met = True
     for e in engines:
@@ -156,7 +160,8 @@ def main() -> None:
     body = "\n".join([
         f"`{command_line()}`",
         "",
-        f"Every agent is the OpenAI-compatible backend on a loopback model server (a process of its own) answering after {args.latency} s "
+        "Every agent is the OpenAI-compatible backend on a loopback model server (a process of its own) answering "
+        f"after {args.latency} s "
         f"(max_concurrency {args.concurrency}); K = {args.k}, {args.iterations} iterations per tree, one tree per "
         f"virtual phone; durable store (fsync per commit). `threads`: one process, a thread per device, the one writer "
         f"a process of its own (m2store.writer.WriterProcess); `ray`: a local Ray instance, an actor per device, the "
@@ -168,7 +173,8 @@ def main() -> None:
         f"{', '.join(f'{w:.1f}' for _, w in solo)} s); with one tree per device the wall time is the slowest tree's. "
         f"{calls} model calls in all, {placed} answered by the simulated agents "
         f"(default quality) from what the request carries, {fallbacks} by the fallback"
-        f"{f' (last: {unplaced})' if fallbacks else ''}. Store share = the writer's time in appends / wall (the target's figure); devices' wait = the time "
+        f"{f' (last: {unplaced})' if fallbacks else ''}. Store share = the writer's time in appends / wall "
+        "(the target's figure); devices' wait = the time "
         f"the device threads spent from handing a batch to the writer to its result, over N x wall (what the "
         f"store cost the devices).",
         "",

@@ -65,7 +65,8 @@ from recycler import events
 from recycler.recycle import Recycler
 with Store.open(sys.argv[1]) as store:
     Recycler(store).run()
-    print(json.dumps([[t, n, i] for t in store.tree_ids() for n, i in events.fold(store.events(t), t).recycled.items()]))
+    print(json.dumps([[t, n, i] for t in store.tree_ids()
+                      for n, i in events.fold(store.events(t), t).recycled.items()]))
 """
 
 
@@ -82,7 +83,8 @@ def previous_recycler(rev: str, store_dir: Path, tmp: Path) -> list[tuple[str, i
                              text=True, check=True, env={**os.environ, "PYTHONPATH": str(code)})
     except (OSError, subprocess.CalledProcessError) as e:
         err = getattr(e, "stderr", b"") or b""
-        return f"the recycler of {rev} did not run ({(err.decode() if isinstance(err, bytes) else err).strip()[-200:] or e})"
+        return (f"the recycler of {rev} did not run "
+                f"({(err.decode() if isinstance(err, bytes) else err).strip()[-200:] or e})")
     return [(t, int(n), i) for t, n, i in json.loads(out.stdout.strip().splitlines()[-1])]
 
 
@@ -115,9 +117,9 @@ def main() -> None:
     t0 = time.perf_counter()
     with Store.open(store_dir, durable=False) as store:
         session = MiningSession(store, env, agents, cfg.search, seed=cfg.seed)
-        summary = session.run(tasks, config_record=cfg.to_dict(),
-                              progress=lambda i, r: print(f"mined {r.task.task_id:<36} {r.outcome:<9} "
-                                                          f"{r.iterations:>3} it {r.wall_s:6.1f}s", flush=True))
+        session.run(tasks, config_record=cfg.to_dict(),
+                    progress=lambda i, r: print(f"mined {r.task.task_id:<36} {r.outcome:<9} "
+                                                f"{r.iterations:>3} it {r.wall_s:6.1f}s", flush=True))
         mine_s = time.perf_counter() - t0
     baseline_dir = tmp / "baseline-store"
     if args.baseline_rev:
@@ -160,7 +162,8 @@ def main() -> None:
         seen = {x.casefold() for x in sets.original}
         distinct_rec = [x for x in dict.fromkeys(sets.recycled) if x.casefold() not in seen]
         ddiv = measure(IntentSets(list(dict.fromkeys(sets.original)), distinct_rec))[0]
-        traj_rows = store.sql("SELECT source, count(*) FROM trajectories WHERE status = 'success' GROUP BY 1 ORDER BY 1")[1]
+        traj_rows = store.sql("SELECT source, count(*) FROM trajectories WHERE status = 'success' "
+                              "GROUP BY 1 ORDER BY 1")[1]
     env.close()
     previous = previous_recycler(args.baseline_rev, baseline_dir, tmp) if args.baseline_rev else "no baseline asked"
     prev_rows = [] if isinstance(previous, str) else [
@@ -184,7 +187,8 @@ def main() -> None:
     lines = [
         f"Command: `{command_line()}`",
         "",
-        f"{len(tasks)} tasks over {len(apps)} apps ({', '.join(apps)}), mined with the offline agents (M², K = {args.k}, "
+        f"{len(tasks)} tasks over {len(apps)} apps ({', '.join(apps)}), mined with the offline agents "
+        f"(M², K = {args.k}, "
         f"{args.iterations} iterations, depth {cfg.search.max_depth}, stop on success) in {mine_s:.0f} s; recycled "
         f"with the offline filter (threshold {args.min_score}), describer and judge in {recycle_s:.0f} s.  The budget "
         "is the default search (what `m2 mine` does), so recycling is measured on the trees a user recycles; "
@@ -193,7 +197,8 @@ def main() -> None:
         "",
         f"| measure | with recycling | baseline: mining alone (same run) | {prev_head} | target |",
         "| --- | --- | --- | --- | --- |",
-        f"| trajectories with a verified intent | {len(successful) + n_rec} ({len(successful)} mined + {n_rec} recycled) "
+        f"| trajectories with a verified intent | {len(successful) + n_rec} "
+        f"({len(successful)} mined + {n_rec} recycled) "
         f"| {len(successful)} (one per successful tree, {len(successful)}/{len(finished)} trees) | | |",
         f"| per finished tree | {(len(successful) + n_rec) / max(len(finished), 1):.2f} | "
         f"{len(successful) / max(len(finished), 1):.2f} | | |",
@@ -202,7 +207,8 @@ def main() -> None:
         f"| 0 | {prev[0]} | >= 1 (paper: 2) |",
         f"| recycled trajectories of >= 2 steps per finished tree | "
         f"{sum(r[2] >= 2 for r in rows) / max(len(finished), 1):.2f} ({sum(r[2] >= 2 for r in rows)}; trees with one: "
-        f"{sum(any(r[2] >= 2 for r in by_tree[s.tree_id]) for s in finished)}/{len(finished)}) | 0 | {prev[1]} | >= 1 |",
+        f"{sum(any(r[2] >= 2 for r in by_tree[s.tree_id]) for s in finished)}/{len(finished)}) | 0 | "
+        f"{prev[1]} | >= 1 |",
         "| recycled trajectories by length (steps) | "
         + ", ".join(f"{n}: {c}" for n, c in sorted(Counter(r[2] for r in rows).items())) + " | | "
         + ", ".join(f"{n}: {c}" for n, c in sorted(Counter(r[2] for r in prev_rows).items())) + " | |",
@@ -211,7 +217,8 @@ def main() -> None:
         f"| recycled intents correct by the ground-truth rule | {correct}/{n_rec} = {correct / max(n_rec, 1):.0%} "
         f"({kinds['effect']} name an effect, {kinds['navigation']} a navigation; of >= 2 steps "
         f"{sum(r[4] for r in rows if r[2] >= 2)}/{sum(r[2] >= 2 for r in rows)}) | | {prev[3]} | >= 90% |",
-        f"| intent dispersion (mean pairwise cosine distance) | {div.dispersion_all:.3f} over {div.original + div.recycled} "
+        f"| intent dispersion (mean pairwise cosine distance) | {div.dispersion_all:.3f} over "
+        f"{div.original + div.recycled} "
         f"intents | {div.dispersion_original:.3f} over {div.original} original intents | | |",
         f"| the same over distinct intents | {ddiv.dispersion_all:.3f} over {ddiv.original + ddiv.recycled} "
         f"({ddiv.recycled} distinct recycled) | {ddiv.dispersion_original:.3f} over {ddiv.original} | | |",

@@ -244,8 +244,8 @@ def cells(rows: list[dict]) -> dict:
 
 
 def table(grid: dict) -> str:
-    lines = ["| hit rate | judge precision | duplicates | orchestra / process reward | length | variant | budget / tree | "
-             "success ratio | model calls / mined | calls: median [95% interval] | env steps / mined | "
+    lines = ["| hit rate | judge precision | duplicates | orchestra / process reward | length | variant | "
+             "budget / tree | success ratio | model calls / mined | calls: median [95% interval] | env steps / mined | "
              "steps: median [95% interval] | iterations/s |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     order = {v: i for i, v in enumerate(VARIANTS)}
@@ -273,8 +273,8 @@ def speedups(grid: dict) -> list[str]:
         (mc, mb) = per_mined(rows, "calls")
         mined = sum(r["mined"] for r in rows)
         # vanilla asks no OrchestraAgent and no process reward: its rows serve every such setting
-        vans = sorted((b, rs) for (h, p, d, t, l, v, b), rs in grid.items()
-                      if (h, p, d, l, v) == (hit, prec, dup, L, "vanilla"))
+        vans = sorted((b, rs) for (h, p, d, t, length, v, b), rs in grid.items()
+                      if (h, p, d, length, v) == (hit, prec, dup, L, "vanilla"))
         for vb_budget, van in vans:
             vc, vb = per_mined(van, "calls")
             vm = sum(r["mined"] for r in van)
@@ -475,7 +475,8 @@ def main() -> None:
         payload = {"rows": rows, "tasks": [n for _, n in task_sets.values()], "command": command_line(),
                    "search": args.search.to_dict()}
         if args.json_out:
-            payload["speed"] = store_speed(args, task_sets[9][0][:5]) if 9 in task_sets and "m2" in args.variants else ""
+            payload["speed"] = (store_speed(args, task_sets[9][0][:5])
+                                if 9 in task_sets and "m2" in args.variants else "")
             Path(args.json_out).write_text(json.dumps(payload))
             print(table(cells(rows)))
             print("\n".join(speedups(cells(rows))))

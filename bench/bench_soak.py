@@ -300,7 +300,8 @@ def soak(a: argparse.Namespace, work: Path) -> dict:
             its = iterations_in(store)
             inj = server.counts()["injected"]
             live = a.devices - (1 if failed_device else 0)
-            windows.append({"end_min": now / 60, "iterations": its - last_its, "rate": (its - last_its) / (now - last_t),
+            windows.append({"end_min": now / 60, "iterations": its - last_its,
+                            "rate": (its - last_its) / (now - last_t),
                             "live_devices": live, "store_mb": store_bytes(store) / 2**20,
                             "injected": {k: inj[k] - injected_before[k] for k in inj},
                             "killed_in_window": killed and last_t <= kill_at < now,
@@ -360,8 +361,9 @@ def verdicts(r: dict) -> dict[str, tuple[bool, str]]:
         base = ws[0]
         raw = min(w["rate"] for w in ws) / base["rate"] - 1 if base["rate"] else -1.0
         per = min(w["rate_per_device"] for w in ws) / base["rate_per_device"] - 1 if base["rate"] else -1.0
-        out["rate within 10% of the first window"] = (raw >= -0.10, f"lowest window {raw:+.1%} raw, {per:+.1%} per live "
-                                                      "device (the window of the kill left out)")
+        out["rate within 10% of the first window"] = (
+            raw >= -0.10,
+            f"lowest window {raw:+.1%} raw, {per:+.1%} per live device (the window of the kill left out)")
     slow = [x for x in r["latencies"] if x > 2.0]
     out["viewer answers every poll within 2 s"] = (
         not slow and not r["poll_failures"],
@@ -374,10 +376,11 @@ def report(r: dict, a: argparse.Namespace) -> str:
     """The markdown section."""
     lines = [f"`{command_line()}` — {a.devices} devices ({a.devices - 1 if a.adb else a.devices} virtual phones"
              f"{', one virtual ADB device through the adb server' if a.adb else ''}), the OpenAI backend on a loopback "
-             f"server ({a.latency:.2f} s a request) injecting HTTP 500 on {a.http_500:.0%}, garbage on {a.garbage:.0%}, "
+             f"server ({a.latency:.2f} s a request) injecting HTTP 500 on {a.http_500:.0%}, "
+             f"garbage on {a.garbage:.0%}, "
              f"a hang past the {a.timeout:.0f} s timeout on {a.hang:.0%} of requests; {a.minutes:g} minutes.", "",
-             "| window ends (min) | iterations/s | per live device | live devices | store (MB) | HTTP 500 | garbage | hang "
-             "| load (1 min) |",
+             "| window ends (min) | iterations/s | per live device | live devices | store (MB) | HTTP 500 | garbage "
+             "| hang | load (1 min) |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for w in r["windows"]:
         inj = w["injected"]

@@ -174,7 +174,8 @@ def bench_refresh(tmp: Path, lines: list[str]) -> None:
         times.append(inc_t)
     med = sorted(times)[len(times) // 2]
     lines.append(f"| projection refresh of 1,000 new events (median of 5; first {times[0] * 1000:.0f} ms) | "
-                 f"{med * 1000:.1f} ms | full rebuild of {res.events:,} events: {full_t * 1000:.0f} ms | target <= 50 ms |")
+                 f"{med * 1000:.1f} ms | full rebuild of {res.events:,} events: {full_t * 1000:.0f} ms | "
+                 "target <= 50 ms |")
     store.close()
 
 

@@ -110,7 +110,8 @@ def expand_all(driver) -> tuple[float, int]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--iterations", type=int, default=5300, help="MCTS iterations of the synthetic tree (5300: ~10k nodes)")
+    ap.add_argument("--iterations", type=int, default=5300,
+                    help="MCTS iterations of the synthetic tree (5300: ~10k nodes)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="a 2,000-node tree, one round, docs not written")
     args = ap.parse_args()
@@ -159,10 +160,13 @@ def main() -> None:
     base = med["fold"]
     rows = [
         ("baseline: fold the tree (read its events + the reducer)", med["fold"], "1.00x"),
-        ("page interactive, cold server, projections stale (folds)", med["cold_stale"], f"{med['cold_stale'] / base:.2f}x"),
-        ("page interactive, cold server, projections current", med["cold_current"], f"{med['cold_current'] / base:.2f}x"),
+        ("page interactive, cold server, projections stale (folds)", med["cold_stale"],
+         f"{med['cold_stale'] / base:.2f}x"),
+        ("page interactive, cold server, projections current", med["cold_current"],
+         f"{med['cold_current'] / base:.2f}x"),
         ("page interactive, warm server", med["warm"], f"{med['warm'] / base:.2f}x"),
-        ("click on the root → its node panel (cold / warm)", None, f"{med['panel_cold']:.2f} s / {med['panel_warm']:.2f} s"),
+        ("click on the root → its node panel (cold / warm)", None,
+         f"{med['panel_cold']:.2f} s / {med['panel_warm']:.2f} s"),
         (f"expand all: draw every node ({expanded})", expand_s, f"{expand_s / base:.2f}x"),
     ]
     lines = ["| what | seconds | vs fold |", "| --- | --- | --- |"]

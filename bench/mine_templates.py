@@ -84,7 +84,8 @@ def main(argv=None) -> int:
     ap.add_argument("--k", type=int, default=4)
     ap.add_argument("--c", type=float, default=None)
     ap.add_argument("--max-depth", type=int, default=15)
-    ap.add_argument("--hand-judge", action="store_true", help="the process model's hand-set weights, not the learned ones")
+    ap.add_argument("--hand-judge", action="store_true",
+                    help="the process model's hand-set weights, not the learned ones")
     ap.add_argument("--judge-bias", type=float, default=0.0, help="added to the process model's bias (calibration)")
     ap.add_argument("--json")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -105,7 +106,6 @@ def main(argv=None) -> int:
         w = dict(HAND_JUDGE_WEIGHTS if args.hand_judge else JUDGE_WEIGHTS)
         w["bias"] += args.judge_bias
         judge = OfflineJudgeAgent(weights=w, embedder=infer.embedder)
-    agents = Agents(infer=[(infer, args.k)], orchestra=orchestra, judge=judge)
     cfg = SearchConfig(k=args.k, iterations=args.iterations, max_depth=args.max_depth,
                        **({"c": args.c} if args.c is not None else {}))
     rows = []
@@ -134,7 +134,8 @@ def main(argv=None) -> int:
     judged = sum(r["mined"] for r in rows)
     print(f"<=9 steps: {sum(r['success'] for r in short)}/{len(short)}; >=10 steps: "
           f"{sum(r['success'] for r in long)}/{len(long)}; judge precision "
-          f"{sum(r['confirmed'] for r in rows)}/{judged}; judge missed a done task in {sum(bool(r['missed']) for r in rows)} "
+          f"{sum(r['confirmed'] for r in rows)}/{judged}; judge missed a done task in "
+          f"{sum(bool(r['missed']) for r in rows)} "
           f"trees; {time.perf_counter() - t0:.0f} s; c={cfg.c}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
