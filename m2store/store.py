@@ -157,6 +157,7 @@ class Store:
         snapshot: bool = False,
         migrate: bool = True,
         durable: bool = True,
+        wait_s: float = 0.0,
     ) -> "Store":
         """Open (and, if ``create``, initialise) the store at ``path``.
 
@@ -165,6 +166,8 @@ class Store:
         ``snapshot``: always read a private snapshot, locked or not — for long-lived readers
         (``m2 serve``) that must never hold the file, so that a miner can start at any time.
         ``durable=False`` skips fsync of blobs (benchmarks, throw-away stores).
+        ``wait_s``: a writer that finds the file held waits up to this long before it says so: a
+        read-only command that found the store free holds it while it runs (``m2 mine`` waits).
         """
         root = resolve_store_dir(path)
         db = root / DB_FILE
@@ -183,7 +186,7 @@ class Store:
         if snapshot:
             return cls._open_snapshot(root, None, durable=durable)
         try:
-            con = duckdb.connect(str(db), read_only=read_only)
+            con = _connect(db, read_only, 0.0 if snapshot_if_locked else wait_s)
         except duckdb.IOException as err:
             msg = str(err)
             if "lock" in msg.lower():
@@ -530,6 +533,19 @@ def _check_header(db: Path) -> None:
 
 
 RECONNECT_WAIT_S = 30.0
+
+
+def _connect(db: Path, read_only: bool, wait_s: float) -> duckdb.DuckDBPyConnection:
+    """A connection to the database; while another process holds its lock, retried for up to
+    ``wait_s`` (then the lock's error, as at once)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            return duckdb.connect(str(db), read_only=read_only)
+        except duckdb.IOException as err:
+            if "lock" not in str(err).lower() or time.monotonic() >= deadline:
+                raise
+            time.sleep(0.1)
 
 
 def _reconnect(db: Path) -> duckdb.DuckDBPyConnection:

@@ -90,7 +90,8 @@ def mine(store_dir, app, templates, intent, n_tasks, seed, variant, k, iteration
         ("--config", config_file)))
     if cfg.engine == "ray" and not resume:
         connect(cfg.ray)  # before the store is created: an unreachable cluster leaves nothing behind
-    with _exit_at_once_after_sigterm(), Store.open(store_dir, create=True) as store:
+    # a read-only command that opened the store while it was free holds it until it ends: wait a little
+    with _exit_at_once_after_sigterm(), Store.open(store_dir, create=True, wait_s=READERS_WAIT_S) as store:
         if resume:
             cfg, run_id, tasks = _run_to_resume(store, retry_errored, options)
         else:
@@ -202,6 +203,7 @@ def _pool(store, cfg):
 
 
 ERRORED_EXIT = 3  # the run finished, but some trees errored
+READERS_WAIT_S = 15.0  # how long m2 mine waits for a store another process holds before it says so
 TERMINATED_EXIT = 128 + signal.SIGTERM
 INTERRUPTED_EXIT = 128 + signal.SIGINT
 _KEPT = "every committed iteration is kept: m2 mine --resume continues"

@@ -127,3 +127,29 @@ def test_reader_snapshot_sees_whole_batches_while_the_writer_runs(tmp_path):
         proc.kill()
         proc.wait()
     assert seen >= 1
+
+
+def test_a_writer_waits_for_a_reader_that_holds_the_store(tmp_path):
+    """A read-only command that opened the store while it was free holds it while it runs; a
+    miner starting then waits for it (``wait_s``) instead of stopping on "in use", and without
+    ``wait_s`` the lock is said at once, in one line."""
+    import subprocess
+    import sys
+    import time
+
+    Store.open(tmp_path / "s").close()
+    flag = tmp_path / "holding"
+    reader = subprocess.Popen([sys.executable, "-c", (
+        "import duckdb, pathlib, sys, time; c = duckdb.connect(sys.argv[1], read_only=True); "
+        "pathlib.Path(sys.argv[2]).write_text('1'); time.sleep(2.0); c.close()"),
+        str(tmp_path / "s" / "m2.duckdb"), str(flag)])
+    try:
+        deadline = time.monotonic() + 60
+        while not flag.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        with pytest.raises(StoreLocked, match="in use by another m2 process"):
+            Store.open(tmp_path / "s")
+        with Store.open(tmp_path / "s", wait_s=60) as store:  # the reader lets go: the writer has it
+            assert store.last_seq == 0
+    finally:
+        reader.wait(timeout=60)
