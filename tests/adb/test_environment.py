@@ -20,7 +20,8 @@ from .conftest import free_port
 
 
 # two apps in the fast tier, four in the full suite (each walk costs seconds of adb round trips)
-@pytest.mark.parametrize("template", ["settings.wifi", "notes.create_note", pytest.param("maps.route", marks=pytest.mark.slow),
+@pytest.mark.parametrize("template", ["settings.wifi", "notes.create_note",
+                                      pytest.param("maps.route", marks=pytest.mark.slow),
                                       pytest.param("shop.add_to_cart", marks=pytest.mark.slow)])
 def test_observe_equals_the_in_process_phone(make_device, template):
     task = instantiate(template, seed=2)

@@ -36,7 +36,8 @@ def screen(*elements: UIElement, app: str = "com.m2.maps") -> Observation:
 def maps_home() -> Observation:
     return screen(
         el((0, 0, 1080, 160), "Maps"),
-        el((40, 200, 1040, 320), content_desc="Search here", resource_id="maps:id/search", editable=True, clickable=True),
+        el((40, 200, 1040, 320), content_desc="Search here", resource_id="maps:id/search", editable=True,
+           clickable=True),
         el((40, 400, 520, 520), "Route", clickable=True),
         el((560, 400, 1040, 520), "Book a ride", clickable=True),
         el((40, 600, 1040, 720), "Saved places", clickable=True),
@@ -437,14 +438,17 @@ def test_judge_sees_a_message_delivered_after_send(embedder):
 def test_judge_sees_an_item_deleted_from_its_page(embedder):
     judge = offline.OfflineJudgeAgent(embedder=embedder)
     listing = screen(el((0, 100, 1080, 200), "Notes"), el((0, 300, 1080, 440), "Packing list", clickable=True),
-                     el((0, 460, 1080, 600), "Workout plan", clickable=True), el((0, 620, 1080, 760), "Gift ideas", clickable=True),
+                     el((0, 460, 1080, 600), "Workout plan", clickable=True),
+                     el((0, 620, 1080, 760), "Gift ideas", clickable=True),
                      app="com.m2.notes")
     dialog = screen(el((100, 1000, 900, 1060), "Delete note?", resource_id="android:id/alertTitle"),
                     el((100, 1080, 900, 1140), "\"Packing list\" will be deleted.", resource_id="android:id/message"),
-                    el((600, 1200, 900, 1300), "Delete", clickable=True), el((100, 1200, 400, 1300), "Cancel", clickable=True),
+                    el((600, 1200, 900, 1300), "Delete", clickable=True),
+                    el((100, 1200, 400, 1300), "Cancel", clickable=True),
                     app="com.m2.notes")
     after = screen(*(e for e in listing.elements if e.text != "Packing list"), app="com.m2.notes")
-    hist = [Step(Action(action="long_press", coordinate=(540, 370), time=1.0), "long press 'Packing list'", observation=listing),
+    hist = [Step(Action(action="long_press", coordinate=(540, 370), time=1.0), "long press 'Packing list'",
+                 observation=listing),
             Step(click_at(dialog, "Delete"), "click 'Delete'", observation=dialog)]
     assert judge.outcome('Throw away the "Packing list" note', after, hist).status == "success"
     # dismissing the dialog deletes nothing
@@ -457,7 +461,8 @@ def test_judge_wants_the_named_choice_selected(embedder):
 
     def route(mode: str) -> Observation:
         return screen(el((0, 100, 1080, 200), "To Lakeside Gym"), el((40, 2130, 1040, 2250), "Start", clickable=True),
-                      *(el((40 + 250 * i, 400, 260 + 250 * i, 500), m, clickable=True, checkable=True, checked=m == mode)
+                      *(el((40 + 250 * i, 400, 260 + 250 * i, 500), m, clickable=True, checkable=True,
+                           checked=m == mode)
                         for i, m in enumerate(("Drive", "Transit", "Walk", "Bike"))), app="com.m2.maps")
 
     nav = screen(el((0, 100, 1080, 200), "Navigating"), el((0, 300, 1080, 400), "Head north to Lakeside Gym"),
@@ -473,8 +478,10 @@ def test_process_reward_separates_progress_from_dead_ends(embedder):
     intent = "Put on Last Dance by Lumen"
     home = screen(el((40, 600, 240, 840), "Music", clickable=True), el((300, 600, 500, 840), "Notes", clickable=True),
                   app="com.m2.launcher")
-    good = judge.process(intent, songs_list(), [Step(click_at(home, "Music"), "click 'Music'", observation=home)]).reward
-    off = screen(el((0, 100, 1080, 200), "Notes"), el((0, 300, 1080, 440), "Packing list", clickable=True), app="com.m2.notes")
+    good = judge.process(intent, songs_list(),
+                         [Step(click_at(home, "Music"), "click 'Music'", observation=home)]).reward
+    off = screen(el((0, 100, 1080, 200), "Notes"), el((0, 300, 1080, 440), "Packing list", clickable=True),
+                 app="com.m2.notes")
     bad = judge.process(intent, off, [Step(click_at(home, "Notes"), "click 'Notes'", observation=home)]).reward
     nowhere = judge.process(intent, songs_list(), [Step(Action(action="click", coordinate=(540, 150)), "click 'Music'",
                                                         observation=songs_list())]).reward
@@ -492,8 +499,8 @@ def _library_card() -> Observation:
 
 def _courier_form(text: str = "") -> Observation:
     return screen(el((0, 100, 1080, 200), "New delivery"),
-                  el((40, 300, 1040, 420), text, content_desc="Deliver to", resource_id="courier:id/dest", editable=True,
-                     clickable=True, focused=True),
+                  el((40, 300, 1040, 420), text, content_desc="Deliver to", resource_id="courier:id/dest",
+                     editable=True, clickable=True, focused=True),
                   el((700, 500, 1040, 620), "Order", clickable=True), app="org.example.courier")
 
 
@@ -527,7 +534,8 @@ def test_the_confirmation_of_what_was_just_asked_ranks_above_dismissing_it(embed
     listing = screen(el((0, 100, 1080, 200), "Recipes"), el((0, 300, 1080, 440), "Lemon tart", clickable=True),
                      el((800, 2100, 1040, 2220), "Discard", clickable=True), app="org.example.recipes")
     dialog = screen(el((100, 1000, 900, 1060), "Discard recipe?", resource_id="android:id/alertTitle"),
-                    el((600, 1200, 900, 1300), "Discard", clickable=True), el((100, 1200, 400, 1300), "Keep", clickable=True),
+                    el((600, 1200, 900, 1300), "Discard", clickable=True),
+                    el((100, 1200, 400, 1300), "Keep", clickable=True),
                     app="org.example.recipes")
     hist = [Step(click_at(listing, "Discard"), "click 'Discard'", observation=listing)]
     ranked = offline.OfflineInferAgent(embedder=embedder).rank("Discard the Lemon tart recipe", dialog, hist)
@@ -541,7 +549,8 @@ def test_sending_a_form_without_the_intent_s_text_is_a_worse_step(embedder):
     sent = screen(el((0, 100, 1080, 200), "Deliveries"), el((0, 300, 1080, 440), "12 Quay Road", clickable=True),
                   app="org.example.courier")
     form = lambda note: screen(el((0, 100, 1080, 200), "New delivery"),  # noqa: E731
-                               el((40, 300, 1040, 420), "12 Quay Road", content_desc="Deliver to", editable=True, clickable=True),
+                               el((40, 300, 1040, 420), "12 Quay Road", content_desc="Deliver to", editable=True,
+                                  clickable=True),
                                el((40, 450, 1040, 570), note, content_desc="Note", editable=True, clickable=True),
                                el((700, 650, 1040, 770), "Send", clickable=True), app="org.example.courier")
     early = [Step(click_at(form(""), "Send"), "click 'Send'", observation=form(""))]
@@ -561,7 +570,8 @@ def test_an_intent_naming_a_detail_is_done_only_with_that_detail(embedder):
     def chat(body: str, sent: bool) -> Observation:
         return screen(el((0, 100, 1080, 200), "Ben"),
                       *((el((40, 300, 1040, 400), body),) if sent else ()),
-                      el((40, 2000, 800, 2120), "" if sent else body, content_desc="Message", editable=True, clickable=True),
+                      el((40, 2000, 800, 2120), "" if sent else body, content_desc="Message", editable=True,
+                         clickable=True),
                       el((820, 2000, 1040, 2120), "Send", clickable=True), app="org.example.chat")
 
     def path(body: str) -> list[Step]:

@@ -194,7 +194,8 @@ def test_an_e_mail_s_subject_comes_before_its_dash():
     values = [(v.text, v.kind) for v in parse_intent("Email Priya: Offsite - bring your laptops").values]
     assert ("Offsite", "name") in values and ("bring your laptops", "phrase") in values
     # a text message has no subject: the dash is part of it
-    assert ("Hi - running late", "phrase") in [(v.text, v.kind) for v in parse_intent("Text Bo: Hi - running late").values]
+    assert ("Hi - running late", "phrase") in [(v.text, v.kind)
+                                               for v in parse_intent("Text Bo: Hi - running late").values]
 
 
 def form(*labels: str) -> Observation:

@@ -190,7 +190,8 @@ def test_propose_sends_qwen_mobile_use_request_and_maps_coordinates_back(server)
 def test_previous_proposals_are_listed_in_the_prompt(server):
     server.script.append(Reply(tool({"action": "swipe", "coordinate": [500, 1800], "coordinate2": [500, 600]})))
     agent = ob.make_agent("infer", spec(server), seed=0)
-    prev = [Candidate(raw="", action=Action(action="click", coordinate=(540, 1200)), backend="b", description="click 'Route'"),
+    prev = [Candidate(raw="", action=Action(action="click", coordinate=(540, 1200)), backend="b",
+                      description="click 'Route'"),
             Candidate(raw="junk", action=None, backend="b", error="bad"),
             Candidate(raw="", action=Action(action="system_button", button="Back"), backend="b")]
     cand = agent.propose("Find a restaurant", OBS, [], prev)

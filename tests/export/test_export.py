@@ -83,9 +83,9 @@ def test_native_records_carry_steps_thoughts_and_elements(exported, reading):
                 [t["tree_id"], s["node_id"]]).fetchall()
             assert s["thought"] == thought and thought
             if s["action"]["action"] in ("click", "long_press"):
-                l, top, r, b = s["element"]["bounds"]
+                left, top, r, b = s["element"]["bounds"]
                 x, y = s["action"]["coordinate"]
-                assert l <= x < r and top <= y < b
+                assert left <= x < r and top <= y < b
     # observations[i] is the screen of actions[i]: the next step's screen is the node's result
     t = max(trajs, key=lambda t: t["length"])
     (obs,), = reading.con.execute("SELECT observations FROM trajectories WHERE tree_id = ? AND node_id = ?",
@@ -160,7 +160,8 @@ def test_dpo_pairs_reject_wrong_branches(exported, reading):
         if p["rejected_kind"] == "invalid_candidate":
             assert "<tool_call>" not in rejected
     # every low-reward rejection is a sibling the judge scored below 0.5
-    (low,), = reading.con.execute("SELECT count(*) FROM nodes WHERE status = 'intermediate' AND reward < 0.5").fetchall()
+    (low,), = reading.con.execute(
+        "SELECT count(*) FROM nodes WHERE status = 'intermediate' AND reward < 0.5").fetchall()
     assert low > 0
 
 
@@ -186,7 +187,8 @@ def test_exports_are_deterministic(mined, tmp_path):
     for fmt in ("jsonl", "trl-dpo", "judge"):
         a, b = tmp_path / f"{fmt}-a", tmp_path / f"{fmt}-b"
         for out in (a, b):
-            assert run("export", fmt, out, "--store", mined, "--split", "train=0.5,test=0.5", "--seed", 3).exit_code == 0
+            assert run("export", fmt, out, "--store", mined, "--split", "train=0.5,test=0.5",
+                       "--seed", 3).exit_code == 0
         assert all_files(a) == all_files(b), fmt
 
 

@@ -16,7 +16,8 @@ def click_gold(box=BOX, point=(150, 150), kind="click"):
 
 
 def click(x, y, kind="click"):
-    return Action(action=kind, coordinate=(x, y)) if kind == "click" else Action(action=kind, coordinate=(x, y), time=1.0)
+    return (Action(action=kind, coordinate=(x, y)) if kind == "click"
+            else Action(action=kind, coordinate=(x, y), time=1.0))
 
 
 def sr(gold, pred, rules):
@@ -134,7 +135,8 @@ def test_system_button_same_button():
 def test_wait_and_terminate_by_type_alone():
     for kind, pred, other in (("wait", Action(action="wait", time=9.0), Action(action="wait", time=1.0)),
                               ("terminate", Action(action="terminate", status="failure"), None)):
-        g = GoldStep(episode="e", step=0, action=kind, status="success" if kind == "terminate" else None, width=W, height=H)
+        g = GoldStep(episode="e", step=0, action=kind, status="success" if kind == "terminate" else None,
+                     width=W, height=H)
         for rules in RULES:
             assert step_matches(g, pred, RULES[rules]) == (True, True)
             assert step_matches(g, click(1, 1), RULES[rules]) == (False, False)

@@ -27,7 +27,8 @@ def processor(model_dir: Path):
     from m2agents.hf_backend import chat_template, processor_class
 
     tok = AutoTokenizer.from_pretrained(model_dir)
-    images = AutoImageProcessor.from_pretrained(model_dir, size={"shortest_edge": 4 * 28 * 28, "longest_edge": MAX_PIXELS})
+    images = AutoImageProcessor.from_pretrained(model_dir,
+                                                size={"shortest_edge": 4 * 28 * 28, "longest_edge": MAX_PIXELS})
     return processor_class()(image_processor=images, tokenizer=tok, video_processor=None,
                               chat_template=chat_template(model_dir, tok))
 

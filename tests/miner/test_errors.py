@@ -45,7 +45,8 @@ class PlannedInfer:
 
 
 def _at(phone: VirtualPhone, label: str, kind: str = "click") -> Action:
-    el = next(e for e in phone.elements() if e.label == label and (e.long_clickable if kind == "long_press" else e.clickable))
+    el = next(e for e in phone.elements()
+              if e.label == label and (e.long_clickable if kind == "long_press" else e.clickable))
     action = Action(action=kind, coordinate=el.center, **({"time": 1.0} if kind == "long_press" else {}))
     assert phone.execute(action).ok
     return action
@@ -111,7 +112,8 @@ def test_issue_12_reproduction_errors_one_tree_and_the_run_goes_on(tmp_path):
         assert verify(store).ok, verify(store).problems
         cols, rows = store.sql("SELECT tree_id, outcome, success, error_kind, error_phase, error_where FROM trees "
                                "ORDER BY started_at")
-        assert [r[1:5] for r in rows] == [("success", True, None, None), ("errored", False, "AssertionError", "execute"),
+        assert [r[1:5] for r in rows] == [("success", True, None, None),
+                                          ("errored", False, "AssertionError", "execute"),
                                           ("success", True, None, None)]
         assert store.sql("SELECT error ->> '$.kind' FROM proj_trees WHERE tree_id = ?", [broken.tree_id])[1] == \
             [("AssertionError",)]
@@ -296,7 +298,8 @@ def test_the_summary_and_exit_status_say_how_many_trees_errored(tmp_path, script
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sig,said", [(signal.SIGTERM, "terminated (SIGTERM)"), (signal.SIGINT, "interrupted (Ctrl-C)")],
+@pytest.mark.parametrize("sig,said", [(signal.SIGTERM, "terminated (SIGTERM)"),
+                                      (signal.SIGINT, "interrupted (Ctrl-C)")],
                          ids=["sigterm", "ctrl-c"])
 def test_sigterm_stops_the_run_cleanly_and_resume_finishes_it(tmp_path, sig, said):
     """A real `m2 mine` process gets SIGTERM (or Ctrl-C) after a few committed iterations: it

@@ -245,7 +245,9 @@ def test_only_the_simulated_backend_reads_the_oracle():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    users = {str(p.relative_to(root)) for pkg in ("m2core", "m2store", "m2agents", "miner", "m2", "recycler", "dataset", "evaluation", "trainer", "viewer")
+    users = {str(p.relative_to(root))
+             for pkg in ("m2core", "m2store", "m2agents", "miner", "m2", "recycler", "dataset", "evaluation", "trainer",
+                         "viewer")
              for p in (root / pkg).rglob("*.py") if "phone.oracle" in p.read_text(encoding="utf-8")}
     assert users == {"m2agents/simulated.py"}
     for agent in (root / "m2agents").glob("*.py"):

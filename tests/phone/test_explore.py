@@ -65,9 +65,9 @@ def test_every_clickable_does_something_and_bounds_hold_ink(app):
         lay = phone.layout()
         pixels = np.asarray(phone.renderer.paint(lay.ops))
         for el in lay.elements:
-            l, t, r, b = el.bounds
+            left, t, r, b = el.bounds
             # every other pixel: strokes are wider than 2 px
-            region = pixels[t:b:2, l:r:2].reshape(-1, 3).astype(np.int32)
+            region = pixels[t:b:2, left:r:2].reshape(-1, 3).astype(np.int32)
             packed = (region[:, 0] << 16) | (region[:, 1] << 8) | region[:, 2]
             values, counts = np.unique(packed, return_counts=True)
             assert len(values) >= 2, f"{app}: {el.label!r} at {el.bounds} is blank"

@@ -8,7 +8,8 @@ from m2core.actions import Action
 def _tap(phone, label, want="clickable"):
     el = next(e for e in phone.elements() if getattr(e, want) and e.label == label)
     action = "long_press" if want == "long_clickable" else "click"
-    assert phone.execute(Action(action=action, coordinate=el.center, **({"time": 1.0} if want != "clickable" else {}))).ok
+    assert phone.execute(Action(action=action, coordinate=el.center,
+                                **({"time": 1.0} if want != "clickable" else {}))).ok
 
 
 def test_settings_force_stopping_itself_returns_home():

@@ -18,7 +18,8 @@ from m2core.actions import Action
 
 
 def _tap(phone, label, how="click"):
-    el = next(e for e in phone.elements() if e.label == label and (e.long_clickable if how == "long_press" else e.clickable))
+    el = next(e for e in phone.elements()
+              if e.label == label and (e.long_clickable if how == "long_press" else e.clickable))
     extra = {"time": 1.0} if how == "long_press" else {}
     result = phone.execute(Action(action=how, coordinate=el.center, **extra))
     assert result.ok, result.error

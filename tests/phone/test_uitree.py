@@ -18,10 +18,10 @@ text = st.text(alphabet=st.characters(codec="utf-8"), max_size=30).map(xml_safe)
 
 @st.composite
 def elements(draw):
-    l, t = draw(st.integers(0, 2000)), draw(st.integers(0, 2000))
+    left, t = draw(st.integers(0, 2000)), draw(st.integers(0, 2000))
     editable = draw(st.booleans())
     return UIElement(
-        bounds=(l, t, l + draw(st.integers(1, 500)), t + draw(st.integers(1, 500))),
+        bounds=(left, t, left + draw(st.integers(1, 500)), t + draw(st.integers(1, 500))),
         text=draw(text), content_desc=draw(text), resource_id=draw(text),
         class_name="android.widget.EditText" if editable else draw(st.sampled_from(
             ["android.widget.TextView", "android.widget.Button", "android.view.View"])),

@@ -68,7 +68,8 @@ def test_upcasting_hook_turns_old_payloads_into_current_ones(store_dir, monkeypa
     try:
         with Store.open(store_dir, durable=False) as store:
             store.con.execute(
-                "INSERT INTO events VALUES (1, uuid(), 's', 1, 'test_renamed', 1, '{\"old_name\": \"x\"}', now(), NULL)")
+                "INSERT INTO events VALUES (1, uuid(), 's', 1, 'test_renamed', 1, '{\"old_name\": \"x\"}', "
+                "now(), NULL)")
             (ev,) = store.events("s")
             assert ev.payload == {"new_name": "x"}
             assert ev.typed() == Renamed(new_name="x", event_id=ev.typed().event_id)

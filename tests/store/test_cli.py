@@ -90,7 +90,8 @@ def test_sql_cannot_change_the_log(populated):
     r = run("sql", "delete from events", "--store", store_dir)
     assert r.exit_code == 1 and "read-only" in r.stderr
     with Store.open(store_dir) as store:
-        assert store.last_seq > 0 and store.con.execute("select count(*) from events").fetchall()[0][0] == store.last_seq
+        assert (store.last_seq > 0
+                and store.con.execute("select count(*) from events").fetchall()[0][0] == store.last_seq)
 
 
 def test_sql_error_is_one_line(populated):

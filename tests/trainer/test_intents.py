@@ -20,8 +20,9 @@ def test_basic_and_complex_intents(views):
     assert len(basic) == 12 and len({t.intent for t in basic}) == 12
     assert all(t.template is None and t.app in list_apps() for t in basic)  # mined like any intent, no ground truth
     assert len({t.app for t in basic}) >= 6  # spread over the apps
-    labels = {l for v in views for l in v.labels}
-    assert all(any(l.casefold() in t.intent.casefold() for l in labels) for t in basic)  # built from what the home screens show
+    labels = {label for v in views for label in v.labels}
+    # built from what the home screens show
+    assert all(any(label.casefold() in t.intent.casefold() for label in labels) for t in basic)
     assert basic == basic_intents(views, 12, seed=0)
     cx = complex_intents(basic, 5, seed=1, views=views)
     assert len(cx) == 5 and all(len(c.intent) > min(len(b.intent) for b in basic) for c in cx)

@@ -44,7 +44,8 @@ def test_loop_runs_and_resumes_after_sigkill(tmp_path):
     types = [t for t, _ in evs]
     assert types.count("stage_finished") == 1 and types.count("stage_started") == 2  # warmup done, basic not
 
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, cwd=Path(__file__).resolve().parents[2])
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env,
+                       cwd=Path(__file__).resolve().parents[2])
     assert r.returncode == 0, r.stderr[-2000:]
     assert "stage warmup: finished earlier, skipped" in r.stdout
     assert "stage basic: continuing" in r.stdout
@@ -67,7 +68,8 @@ def test_loop_runs_and_resumes_after_sigkill(tmp_path):
     assert (out / "loop.png").stat().st_size > 1000
 
     # a third run does nothing new
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, cwd=Path(__file__).resolve().parents[2])
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env,
+                       cwd=Path(__file__).resolve().parents[2])
     assert r.returncode == 0 and len(_loop_events(store)) == len(evs)
 
 

@@ -49,11 +49,13 @@ def test_lora_step_and_reload(kind, mined, tiny, tmp_path):
     proc = processor_for(tiny, hyper())
     base = Qwen2_5_VLForConditionalGeneration.from_pretrained(tiny).eval()
     before = logits(base, proc)
-    reloaded = PeftModel.from_pretrained(Qwen2_5_VLForConditionalGeneration.from_pretrained(tiny), tmp_path / "adapter").eval()
+    reloaded = PeftModel.from_pretrained(Qwen2_5_VLForConditionalGeneration.from_pretrained(tiny),
+                                         tmp_path / "adapter").eval()
     names = [n for n, _ in reloaded.named_parameters() if "lora_A" in n]
     assert names and all("language_model.layers" in n for n in names)
     assert not any("visual" in n for n in names)  # not the vision tower
-    assert {n.split(".")[-4] for n in names} == {"q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj"}
+    assert {n.split(".")[-4] for n in names} == {"q_proj", "k_proj", "v_proj", "o_proj",
+                                                  "gate_proj", "up_proj", "down_proj"}
     after = logits(reloaded, proc)
     assert not (after == before).all(), "the adapter changed nothing"
     # the same adapter loaded twice (and through the transformers backend's loader) agrees exactly
@@ -79,7 +81,8 @@ def test_cli_train_from_export_dir_and_errors(mined, tiny, tmp_path):
                                  "--max-pixels", str(MAX_PIXELS)])
     assert r.exit_code == 0, r.output
     args = ["train", "sft", "--base", str(tiny), "--out", str(tmp_path / "out"), "--store", str(tmp_path / "s"),
-            "--data", str(tmp_path / "exp"), "--max-steps", "1", "--r", "4", "--alpha", "8", "--max-pixels", str(MAX_PIXELS)]
+            "--data", str(tmp_path / "exp"), "--max-steps", "1", "--r", "4", "--alpha", "8",
+            "--max-pixels", str(MAX_PIXELS)]
     r = CliRunner().invoke(cli, args)
     assert r.exit_code == 0, r.output
     assert "trained sft adapter" in r.output and (tmp_path / "out" / "adapter_config.json").exists()

@@ -100,7 +100,8 @@ def test_saved_scorer_loads_through_config(data, tmp_path):
     agent = backends.make_agent("infer", {"backend": "offline", "scorer": str(path)}, 0)
     assert isinstance(agent, OfflineInferAgent)
     x = np.stack([d.positive for d in data.decisions])
-    assert np.allclose(agent.scorer(x), module(__import__("torch").from_numpy(x)).detach().numpy().reshape(-1), atol=1e-5)
+    assert np.allclose(agent.scorer(x), module(__import__("torch").from_numpy(x)).detach().numpy().reshape(-1),
+                       atol=1e-5)
     jm, _ = S.train_judge(data.judge, hyper=S.ScorerHyper(epochs=20))
     jp = S.save(jm, "judge", tmp_path / "judge.pt")
     judge = backends.make_agent("judge", {"backend": "offline", "scorer": str(jp)}, 0)

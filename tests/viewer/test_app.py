@@ -64,7 +64,8 @@ def test_pages_and_data(client):
     with Store.open(c.application.extensions["m2_live"].root, create=False, snapshot=True) as s:
         state = s.fold(ids[0])
     assert data["tree"]["tree_id"] == ids[0] and [n["id"] for n in nodes] == sorted(state.nodes)
-    assert [(n["q"], n["n"], n["status"]) for n in nodes] == [(m.q, m.n, m.status) for _, m in sorted(state.nodes.items())]
+    assert [(n["q"], n["n"], n["status"]) for n in nodes] == [(m.q, m.n, m.status)
+                                                              for _, m in sorted(state.nodes.items())]
     v = data["tree"]["version"]
     first = c.get(f"/api/trees/{ids[0]}/state?version=1").get_json()
     assert records(first["nodes"])[0]["id"] == 0 and len(first["nodes"]["id"]) == 1

@@ -80,8 +80,10 @@ def test_a_mined_tree_end_to_end(browser, serve, mined_viewer, tmp_path):
     wait_for(browser, "[...document.querySelectorAll('image.thumb')].some(i => i.getAttribute('href'))")
     success = browser.execute_script("return document.querySelector('g.node.st-success').dataset.nodeId")
     _click_node(browser, success)
-    wait_for(browser, "[...document.querySelectorAll('#panel img.shot-img')].every(i => i.complete && i.naturalWidth > 0)")
-    shots = browser.execute_script("return [...document.querySelectorAll('#panel img.shot-img')].map(i => i.naturalWidth)")
+    wait_for(browser, "[...document.querySelectorAll('#panel img.shot-img')]"
+                      ".every(i => i.complete && i.naturalWidth > 0)")
+    shots = browser.execute_script("return [...document.querySelectorAll('#panel img.shot-img')]"
+                                   ".map(i => i.naturalWidth)")
     assert len(shots) == 2 and min(shots) >= 540  # the full screenshots, before and after the action
     assert browser.find_elements("css selector", "#panel .overlay circle.tap")  # the tap drawn on the screen
     panel = browser.find_element("id", "panel").text
@@ -119,7 +121,8 @@ def test_the_view_file_makes_no_network_request(browser, mined_viewer, tmp_path)
     browser.get_log("performance")  # drop what came before
     _open_tree(browser, out.as_uri())
     _click_node(browser, 1)
-    wait_for(browser, "[...document.querySelectorAll('#panel img.shot-img')].every(i => i.complete && i.naturalWidth > 0)")
+    wait_for(browser, "[...document.querySelectorAll('#panel img.shot-img')]"
+                      ".every(i => i.complete && i.naturalWidth > 0)")
     latest = int(browser.execute_script("return document.getElementById('slider').max"))
     _slide(browser, 5)
     _slide(browser, latest)

@@ -39,7 +39,8 @@ def _usage_everywhere(batches, rng):
             elif isinstance(ev, E.CandidatesRanked):
                 ev = ev.model_copy(update={"queries": [q.model_copy(update={"usage": u()}) for q in ev.queries]})
             elif isinstance(ev, E.NodeJudged) and ev.outcome is not None:
-                ev = ev.model_copy(update={"outcome": ev.outcome.model_copy(update={"usage": u(), "backend": "openai:judge"})})
+                ev = ev.model_copy(update={"outcome": ev.outcome.model_copy(
+                    update={"usage": u(), "backend": "openai:judge"})})
             elif isinstance(ev, E.NodeExpanded):
                 ev = ev.model_copy(update={"cost": ev.cost.model_copy(update={"device_s": rng.random()})})
             nb.append(ev)

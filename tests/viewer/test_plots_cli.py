@@ -70,7 +70,8 @@ def test_the_figures_data_come_from_the_trees(variants_store):
 
 def test_m2_plot_writes_pngs(variants_store, tmp_path):
     out = tmp_path / "plots"
-    r = CliRunner().invoke(cli, ["plot", "success", "calls", "stages", "--out", str(out), "--store", str(variants_store)])
+    r = CliRunner().invoke(cli, ["plot", "success", "calls", "stages", "--out", str(out),
+                                 "--store", str(variants_store)])
     assert r.exit_code == 0, r.output
     for name in ("success", "calls", "stages"):
         w, h = _png_size((out / f"{name}.png").read_bytes())
@@ -90,7 +91,8 @@ def test_view_and_serve_errors_are_one_line(tmp_path, variants_store):
     r = CliRunner().invoke(cli, ["view", "t-nosuch", "--out", str(tmp_path / "x.html"), "--store", str(variants_store)])
     assert r.exit_code == 1 and "no tree 't-nosuch'" in r.output
     assert not (tmp_path / "x.html").exists()  # nothing half-written
-    r = CliRunner().invoke(cli, ["view", "t-p1", "--out", str(tmp_path / "no" / "x.html"), "--store", str(variants_store)])
+    r = CliRunner().invoke(cli, ["view", "t-p1", "--out", str(tmp_path / "no" / "x.html"),
+                                 "--store", str(variants_store)])
     assert r.exit_code == 1 and "not a directory" in r.output
     r = CliRunner().invoke(cli, ["serve", "--store", str(tmp_path / "none")])
     assert r.exit_code == 1 and "no m2 store" in r.output
@@ -104,7 +106,8 @@ def test_view_and_serve_errors_are_one_line(tmp_path, variants_store):
         port = taken.getsockname()[1]
         r = CliRunner().invoke(cli, ["serve", "--store", str(variants_store), "--port", str(port)])
     assert r.exit_code == 1
-    assert r.stderr.strip() == f"m2: cannot listen on 127.0.0.1:{port}: Address already in use; pick another with --port"
+    assert r.stderr.strip() == (f"m2: cannot listen on 127.0.0.1:{port}: Address already in use; "
+                                "pick another with --port")
 
 
 def test_view_writes_one_file(tmp_path, variants_store):
@@ -113,7 +116,8 @@ def test_view_writes_one_file(tmp_path, variants_store):
     assert r.exit_code == 0, r.output
     html = out.read_text()
     assert "Content-Security-Policy" in html and "default-src 'none'" in html.replace("&#39;", "'")
-    assert "http://" not in html.split("<script>")[0] and "<script src" not in html and "<link rel=\"stylesheet\"" not in html
+    assert ("http://" not in html.split("<script>")[0] and "<script src" not in html
+            and "<link rel=\"stylesheet\"" not in html)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 

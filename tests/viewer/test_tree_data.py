@@ -79,8 +79,8 @@ def test_an_errored_tree_shows_why_it_ended():
                                   phase="execute", node_id=1, iterations=4, traceback="ab" * 32)])
     tree = tree_payload(fold(recorded("t-err", batches), "t-err"))["tree"]
     assert tree["outcome"] == "errored" and tree["finished"]
-    assert tree["error"] == {"kind": "AssertionError", "message": "frame is None <b>", "where": "phone.py:200 in _build",
-                             "phase": "execute", "node_id": 1}
+    assert tree["error"] == {"kind": "AssertionError", "message": "frame is None <b>",
+                             "where": "phone.py:200 in _build", "phase": "execute", "node_id": 1}
 
 
 def test_a_recycled_path_is_marked_and_replayed():
