@@ -8,7 +8,7 @@ import warnings
 from typing import ClassVar
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from m2store import Store, readers, runs
@@ -115,6 +115,7 @@ def test_the_views_read_the_projections_and_sql_catches_them_up(tmp_path):
 
 @settings(max_examples=4, deadline=None)
 @given(seed=st.integers(0, 10_000), every=st.integers(1, 6))
+@example(seed=1034, every=1)  # trees with no judgment
 def test_the_candidates_and_judgments_views_equal_their_payload_oracles(seed, every, tmp_path_factory):
     """The rows the refresh appends (refreshing after every few batches, across trees) are
     the rows migration 002's payload SQL gives, value for value; verify compares both."""
@@ -145,9 +146,12 @@ def test_the_candidates_and_judgments_views_equal_their_payload_oracles(seed, ev
             types = store.con.execute(f"SELECT column_name, column_type FROM (DESCRIBE {view})").fetchall()
             assert types == store.con.execute(f"SELECT column_name, column_type FROM (DESCRIBE ({oracle}))").fetchall()
         assert verify(store).ok
-        # the views read the tables: damage one and verify names it
-        store.con.execute("UPDATE proj_judgments SET reward = 0.5 - reward WHERE seq = (SELECT min(seq) FROM proj_judgments)")
-        assert any("judgments view" in p for p in verify(store).problems)
+        # the views read the tables: damage one and verify names it (a draw may have judged
+        # nothing, seed 1034 with every=1: then there is no row to damage)
+        if store.con.execute("SELECT count(*) FROM proj_judgments").fetchall()[0][0]:
+            store.con.execute("UPDATE proj_judgments SET reward = 0.5 - reward "
+                              "WHERE seq = (SELECT min(seq) FROM proj_judgments)")
+            assert any("judgments view" in p for p in verify(store).problems)
 
 
 class _Unowned(E.Event):
