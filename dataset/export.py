@@ -60,10 +60,11 @@ def export(store: Store, fmt: str, out: str | os.PathLike[str], opts: ExportOpti
     writer = DatasetWriter(store, Path(out), link=opts.link, force=opts.force)
     try:
         records = {name: n for name, n in spec.write(trajs, writer, opts).items() if n}
-        tree_ids = sorted({t.tree_id for t in trajs})
-        writer.text("README.md", card.render(fmt, trajs, records, writer.images(), store, opts,
-                                             quality(trajs) if quality is not None and trajs else None,
-                                             cost(tree_ids) if cost is not None and trajs else None,
+        held = [t for t in trajs if t.id not in writer.left_out]  # what the files hold
+        tree_ids = sorted({t.tree_id for t in held})
+        writer.text("README.md", card.render(fmt, held, records, writer.images(), store, opts,
+                                             quality(held) if quality is not None and held else None,
+                                             cost(tree_ids) if cost is not None and held else None,
                                              writer.notes))
         report = ExportReport(format=fmt, out=str(out), trajectories=len(trajs), records=records,
                               files=sorted(writer.files + ["manifest.json"]), last_seq=store.last_seq,

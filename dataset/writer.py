@@ -34,6 +34,7 @@ class DatasetWriter:
         self.files: list[str] = []
         self.empty: list[str] = []  # files of empty splits, not written
         self.notes: dict[str, Any] = {}  # what a format says of its export (the manifest and the card show it)
+        self.left_out: set[str] = set()  # trajectories a format could not express (the card counts the rest)
 
     # blobs under their sha256 names: identical across exports, shared by steps
     def blob(self, digest: str, folder: str, ext: str) -> str:

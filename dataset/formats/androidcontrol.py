@@ -127,6 +127,7 @@ def write(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOption
                     to_androidcontrol(s.action)
             except NoSuchType as no:
                 left_out[str(no)] += 1
+                writer.left_out.add(t.id)
                 continue
             yield episode(t, next(numbers), writer)
 

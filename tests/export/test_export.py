@@ -404,6 +404,8 @@ def test_androidcontrol_is_androidcontrol(exported, reading):
     left = sum(not expressible(t) for t in trajs.values())
     manifest = json.loads((out / "manifest.json").read_text())
     assert len(eps) + left == len(trajs) and manifest.get("left_out", {}).get("trajectories", 0) == left
+    assert f"| {len(eps)} | {sum(len(e['actions']) for e in eps)} |" in (out / "README.md").read_text()  # the card
+    # counts what the files hold
     for e in eps:
         t = trajs[e["m2_id"]]
         assert e["goal"] == t.intent
@@ -418,7 +420,8 @@ def test_each_export_has_a_card_whose_command_rebuilds_it(exported, mined, tmp_p
         card = (out / "README.md").read_text()
         manifest = json.loads((out / "manifest.json").read_text())
         assert f"# m2 dataset ({fmt})" in card and "| trajectories | steps | apps |" in card
-        assert f"| {manifest['trajectories']} |" in card
+        held = manifest["trajectories"] - manifest.get("left_out", {}).get("trajectories", 0)
+        assert f"| {held} |" in card
         assert "## How it was mined" in card and "variant: m2" in card and "## Data quality" in card
         assert "data quality (a success trajectory replayed on a fresh phone passes the task's check)" in card
     card = (exported["swift"] / "README.md").read_text()
