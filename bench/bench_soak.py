@@ -18,9 +18,10 @@ past the client's timeout on ``--hang``.  Meanwhile:
 
 At the end the run is stopped with SIGTERM and ``m2 db verify`` checks the store.  Targets:
 nothing lost; RSS growth <= 10% over the last two thirds of the run (the last 40 minutes of
-an hour); every window's rate within 10% of the first window's (reported both raw and per
-live device, since a device leaves the pool on purpose); every poll of the viewer answered
-within 2 s.
+an hour) for m2's processes (the miner, its writer, the viewer; the loopback server and the
+virtual ADB device stand in for vLLM and a phone, and are reported, not judged); every
+window's rate within 10% of the first window's (reported both raw and per live device, since
+a device leaves the pool on purpose); every poll of the viewer answered within 2 s.
 
     python bench/bench_soak.py                   # one hour; writes its section of docs/BENCHMARKS.md
     python bench/bench_soak.py --minutes 3 --window-min 0.5 --no-write     # the slow test's size
@@ -54,6 +55,7 @@ from environments.phone import instantiate, list_templates  # noqa: E402
 from m2agents.loopback import Faults, LoopbackProcess, SimulatedModel  # noqa: E402
 
 M2 = [sys.executable, "-m", "m2"]
+STAND_INS = ("loopback", "adbd")  # the model server's and the phone's processes, not m2's
 CHILD_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 
 
@@ -348,14 +350,21 @@ def verdicts(r: dict) -> dict[str, tuple[bool, str]]:
                            f"{len(r['lost'])} trees lost iterations; m2 db verify exit {r['verify'][0]}")
     since = r["total_s"] / 3
     worst = []
+    # m2's own processes: the miner, its children (the writer) and the viewer; the loopback model
+    # server stands in for vLLM and the virtual ADB device for a phone, whose memory is theirs
     for role, series in r["rss"].items():
+        if role in STAND_INS:
+            continue
         start = max(since, (r["restart_s"] or 0) + 60) if role.startswith("mine") else since
         g = growth(series, start)
         if g is not None:
             worst.append((g, role))
     top = max(worst) if worst else (0.0, "-")
-    out["RSS growth <= 10%"] = (top[0] <= 0.10, f"largest: {top[1]} {top[0]:+.1%}; "
-                                + ", ".join(f"{role} {g:+.1%}" for g, role in sorted(worst, reverse=True)))
+    others = [(growth(series, since), role) for role, series in r["rss"].items() if role in STAND_INS]
+    out["RSS growth <= 10%"] = (top[0] <= 0.10, f"largest of m2's processes: {top[1]} {top[0]:+.1%}; "
+                                + ", ".join(f"{role} {g:+.1%}" for g, role in sorted(worst, reverse=True))
+                                + "; stand-ins (not judged): "
+                                + ", ".join(f"{role} {g:+.1%}" for g, role in others if g is not None))
     ws = [w for w in r["windows"] if not w["killed_in_window"]]
     if ws:
         base = ws[0]
