@@ -333,6 +333,8 @@ def soak(a: argparse.Namespace, work: Path) -> dict:
                "'device_quarantined', 'tree_assigned') GROUP BY 1 ORDER BY 1", "--json", "--store", str(store))
     parse_errors = m2("sql", "SELECT count(*) AS n FROM candidates WHERE NOT valid", "--json",
                       "--store", str(store))
+    errored = m2("sql", "SELECT error_kind AS kind, count(*) AS n FROM trees WHERE outcome = 'errored' GROUP BY 1",
+                 "--json", "--store", str(store))
     return {"windows": windows, "rss": rss, "sizes": sizes, "events": events, "lost": lost,
             "kill_at_min": kill_at / 60, "restart_s": restart_s, "iterations_at_kill": at_kill, "total_s": total_s,
             "latencies": poller.latencies, "poll_failures": poller.failures, "server": counts,
@@ -340,6 +342,8 @@ def soak(a: argparse.Namespace, work: Path) -> dict:
             "by_kind": json.loads(kinds.stdout or "[]") if kinds.returncode == 0 else kinds.stderr.strip(),
             "parse_errors": (json.loads(parse_errors.stdout)[0]["n"] if parse_errors.returncode == 0
                              else parse_errors.stderr.strip()),
+            "errored": ({row["kind"]: row["n"] for row in json.loads(errored.stdout or "[]")}
+                        if errored.returncode == 0 else errored.stderr.strip()),
             "iterations": iterations_in(store), "store_mb": store_bytes(store) / 2**20}
 
 
@@ -401,7 +405,8 @@ def report(r: dict, a: argparse.Namespace) -> str:
     for role, series in sorted(r["rss"].items()):
         lines.append(f"- {role}: {series[0][1] / 2**20:.0f} / {series[-1][1] / 2**20:.0f}")
     lines += ["", "What happened:", ""] + [f"- {e}" for e in r["events"]]
-    lines += [f"- errors in the log by kind: {r['by_kind']}; candidates that did not parse: {r['parse_errors']}",
+    lines += [f"- errors in the log by kind: {r['by_kind']}; candidates that did not parse: {r['parse_errors']}; "
+              f"errored trees by cause: {r.get('errored', {})}",
               f"- the model server: {r['server']['requests']} requests, injected {r['server']['injected']}",
               f"- at the end: {r['iterations']} iterations committed, store {r['store_mb']:.1f} MB; "
               f"m2 db verify: {r['verify'][1].splitlines()[-1] if r['verify'][1] else ''}"]

@@ -1,8 +1,9 @@
 """The soak bench at three minutes (issue 25): a pooled run under model-server faults, a
 device lost mid-run, a SIGKILL of the whole run and ``--resume``, the viewer polled
 throughout.  What it proves is behaviour — nothing committed is lost, the faults happened and
-were survived, the lost device left the pool, the resumed run went on, the store verifies,
-the viewer answered every poll — never a time (the rates and memory figures are the bench's
+were survived (a tree ends only where one request failed on every attempt, a BackendError),
+the lost device left the pool, the resumed run went on, the store verifies, the viewer
+answered every poll — never a time (the rates and memory figures are the bench's
 to report, in docs/BENCHMARKS.md)."""
 
 from __future__ import annotations
@@ -37,5 +38,8 @@ def test_three_minutes_under_faults_lose_nothing(tmp_path):
     assert all(r["server"]["injected"][k] > 0 for k in ("http_500", "garbage", "hang")), r["server"]
     kinds = {row["type"]: row["n"] for row in r["by_kind"]}
     assert kinds.get("device_quarantined", 0) >= 1, (kinds, r["events"])  # the stopped ADB device left
-    assert kinds.get("tree_errored", 0) == 0, kinds  # faults of the model server end no tree
+    # a tree ends only where the model server failed one request on every attempt (retries = 2:
+    # a 6% failure rate ends about one tree in 5,000 requests), never on an error of m2's own
+    assert set(r["errored"]) <= {"m2core.errors.BackendError"}, r["errored"]
+    assert sum(r["errored"].values()) == kinds.get("tree_errored", 0) < r["iterations"] / 50, r["errored"]
     assert r["latencies"] and not r["poll_failures"], r["poll_failures"][:3]
