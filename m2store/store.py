@@ -545,25 +545,21 @@ def _connect(db: Path, read_only: bool, wait_s: float) -> duckdb.DuckDBPyConnect
         except duckdb.IOException as err:
             if "lock" not in str(err).lower() or time.monotonic() >= deadline:
                 raise
-            time.sleep(0.1)
+            time.sleep(0.05)
 
 
 def _reconnect(db: Path) -> duckdb.DuckDBPyConnection:
     """Open the database again after a hand-over; a reader that opened it in the moment it was
     free holds it briefly (read-only commands copy a snapshot and let go)."""
-    deadline = time.monotonic() + RECONNECT_WAIT_S
-    while True:
-        try:
-            return duckdb.connect(str(db))
-        except duckdb.IOException as err:
-            if "lock" not in str(err).lower():
-                raise StoreError(f"cannot open {db} again: {_first_line(str(err))}") from None
-            if time.monotonic() > deadline:
-                m = _PID.search(str(err))
-                raise StoreLocked(f"store {db.parent} was taken by another process (PID {m.group(1) if m else '?'}) "
-                                  "while the pool's writer had it; nothing was lost: m2 mine --resume continues",
-                                  int(m.group(1)) if m else None) from None
-            time.sleep(0.05)
+    try:
+        return _connect(db, False, RECONNECT_WAIT_S)
+    except duckdb.IOException as err:
+        if "lock" not in str(err).lower():
+            raise StoreError(f"cannot open {db} again: {_first_line(str(err))}") from None
+        m = _PID.search(str(err))
+        raise StoreLocked(f"store {db.parent} was taken by another process (PID {m.group(1) if m else '?'}) "
+                          "while the pool's writer had it; nothing was lost: m2 mine --resume continues",
+                          int(m.group(1)) if m else None) from None
 
 
 class _HandedOver:

@@ -118,18 +118,19 @@ def write(trajs: Sequence[Trajectory], writer: DatasetWriter, opts: ExportOption
     """``<split>.jsonl`` of episodes; the trajectories it cannot express are counted in ``writer.notes``."""
     records: dict[str, int] = {}
     left_out: Counter = Counter()
-    numbers = iter(range(1, len(trajs) + 1))
+    written = 0
 
     def episodes(ts: Sequence[Trajectory]):
+        nonlocal written
         for t in ts:
-            try:
-                for s in t.actions:
-                    to_androidcontrol(s.action)
+            try:  # the actions are converted before anything of the episode is written
+                ep = episode(t, written + 1, writer)
             except NoSuchType as no:
                 left_out[str(no)] += 1
                 writer.left_out.add(t.id)
                 continue
-            yield episode(t, next(numbers), writer)
+            written += 1
+            yield ep
 
     for split, ts in by_split(trajs, opts).items():
         name = f"{split}.jsonl"

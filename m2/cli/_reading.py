@@ -22,35 +22,38 @@ def open_for_reading(store_dir: str):
         click.echo(f"m2: {store_dir} is being written by {holder}; reading a snapshot up to seq {store.last_seq}",
                    err=True)
     try:
-        refresh(store)
-        store.make_read_only()
+        return _refreshed(store)
     except BaseException as err:
-        store.close()
         if store.snapshot_dir is None and is_disk_full(err):
             return _read_a_snapshot(store_dir)
+        raise
+
+
+def _refreshed(store: Store) -> Store:
+    """The store with its projections brought up to date, then read-only (closed if that fails)."""
+    try:
+        refresh(store)
+        store.make_read_only()
+    except BaseException:
+        store.close()
         raise
     return store
 
 
-def _read_a_snapshot(store_dir: str):
+def _read_a_snapshot(store_dir: str) -> Store:
     """The store's disk is full, so its projections cannot be brought up to date in place:
     read a private snapshot (copied to the temporary directory, TMPDIR) and refresh that."""
     try:
         store = Store.open(store_dir, create=False, snapshot=True)
-    except OSError as err:
+        click.echo(f"m2: {store_dir} is on a full disk; reading a snapshot of it up to seq {store.last_seq}",
+                   err=True)
+        return _refreshed(store)
+    except StoreFull:
+        raise
+    except Exception as err:
         if is_disk_full(err):
             raise StoreFull(tempfile.gettempdir(), None, "a snapshot to read the full store from") from None
         raise
-    click.echo(f"m2: {store_dir} is on a full disk; reading a snapshot of it up to seq {store.last_seq}", err=True)
-    try:
-        refresh(store)
-        store.make_read_only()
-    except BaseException as err:
-        store.close()
-        if is_disk_full(err):
-            raise StoreFull(tempfile.gettempdir(), None, "a snapshot to read the full store from") from None
-        raise
-    return store
 
 
 __all__ = ["open_for_reading"]
